@@ -1,0 +1,347 @@
+"""Tests of the coupled-oscillator FPF (snakenav.sensing).
+
+Signals are in N, times in s. The test signal is y(t) = a0 + a1 sin(2 pi t/T) + a2 sin(4 pi t/T + 0.3)
+with (a0, a1, a2) = (0.3, 0.5, 0.25) N, T = 1 s; the zero-mean part has RMS 0.395 N. The lab's
+basis [sin, sin 2, cos 2] has no constant mode, so hhat is compared with y - a0.
+hhat_history[n] is the estimate after assimilating sample n, i.e. of y at t_{n+1} = (n+1) dt.
+"""
+
+import math
+import re
+import sys
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+try:
+    from snakenav import sensing
+except ImportError:  # package not installed: run from the source tree
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+    from snakenav import sensing
+
+from snakenav.sensing import (
+    FPFSpec, cycle_average, fpf_init, fpf_update_batch, fpf_update_lane, gaussian,
+    order_parameter, run_fpf,
+)
+
+PERIOD = 1.0
+A0, A1, A2 = 0.3, 0.5, 0.25
+SIGNAL_RMS = math.sqrt(A1**2 / 2 + A2**2 / 2)
+
+
+def periodic_signal(n_steps, dt, n_groups, batch):
+    """(samples (n_steps, G, B) at t_n, zero-mean target (n_steps,) at t_{n+1})."""
+    t = np.arange(n_steps + 1) * dt
+    y = A0 + A1 * np.sin(2 * np.pi * t / PERIOD) + A2 * np.sin(4 * np.pi * t / PERIOD + 0.3)
+    samples = np.ascontiguousarray(np.broadcast_to(y[:-1, None, None], (n_steps, n_groups, batch)))
+    return samples, y[1:] - A0
+
+
+def rms_error(hhat, target, n_last):
+    return np.sqrt(((hhat[-n_last:] - target[-n_last:, None, None]) ** 2).mean(axis=0))
+
+
+@pytest.fixture(scope="module")
+def clean_run():
+    spec = FPFSpec(seed=0)
+    n_steps = int(round(20 * PERIOD / spec.update_dt))
+    samples, target = periodic_signal(n_steps, spec.update_dt, 2, 8)
+    hhat, state = run_fpf(spec, samples, noise=False)
+    return spec, hhat, state, target
+
+
+def test_tracks_clean_signal(clean_run):
+    """Noise-free dZ = y dt, defaults (N = 100, sigma_w = 0.2, eta = 1, dt = 0.05 s), 2 groups x 8
+    snakes. After 20 T the RMS error over the last period is below 0.10 N for every lane and
+    0.06 N on average (measured over seeds 0-4: max 0.061, median 0.034 N; ~10 T are needed to
+    synchronise from r = 0)."""
+    spec, hhat, _, target = clean_run
+    per = int(round(PERIOD / spec.update_dt))
+    err = rms_error(hhat, target, per)
+    assert err.max() < 0.10, err
+    assert err.mean() < 0.06, err
+    # Before synchronisation (first period) the estimate is still poor: the test can fail.
+    assert rms_error(hhat[:per], target[:per], per).mean() > 0.3
+
+
+def test_tracks_noisy_signal():
+    """Default measurement noise sigma_w = 0.2 N s^0.5 (per-sample std 0.89 N at dt = 0.05 s, more
+    than twice the signal), 16 snakes, 20 T. RMS error over the last 5 T: mean over lanes below
+    0.30 N and every lane below 0.60 N (measured over seeds 0-4: median 0.22, max 0.47 N);
+    hhat = 0 would score 0.395 N."""
+    spec = FPFSpec(seed=3)
+    n_steps = int(round(20 * PERIOD / spec.update_dt))
+    samples, target = periodic_signal(n_steps, spec.update_dt, 2, 16)
+    hhat, state = run_fpf(spec, samples, noise=True)
+    err = rms_error(hhat, target, 5 * int(round(PERIOD / spec.update_dt)))
+    assert err.mean() < 0.30, err
+    assert err.max() < 0.60, err
+    assert order_parameter(state.theta).min() > 0.9
+
+
+def test_oscillators_synchronise(clean_run):
+    """Kuramoto order parameter: about 1/sqrt(N) at start (below 0.35), above 0.9 for every lane
+    after 20 T on the clean signal (measured min 0.975)."""
+    spec, _, state, _ = clean_run
+    start = order_parameter(fpf_init(spec, 2, 8).theta)
+    assert start.max() < 0.35
+    assert order_parameter(state.theta).min() > 0.9
+    assert np.all((state.theta >= 0.0) & (state.theta < 2 * np.pi))
+
+
+def test_cycle_average_of_tracked_signal(clean_run):
+    """H = (1/T) int |hhat| dt over the last period is close to that of the target."""
+    spec, hhat, _, target = clean_run
+    h = cycle_average(hhat, spec.update_dt, PERIOD)
+    expected = np.abs(target[-20:]).mean()
+    assert h.shape == (2, 8)
+    np.testing.assert_allclose(h, expected, rtol=0.15)
+
+
+# ---------------------------------------------------------------------------- determinism
+
+
+def test_same_seed_is_bit_identical_different_seed_differs():
+    spec = FPFSpec(seed=11, n_oscillators=20)
+    samples, _ = periodic_signal(60, spec.update_dt, 2, 3)
+    h1, s1 = run_fpf(spec, samples)
+    h2, s2 = run_fpf(spec, samples)
+    assert np.array_equal(h1, h2)
+    assert np.array_equal(s1.theta, s2.theta) and np.array_equal(s1.r, s2.r)
+    h3, _ = run_fpf(FPFSpec(seed=12, n_oscillators=20), samples)
+    assert not np.allclose(h1, h3)
+
+
+def test_init_is_seeded_and_in_range():
+    spec = FPFSpec(seed=5)
+    a, b = fpf_init(spec, 2, 4), fpf_init(spec, 2, 4)
+    assert np.array_equal(a.theta, b.theta) and np.array_equal(a.omega, b.omega)
+    assert not np.array_equal(a.theta, fpf_init(FPFSpec(seed=6), 2, 4).theta)
+    assert a.theta.shape == (2, 100, 4) and a.r.shape == (2, sensing.N_BASIS, 4)
+    assert a.hhat.shape == (2, 4) and a.theta.flags.c_contiguous
+    assert np.all((a.theta >= 0) & (a.theta < 2 * np.pi))
+    omega0 = 2 * np.pi / spec.period
+    assert np.all(np.abs(a.omega / omega0 - 1.0) <= spec.omega_spread)
+    assert np.std(a.omega) > 0.3 * spec.omega_spread * omega0
+
+
+def _batch_steps(spec, batch, n_steps, threads):
+    state = fpf_init(spec, 2, batch)
+    samples, _ = periodic_signal(n_steps, spec.update_dt, 2, batch)
+    old = numba.get_num_threads()
+    numba.set_num_threads(threads)
+    try:
+        for n in range(n_steps):
+            fpf_update_batch(state.theta, state.omega, state.r, state.hhat, samples[n],
+                             spec.update_dt, spec.sigma_w, spec.learning_rate, spec.seed, n)
+    finally:
+        numba.set_num_threads(old)
+    return state
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs 2 numba threads")
+def test_batch_does_not_depend_on_thread_count():
+    spec = FPFSpec(seed=7, n_oscillators=30)
+    one = _batch_steps(spec, 7, 40, 1)
+    two = _batch_steps(spec, 7, 40, 2)
+    for name in ("theta", "r", "hhat"):
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
+    assert np.any(one.r != 0.0)
+
+
+def test_batch_matches_run_fpf_and_snake_is_independent_of_batch():
+    """fpf_update_batch with counter = step equals run_fpf (noise on); snake b's noise stream is
+    b*G + g, so a lone snake with the same initial state gives the same result."""
+    spec = FPFSpec(seed=9, n_oscillators=25)
+    stepped = _batch_steps(spec, 3, 30, numba.get_num_threads())
+    samples, _ = periodic_signal(30, spec.update_dt, 2, 3)
+    hhat, ran = run_fpf(spec, samples)
+    assert np.array_equal(stepped.theta, ran.theta) and np.array_equal(stepped.hhat, hhat[-1])
+    full = fpf_init(spec, 2, 3)
+    lone = sensing.FPFState(*(np.ascontiguousarray(a[..., :1]) for a in
+                              (full.theta, full.omega, full.r, full.hhat)))
+    _, lone_end = run_fpf(spec, samples[:, :, :1], state=lone)
+    assert np.array_equal(lone_end.theta[..., 0], ran.theta[..., 0])
+
+
+def test_batch_noise_stream_layout():
+    """One fpf_update_batch step equals fpf_update_lane with dZ = y dt + sigma_w sqrt(dt) xi,
+    xi = gaussian(seed, b*G + g, counter), for every lane (the documented stream layout)."""
+    spec = FPFSpec(seed=4, n_oscillators=15)
+    batched, single = fpf_init(spec, 2, 3), fpf_init(spec, 2, 3)
+    for st in (batched, single):
+        st.r[...] = 0.3
+    y = np.array([[0.1, -0.2, 0.4], [0.5, 0.0, -0.3]])
+    dt, counter = spec.update_dt, 17
+    fpf_update_batch(batched.theta, batched.omega, batched.r, batched.hhat, y, dt, spec.sigma_w,
+                     spec.learning_rate, spec.seed, counter)
+    for g in range(2):
+        for b in range(3):
+            dZ = y[g, b] * dt + spec.sigma_w * math.sqrt(dt) * gaussian(spec.seed, b * 2 + g, counter)
+            _lane_steps(single.theta, single.omega, single.r, single.hhat, g, b, np.array([dZ]),
+                        dt, spec.sigma_w, spec.learning_rate)
+    assert np.array_equal(batched.theta, single.theta)
+    assert np.array_equal(batched.r, single.r) and np.array_equal(batched.hhat, single.hhat)
+
+
+# ---------------------------------------------------------------------------- gaussian
+
+
+@numba.njit
+def _draws(seed, stream, counter0, n):
+    out = np.empty(n)
+    for k in range(n):
+        out[k] = gaussian(seed, stream, counter0 + k)
+    return out
+
+
+def test_gaussian_moments_and_independence():
+    from scipy import stats
+
+    n = 200_000
+    z = _draws(1234, 0, 0, n)
+    tol = 5.0 / math.sqrt(n)
+    assert abs(z.mean()) < tol
+    assert abs(z.var() - 1.0) < 5.0 * math.sqrt(2.0 / n)
+    assert abs(stats.skew(z)) < 5.0 * math.sqrt(6.0 / n)
+    assert abs(stats.kurtosis(z)) < 5.0 * math.sqrt(24.0 / n)
+    assert stats.kstest(z, "norm").pvalue > 1e-4
+    # Lag-1 correlation along the counter and correlation across streams and seeds.
+    assert abs(np.corrcoef(z[:-1], z[1:])[0, 1]) < tol
+    assert abs(np.corrcoef(z, _draws(1234, 1, 0, n))[0, 1]) < tol
+    assert abs(np.corrcoef(z, _draws(1235, 0, 0, n))[0, 1]) < tol
+    assert abs(np.corrcoef(z[1:], _draws(1234, 0, 1, n - 1))[0, 1]) > 0.999  # same (s, c)
+
+
+def test_gaussian_is_deterministic():
+    a = _draws(42, 3, 10, 100)
+    assert np.array_equal(a, _draws(42, 3, 10, 100))
+    assert np.array_equal(a[5:], _draws(42, 3, 15, 95))
+    assert a[0] == gaussian(42, 3, 10)  # also callable from Python, same value
+    assert np.all(np.isfinite(_draws(0, 0, 0, 10_000)))
+
+
+# ---------------------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize("field, value", [
+    ("n_oscillators", 0), ("n_oscillators", -3), ("n_oscillators", 2.5),
+    ("sigma_w", 0.0), ("sigma_w", -0.2), ("sigma_w", float("nan")), ("sigma_w", float("inf")),
+    ("period", float("nan")), ("period", 0.0), ("update_dt", float("inf")), ("update_dt", -1.0),
+    ("omega_spread", float("nan")), ("omega_spread", -0.1),
+    ("learning_rate", float("nan")), ("learning_rate", float("-inf")), ("seed", -1),
+])
+def test_spec_rejects_bad_values(field, value):
+    with pytest.raises(ValueError, match=re.escape(field)) as info:
+        FPFSpec(**{field: value})
+    assert repr(value) in str(info.value)
+
+
+def test_spec_defaults_are_the_labs():
+    spec = FPFSpec()
+    assert (spec.n_oscillators, spec.omega_spread, spec.period, spec.sigma_w,
+            spec.learning_rate, spec.update_dt) == (100, 0.01, 1.0, 0.2, 1.0, 0.05)
+    with pytest.raises(Exception):
+        spec.sigma_w = 1.0  # frozen
+
+
+def test_helpers_reject_bad_inputs():
+    with pytest.raises(ValueError, match="signal"):
+        run_fpf(FPFSpec(), np.zeros((5, 2)))
+    with pytest.raises(ValueError, match="finite"):
+        run_fpf(FPFSpec(), np.full((5, 2, 1), np.nan))
+    with pytest.raises(ValueError, match="whole number"):
+        cycle_average(np.zeros((50, 2, 1)), 0.03, 1.0)
+    with pytest.raises(ValueError, match="batch"):
+        fpf_init(FPFSpec(), 2, 0)
+
+
+# ---------------------------------------------------------------------------- oracle
+
+
+def reference_step(theta, omega, r, dZ, dt, sigma_w, eta, ridge):
+    """Slow NumPy FPF step of one lane, written from the equations (not from the kernel)."""
+    phi = np.stack([np.sin(theta), np.sin(2 * theta), np.cos(2 * theta)])  # (3, N)
+    h = r @ phi
+    hhat = h.mean()
+    s, c = np.sin(theta), np.cos(theta)
+    A = np.array([[np.mean(s * s), -np.mean(s * c)], [-np.mean(s * c), np.mean(c * c)]])
+    rhs = np.array([np.mean((h - hhat) * c), np.mean((h - hhat) * s)])
+    c1, c2 = np.linalg.solve(A + ridge * np.eye(2), rhs)
+    K = -c1 * s + c2 * c
+    dK = -c1 * c - c2 * s
+    new_theta = np.mod(theta + omega * dt
+                       + (K * (dZ - 0.5 * (h + hhat) * dt) + 0.5 * K * dK * dt) / sigma_w**2,
+                       2 * np.pi)
+    phi_new = np.stack([np.sin(new_theta), np.sin(2 * new_theta), np.cos(2 * new_theta)])
+    new_r = r + eta * (dZ - hhat * dt) * phi_new.mean(axis=1)
+    return new_theta, new_r, new_r @ phi_new.mean(axis=1)
+
+
+@numba.njit
+def _lane_steps(theta, omega, r, hhat, g, b, dZs, dt, sigma_w, eta):
+    out = np.empty(dZs.size)
+    for k in range(dZs.size):
+        out[k] = fpf_update_lane(theta, omega, r, hhat, g, b, dZs[k], dt, sigma_w, eta)
+    return out
+
+
+def test_lane_matches_numpy_reference():
+    spec = FPFSpec(seed=21, n_oscillators=40)
+    state = fpf_init(spec, 2, 3)
+    rng = np.random.default_rng(0)
+    state.r[...] = rng.normal(0.0, 0.5, size=state.r.shape)
+    before = {k: getattr(state, k).copy() for k in ("theta", "r")}
+    g, b, dt, sigma_w, eta = 1, 2, 0.05, 0.2, 1.3
+    dZs = rng.normal(0.0, 0.3, size=6) * dt + sigma_w * math.sqrt(dt) * rng.normal(size=6)
+    got = _lane_steps(state.theta, state.omega, state.r, state.hhat, g, b, dZs, dt, sigma_w, eta)
+
+    theta, r = before["theta"][g, :, b].copy(), before["r"][g, :, b].copy()
+    for k, dZ in enumerate(dZs):
+        theta, r, hhat = reference_step(theta, state.omega[g, :, b], r, dZ, dt, sigma_w, eta,
+                                        sensing.GAIN_RIDGE)
+        assert abs(got[k] - hhat) < 1e-12
+    np.testing.assert_allclose(state.theta[g, :, b], theta, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(state.r[g, :, b], r, rtol=0, atol=1e-12)
+    assert state.hhat[g, b] == got[-1]
+    assert np.max(np.abs(state.theta[g, :, b] - before["theta"][g, :, b])) > 1e-3
+    # Other lanes are untouched.
+    mask = np.ones(state.theta.shape, bool)
+    mask[g, :, b] = False
+    assert np.array_equal(state.theta[mask], before["theta"][mask])
+
+
+def test_gain_is_finite_when_all_phases_coincide():
+    """All phases equal makes the Galerkin matrix singular; the ridge keeps the step finite.
+    Phases drifting below 0 are wrapped into [0, 2 pi)."""
+    spec = FPFSpec(n_oscillators=10)
+    state = fpf_init(spec, 1, 1)
+    state.theta[...] = 0.01
+    state.omega[...] = -2.0  # drifts below 0: must wrap to just under 2 pi
+    state.r[...] = np.array([0.5, 0.2, -0.1])[None, :, None]
+    got = _lane_steps(state.theta, state.omega, state.r, state.hhat, 0, 0,
+                      np.full(3, 0.02), 0.05, 0.2, 1.0)
+    assert np.all(np.isfinite(got)) and np.all(np.isfinite(state.theta))
+    assert np.all((state.theta > 5.0) & (state.theta < 2 * np.pi))
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+def test_order_parameter_limits():
+    same = np.full((2, 50, 3), 0.7)
+    np.testing.assert_allclose(order_parameter(same), 1.0)
+    spaced = np.broadcast_to(np.linspace(0, 2 * np.pi, 50, endpoint=False)[None, :, None], (2, 50, 3))
+    np.testing.assert_allclose(order_parameter(spaced), 0.0, atol=1e-12)
+    assert order_parameter(same).shape == (2, 3)
+
+
+def test_cycle_average_uses_last_period():
+    dt, period = 0.01, 1.0
+    t = np.arange(300) * dt
+    h = np.sin(2 * np.pi * t / period)
+    h[:200] *= 5.0  # earlier cycles must not count
+    got = cycle_average(h[:, None, None] * np.array([1.0, -2.0])[None, :, None], dt, period)
+    np.testing.assert_allclose(got[:, 0], [2 / np.pi, 4 / np.pi], rtol=1e-3)
