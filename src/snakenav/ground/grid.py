@@ -1,0 +1,500 @@
+"""Uniform-grid index of a triangle terrain and the compiled contact query.
+
+`build_grid` puts every face in each cell of a uniform x-y grid that its bounding box, inflated
+by the search radius `margin`, overlaps. Cells have a fixed capacity (a dense (n_cells, capacity)
+table, as a GPU wants it); a cell that would overflow raises `GridOverflowError`, faces are never
+dropped. Any face within 3D distance `margin` of a point is then in the list of the point's cell
+(its horizontal distance is no larger), so the grid query returns exactly what a search over all
+faces restricted to that distance returns; `brute_force_query` is that search, the test oracle.
+
+`mesh_query(ground, px, py, pz, radius) -> (nx, ny, nz, gap, mu_f, mu_b, mu_t, status)` is one
+scalar njit function (no allocation, arrays and scalars only) so that the same source can be
+compiled by numba-cuda. Its semantics:
+
+- nearest point q over the faces within distance `margin` of p (exact closest point on each
+  triangle, `closest_point_on_triangle`); faces whose distances are within `TIE` (1e-9 m) of the
+  minimum (e.g. the two faces of an edge nearest to p) are told apart by |(p - q) . n_face| /
+  |p - q|, the face most aligned with p - q winning (at an edge this gives the sign of the edge
+  pseudo-normal n_1 + n_2), then the lowest face id. This rule does not depend on the order in
+  which faces are visited, so grid and brute force agree exactly;
+- the outward side is the side the nearest face's normal points to. With d = |p - q|:
+  normal = (p - q)/d if p is on the outward side, (q - p)/d if behind the face (an element centre
+  that sank below the surface: the normal still points out of the terrain); signed distance
+  s = +d or -d; when d <= TINY the face normal and s = (p - q) . n_face are used.
+  gap = s - radius (negative: penetration);
+- (mu_f, mu_b, mu_t) from the nearest face's friction class;
+- status 0: contact data valid; 1: (px, py) outside the indexed region (or not finite);
+  2: no face within `margin`. For status 1 and 2 the normal is (0, 0, 1), gap = +inf, mu = 0.
+  Elements that sink deeper than `margin` are therefore lost: choose margin > radius + the
+  largest penetration expected.
+
+Layout of the `ground` tuple returned by `MeshGround.arrays()`:
+
+    (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class, class_mu)
+
+x0, y0 float: lower-left corner of the indexed region [m]; inv_cell float: 1 / cell size [1/m];
+nx, ny int: cells along x and y; cutoff float: search radius = margin [m];
+cell_count (nx*ny,) int32: faces in each cell, cell id = iy * nx + ix;
+cell_faces (nx*ny, capacity) int32: face ids of each cell (nearest to the cell centre first),
+-1 padding;
+face_data (F, 18) float64: per face the vertices a, b, c (x, y, z each), the unit outward normal
+(3) and the bounding box (xmin, xmax, ymin, ymax, zmin, zmax) [m];
+face_class (F,) int32 friction class per face; class_mu (C, 3) float64 (mu_f, mu_b, mu_t) per class.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numba import njit
+
+from .mesh import SNAKE_RADIUS, TriangleMesh, friction_table
+
+__all__ = [
+    "DEFAULT_MARGIN",
+    "TIE",
+    "TINY",
+    "GridOverflowError",
+    "MeshGround",
+    "GridStats",
+    "build_grid",
+    "grid_stats",
+    "closest_point_on_triangle",
+    "mesh_nearest",
+    "brute_force_nearest",
+    "mesh_query",
+    "brute_force_query",
+    "query_points",
+]
+
+#: Default search radius: the snake radius plus a contact tolerance of R/2 [m].
+DEFAULT_MARGIN = 1.5 * SNAKE_RADIUS
+TIE = 1e-9  # distances closer than this [m] are a tie between faces
+TINY = 1e-12  # below this |p - q| [m] the face normal is used
+_SLACK = 2e-9  # extra distance [m] kept by the bounding-box rejection (> TIE, rounding)
+_INF = math.inf
+_FACE_DATA_WIDTH = 18
+
+
+class GridOverflowError(RuntimeError):
+    """A grid cell needs more face slots than the capacity (no face is ever dropped)."""
+
+    def __init__(self, cell, count, capacity, n_overflowing):
+        self.cell, self.count, self.capacity, self.n_overflowing = cell, count, capacity, n_overflowing
+        super().__init__(
+            f"grid cell (ix={cell[0]}, iy={cell[1]}) holds {count} faces but the capacity is "
+            f"{capacity} ({n_overflowing} cells overflow); use capacity >= {count}, "
+            f"capacity=None (automatic) or a smaller cell_size"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class MeshGround:
+    """A terrain indexed for contact. Build with `build_grid`; pass `arrays()` to the kernels.
+
+    x0, y0: lower-left corner of the indexed region [m]; cell_size [m]; nx, ny: cells;
+    capacity: face slots per cell; margin: search radius [m]; cell_count (nx*ny,) int32;
+    cell_faces (nx*ny, capacity) int32; face_data (F, 18) float64 (see module docstring);
+    face_class (F,) int32; class_mu (C, 3) float64 (mu_f, mu_b, mu_t); class_names (C,).
+    """
+
+    x0: float
+    y0: float
+    cell_size: float
+    nx: int
+    ny: int
+    capacity: int
+    margin: float
+    cell_count: np.ndarray
+    cell_faces: np.ndarray
+    face_data: np.ndarray
+    face_class: np.ndarray
+    class_mu: np.ndarray
+    class_names: tuple[str, ...]
+
+    @property
+    def region(self) -> tuple[float, float, float, float]:
+        """Indexed region (xmin, xmax, ymin, ymax) [m]; outside it the query returns status 1."""
+        return (self.x0, self.x0 + self.nx * self.cell_size,
+                self.y0, self.y0 + self.ny * self.cell_size)
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.face_data.shape[0])
+
+    def arrays(self) -> tuple:
+        """The `ground` tuple for `mesh_query` (layout in the module docstring)."""
+        return (float(self.x0), float(self.y0), float(1.0 / self.cell_size), int(self.nx),
+                int(self.ny), float(self.margin), self.cell_count, self.cell_faces,
+                self.face_data, self.face_class, self.class_mu)
+
+
+@dataclass(frozen=True)
+class GridStats:
+    """Occupancy of a grid (faces per cell)."""
+
+    nx: int
+    ny: int
+    n_cells: int
+    cell_size: float
+    capacity: int
+    n_faces: int
+    max_faces_per_cell: int
+    mean_faces_per_cell: float
+    mean_faces_per_nonempty_cell: float
+    n_empty_cells: int
+    fill_ratio: float  # mean faces per cell / capacity
+    memory_bytes: int
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _face_data(mesh: TriangleMesh) -> np.ndarray:
+    tri = mesh.triangles()
+    n = mesh.face_normals()
+    data = np.empty((mesh.n_faces, _FACE_DATA_WIDTH), dtype=np.float64)
+    data[:, 0:9] = tri.reshape(-1, 9)
+    data[:, 9:12] = n
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    data[:, 12], data[:, 13] = lo[:, 0], hi[:, 0]
+    data[:, 14], data[:, 15] = lo[:, 1], hi[:, 1]
+    data[:, 16], data[:, 17] = lo[:, 2], hi[:, 2]
+    return data
+
+
+def build_grid(
+    mesh: TriangleMesh,
+    cell_size: float | None = None,
+    capacity: int | None = None,
+    margin: float = DEFAULT_MARGIN,
+    class_mu=None,
+    max_entries: int = 400_000_000,
+) -> MeshGround:
+    """Index `mesh` in a uniform x-y grid of fixed capacity.
+
+    cell_size [m]: default max(margin, median x-y extent of a face). capacity: face slots per
+    cell; None takes the largest count needed; a smaller one raises `GridOverflowError` naming
+    the fullest cell. margin [m]: search radius of the query, must exceed the element radius plus
+    the largest expected penetration (default 1.5 R). class_mu: (C, 3) (mu_f, mu_b, mu_t) per
+    entry of mesh.class_names, default from `friction_table`. max_entries bounds the table size.
+    """
+    if not (np.isfinite(margin) and margin > 0):
+        raise ValueError(f"margin must be finite and > 0, got {margin}")
+    if class_mu is None:
+        class_mu = friction_table(mesh.class_names)
+    class_mu = np.ascontiguousarray(class_mu, dtype=np.float64)
+    if class_mu.shape != (len(mesh.class_names), 3):
+        raise ValueError(f"class_mu must have shape ({len(mesh.class_names)}, 3), got {class_mu.shape}")
+    if not np.all(np.isfinite(class_mu)) or np.any(class_mu < 0):
+        raise ValueError("class_mu must be finite and non-negative")
+    data = _face_data(mesh)
+    xmin, xmax, ymin, ymax = data[:, 12], data[:, 13], data[:, 14], data[:, 15]
+    if cell_size is None:
+        extent = np.maximum(xmax - xmin, ymax - ymin)
+        cell_size = max(float(margin), float(np.median(extent)))
+    cell_size = float(cell_size)
+    if not (np.isfinite(cell_size) and cell_size > 0):
+        raise ValueError(f"cell_size must be finite and > 0, got {cell_size}")
+
+    x0 = float(xmin.min()) - margin
+    y0 = float(ymin.min()) - margin
+    nx = max(1, int(math.ceil((float(xmax.max()) + margin - x0) / cell_size)))
+    ny = max(1, int(math.ceil((float(ymax.max()) + margin - y0) / cell_size)))
+    # The inflation exceeds margin by a hair so that rounding in locating a point's cell can
+    # never hide a face within `margin` of it.
+    grow = margin + 1e-6 * cell_size
+    ix0 = np.clip(np.floor((xmin - grow - x0) / cell_size).astype(np.int64), 0, nx - 1)
+    ix1 = np.clip(np.floor((xmax + grow - x0) / cell_size).astype(np.int64), 0, nx - 1)
+    iy0 = np.clip(np.floor((ymin - grow - y0) / cell_size).astype(np.int64), 0, ny - 1)
+    iy1 = np.clip(np.floor((ymax + grow - y0) / cell_size).astype(np.int64), 0, ny - 1)
+    wx, wy = ix1 - ix0 + 1, iy1 - iy0 + 1
+    per_face = wx * wy
+    total = int(per_face.sum())
+    face = np.repeat(np.arange(mesh.n_faces, dtype=np.int64), per_face)
+    local = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(per_face) - per_face, per_face)
+    cell = (iy0[face] + local // wx[face]) * nx + (ix0[face] + local % wx[face])
+    del local
+    # Within a cell, faces nearest to the cell centre come first (the query's rejection then
+    # tightens early); the query's result does not depend on this order.
+    cx = x0 + (cell % nx + 0.5) * cell_size
+    cy = y0 + (cell // nx + 0.5) * cell_size
+    centroid = data[:, 0:9].reshape(-1, 3, 3).mean(axis=1)
+    near = (centroid[face, 0] - cx) ** 2 + (centroid[face, 1] - cy) ** 2
+    order = np.lexsort((face, near, cell))
+    cell, face = cell[order], face[order]
+    del order, near, cx, cy
+    counts = np.bincount(cell, minlength=nx * ny)
+    needed = int(counts.max())
+    if capacity is None:
+        capacity = max(1, needed)
+    capacity = int(capacity)
+    if capacity < 1:
+        raise ValueError(f"capacity must be >= 1, got {capacity}")
+    if needed > capacity:
+        worst = int(np.argmax(counts))
+        raise GridOverflowError((worst % nx, worst // nx), needed, capacity,
+                                int(np.sum(counts > capacity)))
+    if nx * ny * capacity > max_entries:  # checked before allocating the tables
+        raise ValueError(
+            f"grid table of {nx}x{ny} cells x {capacity} slots exceeds max_entries={max_entries}; "
+            f"use a larger cell_size"
+        )
+    cell_faces = np.full((nx * ny, capacity), -1, dtype=np.int32)
+    first = np.cumsum(counts) - counts
+    slot = np.arange(total, dtype=np.int64) - first[cell]
+    cell_faces[cell, slot] = face
+    return MeshGround(
+        x0=x0, y0=y0, cell_size=cell_size, nx=nx, ny=ny, capacity=capacity, margin=float(margin),
+        cell_count=counts.astype(np.int32), cell_faces=cell_faces, face_data=data,
+        face_class=np.ascontiguousarray(mesh.face_class, dtype=np.int32), class_mu=class_mu,
+        class_names=tuple(mesh.class_names),
+    )
+
+
+def grid_stats(ground: MeshGround) -> GridStats:
+    """Occupancy statistics of `ground`'s grid."""
+    c = ground.cell_count
+    nonempty = c[c > 0]
+    memory = sum(a.nbytes for a in (ground.cell_count, ground.cell_faces, ground.face_data,
+                                    ground.face_class, ground.class_mu))
+    return GridStats(
+        nx=ground.nx, ny=ground.ny, n_cells=int(c.size), cell_size=ground.cell_size,
+        capacity=ground.capacity, n_faces=ground.n_faces, max_faces_per_cell=int(c.max()),
+        mean_faces_per_cell=float(c.mean()),
+        mean_faces_per_nonempty_cell=float(nonempty.mean()) if nonempty.size else 0.0,
+        n_empty_cells=int(np.sum(c == 0)), fill_ratio=float(c.mean() / ground.capacity),
+        memory_bytes=int(memory),
+    )
+
+
+# --------------------------------------------------------------------------- compiled kernels
+
+
+@njit(inline="always")
+def closest_point_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Closest point (qx, qy, qz) of triangle abc to p (Ericson, Real-Time Collision Detection,
+    sec. 5.1.5: classify p into the Voronoi regions of the vertices, edges and face)."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az  # vertex a
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return bx, by, bz  # vertex b
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        t = d1 / (d1 - d3)  # edge ab
+        return ax + t * abx, ay + t * aby, az + t * abz
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz  # vertex c
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        t = d2 / (d2 - d6)  # edge ac
+        return ax + t * acx, ay + t * acy, az + t * acz
+    va = d3 * d6 - d5 * d4
+    e43 = d4 - d3
+    e56 = d5 - d6
+    if va <= 0.0 and e43 >= 0.0 and e56 >= 0.0:
+        t = e43 / (e43 + e56)  # edge bc
+        return bx + t * (cx - bx), by + t * (cy - by), bz + t * (cz - bz)
+    denom = va + vb + vc
+    if denom <= 0.0:  # degenerate triangle (validated meshes have none)
+        return ax, ay, az
+    v = vb / denom  # interior, barycentric (1 - v - w, v, w)
+    w = vc / denom
+    return ax + v * abx + w * acx, ay + v * aby + w * acy, az + v * abz + w * acz
+
+
+@njit(inline="always")
+def _face_distance(face_data, f, px, py, pz):
+    """(d, align, qx, qy, qz): distance from p to face f, |(p - q) . n_f| / d, closest point q."""
+    x, y, z = closest_point_on_triangle(
+        px, py, pz, face_data[f, 0], face_data[f, 1], face_data[f, 2], face_data[f, 3],
+        face_data[f, 4], face_data[f, 5], face_data[f, 6], face_data[f, 7], face_data[f, 8])
+    dx, dy, dz = px - x, py - y, pz - z
+    d = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if d > TINY:
+        align = abs(dx * face_data[f, 9] + dy * face_data[f, 10] + dz * face_data[f, 11]) / d
+    else:
+        align = 1.0
+    return d, align, x, y, z
+
+
+@njit(inline="always")
+def _better_tie(align, f, best_align, best_f):
+    """Among faces within TIE of the minimum distance: most aligned with p - q, then lowest id."""
+    return best_f < 0 or align > best_align or (align == best_align and f < best_f)
+
+
+@njit(inline="always")
+def mesh_nearest(ground, px, py, pz):
+    """(status, face, qx, qy, qz, d): nearest face within the search radius via the grid.
+
+    The result is defined independently of the order of the faces (so the cell lists may be
+    ordered for speed): d_min = the smallest distance <= cutoff; among the faces with
+    d <= d_min + TIE the one most aligned with p - q wins, then the lowest face id.
+    """
+    (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
+     class_mu) = ground
+    fx = (px - x0) * inv_cell
+    fy = (py - y0) * inv_cell
+    if not (fx >= 0.0 and fx < nx and fy >= 0.0 and fy < ny and math.isfinite(pz)):
+        return 1, -1, px, py, pz, _INF
+    cell = int(fy) * nx + int(fx)
+    n = cell_count[cell]
+    # Pass 1: the minimum distance, rejecting faces whose bounding box is already too far. The
+    # slack (> TIE) keeps every rejected face out of the tie window of the final minimum.
+    d_min = _INF
+    d_second = _INF
+    best_f = -1
+    qx, qy, qz = px, py, pz
+    limit = cutoff + _SLACK
+    for k in range(n):
+        f = cell_faces[cell, k]
+        ex = max(face_data[f, 12] - px, 0.0, px - face_data[f, 13])
+        ey = max(face_data[f, 14] - py, 0.0, py - face_data[f, 15])
+        ez = max(face_data[f, 16] - pz, 0.0, pz - face_data[f, 17])
+        if ex * ex + ey * ey + ez * ez > limit * limit:
+            continue
+        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        if d <= cutoff:
+            if d < d_min:
+                d_second = d_min
+                d_min = d
+                best_f, qx, qy, qz = f, x, y, z
+                limit = d_min + _SLACK
+            elif d < d_second:
+                d_second = d
+    if d_min == _INF:
+        return 2, -1, px, py, pz, _INF
+    if d_second > d_min + TIE:  # a single face in the tie window: it is the answer
+        return 0, best_f, qx, qy, qz, d_min
+    # Pass 2: the faces tied with the minimum.
+    best_f = -1
+    best_d = _INF
+    best_align = 0.0
+    qx, qy, qz = px, py, pz
+    limit = d_min + TIE + _SLACK
+    for k in range(n):
+        f = cell_faces[cell, k]
+        ex = max(face_data[f, 12] - px, 0.0, px - face_data[f, 13])
+        ey = max(face_data[f, 14] - py, 0.0, py - face_data[f, 15])
+        ez = max(face_data[f, 16] - pz, 0.0, pz - face_data[f, 17])
+        if ex * ex + ey * ey + ez * ez > limit * limit:
+            continue
+        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        if d <= cutoff and d <= d_min + TIE and _better_tie(align, f, best_align, best_f):
+            best_f, best_d, best_align, qx, qy, qz = f, d, align, x, y, z
+    return 0, best_f, qx, qy, qz, best_d
+
+
+@njit(inline="always")
+def brute_force_nearest(ground, px, py, pz):
+    """(status, face, qx, qy, qz, d) as defined in `mesh_nearest`, over all faces (no grid)."""
+    (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
+     class_mu) = ground
+    fx = (px - x0) * inv_cell
+    fy = (py - y0) * inv_cell
+    if not (fx >= 0.0 and fx < nx and fy >= 0.0 and fy < ny and math.isfinite(pz)):
+        return 1, -1, px, py, pz, _INF
+    d_min = _INF
+    for f in range(face_data.shape[0]):
+        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        if d <= cutoff and d < d_min:
+            d_min = d
+    if d_min == _INF:
+        return 2, -1, px, py, pz, _INF
+    best_f = -1
+    best_d = _INF
+    best_align = 0.0
+    qx, qy, qz = px, py, pz
+    for f in range(face_data.shape[0]):
+        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        if d <= cutoff and d <= d_min + TIE and _better_tie(align, f, best_align, best_f):
+            best_f, best_d, best_align, qx, qy, qz = f, d, align, x, y, z
+    return 0, best_f, qx, qy, qz, best_d
+
+
+@njit(inline="always")
+def _contact(ground, status, f, qx, qy, qz, d, px, py, pz, radius):
+    """Normal, gap and friction of the nearest face f (see the module docstring)."""
+    face_data = ground[8]
+    face_class = ground[9]
+    class_mu = ground[10]
+    if status != 0:
+        return 0.0, 0.0, 1.0, _INF, 0.0, 0.0, 0.0, status
+    fnx = face_data[f, 9]
+    fny = face_data[f, 10]
+    fnz = face_data[f, 11]
+    dx, dy, dz = px - qx, py - qy, pz - qz
+    s = dx * fnx + dy * fny + dz * fnz
+    if d > TINY:
+        if s < -1e-9 * d:  # behind the face: inside the terrain
+            nx, ny, nz, sd = -dx / d, -dy / d, -dz / d, -d
+        else:
+            nx, ny, nz, sd = dx / d, dy / d, dz / d, d
+    else:
+        nx, ny, nz, sd = fnx, fny, fnz, s
+    c = face_class[f]
+    return nx, ny, nz, sd - radius, class_mu[c, 0], class_mu[c, 1], class_mu[c, 2], 0
+
+
+@njit(inline="always")
+def mesh_query(ground, px, py, pz, radius):
+    """(nx, ny, nz, gap, mu_f, mu_b, mu_t, status) of an element of `radius` [m] centred at p.
+
+    Uses the grid; semantics and the `ground` layout are in the module docstring.
+    """
+    status, f, qx, qy, qz, d = mesh_nearest(ground, px, py, pz)
+    return _contact(ground, status, f, qx, qy, qz, d, px, py, pz, radius)
+
+
+@njit(inline="always")
+def brute_force_query(ground, px, py, pz, radius):
+    """`mesh_query` over all faces of `ground` (ignores the cell lists): the test oracle."""
+    status, f, qx, qy, qz, d = brute_force_nearest(ground, px, py, pz)
+    return _contact(ground, status, f, qx, qy, qz, d, px, py, pz, radius)
+
+
+@njit
+def _query_many(ground, points, radius, brute, out, face, status):
+    for i in range(points.shape[0]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        if brute:
+            st, f, qx, qy, qz, d = brute_force_nearest(ground, px, py, pz)
+        else:
+            st, f, qx, qy, qz, d = mesh_nearest(ground, px, py, pz)
+        r = _contact(ground, st, f, qx, qy, qz, d, px, py, pz, radius)
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = r[0], r[1], r[2], r[3]
+        out[i, 4], out[i, 5], out[i, 6] = r[4], r[5], r[6]
+        out[i, 7], out[i, 8], out[i, 9] = qx, qy, qz
+        face[i] = f
+        status[i] = r[7]
+
+
+def query_points(ground: MeshGround, points, radius: float, method: str = "grid") -> dict:
+    """Query many points (N, 3) [m]; method 'grid' (mesh_query) or 'brute' (brute_force_query).
+
+    Returns a dict of arrays: normal (N, 3), gap (N,), mu (N, 3) = (mu_f, mu_b, mu_t),
+    status (N,), face (N,) nearest face id (-1 if none), closest (N, 3) nearest point q.
+    """
+    if method not in ("grid", "brute"):
+        raise ValueError(f"method must be 'grid' or 'brute', got {method!r}")
+    pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    out = np.empty((len(pts), 10))
+    face = np.empty(len(pts), dtype=np.int64)
+    status = np.empty(len(pts), dtype=np.int64)
+    _query_many(ground.arrays(), pts, float(radius), method == "brute", out, face, status)
+    return {"normal": out[:, 0:3], "gap": out[:, 3], "mu": out[:, 4:7], "status": status,
+            "face": face, "closest": out[:, 7:10]}
