@@ -1,0 +1,294 @@
+"""Frozen, validated specifications: the one source of defaults.
+
+Every physical and numerical value of the snake and its ground lives here, with the
+reason for its default in ``docs/parameters.md``.  Specs are plain frozen dataclasses;
+``validate()`` runs in ``__post_init__`` so an invalid spec cannot exist.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+GRAVITY = 9.81  # m/s^2
+
+# Default resolution, chosen by the convergence study (docs/convergence.md): the cheapest
+# (n_elem, dt) within 5 % of the converged forward speed, turning rate and contact forces.
+DEFAULT_N_ELEM = 30
+DEFAULT_DT = 2.5e-4
+
+# Lateral wave envelope (head -> tail), N m: the co-author's terrain-snake values.
+LATERAL_COEFFS = tuple(20.0 * c for c in (3.4e-3, 3.3e-3, 5.7e-3, 2.8e-3, 3.0e-3, 3.0e-3))
+# Vertical (lifting) wave envelope (head -> tail), N m, at activation ratio A = 1.
+VERTICAL_COEFFS = tuple(20.0 * c for c in (1.0e-3, 2.0e-3, 2.0e-3, 2.0e-3, 2.0e-3, 1.0e-3))
+
+
+def _check_finite(name: str, value: float) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        raise TypeError(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+
+
+def _check_range(name: str, value: float, lo: float | None = None, hi: float | None = None,
+                 lo_open: bool = True, hi_open: bool = False) -> None:
+    _check_finite(name, value)
+    if lo is not None and (value <= lo if lo_open else value < lo):
+        op = ">" if lo_open else ">="
+        raise ValueError(f"{name} must be {op} {lo:g}, got {value!r}")
+    if hi is not None and (value >= hi if hi_open else value > hi):
+        op = "<" if hi_open else "<="
+        raise ValueError(f"{name} must be {op} {hi:g}, got {value!r}")
+
+
+class _Spec:
+    """Mixin: dict round trip for specs made of scalars and tuples."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]):
+        names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        unknown = set(data) - names
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} field(s): {sorted(unknown)}")
+        kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**kwargs)
+
+    def replace(self, **changes):
+        return replace(self, **changes)  # type: ignore[type-var]
+
+
+@dataclass(frozen=True)
+class SnakeSpec(_Spec):
+    """A corn snake as a discrete Cosserat rod (Gazzola et al. 2018).
+
+    Lengths in m, masses in kg, times in s, moduli in Pa, torques in N m.
+    The rod lies along +x with its tail (node 0) at ``tail`` and its head at node ``n_elem``.
+    """
+
+    length: float = 0.8
+    radius: float = 0.009
+    mass: float = 0.20358
+    n_elem: int = DEFAULT_N_ELEM
+    dt: float = DEFAULT_DT
+    youngs_modulus: float = 1.0e6
+    shear_modulus: float | None = None  # None: E / 3 (incompressible, Poisson ratio 0.5)
+    damping: float = 1.0e-2  # Rayleigh dissipation rate [1/s]
+    period: float = 1.0
+    gravity: float = GRAVITY
+    # ground contact (Gazzola et al. 2018, eq. 4.8): penalty stiffness [N/m per element],
+    # normal damping [N s/m per element], contact tolerance [m], slip velocity tolerance [m/s]
+    contact_stiffness: float = 1.0e2
+    contact_damping: float = 1.0e-1
+    surface_tol: float = 1.0e-4
+    slip_velocity_tol: float = 1.0e-4
+    # two-wave actuation: B-spline control coefficients head -> tail, wavelength in body lengths
+    lateral_coeffs: tuple[float, ...] = LATERAL_COEFFS
+    lateral_wavelength: float = 0.5
+    vertical_coeffs: tuple[float, ...] = VERTICAL_COEFFS
+    vertical_wavelength: float = 0.5
+    ramp_time: float = 1.0  # torques ramp linearly from 0 over this time after a reset [s]
+    # sampling of outputs inside one control interval (centre-of-mass track, mid-body forces)
+    samples_per_period: int = 20
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    # -- derived quantities -------------------------------------------------------------
+    @property
+    def G(self) -> float:
+        return self.youngs_modulus / 3.0 if self.shear_modulus is None else self.shear_modulus
+
+    @property
+    def density(self) -> float:
+        return self.mass / (math.pi * self.radius**2 * self.length)
+
+    @property
+    def steps_per_period(self) -> int:
+        return int(round(self.period / self.dt))
+
+    def stable_dt(self) -> float:
+        """Largest stable position-Verlet step, estimated from the stiffest modes.
+
+        Verlet is stable for dt < 2 / omega_max.  The fastest modes of the discrete rod are
+        the axial (E) and shear (G) waves between neighbouring nodes,
+        omega = 2 c / dl with c = sqrt(E/rho) or sqrt(alpha_c G/rho), and the element
+        rotation resisted by shear, omega = 2 sqrt(alpha_c G / rho) / R; the contact spring
+        adds omega = sqrt(k / m_node).  A safety factor 0.9 covers their coupling
+        (measured: docs/convergence.md).
+        """
+        rho = self.density
+        dl = self.length / self.n_elem
+        alpha_c = 27.0 / 28.0
+        c_axial = math.sqrt(self.youngs_modulus / rho)
+        c_shear = math.sqrt(alpha_c * self.G / rho)
+        m_node = self.mass / self.n_elem
+        omegas = (
+            2.0 * c_axial / dl,
+            2.0 * c_shear / dl,
+            2.0 * c_shear / self.radius,
+            math.sqrt(self.contact_stiffness / m_node),
+        )
+        return 0.9 * 2.0 / max(omegas)
+
+    # -- validation ---------------------------------------------------------------------
+    def validate(self) -> None:
+        for name in ("length", "radius", "mass", "youngs_modulus", "period", "dt"):
+            _check_range(name, getattr(self, name), lo=0.0)
+        if self.shear_modulus is not None:
+            _check_range("shear_modulus", self.shear_modulus, lo=0.0)
+        for name in ("damping", "gravity", "contact_stiffness", "contact_damping",
+                     "surface_tol", "ramp_time"):
+            _check_range(name, getattr(self, name), lo=0.0, lo_open=False)
+        _check_range("slip_velocity_tol", self.slip_velocity_tol, lo=0.0)
+        if not isinstance(self.n_elem, int) or isinstance(self.n_elem, bool):
+            raise TypeError(f"n_elem must be an int, got {self.n_elem!r}")
+        if not 4 <= self.n_elem <= 1000:
+            raise ValueError(f"n_elem must be in [4, 1000], got {self.n_elem}")
+        if self.radius >= self.length / 4:
+            raise ValueError(
+                f"radius must be < length/4 = {self.length / 4:g} for a slender rod, got {self.radius}")
+        for name in ("lateral_coeffs", "vertical_coeffs"):
+            coeffs = getattr(self, name)
+            if len(coeffs) < 4:
+                raise ValueError(f"{name} needs at least 4 cubic B-spline coefficients, got {len(coeffs)}")
+            for c in coeffs:
+                _check_finite(name, c)
+        _check_range("lateral_wavelength", self.lateral_wavelength, lo=0.0)
+        _check_range("vertical_wavelength", self.vertical_wavelength, lo=0.0)
+        steps = self.period / self.dt
+        if abs(steps - round(steps)) > 1e-6 * steps:
+            raise ValueError(
+                f"dt = {self.dt:g} s must divide the period {self.period:g} s into a whole number of steps")
+        if not isinstance(self.samples_per_period, int) or self.samples_per_period < 1:
+            raise ValueError(f"samples_per_period must be an int >= 1, got {self.samples_per_period!r}")
+        if round(steps) % self.samples_per_period:
+            raise ValueError(
+                f"samples_per_period = {self.samples_per_period} must divide the {round(steps)} "
+                f"time steps of one period")
+        bound = self.stable_dt()
+        if self.dt > bound:
+            raise ValueError(
+                f"dt = {self.dt:g} s exceeds the stability bound {bound:.3g} s for n_elem = "
+                f"{self.n_elem}, E = {self.youngs_modulus:g} Pa (see SnakeSpec.stable_dt)")
+
+
+FRICTION_PRESETS = {"anisotropic": 10.0, "isotropic": 1.0}
+
+
+def froude_mu(length: float = 0.8, period: float = 1.0, froude: float = 0.1,
+              gravity: float = GRAVITY) -> float:
+    """Forward kinetic friction coefficient from the Froude number, Fr = (L/T^2)/(g mu_f)."""
+    return length / (period**2 * gravity * froude)
+
+
+@dataclass(frozen=True)
+class FrictionClass(_Spec):
+    """Kinetic Coulomb coefficients of one ground material (forward, backward, transverse)."""
+
+    name: str
+    mu_f: float
+    mu_b: float
+    mu_t: float
+
+    def __post_init__(self) -> None:
+        for n in ("mu_f", "mu_b", "mu_t"):
+            _check_range(f"{self.name}.{n}", getattr(self, n), lo=0.0, lo_open=False)
+
+    @classmethod
+    def preset(cls, name: str, froude: float = 0.1, length: float = 0.8, period: float = 1.0,
+               backward_ratio: float = 1.5) -> "FrictionClass":
+        """``anisotropic`` (mu_t/mu_f = 10) or ``isotropic`` (mu_t/mu_f = 1) ground."""
+        if name not in FRICTION_PRESETS:
+            raise ValueError(f"unknown friction preset {name!r}; choose from {sorted(FRICTION_PRESETS)}")
+        _check_range("froude", froude, lo=0.0)
+        mu_f = froude_mu(length, period, froude)
+        return cls(name, mu_f, backward_ratio * mu_f, FRICTION_PRESETS[name] * mu_f)
+
+
+def _default_classes() -> tuple[FrictionClass, ...]:
+    return (FrictionClass.preset("anisotropic"), FrictionClass.preset("isotropic"))
+
+
+@dataclass(frozen=True)
+class Region(_Spec):
+    """One region of a friction map, in metres.  Later regions override earlier ones.
+
+    kind: ``disc`` (params cx, cy, r), ``strip_x`` (a strip along X: y0, y1),
+    ``strip_y`` (a strip along Y: x0, x1) or ``rect`` (x0, x1, y0, y1).
+    """
+
+    kind: str
+    params: tuple[float, ...]
+    material: str
+
+    _NPARAMS = {"disc": 3, "strip_x": 2, "strip_y": 2, "rect": 4}
+
+    def __post_init__(self) -> None:
+        if self.kind not in self._NPARAMS:
+            raise ValueError(f"unknown region kind {self.kind!r}; choose from {sorted(self._NPARAMS)}")
+        if len(self.params) != self._NPARAMS[self.kind]:
+            raise ValueError(f"region {self.kind!r} needs {self._NPARAMS[self.kind]} parameters, "
+                             f"got {len(self.params)}: {self.params}")
+        for p in self.params:
+            _check_finite(f"{self.kind} parameter", p)
+        if self.kind == "disc" and self.params[2] <= 0:
+            raise ValueError(f"disc radius must be > 0, got {self.params[2]}")
+
+
+@dataclass(frozen=True)
+class FrictionMap(_Spec):
+    """Friction coefficients over the ground as data: a base material plus regions.
+
+    ``materials`` lists the friction classes; ``base`` names the material everywhere no
+    region covers.  The map is looked up per element inside the compiled loop.
+    """
+
+    materials: tuple[FrictionClass, ...] = field(default_factory=_default_classes)
+    base: str = "anisotropic"
+    regions: tuple[Region, ...] = ()
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        names = [m.name for m in self.materials]
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate material names in friction map: {names}")
+        for n in [self.base] + [r.material for r in self.regions]:
+            if n not in names:
+                raise ValueError(f"friction map refers to unknown material {n!r}; known: {names}")
+
+    def index(self, name: str) -> int:
+        return [m.name for m in self.materials].index(name)
+
+    @classmethod
+    def uniform(cls, preset: str, froude: float = 0.1, **kw) -> "FrictionMap":
+        mat = FrictionClass.preset(preset, froude=froude, **kw)
+        return cls(materials=(mat,), base=preset, name=preset)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "FrictionMap":
+        return cls(
+            materials=tuple(FrictionClass.from_dict(m) for m in data["materials"]),
+            base=data["base"],
+            regions=tuple(Region(r["kind"], tuple(r["params"]), r["material"]) for r in data["regions"]),
+            name=data.get("name", ""),
+        )
+
+    def coefficients_at(self, x: float, y: float) -> tuple[float, float, float]:
+        """(mu_f, mu_b, mu_t) at a point; the slow reference of the compiled lookup."""
+        name = self.base
+        for r in self.regions:
+            p = r.params
+            inside = {
+                "disc": lambda: (x - p[0]) ** 2 + (y - p[1]) ** 2 <= p[2] ** 2,
+                "strip_x": lambda: p[0] <= y <= p[1],
+                "strip_y": lambda: p[0] <= x <= p[1],
+                "rect": lambda: p[0] <= x <= p[1] and p[2] <= y <= p[3],
+            }[r.kind]()
+            if inside:
+                name = r.material
+        m = self.materials[self.index(name)]
+        return (m.mu_f, m.mu_b, m.mu_t)

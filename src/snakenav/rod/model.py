@@ -1,0 +1,319 @@
+"""Model builder, batched state and the public ``advance`` of the rod engine.
+
+``build_model(spec, ground) -> RodModel`` turns a :class:`~snakenav.config.SnakeSpec` into
+the arrays the compiled loop reads; ``init_state(model, batch)`` places B straight snakes;
+``advance(model, state, control, duration)`` returns the new state and the outputs of that
+control interval.  State is data: frozen dataclasses of NumPy arrays, batch axis last.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+from scipy.interpolate import BSpline
+
+from ..config import FrictionMap, SnakeSpec
+from ..ground.plane import friction_map_arrays
+from . import engine
+from .engine import FAIL_NAMES, advance_kernel
+
+SHEAR_COEFFICIENT = 27.0 / 28.0  # Timoshenko shear correction for a circular section (Kaneko 1975)
+GROUND_PLANE = 0
+GROUND_MESH = 1
+
+
+def bspline_envelope(coeffs, s):
+    """Cubic B-spline envelope beta(s), s in [0, 1] measured from the head.
+
+    Clamped knots at linspace(0, 1, len(coeffs) - 2): the construction of PyElastica 1.0
+    (``elastica.utils._bspline``), so that envelopes given as control coefficients mean the
+    same thing in both codes.
+    """
+    c = np.asarray(coeffs, dtype=np.float64)
+    deg = 3
+    pts = np.linspace(0.0, 1.0, c.shape[0] - 2)
+    knots = np.concatenate([np.full(deg, pts[0]), pts, np.full(deg, pts[-1])])
+    return BSpline(knots, c, deg, extrapolate=False)(np.asarray(s, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class Ground:
+    """A ground for the engine: an analytic plane with a friction map (a mesh plugs in here)."""
+
+    friction: FrictionMap = field(default_factory=lambda: FrictionMap.uniform("anisotropic"))
+    height: float = 0.0
+
+    def arrays(self):
+        class_mu, base, regions = friction_map_arrays(self.friction)
+        return (GROUND_PLANE, float(self.height), class_mu, np.int64(base), regions)
+
+    def surface_height(self, x, y):
+        return np.full(np.broadcast(x, y).shape, self.height)
+
+
+@dataclass(frozen=True)
+class RodModel:
+    """Everything the compiled loop needs that is shared by the batch (n elements)."""
+
+    spec: SnakeSpec
+    ground: Ground
+    rest_lengths: np.ndarray      # (n,) [m]
+    rest_voronoi: np.ndarray      # (n-1,) [m]
+    mass: np.ndarray              # (n+1,) node masses [kg]
+    inertia: np.ndarray           # (3, n) mass second moments rho I l0 [kg m^2]
+    shear_matrix: np.ndarray      # (3, n) diagonal of S [N]
+    bend_matrix: np.ndarray       # (3, n-1) diagonal of B [N m^2]
+    rot_rate: np.ndarray          # (3, n) rotational dissipation rates [1/s]
+    s_head: np.ndarray            # (n-1,) arc length of interior nodes from the head / L
+    beta_lateral: np.ndarray      # (n-1,) [N m]
+    beta_vertical: np.ndarray     # (n-1,) [N m]
+    scalars: np.ndarray           # see engine.advance_kernel
+    ground_arrays: tuple
+
+    @property
+    def n_elem(self) -> int:
+        return self.rest_lengths.shape[0]
+
+
+def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None) -> RodModel:
+    spec = spec or SnakeSpec()
+    ground = ground or Ground()
+    n = spec.n_elem
+    rho = spec.density
+    l0 = np.full(n, spec.length / n)
+    D0 = 0.5 * (l0[1:] + l0[:-1])
+    A = math.pi * spec.radius**2
+    I1 = A * A / (4.0 * math.pi)
+    I = np.array([I1, I1, 2.0 * I1])
+    mass = np.zeros(n + 1)
+    mass[:-1] += 0.5 * rho * A * l0
+    mass[1:] += 0.5 * rho * A * l0
+    J = rho * l0[None, :] * I[:, None]
+    G = spec.G
+    S = np.empty((3, n))
+    S[0] = S[1] = SHEAR_COEFFICIENT * G * A
+    S[2] = spec.youngs_modulus * A
+    Bm = np.empty((3, n - 1))
+    Bm[0] = Bm[1] = spec.youngs_modulus * I1
+    Bm[2] = G * I[2]
+    # Rayleigh dissipation with equal translational and rotational coefficients per unit
+    # length: dv/dt = -nu v, dw/dt = -nu (m_e / J) w (Gazzola et al. 2018; PyElastica's
+    # AnalyticalLinearDamper with a damping constant)
+    m_e = rho * A * l0
+    rot_rate = spec.damping * m_e[None, :] / J
+    s_head = 1.0 - np.arange(1, n) / n
+    beta_l = bspline_envelope(spec.lateral_coeffs, s_head)
+    beta_v = bspline_envelope(spec.vertical_coeffs, s_head)
+    scal = np.array([
+        spec.dt, spec.radius, spec.gravity, math.exp(-spec.damping * spec.dt),
+        spec.contact_stiffness, spec.contact_damping, spec.surface_tol, spec.slip_velocity_tol,
+        2.0 * math.pi / spec.period, spec.ramp_time,
+        1.0 / spec.lateral_wavelength, 1.0 / spec.vertical_wavelength,
+    ])
+    return RodModel(spec, ground, l0, D0, mass, J, S, Bm, rot_rate, s_head, beta_l, beta_v, scal,
+                    ground.arrays())
+
+
+@dataclass(frozen=True)
+class RodState:
+    """A batch of B rods.
+
+    x, v: (3, n+1, B) node positions [m] and velocities [m/s]; Q: (9, n, B) directors
+    (rows d1, d2, d3 flattened row-major); w: (3, n, B) angular velocities in the local
+    frame [rad/s]; time: (B,) time since the snake's reset [s]; alive: (B,) 1 until a
+    blow-up freezes the snake; fail_time (B,) [s] and fail_code (B,) say when and why.
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    Q: np.ndarray
+    w: np.ndarray
+    time: np.ndarray
+    alive: np.ndarray
+    fail_time: np.ndarray
+    fail_code: np.ndarray
+
+    @property
+    def batch(self) -> int:
+        return self.x.shape[2]
+
+    def copy(self) -> "RodState":
+        return RodState(*(np.array(a, copy=True) for a in (
+            self.x, self.v, self.Q, self.w, self.time, self.alive, self.fail_time, self.fail_code)))
+
+    def select(self, idx) -> "RodState":
+        """The snakes ``idx`` as a new batch."""
+        idx = np.atleast_1d(np.asarray(idx))
+        return RodState(*(np.ascontiguousarray(a[..., idx]) for a in (
+            self.x, self.v, self.Q, self.w, self.time, self.alive, self.fail_time, self.fail_code)))
+
+    @staticmethod
+    def stack(states) -> "RodState":
+        names = ("x", "v", "Q", "w", "time", "alive", "fail_time", "fail_code")
+        return RodState(*(np.ascontiguousarray(np.concatenate([getattr(s, k) for s in states], axis=-1))
+                          for k in names))
+
+
+def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0) -> RodState:
+    """B straight snakes resting on the ground, tail at ``tail``, pointing along ``heading``.
+
+    ``tail`` (2,) or (2, B) [m], ``heading`` scalar or (B,) [rad] from +x.
+    """
+    if not isinstance(batch, (int, np.integer)) or batch < 1:
+        raise ValueError(f"batch must be a positive int, got {batch!r}")
+    n = model.n_elem
+    tail = np.broadcast_to(np.asarray(tail, dtype=np.float64).reshape(2, -1), (2, batch))
+    heading = np.broadcast_to(np.asarray(heading, dtype=np.float64), (batch,))
+    if not (np.all(np.isfinite(tail)) and np.all(np.isfinite(heading))):
+        raise ValueError("tail and heading must be finite")
+    s = np.concatenate([[0.0], np.cumsum(model.rest_lengths)])
+    ch, sh = np.cos(heading), np.sin(heading)
+    x = np.empty((3, n + 1, batch))
+    x[0] = tail[0][None, :] + s[:, None] * ch[None, :]
+    x[1] = tail[1][None, :] + s[:, None] * sh[None, :]
+    zg = model.ground.surface_height(x[0], x[1])
+    x[2] = zg + model.spec.radius
+    # d1 = +z (dorsal normal), d3 = tangent, d2 = d3 x d1
+    Q = np.zeros((9, n, batch))
+    Q[2] = 1.0                      # d1 = (0, 0, 1)
+    Q[3] = sh[None, :]              # d2 = (sin h, -cos h, 0)
+    Q[4] = -ch[None, :]
+    Q[6] = ch[None, :]              # d3 = (cos h, sin h, 0)
+    Q[7] = sh[None, :]
+    return RodState(
+        x=x, v=np.zeros_like(x), Q=Q, w=np.zeros((3, n, batch)),
+        time=np.zeros(batch), alive=np.ones(batch, dtype=np.int64),
+        fail_time=np.full(batch, np.nan), fail_code=np.zeros(batch, dtype=np.int64))
+
+
+@dataclass(frozen=True)
+class Control:
+    """Muscle activation per snake for one control interval, each (B,).
+
+    Vertical (lift) wave: activation ratio ``lift`` = A and phase offset ``phase`` = Phi in
+    [0, 1]; the lateral wave defaults to the paper's fixed {A, Phi} = {1, 0}.
+    """
+
+    lift: np.ndarray
+    phase: np.ndarray
+    lateral: np.ndarray | None = None
+    lateral_phase: np.ndarray | None = None
+
+    @staticmethod
+    def constant(batch: int, lift: float = 0.0, phase: float = 0.0) -> "Control":
+        return Control(np.full(batch, float(lift)), np.full(batch, float(phase)))
+
+    def arrays(self, batch: int):
+        out = []
+        for name, val, default in (("lateral", self.lateral, 1.0), ("lateral_phase", self.lateral_phase, 0.0),
+                                   ("lift", self.lift, None), ("phase", self.phase, None)):
+            a = np.full(batch, default) if val is None else np.asarray(val, dtype=np.float64)
+            a = np.ascontiguousarray(np.broadcast_to(a, (batch,)), dtype=np.float64)
+            if not np.all(np.isfinite(a)):
+                bad = int(np.flatnonzero(~np.isfinite(a))[0])
+                raise ValueError(f"control {name} of snake {bad} is not finite: {a[bad]!r}")
+            if name in ("lateral", "lift") and (a.min() < 0.0 or a.max() > 1.0):
+                bad = int(np.flatnonzero((a < 0) | (a > 1))[0])
+                raise ValueError(f"control {name} must be in [0, 1]; snake {bad} has {a[bad]!r}")
+            if name in ("phase", "lateral_phase") and (a.min() < 0.0 or a.max() > 1.0):
+                bad = int(np.flatnonzero((a < 0) | (a > 1))[0])
+                raise ValueError(f"control {name} must be in [0, 1]; snake {bad} has {a[bad]!r}")
+            out.append(a)
+        return out
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """What one control interval produces, per snake (batch axis last).
+
+    x: (3, n+1, B) final node positions; com, com_velocity: (3, B); heading: (B,) angle of
+    the tail-to-head vector in the x-y plane [rad]; contact_lateral / contact_vertical:
+    (n, B) contact force per element averaged over the interval [N]; com_track: (K, 3, B)
+    and mid_forces: (K, 2, B) (net lateral, vertical contact force on the central 20 % of
+    the body) sampled K = samples_per_period times per period; finite: (B,) bool;
+    fail_time (B,) [s] (NaN while alive); fail_reason: list of str; off_ground: (B,).
+    """
+
+    x: np.ndarray
+    com: np.ndarray
+    com_velocity: np.ndarray
+    heading: np.ndarray
+    contact_lateral: np.ndarray
+    contact_vertical: np.ndarray
+    contact_lateral_last: np.ndarray
+    contact_vertical_last: np.ndarray
+    com_track: np.ndarray
+    com_velocity_track: np.ndarray
+    mid_forces: np.ndarray
+    finite: np.ndarray
+    fail_time: np.ndarray
+    fail_reason: list
+    off_ground: np.ndarray
+
+
+def block_width(batch: int, threads: int | None = None) -> int:
+    """Snakes per parallel block: enough blocks for every thread, at most ``engine.LANES``."""
+    threads = threads or numba.get_num_threads()
+    return int(max(1, min(engine.LANES, math.ceil(batch / threads))))
+
+
+def advance(model: RodModel, state: RodState, control: Control,
+            duration: float | None = None, lanes: int | None = None) -> tuple[RodState, StepOutput]:
+    """Advance every snake of ``state`` by ``duration`` seconds (default: one period T).
+
+    One compiled call; no Python runs inside the time-step loop.  Returns a new state (the
+    input is not modified) and the interval's outputs.
+    """
+    spec = model.spec
+    duration = spec.period if duration is None else float(duration)
+    n_steps = duration / spec.dt
+    if not math.isfinite(n_steps) or n_steps < 1 or abs(n_steps - round(n_steps)) > 1e-6 * max(n_steps, 1):
+        raise ValueError(f"duration {duration!r} s must be a positive whole number of steps dt = {spec.dt:g} s")
+    n_steps = int(round(n_steps))
+    sample_every = spec.steps_per_period // spec.samples_per_period
+    if n_steps % sample_every:
+        raise ValueError(f"duration {duration} s must be a whole number of sampling intervals "
+                         f"({sample_every * spec.dt:g} s)")
+    if state.x.shape[1] != model.n_elem + 1:
+        raise ValueError(f"state has {state.x.shape[1] - 1} elements, model has {model.n_elem}")
+    B = state.batch
+    Bp = B
+    st = state.copy()
+    lat, lat_ph, lift, phase = control.arrays(B)
+    n = model.n_elem
+    K = n_steps // sample_every
+    com = np.zeros((K, 6, Bp))
+    mid = np.zeros((K, 2, Bp))
+    c_last = np.zeros((2, n, Bp))
+    c_mean = np.zeros((2, n, Bp))
+    off = np.zeros(Bp, dtype=np.int64)
+    k_l = 2.0 * math.pi / spec.lateral_wavelength * model.s_head
+    k_v = 2.0 * math.pi / spec.vertical_wavelength * model.s_head
+    advance_kernel(
+        model.rest_lengths, model.rest_voronoi, model.mass, model.inertia, model.shear_matrix,
+        model.bend_matrix, model.rot_rate, np.exp(-model.rot_rate * spec.dt),
+        model.beta_lateral, model.beta_vertical,
+        np.sin(k_l), np.cos(k_l), np.sin(k_v), np.cos(k_v), model.scalars, model.ground_arrays,
+        st.x, st.v, st.Q, st.w, st.time, st.alive, st.fail_time, st.fail_code,
+        lat, lat_ph, lift, phase, n_steps, sample_every, lanes or block_width(B),
+        com, mid, c_last, c_mean, off)
+    finite = st.alive.astype(bool)
+    mass = model.mass
+    com_now = np.einsum("i,cib->cb", mass, st.x) / mass.sum()
+    vel_now = np.einsum("i,cib->cb", mass, st.v) / mass.sum()
+    d = st.x[:, -1, :] - st.x[:, 0, :]
+    out = StepOutput(
+        x=st.x.copy(), com=com_now, com_velocity=vel_now, heading=np.arctan2(d[1], d[0]),
+        contact_lateral=c_mean[0], contact_vertical=c_mean[1],
+        contact_lateral_last=c_last[0], contact_vertical_last=c_last[1],
+        com_track=com[:, :3], com_velocity_track=com[:, 3:], mid_forces=mid,
+        finite=finite, fail_time=st.fail_time.copy(),
+        fail_reason=[FAIL_NAMES[int(c)] for c in st.fail_code], off_ground=off)
+    return st, out
+
+
+__all__ = ["Ground", "RodModel", "RodState", "Control", "StepOutput", "build_model", "init_state",
+           "advance", "bspline_envelope", "engine"]
