@@ -76,7 +76,10 @@ class SnakeSpec(_Spec):
     dt: float = DEFAULT_DT
     youngs_modulus: float = 1.0e6
     shear_modulus: float | None = None  # None: E / 3 (incompressible, Poisson ratio 0.5)
-    damping: float = 1.0e-2  # Rayleigh dissipation rate [1/s]
+    damping: float = 1.0e-2  # Rayleigh dissipation rate of translation [1/s]
+    # rotational dissipation rate [1/s]; None: equal dissipation coefficients per unit length,
+    # i.e. damping * (element mass / J), as PyElastica's AnalyticalLinearDamper(damping_constant)
+    rotational_damping: float | None = None
     period: float = 1.0
     gravity: float = GRAVITY
     # ground contact (Gazzola et al. 2018, eq. 4.8): penalty stiffness [N/m per element],
@@ -117,7 +120,7 @@ class SnakeSpec(_Spec):
         the axial (E) and shear (G) waves between neighbouring nodes,
         omega = 2 c / dl with c = sqrt(E/rho) or sqrt(alpha_c G/rho), and the element
         rotation resisted by shear, omega = 2 sqrt(alpha_c G / rho) / R; the contact spring
-        adds omega = sqrt(k / m_node).  A safety factor 0.9 covers their coupling
+        adds omega = sqrt(k / m_node).  A safety factor 0.8 covers their coupling
         (measured: docs/convergence.md).
         """
         rho = self.density
@@ -132,7 +135,7 @@ class SnakeSpec(_Spec):
             2.0 * c_shear / self.radius,
             math.sqrt(self.contact_stiffness / m_node),
         )
-        return 0.9 * 2.0 / max(omegas)
+        return 0.8 * 2.0 / max(omegas)
 
     # -- validation ---------------------------------------------------------------------
     def validate(self) -> None:
@@ -140,6 +143,8 @@ class SnakeSpec(_Spec):
             _check_range(name, getattr(self, name), lo=0.0)
         if self.shear_modulus is not None:
             _check_range("shear_modulus", self.shear_modulus, lo=0.0)
+        if self.rotational_damping is not None:
+            _check_range("rotational_damping", self.rotational_damping, lo=0.0, lo_open=False)
         for name in ("damping", "gravity", "contact_stiffness", "contact_damping",
                      "surface_tol", "ramp_time"):
             _check_range(name, getattr(self, name), lo=0.0, lo_open=False)
@@ -159,6 +164,11 @@ class SnakeSpec(_Spec):
                 _check_finite(name, c)
         _check_range("lateral_wavelength", self.lateral_wavelength, lo=0.0)
         _check_range("vertical_wavelength", self.vertical_wavelength, lo=0.0)
+        bound = self.stable_dt()
+        if self.dt > bound:
+            raise ValueError(
+                f"dt = {self.dt:g} s exceeds the stability bound {bound:.3g} s for n_elem = "
+                f"{self.n_elem}, E = {self.youngs_modulus:g} Pa (see SnakeSpec.stable_dt)")
         steps = self.period / self.dt
         if abs(steps - round(steps)) > 1e-6 * steps:
             raise ValueError(
@@ -169,11 +179,6 @@ class SnakeSpec(_Spec):
             raise ValueError(
                 f"samples_per_period = {self.samples_per_period} must divide the {round(steps)} "
                 f"time steps of one period")
-        bound = self.stable_dt()
-        if self.dt > bound:
-            raise ValueError(
-                f"dt = {self.dt:g} s exceeds the stability bound {bound:.3g} s for n_elem = "
-                f"{self.n_elem}, E = {self.youngs_modulus:g} Pa (see SnakeSpec.stable_dt)")
 
 
 FRICTION_PRESETS = {"anisotropic": 10.0, "isotropic": 1.0}

@@ -71,7 +71,7 @@ def _drift(xl, vl, Ql, wl, h, n, W):
 @njit(parallel=True, fastmath=_fm, error_model="numpy", cache=True)
 def advance_kernel(
     # model (shared by the batch)
-    l0, D0, mass, J, S, Bm, rot_rate, rot_decay, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, scal,
+    l0, D0, mass, J, S, Bm, rot_rate, rot_decay, node_force, clamp_tail, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, scal,
     ground,
     # state (batch axis last), updated in place
     x, v, Q, w, time, alive, fail_time, fail_code,
@@ -313,8 +313,13 @@ def advance_kernel(
                         F[c, i, j] = ff[c, i, j] - ff[c, i - 1, j]
             for i in range(n + 1):
                 mg = mass[i] * gravity
+                fx0 = node_force[0, i]
+                fy0 = node_force[1, i]
+                fz0 = node_force[2, i] - mg
                 for j in range(W):
-                    F[2, i, j] -= mg
+                    F[0, i, j] += fx0
+                    F[1, i, j] += fy0
+                    F[2, i, j] += fz0
             # ---- ground query, then contact forces (vectorised) ---------------------------
             if uniform_plane:
                 mf0 = class_mu[base, 0]
@@ -407,6 +412,12 @@ def advance_kernel(
                         ei = e[i, j]
                         # exp(-r dt e) = exp(-r dt) exp(-r dt (e - 1)); the second factor is ~ 1
                         wl[c, i, j] = (wl[c, i, j] + s * ei * tq[c, i, j]) * decay * exp_small(rr * (ei - 1.0))
+            if clamp_tail:
+                # tail clamped (node 0 fixed, element 0 keeps its frame), as PyElastica's OneEndFixedBC
+                for c in range(3):
+                    for j in range(W):
+                        vl[c, 0, j] = 0.0
+                        wl[c, 0, j] = 0.0
             # ---- 7. kinematic half step; a full step when the next step's half follows at once
             if (step + 1) % sample_every == 0:
                 _drift(xl, vl, Ql, wl, half, n, W)

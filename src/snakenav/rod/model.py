@@ -72,13 +72,22 @@ class RodModel:
     beta_vertical: np.ndarray     # (n-1,) [N m]
     scalars: np.ndarray           # see engine.advance_kernel
     ground_arrays: tuple
+    node_force: np.ndarray        # (3, n+1) constant external force per node [N]
+    clamp_tail: bool              # tail node and first element held fixed
 
     @property
     def n_elem(self) -> int:
         return self.rest_lengths.shape[0]
 
 
-def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None) -> RodModel:
+def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
+                node_force=None, clamp_tail: bool = False) -> RodModel:
+    """Model arrays for ``spec`` on ``ground``.
+
+    ``node_force`` (3, n+1) [N] adds a constant external force per node and ``clamp_tail``
+    holds the tail node and the first element's frame fixed (for validation loads such as
+    the cantilever).
+    """
     spec = spec or SnakeSpec()
     ground = ground or Ground()
     n = spec.n_elem
@@ -103,7 +112,10 @@ def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None) -> 
     # length: dv/dt = -nu v, dw/dt = -nu (m_e / J) w (Gazzola et al. 2018; PyElastica's
     # AnalyticalLinearDamper with a damping constant)
     m_e = rho * A * l0
-    rot_rate = spec.damping * m_e[None, :] / J
+    if spec.rotational_damping is None:
+        rot_rate = spec.damping * m_e[None, :] / J
+    else:
+        rot_rate = np.full((3, n), float(spec.rotational_damping))
     s_head = 1.0 - np.arange(1, n) / n
     beta_l = bspline_envelope(spec.lateral_coeffs, s_head)
     beta_v = bspline_envelope(spec.vertical_coeffs, s_head)
@@ -113,8 +125,11 @@ def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None) -> 
         2.0 * math.pi / spec.period, spec.ramp_time,
         1.0 / spec.lateral_wavelength, 1.0 / spec.vertical_wavelength,
     ])
+    nf = np.zeros((3, n + 1)) if node_force is None else np.ascontiguousarray(node_force, dtype=np.float64)
+    if nf.shape != (3, n + 1) or not np.all(np.isfinite(nf)):
+        raise ValueError(f"node_force must be a finite (3, {n + 1}) array, got shape {nf.shape}")
     return RodModel(spec, ground, l0, D0, mass, J, S, Bm, rot_rate, s_head, beta_l, beta_v, scal,
-                    ground.arrays())
+                    ground.arrays(), nf, bool(clamp_tail))
 
 
 @dataclass(frozen=True)
@@ -295,6 +310,7 @@ def advance(model: RodModel, state: RodState, control: Control,
     advance_kernel(
         model.rest_lengths, model.rest_voronoi, model.mass, model.inertia, model.shear_matrix,
         model.bend_matrix, model.rot_rate, np.exp(-model.rot_rate * spec.dt),
+        model.node_force, model.clamp_tail,
         model.beta_lateral, model.beta_vertical,
         np.sin(k_l), np.cos(k_l), np.sin(k_v), np.cos(k_v), model.scalars, model.ground_arrays,
         st.x, st.v, st.Q, st.w, st.time, st.alive, st.fail_time, st.fail_code,
