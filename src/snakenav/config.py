@@ -20,8 +20,9 @@ DEFAULT_DT = 2.5e-4
 
 # Lateral wave envelope (head -> tail), N m: the co-author's terrain-snake values.
 LATERAL_COEFFS = tuple(20.0 * c for c in (3.4e-3, 3.3e-3, 5.7e-3, 2.8e-3, 3.0e-3, 3.0e-3))
-# Vertical (lifting) wave envelope (head -> tail), N m, at activation ratio A = 1.
-VERTICAL_COEFFS = tuple(20.0 * c for c in (1.0e-3, 2.0e-3, 2.0e-3, 2.0e-3, 2.0e-3, 1.0e-3))
+# Vertical (lifting) wave envelope (head -> tail), N m, at activation ratio A = 1: the
+# co-author's head-weighted lift (a uniform lift of the same size flips the snake over).
+VERTICAL_COEFFS = tuple(20.0 * c for c in (2.0e-3, 1.5e-3, 1.0e-3, 0.0, 0.0, 0.0))
 
 
 def _check_finite(name: str, value: float) -> None:

@@ -229,13 +229,13 @@ class Control:
             a = np.ascontiguousarray(np.broadcast_to(a, (batch,)), dtype=np.float64)
             if not np.all(np.isfinite(a)):
                 bad = int(np.flatnonzero(~np.isfinite(a))[0])
-                raise ValueError(f"control {name} of snake {bad} is not finite: {a[bad]!r}")
+                raise ValueError(f"control {name} of snake {bad} is not finite: {float(a[bad])!r}")
             if name in ("lateral", "lift") and (a.min() < 0.0 or a.max() > 1.0):
                 bad = int(np.flatnonzero((a < 0) | (a > 1))[0])
-                raise ValueError(f"control {name} must be in [0, 1]; snake {bad} has {a[bad]!r}")
+                raise ValueError(f"control {name} must be in [0, 1]; snake {bad} has {float(a[bad])!r}")
             if name in ("phase", "lateral_phase") and (a.min() < 0.0 or a.max() > 1.0):
                 bad = int(np.flatnonzero((a < 0) | (a > 1))[0])
-                raise ValueError(f"control {name} must be in [0, 1]; snake {bad} has {a[bad]!r}")
+                raise ValueError(f"control {name} must be in [0, 1]; snake {bad} has {float(a[bad])!r}")
             out.append(a)
         return out
 
