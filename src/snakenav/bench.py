@@ -1,0 +1,203 @@
+"""``snakenav bench``: rod-steps per second of the compiled engine (and of PyElastica).
+
+A rod-step is one time step of one snake: ``rod_steps_per_s = B * n_steps / wall``.  The
+timed run excludes compilation: a first, short call loads the compiled kernel from numba's
+disk cache or compiles it, and its wall time is reported as ``compile_s`` together with
+``compile_kind`` (``cache-load`` or ``compiled``, from numba's dispatcher statistics).
+The snakes crawl on anisotropic ground with the lateral wave only (no lift), the problem
+that ``--compare pyelastica`` also gives PyElastica 1.0.0.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from .config import DEFAULT_DT, DEFAULT_N_ELEM, SnakeSpec
+
+COMPARE_CHOICES = ("pyelastica",)
+PYELASTICA_MAX_TIME = 0.5  # s of simulated time given to PyElastica (it runs ~2e4 rod-steps/s)
+
+
+def _opt(help: str, **kw) -> dict[str, Any]:
+    return {"help": help, **kw}
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """One ``snakenav bench`` run."""
+
+    snakes: int = field(default=64, metadata=_opt("batch size B", metavar="B"))
+    n_elem: int = field(default=DEFAULT_N_ELEM, metadata=_opt("elements per snake", metavar="N"))
+    dt: float = field(default=DEFAULT_DT, metadata=_opt("time step [s]", metavar="DT"))
+    sim_time: float = field(default=1.0, metadata=_opt("simulated time of the timed run [s]", metavar="S"))
+    compare: str | None = field(default=None, metadata=_opt(
+        "also time one snake of the same parameters in this reference", choices=COMPARE_CHOICES))
+    json: bool = field(default=False, metadata=_opt("print one JSON object instead of a table"))
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.snakes, int) or isinstance(self.snakes, bool) or self.snakes < 1:
+            raise ValueError(f"snakes must be an int >= 1, got {self.snakes!r}")
+        if not isinstance(self.sim_time, (int, float)) or not math.isfinite(self.sim_time) or self.sim_time <= 0:
+            raise ValueError(f"sim_time must be a finite number > 0 s, got {self.sim_time!r}")
+        if self.compare is not None and self.compare not in COMPARE_CHOICES:
+            raise ValueError(f"compare must be one of {COMPARE_CHOICES}, got {self.compare!r}")
+        bench_spec(self.n_elem, self.dt, self.sim_time)  # validates n_elem, dt and sim_time
+
+
+def bench_spec(n_elem: int, dt: float, sim_time: float) -> SnakeSpec:
+    """The default snake at (n_elem, dt), sampled so that ``sim_time`` is a whole number of samples."""
+    spec = SnakeSpec(n_elem=n_elem, dt=dt)
+    n_steps = sim_time / dt
+    if abs(n_steps - round(n_steps)) > 1e-6 * max(n_steps, 1.0) or round(n_steps) < 1:
+        raise ValueError(f"sim_time = {sim_time:g} s must be a whole number (>= 1) of steps dt = {dt:g} s")
+    sample_every = spec.steps_per_period // spec.samples_per_period
+    if round(n_steps) % sample_every:
+        g = math.gcd(spec.steps_per_period, int(round(n_steps)))
+        spec = spec.replace(samples_per_period=spec.steps_per_period // g)
+    return spec
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform  # noqa: PLC0415
+
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def _time_pyelastica(spec: SnakeSpec, friction, sim_time: float) -> dict[str, Any]:
+    """Rod-steps/s of one PyElastica snake, after a warm-up that compiles its kernels."""
+    import numpy as np  # noqa: PLC0415
+    from elastica.timestepper.symplectic_steppers import PositionVerlet  # noqa: PLC0415
+
+    from .reference import build_reference, pyelastica_version  # noqa: PLC0415
+
+    dt = np.float64(spec.dt)
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(sys.stderr):  # keep stdout for the one JSON object
+        sim, rod = build_reference(spec, friction)
+        stepper = PositionVerlet()
+        t = np.float64(0.0)
+        for _ in range(20):
+            t = stepper.step(sim, t, dt)
+        warm = time.perf_counter() - t0
+        n_steps = max(1, int(round(min(sim_time, PYELASTICA_MAX_TIME) / spec.dt)))
+        t1 = time.perf_counter()
+        for _ in range(n_steps):
+            t = stepper.step(sim, t, dt)
+        wall = time.perf_counter() - t1
+    finite = bool(np.all(np.isfinite(rod.position_collection)))
+    return {"pyelastica_version": pyelastica_version(), "pyelastica_warmup_s": warm,
+            "pyelastica_sim_time": n_steps * spec.dt, "pyelastica_steps": n_steps,
+            "pyelastica_wall_s": wall, "pyelastica_rod_steps_per_s": n_steps / wall,
+            "pyelastica_finite": finite}
+
+
+def run_bench(snakes: int, n_elem: int, dt: float, sim_time: float, compare: str | None = None) -> dict:
+    """Time ``snakes`` snakes for ``sim_time`` s at (n_elem, dt); returns the JSON-able result.
+
+    Keys: the parameters, ``backend``, ``device``, ``threads``, ``compile_s`` (wall time of
+    the first, short call: compilation or cache load plus a few steps), ``compile_kind``,
+    ``wall_s``, ``n_steps``, ``rod_steps_per_s``, ``env_steps_per_s`` (control intervals of
+    one period per second, all snakes), ``us_per_step`` (wall time of one batched step),
+    ``finite`` (snakes still finite); with ``compare="pyelastica"`` also
+    ``pyelastica_rod_steps_per_s`` and ``ratio`` (ours / PyElastica's).
+    """
+    import numba  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    from .config import FrictionMap  # noqa: PLC0415
+    from .rod import engine  # noqa: PLC0415
+    from .rod.model import Control, Ground, advance, build_model, init_state  # noqa: PLC0415
+
+    BenchConfig(snakes=snakes, n_elem=n_elem, dt=dt, sim_time=sim_time, compare=compare)
+    spec = bench_spec(n_elem, dt, sim_time)
+    friction = FrictionMap.uniform("anisotropic")
+    model = build_model(spec, Ground(friction=friction))
+    state = init_state(model, snakes)
+    control = Control.constant(snakes, lift=0.0, phase=0.0)
+    warm_duration = (spec.steps_per_period // spec.samples_per_period) * spec.dt
+    kernel = engine.advance_kernel
+    hits0, misses0 = _cache_counts(kernel)
+    t0 = time.perf_counter()
+    state, _ = advance(model, state, control, warm_duration)
+    compile_s = time.perf_counter() - t0
+    hits1, misses1 = _cache_counts(kernel)
+    if misses1 > misses0:
+        kind = "compiled"
+    elif hits1 > hits0:
+        kind = "cache-load"
+    else:
+        kind = "in-memory"  # already compiled in this process
+    n_steps = int(round(sim_time / spec.dt))
+    t1 = time.perf_counter()
+    state, out = advance(model, state, control, n_steps * spec.dt)
+    wall = time.perf_counter() - t1
+    rod_steps = snakes * n_steps / wall
+    result: dict[str, Any] = {
+        "snakes": snakes, "n_elem": n_elem, "dt": dt, "sim_time": sim_time,
+        "backend": "numba-cpu",
+        "device": f"{cpu_model()}, {numba.get_num_threads()} threads",
+        "threads": numba.get_num_threads(), "cpu_count": os.cpu_count(),
+        "compile_s": compile_s, "compile_kind": kind, "warmup_sim_time": warm_duration,
+        "n_steps": n_steps, "wall_s": wall, "rod_steps_per_s": rod_steps,
+        "env_steps_per_s": rod_steps / spec.steps_per_period,
+        "us_per_step": 1e6 * wall / n_steps,
+        "finite": int(np.count_nonzero(out.finite)),
+    }
+    if compare == "pyelastica":
+        ref = _time_pyelastica(spec, friction.materials[0], sim_time)
+        result.update(ref)
+        result["ratio"] = rod_steps / ref["pyelastica_rod_steps_per_s"]
+    return result
+
+
+def _cache_counts(dispatcher) -> tuple[int, int]:
+    try:
+        stats = dispatcher.stats
+        return sum(stats.cache_hits.values()), sum(stats.cache_misses.values())
+    except AttributeError:  # pragma: no cover - numba internals changed
+        return 0, 0
+
+
+def format_table(result: dict) -> str:
+    rows = [("snakes B", result["snakes"]), ("n_elem", result["n_elem"]), ("dt [s]", result["dt"]),
+            ("simulated time [s]", result["sim_time"]), ("backend", result["backend"]),
+            ("device", result["device"]),
+            ("compile (first call) [s]", f"{result['compile_s']:.2f} ({result['compile_kind']})"),
+            ("wall [s]", f"{result['wall_s']:.3f}"), ("rod-steps/s", f"{result['rod_steps_per_s']:.4g}"),
+            ("env-steps/s", f"{result['env_steps_per_s']:.4g}"),
+            ("finite snakes", f"{result['finite']}/{result['snakes']}")]
+    if "ratio" in result:
+        rows += [("PyElastica rod-steps/s", f"{result['pyelastica_rod_steps_per_s']:.4g}"),
+                 ("ratio (ours / PyElastica)", f"{result['ratio']:.3g}")]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def run(config: BenchConfig) -> dict:
+    """CLI runner: prints the result (one JSON object with ``--json``) and returns it."""
+    result = run_bench(config.snakes, config.n_elem, config.dt, config.sim_time, config.compare)
+    if config.json:
+        print(json.dumps(result))
+    else:
+        print(format_table(result))
+    return result
+
+
+Config = BenchConfig
+HELP = "rod-steps per second of the compiled engine (optionally against PyElastica 1.0.0)"
+
+__all__ = ["BenchConfig", "run_bench", "bench_spec", "cpu_model", "format_table"]

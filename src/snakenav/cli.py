@@ -1,0 +1,172 @@
+"""The ``snakenav`` command line: one entry point, one subcommand per registered module.
+
+A subcommand is a module listed in :data:`SUBCOMMANDS` that defines
+
+* ``Config``: a frozen dataclass, the command's one typed config.  Every field becomes an
+  option ``--field-name`` (help, choices and metavar from the field's ``metadata``); a field
+  whose type is itself a dataclass (such as ``SnakeSpec``) contributes all of its fields;
+* ``run(config)``: does the work;
+* ``HELP``: one line for ``snakenav --help``.
+
+Defaults live only in the dataclasses: options that are not given are not passed, so the
+config's own defaults apply.  Invalid values are refused with the config's own error
+message and exit status 2, like any argparse usage error.  Adding a subcommand is one line
+in :data:`SUBCOMMANDS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import sys
+import types
+import typing
+from typing import Any, Sequence
+
+SUBCOMMANDS: dict[str, str] = {
+    "simulate": "snakenav.experiments.simulate",
+    "bench": "snakenav.bench",
+}
+
+
+def _none_or(kind):
+    def parse(text: str):
+        if text.strip().lower() == "none":
+            return None
+        return kind(text)
+
+    parse.__name__ = kind.__name__  # argparse names the type in its error message
+    return parse
+
+
+def _split_optional(tp) -> tuple[Any, bool]:
+    """(base type, accepts None) of an annotation such as ``float | None``."""
+    origin = typing.get_origin(tp)
+    if origin is typing.Union or origin is types.UnionType:
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) != 1:
+            raise TypeError(f"unsupported config field type {tp!r}")
+        return args[0], True
+    return tp, False
+
+
+def _default_of(f: dataclasses.Field) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+        return f.default_factory()  # type: ignore[misc]
+    return None
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, tuple):
+        return " ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def add_config_options(parser, cls, prefix: str = "", owner: str | None = None) -> None:
+    """Add one option per field of the dataclass ``cls`` (nested dataclasses flattened).
+
+    The option's ``dest`` is the dotted field path (``snake.dt``); its default is
+    ``argparse.SUPPRESS`` so that only given options reach the config.
+    """
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        tp, optional = _split_optional(hints[f.name])
+        if dataclasses.is_dataclass(tp):
+            group = parser.add_argument_group(
+                f"{tp.__name__} options (every field of snakenav.config.{tp.__name__})")
+            add_config_options(group, tp, prefix=f"{prefix}{f.name}.", owner=tp.__name__)
+            continue
+        meta = dict(f.metadata)
+        default = _default_of(f)
+        text = meta.pop("help", f"{owner}.{f.name}" if owner else f.name)
+        kw: dict[str, Any] = {"dest": prefix + f.name, "default": argparse.SUPPRESS}
+        if tp is bool:
+            kw["action"] = argparse.BooleanOptionalAction
+        elif typing.get_origin(tp) is tuple:
+            kw["nargs"] = "+"
+            kw["type"] = typing.get_args(tp)[0]
+        else:
+            kw["type"] = _none_or(tp) if optional else tp
+        if "choices" in meta:
+            kw["choices"] = meta.pop("choices")
+        if tp is not bool:
+            kw["metavar"] = meta.pop("metavar", f.name.upper())
+        if "(default" not in text:
+            text += f" (default: {'none' if default is None else _show(default)})"
+        kw["help"] = text.replace("%", "%%")
+        parser.add_argument("--" + f.name.replace("_", "-"), **kw)
+
+
+def config_from_options(cls, values: dict[str, Any]):
+    """Build ``cls`` from dotted option values, nested dataclasses first.
+
+    Raises the dataclasses' own ``ValueError``/``TypeError`` for invalid values.
+    """
+    hints = typing.get_type_hints(cls)
+    kwargs: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
+    for key, value in values.items():
+        head, _, rest = key.partition(".")
+        if rest:
+            nested.setdefault(head, {})[rest] = value
+        else:
+            kwargs[key] = tuple(value) if isinstance(value, list) else value
+    for name, sub in nested.items():
+        tp, _ = _split_optional(hints[name])
+        kwargs[name] = config_from_options(tp, sub)
+    return cls(**kwargs)
+
+
+def _load(name: str):
+    return importlib.import_module(SUBCOMMANDS[name])
+
+
+def _first_paragraph(doc: str | None) -> str:
+    return (doc or "").strip().split("\n\n")[0]
+
+
+def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    from .runio import package_version  # noqa: PLC0415
+
+    parser = argparse.ArgumentParser(
+        prog="snakenav", description="Batched Cosserat-rod snakes: simulate, benchmark, train, evaluate.")
+    parser.add_argument("--version", action="version", version=f"snakenav {package_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in commands or SUBCOMMANDS:
+        module = _load(name)
+        p = sub.add_parser(name, help=module.HELP, description=_first_paragraph(module.__doc__),
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        add_config_options(p, module.Config)
+        p.set_defaults(_module=module, _parser=p)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``snakenav COMMAND [options]``; returns the exit status (2 for usage errors)."""
+    from .runio import RunFolderExists  # noqa: PLC0415
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # build only the named subcommand's parser when it is known (faster start-up)
+    named = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser([named] if named in SUBCOMMANDS else None)
+    args = parser.parse_args(argv)
+    values = {k: v for k, v in vars(args).items() if k not in ("command", "_module", "_parser")}
+    module, sub = args._module, args._parser
+    try:
+        config = config_from_options(module.Config, values)
+    except (ValueError, TypeError) as exc:
+        sub.error(str(exc))
+    try:
+        module.run(config)
+    except RunFolderExists as exc:
+        sub.error(str(exc))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

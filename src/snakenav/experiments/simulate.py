@@ -1,0 +1,234 @@
+"""``snakenav simulate``: open-loop gaits of a batch of snakes on flat ground.
+
+Every (lift, phase) pair of the grid ``lift x phase`` is one snake; the whole grid runs as
+one batch, one control interval (period T) per compiled call.  The run folder holds:
+
+* ``config.json``: this config (with the full SnakeSpec), snakenav version, git commit;
+* ``trajectories.npz``: ``time`` (K+1,) [s] and ``com`` (K+1, 3, B) [m] centre-of-mass
+  track sampled ``samples_per_period`` times per period (row 0: the start);
+  ``period_time`` (P+1,) [s], ``heading`` (P+1, B) [rad] (unwrapped), ``nodes``
+  (P+1, 3, n+1, B) [m] node positions at the end of every interval (row 0: the start);
+  ``contact_lateral`` / ``contact_vertical`` (P, n, B) [N] interval means; per snake
+  ``lift``, ``phase``, ``finite``, ``fail_time``;
+* ``summary.csv``: one row per snake (displacement of the centre of mass, heading change,
+  finite flag, failure);
+* ``top_view.png`` and ``side_view.png``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import asdict, dataclass, field, fields
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import FRICTION_PRESETS, FrictionMap, SnakeSpec
+
+TRAJECTORIES = "trajectories.npz"
+SUMMARY = "summary.csv"
+TOP_VIEW = "top_view.png"
+SIDE_VIEW = "side_view.png"
+
+SUMMARY_COLUMNS = ["snake", "friction", "lift", "phase", "com_dx", "com_dy", "com_dz",
+                   "com_along", "com_across", "heading_change_rad", "turning_rate_rad_s",
+                   "finite", "fail_time_s", "fail_reason"]
+
+
+def _opt(help: str, **kw) -> dict[str, Any]:
+    """CLI metadata of a config field (read by :mod:`snakenav.cli`)."""
+    return {"help": help, **kw}
+
+
+@dataclass(frozen=True)
+class SimulateConfig:
+    """One ``snakenav simulate`` run.  The batch is the grid ``lift x phase``."""
+
+    friction: str = field(default="anisotropic", metadata=_opt(
+        "ground friction preset", choices=tuple(sorted(FRICTION_PRESETS))))
+    lift: tuple[float, ...] = field(default=(0.0,), metadata=_opt(
+        "vertical-wave activation ratio(s) A in [0, 1]", metavar="A"))
+    phase: tuple[float, ...] = field(default=(0.0,), metadata=_opt(
+        "vertical-wave phase offset(s) Phi in [0, 1]", metavar="P"))
+    time: float = field(default=10.0, metadata=_opt("simulated time [s]", metavar="S"))
+    out: str | None = field(default=None, metadata=_opt(
+        "run folder (default: runs/simulate-<date>-<time>)", metavar="DIR"))
+    overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
+    seed: int = field(default=0, metadata=_opt("seed of the random initial headings"))
+    heading_spread: float = field(default=0.0, metadata=_opt(
+        "standard deviation of random initial headings [rad] (0: all along +x)"))
+    snapshots: int = field(default=5, metadata=_opt("body snapshots drawn in the figures"))
+    progress: bool = field(default=True, metadata=_opt("show a progress bar of simulated time"))
+    snake: SnakeSpec = field(default_factory=SnakeSpec)
+
+    def __post_init__(self) -> None:
+        if self.friction not in FRICTION_PRESETS:
+            raise ValueError(f"friction must be one of {sorted(FRICTION_PRESETS)}, got {self.friction!r}")
+        for name in ("lift", "phase"):
+            vals = getattr(self, name)
+            if not isinstance(vals, tuple) or not vals:
+                raise ValueError(f"{name} needs at least one value, got {vals!r}")
+            for v in vals:
+                if not isinstance(v, (int, float)) or not math.isfinite(v) or not 0.0 <= v <= 1.0:
+                    raise ValueError(f"{name} values must be in [0, 1], got {v!r}")
+        if not isinstance(self.time, (int, float)) or not math.isfinite(self.time) or self.time <= 0:
+            raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
+        interval = self.sample_interval
+        k = self.time / interval
+        if abs(k - round(k)) > 1e-6 * max(k, 1.0) or round(k) < 1:
+            raise ValueError(f"time = {self.time:g} s must be a whole number of sampling intervals "
+                             f"({interval:g} s = period / samples_per_period)")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
+            raise TypeError(f"seed must be an int, got {self.seed!r}")
+        if not math.isfinite(self.heading_spread) or self.heading_spread < 0:
+            raise ValueError(f"heading_spread must be >= 0 rad, got {self.heading_spread!r}")
+        if not isinstance(self.snapshots, int) or self.snapshots < 1:
+            raise ValueError(f"snapshots must be an int >= 1, got {self.snapshots!r}")
+
+    @property
+    def sample_interval(self) -> float:
+        return self.snake.period / self.snake.samples_per_period
+
+    @property
+    def batch(self) -> int:
+        return len(self.lift) * len(self.phase)
+
+    def grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lift, phase) per snake, each (B,): lift outer, phase inner."""
+        lift, phase = np.meshgrid(np.asarray(self.lift, float), np.asarray(self.phase, float), indexing="ij")
+        return lift.ravel(), phase.ravel()
+
+    def intervals(self) -> list[float]:
+        """Durations of the compiled calls: whole periods, then the remainder."""
+        T = self.snake.period
+        n_full = int(math.floor(self.time / T + 1e-9))
+        rest = self.time - n_full * T
+        out = [T] * n_full
+        if rest > 1e-9 * T:
+            out.append(round(rest / self.sample_interval) * self.sample_interval)
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "SimulateConfig":
+        data = dict(data)
+        names = {f.name for f in fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise ValueError(f"unknown SimulateConfig field(s): {sorted(unknown)}")
+        if "snake" in data and isinstance(data["snake"], dict):
+            data["snake"] = SnakeSpec.from_dict(data["snake"])
+        for k in ("lift", "phase"):
+            if k in data:
+                data[k] = tuple(data[k])
+        return cls(**data)
+
+
+def _report_failure(b: int, lift: float, phase: float, t: float, reason: str) -> None:
+    from tqdm import tqdm  # noqa: PLC0415
+
+    tqdm.write(f"snakenav simulate: snake {b} (lift {lift:g}, phase {phase:g}) became non-finite "
+               f"at t = {t:.4g} s: {reason}; it is frozen and the rest of the batch goes on",
+               file=sys.stderr)
+
+
+def run_simulate(config: SimulateConfig) -> Path:
+    """Run the batch of ``config`` and write its run folder; returns the folder."""
+    from tqdm import tqdm  # noqa: PLC0415
+
+    from .. import plots  # noqa: PLC0415
+    from ..rod.model import Control, Ground, advance, build_model, init_state  # noqa: PLC0415
+    from ..runio import create_run_folder, write_config, write_csv, write_npz  # noqa: PLC0415
+
+    out = config.out or datetime.now().strftime("runs/simulate-%Y%m%d-%H%M%S")
+    folder = create_run_folder(out, overwrite=config.overwrite)
+    write_config(folder, "simulate", config.to_dict())
+
+    spec = config.snake
+    B = config.batch
+    lift, phase = config.grid()
+    ground = Ground(friction=FrictionMap.uniform(config.friction))
+    model = build_model(spec, ground)
+    rng = np.random.default_rng(config.seed)
+    heading0 = rng.normal(0.0, config.heading_spread, B) if config.heading_spread > 0 else np.zeros(B)
+    state = init_state(model, B, heading=heading0)
+    control = Control(lift=lift, phase=phase)
+
+    mass = model.mass
+    com0 = np.einsum("i,cib->cb", mass, state.x) / mass.sum()
+    d0 = state.x[:, -1, :] - state.x[:, 0, :]
+    times, coms = [np.zeros(1)], [com0[None]]
+    period_time, headings, nodes = [0.0], [np.arctan2(d0[1], d0[0])], [state.x.copy()]
+    c_lat, c_vert = [], []
+    reported = np.zeros(B, dtype=bool)
+    t = 0.0
+    with tqdm(total=config.time, unit="s", desc="simulated time", disable=not config.progress,
+              file=sys.stderr, bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s [{elapsed}<{remaining}]") as bar:
+        for duration in config.intervals():
+            state, step = advance(model, state, control, duration)
+            K = step.com_track.shape[0]
+            times.append(t + duration * np.arange(1, K + 1) / K)
+            coms.append(step.com_track)
+            t += duration
+            period_time.append(t)
+            headings.append(step.heading)
+            nodes.append(step.x)
+            c_lat.append(step.contact_lateral)
+            c_vert.append(step.contact_vertical)
+            for b in np.flatnonzero(~step.finite & ~reported):
+                _report_failure(int(b), lift[b], phase[b], float(step.fail_time[b]), step.fail_reason[b])
+                reported[b] = True
+            bar.update(duration)
+
+    time_track = np.concatenate(times)
+    com = np.concatenate(coms, axis=0)
+    heading = np.unwrap(np.stack(headings), axis=0)
+    nodes = np.stack(nodes)
+    finite = state.alive.astype(bool)
+    write_npz(folder, TRAJECTORIES, time=time_track, com=com, period_time=np.asarray(period_time),
+              heading=heading, nodes=nodes, contact_lateral=np.stack(c_lat),
+              contact_vertical=np.stack(c_vert), lift=lift, phase=phase, finite=finite,
+              fail_time=state.fail_time, heading0=heading0)
+
+    disp = com[-1] - com[0]
+    along = disp[0] * np.cos(heading0) + disp[1] * np.sin(heading0)
+    across = -disp[0] * np.sin(heading0) + disp[1] * np.cos(heading0)
+    dh = heading[-1] - heading[0]
+    reasons = [_reason(c) for c in state.fail_code]
+    rows = [{
+        "snake": b, "friction": config.friction, "lift": float(lift[b]), "phase": float(phase[b]),
+        "com_dx": float(disp[0, b]), "com_dy": float(disp[1, b]), "com_dz": float(disp[2, b]),
+        "com_along": float(along[b]), "com_across": float(across[b]),
+        "heading_change_rad": float(dh[b]), "turning_rate_rad_s": float(dh[b] / config.time),
+        "finite": bool(finite[b]), "fail_time_s": float(state.fail_time[b]), "fail_reason": reasons[b],
+    } for b in range(B)]
+    write_csv(folder, SUMMARY, rows, SUMMARY_COLUMNS)
+
+    labels = [f"\u03a6 = {phase[b]:.2f}, A = {lift[b]:.2f}" + ("" if finite[b] else " (failed)")
+              for b in range(B)]
+    picks = np.unique(np.round(np.linspace(0, len(period_time) - 1, config.snapshots + 1)[1:]).astype(int))
+    snap_times = [float(period_time[i]) for i in picks]
+    title = f"{config.friction} friction, {config.time:g} s"
+    plots.top_view(com, nodes[picks], labels, spec.length, folder / TOP_VIEW, snap_times,
+                   title=f"Top view: {title}")
+    plots.side_view(nodes[picks], labels, spec.length, folder / SIDE_VIEW, ground.height,
+                    spec.radius, snap_times, title=f"Side view: {title}")
+    return folder
+
+
+def _reason(code) -> str:
+    from ..rod.engine import FAIL_NAMES  # noqa: PLC0415
+
+    return FAIL_NAMES.get(int(code), f"failure code {int(code)}")
+
+
+Config = SimulateConfig
+run = run_simulate
+HELP = "run open-loop gaits (a grid of lifts x phases as one batch) and write a run folder"
+
+__all__ = ["SimulateConfig", "run_simulate", "SUMMARY_COLUMNS"]

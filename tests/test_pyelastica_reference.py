@@ -1,0 +1,176 @@
+"""The same snake in PyElastica 1.0.0 and in snakenav: node positions agree.
+
+Setup: the engine's default snake (n = 30, dt = 2.5e-4 s), anisotropic ground, lateral
+muscle wave only (no lift), 4 s from rest (1 s torque ramp), built in PyElastica by
+:func:`snakenav.reference.build_reference` (``RodPlaneContactWithAnisotropicFriction``
+with zero static friction, ``MuscleTorques`` with the same B-spline, ``GravityForces``,
+``AnalyticalLinearDamper``, ``PositionVerlet``).
+
+Measured (this machine, 2-core Xeon; both codes in float64):
+
+=========  ===================  ===============  ===================================
+time [s]   max node dist [mm]   COM diff [mm]    with the engine's law in PyElastica
+=========  ===================  ===============  ===================================
+1          1.14                 0.14             0.55 mm node / 0.19 mm COM
+2          8.9                  4.5              2.1 / 0.97
+3          11.9                 10.1             2.4 / 2.1
+4          11.4                 10.5             2.0 / 2.0
+=========  ===================  ===============  ===================================
+
+Where the two laws differ: both use Gazzola et al. 2018 eq. 4.8, but PyElastica scales the
+kinetic friction by the force-cancellation part of the normal response alone, while the
+engine scales it by the whole normal force (cancellation + penalty k * penetration +
+damping -nu v_n, clamped at N >= 0).  The clamp never acts here (replacing it by |N| changes
+nothing measurable); the friction scaling is what matters: putting the engine's law into
+PyElastica (``EngineLawPlaneContact`` below, numpy, used only here) cuts the difference from
+11.9 mm to 2.4 mm.  The difference builds up while the snake starts to slip (1-3 s, a
+stick-slip onset that is sensitive to every detail, including dt) and then stays constant:
+the steady crawling speed agrees to 0.2 %.  The rest (about 2 mm) is that sensitivity
+acting on round-off-level differences (fast-math, polynomial rotations).
+
+Tolerances (measured value x ~1.7): PyElastica's own class, 2 mm at 1 s and 20 mm up to
+4 s on node positions, 0.5 mm on the COM at 1 s, 1 % on the steady speed (3-4 s); with the
+engine's law, 1 mm at 1 s and 4 mm up to 4 s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from snakenav.config import FrictionMap, SnakeSpec
+from snakenav.rod.model import Control, Ground, advance, build_model, init_state, bspline_envelope
+
+elastica = pytest.importorskip("elastica")
+
+from snakenav import reference  # noqa: E402
+
+SECONDS = 4
+SPEC = SnakeSpec()  # the engine's default resolution (n = 30, dt = 2.5e-4 s)
+FRICTION = FrictionMap.uniform("anisotropic")
+
+
+@pytest.fixture(scope="module")
+def engine_run():
+    model = build_model(SPEC, Ground(friction=FRICTION))
+    state = init_state(model, 1)
+    xs = []
+    for _ in range(SECONDS):
+        state, out = advance(model, state, Control.constant(1, lift=0.0, phase=0.0))
+        assert out.finite[0]
+        xs.append(out.x[:, :, 0])
+    return model, np.stack(xs)
+
+
+def _com(model, x):
+    return x @ model.mass / model.mass.sum()
+
+
+def _compare(model, ours, theirs):
+    node = [1e3 * np.linalg.norm(a - b, axis=0).max() for a, b in zip(ours, theirs)]
+    com = [1e3 * np.linalg.norm(_com(model, a) - _com(model, b)) for a, b in zip(ours, theirs)]
+    return np.array(node), np.array(com)
+
+
+def test_reference_has_the_same_rod(engine_run):
+    model, _ = engine_run
+    _, rod = reference.build_reference(SPEC, FRICTION.materials[0])
+    np.testing.assert_allclose(rod.mass, model.mass, rtol=1e-12)
+    np.testing.assert_allclose(rod.rest_lengths, model.rest_lengths, rtol=1e-12)
+    np.testing.assert_allclose(np.diagonal(rod.mass_second_moment_of_inertia).T, model.inertia, rtol=1e-12)
+    np.testing.assert_allclose(np.diagonal(rod.shear_matrix).T, model.shear_matrix, rtol=1e-12)
+    np.testing.assert_allclose(np.diagonal(rod.bend_matrix).T, model.bend_matrix, rtol=1e-12)
+    init = init_state(model, 1)
+    np.testing.assert_allclose(rod.position_collection, init.x[:, :, 0], atol=1e-15)
+    np.testing.assert_allclose(rod.director_collection.reshape(9, -1), init.Q[:, :, 0], atol=1e-15)
+    # PyElastica's envelope at s = (n - i) / n for interior node i, the engine's s_head
+    from elastica.utils import _bspline
+
+    spline = _bspline(np.asarray(SPEC.lateral_coeffs))[0]
+    np.testing.assert_allclose(spline(model.s_head), bspline_envelope(SPEC.lateral_coeffs, model.s_head),
+                               rtol=1e-12)
+
+
+def test_node_positions_agree_with_pyelastica(engine_run):
+    model, ours = engine_run
+    _, theirs = reference.run_reference(SPEC, FRICTION.materials[0], SECONDS, samples=SECONDS)
+    node, com = _compare(model, ours, theirs)
+    print(f"max node distance [mm] per second: {np.round(node, 3)}; COM [mm]: {np.round(com, 3)}")
+    assert node[0] < 2.0 and com[0] < 0.5
+    assert np.all(node < 20.0)
+    # steady crawling speed over the last second (the snake is well past its onset)
+    v_ours = _com(model, ours[-1])[0] - _com(model, ours[-2])[0]
+    v_theirs = _com(model, theirs[-1])[0] - _com(model, theirs[-2])[0]
+    assert v_ours > 0.1  # it crawls forward (m per period)
+    assert abs(v_ours / v_theirs - 1.0) < 0.01
+
+
+class _EngineLawPlaneContact(elastica.NoContact):
+    """The engine's plane law (snakenav.rod.kernels.contact_force) on a PyElastica rod, in numpy.
+
+    Normal force N = max(-min(f_n, 0) + k max(-gap, 0) - nu v_n, 0) on elements within the
+    surface tolerance; kinetic friction mu N along the in-plane tangent (forward/backward)
+    and across it (rolling, with the w x (-R n) slip of the contact point), each ramped in
+    between 1x and 2x the slip tolerance, and split in proportion to the slip velocity.
+    """
+
+    def __init__(self, k, nu, slip_velocity_tol, mu, surface_tol):
+        super().__init__()
+        self.k, self.nu, self.tol, self.mu, self.surface_tol = k, nu, slip_velocity_tol, mu, surface_tol
+
+    @property
+    def _allowed_system_two(self):
+        return [elastica.Plane]
+
+    def apply_contact(self, system_one, system_two, time=0.0):
+        rod = system_one
+        f = rod.internal_forces + rod.external_forces
+        fe = 0.5 * (f[:, :-1] + f[:, 1:])
+        fe[:, 0] += 0.5 * f[:, 0]
+        fe[:, -1] += 0.5 * f[:, -1]
+        x, v, m = rod.position_collection, rod.velocity_collection, rod.mass
+        gap = 0.5 * (x[2, :-1] + x[2, 1:]) - rod.radius
+        ve = (m[:-1] * v[:, :-1] + m[1:] * v[:, 1:]) / (m[:-1] + m[1:])
+        N = np.maximum(-np.minimum(fe[2], 0.0) + self.k * np.maximum(-gap, 0.0) - self.nu * ve[2], 0.0)
+        axial = rod.tangents.copy()
+        axial[2] = 0.0
+        axial /= np.linalg.norm(axial, axis=0) + 1e-14
+        rolling = np.stack([axial[1], -axial[0], np.zeros_like(axial[0])])  # axial x (0, 0, 1)
+        arm = np.array([0.0, 0.0, -1.0])[:, None] * rod.radius
+        omega_lab = np.einsum("jim,jm->im", rod.director_collection, rod.omega_collection)
+        spin = np.cross(omega_lab.T, arm.T).T
+        va = (ve * axial).sum(0)
+        vr = ((ve + spin) * rolling).sum(0)
+        wa = np.clip(np.abs(va) / self.tol - 1.0, 0.0, 1.0)
+        wr = np.clip(np.abs(vr) / self.tol - 1.0, 0.0, 1.0)
+        speed = np.sqrt(va**2 + vr**2) + 1e-14
+        fa = -wa * np.where(va > 0.0, self.mu[0], self.mu[1]) * N * va / speed
+        fr = -wr * self.mu[2] * N * vr / speed
+        out = (gap > self.surface_tol)
+        force = fa * axial + fr * rolling
+        force[2] += N
+        force[:, out] = 0.0
+        rod.external_forces[:, :-1] += 0.5 * force
+        rod.external_forces[:, 1:] += 0.5 * force
+        f_roll = fr * rolling
+        f_roll[:, out] = 0.0
+        torque = np.cross(arm.T, f_roll.T).T
+        rod.external_torques[:] += np.einsum("ijm,jm->im", rod.director_collection, torque)
+
+
+def test_with_the_engines_contact_law_the_rest_agrees(engine_run, monkeypatch):
+    """Same comparison with the engine's normal-force law inside PyElastica: the residual
+    after the contact-law difference is removed (see the module docstring)."""
+    model, ours = engine_run
+    fc = FRICTION.materials[0]
+
+    class EngineLaw(_EngineLawPlaneContact):  # the constructor signature build_reference uses
+        def __init__(self, k, nu, slip_velocity_tol, static_mu_array, kinetic_mu_array):
+            super().__init__(k, nu, slip_velocity_tol, kinetic_mu_array, SPEC.surface_tol)
+
+    monkeypatch.setattr(elastica, "RodPlaneContactWithAnisotropicFriction", EngineLaw)
+    _, theirs = reference.run_reference(SPEC, fc, SECONDS, samples=SECONDS)
+    node, com = _compare(model, ours, theirs)
+    print(f"engine law in PyElastica: max node distance [mm]: {np.round(node, 3)}; COM: {np.round(com, 3)}")
+    assert node[0] < 1.0
+    assert np.all(node < 4.0)
