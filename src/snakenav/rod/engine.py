@@ -24,6 +24,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from ..ground.grid import mesh_query
 from ..ground.plane import plane_query
 from .kernels import (contact_force, cross, exp_small, matTvec, matvec, relative_rotation_vector,
                       rotate_frame)
@@ -44,9 +45,21 @@ MAX_DIST = 1.0e4  # m from the origin
 
 
 @njit(inline="always")
-def _ground_query(ground, px, py, pz, radius):
-    kind, height, class_mu, base, regions = ground
+def _ground_query(kind, height, class_mu, base, regions, m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10,
+                  px, py, pz, radius):
+    """The one ground-contact interface: plane with friction map (kind 0) or mesh (kind 1).
+
+    (The mesh tuple arrives unpacked: numba's parallel loops cannot take nested tuples.)
+    """
+    if kind == 1:
+        return _mesh_query_call(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, px, py, pz, radius)
     return plane_query(height, class_mu, base, regions, px, py, pz, radius)
+
+
+@njit(cache=True, error_model="numpy")
+def _mesh_query_call(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, px, py, pz, radius):
+    """A real call (not inlined): the grid search is scalar code and would only slow compiling."""
+    return mesh_query((m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10), px, py, pz, radius)
 
 
 LANES = 32  # most snakes per block: the inner loops over them run in SIMD registers
@@ -104,7 +117,8 @@ def advance_kernel(
         total_mass += mass[i]
     half = 0.5 * dt
     n_blocks = (B + lanes - 1) // lanes
-    kind, height, class_mu, base, regions = ground
+    kind, height, class_mu, base, regions, mesh = ground
+    m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10 = mesh
     uniform_plane = kind == 0 and regions.shape[0] == 0
     for blk in prange(n_blocks):
         # a runtime block width keeps LLVM from unrolling the lane loops into scalar code
@@ -340,9 +354,12 @@ def advance_kernel(
                         px = 0.5 * (xl[0, i, j] + xl[0, i + 1, j])
                         py = 0.5 * (xl[1, i, j] + xl[1, i + 1, j])
                         pz = 0.5 * (xl[2, i, j] + xl[2, i + 1, j])
-                        nx, ny, nz, gap, mf, mb, mt, status = _ground_query(ground, px, py, pz, radius)
-                        if status != 0:
+                        nx, ny, nz, gap, mf, mb, mt, status = _ground_query(
+                            kind, height, class_mu, base, regions, m0, m1, m2, m3, m4, m5, m6, m7, m8,
+                            m9, m10, px, py, pz, radius)
+                        if status == 1:  # outside the terrain's indexed region
                             offl[j] += 1
+                        if status != 0:
                             gap = 1e30
                         qn[0, i, j] = nx
                         qn[1, i, j] = ny

@@ -39,19 +39,42 @@ def bspline_envelope(coeffs, s):
     return BSpline(knots, c, deg, extrapolate=False)(np.asarray(s, dtype=np.float64))
 
 
-@dataclass(frozen=True)
+def _no_mesh():
+    """Placeholder mesh arrays with the types of MeshGround.arrays() (one compiled kernel)."""
+    return (0.0, 0.0, 1.0, 1, 1, 0.0, np.zeros(1, np.int32), np.full((1, 1), -1, np.int32),
+            np.zeros((1, 18)), np.zeros(1, np.int32), np.zeros((1, 3)))
+
+
+@dataclass(frozen=True, eq=False)
 class Ground:
-    """A ground for the engine: an analytic plane with a friction map (a mesh plugs in here)."""
+    """The ground the snakes crawl on: one contact operator for the engine.
+
+    Either an analytic horizontal plane at ``height`` whose friction is the ``friction`` map,
+    or, when ``mesh`` is given, a grid-indexed triangle terrain
+    (:func:`snakenav.ground.grid.build_grid`) whose faces carry their own friction classes.
+    """
 
     friction: FrictionMap = field(default_factory=lambda: FrictionMap.uniform("anisotropic"))
     height: float = 0.0
+    mesh: object | None = None
 
     def arrays(self):
         class_mu, base, regions = friction_map_arrays(self.friction)
-        return (GROUND_PLANE, float(self.height), class_mu, np.int64(base), regions)
+        if self.mesh is None:
+            return (GROUND_PLANE, float(self.height), class_mu, np.int64(base), regions, _no_mesh())
+        mesh_arrays = self.mesh.arrays()
+        return (GROUND_MESH, 0.0, class_mu, np.int64(base), regions, mesh_arrays)
 
     def surface_height(self, x, y):
-        return np.full(np.broadcast(x, y).shape, self.height)
+        if self.mesh is None:
+            return np.full(np.broadcast(x, y).shape, self.height)
+        from ..ground.terrain import surface_heights
+        z = surface_heights(self.mesh, x, y)
+        if not np.all(np.isfinite(z)):
+            bad = np.flatnonzero(~np.isfinite(np.ravel(z)))[0]
+            xb, yb = np.broadcast_to(x, z.shape).ravel()[bad], np.broadcast_to(y, z.shape).ravel()[bad]
+            raise ValueError(f"no terrain surface under ({xb:.3f}, {yb:.3f}) m: the snake must start on the mesh")
+        return z
 
 
 @dataclass(frozen=True)
@@ -184,20 +207,29 @@ def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0) -> Rod
     heading = np.broadcast_to(np.asarray(heading, dtype=np.float64), (batch,))
     if not (np.all(np.isfinite(tail)) and np.all(np.isfinite(heading))):
         raise ValueError("tail and heading must be finite")
-    s = np.concatenate([[0.0], np.cumsum(model.rest_lengths)])
     ch, sh = np.cos(heading), np.sin(heading)
     x = np.empty((3, n + 1, batch))
-    x[0] = tail[0][None, :] + s[:, None] * ch[None, :]
-    x[1] = tail[1][None, :] + s[:, None] * sh[None, :]
-    zg = model.ground.surface_height(x[0], x[1])
-    x[2] = zg + model.spec.radius
-    # d1 = +z (dorsal normal), d3 = tangent, d2 = d3 x d1
-    Q = np.zeros((9, n, batch))
-    Q[2] = 1.0                      # d1 = (0, 0, 1)
-    Q[3] = sh[None, :]              # d2 = (sin h, -cos h, 0)
-    Q[4] = -ch[None, :]
-    Q[6] = ch[None, :]              # d3 = (cos h, sin h, 0)
-    Q[7] = sh[None, :]
+    x[0, 0], x[1, 0] = tail[0], tail[1]
+    x[2, 0] = model.ground.surface_height(x[0, 0], x[1, 0]) + model.spec.radius
+    # lay the rod on the surface node by node: the horizontal step d is solved so that each
+    # element keeps its rest length over uneven ground (fixed point, a few iterations)
+    for i in range(n):
+        l0 = model.rest_lengths[i]
+        d = np.full(batch, l0)
+        for _ in range(6):
+            xn, yn = x[0, i] + d * ch, x[1, i] + d * sh
+            zn = model.ground.surface_height(xn, yn) + model.spec.radius
+            d = np.sqrt(np.maximum(l0**2 - (zn - x[2, i]) ** 2, (0.2 * l0) ** 2))
+        x[0, i + 1], x[1, i + 1], x[2, i + 1] = xn, yn, zn
+    # frames along the chords: d3 = tangent, d1 = the up direction made normal to it
+    t = np.diff(x, axis=1)
+    t /= np.linalg.norm(t, axis=0, keepdims=True)
+    up = np.zeros_like(t)
+    up[2] = 1.0
+    d1 = up - (t * up).sum(axis=0, keepdims=True) * t
+    d1 /= np.linalg.norm(d1, axis=0, keepdims=True)
+    d2 = np.cross(t, d1, axis=0)
+    Q = np.concatenate([d1, d2, t], axis=0)  # rows d1, d2, d3 flattened row-major
     return RodState(
         x=x, v=np.zeros_like(x), Q=Q, w=np.zeros((3, n, batch)),
         time=np.zeros(batch), alive=np.ones(batch, dtype=np.int64),

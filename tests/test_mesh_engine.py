@@ -1,0 +1,89 @@
+"""The mesh ground inside the engine: flat mesh == analytic plane, and a real Mars patch."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from snakenav.config import FrictionMap, SnakeSpec
+from snakenav.ground.generators import heightfield_to_mesh
+from snakenav.ground.grid import build_grid
+from snakenav.ground.mesh import load_mesh
+from snakenav.ground.terrain import surface_heights
+from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+
+MARS = Path(__file__).resolve().parents[1].parent / "shared" / "terrains" / "mars-spirit-navcam.obj"
+L = 0.8
+
+
+def flat_mesh_ground(size=4.0, h=0.02):
+    n = int(round(size / h)) + 1
+    z = np.zeros((n, n))
+    mesh = heightfield_to_mesh(z, x0=-size / 2, y0=-size / 2, dx=h, face_class="anisotropic")
+    return Ground(mesh=build_grid(mesh))
+
+
+def test_flat_mesh_reproduces_the_analytic_plane():
+    """Same gaits on z = 0 as a plane and as a triangle mesh (edge 2 cm) for 5 s.
+
+    Both give normal +z (to 1e-14) and the same gap, but frictional crawling is extremely
+    sensitive: moving the plane run's nodes by 1e-14 m changes its nodes by ~1 mm after 1 s.
+    So the mesh run must stay as close to the plane run as that perturbed plane run does
+    (within 5x, or 2 mm), for the centre of mass and the heading.
+    """
+    spec = SnakeSpec()
+    plane = build_model(spec, Ground(FrictionMap.uniform("anisotropic")))
+    mesh = build_model(spec, flat_mesh_ground())
+    ctl = Control(np.array([0.0, 1.0]), np.array([0.0, 0.2]))
+    sp, sm = init_state(plane, 2, tail=(-0.5, 0.1)), init_state(mesh, 2, tail=(-0.5, 0.1))
+    sq = sp.copy()
+    sq.x[2] += 1e-14
+    for _ in range(5):
+        sp, op = advance(plane, sp, ctl)
+        sq, oq = advance(plane, sq, ctl)
+        sm, om = advance(mesh, sm, ctl)
+    assert om.finite.all() and (om.off_ground == 0).all()
+    travelled = np.linalg.norm(op.com[:2] - np.array([[-0.1], [0.1]]), axis=0)
+    assert np.all(travelled > 0.3)
+    d_mesh = np.linalg.norm(om.com - op.com, axis=0)
+    d_pert = np.linalg.norm(oq.com - op.com, axis=0)
+    assert np.all(d_mesh < np.maximum(5 * d_pert, 2e-3)), (d_mesh, d_pert)
+    dh = np.abs(np.angle(np.exp(1j * (om.heading - op.heading))))
+    assert np.all(dh < 0.05), dh
+
+
+def test_elements_leaving_the_terrain_are_flagged_not_crashed():
+    ground = flat_mesh_ground(size=1.2)
+    model = build_model(SnakeSpec(), ground)
+    state = init_state(model, 1, tail=(-0.55, 0.0))
+    for _ in range(6):
+        state, out = advance(model, state, Control.constant(1))
+    assert out.off_ground[0] > 0  # the head slithered off the 1.2 m patch (after ~5 s)
+    assert np.all(np.isfinite(state.x))
+
+
+@pytest.mark.skipif(not MARS.exists(), reason=f"real Mars terrain not found at {MARS}")
+def test_snake_crawls_20_s_on_a_cropped_patch_of_real_mars_terrain():
+    """MER Spirit Navcam mesh (Y-up, metres): reoriented to Z-up, a 4 m x 4 m patch cropped and
+    indexed; a lifting, turning snake crawls on it for 20 s without a blow-up."""
+    # the dense area near the rover, (-24..-20, 40.5..44.5) m, moved to the origin
+    patch = load_mesh(MARS, up_axis="y", translate=(22.0, -42.5, 0.0), crop=(-2.0, 2.0, -2.0, 2.0))
+    assert patch.report.n_cropped > 0
+    ground = Ground(mesh=build_grid(patch))
+    model = build_model(SnakeSpec(), ground)
+    # the patch has no data (stereo shadow) for x > 0.6 m and y > 1.2 m (a snake that crawls
+    # into such a hole falls through it): two snakes steer in circles on the covered part
+    state = init_state(model, 2, tail=((-1.5, -1.6), (0.0, -1.2)), heading=(0.0, 0.0))
+    z0 = state.x[2].copy()
+    moved = np.zeros(2)
+    for _ in range(20):
+        prev = state.x[:2].mean(axis=1)
+        state, out = advance(model, state, Control(np.array([1.0, 1.0]), np.array([0.7, 0.7])))
+        moved += np.linalg.norm(state.x[:2].mean(axis=1) - prev, axis=0)
+        assert out.finite.all(), out.fail_reason
+    assert np.all(moved > 0.5 * L)  # it really crawled
+    terrain = surface_heights(ground.mesh, state.x[0], state.x[1])  # NaN over data holes
+    ok = np.isfinite(terrain)
+    # resting on the surface, not sunk through it
+    assert np.all(state.x[2][ok] > terrain[ok] - model.spec.radius)
+    assert np.isfinite(z0).all()
