@@ -1,8 +1,9 @@
 """Tests of the coupled-oscillator FPF (snakenav.sensing).
 
 Signals are in N, times in s. The test signal is y(t) = a0 + a1 sin(2 pi t/T) + a2 sin(4 pi t/T + 0.3)
-with (a0, a1, a2) = (0.3, 0.5, 0.25) N, T = 1 s; the zero-mean part has RMS 0.395 N. The lab's
-basis [sin, sin 2, cos 2] has no constant mode, so hhat is compared with y - a0.
+with (a0, a1, a2) = (0.3, 0.5, 0.25) N, T = 1 s; the zero-mean part has RMS 0.395 N. The basis
+[1, sin, sin 2, cos 2] (the lab's plus a constant mode) represents the mean, so hhat is compared
+with y itself.
 hhat_history[n] is the estimate after assimilating sample n, i.e. of y at t_{n+1} = (n+1) dt.
 """
 
@@ -32,11 +33,11 @@ SIGNAL_RMS = math.sqrt(A1**2 / 2 + A2**2 / 2)
 
 
 def periodic_signal(n_steps, dt, n_groups, batch):
-    """(samples (n_steps, G, B) at t_n, zero-mean target (n_steps,) at t_{n+1})."""
+    """(samples (n_steps, G, B) at t_n, target y (n_steps,) at t_{n+1})."""
     t = np.arange(n_steps + 1) * dt
     y = A0 + A1 * np.sin(2 * np.pi * t / PERIOD) + A2 * np.sin(4 * np.pi * t / PERIOD + 0.3)
     samples = np.ascontiguousarray(np.broadcast_to(y[:-1, None, None], (n_steps, n_groups, batch)))
-    return samples, y[1:] - A0
+    return samples, y[1:]
 
 
 def rms_error(hhat, target, n_last):
@@ -263,7 +264,7 @@ def test_helpers_reject_bad_inputs():
 
 def reference_step(theta, omega, r, dZ, dt, sigma_w, eta, ridge):
     """Slow NumPy FPF step of one lane, written from the equations (not from the kernel)."""
-    phi = np.stack([np.sin(theta), np.sin(2 * theta), np.cos(2 * theta)])  # (3, N)
+    phi = np.stack([np.ones_like(theta), np.sin(theta), np.sin(2 * theta), np.cos(2 * theta)])  # (4, N)
     h = r @ phi
     hhat = h.mean()
     s, c = np.sin(theta), np.cos(theta)
@@ -275,7 +276,8 @@ def reference_step(theta, omega, r, dZ, dt, sigma_w, eta, ridge):
     new_theta = np.mod(theta + omega * dt
                        + (K * (dZ - 0.5 * (h + hhat) * dt) + 0.5 * K * dK * dt) / sigma_w**2,
                        2 * np.pi)
-    phi_new = np.stack([np.sin(new_theta), np.sin(2 * new_theta), np.cos(2 * new_theta)])
+    phi_new = np.stack([np.ones_like(new_theta), np.sin(new_theta), np.sin(2 * new_theta),
+                        np.cos(2 * new_theta)])
     new_r = r + eta * (dZ - hhat * dt) * phi_new.mean(axis=1)
     return new_theta, new_r, new_r @ phi_new.mean(axis=1)
 
@@ -320,7 +322,7 @@ def test_gain_is_finite_when_all_phases_coincide():
     state = fpf_init(spec, 1, 1)
     state.theta[...] = 0.01
     state.omega[...] = -2.0  # drifts below 0: must wrap to just under 2 pi
-    state.r[...] = np.array([0.5, 0.2, -0.1])[None, :, None]
+    state.r[...] = np.array([0.1, 0.5, 0.2, -0.1])[None, :, None]
     got = _lane_steps(state.theta, state.omega, state.r, state.hhat, 0, 0,
                       np.full(3, 0.02), 0.05, 0.2, 1.0)
     assert np.all(np.isfinite(got)) and np.all(np.isfinite(state.theta))
