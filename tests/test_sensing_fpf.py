@@ -2,7 +2,7 @@
 
 Signals are in N, times in s. The test signal is y(t) = a0 + a1 sin(2 pi t/T) + a2 sin(4 pi t/T + 0.3)
 with (a0, a1, a2) = (0.3, 0.5, 0.25) N, T = 1 s; the zero-mean part has RMS 0.395 N. The basis
-[1, sin, sin 2, cos 2] (the lab's plus a constant mode) represents the mean, so hhat is compared
+[1, sin, sin 2, cos 2, sin 3, cos 3] (the lab's plus a constant mode and a third harmonic) represents the mean, so hhat is compared
 with y itself.
 hhat_history[n] is the estimate after assimilating sample n, i.e. of y at t_{n+1} = (n+1) dt.
 """
@@ -240,10 +240,12 @@ def test_spec_rejects_bad_values(field, value):
     assert repr(value) in str(info.value)
 
 
-def test_spec_defaults_are_the_labs():
+def test_spec_defaults_are_the_labs_but_sigma_w():
+    """The lab's constants, except sigma_w = 0.1 (0.2 in the lab's fork): with 0.2 the filter
+    noise blurs the anisotropic/isotropic H1 levels of the sweep into each other."""
     spec = FPFSpec()
     assert (spec.n_oscillators, spec.omega_spread, spec.period, spec.sigma_w,
-            spec.learning_rate, spec.update_dt) == (100, 0.01, 1.0, 0.2, 1.0, 0.05)
+            spec.learning_rate, spec.update_dt) == (100, 0.01, 1.0, 0.1, 1.0, 0.05)
     with pytest.raises(Exception):
         spec.sigma_w = 1.0  # frozen
 
@@ -264,7 +266,8 @@ def test_helpers_reject_bad_inputs():
 
 def reference_step(theta, omega, r, dZ, dt, sigma_w, eta, ridge):
     """Slow NumPy FPF step of one lane, written from the equations (not from the kernel)."""
-    phi = np.stack([np.ones_like(theta), np.sin(theta), np.sin(2 * theta), np.cos(2 * theta)])  # (4, N)
+    phi = np.stack([np.ones_like(theta), np.sin(theta), np.sin(2 * theta), np.cos(2 * theta),
+                    np.sin(3 * theta), np.cos(3 * theta)])  # (6, N)
     h = r @ phi
     hhat = h.mean()
     s, c = np.sin(theta), np.cos(theta)
@@ -277,7 +280,7 @@ def reference_step(theta, omega, r, dZ, dt, sigma_w, eta, ridge):
                        + (K * (dZ - 0.5 * (h + hhat) * dt) + 0.5 * K * dK * dt) / sigma_w**2,
                        2 * np.pi)
     phi_new = np.stack([np.ones_like(new_theta), np.sin(new_theta), np.sin(2 * new_theta),
-                        np.cos(2 * new_theta)])
+                        np.cos(2 * new_theta), np.sin(3 * new_theta), np.cos(3 * new_theta)])
     new_r = r + eta * (dZ - hhat * dt) * phi_new.mean(axis=1)
     return new_theta, new_r, new_r @ phi_new.mean(axis=1)
 
@@ -322,7 +325,7 @@ def test_gain_is_finite_when_all_phases_coincide():
     state = fpf_init(spec, 1, 1)
     state.theta[...] = 0.01
     state.omega[...] = -2.0  # drifts below 0: must wrap to just under 2 pi
-    state.r[...] = np.array([0.1, 0.5, 0.2, -0.1])[None, :, None]
+    state.r[...] = np.array([0.1, 0.5, 0.2, -0.1, 0.05, 0.02])[None, :, None]
     got = _lane_steps(state.theta, state.omega, state.r, state.hhat, 0, 0,
                       np.full(3, 0.02), 0.05, 0.2, 1.0)
     assert np.all(np.isfinite(got)) and np.all(np.isfinite(state.theta))

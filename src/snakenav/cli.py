@@ -8,10 +8,16 @@ A subcommand is a module listed in :data:`SUBCOMMANDS` that defines
 * ``run(config)``: does the work;
 * ``HELP``: one line for ``snakenav --help``.
 
+A field whose metadata has ``positional=True`` becomes a positional argument instead.
+A module may instead define its own ``SUBCOMMANDS`` (name -> :class:`Subcommand`), for
+commands with sub-subcommands such as ``snakenav terrain generate``; each entry has the
+same ``Config``/``run``/``HELP`` triple.
+
 Defaults live only in the dataclasses: options that are not given are not passed, so the
-config's own defaults apply.  Invalid values are refused with the config's own error
-message and exit status 2, like any argparse usage error.  Adding a subcommand is one line
-in :data:`SUBCOMMANDS`.
+config's own defaults apply.  Invalid values (and unusable input files, raised by ``run`` as
+:class:`snakenav.runio.InputError`) are refused with their own error message and exit
+status 2, like any argparse usage error.  Adding a subcommand is one line in
+:data:`SUBCOMMANDS`.
 """
 
 from __future__ import annotations
@@ -27,7 +33,18 @@ from typing import Any, Sequence
 SUBCOMMANDS: dict[str, str] = {
     "simulate": "snakenav.experiments.simulate",
     "bench": "snakenav.bench",
+    "terrain": "snakenav.experiments.terrain",
 }
+
+
+@dataclasses.dataclass(frozen=True)
+class Subcommand:
+    """One entry of a module's own ``SUBCOMMANDS``: its config class, runner, help and description."""
+
+    Config: type
+    run: Any
+    HELP: str
+    description: str = ""
 
 
 def _none_or(kind):
@@ -78,12 +95,16 @@ def add_config_options(parser, cls, prefix: str = "", owner: str | None = None) 
         tp, optional = _split_optional(hints[f.name])
         if dataclasses.is_dataclass(tp):
             group = parser.add_argument_group(
-                f"{tp.__name__} options (every field of snakenav.config.{tp.__name__})")
+                f"{tp.__name__} options (every field of {tp.__module__}.{tp.__name__})")
             add_config_options(group, tp, prefix=f"{prefix}{f.name}.", owner=tp.__name__)
             continue
         meta = dict(f.metadata)
         default = _default_of(f)
         text = meta.pop("help", f"{owner}.{f.name}" if owner else f.name)
+        if meta.pop("positional", False):
+            parser.add_argument(prefix + f.name, metavar=meta.pop("metavar", f.name.upper()),
+                                help=text.replace("%", "%%"), type=tp, **meta)
+            continue
         kw: dict[str, Any] = {"dest": prefix + f.name, "default": argparse.SUPPRESS}
         if tp is bool:
             kw["action"] = argparse.BooleanOptionalAction
@@ -141,6 +162,16 @@ def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentPars
         module = _load(name)
         p = sub.add_parser(name, help=module.HELP, description=_first_paragraph(module.__doc__),
                            formatter_class=argparse.RawDescriptionHelpFormatter)
+        nested = getattr(module, "SUBCOMMANDS", None)
+        if nested:
+            inner = p.add_subparsers(dest="subcommand", metavar="SUBCOMMAND", required=True)
+            for inner_name, command in nested.items():
+                q = inner.add_parser(inner_name, help=command.HELP,
+                                     description=command.description or command.HELP,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+                add_config_options(q, command.Config)
+                q.set_defaults(_module=command, _parser=q)
+            continue
         add_config_options(p, module.Config)
         p.set_defaults(_module=module, _parser=p)
     return parser
@@ -148,14 +179,15 @@ def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentPars
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``snakenav COMMAND [options]``; returns the exit status (2 for usage errors)."""
-    from .runio import RunFolderExists  # noqa: PLC0415
+    from .runio import InputError, RunFolderExists  # noqa: PLC0415
 
     argv = list(sys.argv[1:] if argv is None else argv)
     # build only the named subcommand's parser when it is known (faster start-up)
     named = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser([named] if named in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
-    values = {k: v for k, v in vars(args).items() if k not in ("command", "_module", "_parser")}
+    values = {k: v for k, v in vars(args).items()
+              if k not in ("command", "subcommand", "_module", "_parser")}
     module, sub = args._module, args._parser
     try:
         config = config_from_options(module.Config, values)
@@ -163,7 +195,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sub.error(str(exc))
     try:
         module.run(config)
-    except RunFolderExists as exc:
+    except (RunFolderExists, InputError) as exc:
         sub.error(str(exc))
     return 0
 

@@ -15,7 +15,7 @@ GRAVITY = 9.81  # m/s^2
 
 # Default resolution, chosen by the convergence study (docs/convergence.md): the cheapest
 # (n_elem, dt) within 5 % of the converged forward speed, turning rate and contact forces.
-DEFAULT_N_ELEM = 30
+DEFAULT_N_ELEM = 50
 DEFAULT_DT = 2.5e-4
 
 # Lateral wave envelope (head -> tail), N m: the co-author's terrain-snake values.
@@ -121,7 +121,7 @@ class SnakeSpec(_Spec):
         the axial (E) and shear (G) waves between neighbouring nodes,
         omega = 2 c / dl with c = sqrt(E/rho) or sqrt(alpha_c G/rho), and the element
         rotation resisted by shear, omega = 2 sqrt(alpha_c G / rho) / R; the contact spring
-        adds omega = sqrt(k / m_node).  A safety factor 0.8 covers their coupling
+        adds omega = sqrt(k / m_node).  A safety factor 0.7 covers their coupling
         (measured: docs/convergence.md).
         """
         rho = self.density
@@ -136,7 +136,7 @@ class SnakeSpec(_Spec):
             2.0 * c_shear / self.radius,
             math.sqrt(self.contact_stiffness / m_node),
         )
-        return 0.8 * 2.0 / max(omegas)
+        return 0.7 * 2.0 / max(omegas)
 
     # -- validation ---------------------------------------------------------------------
     def validate(self) -> None:

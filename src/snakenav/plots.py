@@ -39,13 +39,139 @@ def _legend(ax, handles, labels, batch: int, **kw):
     ax.legend(h, lab, fontsize="small", framealpha=0.85, **kw)
 
 
+# colours of friction classes in maps (anisotropic: grey asphalt/gravel, isotropic: sand)
+MATERIAL_COLOURS = {"anisotropic": "#8c8c96", "isotropic": "#e3c98a"}
+_EXTRA_COLOURS = ("#7fa37a", "#a0705a", "#6a8fb3")
+
+
+def _material_colours(names: Sequence[str]):
+    return [MATERIAL_COLOURS.get(n, _EXTRA_COLOURS[i % len(_EXTRA_COLOURS)]) for i, n in enumerate(names)]
+
+
+def _edges(c: np.ndarray) -> tuple[float, float]:
+    h = 0.5 * (c[1] - c[0]) if len(c) > 1 else 0.5
+    return float(c[0] - h), float(c[-1] + h)
+
+
+def draw_materials(ax, xs, ys, classes, names: Sequence[str], length: float, alpha: float = 1.0):
+    """Draw a material raster: classes (ny, nx) index ``names`` at pixel centres xs, ys [m].
+
+    Returns legend handles (one patch per material present).
+    """
+    from matplotlib.colors import ListedColormap  # noqa: PLC0415
+    from matplotlib.patches import Patch  # noqa: PLC0415
+
+    colours = _material_colours(names)
+    ext = (*np.divide(_edges(xs), length), *np.divide(_edges(ys), length))
+    ax.imshow(np.asarray(classes), origin="lower", extent=ext, cmap=ListedColormap(colours),
+              vmin=-0.5, vmax=len(names) - 0.5, interpolation="nearest", alpha=alpha, zorder=0)
+    present = set(np.unique(classes).tolist())
+    return [Patch(facecolor=colours[i], edgecolor="k", lw=0.5, label=n)
+            for i, n in enumerate(names) if i in present]
+
+
+def draw_elevation(ax, xs, ys, z, classes, names: Sequence[str], length: float, radius: float):
+    """Draw an elevation raster z (ny, nx) [m] in units of ``radius`` with material outlines.
+
+    classes (ny, nx): friction class index per pixel (-1: none); the boundaries between classes
+    are drawn as black contour lines.  Returns the image (for a colour bar).
+    """
+    z = np.asarray(z, dtype=np.float64)
+    ext = (*np.divide(_edges(xs), length), *np.divide(_edges(ys), length))
+    zr = z / radius
+    finite = np.isfinite(zr)
+    lo = np.nanmin(zr) if finite.any() else 0.0
+    im = ax.imshow(zr - lo, origin="lower", extent=ext, cmap="terrain", interpolation="nearest",
+                   zorder=0)
+    classes = np.asarray(classes)
+    if classes is not None and len(set(np.unique(classes[classes >= 0]).tolist())) > 1:
+        gx, gy = np.meshgrid(np.asarray(xs) / length, np.asarray(ys) / length)
+        for k in np.unique(classes[classes >= 0])[:-1]:
+            ax.contour(gx, gy, (classes > k).astype(float), levels=[0.5], colors="k",
+                       linewidths=1.0, zorder=1)
+    return im
+
+
+def _draw_tracks(ax, tracks, length):
+    tracks = np.asarray(tracks)
+    colours = snake_colours(tracks.shape[2])
+    for b in range(tracks.shape[2]):
+        ax.plot(tracks[:, 0, b] / length, tracks[:, 1, b] / length, color="w", lw=3.0, zorder=2)
+        ax.plot(tracks[:, 0, b] / length, tracks[:, 1, b] / length, color=colours[b], lw=1.5, zorder=3)
+        ax.plot(tracks[0, 0, b] / length, tracks[0, 1, b] / length, "x", color=colours[b], ms=7,
+                mew=2, zorder=3)
+        ax.plot(tracks[-1, 0, b] / length, tracks[-1, 1, b] / length, "o", color=colours[b], ms=5,
+                zorder=3)
+
+
+def court_figure(panels, names: Sequence[str], length: float, path: str | Path,
+                 tracks: np.ndarray | None = None, title: str | None = None) -> Path:
+    """One panel per court: panels is a list of (title, xs, ys, classes (ny, nx)) rasters [m];
+    names: the material names the classes index; tracks (K, 3, B) [m] drawn on every panel."""
+    plt = _pyplot()
+    n = len(panels)
+    cols = 1 if n == 1 else 2
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.9 * rows), constrained_layout=True,
+                             squeeze=False)
+    handles = []
+    for ax, (name, xs, ys, cls) in zip(axes.ravel(), panels):
+        h = draw_materials(ax, xs, ys, cls, names, length)
+        handles.extend(x for x in h if x.get_label() not in {y.get_label() for y in handles})
+        if tracks is not None:
+            _draw_tracks(ax, tracks, length)
+        ax.set_title(name.replace(": ", "\n", 1), fontsize="medium")
+        ax.set_xlabel("x / L")
+        ax.set_ylabel("y / L")
+        ax.set_aspect("equal")
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles),
+               title="friction class (anisotropic: \u03bc_t/\u03bc_f = 10, isotropic: 1)")
+    if title:
+        fig.suptitle(title)
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def elevation_figure(xs, ys, z, classes, names: Sequence[str], length: float, radius: float,
+                     path: str | Path, title: str = "Elevation", tracks: np.ndarray | None = None) -> Path:
+    """Elevation map (Z above the lowest point, in units of R) with material outlines and
+    optional centre-of-mass tracks (K, 3, B) [m]; axes in units of L."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 6.0), constrained_layout=True)
+    im = draw_elevation(ax, xs, ys, z, classes, names, length, radius)
+    fig.colorbar(im, ax=ax, label="Z / R (above the lowest point)", shrink=0.85)
+    if tracks is not None:
+        _draw_tracks(ax, tracks, length)
+    present = sorted(set(np.unique(np.asarray(classes)[np.asarray(classes) >= 0]).tolist()))
+    sub = "classes: " + ", ".join(names[i] for i in present)
+    if len(present) > 1:
+        sub += " (black: boundaries)"
+    if tracks is not None:
+        sub += "\ncentre-of-mass track (x: start, dot: end)"
+    ax.set_title(f"{title}\n{sub}", fontsize="medium")
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("y / L")
+    ax.set_aspect("equal")
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def top_view(com_track: np.ndarray, snapshots: np.ndarray, labels: Sequence[str], length: float,
              path: str | Path, snapshot_times: Sequence[float] | None = None,
-             title: str = "Top view") -> Path:
+             title: str = "Top view", materials=None, elevation=None, radius: float = 0.009) -> Path:
     """Centre-of-mass tracks seen from above, with body snapshots.
 
     com_track: (K, 3, B) [m]; snapshots: (S, 3, n+1, B) node positions [m] at S instants
     (drawn faint to solid, the last one with a dot at the head); labels: (B,) legend text.
+    Underneath, optionally: ``materials`` = (xs, ys, classes (ny, nx), names), a friction-map
+    raster (a court), or ``elevation`` = (xs, ys, z (ny, nx) [m], classes, names), a terrain
+    drawn in units of ``radius``.
     """
     plt = _pyplot()
     com_track = np.asarray(com_track)
@@ -53,6 +179,14 @@ def top_view(com_track: np.ndarray, snapshots: np.ndarray, labels: Sequence[str]
     B = com_track.shape[2]
     colours = snake_colours(B)
     fig, ax = plt.subplots(figsize=(7.5, 6.5), constrained_layout=True)
+    extra = []
+    if materials is not None:
+        xs, ys, cls, names = materials
+        extra = draw_materials(ax, xs, ys, cls, names, length, alpha=0.8)
+    if elevation is not None:
+        xs, ys, z, cls, names = elevation
+        im = draw_elevation(ax, xs, ys, z, cls, names, length, radius)
+        fig.colorbar(im, ax=ax, label="Z / R (above the lowest point shown)", shrink=0.8)
     handles = []
     S = snapshots.shape[0]
     for b in range(B):
@@ -77,6 +211,9 @@ def top_view(com_track: np.ndarray, snapshots: np.ndarray, labels: Sequence[str]
     ax.set_title(f"{title}\n{sub}", fontsize="medium")
     ax.grid(True, alpha=0.3)
     _legend(ax, handles, labels, B, loc="best")
+    if extra:
+        ax.add_artist(ax.get_legend())
+        ax.legend(handles=extra, loc="lower right", fontsize="small", title="ground")
     path = Path(path)
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -91,7 +228,8 @@ def side_view(snapshots: np.ndarray, labels: Sequence[str], length: float, path:
     snapshots: (S, 3, n+1, B) node positions [m]; plotted against arc length from the head
     (rest arc length, s / L = 0 at the head), so lifted parts of a sidewinding or crawling
     body show at the same abscissa whatever its heading.  The last snapshot is solid, the
-    earlier ones faint.
+    earlier ones faint.  ground_height [m]: a scalar (a plane) or (S, n+1, B), the terrain
+    surface under each node.
     """
     plt = _pyplot()
     snapshots = np.asarray(snapshots)
@@ -103,7 +241,8 @@ def side_view(snapshots: np.ndarray, labels: Sequence[str], length: float, path:
     for b in range(B):
         c = colours[b]
         for s in range(S):
-            z = (snapshots[s, 2, :, b] - ground_height - radius) / length
+            g = ground_height[s, :, b] if np.ndim(ground_height) else ground_height
+            z = (snapshots[s, 2, :, b] - g - radius) / length
             last = s == S - 1
             (h,) = ax.plot(s_head, z, color=c, lw=1.6 if last else 0.8, alpha=1.0 if last else 0.25)
         handles.append(h)
@@ -125,4 +264,5 @@ def side_view(snapshots: np.ndarray, labels: Sequence[str], length: float, path:
     return path
 
 
-__all__ = ["top_view", "side_view", "snake_colours"]
+__all__ = ["top_view", "side_view", "snake_colours", "court_figure", "elevation_figure",
+           "draw_materials", "draw_elevation", "MATERIAL_COLOURS"]

@@ -27,6 +27,13 @@ class RunFolderExists(FileExistsError):
     """The run folder exists and is not empty, and overwriting was not asked for."""
 
 
+class InputError(ValueError):
+    """An input file (terrain, heightmap) cannot be read or used; the message says why.
+
+    The CLI reports it as a usage error (exit status 2).
+    """
+
+
 def package_version(name: str = "snakenav") -> str:
     try:
         return version(name)

@@ -52,10 +52,12 @@ __all__ = [
 # (harmonic 0, cosine = 1): contact forces have large means (the vertical force carries the
 # weight of the mid-body, ~0.4 N) and without it the filter tracks y - <y> at best, and fails
 # to track the oscillation when the mean is large (RMS error 0.44 N at a mean of 1 N; 0.04 N
-# with the constant mode).  The kernels are general in M_h: edit both tuples together.
+# with the constant mode).  The third harmonic lets H1 follow the lateral contact force's
+# waveform (it lifts the anisotropic/isotropic H1 separation of the sweep, docs/sensing.md).
+# The kernels are general in M_h: edit both tuples together.
 # They are compile-time constants of the kernels.
-BASIS_HARMONICS = (0, 1, 2, 2)
-BASIS_IS_COSINE = (1, 0, 0, 1)
+BASIS_HARMONICS = (0, 1, 2, 2, 3, 3)
+BASIS_IS_COSINE = (1, 0, 0, 1, 0, 1)
 N_BASIS = len(BASIS_HARMONICS)
 
 # Tikhonov term added to the diagonal of the 2x2 Galerkin matrix A. trace(A) = 1 always, so
@@ -92,7 +94,7 @@ class FPFSpec:
     n_oscillators: int = 100
     omega_spread: float = 0.01
     period: float = 1.0
-    sigma_w: float = 0.2
+    sigma_w: float = 0.1
     learning_rate: float = 1.0
     update_dt: float = 0.05
     seed: int = 0

@@ -1,7 +1,13 @@
-"""``snakenav simulate``: open-loop gaits of a batch of snakes on flat ground.
+"""``snakenav simulate``: open-loop gaits of a batch of snakes on flat ground, a friction
+court or a mesh terrain.
 
 Every (lift, phase) pair of the grid ``lift x phase`` is one snake; the whole grid runs as
-one batch, one control interval (period T) per compiled call.  The run folder holds:
+one batch, one control interval (period T) per compiled call.  The ground is the analytic
+plane with uniform ``--friction``, or a court (``--court court-I``: its friction map), or a
+mesh terrain (``--terrain FILE`` with the load options ``--up-axis --scale --translate
+--crop``; faces take their friction class from the file's material groups, faces without
+one get ``--friction``, and with ``--court`` too the court's map assigns the classes).  The
+run folder holds:
 
 * ``config.json``: this config (with the full SnakeSpec), snakenav version, git commit;
 * ``trajectories.npz``: ``time`` (K+1,) [s] and ``com`` (K+1, 3, B) [m] centre-of-mass
@@ -12,7 +18,8 @@ one batch, one control interval (period T) per compiled call.  The run folder ho
   ``lift``, ``phase``, ``finite``, ``fail_time``;
 * ``summary.csv``: one row per snake (displacement of the centre of mass, heading change,
   finite flag, failure);
-* ``top_view.png`` and ``side_view.png``.
+* ``top_view.png`` (over the court's regions or the terrain's elevation when given) and
+  ``side_view.png``.
 """
 
 from __future__ import annotations
@@ -27,6 +34,8 @@ from typing import Any
 import numpy as np
 
 from ..config import FRICTION_PRESETS, FrictionMap, SnakeSpec
+from ..ground.courts import COURTS
+from .terrain import MeshLoad
 
 TRAJECTORIES = "trajectories.npz"
 SUMMARY = "summary.csv"
@@ -35,7 +44,7 @@ SIDE_VIEW = "side_view.png"
 
 SUMMARY_COLUMNS = ["snake", "friction", "lift", "phase", "com_dx", "com_dy", "com_dz",
                    "com_along", "com_across", "heading_change_rad", "turning_rate_rad_s",
-                   "finite", "fail_time_s", "fail_reason"]
+                   "finite", "fail_time_s", "fail_reason", "off_ground_element_steps"]
 
 
 def _opt(help: str, **kw) -> dict[str, Any]:
@@ -48,7 +57,16 @@ class SimulateConfig:
     """One ``snakenav simulate`` run.  The batch is the grid ``lift x phase``."""
 
     friction: str = field(default="anisotropic", metadata=_opt(
-        "ground friction preset", choices=tuple(sorted(FRICTION_PRESETS))))
+        "ground friction preset (uniform ground; on a terrain: faces without a material)",
+        choices=tuple(sorted(FRICTION_PRESETS))))
+    court: str | None = field(default=None, metadata=_opt(
+        "heterogeneous friction court (replaces --friction; on a terrain: assigns face classes)",
+        choices=tuple(COURTS), metavar="COURT"))
+    terrain: str | None = field(default=None, metadata=_opt(
+        "mesh terrain file (.obj, .ply, .stl) instead of the analytic plane", metavar="FILE"))
+    tail: tuple[float, ...] = field(default=(0.0, 0.0), metadata=_opt(
+        "initial tail position X Y [m] (the snakes start straight along +x, on the ground)",
+        metavar="XY"))
     lift: tuple[float, ...] = field(default=(0.0,), metadata=_opt(
         "vertical-wave activation ratio(s) A in [0, 1]", metavar="A"))
     phase: tuple[float, ...] = field(default=(0.0,), metadata=_opt(
@@ -63,10 +81,18 @@ class SimulateConfig:
     snapshots: int = field(default=5, metadata=_opt("body snapshots drawn in the figures"))
     progress: bool = field(default=True, metadata=_opt("show a progress bar of simulated time"))
     snake: SnakeSpec = field(default_factory=SnakeSpec)
+    load: MeshLoad = field(default_factory=MeshLoad)
 
     def __post_init__(self) -> None:
         if self.friction not in FRICTION_PRESETS:
             raise ValueError(f"friction must be one of {sorted(FRICTION_PRESETS)}, got {self.friction!r}")
+        if self.court is not None and self.court not in COURTS:
+            raise ValueError(f"court must be one of {list(COURTS)}, got {self.court!r}")
+        if self.terrain is not None and (not isinstance(self.terrain, str) or not self.terrain):
+            raise ValueError(f"terrain must be a file name, got {self.terrain!r}")
+        if not isinstance(self.tail, tuple) or len(self.tail) != 2 or not all(
+                isinstance(v, (int, float)) and math.isfinite(v) for v in self.tail):
+            raise ValueError(f"tail needs 2 finite values X Y [m], got {self.tail!r}")
         for name in ("lift", "phase"):
             vals = getattr(self, name)
             if not isinstance(vals, tuple) or not vals:
@@ -123,7 +149,10 @@ class SimulateConfig:
             raise ValueError(f"unknown SimulateConfig field(s): {sorted(unknown)}")
         if "snake" in data and isinstance(data["snake"], dict):
             data["snake"] = SnakeSpec.from_dict(data["snake"])
-        for k in ("lift", "phase"):
+        if "load" in data and isinstance(data["load"], dict):
+            load = {k: tuple(v) if isinstance(v, list) else v for k, v in data["load"].items()}
+            data["load"] = MeshLoad(**load)
+        for k in ("lift", "phase", "tail"):
             if k in data:
                 data[k] = tuple(data[k])
         return cls(**data)
@@ -142,22 +171,25 @@ def run_simulate(config: SimulateConfig) -> Path:
     from tqdm import tqdm  # noqa: PLC0415
 
     from .. import plots  # noqa: PLC0415
-    from ..rod.model import Control, Ground, advance, build_model, init_state  # noqa: PLC0415
-    from ..runio import create_run_folder, write_config, write_csv, write_npz  # noqa: PLC0415
-
-    out = config.out or datetime.now().strftime("runs/simulate-%Y%m%d-%H%M%S")
-    folder = create_run_folder(out, overwrite=config.overwrite)
-    write_config(folder, "simulate", config.to_dict())
+    from ..rod.model import Control, advance, build_model, init_state  # noqa: PLC0415
+    from ..runio import InputError, create_run_folder, write_config, write_csv, write_npz  # noqa: PLC0415
 
     spec = config.snake
     B = config.batch
     lift, phase = config.grid()
-    ground = Ground(friction=FrictionMap.uniform(config.friction))
+    ground = make_ground(config)  # before the run folder: a bad terrain leaves nothing behind
     model = build_model(spec, ground)
     rng = np.random.default_rng(config.seed)
     heading0 = rng.normal(0.0, config.heading_spread, B) if config.heading_spread > 0 else np.zeros(B)
-    state = init_state(model, B, heading=heading0)
+    try:
+        state = init_state(model, B, tail=config.tail, heading=heading0)
+    except ValueError as exc:  # no terrain under the start
+        raise InputError(f"cannot place the snakes: {exc}") from None
     control = Control(lift=lift, phase=phase)
+
+    out = config.out or datetime.now().strftime("runs/simulate-%Y%m%d-%H%M%S")
+    folder = create_run_folder(out, overwrite=config.overwrite)
+    write_config(folder, "simulate", config.to_dict())
 
     mass = model.mass
     com0 = np.einsum("i,cib->cb", mass, state.x) / mass.sum()
@@ -165,6 +197,7 @@ def run_simulate(config: SimulateConfig) -> Path:
     times, coms = [np.zeros(1)], [com0[None]]
     period_time, headings, nodes = [0.0], [np.arctan2(d0[1], d0[0])], [state.x.copy()]
     c_lat, c_vert = [], []
+    off_ground = np.zeros(B, dtype=np.int64)
     reported = np.zeros(B, dtype=bool)
     t = 0.0
     with tqdm(total=config.time, unit="s", desc="simulated time", disable=not config.progress,
@@ -180,6 +213,7 @@ def run_simulate(config: SimulateConfig) -> Path:
             nodes.append(step.x)
             c_lat.append(step.contact_lateral)
             c_vert.append(step.contact_vertical)
+            off_ground += step.off_ground
             for b in np.flatnonzero(~step.finite & ~reported):
                 _report_failure(int(b), lift[b], phase[b], float(step.fail_time[b]), step.fail_reason[b])
                 reported[b] = True
@@ -192,20 +226,22 @@ def run_simulate(config: SimulateConfig) -> Path:
     finite = state.alive.astype(bool)
     write_npz(folder, TRAJECTORIES, time=time_track, com=com, period_time=np.asarray(period_time),
               heading=heading, nodes=nodes, contact_lateral=np.stack(c_lat),
-              contact_vertical=np.stack(c_vert), lift=lift, phase=phase, finite=finite,
+              contact_vertical=np.stack(c_vert), off_ground=off_ground, lift=lift, phase=phase, finite=finite,
               fail_time=state.fail_time, heading0=heading0)
 
+    ground_name = config.court or config.friction
     disp = com[-1] - com[0]
     along = disp[0] * np.cos(heading0) + disp[1] * np.sin(heading0)
     across = -disp[0] * np.sin(heading0) + disp[1] * np.cos(heading0)
     dh = heading[-1] - heading[0]
     reasons = [_reason(c) for c in state.fail_code]
     rows = [{
-        "snake": b, "friction": config.friction, "lift": float(lift[b]), "phase": float(phase[b]),
+        "snake": b, "friction": ground_name, "lift": float(lift[b]), "phase": float(phase[b]),
         "com_dx": float(disp[0, b]), "com_dy": float(disp[1, b]), "com_dz": float(disp[2, b]),
         "com_along": float(along[b]), "com_across": float(across[b]),
         "heading_change_rad": float(dh[b]), "turning_rate_rad_s": float(dh[b] / config.time),
         "finite": bool(finite[b]), "fail_time_s": float(state.fail_time[b]), "fail_reason": reasons[b],
+        "off_ground_element_steps": int(off_ground[b]),
     } for b in range(B)]
     write_csv(folder, SUMMARY, rows, SUMMARY_COLUMNS)
 
@@ -213,12 +249,55 @@ def run_simulate(config: SimulateConfig) -> Path:
               for b in range(B)]
     picks = np.unique(np.round(np.linspace(0, len(period_time) - 1, config.snapshots + 1)[1:]).astype(int))
     snap_times = [float(period_time[i]) for i in picks]
-    title = f"{config.friction} friction, {config.time:g} s"
+    title = f"{ground_name} friction, {config.time:g} s"
+    if config.terrain:
+        title = f"{Path(config.terrain).name} ({ground_name} where unassigned), {config.time:g} s"
+        if config.court:
+            title = f"{Path(config.terrain).name} with {config.court} friction, {config.time:g} s"
     plots.top_view(com, nodes[picks], labels, spec.length, folder / TOP_VIEW, snap_times,
-                   title=f"Top view: {title}")
-    plots.side_view(nodes[picks], labels, spec.length, folder / SIDE_VIEW, ground.height,
+                   title=f"Top view: {title}", radius=spec.radius,
+                   **_underlay(ground, config, com, nodes, spec.length))
+    under = ground.height
+    if ground.mesh is not None:
+        from ..ground.terrain import surface_heights  # noqa: PLC0415
+
+        under = surface_heights(ground.mesh, nodes[picks][:, 0], nodes[picks][:, 1])
+    plots.side_view(nodes[picks], labels, spec.length, folder / SIDE_VIEW, under,
                     spec.radius, snap_times, title=f"Side view: {title}")
     return folder
+
+
+def make_ground(config: SimulateConfig):
+    """The :class:`~snakenav.rod.model.Ground` of ``config``: plane, court or mesh terrain."""
+    from ..ground.courts import court, material_names_at  # noqa: PLC0415
+    from ..rod.model import Ground  # noqa: PLC0415
+    from .terrain import index_terrain  # noqa: PLC0415
+
+    fmap = court(config.court, length=config.snake.length) if config.court else None
+    if config.terrain is None:
+        return Ground(friction=fmap or FrictionMap.uniform(config.friction))
+    mesh = config.load.load(config.terrain, default_class=config.friction,
+                            materials=material_names_at(fmap) if fmap else None)
+    return Ground(friction=FrictionMap.uniform(config.friction), mesh=index_terrain(mesh))
+
+
+def _underlay(ground, config: SimulateConfig, com, nodes, length: float) -> dict[str, Any]:
+    """Court regions or terrain elevation under the tracks (a box 1 L around them)."""
+    from ..ground import rasters  # noqa: PLC0415
+
+    if config.court is None and config.terrain is None:
+        return {}
+    xy = np.concatenate([com[:, :2].transpose(1, 0, 2).reshape(2, -1),
+                         nodes[:, :2].transpose(1, 0, 2, 3).reshape(2, -1)], axis=1)
+    xy = xy[:, np.all(np.isfinite(xy), axis=0)]
+    lo, hi = xy.min(axis=1) - length, xy.max(axis=1) + length
+    if ground.mesh is None:
+        xs, ys, cls = rasters.court_raster(ground.friction, (lo[0], hi[0]), (lo[1], hi[1]), 400)
+        return {"materials": (xs, ys, cls, [m.name for m in ground.friction.materials])}
+    x0, x1, y0, y1 = ground.mesh.region
+    box = (max(lo[0], x0), min(hi[0], x1)), (max(lo[1], y0), min(hi[1], y1))
+    xs, ys, z, cls = rasters.elevation_raster(ground.mesh, *box, pixels=400)
+    return {"elevation": (xs, ys, z, cls, ground.mesh.class_names)}
 
 
 def _reason(code) -> str:
@@ -231,4 +310,4 @@ Config = SimulateConfig
 run = run_simulate
 HELP = "run open-loop gaits (a grid of lifts x phases as one batch) and write a run folder"
 
-__all__ = ["SimulateConfig", "run_simulate", "SUMMARY_COLUMNS"]
+__all__ = ["SimulateConfig", "run_simulate", "make_ground", "SUMMARY_COLUMNS"]

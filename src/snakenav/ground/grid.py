@@ -69,8 +69,9 @@ __all__ = [
     "query_points",
 ]
 
-#: Default search radius: the snake radius plus a contact tolerance of R/2 [m].
-DEFAULT_MARGIN = 1.5 * SNAKE_RADIUS
+#: Default search radius [m]: 2 R, so that an element sinking up to R (a hard landing on the
+#: soft penalty contact) still finds its face instead of tunnelling through the surface.
+DEFAULT_MARGIN = 2.0 * SNAKE_RADIUS
 TIE = 1e-9  # distances closer than this [m] are a tie between faces
 TINY = 1e-12  # below this |p - q| [m] the face normal is used
 _SLACK = 2e-9  # extra distance [m] kept by the bounding-box rejection (> TIE, rounding)

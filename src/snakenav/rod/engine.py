@@ -26,6 +26,7 @@ from numba import njit, prange
 
 from ..ground.grid import mesh_query
 from ..ground.plane import plane_query
+from ..sensing import fpf_update_lane, gaussian
 from .kernels import (contact_force, cross, exp_small, matTvec, matvec, relative_rotation_vector,
                       rotate_frame)
 
@@ -38,7 +39,7 @@ FAIL_VELOCITY = 2
 FAIL_STRETCH = 3
 FAIL_ROTATION = 4
 FAIL_NAMES = {FAIL_NONE: "", FAIL_NONFINITE: "non-finite state", FAIL_VELOCITY: "node speed above limit",
-              FAIL_STRETCH: "element stretch outside [0.5, 2]", FAIL_ROTATION: "rotation per step/element too large"}
+              FAIL_STRETCH: "element stretch outside [0.5, 2]", FAIL_ROTATION: "rotation above 1 rad per step or 120 deg between elements"}
 
 MAX_SPEED = 50.0  # m/s, absurd for a 0.8 m snake
 MAX_DIST = 1.0e4  # m from the origin
@@ -60,6 +61,12 @@ def _ground_query(kind, height, class_mu, base, regions, m0, m1, m2, m3, m4, m5,
 def _mesh_query_call(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, px, py, pz, radius):
     """A real call (not inlined): the grid search is scalar code and would only slow compiling."""
     return mesh_query((m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10), px, py, pz, radius)
+
+
+@njit(cache=True)
+def _fpf_lane_call(theta, omega, r, hhat, g, b, dZ, dt, sigma_w, eta):
+    """A real call into the FPF lane update (scalar code; inlining it only slows compiling)."""
+    return fpf_update_lane(theta, omega, r, hhat, g, b, dZ, dt, sigma_w, eta)
 
 
 LANES = 32  # most snakes per block: the inner loops over them run in SIMD registers
@@ -94,6 +101,9 @@ def advance_kernel(
     n_steps, sample_every, lanes,
     # outputs
     com_samples, mid_samples, contact_last, contact_mean, off_ground,
+    # sensing (coupled-oscillator FPF, snakenav.sensing), updated in place
+    fpf_on, sense_every, sigma_w, eta, fpf_theta, fpf_omega, fpf_r, fpf_hhat, fpf_seed, fpf_count,
+    sense_samples, H_acc,
 ):
     """Advance every snake by ``n_steps`` steps of ``scal[0]`` seconds (see module docstring).
 
@@ -136,6 +146,7 @@ def advance_kernel(
         qmu = np.empty((3, n, W))
         wave = np.empty((4, W))
         maxrot = np.zeros(W)
+        sacc = np.zeros((2, W))
         kap = np.empty((3, n, W))
         vrs = np.empty((n, W))
         snap_x = np.empty((3, n + 1, W))
@@ -408,6 +419,12 @@ def advance_kernel(
                     cll[1, i, j] = Fz
                     cml[0, i, j] += flat
                     cml[1, i, j] += Fz
+            if fpf_on:
+                # dZ = int F dt: the mid-body forces are integrated over every sensing interval
+                for i in range(i_mid0, i_mid1):
+                    for j in range(W):
+                        sacc[0, j] += cll[0, i, j]
+                        sacc[1, j] += cll[1, i, j]
             for c in range(3):
                 for j in range(W):
                     F[c, 0, j] += 0.5 * cF[c, 0, j]
@@ -442,12 +459,41 @@ def advance_kernel(
                 _drift(xl, vl, Ql, wl, dt, n, W)
             for j in range(W):
                 tl[j] += dt
+            # ---- sensing: FPF update from the net mid-body contact forces -----------------
+            if fpf_on and (step + 1) % sense_every == 0:
+                ks = (step + 1) // sense_every - 1
+                hdt = sense_every * dt
+                sq = sigma_w * math.sqrt(hdt)
+                for j in range(W):
+                    b = b0 + j
+                    if al[j] == 0:
+                        sacc[0, j] = 0.0
+                        sacc[1, j] = 0.0
+                        continue
+                    fl = sacc[0, j] / sense_every  # mean force over the interval [N]
+                    fv = sacc[1, j] / sense_every
+                    sacc[0, j] = 0.0
+                    sacc[1, j] = 0.0
+                    c = fpf_count[b]
+                    h1 = _fpf_lane_call(fpf_theta, fpf_omega, fpf_r, fpf_hhat, 0, b,
+                                        fl * hdt + sq * gaussian(fpf_seed[b], 0, c), hdt, sigma_w, eta)
+                    h2 = _fpf_lane_call(fpf_theta, fpf_omega, fpf_r, fpf_hhat, 1, b,
+                                        fv * hdt + sq * gaussian(fpf_seed[b], 1, c), hdt, sigma_w, eta)
+                    fpf_count[b] = c + 1
+                    H_acc[0, b] += abs(h1) * hdt
+                    H_acc[1, b] += abs(h2) * hdt
+                    sense_samples[ks, 0, b] = fl
+                    sense_samples[ks, 1, b] = fv
+                    sense_samples[ks, 2, b] = h1
+                    sense_samples[ks, 3, b] = h2
             # ---- samples and blow-up check ------------------------------------------------
             if (step + 1) % sample_every == 0:
                 for j in range(W):
                     if al[j] != 0:
                         code = FAIL_NONE
-                        if maxrot[j] > 0.5 or not (maxrot[j] == maxrot[j]):
+                        # > 120 deg between neighbouring elements (1 - cos > 1.5): the curvature
+                        # logarithm and the rod model are past their range
+                        if maxrot[j] > 1.5 or not (maxrot[j] == maxrot[j]):
                             code = FAIL_ROTATION
                         for i in range(n + 1):
                             for c in range(3):
@@ -460,7 +506,7 @@ def advance_kernel(
                             if code == FAIL_NONE and not (0.5 < e[i, j] < 2.0):
                                 code = FAIL_STRETCH
                             ww = wl[0, i, j] ** 2 + wl[1, i, j] ** 2 + wl[2, i, j] ** 2
-                            if code == FAIL_NONE and not ww * dt * dt < 0.25:
+                            if code == FAIL_NONE and not ww * dt * dt < 1.0:  # > 1 rad per step
                                 code = FAIL_ROTATION
                         if code != FAIL_NONE:
                             al[j] = 0

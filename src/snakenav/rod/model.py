@@ -16,6 +16,7 @@ import numpy as np
 from scipy.interpolate import BSpline
 
 from ..config import FrictionMap, SnakeSpec
+from ..sensing import N_BASIS, FPFSpec
 from ..ground.plane import friction_map_arrays
 from . import engine
 from .engine import FAIL_NAMES, advance_kernel
@@ -97,6 +98,7 @@ class RodModel:
     ground_arrays: tuple
     node_force: np.ndarray        # (3, n+1) constant external force per node [N]
     clamp_tail: bool              # tail node and first element held fixed
+    sensing: FPFSpec | None = None  # coupled-oscillator sensing of mid-body contact forces
 
     @property
     def n_elem(self) -> int:
@@ -104,14 +106,25 @@ class RodModel:
 
 
 def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
-                node_force=None, clamp_tail: bool = False) -> RodModel:
+                node_force=None, clamp_tail: bool = False, sensing: FPFSpec | None = None) -> RodModel:
     """Model arrays for ``spec`` on ``ground``.
 
     ``node_force`` (3, n+1) [N] adds a constant external force per node and ``clamp_tail``
     holds the tail node and the first element's frame fixed (for validation loads such as
-    the cantilever).
+    the cantilever).  ``sensing`` runs two coupled-oscillator FPF groups per snake inside the
+    loop on the net lateral and vertical contact force of the central 20 % of the body; its
+    ``update_dt`` must be a whole number of time steps.
     """
     spec = spec or SnakeSpec()
+    if sensing is not None:
+        k = sensing.update_dt / spec.dt
+        if abs(k - round(k)) > 1e-9 * k or round(k) < 1:
+            raise ValueError(f"sensing update_dt = {sensing.update_dt:g} s is not a whole number of time "
+                             f"steps dt = {spec.dt:g} s")
+        steps = spec.steps_per_period
+        if steps % round(k):
+            raise ValueError(f"sensing update_dt = {sensing.update_dt:g} s must divide the period "
+                             f"{spec.period:g} s")
     ground = ground or Ground()
     n = spec.n_elem
     rho = spec.density
@@ -152,7 +165,50 @@ def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
     if nf.shape != (3, n + 1) or not np.all(np.isfinite(nf)):
         raise ValueError(f"node_force must be a finite (3, {n + 1}) array, got shape {nf.shape}")
     return RodModel(spec, ground, l0, D0, mass, J, S, Bm, rot_rate, s_head, beta_l, beta_v, scal,
-                    ground.arrays(), nf, bool(clamp_tail))
+                    ground.arrays(), nf, bool(clamp_tail), sensing)
+
+
+@dataclass(frozen=True)
+class SensorState:
+    """FPF sensing state of B snakes (batch axis last), two groups: lateral (0), vertical (1).
+
+    theta, omega: (2, N, B) oscillator phases [rad] and frequencies [rad/s]; r: (2, M, B)
+    observation weights [N]; hhat: (2, B) group estimates [N]; seed: (B,) per-snake noise
+    seed; count: (B,) FPF updates done (the noise counter).
+    """
+
+    theta: np.ndarray
+    omega: np.ndarray
+    r: np.ndarray
+    hhat: np.ndarray
+    seed: np.ndarray
+    count: np.ndarray
+
+    def map(self, fn) -> "SensorState":
+        return SensorState(*(fn(a) for a in (self.theta, self.omega, self.r, self.hhat, self.seed,
+                                             self.count)))
+
+    @staticmethod
+    def stack(parts) -> "SensorState":
+        names = ("theta", "omega", "r", "hhat", "seed", "count")
+        return SensorState(*(np.ascontiguousarray(np.concatenate([getattr(p, k) for p in parts], axis=-1))
+                             for k in names))
+
+    @staticmethod
+    def init(spec: FPFSpec, seeds) -> "SensorState":
+        """Phases U[0, 2 pi) and frequencies omega0 (1 + spread U[-1, 1]) drawn per snake from
+        ``default_rng([spec.seed, seed_b])``, so a snake's sensors do not depend on its batch."""
+        seeds = np.asarray(seeds, dtype=np.int64)
+        B = seeds.shape[0]
+        N = spec.n_oscillators
+        theta = np.empty((2, N, B))
+        omega = np.empty((2, N, B))
+        for b, sd in enumerate(seeds):
+            rng = np.random.default_rng([spec.seed, int(sd)])
+            theta[..., b] = rng.uniform(0.0, 2.0 * math.pi, size=(2, N))
+            omega[..., b] = spec.omega0 * (1.0 + spec.omega_spread * rng.uniform(-1.0, 1.0, size=(2, N)))
+        return SensorState(theta, omega, np.zeros((2, N_BASIS, B)), np.zeros((2, B)),
+                           (seeds + np.int64(spec.seed) * 1_000_003).astype(np.int64), np.zeros(B, np.int64))
 
 
 @dataclass(frozen=True)
@@ -173,32 +229,40 @@ class RodState:
     alive: np.ndarray
     fail_time: np.ndarray
     fail_code: np.ndarray
+    sensors: SensorState | None = None
 
     @property
     def batch(self) -> int:
         return self.x.shape[2]
 
+    def _map(self, fn) -> "RodState":
+        arrays = (fn(a) for a in (self.x, self.v, self.Q, self.w, self.time, self.alive,
+                                  self.fail_time, self.fail_code))
+        return RodState(*arrays, sensors=None if self.sensors is None else self.sensors.map(fn))
+
     def copy(self) -> "RodState":
-        return RodState(*(np.array(a, copy=True) for a in (
-            self.x, self.v, self.Q, self.w, self.time, self.alive, self.fail_time, self.fail_code)))
+        return self._map(lambda a: np.array(a, copy=True))
 
     def select(self, idx) -> "RodState":
         """The snakes ``idx`` as a new batch."""
         idx = np.atleast_1d(np.asarray(idx))
-        return RodState(*(np.ascontiguousarray(a[..., idx]) for a in (
-            self.x, self.v, self.Q, self.w, self.time, self.alive, self.fail_time, self.fail_code)))
+        return self._map(lambda a: np.ascontiguousarray(a[..., idx]))
 
     @staticmethod
     def stack(states) -> "RodState":
         names = ("x", "v", "Q", "w", "time", "alive", "fail_time", "fail_code")
-        return RodState(*(np.ascontiguousarray(np.concatenate([getattr(s, k) for s in states], axis=-1))
-                          for k in names))
+        cat = lambda arrays: np.ascontiguousarray(np.concatenate(arrays, axis=-1))  # noqa: E731
+        sensors = None
+        if states[0].sensors is not None:
+            sensors = SensorState.stack([s.sensors for s in states])
+        return RodState(*(cat([getattr(s, k) for s in states]) for k in names), sensors=sensors)
 
 
-def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0) -> RodState:
+def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0, seeds=None) -> RodState:
     """B straight snakes resting on the ground, tail at ``tail``, pointing along ``heading``.
 
-    ``tail`` (2,) or (2, B) [m], ``heading`` scalar or (B,) [rad] from +x.
+    ``tail`` (2,) or (2, B) [m], ``heading`` scalar or (B,) [rad] from +x; ``seeds`` (B,) ints
+    seed each snake's sensors (default 0..B-1) when the model senses.
     """
     if not isinstance(batch, (int, np.integer)) or batch < 1:
         raise ValueError(f"batch must be a positive int, got {batch!r}")
@@ -230,10 +294,14 @@ def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0) -> Rod
     d1 /= np.linalg.norm(d1, axis=0, keepdims=True)
     d2 = np.cross(t, d1, axis=0)
     Q = np.concatenate([d1, d2, t], axis=0)  # rows d1, d2, d3 flattened row-major
+    sensors = None
+    if model.sensing is not None:
+        seeds = np.arange(batch) if seeds is None else np.broadcast_to(np.asarray(seeds), (batch,))
+        sensors = SensorState.init(model.sensing, seeds)
     return RodState(
         x=x, v=np.zeros_like(x), Q=Q, w=np.zeros((3, n, batch)),
         time=np.zeros(batch), alive=np.ones(batch, dtype=np.int64),
-        fail_time=np.full(batch, np.nan), fail_code=np.zeros(batch, dtype=np.int64))
+        fail_time=np.full(batch, np.nan), fail_code=np.zeros(batch, dtype=np.int64), sensors=sensors)
 
 
 @dataclass(frozen=True)
@@ -299,6 +367,9 @@ class StepOutput:
     fail_time: np.ndarray
     fail_reason: list
     off_ground: np.ndarray
+    sensed_forces: np.ndarray | None = None
+    hhat: np.ndarray | None = None
+    H: np.ndarray | None = None
 
 
 def block_width(batch: int, threads: int | None = None) -> int:
@@ -337,6 +408,25 @@ def advance(model: RodModel, state: RodState, control: Control,
     c_last = np.zeros((2, n, Bp))
     c_mean = np.zeros((2, n, Bp))
     off = np.zeros(Bp, dtype=np.int64)
+    sens = model.sensing
+    if sens is not None:
+        if st.sensors is None:
+            raise ValueError("the model senses but the state has no sensor state: build it with init_state")
+        sense_every = int(round(sens.update_dt / spec.dt))
+        if n_steps % sense_every:
+            raise ValueError(f"duration {duration} s must be a whole number of sensing updates "
+                             f"({sens.update_dt:g} s)")
+        ss = st.sensors
+        fpf = (True, sense_every, sens.sigma_w, sens.learning_rate, ss.theta, ss.omega, ss.r, ss.hhat,
+               ss.seed, ss.count)
+        Ks = n_steps // sense_every
+    else:
+        dummy = np.zeros((2, 1, B))
+        fpf = (False, 1, 1.0, 0.0, dummy, dummy, np.zeros((2, N_BASIS, B)), np.zeros((2, B)),
+               np.zeros(B, np.int64), np.zeros(B, np.int64))
+        Ks = 0
+    sense_samples = np.zeros((Ks, 4, B))
+    H_acc = np.zeros((2, B))
     k_l = 2.0 * math.pi / spec.lateral_wavelength * model.s_head
     k_v = 2.0 * math.pi / spec.vertical_wavelength * model.s_head
     advance_kernel(
@@ -347,7 +437,7 @@ def advance(model: RodModel, state: RodState, control: Control,
         np.sin(k_l), np.cos(k_l), np.sin(k_v), np.cos(k_v), model.scalars, model.ground_arrays,
         st.x, st.v, st.Q, st.w, st.time, st.alive, st.fail_time, st.fail_code,
         lat, lat_ph, lift, phase, n_steps, sample_every, lanes or block_width(B),
-        com, mid, c_last, c_mean, off)
+        com, mid, c_last, c_mean, off, *fpf, sense_samples, H_acc)
     finite = st.alive.astype(bool)
     mass = model.mass
     com_now = np.einsum("i,cib->cb", mass, st.x) / mass.sum()
@@ -359,9 +449,12 @@ def advance(model: RodModel, state: RodState, control: Control,
         contact_lateral_last=c_last[0], contact_vertical_last=c_last[1],
         com_track=com[:, :3], com_velocity_track=com[:, 3:], mid_forces=mid,
         finite=finite, fail_time=st.fail_time.copy(),
-        fail_reason=[FAIL_NAMES[int(c)] for c in st.fail_code], off_ground=off)
+        fail_reason=[FAIL_NAMES[int(c)] for c in st.fail_code], off_ground=off,
+        sensed_forces=sense_samples[:, :2] if sens is not None else None,
+        hhat=sense_samples[:, 2:] if sens is not None else None,
+        H=H_acc / duration if sens is not None else None)
     return st, out
 
 
-__all__ = ["Ground", "RodModel", "RodState", "Control", "StepOutput", "build_model", "init_state",
+__all__ = ["Ground", "RodModel", "RodState", "SensorState", "Control", "StepOutput", "build_model", "init_state",
            "advance", "bspline_envelope", "engine"]

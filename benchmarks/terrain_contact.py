@@ -1,0 +1,146 @@
+"""Cost of mesh contact in the engine (not a test; results in docs/terrains.md).
+
+(a) Scaling with the number of triangles: flat meshes of ~1e3, 1e4, 1e5, 1e6 triangles with
+    the same triangle size (edge ``--edge``, default 7 cm), so the footprint grows with the
+    count; B snakes crawl for ``--sim-time`` s at the default resolution on each mesh and on the
+    analytic plane.  Contact cost per element-step = (t_mesh - t_plane) / (B n_elem n_steps):
+    the grid index should make it independent of the mesh size (issue 5: at most 2x growth
+    from 1e3 to 1e6 triangles).
+(b) Engine speed on the generated asphalt terrain (``asphalt(seed=0)``: 8 L x 8 L at spacing R,
+    ~1e6 triangles) against the analytic plane at the same batch size (issue 5: at least 1/3).
+
+Every timing is the median of ``--repeat`` runs after a warm-up call (compilation excluded),
+the plane being timed again, interleaved with the mesh, for every row (the machine is shared,
+so its load drifts).
+
+    python benchmarks/terrain_contact.py [--snakes 16] [--sim-time 1] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from datetime import date
+
+import numba
+import numpy as np
+
+from snakenav.bench import cpu_model
+from snakenav.config import FrictionMap, SnakeSpec
+from snakenav.ground.generators import asphalt, heightfield_to_mesh
+from snakenav.ground.grid import build_grid, grid_stats
+from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+
+
+def flat_mesh(n_triangles: int, edge: float):
+    """A flat square mesh z = 0 centred on the origin with ~n_triangles of side ``edge``."""
+    cells = max(2, int(round(np.sqrt(n_triangles / 2))))
+    side = cells * edge
+    z = np.zeros((cells + 1, cells + 1))
+    return heightfield_to_mesh(z, x0=-side / 2, y0=-side / 2, dx=edge)
+
+
+def _runner(ground: Ground, spec: SnakeSpec, snakes: int, sim_time: float):
+    """A function timing one run of ``sim_time`` s of ``snakes`` snakes crawling from the origin."""
+    model = build_model(spec, ground)
+    heading = np.linspace(0.0, 2 * np.pi, snakes, endpoint=False)
+    start = init_state(model, snakes, tail=(-0.4 * np.cos(heading), -0.4 * np.sin(heading)),
+                       heading=heading)
+    ctl = Control.constant(snakes, lift=0.0, phase=0.0)
+    advance(model, start, ctl, spec.period / spec.samples_per_period)  # warm-up (compilation)
+
+    def run():
+        t0 = time.perf_counter()
+        _, out = advance(model, start, ctl, sim_time)
+        return time.perf_counter() - t0, out
+
+    return run
+
+
+def time_against_plane(ground: Ground, spec: SnakeSpec, snakes: int, sim_time: float,
+                       repeat: int) -> tuple[dict, float]:
+    """(mesh result, plane wall [s]): medians of ``repeat`` interleaved runs of each."""
+    mesh_run = _runner(ground, spec, snakes, sim_time)
+    plane_run = _runner(Ground(FrictionMap.uniform("anisotropic")), spec, snakes, sim_time)
+    walls, plane_walls = [], []
+    for _ in range(repeat):
+        w, out = mesh_run()
+        walls.append(w)
+        plane_walls.append(plane_run()[0])
+    return ({"wall_s": float(np.median(walls)), "finite": int(out.finite.sum()),
+             "off_ground": int(out.off_ground.sum())}, float(np.median(plane_walls)))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--snakes", type=int, default=16)
+    parser.add_argument("--sim-time", type=float, default=1.0)
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--edge", type=float, default=0.07, help="triangle leg of the flat meshes [m]")
+    parser.add_argument("--sizes", type=float, nargs="+", default=[1e3, 1e4, 1e5, 1e6])
+    parser.add_argument("--json", metavar="FILE", help="also write the raw results here")
+    args = parser.parse_args(argv)
+
+    spec = SnakeSpec()
+    B, n = args.snakes, spec.n_elem
+    steps = int(round(args.sim_time / spec.dt))
+    elem_steps = B * n * steps
+    print(f"# terrain contact benchmark, {date.today()}, {cpu_model()}, {numba.get_num_threads()} threads")
+    print(f"# B = {B} snakes, n_elem = {n}, dt = {spec.dt:g} s, {args.sim_time:g} s simulated "
+          f"({steps} steps), median of {args.repeat}\n")
+    results = {"snakes": B, "n_elem": n, "dt": spec.dt, "sim_time": args.sim_time,
+               "cpu": cpu_model(), "threads": numba.get_num_threads(), "date": str(date.today()),
+               "flat": [], "asphalt": None}
+
+    print("(a) flat meshes, triangle leg %.3g m\n" % args.edge)
+    print("| triangles | footprint [m] | max faces/cell | build grid [s] | wall [s] | plane wall [s] "
+          "| contact ns / element-step | finite | off-ground element-steps |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for size in args.sizes:
+        mesh = flat_mesh(int(size), args.edge)
+        t0 = time.perf_counter()
+        grid = build_grid(mesh)
+        t_build = time.perf_counter() - t0
+        res, t_plane = time_against_plane(Ground(mesh=grid), spec, B, args.sim_time, args.repeat)
+        per = 1e9 * (res["wall_s"] - t_plane) / elem_steps
+        side = mesh.bounds[1, 0] - mesh.bounds[0, 0]
+        st = grid_stats(grid)
+        row = {"triangles": mesh.n_faces, "side_m": side, "build_s": t_build,
+               "max_faces_per_cell": st.max_faces_per_cell, **res, "plane_wall_s": t_plane, "contact_ns_per_element_step": per}
+        results["flat"].append(row)
+        print(f"| {mesh.n_faces:,} | {side:.3g} | {st.max_faces_per_cell} | {t_build:.2f} | "
+              f"{res['wall_s']:.3f} | {t_plane:.3f} | {per:.1f} | {res['finite']}/{B} | {res['off_ground']} |")
+        del mesh, grid
+    first, last = results["flat"][0], results["flat"][-1]
+    growth = last["contact_ns_per_element_step"] / first["contact_ns_per_element_step"]
+    results["flat_growth"] = growth
+    print(f"\ncontact cost growth {first['triangles']:,} -> {last['triangles']:,} triangles: "
+          f"{growth:.2f}x (target <= 2x)\n")
+
+    print("(b) generated asphalt terrain asphalt(seed=0) (defaults) vs the analytic plane\n")
+    mesh = asphalt(0)
+    t0 = time.perf_counter()
+    grid = build_grid(mesh)
+    t_build = time.perf_counter() - t0
+    res, t_plane = time_against_plane(Ground(mesh=grid), spec, B, args.sim_time, args.repeat)
+    ratio = t_plane / res["wall_s"]
+    st = grid_stats(grid)
+    results["asphalt"] = {"triangles": mesh.n_faces, "build_s": t_build, **res, "plane_wall_s": t_plane,
+                          "speed_ratio": ratio, "max_faces_per_cell": st.max_faces_per_cell,
+                          "mean_faces_per_cell": st.mean_faces_per_cell}
+    print("| ground | triangles | wall [s] | rod-steps/s | speed / plane | finite |")
+    print("|---|---:|---:|---:|---:|---:|")
+    print(f"| analytic plane | - | {t_plane:.3f} | {B * steps / t_plane:.3g} | 1 | {B}/{B} |")
+    print(f"| asphalt(seed=0) | {mesh.n_faces:,} | {res['wall_s']:.3f} | {B * steps / res['wall_s']:.3g} | "
+          f"{ratio:.2f} | {res['finite']}/{B} |")
+    print(f"\n(grid built in {t_build:.2f} s, {st.mean_faces_per_cell:.3g} faces per cell on average, "
+          f"max {st.max_faces_per_cell}; target speed ratio >= 1/3)")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(results, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,325 @@
+"""``snakenav terrain``: generate, show and inspect terrains and friction courts.
+
+* ``snakenav terrain generate NAME --seed S --out FILE.obj``: a seeded generated terrain
+  (asphalt, gravel-sand, mars) as OBJ with one ``usemtl`` group per friction class;
+* ``snakenav terrain show TARGET [--out PNG]``: a court (court-I .. court-IV) as its friction
+  map, or a mesh file as an elevation map (Z in units of R = 0.009 m, material regions
+  outlined), optionally with the centre-of-mass tracks of a ``snakenav simulate`` run;
+* ``snakenav terrain info FILE [--json]``: counts, bounds, degenerate faces, grid occupancy.
+
+Mesh files are read with the load options ``--up-axis --scale --translate --crop``
+(:class:`MeshLoad`), as ``snakenav simulate --terrain`` reads them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..cli import Subcommand
+from ..ground.courts import COURTS, court_names
+from ..runio import InputError
+
+R = 0.009  # snake radius [m]: the unit of elevation maps
+L = 0.8  # snake length [m]: the unit of horizontal axes
+UP_AXES = ("z", "y", "x", "-z", "-y", "-x")
+GENERATOR_NAMES = ("asphalt", "gravel-sand", "mars")
+ALL_COURTS = "courts"  # `terrain show courts`: the four courts in one figure
+
+
+def _opt(help: str, **kw) -> dict[str, Any]:
+    return {"help": help, **kw}
+
+
+def _finite(name: str, value, lo: float | None = None) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if lo is not None and value <= lo:
+        raise ValueError(f"{name} must be > {lo:g}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class MeshLoad:
+    """How a mesh file is read into the engine frame: x = R(up_axis) (scale x_file) + translate,
+    then the faces whose centroid lies outside ``crop`` are dropped."""
+
+    up_axis: str = field(default="z", metadata=_opt(
+        "the file's up axis, turned to +z (Y-up files are common)", choices=UP_AXES))
+    scale: float = field(default=1.0, metadata=_opt("file units to metres", metavar="S"))
+    translate: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata=_opt(
+        "translation after scaling and turning [m]", metavar="D"))
+    crop: tuple[float, ...] | None = field(default=None, metadata=_opt(
+        "keep faces with centroid in XMIN XMAX YMIN YMAX [m] (final frame)", metavar="C"))
+
+    def __post_init__(self) -> None:
+        if self.up_axis not in UP_AXES:
+            raise ValueError(f"up_axis must be one of {UP_AXES}, got {self.up_axis!r}")
+        _finite("scale", self.scale, lo=0.0)
+        if not isinstance(self.translate, tuple) or len(self.translate) != 3:
+            raise ValueError(f"translate needs 3 values (dx dy dz) [m], got {self.translate!r}")
+        for v in self.translate:
+            _finite("translate", v)
+        if self.crop is not None:
+            if not isinstance(self.crop, tuple) or len(self.crop) != 4:
+                raise ValueError(f"crop needs 4 values (xmin xmax ymin ymax) [m], got {self.crop!r}")
+            for v in self.crop:
+                _finite("crop", v)
+            if not (self.crop[0] < self.crop[1] and self.crop[2] < self.crop[3]):
+                raise ValueError(f"crop must have xmin < xmax and ymin < ymax, got {self.crop}")
+
+    def load(self, path, materials=None, default_class: str = "anisotropic"):
+        """The validated :class:`~snakenav.ground.mesh.TriangleMesh` of ``path``.
+
+        Raises :class:`~snakenav.runio.InputError` (one clear line) for a missing, unreadable
+        or unusable file.
+        """
+        from ..ground.mesh import load_mesh  # noqa: PLC0415
+
+        try:
+            return load_mesh(path, scale=self.scale, up_axis=self.up_axis, translate=self.translate,
+                             crop=self.crop, materials=materials, default_class=default_class)
+        except FileNotFoundError:
+            raise InputError(f"terrain file {str(path)!r} not found") from None
+        except (ValueError, OSError, UnicodeError, IndexError, KeyError) as exc:
+            raise InputError(f"cannot use terrain file {str(path)!r}: {exc}") from None
+
+
+def index_terrain(mesh):
+    """The grid-indexed contact ground of ``mesh`` (an overflow becomes an InputError)."""
+    from ..ground.grid import GridOverflowError, build_grid  # noqa: PLC0415
+    from ..ground.mesh import MeshError  # noqa: PLC0415
+
+    try:
+        return build_grid(mesh)
+    except (GridOverflowError, MeshError, ValueError) as exc:
+        raise InputError(f"cannot index terrain {mesh.report.source!r}: {exc}") from None
+
+
+def _read_tracks(run_folder):
+    """Centre-of-mass tracks (K, 3, B) [m] of a ``snakenav simulate`` run folder."""
+    from .simulate import TRAJECTORIES  # noqa: PLC0415
+
+    path = Path(run_folder) / TRAJECTORIES
+    if not path.is_file():
+        raise InputError(f"{str(run_folder)!r} is not a simulate run folder (no {TRAJECTORIES})")
+    with np.load(path) as data:
+        return np.array(data["com"])
+
+
+# --------------------------------------------------------------------------- generate
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """``snakenav terrain generate NAME``: a seeded terrain written as OBJ with material groups."""
+
+    name: str = field(default="asphalt", metadata=_opt(
+        "generator: asphalt (flat, anisotropic, bumps and cracks of the snake's radius), "
+        "gravel-sand (gravel with a sandy basin and rim cliffs), mars (rough field with rocks)",
+        choices=GENERATOR_NAMES, positional=True, metavar="NAME"))
+    seed: int = field(default=0, metadata=_opt("random seed"))
+    out: str | None = field(default=None, metadata=_opt(
+        "output OBJ file (default: NAME-seedS.obj); a .mtl with colours is written next to it",
+        metavar="FILE"))
+    size: float | None = field(default=None, metadata=_opt(
+        "side of the square terrain centred on the origin [m] (default: the generator's: "
+        "asphalt 8 L, gravel-sand 10 L, mars 8 L)", metavar="M"))
+    resolution: float | None = field(default=None, metadata=_opt(
+        "grid spacing [m] (default: the generator's: asphalt R, gravel-sand and mars 1.5 R)",
+        metavar="M"))
+    overwrite: bool = field(default=False, metadata=_opt("replace an existing output file"))
+
+    def __post_init__(self) -> None:
+        if self.name not in GENERATOR_NAMES:
+            raise ValueError(f"unknown terrain generator {self.name!r}; choose from {list(GENERATOR_NAMES)}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ValueError(f"seed must be an int >= 0, got {self.seed!r}")
+        for name in ("size", "resolution"):
+            if getattr(self, name) is not None:
+                _finite(name, getattr(self, name), lo=0.0)
+        if self.size is not None and self.resolution is not None and self.size < 2 * self.resolution:
+            raise ValueError(f"size {self.size:g} m must be at least 2 x resolution {self.resolution:g} m")
+
+    @property
+    def path(self) -> Path:
+        return Path(self.out or f"{self.name}-seed{self.seed}.obj")
+
+
+def generate_terrain(name: str, seed: int, size: float | None = None, resolution: float | None = None):
+    """The :class:`TriangleMesh` of generator ``name`` (generator defaults where None)."""
+    from ..ground import generators  # noqa: PLC0415
+
+    fn = {"asphalt": generators.asphalt, "gravel-sand": generators.gravel_sand,
+          "mars": generators.mars}[name]
+    kw = {k: v for k, v in (("size", size), ("resolution", resolution)) if v is not None}
+    if name == "gravel-sand" and size is not None:
+        # the sandy basin and the hills scale with a small court so that it keeps its rim
+        kw.setdefault("basin_radius", min(2 * L, 0.2 * size))
+        kw.setdefault("hill_wavelength", min(4 * L, 0.4 * size))
+    return fn(seed, **kw)
+
+
+def run_generate(config: GenerateConfig) -> Path:
+    from ..ground.mesh import save_obj  # noqa: PLC0415
+
+    path = config.path
+    if path.suffix.lower() != ".obj":
+        raise InputError(f"--out must end in .obj, got {str(path)!r}")
+    if path.exists() and not config.overwrite:
+        raise InputError(f"{str(path)!r} exists; pass --overwrite to replace it")
+    try:
+        mesh = generate_terrain(config.name, config.seed, config.size, config.resolution)
+    except ValueError as exc:
+        raise InputError(f"cannot generate {config.name}: {exc}") from None
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_obj(mesh, path, mtllib=True)
+    lo, hi = mesh.bounds
+    print(f"{path}: {config.name} seed {config.seed}, {mesh.n_faces} faces, "
+          f"{(hi[0] - lo[0]) / L:.3g} L x {(hi[1] - lo[1]) / L:.3g} L, relief {(hi[2] - lo[2]) / R:.3g} R, "
+          f"classes {', '.join(mesh.class_names)}")
+    return path
+
+
+# --------------------------------------------------------------------------- show
+
+@dataclass(frozen=True)
+class ShowConfig:
+    """``snakenav terrain show TARGET``: a court's friction map or a mesh's elevation map (PNG)."""
+
+    target: str = field(default="court-I", metadata=_opt(
+        f"a court ({', '.join(COURTS)}), 'courts' (all four in one figure) or a mesh file "
+        "(.obj, .ply, .stl)", positional=True,
+        metavar="TARGET"))
+    out: str | None = field(default=None, metadata=_opt(
+        "output PNG (default: the target's name with .png, in the current folder)", metavar="PNG"))
+    extent: float = field(default=6.0, metadata=_opt(
+        "half-width of the court view [L]", metavar="L"))
+    track: str | None = field(default=None, metadata=_opt(
+        "draw the centre-of-mass tracks of this snakenav simulate run folder", metavar="DIR"))
+    pixels: int = field(default=500, metadata=_opt("raster size along the longer side", metavar="N"))
+    load: MeshLoad = field(default_factory=MeshLoad)
+
+    def __post_init__(self) -> None:
+        _finite("extent", self.extent, lo=0.0)
+        if not isinstance(self.pixels, int) or not 16 <= self.pixels <= 4000:
+            raise ValueError(f"pixels must be an int in [16, 4000], got {self.pixels!r}")
+
+    @property
+    def is_court(self) -> bool:
+        return self.target.lower() in {c.lower() for c in COURTS} | {ALL_COURTS}
+
+    @property
+    def path(self) -> Path:
+        if self.out:
+            return Path(self.out)
+        return Path((self.target if self.is_court else Path(self.target).stem) + ".png")
+
+
+def run_show(config: ShowConfig) -> Path:
+    from .. import plots  # noqa: PLC0415
+    from ..ground import rasters  # noqa: PLC0415
+    from ..ground.courts import court  # noqa: PLC0415
+
+    tracks = _read_tracks(config.track) if config.track else None
+    path = config.path
+    if config.is_court:
+        names = list(COURTS) if config.target.lower() == ALL_COURTS else [config.target]
+        half = config.extent * L
+        panels = []
+        for name in names:
+            fmap = court(name)
+            xs, ys, cls = rasters.court_raster(fmap, (-half, half), (-half, half), config.pixels)
+            panels.append((f"{fmap.name}: {COURTS[fmap.name].summary}", xs, ys, cls))
+        plots.court_figure(panels, [m.name for m in fmap.materials], L, path, tracks=tracks)
+    else:
+        mesh = config.load.load(config.target)
+        ground = index_terrain(mesh)
+        xs, ys, z, cls = rasters.elevation_raster(ground, pixels=config.pixels)
+        plots.elevation_figure(xs, ys, z, cls, ground.class_names, L, R, path,
+                               title=f"{Path(config.target).name}: elevation", tracks=tracks)
+    print(path)
+    return path
+
+
+# --------------------------------------------------------------------------- info
+
+@dataclass(frozen=True)
+class InfoConfig:
+    """``snakenav terrain info FILE``: what loading, validating and indexing a mesh gives."""
+
+    file: str = field(default="", metadata=_opt("mesh file (.obj, .ply, .stl)", positional=True,
+                                                metavar="FILE"))
+    json: bool = field(default=False, metadata=_opt("print one JSON object instead of a table"))
+    load: MeshLoad = field(default_factory=MeshLoad)
+
+
+def terrain_info(mesh, ground) -> dict[str, Any]:
+    """Counts, bounds [m], relief [R], validation report and grid occupancy of a terrain."""
+    from ..ground.grid import grid_stats  # noqa: PLC0415
+
+    lo, hi = mesh.bounds
+    counts = np.bincount(mesh.face_class, minlength=len(mesh.class_names))
+    return {
+        "source": mesh.report.source,
+        "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces,
+        "n_degenerate": mesh.report.n_degenerate,
+        "bounds": [lo.tolist(), hi.tolist()],
+        "size_L": [float((hi[0] - lo[0]) / L), float((hi[1] - lo[1]) / L)],
+        "relief_R": float((hi[2] - lo[2]) / R),
+        "classes": {n: int(c) for n, c in zip(mesh.class_names, counts)},
+        "report": mesh.report.as_dict(),
+        "grid": grid_stats(ground).as_dict(),
+        "indexed_region": list(ground.region),
+    }
+
+
+def run_info(config: InfoConfig) -> dict[str, Any]:
+    mesh = config.load.load(config.file)
+    info = terrain_info(mesh, index_terrain(mesh))
+    if config.json:
+        print(json.dumps(info))
+        return info
+    rep, grid = info["report"], info["grid"]
+    (x0, y0, z0), (x1, y1, z1) = info["bounds"]
+    rows = [
+        ("file", info["source"]),
+        ("vertices / faces", f"{info['n_vertices']} / {info['n_faces']}"),
+        ("bounds x, y, z [m]", f"[{x0:.4g}, {x1:.4g}] x [{y0:.4g}, {y1:.4g}] x [{z0:.4g}, {z1:.4g}]"),
+        ("size / relief", f"{info['size_L'][0]:.3g} L x {info['size_L'][1]:.3g} L, {info['relief_R']:.3g} R"),
+        ("friction classes", ", ".join(f"{k} {v}" for k, v in info["classes"].items())),
+        ("degenerate (dropped)", rep["n_degenerate"]),
+        ("triangulated polygons", f"{rep['n_polygons_triangulated']} -> {rep['n_triangles_from_polygons']} triangles"),
+        ("flipped / vertical / overhang", f"{rep['n_flipped']} / {rep['n_vertical']} / {rep['n_overhang']}"),
+        ("non-manifold edges", rep["n_nonmanifold_edges"]),
+        ("cropped faces", rep["n_cropped"]),
+        ("grid", f"{grid['nx']} x {grid['ny']} cells of {grid['cell_size']:.4g} m, capacity {grid['capacity']}"),
+        ("faces per cell", f"max {grid['max_faces_per_cell']}, mean {grid['mean_faces_per_cell']:.3g} "
+                           f"({grid['mean_faces_per_nonempty_cell']:.3g} over non-empty), "
+                           f"{grid['n_empty_cells']} empty cells"),
+        ("grid memory", f"{grid['memory_bytes'] / 2**20:.3g} MiB"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))
+    return info
+
+
+SUBCOMMANDS = {
+    "generate": Subcommand(GenerateConfig, run_generate,
+                           "write a seeded generated terrain (asphalt, gravel-sand, mars) as OBJ",
+                           GenerateConfig.__doc__ or ""),
+    "show": Subcommand(ShowConfig, run_show,
+                       "draw a court's friction map or a mesh's elevation map (Z in units of R)",
+                       ShowConfig.__doc__ or ""),
+    "info": Subcommand(InfoConfig, run_info,
+                       "counts, bounds, degenerate faces and grid occupancy of a mesh (--json)",
+                       InfoConfig.__doc__ or ""),
+}
+HELP = "terrains and friction courts: generate, show, info"
+
+__all__ = ["MeshLoad", "GenerateConfig", "ShowConfig", "InfoConfig", "generate_terrain",
+           "index_terrain", "terrain_info", "run_generate",
+           "run_show", "run_info", "court_names"]

@@ -1,0 +1,126 @@
+"""``snakenav terrain`` subcommands and ``simulate --terrain/--court`` at tiny size, and bad inputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from snakenav import cli
+from snakenav.ground.mesh import load_mesh
+from snakenav.runio import read_csv
+
+TINY = ["--n-elem", "16", "--dt", "4e-4", "--time", "2", "--no-progress"]
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def asphalt(tmp_path_factory):
+    """A 2 m x 2 m asphalt patch at 2 cm spacing (~2e4 faces)."""
+    path = tmp_path_factory.mktemp("terrain") / "asphalt.obj"
+    assert cli.main(["terrain", "generate", "asphalt", "--seed", "3", "--size", "2",
+                     "--resolution", "0.02", "--out", str(path)]) == 0
+    return path
+
+
+def test_generate_writes_obj_with_material_groups(asphalt, tmp_path):
+    text = asphalt.read_text()
+    assert "usemtl anisotropic" in text and (asphalt.with_suffix(".mtl")).is_file()
+    mesh = load_mesh(asphalt)
+    lo, hi = mesh.bounds
+    np.testing.assert_allclose([lo[0], hi[0], lo[1], hi[1]], [-1, 1, -1, 1], atol=1e-9)
+    out = tmp_path / "gs.obj"
+    assert cli.main(["terrain", "generate", "gravel-sand", "--seed", "1", "--size", "1.6",
+                     "--resolution", "0.03", "--out", str(out)]) == 0
+    assert set(load_mesh(out).class_names) == {"anisotropic", "isotropic"}
+    # same seed, same file
+    again = tmp_path / "again.obj"
+    cli.main(["terrain", "generate", "asphalt", "--seed", "3", "--size", "2", "--resolution", "0.02",
+              "--out", str(again)])
+    assert again.read_bytes().splitlines()[2:] == asphalt.read_bytes().splitlines()[2:]
+
+
+def test_info_json_keys(asphalt, capsys):
+    assert cli.main(["terrain", "info", str(asphalt), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    for key in ("n_faces", "n_degenerate", "bounds", "n_vertices", "grid", "report", "classes"):
+        assert key in info, key
+    assert info["n_faces"] == load_mesh(asphalt).n_faces and info["n_degenerate"] == 0
+    assert np.shape(info["bounds"]) == (2, 3)
+    assert info["grid"]["max_faces_per_cell"] <= info["grid"]["capacity"]
+    # with a crop and a Y-up reading the counts change accordingly
+    assert cli.main(["terrain", "info", str(asphalt), "--json", "--crop", "-0.5", "0.5", "-0.5", "0.5"]) == 0
+    cropped = json.loads(capsys.readouterr().out)
+    assert cropped["report"]["n_cropped"] > 0 and cropped["n_faces"] < info["n_faces"]
+    assert cli.main(["terrain", "info", str(asphalt)]) == 0
+    assert "faces per cell" in capsys.readouterr().out
+
+
+def test_show_court_and_mesh_write_png(asphalt, tmp_path):
+    court_png, mesh_png = tmp_path / "court.png", tmp_path / "mesh.png"
+    assert cli.main(["terrain", "show", "court-IV", "--out", str(court_png), "--pixels", "64"]) == 0
+    assert cli.main(["terrain", "show", str(asphalt), "--out", str(mesh_png), "--pixels", "64"]) == 0
+    for p in (court_png, mesh_png):
+        assert p.read_bytes()[:8] == PNG and p.stat().st_size > 5_000
+
+
+def test_simulate_on_terrain_and_court(asphalt, tmp_path):
+    out = tmp_path / "run"
+    assert cli.main(["simulate", "--terrain", str(asphalt), "--tail", "-0.4", "0", "--lift", "0", "1",
+                     "--phase", "0.3", *TINY, "--out", str(out)]) == 0
+    rows = read_csv(out / "summary.csv")
+    assert len(rows) == 2 and all(r["finite"] == "True" for r in rows)
+    assert all(int(r["off_ground_element_steps"]) == 0 for r in rows)
+    data = np.load(out / "trajectories.npz")
+    assert np.all(np.isfinite(data["com"]))
+    assert (out / "top_view.png").read_bytes()[:8] == PNG
+    # on a terrain the snakes start on its surface, not on z = 0
+    z0 = load_mesh(asphalt).vertices[:, 2]
+    assert z0.min() < data["com"][0, 2, 0] < z0.max() + 0.02
+    # the tracks of that run drawn on the elevation map
+    png = tmp_path / "tracks.png"
+    assert cli.main(["terrain", "show", str(asphalt), "--track", str(out), "--out", str(png),
+                     "--pixels", "64"]) == 0
+    assert png.read_bytes()[:8] == PNG
+    court = tmp_path / "court"
+    assert cli.main(["simulate", "--court", "court-III", "--phase", "0.3", *TINY, "--time", "1",
+                     "--out", str(court)]) == 0
+    assert read_csv(court / "summary.csv")[0]["friction"] == "court-III"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["terrain", "generate", "rocks"], "invalid choice: 'rocks'"),
+    (["terrain", "generate", "asphalt", "--size", "-1"], "size must be > 0"),
+    (["terrain", "info", "{missing}"], "not found"),
+    (["terrain", "info", "{garbage}"], "cannot use terrain file"),
+    (["terrain", "show", "{missing}"], "not found"),
+    (["terrain", "show", "{garbage}"], "cannot use terrain file"),
+    (["terrain", "info", "{garbage_ext}"], "unsupported mesh format"),
+    (["terrain", "info", "{missing}", "--crop", "1", "0", "0", "1"], "xmin < xmax"),
+    (["simulate", "--terrain", "{missing}", "--out", "{never}"], "not found"),
+    (["simulate", "--terrain", "{garbage}", "--out", "{never}"], "cannot use terrain file"),
+    (["simulate", "--court", "court-V"], "invalid choice: 'court-V'"),
+])
+def test_bad_inputs_exit_2_with_a_clear_message(tmp_path, capsys, argv, message):
+    garbage = tmp_path / "garbage.obj"
+    garbage.write_text("v 0 0 nope\nf 1 2 3\n")
+    (tmp_path / "mesh.xyz").write_text("1 2 3\n")
+    names = {"missing": tmp_path / "missing.obj", "garbage": garbage,
+             "garbage_ext": tmp_path / "mesh.xyz", "never": tmp_path / "never"}
+    argv = [a.format(**{k: str(v) for k, v in names.items()}) for a in argv]
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err, err
+    assert not names["never"].exists()
+
+
+def test_simulate_refuses_a_start_off_the_terrain(asphalt, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["simulate", "--terrain", str(asphalt), "--tail", "5", "5", *TINY,
+                  "--out", str(tmp_path / "never")])
+    assert exc.value.code == 2
+    assert "cannot place the snakes" in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
