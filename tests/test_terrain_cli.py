@@ -11,7 +11,9 @@ from snakenav import cli
 from snakenav.ground.mesh import load_mesh
 from snakenav.runio import read_csv
 
-TINY = ["--n-elem", "16", "--dt", "4e-4", "--time", "2", "--no-progress"]
+# 16 elements at dt = 2.5e-4 s (the stability bound at n_elem = 16 is 3.5e-4 s since the
+# convergence commit, so the 4e-4 s of the older tiny runs is refused)
+TINY = ["--n-elem", "16", "--dt", "2.5e-4", "--time", "2", "--no-progress"]
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
