@@ -14,7 +14,7 @@ from snakenav.bench import bench_spec, run_bench
 
 KEYS = {"rod_steps_per_s", "compile_s", "compile_kind", "backend", "device", "snakes", "n_elem",
         "dt", "sim_time", "n_steps", "wall_s", "env_steps_per_s", "finite", "threads"}
-TINY = ["--snakes", "3", "--n-elem", "10", "--dt", "4e-4", "--sim-time", "0.1"]
+TINY = ["--snakes", "3", "--n-elem", "10", "--dt", "2.5e-4", "--sim-time", "0.1"]
 
 
 def test_bench_json(capsys):
@@ -24,9 +24,9 @@ def test_bench_json(capsys):
     assert KEYS <= set(result)
     assert result["backend"] == "numba-cpu"
     assert "threads" in result["device"]
-    assert result["snakes"] == 3 and result["n_elem"] == 10 and result["dt"] == 4e-4
-    assert result["n_steps"] == 250 and result["finite"] == 3
-    assert result["rod_steps_per_s"] == pytest.approx(3 * 250 / result["wall_s"])
+    assert result["snakes"] == 3 and result["n_elem"] == 10 and result["dt"] == 2.5e-4
+    assert result["n_steps"] == 400 and result["finite"] == 3
+    assert result["rod_steps_per_s"] == pytest.approx(3 * 400 / result["wall_s"])
     assert result["compile_s"] > 0 and result["compile_kind"] in ("compiled", "cache-load", "in-memory")
     assert "ratio" not in result
 
@@ -37,11 +37,11 @@ def test_bench_table(capsys):
 
 
 def test_bench_sampling_adapts_to_sim_time():
-    # 0.0136 s = 34 steps of 4e-4 s: not a whole number of the default 125-step samples
-    spec = bench_spec(10, 4e-4, 0.0136)
-    assert (spec.steps_per_period // spec.samples_per_period) in (1, 2, 17, 34)
-    assert 34 % (spec.steps_per_period // spec.samples_per_period) == 0
-    assert run_bench(1, 10, 4e-4, 0.0136)["n_steps"] == 34
+    # 0.01325 s = 53 steps of 2.5e-4 s: not a whole number of the default 200-step samples
+    spec = bench_spec(10, 2.5e-4, 0.01325)
+    assert (spec.steps_per_period // spec.samples_per_period) in (1, 53)
+    assert 53 % (spec.steps_per_period // spec.samples_per_period) == 0
+    assert run_bench(1, 10, 2.5e-4, 0.01325)["n_steps"] == 53
 
 
 @pytest.mark.parametrize("args, message", [
@@ -52,16 +52,16 @@ def test_bench_sampling_adapts_to_sim_time():
 ])
 def test_bench_bad_values(capsys, args, message):
     with pytest.raises(SystemExit) as exc:
-        cli.main(["bench", "--n-elem", "10", "--dt", "4e-4", *args])
+        cli.main(["bench", "--n-elem", "10", "--dt", "2.5e-4", *args])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
 
 
 def test_bench_compare_pyelastica(capsys):
     pytest.importorskip("elastica")
-    assert cli.main(["bench", "--snakes", "2", "--n-elem", "10", "--dt", "4e-4", "--sim-time", "0.02",
+    assert cli.main(["bench", "--snakes", "2", "--n-elem", "10", "--dt", "2.5e-4", "--sim-time", "0.02",
                      "--json", "--compare", "pyelastica"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["pyelastica_rod_steps_per_s"] > 0 and result["pyelastica_finite"]
-    assert result["pyelastica_steps"] == 50
+    assert result["pyelastica_steps"] == 80
     assert result["ratio"] == pytest.approx(result["rod_steps_per_s"] / result["pyelastica_rod_steps_per_s"])

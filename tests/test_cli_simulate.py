@@ -13,10 +13,10 @@ from snakenav.config import SnakeSpec
 from snakenav.experiments.simulate import SUMMARY_COLUMNS, SimulateConfig
 from snakenav.runio import read_config, read_csv
 
-# 16 elements at dt = 4e-4 s: the stability bound is 4.0e-4 s (set by the shear mode of the
+# 16 elements at dt = 2.5e-4 s: the stability bound is 3.5e-4 s (set by the shear mode of the
 # cross-section, so a coarser dt is refused whatever n_elem); with 10 elements the lifted
 # gait bends more than the engine allows between two elements and is flagged.  2 s: < 1 s wall.
-TINY = ["--n-elem", "16", "--dt", "4e-4", "--time", "2", "--no-progress"]
+TINY = ["--n-elem", "16", "--dt", "2.5e-4", "--time", "2", "--no-progress"]
 
 
 def _simulate(out, *extra):
@@ -45,11 +45,11 @@ def test_config_json_has_settings_version_commit(run_folder):
     assert cfg["snakenav_version"] and cfg["snakenav_version"] != ""
     assert isinstance(cfg["git_commit"], str) and cfg["git_commit"]
     assert cfg["config"]["phase"] == [0.2, 0.7] and cfg["config"]["lift"] == [1.0]
-    assert cfg["config"]["snake"]["n_elem"] == 16 and cfg["config"]["snake"]["dt"] == 4e-4
+    assert cfg["config"]["snake"]["n_elem"] == 16 and cfg["config"]["snake"]["dt"] == 2.5e-4
     # every SnakeSpec field is recorded, and the config round-trips
     assert set(cfg["config"]["snake"]) == {f.name for f in dataclasses.fields(SnakeSpec)}
     again = SimulateConfig.from_dict(cfg["config"])
-    assert again.snake == SnakeSpec(n_elem=16, dt=4e-4) and again.phase == (0.2, 0.7)
+    assert again.snake == SnakeSpec(n_elem=16, dt=2.5e-4) and again.phase == (0.2, 0.7)
 
 
 def test_summary_one_row_per_snake(run_folder):
@@ -68,7 +68,7 @@ def test_summary_one_row_per_snake(run_folder):
 
 def test_trajectories_match_summary(run_folder):
     data = np.load(run_folder / "trajectories.npz")
-    spec = SnakeSpec(n_elem=16, dt=4e-4)
+    spec = SnakeSpec(n_elem=16, dt=2.5e-4)
     K = 2 * spec.samples_per_period
     assert data["time"].shape == (K + 1,) and data["time"][-1] == pytest.approx(2.0)
     assert data["com"].shape == (K + 1, 3, 2)

@@ -31,6 +31,7 @@ import typing
 from typing import Any, Sequence
 
 SUBCOMMANDS: dict[str, str] = {
+    "demo": "snakenav.experiments.demo",
     "simulate": "snakenav.experiments.simulate",
     "bench": "snakenav.bench",
     "terrain": "snakenav.experiments.terrain",

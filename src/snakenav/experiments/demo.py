@@ -1,0 +1,51 @@
+"""``snakenav demo``: the main job on built-in defaults, for a first look (``make demo``).
+
+Runs the paper's open-loop characterisation on flat ground with the default corn snake:
+slithering and steering on anisotropic ground (no lift, and full lift at three phases) and
+sidewinding on isotropic ground (full lift at three phases), each set as one batch, and
+writes one ``snakenav simulate`` run folder per set under ``--out`` with its figures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..config import SnakeSpec
+from .simulate import SimulateConfig, run_simulate
+
+SETS = {
+    "anisotropic-slither": dict(friction="anisotropic", lift=(0.0,), phase=(0.0,)),
+    "anisotropic-steer": dict(friction="anisotropic", lift=(1.0,), phase=(0.2, 0.45, 0.7)),
+    "isotropic-sidewind": dict(friction="isotropic", lift=(1.0,), phase=(0.1, 0.35, 0.6)),
+}
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """The demo: a few gait sets of ``time`` seconds each, written under ``out``."""
+
+    out: str = field(default="demo", metadata={"help": "output folder (one run folder per gait set)",
+                                               "metavar": "DIR"})
+    time: float = field(default=20.0, metadata={"help": "simulated time of each set [s]", "metavar": "S"})
+    overwrite: bool = field(default=False, metadata={"help": "replace existing run folders"})
+    progress: bool = field(default=True, metadata={"help": "show progress bars"})
+    snake: SnakeSpec = field(default_factory=SnakeSpec)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.time, (int, float)) or not self.time > 0:
+            raise ValueError(f"time must be > 0 s, got {self.time!r}")
+
+
+def run_demo(config: DemoConfig) -> Path:
+    root = Path(config.out)
+    for name, kw in SETS.items():
+        folder = run_simulate(SimulateConfig(out=str(root / name), time=config.time, overwrite=config.overwrite,
+                                             progress=config.progress, snake=config.snake, **kw))
+        print(f"{name}: {folder}/top_view.png, {folder}/side_view.png, {folder}/summary.csv")
+    return root
+
+
+Config = DemoConfig
+run = run_demo
+HELP = "the main job on built-in defaults: slithering, steering and sidewinding, with figures"
