@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench clean clean-cache
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,5 +24,9 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/engine_scaling.py
 
-clean:
+## clean-cache: drop numba's compiled-kernel cache (after editing a physics kernel)
+clean-cache:
+	find src -name '*.nbi' -delete; find src -name '*.nbc' -delete
+
+clean: clean-cache
 	rm -rf $(VENV) demo .pytest_cache
