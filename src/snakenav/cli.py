@@ -35,6 +35,7 @@ SUBCOMMANDS: dict[str, str] = {
     "simulate": "snakenav.experiments.simulate",
     "bench": "snakenav.bench",
     "terrain": "snakenav.experiments.terrain",
+    "sweep": "snakenav.experiments.sweep",
 }
 
 

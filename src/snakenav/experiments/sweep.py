@@ -1,0 +1,315 @@
+"""``snakenav sweep``: the pre-training sensing sweep (the paper's Figure 2a) and calibration.
+
+At lift A = 1 the vertical phase offset Phi runs over ``--phases`` values evenly spaced on
+[0, 1] (both ends included), all of them as one batch per ground friction (anisotropic and
+isotropic by default), for ``--time`` seconds, one period per compiled call.  Over the last
+``--window`` seconds, per snake:
+
+* ``H1_mean``, ``H1_std``, ``H2_mean``, ``H2_std`` [N]: mean and (population) standard
+  deviation of the per-period sensing outputs H_j = (1/T) int |hhat_j| dt of the lateral (1)
+  and vertical (2) FPF groups;
+* ``turn_rate`` [rad/s]: heading change over the window (unwrapped) / window;
+* ``speed`` [m/s]: mean over the window's periods of the horizontal centre-of-mass
+  displacement per period / T (the COM track sampled at the period ends).
+
+The run folder holds ``config.json``, ``sweep.csv`` (one row per friction and Phi),
+``tracks.npz`` (COM tracks and per-period H, heading), ``sweep.png`` (H1 and H2 against Phi
+with error bars for both frictions, and a row of COM-track insets per friction coloured by
+Phi) and ``calibration.json`` (:mod:`snakenav.calibration`: H_s, H_r, H_i, phase remaps),
+written when both the anisotropic and the isotropic ground were swept.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time as _time
+import typing
+from dataclasses import MISSING, asdict, dataclass, field, fields, make_dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import FRICTION_PRESETS, SnakeSpec
+from ..sensing import FPFSpec
+
+SWEEP_CSV = "sweep.csv"
+SWEEP_PNG = "sweep.png"
+TRACKS = "tracks.npz"
+COLUMNS = ["friction", "phase", "lift", "H1_mean", "H1_std", "H2_mean", "H2_std", "turn_rate", "speed",
+           "finite"]
+
+
+def _opt(help: str, **kw) -> dict[str, Any]:
+    return {"help": help, **kw}
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """One ``snakenav sweep`` run: Phi over [0, 1] at A = ``lift``, one batch per friction."""
+
+    phases: int = field(default=21, metadata=_opt("number K of phase offsets Phi, evenly spaced on [0, 1]",
+                                                  metavar="K"))
+    time: float = field(default=30.0, metadata=_opt("simulated time per friction [s] (whole periods)",
+                                                    metavar="S"))
+    window: float = field(default=20.0, metadata=_opt(
+        "averaging window: the last S seconds of the run (whole periods)", metavar="S"))
+    lift: float = field(default=1.0, metadata=_opt("vertical-wave activation ratio A in [0, 1]", metavar="A"))
+    frictions: tuple[str, ...] = field(default=("anisotropic", "isotropic"), metadata=_opt(
+        "ground friction presets to sweep", metavar="F"))
+    out: str | None = field(default=None, metadata=_opt(
+        "run folder (default: runs/sweep-<date>-<time>)", metavar="DIR"))
+    overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
+    progress: bool = field(default=True, metadata=_opt("show a progress bar of simulated time"))
+    snake: SnakeSpec = field(default_factory=SnakeSpec)
+    sensing: FPFSpec = field(default_factory=FPFSpec)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.phases, bool) or not isinstance(self.phases, int) or self.phases < 2:
+            raise ValueError(f"phases must be an int >= 2, got {self.phases!r}")
+        T = self.snake.period
+        for name in ("time", "window"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"{name} must be a finite number > 0 s, got {v!r}")
+            k = v / T
+            if abs(k - round(k)) > 1e-6 * max(k, 1.0):
+                raise ValueError(f"{name} = {v:g} s must be a whole number of periods T = {T:g} s")
+        if self.window > self.time + 1e-9:
+            raise ValueError(f"window = {self.window:g} s must not exceed time = {self.time:g} s")
+        if not isinstance(self.lift, (int, float)) or not math.isfinite(self.lift) or not 0 <= self.lift <= 1:
+            raise ValueError(f"lift must be in [0, 1], got {self.lift!r}")
+        if not isinstance(self.frictions, tuple) or not self.frictions:
+            raise ValueError(f"frictions needs at least one preset, got {self.frictions!r}")
+        for f in self.frictions:
+            if f not in FRICTION_PRESETS:
+                raise ValueError(f"frictions must be among {sorted(FRICTION_PRESETS)}, got {f!r}")
+        if len(set(self.frictions)) != len(self.frictions):
+            raise ValueError(f"frictions must not repeat, got {self.frictions!r}")
+
+    @property
+    def periods(self) -> int:
+        return int(round(self.time / self.snake.period))
+
+    @property
+    def window_periods(self) -> int:
+        return int(round(self.window / self.snake.period))
+
+    def phase_values(self) -> np.ndarray:
+        return np.round(np.linspace(0.0, 1.0, self.phases), 12)
+
+    def settings(self) -> dict[str, Any]:
+        """The sweep settings that the calibration's fingerprint covers."""
+        return {"phases": self.phases, "time": float(self.time), "window": float(self.window),
+                "lift": float(self.lift)}
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def sweep_friction(config: SweepConfig, friction: str, bar=None) -> dict[str, np.ndarray]:
+    """Run the K snakes of one friction; per-period H (P, 2, K), heading (P+1, K), COM track."""
+    from ..config import FrictionMap  # noqa: PLC0415
+    from ..rod.model import Control, Ground, advance, build_model, init_state  # noqa: PLC0415
+
+    phase = config.phase_values()
+    K = phase.size
+    model = build_model(config.snake, Ground(friction=FrictionMap.uniform(friction)), sensing=config.sensing)
+    state = init_state(model, K)
+    control = Control(lift=np.full(K, float(config.lift)), phase=phase)
+    mass = model.mass
+    com0 = np.einsum("i,cib->cb", mass, state.x) / mass.sum()
+    d0 = state.x[:, -1, :] - state.x[:, 0, :]
+    H, headings, tracks, ends = [], [np.arctan2(d0[1], d0[0])], [com0[None]], [com0]
+    for _ in range(config.periods):
+        state, out = advance(model, state, control)
+        H.append(out.H)
+        headings.append(out.heading)
+        tracks.append(out.com_track)
+        ends.append(out.com_track[-1])
+        if bar is not None:
+            bar.update(config.snake.period)
+    return {"phase": phase, "H": np.stack(H), "heading": np.unwrap(np.stack(headings), axis=0),
+            "com": np.concatenate(tracks, axis=0), "com_end": np.stack(ends),
+            "finite": state.alive.astype(bool)}
+
+
+def summarize(config: SweepConfig, friction: str, res: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    """One CSV row per Phi: window statistics of H1, H2, turning rate and speed."""
+    W, T = config.window_periods, config.snake.period
+    Hw = res["H"][-W:]  # (W, 2, K)
+    mean, std = Hw.mean(axis=0), Hw.std(axis=0)
+    head = res["heading"]
+    turn = (head[-1] - head[-1 - W]) / (W * T)
+    ends = res["com_end"][-1 - W:]  # (W+1, 3, K)
+    step = np.linalg.norm(np.diff(ends[:, :2], axis=0), axis=1)  # (W, K)
+    speed = step.mean(axis=0) / T
+    rows = []
+    for k, phi in enumerate(res["phase"]):
+        fin = bool(res["finite"][k]) and bool(np.all(np.isfinite(Hw[:, :, k])))
+        nan = float("nan")
+        rows.append({"friction": friction, "phase": float(phi), "lift": float(config.lift),
+                     "H1_mean": float(mean[0, k]) if fin else nan, "H1_std": float(std[0, k]) if fin else nan,
+                     "H2_mean": float(mean[1, k]) if fin else nan, "H2_std": float(std[1, k]) if fin else nan,
+                     "turn_rate": float(turn[k]) if fin else nan, "speed": float(speed[k]) if fin else nan,
+                     "finite": fin})
+    return rows
+
+
+def run_sweep(config: SweepConfig) -> Path:
+    """Run the sweep of ``config`` and write its run folder; returns the folder."""
+    from tqdm import tqdm  # noqa: PLC0415
+
+    from ..calibration import CALIBRATION_NAME, calibrate  # noqa: PLC0415
+    from ..runio import create_run_folder, package_version, write_config, write_csv, write_npz  # noqa: PLC0415
+
+    out = config.out or datetime.now().strftime("runs/sweep-%Y%m%d-%H%M%S")
+    folder = create_run_folder(out, overwrite=config.overwrite)
+    write_config(folder, "sweep", config.to_dict())
+    t0 = _time.perf_counter()
+    results, rows = {}, []
+    total = config.time * len(config.frictions)
+    with tqdm(total=total, unit="s", desc="simulated time", disable=not config.progress, file=sys.stderr,
+              bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s [{elapsed}<{remaining}]") as bar:
+        for friction in config.frictions:
+            bar.set_description(f"{friction}")
+            res = sweep_friction(config, friction, bar)
+            results[friction] = res
+            rows.extend(summarize(config, friction, res))
+            for r in rows[-config.phases:]:
+                if not r["finite"]:
+                    tqdm.write(f"snakenav sweep: snake phase {r['phase']:g} on {friction} ground became "
+                               f"non-finite; its row is NaN", file=sys.stderr)
+    wall = _time.perf_counter() - t0
+    write_csv(folder, SWEEP_CSV, rows, COLUMNS)
+    write_npz(folder, TRACKS, phase=config.phase_values(), frictions=np.array(config.frictions),
+              **{f"{f}_{k}": results[f][k] for f in results for k in ("H", "heading", "com", "finite")})
+    cal = None
+    if {"anisotropic", "isotropic"} <= set(config.frictions):
+        try:
+            cal = calibrate(rows, config.snake, config.sensing, config.settings(), version=package_version())
+        except ValueError as exc:
+            print(f"snakenav sweep: no calibration written: {exc}", file=sys.stderr)
+        else:
+            cal.save(folder / CALIBRATION_NAME)
+    else:
+        print("snakenav sweep: no calibration written (it needs both anisotropic and isotropic ground)",
+              file=sys.stderr)
+    plot_sweep(rows, results, folder / SWEEP_PNG, cal, title=f"A = {config.lift:g}, {config.time:g} s, "
+               f"statistics over the last {config.window:g} s")
+    write_config(folder, "sweep", config.to_dict(), extra={"wall_time_s": round(wall, 2)})
+    return folder
+
+
+def plot_sweep(rows, results, path: Path, cal=None, title: str = "") -> Path:
+    """H1, H2 against Phi with error bars per friction; COM-track insets coloured by Phi."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    from matplotlib import cm  # noqa: PLC0415
+
+    frictions = list(results)
+    K = len(next(iter(results.values()))["phase"])
+    fig = plt.figure(figsize=(max(10.0, 0.6 * K), 4.8 + 0.75 * len(frictions)), constrained_layout=True)
+    top, bottom = fig.subfigures(2, 1, height_ratios=[4.0, 1.15 * len(frictions)])
+    tops = top.subplots(1, 2)
+    grid = bottom.add_gridspec(len(frictions), K)
+    style = {"anisotropic": ("tab:blue", "o"), "isotropic": ("tab:orange", "s")}
+    for j, (key, label) in enumerate((("H1", "H$_1$ (lateral) [N]"), ("H2", "H$_2$ (vertical) [N]"))):
+        ax = tops[j]
+        for f in frictions:
+            color, marker = style.get(f, (None, "^"))
+            rr = [r for r in rows if r["friction"] == f]
+            ax.errorbar([r["phase"] for r in rr], [r[f"{key}_mean"] for r in rr],
+                        yerr=[r[f"{key}_std"] for r in rr], color=color, marker=marker, ms=4, capsize=2,
+                        lw=1.2, label=f)
+        if key == "H1" and cal is not None:
+            for v, name, ls in ((cal.H_s, "H$_s$", "-"), (cal.H_r, "H$_r$", "--"), (cal.H_i, "H$_i$", ":")):
+                ax.axhline(v, color="0.35", ls=ls, lw=0.9, label=f"{name} = {v:.3f} N")
+        ax.set_xlabel("vertical phase offset $\\Phi$")
+        ax.set_ylabel(label)
+        ax.set_xlim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"Sensing sweep: {title}" if title else "Sensing sweep", fontsize=10)
+    cmap = plt.get_cmap("viridis")
+    for i, f in enumerate(frictions):
+        res = results[f]
+        com = res["com"]
+        for k in range(K):
+            ax = bottom.add_subplot(grid[i, k])
+            xy = com[:, :2, k]
+            xy = xy[np.all(np.isfinite(xy), axis=1)]
+            if len(xy):
+                ax.plot(xy[:, 0] - xy[0, 0], xy[:, 1] - xy[0, 1], color=cmap(res["phase"][k]), lw=0.8)
+                ax.plot(0, 0, "k.", ms=2)
+            ax.set_box_aspect(1.0)
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            for s in ax.spines.values():
+                s.set_linewidth(0.4)
+            if k == 0:
+                ax.set_ylabel(f"{f[:5]}.", fontsize=7)
+            if i == len(frictions) - 1 and (k % max(1, K // 5) == 0 or k == K - 1):
+                ax.set_xlabel(f"{res['phase'][k]:.2f}", fontsize=6)
+    sm = cm.ScalarMappable(cmap=cmap, norm=matplotlib.colors.Normalize(0, 1))
+    cax = tops[1].inset_axes([0.55, 0.07, 0.4, 0.035])
+    fig.colorbar(sm, cax=cax, orientation="horizontal")
+    cax.tick_params(labelsize=7)
+    cax.set_title("$\\Phi$: colour of the COM tracks below", fontsize=7)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+# ---- command line ----------------------------------------------------------------------------
+# SnakeSpec and FPFSpec both have a field ``period`` and the CLI flattens nested specs into one
+# option namespace, so the command's config mirrors SweepConfig with the FPF's ``period`` tied
+# to the gait period (``--period``): the filter's nominal signal period is the gait's.
+
+_FPF_HINTS = typing.get_type_hints(FPFSpec)
+FPFOptions = make_dataclass(
+    "FPFSpec", [(f.name, _FPF_HINTS[f.name], field(default=f.default, metadata=_opt(f"FPFSpec.{f.name}")))
+                for f in fields(FPFSpec) if f.name != "period"], frozen=True)
+FPFOptions.__module__ = __name__
+FPFOptions.__qualname__ = "FPFOptions"
+FPFOptions.__doc__ = "FPFSpec fields on the command line (its period is the gait period --period)."
+
+
+def _to_sweep_config(self) -> SweepConfig:
+    values = {f.name: getattr(self, f.name) for f in fields(SweepConfig) if f.name != "sensing"}
+    sensing = FPFSpec(period=self.snake.period, **asdict(self.sensing))
+    return SweepConfig(sensing=sensing, **values)
+
+
+def _validate(self) -> None:
+    self.to_sweep_config()
+
+
+_HINTS = typing.get_type_hints(SweepConfig)
+SweepCommand = make_dataclass(
+    "SweepCommand",
+    [(f.name, FPFOptions if f.name == "sensing" else _HINTS[f.name],
+      field(default_factory=FPFOptions, metadata=f.metadata) if f.name == "sensing" else
+      field(default=f.default, metadata=f.metadata) if f.default is not MISSING else
+      field(default_factory=f.default_factory, metadata=f.metadata))
+     for f in fields(SweepConfig)],
+    frozen=True, namespace={"__post_init__": _validate, "to_sweep_config": _to_sweep_config})
+SweepCommand.__module__ = __name__
+SweepCommand.__doc__ = SweepConfig.__doc__
+
+
+def run_command(config) -> Path:
+    """``run`` of the CLI: a :class:`SweepCommand` (or a :class:`SweepConfig`)."""
+    return run_sweep(config.to_sweep_config() if hasattr(config, "to_sweep_config") else config)
+
+
+Config = SweepCommand
+run = run_command
+HELP = "pre-training sensing sweep over the phase Phi (H1, H2, turning; Figure 2a) and calibration"
+
+__all__ = ["SweepConfig", "SweepCommand", "run_sweep", "sweep_friction", "summarize", "plot_sweep", "COLUMNS"]
