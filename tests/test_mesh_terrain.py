@@ -117,7 +117,8 @@ def test_closest_point_is_not_the_infinite_plane():
 @pytest.mark.parametrize("seed,cell_size", [(0, None), (1, 0.007), (2, 0.05)])
 def test_grid_query_equals_brute_force(seed, cell_size):
     mesh = grid_mesh(seed=seed, classes=True)
-    ground = build_grid(mesh, cell_size=cell_size)
+    # search radius 1.5 R: the probe box then exercises all three statuses
+    ground = build_grid(mesh, cell_size=cell_size, margin=1.5 * R)
     pts = probe_points(mesh, np.random.default_rng(seed + 10))
     a = query_points(ground, pts, R, "grid")
     b = query_points(ground, pts, R, "brute")

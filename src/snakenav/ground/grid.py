@@ -30,16 +30,20 @@ compiled by numba-cuda. Its semantics:
 
 Layout of the `ground` tuple returned by `MeshGround.arrays()`:
 
-    (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class, class_mu)
+    (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class, class_mu,
+     cell_bound)
 
 x0, y0 float: lower-left corner of the indexed region [m]; inv_cell float: 1 / cell size [1/m];
 nx, ny int: cells along x and y; cutoff float: search radius = margin [m];
 cell_count (nx*ny,) int32: faces in each cell, cell id = iy * nx + ix;
-cell_faces (nx*ny, capacity) int32: face ids of each cell (nearest to the cell centre first),
+cell_faces (nx*ny, capacity) int32: face ids of each cell (in order of cell_bound),
 -1 padding;
 face_data (F, 18) float64: per face the vertices a, b, c (x, y, z each), the unit outward normal
 (3) and the bounding box (xmin, xmax, ymin, ymax, zmin, zmax) [m];
-face_class (F,) int32 friction class per face; class_mu (C, 3) float64 (mu_f, mu_b, mu_t) per class.
+face_class (F,) int32 friction class per face; class_mu (C, 3) float64 (mu_f, mu_b, mu_t) per class;
+cell_bound (nx*ny, capacity) float64: per cell entry a lower bound of the distance from any point
+of the cell to the face (entries sorted by it, +inf padding): the query stops at the first bound
+above its search limit.
 """
 
 from __future__ import annotations
@@ -114,6 +118,7 @@ class MeshGround:
     face_class: np.ndarray
     class_mu: np.ndarray
     class_names: tuple[str, ...]
+    cell_bound: np.ndarray | None = None  # (nx*ny, capacity) lower bound of |p - face| in the cell
 
     @property
     def region(self) -> tuple[float, float, float, float]:
@@ -129,7 +134,7 @@ class MeshGround:
         """The `ground` tuple for `mesh_query` (layout in the module docstring)."""
         return (float(self.x0), float(self.y0), float(1.0 / self.cell_size), int(self.nx),
                 int(self.ny), float(self.margin), self.cell_count, self.cell_faces,
-                self.face_data, self.face_class, self.class_mu)
+                self.face_data, self.face_class, self.class_mu, self.cell_bound)
 
 
 @dataclass(frozen=True)
@@ -218,15 +223,19 @@ def build_grid(
     local = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(per_face) - per_face, per_face)
     cell = (iy0[face] + local // wx[face]) * nx + (ix0[face] + local % wx[face])
     del local
-    # Within a cell, faces nearest to the cell centre come first (the query's rejection then
-    # tightens early); the query's result does not depend on this order.
-    cx = x0 + (cell % nx + 0.5) * cell_size
-    cy = y0 + (cell // nx + 0.5) * cell_size
-    centroid = data[:, 0:9].reshape(-1, 3, 3).mean(axis=1)
-    near = (centroid[face, 0] - cx) ** 2 + (centroid[face, 1] - cy) ** 2
-    order = np.lexsort((face, near, cell))
-    cell, face = cell[order], face[order]
-    del order, near, cx, cy
+    # Within a cell, faces are sorted by a lower bound of their distance to any point of the
+    # cell (the x-y gap between the cell and the face's bounding box): the query stops at the
+    # first face whose bound exceeds its current search limit.  The result does not depend on
+    # the order (every skipped face is provably farther than the limit).
+    cx0 = x0 + (cell % nx) * cell_size
+    cy0 = y0 + (cell // nx) * cell_size
+    gx = np.maximum(np.maximum(xmin[face] - (cx0 + cell_size), cx0 - xmax[face]), 0.0)
+    gy = np.maximum(np.maximum(ymin[face] - (cy0 + cell_size), cy0 - ymax[face]), 0.0)
+    bound = np.sqrt(gx * gx + gy * gy) * (1.0 - 1e-12) - 1e-12  # round down: a true lower bound
+    del gx, gy, cx0, cy0
+    order = np.lexsort((face, bound, cell))
+    cell, face, bound = cell[order], face[order], bound[order]
+    del order
     counts = np.bincount(cell, minlength=nx * ny)
     needed = int(counts.max())
     if capacity is None:
@@ -247,11 +256,13 @@ def build_grid(
     first = np.cumsum(counts) - counts
     slot = np.arange(total, dtype=np.int64) - first[cell]
     cell_faces[cell, slot] = face
+    cell_bound = np.full((nx * ny, capacity), np.inf)
+    cell_bound[cell, slot] = bound
     return MeshGround(
         x0=x0, y0=y0, cell_size=cell_size, nx=nx, ny=ny, capacity=capacity, margin=float(margin),
         cell_count=counts.astype(np.int32), cell_faces=cell_faces, face_data=data,
         face_class=np.ascontiguousarray(mesh.face_class, dtype=np.int32), class_mu=class_mu,
-        class_names=tuple(mesh.class_names),
+        class_names=tuple(mesh.class_names), cell_bound=cell_bound,
     )
 
 
@@ -347,7 +358,7 @@ def mesh_nearest(ground, px, py, pz):
     d <= d_min + TIE the one most aligned with p - q wins, then the lowest face id.
     """
     (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
-     class_mu) = ground
+     class_mu, cell_bound) = ground
     fx = (px - x0) * inv_cell
     fy = (py - y0) * inv_cell
     if not (fx >= 0.0 and fx < nx and fy >= 0.0 and fy < ny and math.isfinite(pz)):
@@ -362,6 +373,8 @@ def mesh_nearest(ground, px, py, pz):
     qx, qy, qz = px, py, pz
     limit = cutoff + _SLACK
     for k in range(n):
+        if cell_bound[cell, k] > limit:
+            break  # this face and all after it are farther than the limit
         f = cell_faces[cell, k]
         ex = max(face_data[f, 12] - px, 0.0, px - face_data[f, 13])
         ey = max(face_data[f, 14] - py, 0.0, py - face_data[f, 15])
@@ -388,6 +401,8 @@ def mesh_nearest(ground, px, py, pz):
     qx, qy, qz = px, py, pz
     limit = d_min + TIE + _SLACK
     for k in range(n):
+        if cell_bound[cell, k] > limit:
+            break
         f = cell_faces[cell, k]
         ex = max(face_data[f, 12] - px, 0.0, px - face_data[f, 13])
         ey = max(face_data[f, 14] - py, 0.0, py - face_data[f, 15])
@@ -404,7 +419,7 @@ def mesh_nearest(ground, px, py, pz):
 def brute_force_nearest(ground, px, py, pz):
     """(status, face, qx, qy, qz, d) as defined in `mesh_nearest`, over all faces (no grid)."""
     (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
-     class_mu) = ground
+     class_mu, cell_bound) = ground
     fx = (px - x0) * inv_cell
     fy = (py - y0) * inv_cell
     if not (fx >= 0.0 and fx < nx and fy >= 0.0 and fy < ny and math.isfinite(pz)):

@@ -47,20 +47,20 @@ MAX_DIST = 1.0e4  # m from the origin
 
 @njit(inline="always")
 def _ground_query(kind, height, class_mu, base, regions, m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10,
-                  px, py, pz, radius):
+                  m11, px, py, pz, radius):
     """The one ground-contact interface: plane with friction map (kind 0) or mesh (kind 1).
 
     (The mesh tuple arrives unpacked: numba's parallel loops cannot take nested tuples.)
     """
     if kind == 1:
-        return _mesh_query_call(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, px, py, pz, radius)
+        return _mesh_query_call(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11, px, py, pz, radius)
     return plane_query(height, class_mu, base, regions, px, py, pz, radius)
 
 
 @njit(cache=True, error_model="numpy")
-def _mesh_query_call(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, px, py, pz, radius):
+def _mesh_query_call(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11, px, py, pz, radius):
     """A real call (not inlined): the grid search is scalar code and would only slow compiling."""
-    return mesh_query((m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10), px, py, pz, radius)
+    return mesh_query((m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11), px, py, pz, radius)
 
 
 @njit(cache=True)
@@ -128,7 +128,7 @@ def advance_kernel(
     half = 0.5 * dt
     n_blocks = (B + lanes - 1) // lanes
     kind, height, class_mu, base, regions, mesh = ground
-    m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10 = mesh
+    m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11 = mesh
     uniform_plane = kind == 0 and regions.shape[0] == 0
     for blk in prange(n_blocks):
         # a runtime block width keeps LLVM from unrolling the lane loops into scalar code
@@ -367,7 +367,7 @@ def advance_kernel(
                         pz = 0.5 * (xl[2, i, j] + xl[2, i + 1, j])
                         nx, ny, nz, gap, mf, mb, mt, status = _ground_query(
                             kind, height, class_mu, base, regions, m0, m1, m2, m3, m4, m5, m6, m7, m8,
-                            m9, m10, px, py, pz, radius)
+                            m9, m10, m11, px, py, pz, radius)
                         if status == 1:  # outside the terrain's indexed region
                             offl[j] += 1
                         if status != 0:

@@ -43,7 +43,7 @@ def bspline_envelope(coeffs, s):
 def _no_mesh():
     """Placeholder mesh arrays with the types of MeshGround.arrays() (one compiled kernel)."""
     return (0.0, 0.0, 1.0, 1, 1, 0.0, np.zeros(1, np.int32), np.full((1, 1), -1, np.int32),
-            np.zeros((1, 18)), np.zeros(1, np.int32), np.zeros((1, 3)))
+            np.zeros((1, 18)), np.zeros(1, np.int32), np.zeros((1, 3)), np.full((1, 1), np.inf))
 
 
 @dataclass(frozen=True, eq=False)
