@@ -8,15 +8,15 @@ from snakenav.experiments.convergence import METRICS, run_convergence
 
 
 def test_convergence_tiny_writes_csv_figure_and_finite_numbers(tmp_path):
-    res = run_convergence(n_elems=(20, 25), dts=(4e-4,), sim_time=3.0, out_dir=tmp_path,
+    res = run_convergence(n_elems=(20, 25), dts=(2.5e-4,), sim_time=3.0, out_dir=tmp_path,
                           headings=(0.0, 0.01), progress=False)
     csv_path, png = tmp_path / "convergence.csv", tmp_path / "convergence.png"
     assert csv_path.stat().st_size > 0 and png.stat().st_size > 1000
     assert (tmp_path / "tables.md").read_text().count("| 20 |") >= 2
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["reference"] == {"n_elem": 25, "dt": 4e-4}
+    assert summary["reference"] == {"n_elem": 25, "dt": 2.5e-4}
     rows = list(csv.DictReader(open(csv_path)))
-    assert [(int(r["n_elem"]), float(r["dt"])) for r in rows] == [(20, 4e-4), (25, 4e-4)]
+    assert [(int(r["n_elem"]), float(r["dt"])) for r in rows] == [(20, 2.5e-4), (25, 2.5e-4)]
     for r in rows:
         assert r["all_finite"] == "True"
         for m in METRICS:
