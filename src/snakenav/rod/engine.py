@@ -72,6 +72,15 @@ def _fpf_lane_call(theta, omega, r, hhat, g, b, dZ, dt, sigma_w, eta):
 LANES = 32  # most snakes per block: the inner loops over them run in SIMD registers
 
 
+@njit(inline="always")
+def _copy_lanes(dst, d0, src, s0, W):
+    """dst[c, i, d0 + j] = src[c, i, s0 + j] for W lanes: a block's state in or out."""
+    for c in range(src.shape[0]):
+        for i in range(src.shape[1]):
+            for j in range(W):
+                dst[c, i, d0 + j] = src[c, i, s0 + j]
+
+
 @njit(inline="always", fastmath=_fm, error_model="numpy")
 def _drift(xl, vl, Ql, wl, h, n, W):
     """Kinematic step of length h: x += h v, Q <- exp(-h [w]x) Q (block-local arrays)."""
@@ -155,7 +164,7 @@ def advance_kernel(
         snap_w = np.empty((3, n, W))
         snap_t = np.empty(W)
         # block-local copies of the state: LLVM vectorises the inner loops over j only on
-        # arrays it knows are private to the loop (see docs/performance.md)
+        # arrays private to the block (with the global arrays it cannot rule out aliasing)
         xl = np.empty((3, n + 1, W))
         vl = np.empty((3, n + 1, W))
         Ql = np.empty((9, n, W))
@@ -181,18 +190,10 @@ def advance_kernel(
             lp[j] = lat_phase[b]
             va_[j] = vert_amp[b]
             vp[j] = vert_phase[b]
-        for c in range(3):
-            for i in range(n + 1):
-                for j in range(W):
-                    xl[c, i, j] = x[c, i, b0 + j]
-                    vl[c, i, j] = v[c, i, b0 + j]
-            for i in range(n):
-                for j in range(W):
-                    wl[c, i, j] = w[c, i, b0 + j]
-        for c in range(9):
-            for i in range(n):
-                for j in range(W):
-                    Ql[c, i, j] = Q[c, i, b0 + j]
+        _copy_lanes(xl, 0, x, b0, W)
+        _copy_lanes(vl, 0, v, b0, W)
+        _copy_lanes(wl, 0, w, b0, W)
+        _copy_lanes(Ql, 0, Q, b0, W)
         snap_x[:] = xl
         snap_v[:] = vl
         snap_Q[:] = Ql
@@ -566,18 +567,10 @@ def advance_kernel(
             fail_code[b] = fcl[j]
             fail_time[b] = ftl[j]
             off_ground[b] = offl[j]
-        for c in range(3):
-            for i in range(n + 1):
-                for j in range(W):
-                    x[c, i, b0 + j] = xl[c, i, j]
-                    v[c, i, b0 + j] = vl[c, i, j]
-            for i in range(n):
-                for j in range(W):
-                    w[c, i, b0 + j] = wl[c, i, j]
-        for c in range(9):
-            for i in range(n):
-                for j in range(W):
-                    Q[c, i, b0 + j] = Ql[c, i, j]
+        _copy_lanes(x, b0, xl, 0, W)
+        _copy_lanes(v, b0, vl, 0, W)
+        _copy_lanes(w, b0, wl, 0, W)
+        _copy_lanes(Q, b0, Ql, 0, W)
         for c in range(2):
             for i in range(n):
                 for j in range(W):

@@ -330,10 +330,7 @@ class Control:
             if not np.all(np.isfinite(a)):
                 bad = int(np.flatnonzero(~np.isfinite(a))[0])
                 raise ValueError(f"control {name} of snake {bad} is not finite: {float(a[bad])!r}")
-            if name in ("lateral", "lift") and (a.min() < 0.0 or a.max() > 1.0):
-                bad = int(np.flatnonzero((a < 0) | (a > 1))[0])
-                raise ValueError(f"control {name} must be in [0, 1]; snake {bad} has {float(a[bad])!r}")
-            if name in ("phase", "lateral_phase") and (a.min() < 0.0 or a.max() > 1.0):
+            if a.min() < 0.0 or a.max() > 1.0:  # amplitudes and phases alike live in [0, 1]
                 bad = int(np.flatnonzero((a < 0) | (a > 1))[0])
                 raise ValueError(f"control {name} must be in [0, 1]; snake {bad} has {float(a[bad])!r}")
             out.append(a)
@@ -398,16 +395,15 @@ def advance(model: RodModel, state: RodState, control: Control,
     if state.x.shape[1] != model.n_elem + 1:
         raise ValueError(f"state has {state.x.shape[1] - 1} elements, model has {model.n_elem}")
     B = state.batch
-    Bp = B
     st = state.copy()
     lat, lat_ph, lift, phase = control.arrays(B)
     n = model.n_elem
     K = n_steps // sample_every
-    com = np.zeros((K, 6, Bp))
-    mid = np.zeros((K, 2, Bp))
-    c_last = np.zeros((2, n, Bp))
-    c_mean = np.zeros((2, n, Bp))
-    off = np.zeros(Bp, dtype=np.int64)
+    com = np.zeros((K, 6, B))
+    mid = np.zeros((K, 2, B))
+    c_last = np.zeros((2, n, B))
+    c_mean = np.zeros((2, n, B))
+    off = np.zeros(B, dtype=np.int64)
     sens = model.sensing
     if sens is not None:
         if st.sensors is None:
