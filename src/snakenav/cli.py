@@ -36,6 +36,8 @@ SUBCOMMANDS: dict[str, str] = {
     "bench": "snakenav.bench",
     "terrain": "snakenav.experiments.terrain",
     "sweep": "snakenav.experiments.sweep",
+    "train": "snakenav.rl.train",
+    "reach": "snakenav.rl.reach",
 }
 
 

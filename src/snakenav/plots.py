@@ -266,3 +266,83 @@ def side_view(snapshots: np.ndarray, labels: Sequence[str], length: float, path:
 
 __all__ = ["top_view", "side_view", "snake_colours", "court_figure", "elevation_figure",
            "draw_materials", "draw_elevation", "MATERIAL_COLOURS"]
+
+
+def plot_reach(folder, config, task, targets, res, tracks, track_index) -> list[Path]:
+    """The reachability figures of ``snakenav reach``: heatmap, action distributions, tracks."""
+    plt = _pyplot()
+    folder = Path(folder)
+    L = config.snake.length
+    n = config.grid
+    d_e = np.asarray(res["final_distance"]).reshape(n, n)
+    ok = np.asarray(res["success"])
+    axis = targets[0, :n] / L
+    lo, hi = _edges(axis) if n > 1 else (-0.5, 0.5)
+    title = f"{config.policy} on {task.friction} ground: {100 * ok.mean():.1f} % of {ok.size} targets in {config.time:g} s"
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(5.6, 4.8), constrained_layout=True)
+    im = ax.imshow(d_e, origin="lower", extent=(lo, hi, lo, hi), cmap="magma_r", vmin=0.0,
+                   vmax=max(1.0, float(np.nanmax(d_e)) if np.isfinite(d_e).any() else 1.0), interpolation="nearest")
+    fig.colorbar(im, ax=ax, label="final distance $d_e$ [L]")
+    if n > 1:
+        ax.contour(axis, axis, d_e, levels=[task.success_radius], colors="c", linewidths=0.8)
+    ax.plot([0.0, 1.0], [0.0, 0.0], "-", color="limegreen", lw=3, solid_capstyle="round", label="snake at start")
+    ax.plot([0.0], [0.0], "o", color="limegreen", ms=4)
+    ax.set_xlabel("target x [L]")
+    ax.set_ylabel("target y [L]")
+    ax.set_title(title, fontsize="small")
+    ax.legend(fontsize="x-small", loc="upper right")
+    paths.append(folder / "heatmap.png")
+    fig.savefig(paths[-1], dpi=130)
+    plt.close(fig)
+
+    acts = np.asarray(res["actions"])  # (M, steps, 2)
+    used = np.isfinite(acts[..., 0]).sum(axis=1)
+    first, second = [], []
+    for i in range(acts.shape[0]):
+        k = int(used[i])
+        if k == 0:
+            continue
+        h = max(k // 2, 1)
+        first.append(acts[i, :h])
+        second.append(acts[i, h:k])
+    fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.2), constrained_layout=True)
+    bins = np.linspace(0.0, 1.0, 21)
+    for j, (ax, label) in enumerate(zip(axes, ("lift A", "phase $\\Phi'$"))):
+        for part, name, colour in ((first, "first half", "tab:blue"), (second, "second half", "tab:orange")):
+            vals = np.concatenate([p[:, j] for p in part]) if part else np.zeros(0)
+            vals = 0.5 * (vals[np.isfinite(vals)] + 1.0)
+            ax.hist(vals, bins=bins, density=True, alpha=0.55, color=colour, label=f"{name} of each run")
+        ax.set_xlabel(label)
+        ax.set_ylabel("density")
+    axes[0].legend(fontsize="x-small")
+    fig.suptitle(f"actions of {config.policy} on {task.friction} ground", fontsize="small")
+    paths.append(folder / "actions.png")
+    fig.savefig(paths[-1], dpi=130)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5.2, 5.0), constrained_layout=True)
+    hw = task.target_half_width
+    ax.add_patch(plt.Rectangle((-hw, -hw), 2 * hw, 2 * hw, fill=False, ls="--", color="0.6", lw=0.8))
+    colours = snake_colours(max(len(track_index), 1))
+    for j, t in enumerate(track_index):
+        tr = tracks[j] / L
+        good = np.isfinite(tr[:, 0])
+        c = colours[j]
+        ax.plot(tr[good, 0], tr[good, 1], "-", color=c, lw=1.0)
+        mark = "*" if ok[t] else "x"
+        ax.plot(targets[0, t] / L, targets[1, t] / L, mark, color=c, ms=10 if mark == "*" else 7)
+        ax.add_patch(plt.Circle((targets[0, t] / L, targets[1, t] / L), task.success_radius, fill=False, color=c,
+                                lw=0.6))
+    ax.plot([0.0, 1.0], [0.0, 0.0], "-", color="k", lw=3, solid_capstyle="round")
+    ax.set_aspect("equal")
+    ax.set_xlim(-hw - 0.5, hw + 0.5)
+    ax.set_ylim(-hw - 0.5, hw + 0.5)
+    ax.set_xlabel("x [L]")
+    ax.set_ylabel("y [L]")
+    ax.set_title(f"example centre-of-mass tracks ({config.policy}; * reached, x missed)", fontsize="small")
+    paths.append(folder / "trajectories.png")
+    fig.savefig(paths[-1], dpi=130)
+    plt.close(fig)
+    return paths

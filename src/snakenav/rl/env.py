@@ -1,0 +1,143 @@
+"""Gymnasium and Stable-Baselines3 adapters of the navigation task.
+
+* :class:`SnakeNavEnv`: one snake, a ``gymnasium.Env`` registered as ``snakenav/Flat-v0``
+  (``gymnasium.make("snakenav/Flat-v0", friction="isotropic")``);
+* :class:`SnakeVecEnv`: a native SB3 ``VecEnv`` that advances all B snakes in one engine
+  call per step, resets finished snakes in the same step (their ``terminal_observation`` and
+  ``TimeLimit.truncated`` go in ``infos``, as SB3 expects).
+
+Both run :class:`snakenav.rl.task.NavigationCore`, so env i of a ``SnakeVecEnv`` seeded with
+``seed`` plays the episodes of a ``SnakeNavEnv`` reset with ``seed + i``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from .task import OBS_LAYOUT, NavigationCore, TaskSpec
+
+ENV_ID = "snakenav/Flat-v0"
+
+
+def observation_space() -> spaces.Box:
+    return spaces.Box(-1.0, 1.0, shape=(len(OBS_LAYOUT),), dtype=np.float32)
+
+
+def action_space() -> spaces.Box:
+    return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+
+def _task(task: TaskSpec | None, overrides: dict[str, Any]) -> TaskSpec:
+    if task is not None and overrides:
+        raise ValueError(f"give either task or task fields, not both (got {sorted(overrides)})")
+    return task if task is not None else TaskSpec(**overrides)
+
+
+class SnakeNavEnv(gym.Env):
+    """One soft snake reaching a random target on flat ground (see :mod:`snakenav.rl.task`)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, task: TaskSpec | None = None, snake=None, sensing=None, calibration=None,
+                 lanes: int | None = None, **task_fields):
+        super().__init__()
+        self.core = NavigationCore(1, _task(task, task_fields), snake, sensing, calibration, lanes=lanes)
+        self.observation_space = observation_space()
+        self.action_space = action_space()
+        self._seeded = False
+
+    @property
+    def task(self) -> TaskSpec:
+        return self.core.task
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None or not self._seeded:
+            self.core.seed([seed])
+            self._seeded = True
+        targets = None if not options or "target" not in options else np.asarray(options["target"]).reshape(2, 1)
+        obs = self.core.reset([0], targets=targets)
+        return obs[0], {"target": self.core.target[:, 0].copy(), "distance": float(self.core.dist[0] / self.core.L)}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, infos = self.core.step(np.asarray(action).reshape(1, 2))
+        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), infos[0]
+
+
+class SnakeVecEnv(VecEnv):
+    """B snakes as one SB3 ``VecEnv``: one engine call per step for the whole batch."""
+
+    def __init__(self, n_envs: int, task: TaskSpec | None = None, snake=None, sensing=None, calibration=None,
+                 lanes: int | None = None, seed: int | None = None, **task_fields):
+        self.core = NavigationCore(n_envs, _task(task, task_fields), snake, sensing, calibration, lanes=lanes)
+        self.render_mode = None
+        super().__init__(n_envs, observation_space(), action_space())
+        self._actions = None
+        self._pending_seed = seed
+
+    @property
+    def task(self) -> TaskSpec:
+        return self.core.task
+
+    # -- SB3 VecEnv interface ---------------------------------------------------------------
+    def reset(self):
+        seeds = self._seeds if any(s is not None for s in self._seeds) else None
+        if seeds is None and self._pending_seed is not None:
+            seeds = [self._pending_seed + i for i in range(self.num_envs)]
+        if seeds is not None:
+            self.core.seed(seeds)
+        self._pending_seed = None
+        self._reset_seeds()
+        obs = self.core.reset()
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):
+        obs, reward, terminated, truncated, infos = self.core.step(self._actions)
+        done = terminated | truncated
+        finished = np.flatnonzero(done)
+        for b in finished:
+            infos[b]["terminal_observation"] = obs[b].copy()
+            infos[b]["TimeLimit.truncated"] = bool(truncated[b] and not terminated[b])
+            infos[b]["episode"] = {"r": float(self.core.episode_return[b]), "l": int(self.core.steps[b]),
+                                   "success": bool(infos[b]["success"])}
+        if finished.size:
+            obs = self.core.reset(finished)
+        return obs, reward.astype(np.float32), done, infos
+
+    def close(self) -> None:
+        pass
+
+    def get_attr(self, attr_name: str, indices=None):
+        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value, indices=None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
+        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self):
+        return [None for _ in range(self.num_envs)]
+
+
+def register() -> None:
+    """Register ``snakenav/Flat-v0`` with Gymnasium (idempotent)."""
+    if ENV_ID not in gym.registry:
+        gym.register(ENV_ID, entry_point="snakenav.rl.env:SnakeNavEnv", max_episode_steps=None)
+
+
+register()
+
+__all__ = ["SnakeNavEnv", "SnakeVecEnv", "ENV_ID", "register", "observation_space", "action_space"]

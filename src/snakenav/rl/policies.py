@@ -1,0 +1,143 @@
+"""Controllers for the navigation task: trained PPO policies (by file or shipped name) and baselines.
+
+A *controller* is any object with ``act(obs) -> actions``: ``obs`` (B, 6) float32 in the
+layout :data:`snakenav.rl.task.OBS_LAYOUT`, actions (B, 2) in [-1, 1]
+(:data:`snakenav.rl.task.ACTION_LAYOUT`).  ``snakenav reach`` accepts a shipped policy name
+(``anisotropic``, ``isotropic``), a policy ``.zip`` written by ``snakenav train``, or the
+built-in baseline ``steer`` (no learning: full lift and Phi' proportional to the bearing).
+
+Every policy saved by snakenav records its observation layout (``snakenav_meta``); a file
+for another layout, or one that is not a readable SB3 policy, is refused with
+:class:`PolicyError`.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from .task import ACTION_LAYOUT, OBS_LAYOUT, OBS_VERSION
+
+POLICY_PACKAGE = "snakenav.data"
+POLICY_DIR = "policies"
+BASELINES = ("steer",)
+
+
+class PolicyError(ValueError):
+    """A policy cannot be loaded or was made for another observation/action layout."""
+
+
+class Controller(Protocol):
+    def act(self, obs: np.ndarray) -> np.ndarray: ...  # pragma: no cover
+
+
+def policy_meta(task_dict: dict[str, Any], extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The metadata stored with a trained policy."""
+    meta = {"obs_version": OBS_VERSION, "obs_layout": list(OBS_LAYOUT), "action_layout": list(ACTION_LAYOUT),
+            "task": dict(task_dict)}
+    if extra:
+        meta.update(extra)
+    return meta
+
+
+class SteerController:
+    """Baseline without learning: A = ``lift``, Phi' = 1/2 + ``gain`` * bearing / pi, clipped.
+
+    With the calibration's remap Phi' = 0 is the strongest right turn and Phi' = 1 the
+    strongest left one, so a positive gain turns the snake towards the target.
+    """
+
+    def __init__(self, lift: float = 1.0, gain: float = 1.0):
+        if not 0.0 <= lift <= 1.0:
+            raise ValueError(f"lift must be in [0, 1], got {lift!r}")
+        self.lift, self.gain = float(lift), float(gain)
+        self.name = f"steer(lift={lift:g}, gain={gain:g})"
+        self.meta = {"obs_version": OBS_VERSION, "obs_layout": list(OBS_LAYOUT), "kind": "baseline"}
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float64)
+        a = np.empty((obs.shape[0], 2))
+        a[:, 0] = 2.0 * self.lift - 1.0
+        a[:, 1] = np.clip(2.0 * self.gain * obs[:, 1], -1.0, 1.0)  # Phi' - 1/2 = gain * alpha / pi
+        return a
+
+
+class PPOController:
+    """A trained Stable-Baselines3 PPO policy, acting deterministically (the mean action)."""
+
+    def __init__(self, model, source: str, meta: dict[str, Any]):
+        self.model, self.name, self.meta = model, source, meta
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        action, _ = self.model.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
+        return np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+
+    @property
+    def task(self) -> dict[str, Any]:
+        return dict(self.meta.get("task", {}))
+
+
+def shipped_policy_path(name: str) -> Path:
+    return Path(str(resources.files(POLICY_PACKAGE).joinpath(POLICY_DIR, f"{name}.zip")))
+
+
+def shipped_policies() -> tuple[str, ...]:
+    folder = Path(str(resources.files(POLICY_PACKAGE).joinpath(POLICY_DIR)))
+    return tuple(sorted(p.stem for p in folder.glob("*.zip"))) if folder.is_dir() else ()
+
+
+def load_ppo(path: str | Path, device: str = "cpu"):
+    """Load an SB3 PPO zip, refusing unreadable files and foreign layouts with PolicyError."""
+    import zipfile  # noqa: PLC0415
+
+    from stable_baselines3 import PPO  # noqa: PLC0415
+
+    path = Path(path)
+    if not path.is_file():
+        raise PolicyError(f"policy file {str(path)!r} does not exist")
+    if not zipfile.is_zipfile(path):
+        raise PolicyError(f"policy file {str(path)!r} is not a Stable-Baselines3 zip archive")
+    try:
+        model = PPO.load(path, device=device)
+    except Exception as exc:  # noqa: BLE001 - any failure to unpickle is a corrupt/foreign file
+        raise PolicyError(f"policy file {str(path)!r} cannot be loaded: {type(exc).__name__}: {exc}") from exc
+    meta = getattr(model, "snakenav_meta", None)
+    obs_shape = tuple(model.observation_space.shape or ())
+    act_shape = tuple(model.action_space.shape or ())
+    if obs_shape != (len(OBS_LAYOUT),) or act_shape != (len(ACTION_LAYOUT),):
+        raise PolicyError(f"policy {str(path)!r} expects observations of shape {obs_shape} and actions of shape "
+                          f"{act_shape}; snakenav's layout {OBS_VERSION} has observations "
+                          f"{list(OBS_LAYOUT)} and actions {list(ACTION_LAYOUT)}")
+    if not isinstance(meta, dict) or meta.get("obs_version") != OBS_VERSION:
+        found = meta.get("obs_version") if isinstance(meta, dict) else None
+        raise PolicyError(f"policy {str(path)!r} was made for observation layout {found!r}, not {OBS_VERSION!r} "
+                          f"({list(OBS_LAYOUT)}); retrain it with `snakenav train`")
+    if list(meta.get("obs_layout", [])) != list(OBS_LAYOUT):
+        raise PolicyError(f"policy {str(path)!r} has observation layout {meta.get('obs_layout')}, "
+                          f"expected {list(OBS_LAYOUT)}")
+    return model, meta
+
+
+def load_controller(name_or_file: str, device: str = "cpu"):
+    """A controller from a shipped name, a policy file, a run folder or a baseline name."""
+    if name_or_file in BASELINES:
+        return SteerController()
+    path = Path(name_or_file)
+    if path.is_dir() and (path / "model.zip").is_file():
+        path = path / "model.zip"
+    elif not path.exists() and path.suffix != ".zip":
+        shipped = shipped_policies()
+        if name_or_file in shipped:
+            path = shipped_policy_path(name_or_file)
+        else:
+            raise PolicyError(f"no policy {name_or_file!r}: not a file, and not a shipped policy "
+                              f"{list(shipped)} or baseline {list(BASELINES)}")
+    model, meta = load_ppo(path, device=device)
+    return PPOController(model, str(name_or_file), meta)
+
+
+__all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_ppo",
+           "shipped_policies", "shipped_policy_path", "policy_meta"]

@@ -1,0 +1,283 @@
+"""``snakenav reach``: the reachability test of a controller (the paper's Figure 2c-e).
+
+    snakenav reach --policy anisotropic --out runs/reach-aniso               # 49 x 49 targets, 40 s
+    snakenav reach --policy runs/train-iso --friction isotropic --grid 9 --out runs/r9
+
+Every target of an N x N grid over the 6 L x 6 L court (both ends included) gets one snake,
+started as in training (tail at the origin, heading +x).  The snakes run as one batch per
+chunk of ``--chunk`` targets; snakes that reach their target (d < 0.3 L) or fail leave the
+batch, so the engine only advances the ones still going.  Each chunk's results are saved as
+soon as it is done (``chunks/``), and running the command again with the same ``--out`` and
+the same options resumes from them.
+
+The run folder holds ``config.json``; ``targets.csv`` (one row per target: its position, the
+final distance d_e, the minimum distance, the time used, success, failure); ``summary.json``
+(``success_rate``, ``n_targets``, ``grid``, ``time_limit`` and more); ``reach.npz`` (all arrays,
+including every run's actions); ``heatmap.png`` (d_e over the grid, like Figure 2c);
+``actions.png`` (the distributions of A and Phi' over the first and the second half of each
+run, like Figure 2d) and ``trajectories.png`` (example centre-of-mass tracks, like Figure 2e).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time as _time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import SnakeSpec
+from .task import NavigationCore, TaskSpec
+
+TARGETS_CSV = "targets.csv"
+SUMMARY = "summary.json"
+ARRAYS = "reach.npz"
+CHUNKS = "chunks"
+N_EXAMPLES = 8
+CSV_COLUMNS = ["index", "x", "y", "x_L", "y_L", "final_distance_L", "min_distance_L", "time_s", "success", "failed"]
+
+
+def _opt(help: str, **kw) -> dict[str, Any]:
+    return {"help": help, **kw}
+
+
+@dataclass(frozen=True)
+class ReachConfig:
+    """One reachability test: a controller, a ground and a grid of targets."""
+
+    policy: str = field(default="anisotropic", metadata=_opt(
+        "shipped policy name, policy .zip, training run folder, or the baseline 'steer'", metavar="NAME_OR_FILE"))
+    friction: str | None = field(default=None, metadata=_opt(
+        "ground: friction preset or court (default: the policy's training ground)", metavar="PRESET"))
+    grid: int = field(default=49, metadata=_opt("targets per side of the N x N grid", metavar="N"))
+    time: float = field(default=40.0, metadata=_opt("time limit per target [s] (whole periods)", metavar="S"))
+    chunk: int = field(default=1024, metadata=_opt("most snakes per engine batch", metavar="B"))
+    out: str | None = field(default=None, metadata=_opt("run folder (default: runs/reach-<policy>-<date>)",
+                                                       metavar="DIR"))
+    overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder instead of resuming"))
+    progress: bool = field(default=True, metadata=_opt("show a progress bar"))
+    snake: SnakeSpec = field(default_factory=SnakeSpec)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.grid, bool) or not isinstance(self.grid, int) or self.grid < 1:
+            raise ValueError(f"grid must be an int >= 1, got {self.grid!r}")
+        if isinstance(self.chunk, bool) or not isinstance(self.chunk, int) or self.chunk < 1:
+            raise ValueError(f"chunk must be an int >= 1, got {self.chunk!r}")
+        if isinstance(self.time, bool) or not isinstance(self.time, (int, float)) or not math.isfinite(self.time) \
+                or self.time <= 0:
+            raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def target_grid(n: int, half_width: float) -> np.ndarray:
+    """(2, n*n) targets [m]: an n x n grid over [-h, h]^2, x fastest (row-major in y)."""
+    if n == 1:
+        axis = np.zeros(1)
+    else:
+        axis = np.linspace(-half_width, half_width, n)
+    X, Y = np.meshgrid(axis, axis)
+    return np.stack([X.ravel(), Y.ravel()])
+
+
+def example_indices(targets: np.ndarray, L: float, k: int = N_EXAMPLES) -> np.ndarray:
+    """Grid targets nearest to k points evenly spread on a circle of radius 2.5 L."""
+    ang = np.linspace(0.0, 2.0 * np.pi, k, endpoint=False)
+    pts = 2.5 * L * np.stack([np.cos(ang), np.sin(ang)])
+    d = np.hypot(targets[0][:, None] - pts[0][None], targets[1][:, None] - pts[1][None])
+    return np.unique(np.argmin(d, axis=0))
+
+
+def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpec | None = None,
+                track: np.ndarray | None = None, bar=None, chunk: int | None = None) -> dict[str, np.ndarray]:
+    """Run one snake per target (2, M) with ``controller``; finished snakes leave the batch.
+
+    Returns per target: final and minimum distance [L], time [s], success, failed, the actions
+    (M, steps, 2) (NaN after the run ended) and, for the indices ``track``, the centre-of-mass
+    track (len(track), steps * samples + 1, 2) [m].
+    """
+    M = targets.shape[1]
+    core = NavigationCore(M, task, snake)
+    core.check_targets(targets)
+    core.seed(np.arange(M))
+    obs = core.reset(targets=targets)
+    steps = core.max_steps
+    L, T = core.L, core.T
+    K = core.snake.samples_per_period
+    track = np.zeros(0, np.int64) if track is None else np.asarray(track, dtype=np.int64)
+    tracks = np.full((track.size, steps * K + 1, 2), np.nan)
+    mass = core.model.mass
+    com0 = np.einsum("i,cib->cb", mass, core.state.x[:2]) / mass.sum()
+    tracks[:, 0] = com0[:, track].T
+    actions = np.full((M, steps, 2), np.nan)
+    final = np.full(M, np.nan)
+    mind = np.full(M, np.nan)
+    t_used = np.full(M, np.nan)
+    success = np.zeros(M, bool)
+    failed = np.zeros(M, bool)
+    live = np.arange(M)  # slot -> target index
+    where_track = {int(t): j for j, t in enumerate(track)}
+    for k in range(steps):
+        a = np.asarray(controller.act(obs), dtype=np.float64).reshape(live.size, 2)
+        actions[live, k] = np.clip(a, -1.0, 1.0)
+        obs, _, term, trunc, infos = core.step(a)
+        if track.size:
+            seg = core.last_com_track
+            for s, t in enumerate(live):
+                j = where_track.get(int(t))
+                if j is not None:
+                    tracks[j, 1 + k * K: 1 + (k + 1) * K] = seg[:, :, s]
+        done = term | trunc
+        if bar is not None:
+            bar.update(int(live.size))
+        if np.any(done):
+            idx = np.flatnonzero(done)
+            tgt = live[idx]
+            final[tgt] = core.dist[idx] / L
+            mind[tgt] = core.min_dist[idx] / L
+            t_used[tgt] = core.steps[idx] * T
+            success[tgt] = [infos[i]["success"] for i in idx]
+            failed[tgt] = [infos[i]["failed"] for i in idx]
+            keep = np.flatnonzero(~done)
+            if keep.size == 0:
+                break
+            if bar is not None:
+                bar.total -= int(idx.size) * (steps - k - 1)
+                bar.refresh()
+            core.keep(keep)
+            obs = obs[keep]
+            live = live[keep]
+    return {"final_distance": final, "min_distance": mind, "time": t_used, "success": success, "failed": failed,
+            "actions": actions, "tracks": tracks}
+
+
+def _policy_task(controller, config: ReachConfig) -> TaskSpec:
+    meta_task = dict(getattr(controller, "meta", {}).get("task", {}) or {})
+    friction = config.friction or meta_task.get("friction") or "anisotropic"
+    remap = meta_task.get("remap") or meta_task.get("friction")
+    if remap not in ("anisotropic", "isotropic"):
+        remap = None
+    return TaskSpec(friction=friction, remap=remap, time_limit=float(config.time))
+
+
+def run_reach(config: ReachConfig, controller=None) -> Path:
+    """Run the test of ``config`` (or of the given ``controller`` object); returns the folder."""
+    from datetime import datetime  # noqa: PLC0415
+
+    from tqdm import tqdm  # noqa: PLC0415
+
+    from ..runio import CONFIG_NAME, RunFolderExists, create_run_folder, read_config, write_config  # noqa: PLC0415
+    from .policies import load_controller  # noqa: PLC0415
+
+    if controller is None:
+        controller = load_controller(config.policy)
+    task = _policy_task(controller, config)
+    task.max_steps(config.snake.period)
+    out = Path(config.out or datetime.now().strftime(f"runs/reach-{Path(config.policy).stem}-%Y%m%d-%H%M%S"))
+    record = {**config.to_dict(), "task": task.to_dict(), "controller": getattr(controller, "name", repr(controller))}
+    resume = False
+    if out.is_dir() and (out / CONFIG_NAME).is_file() and not config.overwrite:
+        old = read_config(out)
+        if old.get("command") != "reach" or _comparable(old.get("config", {})) != _comparable(_plain(record)):
+            raise RunFolderExists(f"run folder {str(out)!r} holds a different run; pass --overwrite to replace it or "
+                                  f"choose another --out")
+        resume = True
+    if not resume:
+        folder = create_run_folder(out, overwrite=config.overwrite)
+        write_config(folder, "reach", record)
+    folder = out
+    (folder / CHUNKS).mkdir(exist_ok=True)
+
+    L = config.snake.length
+    targets = target_grid(config.grid, task.target_half_width * L)
+    M = targets.shape[1]
+    examples = example_indices(targets, L) if M >= N_EXAMPLES else np.arange(M)
+    starts = list(range(0, M, config.chunk))
+    steps = task.max_steps(config.snake.period)
+    t0 = _time.perf_counter()
+    parts = []
+    with tqdm(total=M * steps, unit="snake-s", disable=not config.progress, file=sys.stderr, dynamic_ncols=True,
+              desc="reach") as bar:
+        for c, s0 in enumerate(starts):
+            path = folder / CHUNKS / f"chunk-{c:04d}.npz"
+            idx = np.arange(s0, min(s0 + config.chunk, M))
+            if path.is_file():
+                with np.load(path) as data:
+                    part = {k: data[k] for k in data.files}
+                bar.total -= idx.size * steps
+                bar.refresh()
+            else:
+                track = np.flatnonzero(np.isin(idx, examples))
+                res = run_targets(controller, task, targets[:, idx], config.snake, track=track, bar=bar)
+                part = {**res, "index": idx, "track_index": idx[track], "wall_s": np.float64(_time.perf_counter() - t0)}
+                tmp = path.with_suffix(".tmp.npz")
+                np.savez_compressed(tmp, **part)
+                tmp.replace(path)
+            parts.append(part)
+    wall = _time.perf_counter() - t0
+    return _write_results(folder, config, task, targets, parts, wall, resume)
+
+
+def _plain(d):
+    return json.loads(json.dumps(d, default=str))
+
+
+def _comparable(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in d.items() if k not in ("overwrite", "progress", "out")}
+
+
+def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, parts, wall, resumed) -> Path:
+    from ..runio import write_csv, write_npz  # noqa: PLC0415
+
+    L = config.snake.length
+    cat = {k: np.concatenate([p[k] for p in parts]) for k in
+           ("final_distance", "min_distance", "time", "success", "failed", "actions", "index")}
+    tracks = np.concatenate([p["tracks"] for p in parts]) if parts else np.zeros((0, 1, 2))
+    track_index = np.concatenate([p["track_index"] for p in parts])
+    M = targets.shape[1]
+    rows = [{"index": i, "x": float(targets[0, i]), "y": float(targets[1, i]), "x_L": float(targets[0, i] / L),
+             "y_L": float(targets[1, i] / L), "final_distance_L": float(cat["final_distance"][i]),
+             "min_distance_L": float(cat["min_distance"][i]), "time_s": float(cat["time"][i]),
+             "success": bool(cat["success"][i]), "failed": bool(cat["failed"][i])} for i in range(M)]
+    write_csv(folder, TARGETS_CSV, rows, CSV_COLUMNS)
+    write_npz(folder, ARRAYS, targets=targets, track_index=track_index, tracks=tracks, **cat)
+    ok = cat["success"]
+    summary = {
+        "success_rate": float(ok.mean()), "n_targets": int(M), "n_success": int(ok.sum()),
+        "n_failed": int(cat["failed"].sum()), "grid": int(config.grid), "time_limit": float(config.time),
+        "policy": config.policy, "friction": task.friction, "remap": task.remap_regime,
+        "mean_time_success_s": float(cat["time"][ok].mean()) if ok.any() else None,
+        "median_final_distance_L": float(np.median(cat["final_distance"])),
+        "wall_time_s": float(wall), "resumed": bool(resumed),
+        "chunks_wall_s": [float(p["wall_s"]) for p in parts],
+    }
+    (folder / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
+    from ..plots import plot_reach  # noqa: PLC0415
+    plot_reach(folder, config, task, targets, cat, tracks, track_index)
+    return folder
+
+
+Config = ReachConfig
+
+
+def run(config: ReachConfig) -> None:
+    from ..runio import InputError  # noqa: PLC0415
+    from .policies import PolicyError  # noqa: PLC0415
+
+    try:
+        folder = run_reach(config)
+    except PolicyError as exc:
+        raise InputError(str(exc)) from exc
+    summary = json.loads((folder / SUMMARY).read_text())
+    print(f"snakenav reach: {summary['n_success']}/{summary['n_targets']} targets reached "
+          f"({100 * summary['success_rate']:.1f} %) within {summary['time_limit']:g} s; wrote {folder}")
+
+
+HELP = "reachability test of a policy over a grid of targets (heatmap, actions, trajectories)"
+
+__all__ = ["ReachConfig", "run_reach", "run_targets", "target_grid", "example_indices"]

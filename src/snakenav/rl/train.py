@@ -1,0 +1,403 @@
+"""``snakenav train``: PPO (Stable-Baselines3) on the batched navigation VecEnv, resumable.
+
+    snakenav train --friction anisotropic --out runs/aniso            # the paper's defaults
+    snakenav train --resume runs/aniso                                 # continue after a kill
+
+Defaults follow the paper: 64 parallel snakes, a rollout batch of 16384 steps (64 envs x 256
+steps), 10 M steps in total; every PPO hyper-parameter is an option.  The run folder holds
+
+* ``config.json``: the full config, version, commit;
+* ``tb/``: TensorBoard logs, and ``progress.csv`` (SB3's logger);
+* ``checkpoints/step-XXXXXXXXX/``: every ``--checkpoint-every`` steps the model with its
+  optimiser state (``model.zip``), the reward-normalisation statistics (``vecnormalize.pkl``),
+  the RNG states of Python, NumPy, PyTorch and every env slot (``rng.pkl``), and
+  ``checkpoint.json`` (the step counter; written last, so a checkpoint without it is
+  incomplete and skipped); ``checkpoints/latest`` names the newest complete one;
+* ``model.zip``: the final policy (also loadable by ``snakenav reach --policy RUN``).
+
+``--resume RUN`` reloads the newest complete checkpoint and continues to the configured total:
+the step counter and the model continue from it, so at most one checkpoint interval of
+steps is redone after a kill.  Episodes in flight at the kill restart (new targets).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import pickle
+import random
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import SnakeSpec
+from .task import TaskSpec
+
+CHECKPOINTS = "checkpoints"
+LATEST = "latest"
+FINAL_MODEL = "model.zip"
+CKPT_JSON = "checkpoint.json"
+PAPER_TOTAL_STEPS = 10_000_000
+
+
+class CheckpointError(ValueError):
+    """A checkpoint or run folder cannot be resumed; the message says why."""
+
+
+def _opt(help: str, **kw) -> dict[str, Any]:
+    return {"help": help, **kw}
+
+
+def _int_at_least(name: str, value: Any, lo: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
+        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
+
+
+def _finite(name: str, value: Any, lo: float | None = None, hi: float | None = None, lo_open=False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if lo is not None and (value <= lo if lo_open else value < lo):
+        raise ValueError(f"{name} must be {'>' if lo_open else '>='} {lo:g}, got {value!r}")
+    if hi is not None and value > hi:
+        raise ValueError(f"{name} must be <= {hi:g}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One PPO training run on the navigation task."""
+
+    total_steps: int | None = field(default=None, metadata=_opt(
+        "total environment steps (periods); default 10 M (the paper), or the resumed run's own total", metavar="N"))
+    n_envs: int = field(default=64, metadata=_opt("parallel snakes (one engine batch)", metavar="B"))
+    n_steps: int = field(default=256, metadata=_opt("steps per env per rollout; rollout batch = n_envs x n_steps",
+                                                    metavar="K"))
+    batch_size: int = field(default=4096, metadata=_opt("PPO minibatch size", metavar="M"))
+    n_epochs: int = field(default=10, metadata=_opt("PPO epochs per rollout", metavar="E"))
+    learning_rate: float = field(default=3e-4, metadata=_opt("Adam learning rate", metavar="LR"))
+    gamma: float = field(default=0.99, metadata=_opt("discount factor", metavar="G"))
+    gae_lambda: float = field(default=0.95, metadata=_opt("GAE lambda", metavar="L"))
+    clip_range: float = field(default=0.2, metadata=_opt("PPO clip range", metavar="C"))
+    ent_coef: float = field(default=0.0, metadata=_opt("entropy bonus coefficient", metavar="C"))
+    vf_coef: float = field(default=0.5, metadata=_opt("value-loss coefficient", metavar="C"))
+    max_grad_norm: float = field(default=0.5, metadata=_opt("gradient clipping norm", metavar="N"))
+    target_kl: float | None = field(default=None, metadata=_opt("stop an update's epochs above this KL",
+                                                                metavar="KL"))
+    net_arch: tuple[int, ...] = field(default=(64, 64), metadata=_opt("hidden layer sizes of policy and value "
+                                                                      "networks", metavar="H"))
+    log_std_init: float = field(default=-0.5, metadata=_opt("initial log std of the Gaussian policy", metavar="S"))
+    normalize_reward: bool = field(default=True, metadata=_opt("scale rewards by a running return std "
+                                                               "(SB3 VecNormalize, observations untouched)"))
+    seed: int = field(default=0, metadata=_opt("seed of the env slots, the policy and PPO", metavar="S"))
+    checkpoint_every: int = field(default=200_000, metadata=_opt("steps between checkpoints", metavar="N"))
+    torch_threads: int = field(default=1, metadata=_opt("PyTorch threads (the engine uses numba's)", metavar="N"))
+    out: str | None = field(default=None, metadata=_opt("run folder (default: runs/train-<friction>-<date>)",
+                                                       metavar="DIR"))
+    overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
+    resume: str | None = field(default=None, metadata=_opt(
+        "continue the run in this folder from its newest complete checkpoint (other options are ignored "
+        "except --total-steps, which may extend it)", metavar="RUN"))
+    progress: bool = field(default=True, metadata=_opt("show a progress bar (steps/s, mean episode return)"))
+    task: TaskSpec = field(default_factory=TaskSpec)
+    snake: SnakeSpec = field(default_factory=SnakeSpec)
+
+    def __post_init__(self) -> None:
+        if self.total_steps is not None:
+            _int_at_least("total_steps", self.total_steps, 1)
+        _int_at_least("n_envs", self.n_envs, 1)
+        _int_at_least("n_steps", self.n_steps, 2)
+        _int_at_least("batch_size", self.batch_size, 2)
+        _int_at_least("n_epochs", self.n_epochs, 1)
+        _int_at_least("checkpoint_every", self.checkpoint_every, 1)
+        _int_at_least("torch_threads", self.torch_threads, 1)
+        _int_at_least("seed", self.seed, 0)
+        _finite("learning_rate", self.learning_rate, 0.0, lo_open=True)
+        _finite("gamma", self.gamma, 0.0, 1.0)
+        _finite("gae_lambda", self.gae_lambda, 0.0, 1.0)
+        _finite("clip_range", self.clip_range, 0.0, lo_open=True)
+        _finite("ent_coef", self.ent_coef, 0.0)
+        _finite("vf_coef", self.vf_coef, 0.0)
+        _finite("max_grad_norm", self.max_grad_norm, 0.0, lo_open=True)
+        _finite("log_std_init", self.log_std_init)
+        if self.target_kl is not None:
+            _finite("target_kl", self.target_kl, 0.0, lo_open=True)
+        if not self.net_arch or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.net_arch):
+            raise ValueError(f"net_arch must be positive layer sizes, got {self.net_arch!r}")
+        if self.batch_size > self.n_envs * self.n_steps:
+            raise ValueError(f"batch_size {self.batch_size} exceeds the rollout batch n_envs x n_steps = "
+                             f"{self.n_envs * self.n_steps}")
+
+    @property
+    def steps(self) -> int:
+        return PAPER_TOTAL_STEPS if self.total_steps is None else int(self.total_steps)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
+        data = dict(data)
+        data["task"] = TaskSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["task"].items()})
+        data["snake"] = SnakeSpec.from_dict(data["snake"])
+        data["net_arch"] = tuple(data["net_arch"])
+        return cls(**data)
+
+
+# ---- checkpoints -----------------------------------------------------------------------------
+def _rng_states(venv) -> dict[str, Any]:
+    import torch  # noqa: PLC0415
+
+    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+            "slots": [r.bit_generator.state for r in venv.core.rngs]}
+
+
+def _set_rng_states(venv, states: dict[str, Any]) -> None:
+    import torch  # noqa: PLC0415
+
+    random.setstate(states["python"])
+    np.random.set_state(states["numpy"])
+    torch.set_rng_state(states["torch"])
+    if len(states["slots"]) != venv.num_envs:
+        raise CheckpointError(f"checkpoint has {len(states['slots'])} env slots, the run has {venv.num_envs}")
+    for r, s in zip(venv.core.rngs, states["slots"]):
+        r.bit_generator.state = s
+
+
+def save_checkpoint(folder: Path, model, vec, venv) -> Path:
+    """Write ``checkpoints/step-N/`` atomically (temporary folder, then rename)."""
+    root = folder / CHECKPOINTS
+    root.mkdir(exist_ok=True)
+    steps = int(model.num_timesteps)
+    final = root / f"step-{steps:09d}"
+    tmp = root / f".tmp-step-{steps:09d}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    model.save(tmp / "model.zip")
+    if vec is not None:
+        vec.save(str(tmp / "vecnormalize.pkl"))
+    with (tmp / "rng.pkl").open("wb") as fh:
+        pickle.dump(_rng_states(venv), fh)
+    (tmp / CKPT_JSON).write_text(json.dumps({"num_timesteps": steps, "time_utc": time.time()}) + "\n")
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(tmp, final)
+    (root / LATEST).write_text(final.name + "\n")
+    return final
+
+
+def latest_checkpoint(folder: str | Path) -> Path:
+    """The newest complete checkpoint of a run folder (CheckpointError if there is none)."""
+    root = Path(folder) / CHECKPOINTS
+    if not root.is_dir():
+        raise CheckpointError(f"{str(folder)!r} has no {CHECKPOINTS}/ folder: nothing to resume")
+    done = sorted(p for p in root.glob("step-*") if (p / CKPT_JSON).is_file())
+    if not done:
+        raise CheckpointError(f"{str(root)!r} holds no complete checkpoint (none has {CKPT_JSON})")
+    return done[-1]
+
+
+def _read_checkpoint(ckpt: Path) -> dict[str, Any]:
+    try:
+        info = json.loads((ckpt / CKPT_JSON).read_text())
+        steps = int(info["num_timesteps"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: {CKPT_JSON} unreadable ({exc})") from exc
+    try:
+        with (ckpt / "rng.pkl").open("rb") as fh:
+            rng = pickle.load(fh)
+    except Exception as exc:  # noqa: BLE001
+        raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: rng.pkl unreadable ({exc})") from exc
+    return {"num_timesteps": steps, "rng": rng}
+
+
+# ---- training --------------------------------------------------------------------------------
+class _Progress:
+    """SB3 callback: tqdm bar with steps/s and mean episode return; checkpoints on schedule."""
+
+    def __new__(cls, *args, **kwargs):
+        from stable_baselines3.common.callbacks import BaseCallback  # noqa: PLC0415
+
+        class Callback(BaseCallback):
+            def __init__(self, folder, total, every, vec, venv, show):
+                super().__init__()
+                self.folder, self.total, self.every, self.vec, self.venv = folder, total, every, vec, venv
+                self.show, self.bar, self.t0, self.s0 = show, None, 0.0, 0
+                self.next_ckpt = 0
+
+            def _on_training_start(self):
+                from tqdm import tqdm  # noqa: PLC0415
+
+                n = self.model.num_timesteps
+                self.t0, self.s0 = time.perf_counter(), n
+                self.next_ckpt = (n // self.every + 1) * self.every
+                self.bar = tqdm(total=self.total, initial=n, unit="step", disable=not self.show, file=sys.stderr,
+                                dynamic_ncols=True, desc="train")
+
+            def _on_step(self):
+                n = self.model.num_timesteps
+                if self.bar is not None:
+                    self.bar.update(n - self.bar.n)
+                    buf = self.model.ep_info_buffer
+                    rate = (n - self.s0) / max(time.perf_counter() - self.t0, 1e-9)
+                    post = {"steps/s": f"{rate:.0f}"}
+                    if buf:
+                        post["return"] = f"{np.mean([e['r'] for e in buf]):.2f}"
+                        post["success"] = f"{np.mean([e.get('success', 0) for e in buf]):.2f}"
+                    self.bar.set_postfix(post, refresh=False)
+                if n >= self.next_ckpt:
+                    save_checkpoint(self.folder, self.model, self.vec, self.venv)
+                    self.next_ckpt = (n // self.every + 1) * self.every
+                return True
+
+            def _on_rollout_end(self):
+                buf = self.model.ep_info_buffer
+                if buf:
+                    self.logger.record("rollout/success_rate", float(np.mean([e.get("success", 0) for e in buf])))
+
+            def _on_training_end(self):
+                if self.bar is not None:
+                    self.bar.close()
+
+        return Callback(*args, **kwargs)
+
+
+def _build(config: TrainConfig, folder: Path):
+    import torch  # noqa: PLC0415
+    from stable_baselines3 import PPO  # noqa: PLC0415
+    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
+
+    from .env import SnakeVecEnv  # noqa: PLC0415
+    from .policies import policy_meta  # noqa: PLC0415
+
+    torch.set_num_threads(config.torch_threads)
+    venv = SnakeVecEnv(config.n_envs, task=config.task, snake=config.snake, seed=config.seed)
+    env = venv
+    vec = None
+    if config.normalize_reward:
+        vec = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=config.gamma)
+        env = vec
+    model = PPO(
+        "MlpPolicy", env, learning_rate=config.learning_rate, n_steps=config.n_steps,
+        batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
+        gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
+        vf_coef=config.vf_coef, max_grad_norm=config.max_grad_norm, target_kl=config.target_kl,
+        policy_kwargs={"net_arch": list(config.net_arch), "log_std_init": config.log_std_init},
+        seed=config.seed, device="cpu", verbose=0)
+    model.snakenav_meta = policy_meta(config.task.to_dict(), {"snake": config.snake.to_dict(),
+                                                              "trained_with": "snakenav train"})
+    model.set_logger(_logger(folder, 0))
+    return model, vec, venv
+
+
+def _logger(folder: Path, start: int):
+    """SB3 logger: TensorBoard events in tb/ and one progress CSV per (resumed) segment."""
+    from stable_baselines3.common.logger import Logger, make_output_format  # noqa: PLC0415
+
+    tb = str(folder / "tb")
+    return Logger(tb, [make_output_format("tensorboard", tb), make_output_format("csv", tb, f"-{start:09d}")])
+
+
+def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
+    remaining = config.steps - int(model.num_timesteps)
+    if remaining > 0:
+        cb = _Progress(folder, config.steps, config.checkpoint_every, vec, venv, config.progress)
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False, progress_bar=False)
+        wall = time.perf_counter() - t0
+        log = folder / "wall_time.jsonl"
+        with log.open("a") as fh:
+            fh.write(json.dumps({"steps_done": int(model.num_timesteps), "wall_s": wall,
+                                 "segment_steps": remaining}) + "\n")
+    save_checkpoint(folder, model, vec, venv)
+    model.save(folder / FINAL_MODEL)
+    return folder
+
+
+def run_train(config: TrainConfig) -> Path:
+    """Train (or resume) and return the run folder."""
+    from datetime import datetime  # noqa: PLC0415
+
+    from ..runio import create_run_folder, write_config  # noqa: PLC0415
+
+    if config.resume:
+        return resume_train(config.resume, total_steps=config.total_steps, progress=config.progress)
+    out = config.out or datetime.now().strftime(f"runs/train-{config.task.friction}-%Y%m%d-%H%M%S")
+    folder = create_run_folder(out, overwrite=config.overwrite)
+    write_config(folder, "train", config.to_dict())
+    model, vec, venv = _build(config, folder)
+    save_checkpoint(folder, model, vec, venv)  # step 0: a kill at any time leaves something to resume
+    return _learn(config, folder, model, vec, venv)
+
+
+def resume_train(run: str | Path, total_steps: int | None = None, progress: bool = True) -> Path:
+    """Continue the run in ``run`` from its newest complete checkpoint."""
+    from stable_baselines3 import PPO  # noqa: PLC0415
+    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
+
+    from ..runio import read_config  # noqa: PLC0415
+    from .env import SnakeVecEnv  # noqa: PLC0415
+
+    folder = Path(run)
+    try:
+        data = read_config(folder)
+        config = TrainConfig.from_dict(data["config"])
+    except FileNotFoundError as exc:
+        raise CheckpointError(f"{str(folder)!r} is not a training run folder (no config.json)") from exc
+    except (ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"{str(folder)!r}: config.json is corrupt or from another version ({exc})") from exc
+    if data.get("command") != "train":
+        raise CheckpointError(f"{str(folder)!r} is a {data.get('command')!r} run, not a training run")
+    config = replace(config, resume=None, progress=progress,
+                     total_steps=total_steps if total_steps is not None else config.total_steps)
+    ckpt = latest_checkpoint(folder)
+    saved = _read_checkpoint(ckpt)
+    import torch  # noqa: PLC0415
+
+    torch.set_num_threads(config.torch_threads)
+    venv = SnakeVecEnv(config.n_envs, task=config.task, snake=config.snake, seed=config.seed)
+    env, vec = venv, None
+    if config.normalize_reward:
+        try:
+            vec = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
+        except Exception as exc:  # noqa: BLE001
+            raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: vecnormalize.pkl unreadable ({exc})") from exc
+        env = vec
+    try:
+        model = PPO.load(ckpt / "model.zip", env=env, device="cpu")
+    except Exception as exc:  # noqa: BLE001
+        raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: model.zip unreadable ({exc})") from exc
+    if int(model.num_timesteps) != saved["num_timesteps"]:
+        raise CheckpointError(f"checkpoint {str(ckpt)!r} is inconsistent: model at step {model.num_timesteps}, "
+                              f"{CKPT_JSON} says {saved['num_timesteps']}")
+    _set_rng_states(venv, saved["rng"])
+    # the restored slot generators continue: drop the seeds PPO.load handed the env, and make
+    # learn() start fresh episodes (the saved last observation belongs to the killed process)
+    venv._pending_seed = None
+    venv._reset_seeds()
+    model._last_obs = None
+    model.set_logger(_logger(folder, int(model.num_timesteps)))
+    print(f"snakenav train: resuming {str(folder)!r} from {ckpt.name} ({saved['num_timesteps']} steps) "
+          f"to {config.steps}", file=sys.stderr)
+    return _learn(config, folder, model, vec, venv)
+
+
+Config = TrainConfig  # the CLI's config class
+
+
+def run(config: TrainConfig) -> None:
+    from ..runio import InputError  # noqa: PLC0415
+
+    try:
+        folder = run_train(config)
+    except CheckpointError as exc:
+        raise InputError(str(exc)) from exc
+    print(f"snakenav train: wrote {folder}")
+
+
+HELP = "train a target-reaching PPO policy on the batched navigation env (resumable)"
+
+__all__ = ["TrainConfig", "run_train", "resume_train", "save_checkpoint", "latest_checkpoint", "CheckpointError"]
