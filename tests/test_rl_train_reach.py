@@ -1,0 +1,158 @@
+"""`snakenav train` (PPO smoke run, kill and resume, corrupt checkpoints) and `snakenav reach`."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from snakenav.cli import main  # noqa: E402
+from snakenav.rl.policies import PolicyError, SteerController, load_controller  # noqa: E402
+from snakenav.rl.reach import ReachConfig, run_reach, target_grid  # noqa: E402
+from snakenav.rl.train import CheckpointError, TrainConfig, latest_checkpoint, resume_train, run_train  # noqa: E402
+from snakenav.runio import RunFolderExists  # noqa: E402
+
+SMALL = dict(n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False)
+
+
+def _params(model):
+    return {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    """A PPO run of a few hundred steps."""
+    from snakenav.rl.task import TaskSpec
+
+    out = tmp_path_factory.mktemp("train") / "run"
+    run_train(TrainConfig(total_steps=256, out=str(out), task=TaskSpec(time_limit=8.0), **SMALL))
+    return out
+
+
+def test_ppo_smoke_run_writes_a_complete_run_folder(smoke_run):
+    from stable_baselines3 import PPO
+
+    assert (smoke_run / "model.zip").is_file() and (smoke_run / "config.json").is_file()
+    steps = sorted(p.name for p in (smoke_run / "checkpoints").glob("step-*"))
+    assert steps[0] == "step-000000000" and steps[-1] == "step-000000256" and len(steps) >= 5
+    ckpt = latest_checkpoint(smoke_run)
+    assert {p.name for p in ckpt.iterdir()} == {"model.zip", "vecnormalize.pkl", "rng.pkl", "checkpoint.json"}
+    assert list((smoke_run / "tb").glob("events.out.tfevents.*"))
+    assert (smoke_run / "tb" / "progress-000000000.csv").is_file()
+    model = PPO.load(smoke_run / "model.zip")
+    assert model.num_timesteps == 256
+    assert model.snakenav_meta["obs_layout"][0] == "distance"
+
+
+def test_existing_run_folder_is_not_overwritten(smoke_run):
+    with pytest.raises(RunFolderExists, match="--overwrite"):
+        run_train(TrainConfig(total_steps=8, out=str(smoke_run), **SMALL))
+
+
+def test_kill_and_resume_continues_step_counter_and_model(tmp_path):
+    from stable_baselines3 import PPO
+
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "snakenav.cli", "train", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16",
+           "--n-epochs", "2", "--checkpoint-every", "32", "--total-steps", "100000", "--time-limit", "8",
+           "--no-progress", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.time() + 600
+        while time.time() < deadline and not (out / "checkpoints" / "step-000000064" / "checkpoint.json").is_file():
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+            time.sleep(0.5)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    ckpt = latest_checkpoint(out)
+    saved = int(json.loads((ckpt / "checkpoint.json").read_text())["num_timesteps"])
+    assert saved >= 64
+    before = _params(PPO.load(ckpt / "model.zip"))
+    # resuming to the checkpoint's own count trains nothing: the model must be the checkpoint's
+    resume_train(out, total_steps=saved, progress=False)
+    same = _params(PPO.load(out / "model.zip"))
+    assert all(np.array_equal(before[k].numpy(), same[k].numpy()) for k in before)
+    # resuming further continues the counter from the checkpoint
+    resume_train(out, total_steps=saved + 32, progress=False)
+    model = PPO.load(out / "model.zip")
+    assert model.num_timesteps == saved + 32
+    assert latest_checkpoint(out).name == f"step-{saved + 32:09d}"
+    segments = [json.loads(x) for x in (out / "wall_time.jsonl").read_text().splitlines()]
+    assert segments[-1]["steps_done"] == saved + 32 and segments[-1]["segment_steps"] == 32
+
+
+def test_corrupt_checkpoint_and_foreign_folders_are_refused(smoke_run, tmp_path):
+    import shutil
+
+    run = tmp_path / "copy"
+    shutil.copytree(smoke_run, run)
+    (latest_checkpoint(run) / "model.zip").write_bytes(b"not a zip")
+    with pytest.raises(CheckpointError, match="corrupt: model.zip"):
+        resume_train(run, progress=False)
+    (latest_checkpoint(run) / "checkpoint.json").write_text("{")
+    with pytest.raises(CheckpointError, match="corrupt: checkpoint.json"):
+        resume_train(run, progress=False)
+    with pytest.raises(CheckpointError, match="no config.json"):
+        resume_train(tmp_path / "nothing", progress=False)
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--resume", str(tmp_path / "nothing")])
+    assert exc.value.code == 2
+
+
+def test_policy_for_another_observation_layout_is_refused(tmp_path):
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    other = PPO("MlpPolicy", gym.make("Pendulum-v1"), n_steps=8, batch_size=8, device="cpu")
+    other.save(tmp_path / "pendulum.zip")
+    with pytest.raises(PolicyError, match=r"observations of shape \(3,\)"):
+        load_controller(str(tmp_path / "pendulum.zip"))
+    (tmp_path / "broken.zip").write_bytes(b"PK\x03\x04 garbage")
+    with pytest.raises(PolicyError):
+        load_controller(str(tmp_path / "broken.zip"))
+    with pytest.raises(PolicyError, match="no policy 'nonesuch'"):
+        load_controller("nonesuch")
+
+
+def test_reach_3x3_end_to_end_and_resume(smoke_run, tmp_path):
+    out = tmp_path / "reach"
+    assert main(["reach", "--policy", str(smoke_run), "--grid", "3", "--time", "6", "--out", str(out),
+                 "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_targets"] == 9 and summary["grid"] == 3 and summary["time_limit"] == 6.0
+    assert 0.0 <= summary["success_rate"] <= 1.0
+    rows = (out / "targets.csv").read_text().splitlines()
+    assert len(rows) == 10 and rows[0].startswith("index,x,y")
+    for name in ("heatmap.png", "actions.png", "trajectories.png", "reach.npz"):
+        assert (out / name).stat().st_size > 0
+    # the same command again resumes from the saved chunk: same results, nothing rerun
+    first = (out / "targets.csv").read_text()
+    assert main(["reach", "--policy", str(smoke_run), "--grid", "3", "--time", "6", "--out", str(out),
+                 "--no-progress"]) == 0
+    assert json.loads((out / "summary.json").read_text())["resumed"] is True
+    assert (out / "targets.csv").read_text() == first
+    # other options into the same folder are refused
+    with pytest.raises(SystemExit):
+        main(["reach", "--policy", "steer", "--grid", "3", "--time", "6", "--out", str(out), "--no-progress"])
+
+
+def test_reach_chunks_and_early_exits_agree_with_one_batch(tmp_path):
+    """Chunking the targets and dropping finished snakes from the batch do not change results."""
+    a = run_reach(ReachConfig(policy="steer", grid=2, time=4.0, chunk=4, out=str(tmp_path / "a"), progress=False),
+                  controller=SteerController())
+    b = run_reach(ReachConfig(policy="steer", grid=2, time=4.0, chunk=1, out=str(tmp_path / "b"), progress=False),
+                  controller=SteerController())
+    ra = np.load(a / "reach.npz")
+    rb = np.load(b / "reach.npz")
+    np.testing.assert_allclose(ra["final_distance"], rb["final_distance"], atol=1e-6)
+    assert target_grid(2, 1.0).shape == (2, 4)
