@@ -7,7 +7,9 @@ Defaults follow the paper: 64 parallel snakes, a rollout batch of 16384 steps (6
 steps), 10 M steps in total; every PPO hyper-parameter is an option.  The run folder holds
 
 * ``config.json``: the full config, version, commit;
-* ``tb/``: TensorBoard logs, and ``progress.csv`` (SB3's logger);
+* ``tb/``: TensorBoard logs and ``progress-<first step>.csv`` (SB3's logger, one file per
+  training segment);
+* ``wall_time.jsonl``: steps and wall time of every training segment;
 * ``checkpoints/step-XXXXXXXXX/``: every ``--checkpoint-every`` steps the model with its
   optimiser state (``model.zip``), the reward-normalisation statistics (``vecnormalize.pkl``),
   the RNG states of Python, NumPy, PyTorch and every env slot (``rng.pkl``), and
@@ -317,8 +319,8 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
     return folder
 
 
-def run_train(config: TrainConfig) -> Path:
-    """Train (or resume) and return the run folder."""
+def run_train(config: TrainConfig, argv=None) -> Path:
+    """Train (or resume) and return the run folder; ``argv`` (the command line) is recorded."""
     from datetime import datetime  # noqa: PLC0415
 
     from ..runio import create_run_folder, write_config  # noqa: PLC0415
@@ -327,7 +329,7 @@ def run_train(config: TrainConfig) -> Path:
         return resume_train(config.resume, total_steps=config.total_steps, progress=config.progress)
     out = config.out or datetime.now().strftime(f"runs/train-{config.task.friction}-%Y%m%d-%H%M%S")
     folder = create_run_folder(out, overwrite=config.overwrite)
-    write_config(folder, "train", config.to_dict())
+    write_config(folder, "train", config.to_dict(), extra={"argv": list(argv) if argv is not None else None})
     model, vec, venv = _build(config, folder)
     save_checkpoint(folder, model, vec, venv)  # step 0: a kill at any time leaves something to resume
     return _learn(config, folder, model, vec, venv)
@@ -392,7 +394,7 @@ def run(config: TrainConfig) -> None:
     from ..runio import InputError  # noqa: PLC0415
 
     try:
-        folder = run_train(config)
+        folder = run_train(config, argv=sys.argv[1:])
     except CheckpointError as exc:
         raise InputError(str(exc)) from exc
     print(f"snakenav train: wrote {folder}")

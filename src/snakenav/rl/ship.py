@@ -1,0 +1,108 @@
+"""Ship a trained policy with the package: copy its model and write its model card.
+
+    python -m snakenav.rl.ship RUN NAME [--reach REACH_DIR ...]
+
+copies ``RUN/model.zip`` to ``snakenav/data/policies/NAME.zip`` (loadable as
+``snakenav reach --policy NAME``) and writes ``NAME.md`` next to it: the exact training
+command, the configuration, the steps trained, the wall time of every training segment, the
+machine, and the results of the given ``snakenav reach`` runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shlex
+import shutil
+from importlib import resources
+from pathlib import Path
+
+from .policies import POLICY_DIR, POLICY_PACKAGE, load_ppo
+
+
+def _machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}"
+
+
+def model_card(run: Path, name: str, reach_dirs: list[Path]) -> str:
+    cfg = json.loads((run / "config.json").read_text())
+    argv = cfg.get("argv") or []
+    command = shlex.join(["snakenav", *argv]) if argv else "(not recorded)"
+    segments = []
+    if (run / "wall_time.jsonl").is_file():
+        segments = [json.loads(x) for x in (run / "wall_time.jsonl").read_text().splitlines() if x.strip()]
+    model, meta = load_ppo(run / "model.zip")
+    wall = sum(s["wall_s"] for s in segments)
+    steps = int(model.num_timesteps)
+    c = cfg["config"]
+    lines = [
+        f"# Policy `{name}`",
+        "",
+        f"PPO (Stable-Baselines3) policy for the flat-ground navigation task on **{c['task']['friction']}** "
+        f"ground, trained with `snakenav train`. Load it with `snakenav reach --policy {name}`.",
+        "",
+        "## Training",
+        "",
+        f"- command: `{command}`",
+        f"- steps trained: **{steps:,}** environment steps (gait periods)",
+        f"- wall time: **{wall / 3600:.2f} h** in {len(segments)} segment(s) "
+        f"({steps / max(wall, 1e-9):.1f} env-steps/s overall)",
+        f"- machine: {_machine()}",
+        f"- snakenav {cfg.get('snakenav_version')} at commit {cfg.get('git_commit')}, created {cfg.get('created_utc')}",
+        f"- observation layout: {meta['obs_version']} {meta['obs_layout']}",
+        "",
+        "| setting | value |",
+        "|---|---|",
+    ]
+    for key in ("n_envs", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range",
+                "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "net_arch", "log_std_init", "normalize_reward",
+                "seed"):
+        lines.append(f"| {key} | {c.get(key)} |")
+    lines.append(f"| task | {json.dumps(c['task'])} |")
+    lines += ["", "Training segments:", ""]
+    for s in segments:
+        lines.append(f"- up to step {s['steps_done']:,}: {s['segment_steps']:,} steps in {s['wall_s'] / 60:.1f} min")
+    if reach_dirs:
+        lines += ["", "## Reachability (`snakenav reach`)", "", "| run | ground | grid | time limit | success | wall time |",
+                  "|---|---|---|---|---|---|"]
+        for d in reach_dirs:
+            s = json.loads((d / "summary.json").read_text())
+            lines.append(f"| {d.name} | {s['friction']} | {s['grid']} x {s['grid']} | {s['time_limit']:g} s | "
+                         f"**{100 * s['success_rate']:.1f} %** ({s['n_success']}/{s['n_targets']}) | "
+                         f"{s['wall_time_s'] / 60:.1f} min |")
+    return "\n".join(lines) + "\n"
+
+
+def ship(run: str | Path, name: str, reach_dirs=()) -> Path:
+    run = Path(run)
+    folder = Path(str(resources.files(POLICY_PACKAGE).joinpath(POLICY_DIR)))
+    folder.mkdir(parents=True, exist_ok=True)
+    reach_dirs = [Path(d) for d in reach_dirs]
+    card = model_card(run, name, reach_dirs)
+    shutil.copyfile(run / "model.zip", folder / f"{name}.zip")
+    (folder / f"{name}.md").write_text(card)
+    return folder / f"{name}.zip"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m snakenav.rl.ship", description=__doc__.split("\n\n")[0])
+    p.add_argument("run", help="training run folder (with model.zip)")
+    p.add_argument("name", help="policy name, e.g. anisotropic")
+    p.add_argument("--reach", nargs="*", default=[], help="snakenav reach run folders to report")
+    a = p.parse_args(argv)
+    print(ship(a.run, a.name, a.reach))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
