@@ -126,3 +126,13 @@ def test_targets_outside_the_court_are_refused():
     with pytest.raises(ValueError, match="actions must be finite"):
         env.reset(seed=0)
         env.step(np.array([np.nan, 0.0]))
+
+
+def test_friction_map_parameter_sets_the_ground():
+    from snakenav.config import FrictionMap
+
+    env = SnakeNavEnv(friction_map=FrictionMap.uniform("isotropic"), time_limit=2.0)
+    mu = env.core.model.ground_arrays[2]
+    assert mu[0][2] == pytest.approx(mu[0][0])  # isotropic: lateral = forward coefficient
+    with pytest.raises(TypeError, match="FrictionMap"):
+        SnakeNavEnv(friction_map="isotropic")

@@ -3,7 +3,11 @@
 Runs the paper's open-loop characterisation on flat ground with the default corn snake:
 slithering and steering on anisotropic ground (no lift, and full lift at three phases) and
 sidewinding on isotropic ground (full lift at three phases), each set as one batch, and
-writes one ``snakenav simulate`` run folder per set under ``--out`` with its figures.
+writes one ``snakenav simulate`` run folder per set under ``--out`` with its figures.  Then,
+for every policy shipped with the package (``anisotropic``, ``isotropic``), a small
+reachability test on its own ground (``--reach-grid`` x ``--reach-grid`` targets, 40 s;
+``snakenav reach``) writes ``reach-<policy>/`` with its heatmap, action distributions and
+trajectories.  ``--reach-grid 0`` skips it.
 """
 
 from __future__ import annotations
@@ -30,11 +34,15 @@ class DemoConfig:
     time: float = field(default=20.0, metadata={"help": "simulated time of each set [s]", "metavar": "S"})
     overwrite: bool = field(default=False, metadata={"help": "replace existing run folders"})
     progress: bool = field(default=True, metadata={"help": "show progress bars"})
+    reach_grid: int = field(default=7, metadata={"help": "targets per side of each shipped policy's reachability "
+                                                         "test (0: skip)", "metavar": "N"})
     snake: SnakeSpec = field(default_factory=SnakeSpec)
 
     def __post_init__(self) -> None:
         if not isinstance(self.time, (int, float)) or not self.time > 0:
             raise ValueError(f"time must be > 0 s, got {self.time!r}")
+        if isinstance(self.reach_grid, bool) or not isinstance(self.reach_grid, int) or self.reach_grid < 0:
+            raise ValueError(f"reach_grid must be an int >= 0, got {self.reach_grid!r}")
 
 
 def run_demo(config: DemoConfig) -> Path:
@@ -43,7 +51,27 @@ def run_demo(config: DemoConfig) -> Path:
         folder = run_simulate(SimulateConfig(out=str(root / name), time=config.time, overwrite=config.overwrite,
                                              progress=config.progress, snake=config.snake, **kw))
         print(f"{name}: {folder}/top_view.png, {folder}/side_view.png, {folder}/summary.csv")
+    if config.reach_grid:
+        _demo_reach(config, root)
     return root
+
+
+def _demo_reach(config: DemoConfig, root: Path) -> None:
+    try:
+        from ..rl.policies import shipped_policies  # noqa: PLC0415
+        from ..rl.reach import ReachConfig, SUMMARY, run_reach  # noqa: PLC0415
+    except ImportError as exc:  # the rl extra is not installed
+        print(f"reachability demo skipped: {exc} (install the 'rl' extra)")
+        return
+    import json  # noqa: PLC0415
+
+    for name in shipped_policies():
+        folder = run_reach(ReachConfig(policy=name, grid=config.reach_grid, time=40.0,
+                                       out=str(root / f"reach-{name}"), overwrite=config.overwrite,
+                                       progress=config.progress, snake=config.snake))
+        s = json.loads((folder / SUMMARY).read_text())
+        print(f"reach-{name}: {s['n_success']}/{s['n_targets']} targets reached on {s['friction']} ground; "
+              f"{folder}/heatmap.png, {folder}/trajectories.png")
 
 
 Config = DemoConfig

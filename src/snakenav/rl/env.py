@@ -44,9 +44,10 @@ class SnakeNavEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, task: TaskSpec | None = None, snake=None, sensing=None, calibration=None,
-                 lanes: int | None = None, **task_fields):
+                 lanes: int | None = None, friction_map=None, **task_fields):
         super().__init__()
-        self.core = NavigationCore(1, _task(task, task_fields), snake, sensing, calibration, lanes=lanes)
+        self.core = NavigationCore(1, _task(task, task_fields), snake, sensing, calibration, lanes=lanes,
+                                   friction_map=friction_map)
         self.observation_space = observation_space()
         self.action_space = action_space()
         self._seeded = False
@@ -73,8 +74,9 @@ class SnakeVecEnv(VecEnv):
     """B snakes as one SB3 ``VecEnv``: one engine call per step for the whole batch."""
 
     def __init__(self, n_envs: int, task: TaskSpec | None = None, snake=None, sensing=None, calibration=None,
-                 lanes: int | None = None, seed: int | None = None, **task_fields):
-        self.core = NavigationCore(n_envs, _task(task, task_fields), snake, sensing, calibration, lanes=lanes)
+                 lanes: int | None = None, seed: int | None = None, friction_map=None, **task_fields):
+        self.core = NavigationCore(n_envs, _task(task, task_fields), snake, sensing, calibration, lanes=lanes,
+                                   friction_map=friction_map)
         self.render_mode = None
         super().__init__(n_envs, observation_space(), action_space())
         self._actions = None

@@ -63,8 +63,9 @@ class TaskSpec:
     """The navigation task: ground, targets, reward, limits and observation scales.
 
     Lengths marked [L] are in body lengths.  ``friction`` is a friction preset
-    (``anisotropic``, ``isotropic``) or a court (``court-I`` ... ``court-IV``); ``remap`` names
-    the calibration regime whose phase remap turns Phi' into Phi (default: the preset itself,
+    (``anisotropic``, ``isotropic``) or a court (``court-I`` ... ``court-IV``) (any other
+    :class:`~snakenav.config.FrictionMap` can be passed to :class:`NavigationCore` and the envs
+    as ``friction_map``); ``remap`` names the calibration regime whose phase remap turns Phi' into Phi (default: the preset itself,
     ``anisotropic`` for a court).
     """
 
@@ -149,7 +150,8 @@ class NavigationCore:
     """
 
     def __init__(self, n_envs: int, task: TaskSpec | None = None, snake: SnakeSpec | None = None,
-                 sensing: FPFSpec | None = None, calibration=None, lanes: int | None = None):
+                 sensing: FPFSpec | None = None, calibration=None, lanes: int | None = None,
+                 friction_map: FrictionMap | None = None):
         from ..calibration import load_calibration  # noqa: PLC0415
         from ..rod.model import Ground, build_model, init_state  # noqa: PLC0415
 
@@ -162,7 +164,10 @@ class NavigationCore:
         self.calibration = calibration if calibration is not None else load_calibration(
             snake=self.snake, sensing=self.sensing)
         self.lanes = lanes
-        self.model = build_model(self.snake, Ground(friction=self.task.friction_map()), sensing=self.sensing)
+        if friction_map is not None and not isinstance(friction_map, FrictionMap):
+            raise TypeError(f"friction_map must be a snakenav.config.FrictionMap, got {type(friction_map).__name__}")
+        self.friction_map = friction_map if friction_map is not None else self.task.friction_map()
+        self.model = build_model(self.snake, Ground(friction=self.friction_map), sensing=self.sensing)
         self.L = self.snake.length
         self.T = self.snake.period
         self.max_steps = self.task.max_steps(self.T)
