@@ -156,3 +156,15 @@ def test_reach_chunks_and_early_exits_agree_with_one_batch(tmp_path):
     rb = np.load(b / "reach.npz")
     np.testing.assert_allclose(ra["final_distance"], rb["final_distance"], atol=1e-6)
     assert target_grid(2, 1.0).shape == (2, 4)
+
+
+def test_ship_writes_policy_and_model_card(smoke_run, tmp_path):
+    from snakenav.rl.ship import ship
+
+    out = tmp_path / "reach"
+    run_reach(ReachConfig(policy=str(smoke_run), grid=2, time=3.0, out=str(out), progress=False))
+    path = ship(smoke_run, "tiny", [out], dest=tmp_path / "policies")
+    card = (tmp_path / "policies" / "tiny.md").read_text()
+    assert path.is_file() and "steps trained: **256**" in card and "| reach | anisotropic | 2 x 2 | 3 s |" in card
+    ctl = load_controller(str(path))
+    assert ctl.act(np.zeros((3, 6), np.float32)).shape == (3, 2)

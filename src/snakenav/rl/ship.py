@@ -83,9 +83,11 @@ def model_card(run: Path, name: str, reach_dirs: list[Path]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def ship(run: str | Path, name: str, reach_dirs=()) -> Path:
+def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = None) -> Path:
+    """Copy ``run``'s final model to ``dest`` (default: the package's policy folder) as NAME.zip
+    and write NAME.md; returns the zip's path."""
     run = Path(run)
-    folder = Path(str(resources.files(POLICY_PACKAGE).joinpath(POLICY_DIR)))
+    folder = Path(dest) if dest is not None else Path(str(resources.files(POLICY_PACKAGE).joinpath(POLICY_DIR)))
     folder.mkdir(parents=True, exist_ok=True)
     reach_dirs = [Path(d) for d in reach_dirs]
     card = model_card(run, name, reach_dirs)
