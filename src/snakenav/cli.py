@@ -4,7 +4,12 @@ A subcommand is a module listed in :data:`SUBCOMMANDS` that defines
 
 * ``Config``: a frozen dataclass, the command's one typed config.  Every field becomes an
   option ``--field-name`` (help, choices and metavar from the field's ``metadata``); a field
-  whose type is itself a dataclass (such as ``SnakeSpec``) contributes all of its fields;
+  whose type is itself a dataclass (such as ``SnakeSpec``) contributes all of its fields.
+  Where a nested field's option name is already taken (a field of the config itself, or of
+  an earlier nested spec: SnakeSpec and FPFSpec both have ``period``), the option gets the
+  nested spec's prefix: ``--<prefix>-<field-name>``, the prefix being the nested field's
+  ``metadata["option_prefix"]`` or else its name (``--fpf-period``).  The config's own
+  fields are added first, so they keep the plain names;
 * ``run(config)``: does the work;
 * ``HELP``: one line for ``snakenav --help``.
 
@@ -86,19 +91,27 @@ def _show(value: Any) -> str:
     return str(value)
 
 
-def add_config_options(parser, cls, prefix: str = "", owner: str | None = None) -> None:
+def add_config_options(parser, cls, prefix: str = "", owner: str | None = None,
+                       taken: set[str] | None = None, option_prefix: str = "") -> None:
     """Add one option per field of the dataclass ``cls`` (nested dataclasses flattened).
 
     The option's ``dest`` is the dotted field path (``snake.dt``); its default is
-    ``argparse.SUPPRESS`` so that only given options reach the config.
+    ``argparse.SUPPRESS`` so that only given options reach the config.  ``cls``'s own fields
+    come first, then each nested dataclass in field order; a nested field whose option name
+    is in ``taken`` (the names added so far) is spelled ``--<option_prefix>-<name>`` instead.
     """
     hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
+    taken = set() if taken is None else taken
+    flat = [f for f in dataclasses.fields(cls) if not dataclasses.is_dataclass(_split_optional(hints[f.name])[0])]
+    nested = [f for f in dataclasses.fields(cls) if dataclasses.is_dataclass(_split_optional(hints[f.name])[0])]
+    for f in flat + nested:
         tp, optional = _split_optional(hints[f.name])
         if dataclasses.is_dataclass(tp):
             group = parser.add_argument_group(
                 f"{tp.__name__} options (every field of {tp.__module__}.{tp.__name__})")
-            add_config_options(group, tp, prefix=f"{prefix}{f.name}.", owner=tp.__name__)
+            pre = str(f.metadata.get("option_prefix", f.name)).replace("_", "-")
+            add_config_options(group, tp, prefix=f"{prefix}{f.name}.", owner=tp.__name__, taken=taken,
+                               option_prefix=pre)
             continue
         meta = dict(f.metadata)
         default = _default_of(f)
@@ -122,7 +135,11 @@ def add_config_options(parser, cls, prefix: str = "", owner: str | None = None) 
         if "(default" not in text:
             text += f" (default: {'none' if default is None else _show(default)})"
         kw["help"] = text.replace("%", "%%")
-        parser.add_argument("--" + f.name.replace("_", "-"), **kw)
+        name = f.name.replace("_", "-")
+        if name in taken and option_prefix:
+            name = f"{option_prefix}-{name}"
+        taken.add(name)
+        parser.add_argument("--" + name, **kw)
 
 
 def config_from_options(cls, values: dict[str, Any]):

@@ -24,8 +24,7 @@ from __future__ import annotations
 import math
 import sys
 import time as _time
-import typing
-from dataclasses import MISSING, asdict, dataclass, field, fields, make_dataclass
+from dataclasses import asdict, dataclass, field
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -64,7 +63,7 @@ class SweepConfig:
     overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
     progress: bool = field(default=True, metadata=_opt("show a progress bar of simulated time"))
     snake: SnakeSpec = field(default_factory=SnakeSpec)
-    sensing: FPFSpec = field(default_factory=FPFSpec)
+    sensing: FPFSpec = field(default_factory=FPFSpec, metadata={"option_prefix": "fpf"})
 
     def __post_init__(self) -> None:
         if isinstance(self.phases, bool) or not isinstance(self.phases, int) or self.phases < 2:
@@ -88,6 +87,10 @@ class SweepConfig:
                 raise ValueError(f"frictions must be among {sorted(FRICTION_PRESETS)}, got {f!r}")
         if len(set(self.frictions)) != len(self.frictions):
             raise ValueError(f"frictions must not repeat, got {self.frictions!r}")
+        if abs(self.sensing.period - T) > 1e-9 * T:
+            # the filter's oscillators run at 2 pi / its period; the sweep's signals repeat with T
+            raise ValueError(f"the FPF period {self.sensing.period:g} s differs from the gait period "
+                             f"T = {T:g} s: give both --period and --fpf-period")
 
     @property
     def periods(self) -> int:
@@ -267,49 +270,11 @@ def plot_sweep(rows, results, path: Path, cal=None, title: str = "") -> Path:
 
 
 # ---- command line ----------------------------------------------------------------------------
-# SnakeSpec and FPFSpec both have a field ``period`` and the CLI flattens nested specs into one
-# option namespace, so the command's config mirrors SweepConfig with the FPF's ``period`` tied
-# to the gait period (``--period``): the filter's nominal signal period is the gait's.
+# SnakeSpec and FPFSpec both have a field ``period``: on the command line the gait's is
+# ``--period`` and the filter's ``--fpf-period`` (snakenav.cli prefixes clashing nested options).
 
-_FPF_HINTS = typing.get_type_hints(FPFSpec)
-FPFOptions = make_dataclass(
-    "FPFSpec", [(f.name, _FPF_HINTS[f.name], field(default=f.default, metadata=_opt(f"FPFSpec.{f.name}")))
-                for f in fields(FPFSpec) if f.name != "period"], frozen=True)
-FPFOptions.__module__ = __name__
-FPFOptions.__qualname__ = "FPFOptions"
-FPFOptions.__doc__ = "FPFSpec fields on the command line (its period is the gait period --period)."
-
-
-def _to_sweep_config(self) -> SweepConfig:
-    values = {f.name: getattr(self, f.name) for f in fields(SweepConfig) if f.name != "sensing"}
-    sensing = FPFSpec(period=self.snake.period, **asdict(self.sensing))
-    return SweepConfig(sensing=sensing, **values)
-
-
-def _validate(self) -> None:
-    self.to_sweep_config()
-
-
-_HINTS = typing.get_type_hints(SweepConfig)
-SweepCommand = make_dataclass(
-    "SweepCommand",
-    [(f.name, FPFOptions if f.name == "sensing" else _HINTS[f.name],
-      field(default_factory=FPFOptions, metadata=f.metadata) if f.name == "sensing" else
-      field(default=f.default, metadata=f.metadata) if f.default is not MISSING else
-      field(default_factory=f.default_factory, metadata=f.metadata))
-     for f in fields(SweepConfig)],
-    frozen=True, namespace={"__post_init__": _validate, "to_sweep_config": _to_sweep_config})
-SweepCommand.__module__ = __name__
-SweepCommand.__doc__ = SweepConfig.__doc__
-
-
-def run_command(config) -> Path:
-    """``run`` of the CLI: a :class:`SweepCommand` (or a :class:`SweepConfig`)."""
-    return run_sweep(config.to_sweep_config() if hasattr(config, "to_sweep_config") else config)
-
-
-Config = SweepCommand
-run = run_command
+Config = SweepConfig
+run = run_sweep
 HELP = "pre-training sensing sweep over the phase Phi (H1, H2, turning; Figure 2a) and calibration"
 
-__all__ = ["SweepConfig", "SweepCommand", "run_sweep", "sweep_friction", "summarize", "plot_sweep", "COLUMNS"]
+__all__ = ["SweepConfig", "run_sweep", "sweep_friction", "summarize", "plot_sweep", "COLUMNS"]
