@@ -54,10 +54,10 @@ def clean_run():
 
 
 def test_tracks_clean_signal(clean_run):
-    """Noise-free dZ = y dt, defaults (N = 100, sigma_w = 0.2, eta = 1, dt = 0.05 s), 2 groups x 8
+    """Noise-free dZ = y dt, default FPFSpec (filter step 0.01 s since the sensing fix), 2 groups x 8
     snakes. After 20 T the RMS error over the last period is below 0.10 N for every lane and
     0.06 N on average (measured over seeds 0-4: max 0.061, median 0.034 N; ~10 T are needed to
-    synchronise from r = 0)."""
+    synchronise from r = 0; measured at the former defaults, dt = 0.05 s and constant eta)."""
     spec, hhat, _, target = clean_run
     per = int(round(PERIOD / spec.update_dt))
     err = rms_error(hhat, target, per)
@@ -68,10 +68,10 @@ def test_tracks_clean_signal(clean_run):
 
 
 def test_tracks_noisy_signal():
-    """Default measurement noise sigma_w = 0.2 N s^0.5 (per-sample std 0.89 N at dt = 0.05 s, more
+    """Default measurement noise sigma_w = 0.1 N s^0.5 (per-sample std 1 N at dt = 0.01 s, more
     than twice the signal), 16 snakes, 20 T. RMS error over the last 5 T: mean over lanes below
     0.30 N and every lane below 0.60 N (measured over seeds 0-4: median 0.22, max 0.47 N);
-    hhat = 0 would score 0.395 N."""
+    hhat = 0 would score 0.395 N; the measured values are from the former dt = 0.05 s, constant eta)."""
     spec = FPFSpec(seed=3)
     n_steps = int(round(20 * PERIOD / spec.update_dt))
     samples, target = periodic_signal(n_steps, spec.update_dt, 2, 16)
@@ -96,7 +96,7 @@ def test_cycle_average_of_tracked_signal(clean_run):
     """H = (1/T) int |hhat| dt over the last period is close to that of the target."""
     spec, hhat, _, target = clean_run
     h = cycle_average(hhat, spec.update_dt, PERIOD)
-    expected = np.abs(target[-20:]).mean()
+    expected = np.abs(target[-int(round(PERIOD / spec.update_dt)):]).mean()
     assert h.shape == (2, 8)
     np.testing.assert_allclose(h, expected, rtol=0.15)
 
@@ -134,9 +134,10 @@ def _batch_steps(spec, batch, n_steps, threads):
     old = numba.get_num_threads()
     numba.set_num_threads(threads)
     try:
+        eta0, tau, eta_min = spec.eta_schedule
         for n in range(n_steps):
             fpf_update_batch(state.theta, state.omega, state.r, state.hhat, samples[n],
-                             spec.update_dt, spec.sigma_w, spec.learning_rate, spec.seed, n)
+                             spec.update_dt, spec.sigma_w, eta0, spec.seed, n, tau, eta_min)
     finally:
         numba.set_num_threads(old)
     return state
@@ -233,6 +234,8 @@ def test_gaussian_is_deterministic():
     ("period", float("nan")), ("period", 0.0), ("update_dt", float("inf")), ("update_dt", -1.0),
     ("omega_spread", float("nan")), ("omega_spread", -0.1),
     ("learning_rate", float("nan")), ("learning_rate", float("-inf")), ("seed", -1),
+    ("learning_time", 0.0), ("learning_time", float("nan")), ("learning_rate_min", -0.1),
+    ("learning_rate_min", float("inf")),
 ])
 def test_spec_rejects_bad_values(field, value):
     with pytest.raises(ValueError, match=re.escape(field)) as info:
@@ -240,12 +243,17 @@ def test_spec_rejects_bad_values(field, value):
     assert repr(value) in str(info.value)
 
 
-def test_spec_defaults_are_the_labs_but_sigma_w():
-    """The lab's constants, except sigma_w = 0.1 (0.2 in the lab's fork): with 0.2 the filter
-    noise blurs the anisotropic/isotropic H1 levels of the sweep into each other."""
+def test_spec_defaults_are_the_labs_but_sigma_w_step_and_schedule():
+    """The lab's N, omega spread and initial eta = 1/s; sigma_w = 0.1 (lab 0.2); filter step 0.01 s
+    (lab 0.05 s: at sigma_w = 0.1 one 0.05 s step kicks the phases by up to ~0.5 rad); eta decreasing
+    as eta0 tau / (tau + t), tau = 5 s, floored at 0.1/s (a constant eta = 1/s keeps the weights
+    noisy, ~sigma_w sqrt(eta / 2) each, and biases H upward). docs/sensing.md has the measurements."""
     spec = FPFSpec()
-    assert (spec.n_oscillators, spec.omega_spread, spec.period, spec.sigma_w,
-            spec.learning_rate, spec.update_dt) == (100, 0.01, 1.0, 0.1, 1.0, 0.05)
+    assert (spec.n_oscillators, spec.omega_spread, spec.period, spec.sigma_w, spec.learning_rate,
+            spec.learning_time, spec.learning_rate_min, spec.update_dt) == (100, 0.01, 1.0, 0.1, 1.0, 5.0, 0.1, 0.01)
+    assert spec.eta_schedule == (1.0, 5.0, 0.1)
+    assert FPFSpec(learning_time=None).eta_schedule == (1.0, math.inf, 0.1)
+    assert FPFSpec(learning_rate=0.05).eta_schedule == (0.05, 5.0, 0.05)  # floor capped at eta0
     with pytest.raises(Exception):
         spec.sigma_w = 1.0  # frozen
 
@@ -350,3 +358,16 @@ def test_cycle_average_uses_last_period():
     h[:200] *= 5.0  # earlier cycles must not count
     got = cycle_average(h[:, None, None] * np.array([1.0, -2.0])[None, :, None], dt, period)
     np.testing.assert_allclose(got[:, 0], [2 / np.pi, 4 / np.pi], rtol=1e-3)
+
+
+def test_learning_rate_schedule():
+    """eta(t) = max(eta_min, eta0 tau / (tau + t)); run_fpf follows it (a constant eta differs)."""
+    f = sensing.learning_rate_at.py_func
+    assert f(1.0, 5.0, 0.1, 0, 0.01) == 1.0
+    assert f(1.0, 5.0, 0.1, 500, 0.01) == pytest.approx(5.0 / 10.0)
+    assert f(1.0, 5.0, 0.1, 10**6, 0.01) == 0.1
+    assert f(1.0, math.inf, 0.1, 10**6, 0.01) == 1.0
+    samples, _ = periodic_signal(300, 0.01, 1, 2)
+    a, _ = run_fpf(FPFSpec(n_oscillators=20), samples)
+    b, _ = run_fpf(FPFSpec(n_oscillators=20, learning_time=None), samples)
+    assert np.array_equal(a[:1], b[:1]) and not np.allclose(a[-1], b[-1])

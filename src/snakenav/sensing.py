@@ -39,6 +39,7 @@ __all__ = [
     "gaussian",
     "basis_function",
     "fpf_update_lane",
+    "learning_rate_at",
     "fpf_update_batch",
     "run_fpf",
     "order_parameter",
@@ -86,7 +87,12 @@ class FPFSpec:
     omega_spread: omega_i = omega0 (1 + omega_spread U[-1, 1]), omega0 = 2 pi / period [-].
     period: nominal signal period T [s].
     sigma_w: measurement-noise intensity, dZ = y dt + sigma_w dW [N s^0.5] (> 0).
-    learning_rate: eta in r <- r + eta (dZ - hhat dt) <phi> [1/s] (>= 0).
+    learning_rate: initial eta0 of the weight step r <- r + eta(t) (dZ - hhat dt) <phi> [1/s] (>= 0).
+    learning_time: tau of the decreasing step eta(t) = max(learning_rate_min, eta0 tau / (tau + t)),
+        t the time since the filter started [s] (> 0; None: constant eta = eta0). See
+        `learning_rate_at`.
+    learning_rate_min: floor of eta(t) [1/s] (>= 0; capped at learning_rate): it sets the filter's
+        memory, about 2 / learning_rate_min, on a signal that changes (a new ground) at long times.
     update_dt: filter step used by the engine [s] (> 0).
     seed: initial phases/frequencies (numpy default_rng) and measurement noise (`gaussian`).
     """
@@ -96,7 +102,9 @@ class FPFSpec:
     period: float = 1.0
     sigma_w: float = 0.1
     learning_rate: float = 1.0
-    update_dt: float = 0.05
+    learning_time: float | None = 5.0
+    learning_rate_min: float = 0.1
+    update_dt: float = 0.01
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -114,6 +122,10 @@ class FPFSpec:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
         if _check_finite("learning_rate", self.learning_rate) < 0.0:
             raise ValueError(f"learning_rate must be >= 0, got {self.learning_rate!r}")
+        if self.learning_time is not None and _check_finite("learning_time", self.learning_time) <= 0.0:
+            raise ValueError(f"learning_time must be > 0 or None, got {self.learning_time!r}")
+        if _check_finite("learning_rate_min", self.learning_rate_min) < 0.0:
+            raise ValueError(f"learning_rate_min must be >= 0, got {self.learning_rate_min!r}")
         s = self.seed
         if isinstance(s, bool) or not isinstance(s, (int, np.integer)):
             raise ValueError(f"seed must be an integer, got {s!r}")
@@ -124,6 +136,12 @@ class FPFSpec:
     def omega0(self) -> float:
         """Nominal angular frequency 2 pi / period [rad/s]."""
         return _TWO_PI / self.period
+
+    @property
+    def eta_schedule(self) -> tuple[float, float, float]:
+        """(eta0, tau, eta_min) for the kernels; tau = inf for a constant rate [1/s, s, 1/s]."""
+        tau = math.inf if self.learning_time is None else float(self.learning_time)
+        return float(self.learning_rate), tau, min(float(self.learning_rate_min), float(self.learning_rate))
 
 
 @dataclass(frozen=True)
@@ -223,6 +241,21 @@ def basis_function(m, theta):
     if BASIS_IS_COSINE[m] != 0:
         return math.cos(k * theta)
     return math.sin(k * theta)
+
+
+@numba.njit(inline="always")
+def learning_rate_at(eta0, tau, eta_min, n, dt):
+    """Weight step size eta after n filter steps of dt [s]: max(eta_min, eta0 tau / (tau + n dt)) [1/s].
+
+    A decreasing (Robbins-Monro) step: r becomes a running average over all the data seen so far
+    (about t of memory at time t), so the measurement noise in r falls like 1/sqrt(t) instead of
+    staying at sigma_w sqrt(eta0 / 2) as with a constant step; eta_min bounds the memory (about
+    2 / eta_min) so that r still follows a signal that changes (a new ground). tau = inf: eta0.
+    """
+    if not (tau < math.inf):
+        return eta0
+    e = eta0 * tau / (tau + n * dt)
+    return e if e > eta_min else eta_min
 
 
 @numba.njit(inline="always", fastmath=False)
@@ -326,31 +359,34 @@ def _noisy_lane(theta, omega, r, hhat, g, b, y, dt, sigma_w, eta, seed, counter,
 
 
 @numba.njit(parallel=True)
-def fpf_update_batch(theta, omega, r, hhat, y, dt, sigma_w, eta, seed, counter):
+def fpf_update_batch(theta, omega, r, hhat, y, dt, sigma_w, eta, seed, counter, tau=math.inf, eta_min=0.0):
     """One FPF step for every group g and snake b (prange over b), in place.
 
     y: (G, B) current signal [N]. Measurement dZ = y dt + sigma_w sqrt(dt) xi with
     xi = gaussian(seed, stream=b*G + g, counter): the stream depends on (b, g) only, so a
     snake's noise does not change with the batch size; the caller must pass a new counter
     (e.g. the update index) at every call. Results do not depend on the thread count.
+    The weight step is learning_rate_at(eta, tau, eta_min, counter, dt) (constant eta by default).
     """
     n_groups = theta.shape[0]
     batch = theta.shape[2]
+    e = learning_rate_at(eta, tau, eta_min, counter, dt)
     for b in numba.prange(batch):
         for g in range(n_groups):
-            _noisy_lane(theta, omega, r, hhat, g, b, y[g, b], dt, sigma_w, eta, seed, counter, 1.0)
+            _noisy_lane(theta, omega, r, hhat, g, b, y[g, b], dt, sigma_w, e, seed, counter, 1.0)
 
 
 @numba.njit(parallel=True)
-def _run_kernel(theta, omega, r, hhat, signal, dt, sigma_w, eta, seed, counter0, noise_scale, out):
+def _run_kernel(theta, omega, r, hhat, signal, dt, sigma_w, eta, tau, eta_min, seed, counter0, noise_scale, out):
     n_steps = signal.shape[0]
     n_groups = theta.shape[0]
     batch = theta.shape[2]
     for b in numba.prange(batch):
         for t in range(n_steps):
+            e = learning_rate_at(eta, tau, eta_min, counter0 + t, dt)
             for g in range(n_groups):
                 out[t, g, b] = _noisy_lane(theta, omega, r, hhat, g, b, signal[t, g, b], dt,
-                                           sigma_w, eta, seed, counter0 + t, noise_scale)
+                                           sigma_w, e, seed, counter0 + t, noise_scale)
 
 
 def run_fpf(spec: FPFSpec, signal, dt: float | None = None, *, noise: bool = True,
@@ -361,6 +397,8 @@ def run_fpf(spec: FPFSpec, signal, dt: float | None = None, *, noise: bool = Tru
     spec.update_dt). noise=True adds the measurement noise sigma_w dW (stream b*G + g,
     counter counter0 + step, seed spec.seed), exactly as `fpf_update_batch`; noise=False feeds
     dZ = y dt. state: start from a copy of this state instead of fpf_init(spec, G, B).
+    The weight step follows spec's schedule (`learning_rate_at`) with n = counter0 + step, so
+    counter0 is also the number of steps the given state has already done.
     Returns (hhat_history (T_steps, G, B) [N], final FPFState); hhat_history[n] is the
     estimate after assimilating sample n, i.e. of y at t_{n+1} = (n + 1) dt.
     """
@@ -382,8 +420,9 @@ def run_fpf(spec: FPFSpec, signal, dt: float | None = None, *, noise: bool = Tru
     out = np.empty((n_steps, n_groups, batch))
     if n_steps == 0:
         return out, state
+    eta0, tau, eta_min = spec.eta_schedule
     _run_kernel(state.theta, state.omega, state.r, state.hhat, signal, dt, spec.sigma_w,
-                spec.learning_rate, spec.seed, counter0, 1.0 if noise else 0.0, out)
+                eta0, tau, eta_min, spec.seed, counter0, 1.0 if noise else 0.0, out)
     return out, state
 
 

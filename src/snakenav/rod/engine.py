@@ -26,7 +26,7 @@ from numba import njit, prange
 
 from ..ground.grid import mesh_query
 from ..ground.plane import plane_query
-from ..sensing import fpf_update_lane, gaussian
+from ..sensing import fpf_update_lane, gaussian, learning_rate_at
 from .kernels import (contact_force, cross, exp_small, matTvec, matvec, relative_rotation_vector,
                       rotate_frame)
 
@@ -111,7 +111,7 @@ def advance_kernel(
     # outputs
     com_samples, mid_samples, contact_last, contact_mean, off_ground,
     # sensing (coupled-oscillator FPF, snakenav.sensing), updated in place
-    fpf_on, sense_every, sigma_w, eta, fpf_theta, fpf_omega, fpf_r, fpf_hhat, fpf_seed, fpf_count,
+    fpf_on, sense_every, sigma_w, eta, eta_tau, eta_min, fpf_theta, fpf_omega, fpf_r, fpf_hhat, fpf_seed, fpf_count,
     sense_samples, H_acc,
 ):
     """Advance every snake by ``n_steps`` steps of ``scal[0]`` seconds (see module docstring).
@@ -476,10 +476,12 @@ def advance_kernel(
                     sacc[0, j] = 0.0
                     sacc[1, j] = 0.0
                     c = fpf_count[b]
+                    # weight step after c updates: eta0 tau / (tau + c hdt), floored (sensing.learning_rate_at)
+                    eta_c = learning_rate_at(eta, eta_tau, eta_min, c, hdt)
                     h1 = _fpf_lane_call(fpf_theta, fpf_omega, fpf_r, fpf_hhat, 0, b,
-                                        fl * hdt + sq * gaussian(fpf_seed[b], 0, c), hdt, sigma_w, eta)
+                                        fl * hdt + sq * gaussian(fpf_seed[b], 0, c), hdt, sigma_w, eta_c)
                     h2 = _fpf_lane_call(fpf_theta, fpf_omega, fpf_r, fpf_hhat, 1, b,
-                                        fv * hdt + sq * gaussian(fpf_seed[b], 1, c), hdt, sigma_w, eta)
+                                        fv * hdt + sq * gaussian(fpf_seed[b], 1, c), hdt, sigma_w, eta_c)
                     fpf_count[b] = c + 1
                     H_acc[0, b] += abs(h1) * hdt
                     H_acc[1, b] += abs(h2) * hdt

@@ -413,12 +413,12 @@ def advance(model: RodModel, state: RodState, control: Control,
             raise ValueError(f"duration {duration} s must be a whole number of sensing updates "
                              f"({sens.update_dt:g} s)")
         ss = st.sensors
-        fpf = (True, sense_every, sens.sigma_w, sens.learning_rate, ss.theta, ss.omega, ss.r, ss.hhat,
+        fpf = (True, sense_every, sens.sigma_w, *sens.eta_schedule, ss.theta, ss.omega, ss.r, ss.hhat,
                ss.seed, ss.count)
         Ks = n_steps // sense_every
     else:
         dummy = np.zeros((2, 1, B))
-        fpf = (False, 1, 1.0, 0.0, dummy, dummy, np.zeros((2, N_BASIS, B)), np.zeros((2, B)),
+        fpf = (False, 1, 1.0, 0.0, math.inf, 0.0, dummy, dummy, np.zeros((2, N_BASIS, B)), np.zeros((2, B)),
                np.zeros(B, np.int64), np.zeros(B, np.int64))
         Ks = 0
     sense_samples = np.zeros((Ks, 4, B))
