@@ -7,6 +7,7 @@ import pytest
 
 from snakenav.ground.generators import asphalt, gravel_sand, heightfield_to_mesh, heightmap_to_mesh, mars
 from snakenav.ground.grid import (
+    CACHE_SLOTS,
     DEFAULT_MARGIN,
     GridOverflowError,
     build_grid,
@@ -14,6 +15,7 @@ from snakenav.ground.grid import (
     grid_stats,
     query_points,
 )
+from snakenav.ground.terrain import surface_heights
 from snakenav.ground.mesh import (
     FRICTION_CLASSES,
     MU_F,
@@ -522,3 +524,98 @@ def test_default_friction_classes():
     assert MU_F == pytest.approx(0.8 / (9.81 * 0.1))
     assert FRICTION_CLASSES["anisotropic"] == pytest.approx((MU_F, 1.5 * MU_F, 10 * MU_F))
     assert FRICTION_CLASSES["isotropic"] == pytest.approx((MU_F, 1.5 * MU_F, MU_F))
+
+
+# ----------------------------------------------------------------------------- candidate cache
+
+
+def random_path(ground, rng, n, step):
+    """An element's successive positions: a random walk with steps of ~`step` [m] in x-y,
+    wrapping over the indexed region (so it also leaves it), at a height above the surface that
+    wanders between 1 R below it and 2 R above it (beyond the search radius: status 2)."""
+    x0, x1, y0, y1 = ground.region
+    xy = rng.uniform([x0, y0], [x1, y1]) + np.cumsum(rng.normal(0.0, step / np.sqrt(2), (n, 2)), axis=0)
+    xy = np.array([x0 - 0.01, y0 - 0.01]) + np.mod(xy - [x0 - 0.01, y0 - 0.01], [x1 - x0 + 0.02, y1 - y0 + 0.02])
+    h = 0.5 * R + np.cumsum(rng.normal(0.0, 0.3 * step, n))
+    h = -R + np.abs(np.mod(h + R, 6 * R) - 3 * R)  # reflected into [-R, 2 R]
+    z = surface_heights(ground, xy[:, 0], xy[:, 1])
+    z = np.where(np.isfinite(z), z, 0.0) + h
+    return np.column_stack([xy, z])
+
+
+def assert_identical(a, b):
+    """Bit-identical query results (the cache must not change a single bit)."""
+    for key in ("status", "face", "closest", "normal", "gap", "mu"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+@pytest.mark.parametrize("seed,skin", [(0, 2e-4), (1, 5e-4), (2, 2e-3), (3, 0.0)])
+def test_cached_query_is_identical_to_the_grid_along_paths(seed, skin):
+    """An element's path through the candidate cache gives bit for bit the grid query's (and
+    the brute force's) answers, while the cached lists answer most queries."""
+    mesh = grid_mesh(seed=seed, classes=True)
+    ground = build_grid(mesh, margin=1.5 * R)
+    rng = np.random.default_rng(seed + 20)
+    paths = [random_path(ground, rng, 1500, s) for s in (2e-5, 1e-4, 5e-4, 3e-3)]
+    for pts in paths:
+        c = query_points(ground, pts, R, "cached", skin=skin)
+        assert_identical(c, query_points(ground, pts, R, "grid"))
+    pts = np.concatenate(paths)
+    c = query_points(ground, pts, R, "cached", skin=skin)
+    b = query_points(ground, pts, R, "brute")
+    assert_identical(c, b)
+    assert np.bincount(c["status"], minlength=3).min() > 10  # all three statuses on the paths
+    if skin > 0:
+        slow = c["reused"][:1500]  # the slowest path: the cache answers most queries
+        assert slow.mean() > 0.5 and not slow.all()
+        assert not c["reused"][4500:].all()  # the fast path rebuilds its lists
+    else:
+        assert not c["reused"][c["status"] != 1].any()
+
+
+def test_cached_query_sees_a_face_that_was_not_in_the_list():
+    """An element gliding at constant height towards a cliff: the wall face starts far outside
+    its candidate list and becomes the nearest face mid-way; the cache must hand over to it
+    at exactly the step the brute force does (a cache that trusted its list would not)."""
+    n, h = 14, 0.015
+    x, y = np.meshgrid(np.arange(n) * h, np.arange(n) * h)
+    z = np.where(x > 6.5 * h, 8 * R, 0.0)
+    x = x + np.where(x > 6.5 * h, -0.99 * h, 0.0)  # a near-vertical wall at x ~ 0.09 m
+    v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    i = np.arange(n * n).reshape(n, n)
+    f = np.concatenate([
+        np.column_stack([i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()]),
+        np.column_stack([i[:-1, :-1].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()]),
+    ])
+    mesh = mesh_from_arrays(v, f)
+    ground = build_grid(mesh, cell_size=0.02, margin=2 * R)
+    skin = 1e-3
+    t = np.linspace(0.0, 1.0, 4001)
+    pts = np.column_stack([0.05 + 0.035 * t, np.full_like(t, 0.1), np.full_like(t, 1.2 * R)])
+    c = query_points(ground, pts, R, "cached", skin=skin)
+    b = query_points(ground, pts, R, "brute")
+    assert_identical(c, b)
+    on_floor = np.abs(c["normal"][:, 2] - 1) < 1e-9
+    assert on_floor[0] and not on_floor[-1]  # the nearest face changed from floor to wall
+    switch = np.flatnonzero(~on_floor)[0]
+    assert c["reused"][switch - 20:switch].any()  # the steps just before were answered by lists
+    assert c["reused"].mean() > 0.8
+
+
+def test_cached_query_with_more_faces_near_a_point_than_list_slots():
+    """A fan of 40 thin triangles around one vertex: more faces tie near it than the cache
+    holds (CACHE_SLOTS), so lists overflow; answers stay those of the grid and brute force."""
+    k = 40
+    ang = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    v = np.vstack([[0.0, 0.0, 0.0], np.column_stack([0.02 * np.cos(ang), 0.02 * np.sin(ang),
+                                                      0.002 * np.sin(3 * ang)])])
+    f = np.column_stack([np.zeros(k, int), 1 + np.arange(k), 1 + (np.arange(k) + 1) % k])
+    mesh = mesh_from_arrays(v, f)
+    assert CACHE_SLOTS < k
+    ground = build_grid(mesh, margin=2 * R)
+    rng = np.random.default_rng(1)
+    path = np.cumsum(rng.normal(0, 2e-5, (3000, 3)), axis=0) + [0.0, 0.0, 0.5 * R]
+    path = np.concatenate([path, rng.normal(0, 1e-10, (200, 3)), path[:, :] * [50, 50, 1]])
+    c = query_points(ground, path, R, "cached", skin=5e-4)
+    assert_identical(c, query_points(ground, path, R, "grid"))
+    assert_identical(c, query_points(ground, path, R, "brute"))

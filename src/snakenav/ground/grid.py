@@ -44,6 +44,17 @@ face_class (F,) int32 friction class per face; class_mu (C, 3) float64 (mu_f, mu
 cell_bound (nx*ny, capacity) float64: per cell entry a lower bound of the distance from any point
 of the cell to the face (entries sorted by it, +inf padding): the query stops at the first bound
 above its search limit.
+
+Per-element candidate cache (`cached_nearest_hot` / `cached_nearest_rebuild`, used by the engine): an element moves far less
+than a triangle per time step, so each element keeps the faces near its position p0 at the last
+full search, sorted by their distance d_g(p0), and lb, a value such that every face not in the
+list has d_g(p0) >= lb. After a move by delta = |p - p0|, d_g(p) >= d_g(p0) - delta (triangle
+inequality), so the list contains every face that can be the nearest or tie with it as long as
+lb - delta exceeds min(d_min(p) + TIE, margin); the query then evaluates the listed faces (in
+order of d_g(p0), stopping at the first whose d_g(p0) - delta exceeds that threshold) and applies
+exactly the rules above. It checks this condition on every call and otherwise searches the cell
+again (seeding the search limit with the previous nearest face) and rebuilds the list for a
+move of up to `skin`. The result is therefore identical to `mesh_query`'s, not approximate. Outside the region it keeps the list.
 """
 
 from __future__ import annotations
@@ -71,6 +82,12 @@ __all__ = [
     "mesh_query",
     "brute_force_query",
     "query_points",
+    "CACHE_SLOTS",
+    "DEFAULT_SKIN",
+    "new_cache",
+    "cached_nearest_hot",
+    "cached_nearest_rebuild",
+    "contact_from_nearest",
 ]
 
 #: Default search radius [m]: 2 R, so that an element sinking up to R (a hard landing on the
@@ -81,6 +98,12 @@ TINY = 1e-12  # below this |p - q| [m] the face normal is used
 _SLACK = 2e-9  # extra distance [m] kept by the bounding-box rejection (> TIE, rounding)
 _INF = math.inf
 _FACE_DATA_WIDTH = 18
+#: Faces kept per element by the candidate cache (`cached_nearest_hot`).
+CACHE_SLOTS = 16
+#: Move [m] an element may make before its cached candidate list is rebuilt (the list holds the
+#: faces within d_min + 2 skin of where it was built). Exactness does not depend on it, speed does.
+DEFAULT_SKIN = 0.05 * SNAKE_RADIUS
+_PAD = 1e-11  # [m] covers rounding in the cache's distance bounds (<< TIE)
 
 
 class GridOverflowError(RuntimeError):
@@ -445,9 +468,15 @@ def brute_force_nearest(ground, px, py, pz):
 @njit(inline="always")
 def _contact(ground, status, f, qx, qy, qz, d, px, py, pz, radius):
     """Normal, gap and friction of the nearest face f (see the module docstring)."""
-    face_data = ground[8]
-    face_class = ground[9]
-    class_mu = ground[10]
+    return contact_from_nearest(ground[8], ground[9], ground[10], status, f, qx, qy, qz, d,
+                                px, py, pz, radius)
+
+
+@njit(inline="always")
+def contact_from_nearest(face_data, face_class, class_mu, status, f, qx, qy, qz, d, px, py, pz,
+                         radius):
+    """`mesh_query`'s result (nx, ny, nz, gap, mu_f, mu_b, mu_t, status) from `mesh_nearest`'s
+    (status, f, qx, qy, qz, d); the arrays are the `ground` entries 8-10."""
     if status != 0:
         return 0.0, 0.0, 1.0, _INF, 0.0, 0.0, 0.0, status
     fnx = face_data[f, 9]
@@ -483,6 +512,172 @@ def brute_force_query(ground, px, py, pz, radius):
     return _contact(ground, status, f, qx, qy, qz, d, px, py, pz, radius)
 
 
+# --------------------------------------------------------------------------- candidate cache
+#
+# Speed note: numba turns a tuple of arrays passed into an inlined function that also contains
+# a real call into reference-count traffic on every call (~3x the cost of the cached query
+# itself, measured). The hot path `cached_nearest_hot` therefore takes the arrays one by one
+# and the cold path `cached_nearest_rebuild` is a real call taking the `ground` tuple: unpack
+# the tuple once outside the loop, as `_query_many_cached` and the engine do.
+
+
+def new_cache(n_items: int) -> tuple[np.ndarray, np.ndarray]:
+    """Empty candidate caches for `n_items` elements: (cf, cd).
+
+    cf (n_items, CACHE_SLOTS + 1) int32: column 0 the number of listed faces (-1: no list),
+    then the face ids in order of distance; cd (n_items, CACHE_SLOTS + 4) float64: the listed
+    faces' distances to p0, then p0 (3) and lb (every face not listed is at least lb from p0).
+    """
+    cf = np.zeros((n_items, CACHE_SLOTS + 1), dtype=np.int32)
+    cf[:, 0] = -1
+    return cf, np.zeros((n_items, CACHE_SLOTS + 4))
+
+
+@njit(inline="always")
+def _cache_scan(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound, cell,
+                px, py, pz, skin, seed, cf, cd, idx):
+    """Rebuild element idx's list at p: every face of p's cell with d <= L (+ SLACK), sorted by
+    d, where L = min(d_min + 2 skin + TIE + 2 PAD, margin) (`seed`, an upper bound of d_min,
+    lowers L from the start). Stores p0 = p and lb (see the comment at its computation)."""
+    K = cf.shape[1] - 1
+    grow = 2.0 * skin + TIE + 2.0 * _PAD
+    L = cutoff
+    if seed <= cutoff and seed + grow < L:
+        L = seed + grow
+    m = 0
+    evicted = _INF
+    n = cell_count[cell]
+    for k in range(n):
+        lim = L + _SLACK  # the same slack as `mesh_nearest`: rounding never hides a face
+        if cell_bound[cell, k] > lim:
+            break
+        f = cell_faces[cell, k]
+        ex = max(face_data[f, 12] - px, 0.0, px - face_data[f, 13])
+        ey = max(face_data[f, 14] - py, 0.0, py - face_data[f, 15])
+        ez = max(face_data[f, 16] - pz, 0.0, pz - face_data[f, 17])
+        if ex * ex + ey * ey + ez * ez > lim * lim:
+            continue
+        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        if d > lim:
+            continue
+        if m == K:  # full: keep the K nearest, remember the nearest one dropped
+            if d >= cd[idx, K - 1]:
+                evicted = min(evicted, d)
+                continue
+            evicted = min(evicted, cd[idx, K - 1])
+            m -= 1
+        j = m
+        while j > 0 and cd[idx, j - 1] > d:
+            cd[idx, j] = cd[idx, j - 1]
+            cf[idx, j + 1] = cf[idx, j]
+            j -= 1
+        cd[idx, j] = d
+        cf[idx, j + 1] = f
+        m += 1
+        if d <= cutoff and d + grow < L:
+            L = d + grow
+    # lb: faces of the cell not listed are farther than L_final + SLACK (less rounding, which
+    # SLACK / 2 covers); faces not in the cell are farther than margin + 1e-6 cell size (the
+    # grid's inflation in build_grid; half of it covers rounding); dropped faces: `evicted`.
+    cf[idx, 0] = m
+    cd[idx, K] = px
+    cd[idx, K + 1] = py
+    cd[idx, K + 2] = pz
+    cd[idx, K + 3] = min(L + 0.5 * _SLACK, cutoff + 0.5e-6 / inv_cell, evicted)
+
+
+@njit(inline="always")
+def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta):
+    """(ok, status, face, qx, qy, qz, d) from element idx's list for a point p at most `delta`
+    from the list's p0; ok False when the list cannot prove the answer (then no result)."""
+    K = cf.shape[1] - 1
+    m = cf[idx, 0]
+    d_min = _INF
+    d_second = _INF
+    best_f = -1
+    qx, qy, qz = px, py, pz
+    thr = cutoff  # a face can matter only if d_g(p) <= min(d_min + TIE, margin)
+    n_eval = m
+    for k in range(m):
+        if cd[idx, k] - delta - _PAD > thr:
+            n_eval = k  # this face and all after it: d_g(p) >= d_g(p0) - delta > thr
+            break
+        f = cf[idx, k + 1]
+        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        if d <= cutoff:
+            if d < d_min:
+                d_second = d_min
+                d_min = d
+                best_f, qx, qy, qz = f, x, y, z
+                thr = min(d_min + TIE, cutoff)
+            elif d < d_second:
+                d_second = d
+    if not (cd[idx, K + 3] - delta - _PAD > thr):
+        return False, 2, -1, px, py, pz, _INF  # an unlisted face might be within thr
+    if d_min == _INF:
+        return True, 2, -1, px, py, pz, _INF
+    if d_second > d_min + TIE:
+        return True, 0, best_f, qx, qy, qz, d_min
+    # faces tied with the minimum: the rule of `mesh_nearest`, pass 2
+    best_f = -1
+    best_d = _INF
+    best_align = 0.0
+    qx, qy, qz = px, py, pz
+    for k in range(n_eval):
+        if cd[idx, k] - delta - _PAD > thr:
+            break
+        f = cf[idx, k + 1]
+        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        if d <= cutoff and d <= d_min + TIE and _better_tie(align, f, best_align, best_f):
+            best_f, best_d, best_align, qx, qy, qz = f, d, align, x, y, z
+    return True, 0, best_f, qx, qy, qz, best_d
+
+
+@njit(inline="always")
+def cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data, cf, cd, idx, skin, px, py, pz):
+    """The hot path of the cached `mesh_nearest`: (ok, status, face, qx, qy, qz, d).
+
+    x0 .. cutoff and face_data are the entries 0-5 and 8 of the `ground` tuple; cf, cd from
+    `new_cache`, idx the element's row, skin [m] the move a rebuilt list covers. ok True: the
+    answer of `mesh_nearest(ground, p)`, exactly (outside the region, status 1); ok False: the
+    element's list cannot prove it, call `cached_nearest_rebuild`.
+    """
+    fx = (px - x0) * inv_cell
+    fy = (py - y0) * inv_cell
+    if not (fx >= 0.0 and fx < nx and fy >= 0.0 and fy < ny and math.isfinite(pz)):
+        return True, 1, -1, px, py, pz, _INF
+    if cf[idx, 0] < 0:
+        return False, 2, -1, px, py, pz, _INF
+    K = cf.shape[1] - 1
+    ddx = px - cd[idx, K]
+    ddy = py - cd[idx, K + 1]
+    ddz = pz - cd[idx, K + 2]
+    delta = math.sqrt(ddx * ddx + ddy * ddy + ddz * ddz) * (1.0 + 1e-12)  # rounded up
+    if delta > skin:
+        return False, 2, -1, px, py, pz, _INF
+    return _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta)
+
+
+@njit
+def cached_nearest_rebuild(ground, cf, cd, idx, skin, px, py, pz):
+    """The cold path of the cached `mesh_nearest` (a real call): search p's cell again, rebuild
+    element idx's list at p and answer from it, or by `mesh_nearest` when more than
+    CACHE_SLOTS faces are near p. Returns (status, face, qx, qy, qz, d); p inside the region."""
+    (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
+     class_mu, cell_bound) = ground
+    seed = _INF
+    if cf[idx, 0] > 0:  # the previous nearest face bounds d_min from above: a tighter search
+        seed = _face_distance(face_data, cf[idx, 1], px, py, pz)[0]
+    cell = int((py - y0) * inv_cell) * nx + int((px - x0) * inv_cell)
+    _cache_scan(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound, cell,
+                px, py, pz, skin, seed, cf, cd, idx)
+    ok, st, f, qx, qy, qz, d = _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, 0.0)
+    if ok:
+        return st, f, qx, qy, qz, d
+    cf[idx, 0] = -1  # too many faces near p for the list: the plain search
+    return mesh_nearest(ground, px, py, pz)
+
+
 @njit
 def _query_many(ground, points, radius, brute, out, face, status):
     for i in range(points.shape[0]):
@@ -499,18 +694,54 @@ def _query_many(ground, points, radius, brute, out, face, status):
         status[i] = r[7]
 
 
-def query_points(ground: MeshGround, points, radius: float, method: str = "grid") -> dict:
-    """Query many points (N, 3) [m]; method 'grid' (mesh_query) or 'brute' (brute_force_query).
+@njit
+def _query_many_cached(ground, points, radius, skin, out, face, status, reused):
+    (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
+     class_mu, cell_bound) = ground
+    cf = np.zeros((1, CACHE_SLOTS + 1), np.int32)
+    cd = np.zeros((1, CACHE_SLOTS + 4))
+    cf[0, 0] = -1
+    for i in range(points.shape[0]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        ok, st, f, qx, qy, qz, d = cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data,
+                                                      cf, cd, 0, skin, px, py, pz)
+        reused[i] = ok and st != 1
+        if not ok:
+            st, f, qx, qy, qz, d = cached_nearest_rebuild(ground, cf, cd, 0, skin, px, py, pz)
+        r = contact_from_nearest(face_data, face_class, class_mu, st, f, qx, qy, qz, d,
+                                 px, py, pz, radius)
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = r[0], r[1], r[2], r[3]
+        out[i, 4], out[i, 5], out[i, 6] = r[4], r[5], r[6]
+        out[i, 7], out[i, 8], out[i, 9] = qx, qy, qz
+        face[i] = f
+        status[i] = r[7]
+
+
+def query_points(ground: MeshGround, points, radius: float, method: str = "grid",
+                 skin: float = DEFAULT_SKIN) -> dict:
+    """Query many points (N, 3) [m]; method 'grid' (mesh_query), 'brute' (brute_force_query) or
+    'cached' (the candidate cache: the points are one element's successive positions, through one
+    candidate cache with the given `skin` [m]).
 
     Returns a dict of arrays: normal (N, 3), gap (N,), mu (N, 3) = (mu_f, mu_b, mu_t),
-    status (N,), face (N,) nearest face id (-1 if none), closest (N, 3) nearest point q.
+    status (N,), face (N,) nearest face id (-1 if none), closest (N, 3) nearest point q; with
+    'cached' also reused (N,) bool: the cached list answered (no search of the cell).
     """
-    if method not in ("grid", "brute"):
-        raise ValueError(f"method must be 'grid' or 'brute', got {method!r}")
+    if method not in ("grid", "brute", "cached"):
+        raise ValueError(f"method must be 'grid', 'brute' or 'cached', got {method!r}")
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     out = np.empty((len(pts), 10))
     face = np.empty(len(pts), dtype=np.int64)
     status = np.empty(len(pts), dtype=np.int64)
-    _query_many(ground.arrays(), pts, float(radius), method == "brute", out, face, status)
-    return {"normal": out[:, 0:3], "gap": out[:, 3], "mu": out[:, 4:7], "status": status,
-            "face": face, "closest": out[:, 7:10]}
+    res = {}
+    if method == "cached":
+        if not (np.isfinite(skin) and skin >= 0):
+            raise ValueError(f"skin must be finite and >= 0, got {skin}")
+        reused = np.zeros(len(pts), dtype=np.bool_)
+        _query_many_cached(ground.arrays(), pts, float(radius), float(skin), out, face, status, reused)
+        res["reused"] = reused
+    else:
+        _query_many(ground.arrays(), pts, float(radius), method == "brute", out, face, status)
+    res.update({"normal": out[:, 0:3], "gap": out[:, 3], "mu": out[:, 4:7], "status": status,
+                "face": face, "closest": out[:, 7:10]})
+    return res

@@ -24,7 +24,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..ground.grid import mesh_query
+from ..ground.grid import (CACHE_SLOTS, DEFAULT_SKIN, cached_nearest_hot, cached_nearest_rebuild,
+                           contact_from_nearest)
 from ..ground.plane import plane_query
 from ..sensing import fpf_update_lane, gaussian
 from .kernels import (contact_force, cross, exp_small, matTvec, matvec, relative_rotation_vector,
@@ -45,22 +46,41 @@ MAX_SPEED = 50.0  # m/s, absurd for a 0.8 m snake
 MAX_DIST = 1.0e4  # m from the origin
 
 
-@njit(inline="always")
-def _ground_query(kind, height, class_mu, base, regions, m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10,
-                  m11, px, py, pz, radius):
-    """The one ground-contact interface: plane with friction map (kind 0) or mesh (kind 1).
-
-    (The mesh tuple arrives unpacked: numba's parallel loops cannot take nested tuples.)
-    """
-    if kind == 1:
-        return _mesh_query_call(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11, px, py, pz, radius)
-    return plane_query(height, class_mu, base, regions, px, py, pz, radius)
-
-
 @njit(cache=True, error_model="numpy")
-def _mesh_query_call(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11, px, py, pz, radius):
-    """A real call (not inlined): the grid search is scalar code and would only slow compiling."""
-    return mesh_query((m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11), px, py, pz, radius)
+def _mesh_query_block(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11, cache_f, cache_d, skin,
+                      xl, n, W, radius, qn, qg, qmu, offl):
+    """Mesh contact data of every element of a block: one real call per step (not inlined: the
+    grid search is scalar code and would only slow compiling).
+
+    (The mesh tuple arrives unpacked: numba's parallel loops cannot take nested tuples.)  Each
+    element (i, j) keeps its candidate cache in row i * W + j of cache_f / cache_d
+    (`snakenav.ground.grid.cached_nearest_hot`: the same result as the plain grid query).
+    """
+    ground = (m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11)
+    for i in range(n):
+        for j in range(W):
+            px = 0.5 * (xl[0, i, j] + xl[0, i + 1, j])
+            py = 0.5 * (xl[1, i, j] + xl[1, i + 1, j])
+            pz = 0.5 * (xl[2, i, j] + xl[2, i + 1, j])
+            # the arrays go one by one into the hot path (see the speed note in grid.py)
+            ok, st, f, qx, qy, qz, d = cached_nearest_hot(m0, m1, m2, m3, m4, m5, m8, cache_f,
+                                                          cache_d, i * W + j, skin, px, py, pz)
+            if not ok:
+                st, f, qx, qy, qz, d = cached_nearest_rebuild(ground, cache_f, cache_d, i * W + j,
+                                                              skin, px, py, pz)
+            nx, ny, nz, gap, mf, mb, mt, status = contact_from_nearest(
+                m8, m9, m10, st, f, qx, qy, qz, d, px, py, pz, radius)
+            if status == 1:  # outside the terrain's indexed region
+                offl[j] += 1
+            if status != 0:
+                gap = 1e30
+            qn[0, i, j] = nx
+            qn[1, i, j] = ny
+            qn[2, i, j] = nz
+            qg[i, j] = gap
+            qmu[0, i, j] = mf
+            qmu[1, i, j] = mb
+            qmu[2, i, j] = mt
 
 
 @njit(cache=True)
@@ -180,6 +200,12 @@ def advance_kernel(
         vp = np.empty(W)
         cll = np.zeros((2, n, W))
         cml = np.zeros((2, n, W))
+        # mesh contact: per-element candidate caches (rows i * W + j), empty at the start
+        n_cache = n * W if kind == 1 else 1
+        cache_f = np.zeros((n_cache, CACHE_SLOTS + 1), dtype=np.int32)
+        cache_d = np.zeros((n_cache, CACHE_SLOTS + 4))
+        for r in range(n_cache):
+            cache_f[r, 0] = -1
         for j in range(W):
             b = b0 + j
             tl[j] = time[b]
@@ -360,17 +386,17 @@ def advance_kernel(
                         qmu[0, i, j] = mf0
                         qmu[1, i, j] = mb0
                         qmu[2, i, j] = mt0
-            else:
+            elif kind == 1:
+                _mesh_query_block(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11, cache_f, cache_d,
+                                  DEFAULT_SKIN, xl, n, W, radius, qn, qg, qmu, offl)
+            else:  # plane with a friction map
                 for i in range(n):
                     for j in range(W):
                         px = 0.5 * (xl[0, i, j] + xl[0, i + 1, j])
                         py = 0.5 * (xl[1, i, j] + xl[1, i + 1, j])
                         pz = 0.5 * (xl[2, i, j] + xl[2, i + 1, j])
-                        nx, ny, nz, gap, mf, mb, mt, status = _ground_query(
-                            kind, height, class_mu, base, regions, m0, m1, m2, m3, m4, m5, m6, m7, m8,
-                            m9, m10, m11, px, py, pz, radius)
-                        if status == 1:  # outside the terrain's indexed region
-                            offl[j] += 1
+                        nx, ny, nz, gap, mf, mb, mt, status = plane_query(
+                            height, class_mu, base, regions, px, py, pz, radius)
                         if status != 0:
                             gap = 1e30
                         qn[0, i, j] = nx
