@@ -45,16 +45,17 @@ cell_bound (nx*ny, capacity) float64: per cell entry a lower bound of the distan
 of the cell to the face (entries sorted by it, +inf padding): the query stops at the first bound
 above its search limit.
 
-Per-element candidate cache (`cached_nearest_hot` / `cached_nearest_rebuild`, used by the engine): an element moves far less
-than a triangle per time step, so each element keeps the faces near its position p0 at the last
-full search, sorted by their distance d_g(p0), and lb, a value such that every face not in the
-list has d_g(p0) >= lb. After a move by delta = |p - p0|, d_g(p) >= d_g(p0) - delta (triangle
-inequality), so the list contains every face that can be the nearest or tie with it as long as
-lb - delta exceeds min(d_min(p) + TIE, margin); the query then evaluates the listed faces (in
-order of d_g(p0), stopping at the first whose d_g(p0) - delta exceeds that threshold) and applies
-exactly the rules above. It checks this condition on every call and otherwise searches the cell
-again (seeding the search limit with the previous nearest face) and rebuilds the list for a
-move of up to `skin`. The result is therefore identical to `mesh_query`'s, not approximate. Outside the region it keeps the list.
+Per-element candidate cache (`cached_nearest_hot` / `cached_nearest_rebuild`, used by the
+engine): an element moves far less than a triangle per time step, so each element keeps the
+faces near its position p0 at its last full search, sorted by their distance d_g(p0), and lb, a
+value such that every face not in the list has d_g(p0) >= lb. After a move by delta = |p - p0|,
+d_g(p) >= d_g(p0) - delta (triangle inequality), so the list contains every face that can be the
+nearest or tie with it as long as lb - delta > min(d_min(p) + TIE, margin); the query then
+evaluates the listed faces (in order of d_g(p0), stopping at the first whose d_g(p0) - delta
+exceeds that threshold) and applies exactly the rules above. The condition is checked on every
+call; when it fails, the cell is searched again (the search limit seeded by the previous nearest
+face) and the list rebuilt with lb = d_min + 2 `skin`, so that it typically serves a move of up
+to 2 skin along the surface. The result is identical to `mesh_query`'s, not an approximation.
 """
 
 from __future__ import annotations
@@ -634,13 +635,13 @@ def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta):
 
 
 @njit(inline="always")
-def cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data, cf, cd, idx, skin, px, py, pz):
+def cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data, cf, cd, idx, px, py, pz):
     """The hot path of the cached `mesh_nearest`: (ok, status, face, qx, qy, qz, d).
 
     x0 .. cutoff and face_data are the entries 0-5 and 8 of the `ground` tuple; cf, cd from
-    `new_cache`, idx the element's row, skin [m] the move a rebuilt list covers. ok True: the
-    answer of `mesh_nearest(ground, p)`, exactly (outside the region, status 1); ok False: the
-    element's list cannot prove it, call `cached_nearest_rebuild`.
+    `new_cache`, idx the element's row. ok True: the answer of `mesh_nearest(ground, p)`,
+    exactly (outside the region, status 1); ok False: the element's list cannot prove it (no
+    list, or lb - delta too small, whatever the move delta), call `cached_nearest_rebuild`.
     """
     fx = (px - x0) * inv_cell
     fy = (py - y0) * inv_cell
@@ -653,8 +654,6 @@ def cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data, cf, cd, idx,
     ddy = py - cd[idx, K + 1]
     ddz = pz - cd[idx, K + 2]
     delta = math.sqrt(ddx * ddx + ddy * ddy + ddz * ddz) * (1.0 + 1e-12)  # rounded up
-    if delta > skin:
-        return False, 2, -1, px, py, pz, _INF
     return _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta)
 
 
@@ -704,7 +703,7 @@ def _query_many_cached(ground, points, radius, skin, out, face, status, reused):
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         ok, st, f, qx, qy, qz, d = cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data,
-                                                      cf, cd, 0, skin, px, py, pz)
+                                                      cf, cd, 0, px, py, pz)
         reused[i] = ok and st != 1
         if not ok:
             st, f, qx, qy, qz, d = cached_nearest_rebuild(ground, cf, cd, 0, skin, px, py, pz)

@@ -64,7 +64,7 @@ def _mesh_query_block(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11, cache_f,
             pz = 0.5 * (xl[2, i, j] + xl[2, i + 1, j])
             # the arrays go one by one into the hot path (see the speed note in grid.py)
             ok, st, f, qx, qy, qz, d = cached_nearest_hot(m0, m1, m2, m3, m4, m5, m8, cache_f,
-                                                          cache_d, i * W + j, skin, px, py, pz)
+                                                          cache_d, i * W + j, px, py, pz)
             if not ok:
                 st, f, qx, qy, qz, d = cached_nearest_rebuild(ground, cache_f, cache_d, i * W + j,
                                                               skin, px, py, pz)
