@@ -136,3 +136,18 @@ def test_friction_map_parameter_sets_the_ground():
     assert mu[0][2] == pytest.approx(mu[0][0])  # isotropic: lateral = forward coefficient
     with pytest.raises(TypeError, match="FrictionMap"):
         SnakeNavEnv(friction_map="isotropic")
+
+
+def test_observation_in_the_heading_frame_during_steps():
+    core = NavigationCore(1, TaskSpec(time_limit=2.0))
+    core.reset(targets=np.array([[0.0], [2.0 * L]]))
+    head = np.array([[0.0], [0.5 * L]])
+    heading = np.array([np.pi / 2])  # pointing +y, target straight ahead
+    obs = core._observe(np.arange(1), np.array([[0.0], [0.2]]), np.array([[0.5], [0.25]]), heading=heading,
+                        head=head)
+    assert obs[0, 0] == pytest.approx(2 * 1.5 / 8.0 - 1.0, abs=1e-6)
+    assert obs[0, 1] == pytest.approx(0.0, abs=1e-6)
+    assert obs[0, 2] == pytest.approx(0.2 / 0.5) and obs[0, 3] == pytest.approx(0.0, abs=1e-7)
+    obs = core._observe(np.arange(1), np.array([[-0.1], [0.0]]), np.zeros((2, 1)), heading=heading, head=head)
+    assert obs[0, 3] == pytest.approx(0.1 / 0.5)  # moving -x while heading +y: to the left
+    assert obs[0, 4] == pytest.approx(-1.0) and obs[0, 5] == pytest.approx(-1.0)

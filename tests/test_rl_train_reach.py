@@ -63,7 +63,7 @@ def test_kill_and_resume_continues_step_counter_and_model(tmp_path):
 
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "snakenav.cli", "train", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16",
-           "--n-epochs", "2", "--checkpoint-every", "32", "--total-steps", "100000", "--time-limit", "8",
+           "--n-epochs", "2", "--checkpoint-every", "20", "--total-steps", "100000", "--time-limit", "8",
            "--no-progress", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
@@ -146,15 +146,37 @@ def test_reach_3x3_end_to_end_and_resume(smoke_run, tmp_path):
         main(["reach", "--policy", "steer", "--grid", "3", "--time", "6", "--out", str(out), "--no-progress"])
 
 
+class _SensingSteer(SteerController):
+    """A controller whose actions depend on the sensed H1, H2 (observation entries 4, 5); it has
+    no ``name``, so reach names it by its class."""
+
+    def __init__(self):
+        super().__init__()
+        del self.name
+
+    def act(self, obs):
+        a = super().act(obs)
+        a[:, 0] = np.clip(0.6 + 0.5 * (obs[:, 4] - obs[:, 5]), -1.0, 1.0)
+        return a
+
+
 def test_reach_chunks_and_early_exits_agree_with_one_batch(tmp_path):
-    """Chunking the targets and dropping finished snakes from the batch do not change results."""
-    a = run_reach(ReachConfig(policy="steer", grid=2, time=4.0, chunk=4, out=str(tmp_path / "a"), progress=False),
-                  controller=SteerController())
-    b = run_reach(ReachConfig(policy="steer", grid=2, time=4.0, chunk=1, out=str(tmp_path / "b"), progress=False),
-                  controller=SteerController())
-    ra = np.load(a / "reach.npz")
-    rb = np.load(b / "reach.npz")
-    np.testing.assert_allclose(ra["final_distance"], rb["final_distance"], atol=1e-6)
+    """Chunking the targets and dropping finished snakes from the batch do not change results,
+    bit for bit, even for a controller that reads the sensors: each target's sensor noise is
+    seeded by its global index, and every snake runs in a full SIMD block of fixed width."""
+    runs = {}
+    for chunk in (25, 4):
+        folder = run_reach(ReachConfig(policy="x", grid=5, time=8.0, success_radius=1.0, chunk=chunk, out=str(tmp_path / f"c{chunk}"),
+                                       progress=False), controller=_SensingSteer())
+        runs[chunk] = np.load(folder / "reach.npz")
+    ref = runs[25]
+    assert ref["success"].any() and not ref["success"].all()  # some snakes leave the batch early
+    assert np.isfinite(ref["time"]).all() and ref["time"].min() < 8.0
+    for chunk in (4,):
+        assert np.array_equal(runs[chunk]["final_distance"], ref["final_distance"])
+        assert np.array_equal(runs[chunk]["success"], ref["success"])
+    summary = json.loads((tmp_path / "c25" / "summary.json").read_text())
+    assert summary["policy"].endswith("_SensingSteer")
     assert target_grid(2, 1.0).shape == (2, 4)
 
 

@@ -81,6 +81,8 @@ class SnakeVecEnv(VecEnv):
         super().__init__(n_envs, observation_space(), action_space())
         self._actions = None
         self._pending_seed = seed
+        if seed is not None:  # seeded from the start, so that even a step-0 checkpoint is reproducible
+            self.core.seed([seed + i for i in range(n_envs)])
 
     @property
     def task(self) -> TaskSpec:
@@ -125,7 +127,9 @@ class SnakeVecEnv(VecEnv):
         setattr(self, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
-        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+        # the slots share one object: call once, replicate the result per index
+        result = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
         return [False for _ in self._get_indices(indices)]

@@ -68,8 +68,9 @@ class SteerController:
 class PPOController:
     """A trained Stable-Baselines3 PPO policy, acting deterministically (the mean action)."""
 
-    def __init__(self, model, source: str, meta: dict[str, Any]):
+    def __init__(self, model, source: str, meta: dict[str, Any], path: str | Path | None = None):
         self.model, self.name, self.meta = model, source, meta
+        self.path = None if path is None else Path(path)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         action, _ = self.model.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
@@ -126,7 +127,11 @@ def load_controller(name_or_file: str, device: str = "cpu"):
     if name_or_file in BASELINES:
         return SteerController()
     path = Path(name_or_file)
-    if path.is_dir() and (path / "model.zip").is_file():
+    if path.is_dir():
+        if not (path / "model.zip").is_file():
+            ckpts = sorted(path.glob("checkpoints/step-*/model.zip"))
+            hint = f"; its newest checkpoint is {str(ckpts[-1])!r}" if ckpts else ""
+            raise PolicyError(f"run folder {str(path)!r} has no model.zip yet (training unfinished?){hint}")
         path = path / "model.zip"
     elif not path.exists() and path.suffix != ".zip":
         shipped = shipped_policies()
@@ -136,7 +141,7 @@ def load_controller(name_or_file: str, device: str = "cpu"):
             raise PolicyError(f"no policy {name_or_file!r}: not a file, and not a shipped policy "
                               f"{list(shipped)} or baseline {list(BASELINES)}")
     model, meta = load_ppo(path, device=device)
-    return PPOController(model, str(name_or_file), meta)
+    return PPOController(model, str(name_or_file), meta, path=path)
 
 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_ppo",

@@ -55,6 +55,8 @@ class ReachConfig:
         "ground: friction preset or court (default: the policy's training ground)", metavar="PRESET"))
     grid: int = field(default=49, metadata=_opt("targets per side of the N x N grid", metavar="N"))
     time: float = field(default=40.0, metadata=_opt("time limit per target [s] (whole periods)", metavar="S"))
+    success_radius: float = field(default=0.3, metadata=_opt("success: final head-target distance below this [L]",
+                                                             metavar="D"))
     chunk: int = field(default=1024, metadata=_opt("most snakes per engine batch", metavar="B"))
     out: str | None = field(default=None, metadata=_opt("run folder (default: runs/reach-<policy>-<date>)",
                                                        metavar="DIR"))
@@ -65,6 +67,9 @@ class ReachConfig:
     def __post_init__(self) -> None:
         if isinstance(self.grid, bool) or not isinstance(self.grid, int) or self.grid < 1:
             raise ValueError(f"grid must be an int >= 1, got {self.grid!r}")
+        if isinstance(self.success_radius, bool) or not isinstance(self.success_radius, (int, float)) \
+                or not math.isfinite(self.success_radius) or self.success_radius <= 0:
+            raise ValueError(f"success_radius must be a finite number > 0 L, got {self.success_radius!r}")
         if isinstance(self.chunk, bool) or not isinstance(self.chunk, int) or self.chunk < 1:
             raise ValueError(f"chunk must be an int >= 1, got {self.chunk!r}")
         if isinstance(self.time, bool) or not isinstance(self.time, (int, float)) or not math.isfinite(self.time) \
@@ -94,18 +99,31 @@ def example_indices(targets: np.ndarray, L: float, k: int = N_EXAMPLES) -> np.nd
 
 
 def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpec | None = None,
-                track: np.ndarray | None = None, bar=None, chunk: int | None = None) -> dict[str, np.ndarray]:
+                track: np.ndarray | None = None, bar=None, seeds=None, lanes: int = 8) -> dict[str, np.ndarray]:
     """Run one snake per target (2, M) with ``controller``; finished snakes leave the batch.
+
+    ``seeds`` (M,) seed each target's episode generator (its sensors' noise); default 0..M-1.
+    ``snakenav reach`` passes the targets' global indices, so a target's run does not depend
+    on the chunk it falls in.  ``lanes``: snakes per SIMD block (fixed, so that results do not
+    depend on the batch composition).
 
     Returns per target: final and minimum distance [L], time [s], success, failed, the actions
     (M, steps, 2) (NaN after the run ended) and, for the indices ``track``, the centre-of-mass
     track (len(track), steps * samples + 1, 2) [m].
     """
     M = targets.shape[1]
-    core = NavigationCore(M, task, snake)
+    W = int(lanes)
+    seeds = np.arange(M) if seeds is None else np.asarray(seeds)
+    # the batch is padded to whole blocks of W snakes (copies of the last one, ignored): every
+    # snake is then computed in a full block of the same width, by the same instructions,
+    # whatever the chunk, the batch size after early exits or the thread count
+    pad = -M % W
+    live = np.concatenate([np.arange(M), np.full(pad, -1)])  # slot -> target index (-1: padding)
+    src = np.where(live >= 0, live, M - 1)
+    core = NavigationCore(M + pad, task, snake, lanes=W)
     core.check_targets(targets)
-    core.seed(np.arange(M))
-    obs = core.reset(targets=targets)
+    core.seed(seeds[src])
+    obs = core.reset(targets=targets[:, src])
     steps = core.max_steps
     L, T = core.L, core.T
     K = core.snake.samples_per_period
@@ -120,11 +138,11 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     t_used = np.full(M, np.nan)
     success = np.zeros(M, bool)
     failed = np.zeros(M, bool)
-    live = np.arange(M)  # slot -> target index
     where_track = {int(t): j for j, t in enumerate(track)}
     for k in range(steps):
         a = np.asarray(controller.act(obs), dtype=np.float64).reshape(live.size, 2)
-        actions[live, k] = np.clip(a, -1.0, 1.0)
+        real = live >= 0
+        actions[live[real], k] = np.clip(a[real], -1.0, 1.0)
         obs, _, term, trunc, infos = core.step(a)
         if track.size:
             seg = core.last_com_track
@@ -132,9 +150,9 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
                 j = where_track.get(int(t))
                 if j is not None:
                     tracks[j, 1 + k * K: 1 + (k + 1) * K] = seg[:, :, s]
-        done = term | trunc
+        done = (term | trunc) & real
         if bar is not None:
-            bar.update(int(live.size))
+            bar.update(int(real.sum()))
         if np.any(done):
             idx = np.flatnonzero(done)
             tgt = live[idx]
@@ -143,26 +161,54 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
             t_used[tgt] = core.steps[idx] * T
             success[tgt] = [infos[i]["success"] for i in idx]
             failed[tgt] = [infos[i]["failed"] for i in idx]
-            keep = np.flatnonzero(~done)
-            if keep.size == 0:
-                break
+            keep = np.flatnonzero(~done & real)
             if bar is not None:
                 bar.total -= int(idx.size) * (steps - k - 1)
                 bar.refresh()
+            if keep.size == 0:
+                break
+            keep = np.concatenate([keep, np.full(-keep.size % W, keep[-1])])
             core.keep(keep)
             obs = obs[keep]
-            live = live[keep]
+            live = np.where(np.arange(keep.size) < np.count_nonzero(~done & real), live[keep], -1)
     return {"final_distance": final, "min_distance": mind, "time": t_used, "success": success, "failed": failed,
             "actions": actions, "tracks": tracks}
 
 
 def _policy_task(controller, config: ReachConfig) -> TaskSpec:
-    meta_task = dict(getattr(controller, "meta", {}).get("task", {}) or {})
-    friction = config.friction or meta_task.get("friction") or "anisotropic"
-    remap = meta_task.get("remap") or meta_task.get("friction")
-    if remap not in ("anisotropic", "isotropic"):
-        remap = None
-    return TaskSpec(friction=friction, remap=remap, time_limit=float(config.time))
+    """The policy's own training task (observation scales, remap regime, court) on the
+    requested ground and with the requested time limit."""
+    from dataclasses import fields, replace  # noqa: PLC0415
+
+    meta_task = dict((getattr(controller, "meta", None) or {}).get("task", {}) or {})
+    names = {f.name for f in fields(TaskSpec)}
+    base = TaskSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta_task.items() if k in names})
+    return replace(base, friction=config.friction or base.friction, remap=base.remap_regime,
+                   time_limit=float(config.time), success_radius=float(config.success_radius))
+
+
+def _policy_snake(controller, config: ReachConfig) -> SnakeSpec:
+    """The snake the policy was trained with, unless the command asks for another one."""
+    meta_snake = (getattr(controller, "meta", None) or {}).get("snake")
+    if meta_snake and config.snake == SnakeSpec():
+        return SnakeSpec.from_dict(meta_snake)
+    return config.snake
+
+
+def _controller_name(controller) -> str:
+    name = getattr(controller, "name", None)
+    return str(name) if name else f"{type(controller).__module__}.{type(controller).__qualname__}"
+
+
+def _file_digest(path) -> str | None:
+    import hashlib  # noqa: PLC0415
+
+    p = Path(path)
+    if p.is_dir():
+        p = p / "model.zip"
+    if not p.is_file():
+        return None
+    return hashlib.sha256(p.read_bytes()).hexdigest()[:16]
 
 
 def run_reach(config: ReachConfig, controller=None) -> Path:
@@ -174,18 +220,30 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     from ..runio import CONFIG_NAME, RunFolderExists, create_run_folder, read_config, write_config  # noqa: PLC0415
     from .policies import load_controller  # noqa: PLC0415
 
+    from dataclasses import replace  # noqa: PLC0415
+
+    digest = None
     if controller is None:
         controller = load_controller(config.policy)
+        digest = _file_digest(getattr(controller, "path", config.policy))
+    else:
+        config = replace(config, policy=_controller_name(controller))
     task = _policy_task(controller, config)
-    task.max_steps(config.snake.period)
+    snake = _policy_snake(controller, config)
+    config = replace(config, snake=snake)
+    task.max_steps(snake.period)
     out = Path(config.out or datetime.now().strftime(f"runs/reach-{Path(config.policy).stem}-%Y%m%d-%H%M%S"))
-    record = {**config.to_dict(), "task": task.to_dict(), "controller": getattr(controller, "name", repr(controller))}
+    record = {**config.to_dict(), "task": task.to_dict(), "controller": _controller_name(controller),
+              "policy_sha256": digest}
     resume = False
     if out.is_dir() and (out / CONFIG_NAME).is_file() and not config.overwrite:
         old = read_config(out)
-        if old.get("command") != "reach" or _comparable(old.get("config", {})) != _comparable(_plain(record)):
-            raise RunFolderExists(f"run folder {str(out)!r} holds a different run; pass --overwrite to replace it or "
-                                  f"choose another --out")
+        was, now = _comparable(old.get("config", {})), _comparable(_plain(record))
+        if old.get("command") != "reach" or was != now:
+            differ = sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k))
+            raise RunFolderExists(f"run folder {str(out)!r} holds a different run (differs in: "
+                                  f"{', '.join(differ) or 'command'}); pass --overwrite to replace it or choose "
+                                  f"another --out")
         resume = True
     if not resume:
         folder = create_run_folder(out, overwrite=config.overwrite)
@@ -199,7 +257,6 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     examples = example_indices(targets, L) if M >= N_EXAMPLES else np.arange(M)
     starts = list(range(0, M, config.chunk))
     steps = task.max_steps(config.snake.period)
-    t0 = _time.perf_counter()
     parts = []
     with tqdm(total=M * steps, unit="snake-s", disable=not config.progress, file=sys.stderr, dynamic_ncols=True,
               desc="reach") as bar:
@@ -213,13 +270,14 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
                 bar.refresh()
             else:
                 track = np.flatnonzero(np.isin(idx, examples))
-                res = run_targets(controller, task, targets[:, idx], config.snake, track=track, bar=bar)
+                t0 = _time.perf_counter()
+                res = run_targets(controller, task, targets[:, idx], snake, track=track, bar=bar, seeds=idx)
                 part = {**res, "index": idx, "track_index": idx[track], "wall_s": np.float64(_time.perf_counter() - t0)}
                 tmp = path.with_suffix(".tmp.npz")
                 np.savez_compressed(tmp, **part)
                 tmp.replace(path)
             parts.append(part)
-    wall = _time.perf_counter() - t0
+    wall = float(sum(float(p["wall_s"]) for p in parts))  # compute time of every chunk, resumed or not
     return _write_results(folder, config, task, targets, parts, wall, resume)
 
 
@@ -253,7 +311,7 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
         "policy": config.policy, "friction": task.friction, "remap": task.remap_regime,
         "mean_time_success_s": float(cat["time"][ok].mean()) if ok.any() else None,
         "median_final_distance_L": float(np.median(cat["final_distance"])),
-        "wall_time_s": float(wall), "resumed": bool(resumed),
+        "wall_time_s": float(wall), "resumed": bool(resumed), "chunk": int(config.chunk),
         "chunks_wall_s": [float(p["wall_s"]) for p in parts],
     }
     (folder / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")

@@ -20,6 +20,7 @@ from importlib import resources
 from pathlib import Path
 
 from .policies import POLICY_DIR, POLICY_PACKAGE, load_ppo
+from .train import segment_totals
 
 
 def _machine() -> str:
@@ -38,11 +39,8 @@ def model_card(run: Path, name: str, reach_dirs: list[Path]) -> str:
     cfg = json.loads((run / "config.json").read_text())
     argv = cfg.get("argv") or []
     command = shlex.join(["snakenav", *argv]) if argv else "(not recorded)"
-    segments = []
-    if (run / "wall_time.jsonl").is_file():
-        segments = [json.loads(x) for x in (run / "wall_time.jsonl").read_text().splitlines() if x.strip()]
+    _, wall, segments = segment_totals(run)
     model, meta = load_ppo(run / "model.zip")
-    wall = sum(s["wall_s"] for s in segments)
     steps = int(model.num_timesteps)
     c = cfg["config"]
     lines = [
@@ -71,7 +69,9 @@ def model_card(run: Path, name: str, reach_dirs: list[Path]) -> str:
     lines.append(f"| task | {json.dumps(c['task'])} |")
     lines += ["", "Training segments:", ""]
     for s in segments:
-        lines.append(f"- up to step {s['steps_done']:,}: {s['segment_steps']:,} steps in {s['wall_s'] / 60:.1f} min")
+        how = "finished" if s.get("final", True) else "killed after this checkpoint"
+        lines.append(f"- steps {s['steps_done'] - s['segment_steps']:,} to {s['steps_done']:,}: "
+                     f"{s['wall_s'] / 60:.1f} min ({how})")
     if reach_dirs:
         lines += ["", "## Reachability (`snakenav reach`)", "", "| run | ground | grid | time limit | success | wall time |",
                   "|---|---|---|---|---|---|"]

@@ -250,10 +250,16 @@ class _Progress:
                         post["return"] = f"{np.mean([e['r'] for e in buf]):.2f}"
                         post["success"] = f"{np.mean([e.get('success', 0) for e in buf]):.2f}"
                     self.bar.set_postfix(post, refresh=False)
+                return True
+
+            def _on_rollout_start(self):
+                # called after the previous rollout was trained on: the weights, optimiser and
+                # counter of a checkpoint taken here agree (no half-collected rollout inside)
+                n = self.model.num_timesteps
                 if n >= self.next_ckpt:
                     save_checkpoint(self.folder, self.model, self.vec, self.venv)
+                    _log_segment(self.folder, self.s0, n, time.perf_counter() - self.t0, final=False)
                     self.next_ckpt = (n // self.every + 1) * self.every
-                return True
 
             def _on_rollout_end(self):
                 buf = self.model.ep_info_buffer
@@ -290,6 +296,7 @@ def _build(config: TrainConfig, folder: Path):
         policy_kwargs={"net_arch": list(config.net_arch), "log_std_init": config.log_std_init},
         seed=config.seed, device="cpu", verbose=0)
     model.snakenav_meta = policy_meta(config.task.to_dict(), {"snake": config.snake.to_dict(),
+                                                              "sensing": asdict(venv.core.sensing),
                                                               "trained_with": "snakenav train"})
     model.set_logger(_logger(folder, 0))
     return model, vec, venv
@@ -303,17 +310,40 @@ def _logger(folder: Path, start: int):
     return Logger(tb, [make_output_format("tensorboard", tb), make_output_format("csv", tb, f"-{start:09d}")])
 
 
+def _log_segment(folder: Path, start: int, steps_done: int, wall: float, final: bool) -> None:
+    """Append the progress of the current training segment to ``wall_time.jsonl``.
+
+    One line per checkpoint and one at the segment's end; a segment's wall time is that of
+    its last line (a killed segment keeps the line of its last checkpoint).
+    """
+    with (folder / "wall_time.jsonl").open("a") as fh:
+        fh.write(json.dumps({"segment_start": int(start), "steps_done": int(steps_done),
+                             "segment_steps": int(steps_done - start), "wall_s": float(wall),
+                             "final": bool(final)}) + "\n")
+
+
+def segment_totals(folder: str | Path) -> tuple[int, float, list[dict[str, Any]]]:
+    """(steps trained, wall seconds, last line per segment) from ``wall_time.jsonl``."""
+    path = Path(folder) / "wall_time.jsonl"
+    if not path.is_file():
+        return 0, 0.0, []
+    last: dict[int, dict[str, Any]] = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            d = json.loads(line)
+            last[int(d.get("segment_start", d["steps_done"] - d["segment_steps"]))] = d
+    segs = [last[k] for k in sorted(last)]
+    return (segs[-1]["steps_done"] if segs else 0), float(sum(d["wall_s"] for d in segs)), segs
+
+
 def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
-    remaining = config.steps - int(model.num_timesteps)
+    start = int(model.num_timesteps)
+    remaining = config.steps - start
     if remaining > 0:
         cb = _Progress(folder, config.steps, config.checkpoint_every, vec, venv, config.progress)
         t0 = time.perf_counter()
         model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False, progress_bar=False)
-        wall = time.perf_counter() - t0
-        log = folder / "wall_time.jsonl"
-        with log.open("a") as fh:
-            fh.write(json.dumps({"steps_done": int(model.num_timesteps), "wall_s": wall,
-                                 "segment_steps": remaining}) + "\n")
+        _log_segment(folder, start, int(model.num_timesteps), time.perf_counter() - t0, final=True)
     save_checkpoint(folder, model, vec, venv)
     model.save(folder / FINAL_MODEL)
     return folder
@@ -381,6 +411,12 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
     venv._pending_seed = None
     venv._reset_seeds()
     model._last_obs = None
+    meta = dict(getattr(model, "snakenav_meta", {}) or {})
+    if meta.get("sensing") != asdict(venv.core.sensing):  # record the sensing the policy trains with from now on
+        meta.setdefault("sensing_history", []).append({"from_step": int(model.num_timesteps),
+                                                       "sensing": asdict(venv.core.sensing)})
+        meta["sensing"] = asdict(venv.core.sensing)
+    model.snakenav_meta = meta
     model.set_logger(_logger(folder, int(model.num_timesteps)))
     print(f"snakenav train: resuming {str(folder)!r} from {ckpt.name} ({saved['num_timesteps']} steps) "
           f"to {config.steps}", file=sys.stderr)
