@@ -187,6 +187,18 @@ def test_ship_writes_policy_and_model_card(smoke_run, tmp_path):
     run_reach(ReachConfig(policy=str(smoke_run), grid=2, time=3.0, out=str(out), progress=False))
     path = ship(smoke_run, "tiny", [out], dest=tmp_path / "policies")
     card = (tmp_path / "policies" / "tiny.md").read_text()
-    assert path.is_file() and "steps trained: **256**" in card and "| reach | anisotropic | 2 x 2 | 3 s |" in card
+    assert path.is_file() and "steps trained: **256**" in card and "| reach | anisotropic | mean | 2 x 2 | 3 s |" in card
     ctl = load_controller(str(path))
     assert ctl.act(np.zeros((3, 6), np.float32)).shape == (3, 2)
+
+
+def test_reach_with_sampled_actions_is_seeded(smoke_run, tmp_path):
+    res = []
+    for name in ("a", "b"):
+        folder = run_reach(ReachConfig(policy=str(smoke_run), grid=2, time=3.0, stochastic=True, seed=5,
+                                       out=str(tmp_path / name), progress=False))
+        res.append(np.load(folder / "reach.npz")["actions"])
+        assert json.loads((folder / "summary.json").read_text())["actions"] == "sampled"
+    assert np.array_equal(res[0], res[1])
+    mean = run_reach(ReachConfig(policy=str(smoke_run), grid=2, time=3.0, out=str(tmp_path / "m"), progress=False))
+    assert not np.array_equal(np.load(mean / "reach.npz")["actions"], res[0])

@@ -66,14 +66,18 @@ class SteerController:
 
 
 class PPOController:
-    """A trained Stable-Baselines3 PPO policy, acting deterministically (the mean action)."""
+    """A trained Stable-Baselines3 PPO policy: the mean action, or sampled ones (``deterministic=False``)."""
 
-    def __init__(self, model, source: str, meta: dict[str, Any], path: str | Path | None = None):
+    def __init__(self, model, source: str, meta: dict[str, Any], path: str | Path | None = None,
+                 deterministic: bool = True):
         self.model, self.name, self.meta = model, source, meta
         self.path = None if path is None else Path(path)
+        self.deterministic = bool(deterministic)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        action, _ = self.model.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
+        """The mean action (``deterministic``) or one drawn from the policy's Gaussian, as in
+        training (PyTorch's generator: seed it with ``torch.manual_seed`` for repeatable runs)."""
+        action, _ = self.model.predict(np.asarray(obs, dtype=np.float32), deterministic=self.deterministic)
         return np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
 
     @property
@@ -122,7 +126,7 @@ def load_ppo(path: str | Path, device: str = "cpu"):
     return model, meta
 
 
-def load_controller(name_or_file: str, device: str = "cpu"):
+def load_controller(name_or_file: str, device: str = "cpu", deterministic: bool = True):
     """A controller from a shipped name, a policy file, a run folder or a baseline name."""
     if name_or_file in BASELINES:
         return SteerController()
@@ -141,7 +145,7 @@ def load_controller(name_or_file: str, device: str = "cpu"):
             raise PolicyError(f"no policy {name_or_file!r}: not a file, and not a shipped policy "
                               f"{list(shipped)} or baseline {list(BASELINES)}")
     model, meta = load_ppo(path, device=device)
-    return PPOController(model, str(name_or_file), meta, path=path)
+    return PPOController(model, str(name_or_file), meta, path=path, deterministic=deterministic)
 
 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_ppo",

@@ -57,6 +57,9 @@ class ReachConfig:
     time: float = field(default=40.0, metadata=_opt("time limit per target [s] (whole periods)", metavar="S"))
     success_radius: float = field(default=0.3, metadata=_opt("success: final head-target distance below this [L]",
                                                              metavar="D"))
+    stochastic: bool = field(default=False, metadata=_opt(
+        "sample actions from the policy's Gaussian as in training (seeded by --seed) instead of taking its mean"))
+    seed: int = field(default=0, metadata=_opt("seed of the sampled actions (with --stochastic)", metavar="S"))
     chunk: int = field(default=1024, metadata=_opt("most snakes per engine batch", metavar="B"))
     out: str | None = field(default=None, metadata=_opt("run folder (default: runs/reach-<policy>-<date>)",
                                                        metavar="DIR"))
@@ -224,7 +227,10 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
 
     digest = None
     if controller is None:
-        controller = load_controller(config.policy)
+        controller = load_controller(config.policy, deterministic=not config.stochastic)
+        if config.stochastic:
+            import torch  # noqa: PLC0415
+            torch.manual_seed(int(config.seed))
         digest = _file_digest(getattr(controller, "path", config.policy))
     else:
         config = replace(config, policy=_controller_name(controller))
@@ -309,6 +315,7 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
         "success_rate": float(ok.mean()), "n_targets": int(M), "n_success": int(ok.sum()),
         "n_failed": int(cat["failed"].sum()), "grid": int(config.grid), "time_limit": float(config.time),
         "policy": config.policy, "friction": task.friction, "remap": task.remap_regime,
+        "actions": "sampled" if config.stochastic else "mean",
         "mean_time_success_s": float(cat["time"][ok].mean()) if ok.any() else None,
         "median_final_distance_L": float(np.median(cat["final_distance"])),
         "wall_time_s": float(wall), "resumed": bool(resumed), "chunk": int(config.chunk),

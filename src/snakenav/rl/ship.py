@@ -73,11 +73,12 @@ def model_card(run: Path, name: str, reach_dirs: list[Path]) -> str:
         lines.append(f"- steps {s['steps_done'] - s['segment_steps']:,} to {s['steps_done']:,}: "
                      f"{s['wall_s'] / 60:.1f} min ({how})")
     if reach_dirs:
-        lines += ["", "## Reachability (`snakenav reach`)", "", "| run | ground | grid | time limit | success | wall time |",
-                  "|---|---|---|---|---|---|"]
+        lines += ["", "## Reachability (`snakenav reach`)", "",
+                  "| run | ground | actions | grid | time limit | success | wall time |", "|---|---|---|---|---|---|---|"]
         for d in reach_dirs:
             s = json.loads((d / "summary.json").read_text())
-            lines.append(f"| {d.name} | {s['friction']} | {s['grid']} x {s['grid']} | {s['time_limit']:g} s | "
+            lines.append(f"| {d.name} | {s['friction']} | {s.get('actions', 'mean')} | {s['grid']} x {s['grid']} | "
+                         f"{s['time_limit']:g} s | "
                          f"**{100 * s['success_rate']:.1f} %** ({s['n_success']}/{s['n_targets']}) | "
                          f"{s['wall_time_s'] / 60:.1f} min |")
     return "\n".join(lines) + "\n"

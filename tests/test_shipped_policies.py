@@ -1,0 +1,24 @@
+"""The policies shipped with the package load by name, match the observation layout and
+carry a model card recording how they were trained (issue 4)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from snakenav.rl.policies import load_controller, shipped_policies, shipped_policy_path  # noqa: E402
+from snakenav.rl.task import OBS_VERSION  # noqa: E402
+
+
+@pytest.mark.parametrize("name", ["anisotropic", "isotropic"])
+def test_shipped_policy_loads_by_name_with_its_model_card(name):
+    assert name in shipped_policies()
+    ctl = load_controller(name)
+    assert ctl.meta["obs_version"] == OBS_VERSION and ctl.task["friction"] == name
+    a = ctl.act(np.zeros((4, 6), np.float32))
+    assert a.shape == (4, 2) and np.all(np.abs(a) <= 1.0)
+    card = shipped_policy_path(name).with_suffix(".md").read_text()
+    for needed in ("snakenav train", "steps trained", "wall time", "machine", "Reachability"):
+        assert needed in card, needed
