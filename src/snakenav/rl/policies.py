@@ -13,7 +13,6 @@ for another layout, or one that is not a readable SB3 policy, is refused with
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -85,12 +84,17 @@ class PPOController:
         return dict(self.meta.get("task", {}))
 
 
+def policy_folder() -> Path:
+    """The package's folder of shipped policies (``snakenav/data/policies``)."""
+    return Path(__file__).resolve().parent.parent / "data" / POLICY_DIR
+
+
 def shipped_policy_path(name: str) -> Path:
-    return Path(str(resources.files(POLICY_PACKAGE).joinpath(POLICY_DIR, f"{name}.zip")))
+    return policy_folder() / f"{name}.zip"
 
 
 def shipped_policies() -> tuple[str, ...]:
-    folder = Path(str(resources.files(POLICY_PACKAGE).joinpath(POLICY_DIR)))
+    folder = policy_folder()
     return tuple(sorted(p.stem for p in folder.glob("*.zip"))) if folder.is_dir() else ()
 
 

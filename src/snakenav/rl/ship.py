@@ -16,10 +16,9 @@ import os
 import platform
 import shlex
 import shutil
-from importlib import resources
 from pathlib import Path
 
-from .policies import POLICY_DIR, POLICY_PACKAGE, load_ppo
+from .policies import load_ppo, policy_folder
 from .train import segment_totals
 
 
@@ -88,7 +87,7 @@ def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = No
     """Copy ``run``'s final model to ``dest`` (default: the package's policy folder) as NAME.zip
     and write NAME.md; returns the zip's path."""
     run = Path(run)
-    folder = Path(dest) if dest is not None else Path(str(resources.files(POLICY_PACKAGE).joinpath(POLICY_DIR)))
+    folder = Path(dest) if dest is not None else policy_folder()
     folder.mkdir(parents=True, exist_ok=True)
     reach_dirs = [Path(d) for d in reach_dirs]
     card = model_card(run, name, reach_dirs)
