@@ -70,6 +70,24 @@ def probe_points(mesh, rng, n_random=1500):
     return np.concatenate(pts)
 
 
+def _step_mesh(second_step: bool):
+    """A 14 x 14 grid with a 8 R step at x ~ 0.09 m made of nearly vertical faces (a wall), and,
+    with ``second_step``, a further 4 R step along y."""
+    n, h = 14, 0.015
+    x, y = np.meshgrid(np.arange(n) * h, np.arange(n) * h)
+    z = np.where(x > 6.5 * h, 8 * R, 0.0)
+    if second_step:
+        z = z + np.where(y > 9.5 * h, 4 * R, 0.0)
+    x = x + np.where(x > 6.5 * h, -0.99 * h, 0.0)  # nearly vertical faces at the step
+    v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    i = np.arange(n * n).reshape(n, n)
+    f = np.concatenate([
+        np.column_stack([i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()]),
+        np.column_stack([i[:-1, :-1].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()]),
+    ])
+    return mesh_from_arrays(v, f)
+
+
 def assert_same_queries(a, b):
     np.testing.assert_array_equal(a["status"], b["status"])
     np.testing.assert_array_equal(a["face"], b["face"])
@@ -135,17 +153,7 @@ def test_grid_query_equals_brute_force(seed, cell_size):
 
 def test_grid_query_equals_brute_force_on_cliffs_and_walls():
     # A step with near-vertical cliffs and a vertical wall: edges with very different normals.
-    n, h = 14, 0.015
-    x, y = np.meshgrid(np.arange(n) * h, np.arange(n) * h)
-    z = np.where(x > 6.5 * h, 8 * R, 0.0) + np.where(y > 9.5 * h, 4 * R, 0.0)
-    x = x + np.where(x > 6.5 * h, -0.99 * h, 0.0)  # nearly vertical faces at the step
-    v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
-    i = np.arange(n * n).reshape(n, n)
-    f = np.concatenate([
-        np.column_stack([i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()]),
-        np.column_stack([i[:-1, :-1].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()]),
-    ])
-    mesh = mesh_from_arrays(v, f)
+    mesh = _step_mesh(second_step=True)
     ground = build_grid(mesh, cell_size=0.02)
     pts = probe_points(mesh, np.random.default_rng(5))
     assert_same_queries(query_points(ground, pts, R, "grid"), query_points(ground, pts, R, "brute"))
@@ -577,17 +585,7 @@ def test_cached_query_sees_a_face_that_was_not_in_the_list():
     """An element gliding at constant height towards a cliff: the wall face starts far outside
     its candidate list and becomes the nearest face mid-way; the cache must hand over to it
     at exactly the step the brute force does (a cache that trusted its list would not)."""
-    n, h = 14, 0.015
-    x, y = np.meshgrid(np.arange(n) * h, np.arange(n) * h)
-    z = np.where(x > 6.5 * h, 8 * R, 0.0)
-    x = x + np.where(x > 6.5 * h, -0.99 * h, 0.0)  # a near-vertical wall at x ~ 0.09 m
-    v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
-    i = np.arange(n * n).reshape(n, n)
-    f = np.concatenate([
-        np.column_stack([i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel()]),
-        np.column_stack([i[:-1, :-1].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()]),
-    ])
-    mesh = mesh_from_arrays(v, f)
+    mesh = _step_mesh(second_step=False)
     ground = build_grid(mesh, cell_size=0.02, margin=2 * R)
     skin = 1e-3
     t = np.linspace(0.0, 1.0, 4001)

@@ -46,6 +46,21 @@ MAX_SPEED = 50.0  # m/s, absurd for a 0.8 m snake
 MAX_DIST = 1.0e4  # m from the origin
 
 
+@njit(inline="always")
+def _store_query(qn, qg, qmu, i, j, nx, ny, nz, gap, mf, mb, mt, status):
+    """Element i of lane j: contact normal, gap and friction coefficients of one ground query
+    (no contact, gap = 1e30, where the query found no ground: status != 0)."""
+    if status != 0:
+        gap = 1e30
+    qn[0, i, j] = nx
+    qn[1, i, j] = ny
+    qn[2, i, j] = nz
+    qg[i, j] = gap
+    qmu[0, i, j] = mf
+    qmu[1, i, j] = mb
+    qmu[2, i, j] = mt
+
+
 @njit(cache=True, error_model="numpy")
 def _mesh_query_block(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11, cache_f, cache_d, skin,
                       xl, n, W, radius, qn, qg, qmu, offl):
@@ -72,15 +87,7 @@ def _mesh_query_block(m0, m1, m2, m3, m4, m5, m6, m7, m8, m9, m10, m11, cache_f,
                 m8, m9, m10, st, f, qx, qy, qz, d, px, py, pz, radius)
             if status == 1:  # outside the terrain's indexed region
                 offl[j] += 1
-            if status != 0:
-                gap = 1e30
-            qn[0, i, j] = nx
-            qn[1, i, j] = ny
-            qn[2, i, j] = nz
-            qg[i, j] = gap
-            qmu[0, i, j] = mf
-            qmu[1, i, j] = mb
-            qmu[2, i, j] = mt
+            _store_query(qn, qg, qmu, i, j, nx, ny, nz, gap, mf, mb, mt, status)
 
 
 @njit(cache=True)
@@ -397,15 +404,7 @@ def advance_kernel(
                         pz = 0.5 * (xl[2, i, j] + xl[2, i + 1, j])
                         nx, ny, nz, gap, mf, mb, mt, status = plane_query(
                             height, class_mu, base, regions, px, py, pz, radius)
-                        if status != 0:
-                            gap = 1e30
-                        qn[0, i, j] = nx
-                        qn[1, i, j] = ny
-                        qn[2, i, j] = nz
-                        qg[i, j] = gap
-                        qmu[0, i, j] = mf
-                        qmu[1, i, j] = mb
-                        qmu[2, i, j] = mt
+                        _store_query(qn, qg, qmu, i, j, nx, ny, nz, gap, mf, mb, mt, status)
             for i in range(n):
                 mi = mass[i]
                 mj = mass[i + 1]
