@@ -181,8 +181,6 @@ class NavigationCore:
         self.episode_return = np.zeros(self.n)
         self.min_dist = np.zeros(self.n)
         self._obs = np.zeros((self.n, len(OBS_LAYOUT)), dtype=np.float32)
-        self.last_action = np.zeros((self.n, 2))
-        self.last_control = np.zeros((self.n, 2))
         self.com = np.zeros((2, self.n))
 
     # -- episodes ---------------------------------------------------------------------------
@@ -227,8 +225,6 @@ class NavigationCore:
         self.steps[idx] = 0
         self.zones[:, idx] = self.dist[idx][None, :] < np.asarray(self.task.zone_radii)[:, None] * self.L
         self.episode_return[idx] = 0.0
-        self.last_action[idx] = 0.0
-        self.last_control[idx] = 0.0
         mass = self.model.mass
         self.com[:, idx] = np.einsum("i,cib->cb", mass, st.x[:2][:, :, idx]) / mass.sum()
         zero_v = np.zeros((2, idx.size))
@@ -283,8 +279,6 @@ class NavigationCore:
         terminated = success | failed
         truncated = ~terminated & (self.steps >= self.max_steps)
         self.episode_return += reward
-        self.last_action = a.copy()
-        self.last_control = np.stack([lift, phase], axis=1)
         idx = np.arange(self.n)
         H = np.where(np.isfinite(out.H), out.H, 0.0)
         self.last_com_track = out.com_track[:, :2]
@@ -335,7 +329,7 @@ class NavigationCore:
         self.rngs = [self.rngs[i] for i in idx]
         for name in ("target", "com", "zones"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[:, idx]))
-        for name in ("dist", "steps", "episode_return", "min_dist", "_obs", "last_action", "last_control"):
+        for name in ("dist", "steps", "episode_return", "min_dist", "_obs"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
         self.n = int(idx.size)
 
@@ -343,10 +337,6 @@ class NavigationCore:
     @property
     def head(self) -> np.ndarray:
         return self.state.x[:2, -1, :].copy()
-
-    def describe(self) -> dict[str, Any]:
-        return {"obs_version": OBS_VERSION, "obs_layout": list(OBS_LAYOUT), "action_layout": list(ACTION_LAYOUT),
-                "task": self.task.to_dict(), "snake": self.snake.to_dict(), "sensing": asdict(self.sensing)}
 
 
 __all__ = ["TaskSpec", "NavigationCore", "score_step", "OBS_LAYOUT", "OBS_VERSION", "ACTION_LAYOUT", "wrap_angle"]
