@@ -195,10 +195,29 @@ def test_ship_writes_policy_and_model_card(smoke_run, tmp_path):
 def test_reach_with_sampled_actions_is_seeded(smoke_run, tmp_path):
     res = []
     for name in ("a", "b"):
-        folder = run_reach(ReachConfig(policy=str(smoke_run), grid=2, time=3.0, stochastic=True, seed=5,
+        folder = run_reach(ReachConfig(policy=str(smoke_run), grid=2, time=3.0, actions="sampled", seed=5,
                                        out=str(tmp_path / name), progress=False))
         res.append(np.load(folder / "reach.npz")["actions"])
         assert json.loads((folder / "summary.json").read_text())["actions"] == "sampled"
     assert np.array_equal(res[0], res[1])
     mean = run_reach(ReachConfig(policy=str(smoke_run), grid=2, time=3.0, out=str(tmp_path / "m"), progress=False))
     assert not np.array_equal(np.load(mean / "reach.npz")["actions"], res[0])
+
+
+def test_shipped_action_mode_is_the_reach_default(smoke_run, tmp_path):
+    from snakenav.rl.ship import ship
+
+    path = ship(smoke_run, "noisy", [], dest=tmp_path / "policies", actions="sampled")
+    assert "actions by default: **sampled**" in (tmp_path / "policies" / "noisy.md").read_text()
+    assert load_controller(str(path)).actions == "sampled"
+    assert load_controller(str(path), actions="mean").actions == "mean"
+    assert load_controller(str(smoke_run)).actions == "mean"  # no record: the mean
+    auto = run_reach(ReachConfig(policy=str(path), grid=2, time=2.0, out=str(tmp_path / "auto"), progress=False))
+    assert json.loads((auto / "summary.json").read_text())["actions"] == "sampled"
+    mean = run_reach(ReachConfig(policy=str(path), grid=2, time=2.0, actions="mean", out=str(tmp_path / "mean"),
+                                 progress=False))
+    assert json.loads((mean / "summary.json").read_text())["actions"] == "mean"
+    with pytest.raises(ValueError, match="'noisy'"):
+        ReachConfig(actions="noisy")
+    with pytest.raises(ValueError, match="'random'"):
+        load_controller(str(path), actions="random")

@@ -9,6 +9,11 @@ built-in baseline ``steer`` (no learning: full lift and Phi' proportional to the
 Every policy saved by snakenav records its observation layout (``snakenav_meta``); a file
 for another layout, or one that is not a readable SB3 policy, is refused with
 :class:`PolicyError`.
+
+A PPO policy acts either with the mean of its Gaussian (``"mean"``) or with actions drawn from
+it as in training (``"sampled"``).  A policy may record which of the two it is meant to be run
+with (``snakenav_meta["actions"]``, set by ``python -m snakenav.rl.ship --actions``); without
+a record the mean is used.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from .task import ACTION_LAYOUT, OBS_LAYOUT, OBS_VERSION
 POLICY_PACKAGE = "snakenav.data"
 POLICY_DIR = "policies"
 BASELINES = ("steer",)
+ACTION_MODES = ("mean", "sampled")
 
 
 class PolicyError(ValueError):
@@ -72,6 +78,11 @@ class PPOController:
         self.model, self.name, self.meta = model, source, meta
         self.path = None if path is None else Path(path)
         self.deterministic = bool(deterministic)
+
+    @property
+    def actions(self) -> str:
+        """``"mean"`` or ``"sampled"``: how this controller acts."""
+        return "mean" if self.deterministic else "sampled"
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The mean action (``deterministic``) or one drawn from the policy's Gaussian, as in
@@ -130,8 +141,27 @@ def load_ppo(path: str | Path, device: str = "cpu"):
     return model, meta
 
 
-def load_controller(name_or_file: str, device: str = "cpu", deterministic: bool = True):
-    """A controller from a shipped name, a policy file, a run folder or a baseline name."""
+def check_actions(actions: str | None) -> str | None:
+    """``actions`` if it is None or one of :data:`ACTION_MODES`; ValueError naming it otherwise."""
+    if actions is not None and actions not in ACTION_MODES:
+        raise ValueError(f"actions must be one of {list(ACTION_MODES)}, got {actions!r}")
+    return actions
+
+
+def default_actions(meta: dict[str, Any] | None) -> str:
+    """The action mode a policy records for itself (``"mean"`` when it records none)."""
+    mode = (meta or {}).get("actions", "mean")
+    if mode not in ACTION_MODES:
+        raise PolicyError(f"policy metadata names action mode {mode!r}; expected one of {list(ACTION_MODES)}")
+    return mode
+
+
+def load_controller(name_or_file: str, device: str = "cpu", actions: str | None = None):
+    """A controller from a shipped name, a policy file, a run folder or a baseline name.
+
+    ``actions``: ``"mean"`` or ``"sampled"`` for a PPO policy; None (default) uses the mode the
+    policy records for itself (:func:`default_actions`)."""
+    check_actions(actions)
     if name_or_file in BASELINES:
         return SteerController()
     path = Path(name_or_file)
@@ -149,8 +179,10 @@ def load_controller(name_or_file: str, device: str = "cpu", deterministic: bool 
             raise PolicyError(f"no policy {name_or_file!r}: not a file, and not a shipped policy "
                               f"{list(shipped)} or baseline {list(BASELINES)}")
     model, meta = load_ppo(path, device=device)
-    return PPOController(model, str(name_or_file), meta, path=path, deterministic=deterministic)
+    mode = actions or default_actions(meta)
+    return PPOController(model, str(name_or_file), meta, path=path, deterministic=mode == "mean")
 
 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_ppo",
+           "ACTION_MODES", "check_actions", "default_actions",
            "shipped_policies", "shipped_policy_path", "policy_meta"]

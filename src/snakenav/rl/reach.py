@@ -57,9 +57,11 @@ class ReachConfig:
     time: float = field(default=40.0, metadata=_opt("time limit per target [s] (whole periods)", metavar="S"))
     success_radius: float = field(default=0.3, metadata=_opt("success: final head-target distance below this [L]",
                                                              metavar="D"))
-    stochastic: bool = field(default=False, metadata=_opt(
-        "sample actions from the policy's Gaussian as in training (seeded by --seed) instead of taking its mean"))
-    seed: int = field(default=0, metadata=_opt("seed of the sampled actions (with --stochastic)", metavar="S"))
+    actions: str = field(default="auto", metadata=_opt(
+        "a PPO policy's actions: 'mean' of its Gaussian, 'sampled' from it as in training (seeded by --seed), "
+        "or 'auto': the mode the policy records for itself (the shipped isotropic policy: sampled)",
+        choices=("auto", "mean", "sampled")))
+    seed: int = field(default=0, metadata=_opt("seed of the sampled actions (with --actions sampled)", metavar="S"))
     chunk: int = field(default=1024, metadata=_opt("most snakes per engine batch", metavar="B"))
     out: str | None = field(default=None, metadata=_opt("run folder (default: runs/reach-<policy>-<date>)",
                                                        metavar="DIR"))
@@ -68,6 +70,8 @@ class ReachConfig:
     snake: SnakeSpec = field(default_factory=SnakeSpec)
 
     def __post_init__(self) -> None:
+        if self.actions not in ("auto", "mean", "sampled"):
+            raise ValueError(f"actions must be 'auto', 'mean' or 'sampled', got {self.actions!r}")
         if isinstance(self.grid, bool) or not isinstance(self.grid, int) or self.grid < 1:
             raise ValueError(f"grid must be an int >= 1, got {self.grid!r}")
         if isinstance(self.success_radius, bool) or not isinstance(self.success_radius, (int, float)) \
@@ -227,13 +231,17 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
 
     digest = None
     if controller is None:
-        controller = load_controller(config.policy, deterministic=not config.stochastic)
-        if config.stochastic:
-            import torch  # noqa: PLC0415
-            torch.manual_seed(int(config.seed))
+        controller = load_controller(config.policy, actions=None if config.actions == "auto" else config.actions)
         digest = _file_digest(getattr(controller, "path", config.policy))
     else:
         config = replace(config, policy=_controller_name(controller))
+    # the mode actually used is recorded ('auto' resolved), so that a resumed run compares like with like
+    # ('auto' stays for controllers that do not say how they act, e.g. the steer baseline)
+    mode = getattr(controller, "actions", None)
+    config = replace(config, actions=mode if mode in ("mean", "sampled") else "auto")
+    if config.actions == "sampled":
+        import torch  # noqa: PLC0415
+        torch.manual_seed(int(config.seed))
     task = _policy_task(controller, config)
     snake = _policy_snake(controller, config)
     config = replace(config, snake=snake)
@@ -315,7 +323,7 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
         "success_rate": float(ok.mean()), "n_targets": int(M), "n_success": int(ok.sum()),
         "n_failed": int(cat["failed"].sum()), "grid": int(config.grid), "time_limit": float(config.time),
         "policy": config.policy, "friction": task.friction, "remap": task.remap_regime,
-        "actions": "sampled" if config.stochastic else "mean",
+        "actions": config.actions,
         "mean_time_success_s": float(cat["time"][ok].mean()) if ok.any() else None,
         "median_final_distance_L": float(np.median(cat["final_distance"])),
         "wall_time_s": float(wall), "resumed": bool(resumed), "chunk": int(config.chunk),

@@ -1,11 +1,13 @@
 """Ship a trained policy with the package: copy its model and write its model card.
 
-    python -m snakenav.rl.ship RUN NAME [--reach REACH_DIR ...]
+    python -m snakenav.rl.ship RUN NAME [--actions mean|sampled] [--reach REACH_DIR ...]
 
 copies ``RUN/model.zip`` to ``snakenav/data/policies/NAME.zip`` (loadable as
 ``snakenav reach --policy NAME``) and writes ``NAME.md`` next to it: the exact training
 command, the configuration, the steps trained, the wall time of every training segment, the
-machine, and the results of the given ``snakenav reach`` runs.
+machine, and the results of the given ``snakenav reach`` runs.  ``--actions`` records in the
+policy how it is meant to be run (``snakenav reach --actions auto``, the default, follows it);
+the model is then re-saved with that record, its weights unchanged.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import shlex
 import shutil
 from pathlib import Path
 
-from .policies import load_ppo, policy_folder
+from .policies import ACTION_MODES, check_actions, default_actions, load_ppo, policy_folder
 from .train import segment_totals
 
 
@@ -34,7 +36,7 @@ def _machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}"
 
 
-def model_card(run: Path, name: str, reach_dirs: list[Path]) -> str:
+def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None = None) -> str:
     cfg = json.loads((run / "config.json").read_text())
     argv = cfg.get("argv") or []
     command = shlex.join(["snakenav", *argv]) if argv else "(not recorded)"
@@ -57,6 +59,8 @@ def model_card(run: Path, name: str, reach_dirs: list[Path]) -> str:
         f"- machine: {_machine()}",
         f"- snakenav {cfg.get('snakenav_version')} at commit {cfg.get('git_commit')}, created {cfg.get('created_utc')}",
         f"- observation layout: {meta['obs_version']} {meta['obs_layout']}",
+        f"- actions by default: **{actions or default_actions(meta)}** (`snakenav reach --actions auto`; "
+        f"`--actions mean` or `--actions sampled` choose)",
         "",
         "| setting | value |",
         "|---|---|",
@@ -83,17 +87,26 @@ def model_card(run: Path, name: str, reach_dirs: list[Path]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = None) -> Path:
+def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = None,
+         actions: str | None = None) -> Path:
     """Copy ``run``'s final model to ``dest`` (default: the package's policy folder) as NAME.zip
-    and write NAME.md; returns the zip's path."""
+    and write NAME.md; returns the zip's path.  ``actions`` ("mean" or "sampled"): record the
+    policy's default action mode in the shipped file."""
+    check_actions(actions)
     run = Path(run)
     folder = Path(dest) if dest is not None else policy_folder()
     folder.mkdir(parents=True, exist_ok=True)
     reach_dirs = [Path(d) for d in reach_dirs]
-    card = model_card(run, name, reach_dirs)
-    shutil.copyfile(run / "model.zip", folder / f"{name}.zip")
+    card = model_card(run, name, reach_dirs, actions)
+    target = folder / f"{name}.zip"
+    if actions is None:
+        shutil.copyfile(run / "model.zip", target)
+    else:
+        model, meta = load_ppo(run / "model.zip")
+        model.snakenav_meta = {**meta, "actions": actions}
+        model.save(target)
     (folder / f"{name}.md").write_text(card)
-    return folder / f"{name}.zip"
+    return target
 
 
 def main(argv=None) -> int:
@@ -101,8 +114,10 @@ def main(argv=None) -> int:
     p.add_argument("run", help="training run folder (with model.zip)")
     p.add_argument("name", help="policy name, e.g. anisotropic")
     p.add_argument("--reach", nargs="*", default=[], help="snakenav reach run folders to report")
+    p.add_argument("--actions", choices=ACTION_MODES, default=None,
+                   help="record the policy's default action mode (default: keep the run's, i.e. mean)")
     a = p.parse_args(argv)
-    print(ship(a.run, a.name, a.reach))
+    print(ship(a.run, a.name, a.reach, actions=a.actions))
     return 0
 
 
