@@ -132,7 +132,7 @@ def add_config_options(parser, cls, prefix: str = "", owner: str | None = None,
             kw["type"] = _none_or(tp) if optional else tp
         if "choices" in meta:
             kw["choices"] = meta.pop("choices")
-        if tp is not bool:
+        if tp is not bool and ("metavar" in meta or "choices" not in kw):  # argparse shows the choices
             kw["metavar"] = meta.pop("metavar", f.name.upper())
         if "(default" not in text:
             text += f" (default: {'none' if default is None else _show(default)})"
