@@ -70,7 +70,8 @@ def _demo_reach(config: DemoConfig, root: Path) -> None:
                                        out=str(root / f"reach-{name}"), overwrite=config.overwrite,
                                        progress=config.progress, snake=config.snake))
         s = json.loads((folder / SUMMARY).read_text())
-        print(f"reach-{name}: {s['n_success']}/{s['n_targets']} targets reached on {s['friction']} ground; "
+        print(f"reach-{name}: {s['n_success']}/{s['n_targets']} targets reached on {s['friction']} ground "
+              f"({s['actions']} actions); "
               f"{folder}/heatmap.png, {folder}/trajectories.png")
 
 
