@@ -19,17 +19,34 @@ def _controls(B):
 
 
 def test_batch_equals_separate_runs(model):
-    """B snakes in one batch give what each gives alone (to round-off: the lanes of a SIMD
-    block and a lone snake take different but equivalent instruction paths)."""
+    """B snakes in one batch give what each gives alone, to round-off.
+
+    The blocks are pinned at 2 snakes (the default width depends on the thread count): blocks
+    narrower than the SIMD registers take the lone snake's scalar path.  Wider blocks take the
+    vector path, whose round-off differs and which frictional contact amplifies to ~1e-5 m in
+    1 s; ``test_a_snake_does_not_depend_on_its_block_mates`` covers those."""
     B = 5
     state = init_state(model, B, heading=np.linspace(0, 2, B))
     ctl = _controls(B)
-    batch_state, batch_out = advance(model, state, ctl, duration=1.0)
+    batch_state, batch_out = advance(model, state, ctl, duration=1.0, lanes=2)
     for b in range(B):
         single = state.select([b])
         s1, o1 = advance(model, single, Control(ctl.lift[[b]], ctl.phase[[b]]), duration=1.0)
         np.testing.assert_allclose(s1.x[..., 0], batch_state.x[..., b], rtol=0, atol=1e-11)
         np.testing.assert_allclose(o1.mid_forces[..., 0], batch_out.mid_forces[..., b], rtol=0, atol=1e-8)
+
+
+def test_a_snake_does_not_depend_on_its_block_mates(model):
+    """In a block of fixed width (8, vectorised), a snake's run is bit for bit the same whoever
+    shares the block: here its own copies instead of four other snakes."""
+    B = 5
+    state = init_state(model, B, heading=np.linspace(0, 2, B))
+    ctl = _controls(B)
+    batch_state, _ = advance(model, state, ctl, duration=1.0, lanes=8)
+    for b in (0, 3):
+        same = [b] * B
+        s1, _ = advance(model, state.select(same), Control(ctl.lift[same], ctl.phase[same]), duration=1.0, lanes=8)
+        assert np.array_equal(s1.x[..., 0], batch_state.x[..., b])
 
 
 def test_same_inputs_give_bit_identical_results(model):
@@ -51,7 +68,7 @@ def test_blow_up_is_flagged_frozen_and_reported_per_snake(model):
     x = state.x.copy()
     x[0, 3, 2] = np.nan       # snake 2: a non-finite state
     state = type(state)(x, v, state.Q, state.w, state.time, state.alive, state.fail_time, state.fail_code)
-    s1, out = advance(model, state, Control.constant(B, 0.5, 0.3), duration=1.0)
+    s1, out = advance(model, state, Control.constant(B, 0.5, 0.3), duration=1.0, lanes=B)  # one block
     assert out.finite.tolist() == [True, False, False, True]
     assert out.fail_reason[1] and out.fail_reason[2] and not out.fail_reason[0]
     assert out.fail_reason[2] == "non-finite state"
@@ -63,9 +80,9 @@ def test_blow_up_is_flagged_frozen_and_reported_per_snake(model):
     assert np.array_equal(s2.x[..., 1], s1.x[..., 1])
     assert np.all(np.isfinite(s2.x[..., [0, 1, 3]]))
     assert np.abs(s2.x[..., 0] - s1.x[..., 0]).max() > 1e-3
-    # the healthy snakes are unaffected by their neighbours' failure
-    ref, _ = advance(model, init_state(model, B).select([0, 3]), Control.constant(2, 0.5, 0.3), duration=1.0)
-    np.testing.assert_allclose(ref.x[..., 0], s1.x[..., 0], atol=1e-11)
+    # the healthy snakes of the block are unaffected by their neighbours' failure
+    ref, _ = advance(model, init_state(model, B), Control.constant(B, 0.5, 0.3), duration=1.0, lanes=B)
+    assert np.array_equal(ref.x[..., [0, 3]], s1.x[..., [0, 3]])
 
 
 @pytest.mark.parametrize("kwargs, message", [
