@@ -20,5 +20,6 @@ def test_shipped_policy_loads_by_name_with_its_model_card(name):
     a = ctl.act(np.zeros((4, 6), np.float32))
     assert a.shape == (4, 2) and np.all(np.abs(a) <= 1.0)
     card = shipped_policy_path(name).with_suffix(".md").read_text()
-    for needed in ("snakenav train", "steps trained", "wall time", "machine", "Reachability"):
+    for needed in ("snakenav train", "steps trained", "wall time", "machine", "Reachability",
+                   f"actions by default: **{ctl.actions}**"):
         assert needed in card, needed
