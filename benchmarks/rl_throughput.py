@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 
 import numpy as np
@@ -66,7 +65,9 @@ def main() -> None:
     for B in a.batches:
         rows.append({"batch": B, "threads": numba.get_num_threads(), "vecenv_env_steps_per_s": vecenv_rate(B, a.steps),
                      "ppo_env_steps_per_s": ppo_rate(B, a.rollouts)})
-    info = {"machine": platform.processor() or platform.machine(), "cores": os.cpu_count(), "rows": rows}
+    from snakenav.bench import cpu_model
+
+    info = {"machine": cpu_model(), "cores": os.cpu_count(), "rows": rows}
     if a.json:
         print(json.dumps(info, indent=2))
     else:

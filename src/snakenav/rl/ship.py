@@ -20,20 +20,13 @@ import shlex
 import shutil
 from pathlib import Path
 
+from ..bench import cpu_model
 from .policies import ACTION_MODES, check_actions, default_actions, load_ppo, policy_folder
 from .train import segment_totals
 
 
 def _machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}"
+    return f"{cpu_model()}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}"
 
 
 def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None = None) -> str:
