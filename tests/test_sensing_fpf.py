@@ -250,7 +250,7 @@ def test_spec_defaults_are_the_labs_but_sigma_w_step_and_schedule():
     noisy, ~sigma_w sqrt(eta / 2) each, and biases H upward). docs/sensing.md has the measurements."""
     spec = FPFSpec()
     assert (spec.n_oscillators, spec.omega_spread, spec.period, spec.sigma_w, spec.learning_rate,
-            spec.learning_time, spec.learning_rate_min, spec.update_dt) == (100, 0.01, 1.0, 0.1, 1.0, 5.0, 0.1, 0.01)
+            spec.learning_time, spec.learning_rate_min, spec.update_dt) == (100, 0.01, 1.0, 0.1, 1.0, 5.0, 0.4, 0.01)
     assert spec.eta_schedule == (1.0, 5.0, 0.1)
     assert FPFSpec(learning_time=None).eta_schedule == (1.0, math.inf, 0.1)
     assert FPFSpec(learning_rate=0.05).eta_schedule == (0.05, 5.0, 0.05)  # floor capped at eta0

@@ -13,7 +13,8 @@ A subcommand is a module listed in :data:`SUBCOMMANDS` that defines
 * ``run(config)``: does the work;
 * ``HELP``: one line for ``snakenav --help``.
 
-A field whose metadata has ``positional=True`` becomes a positional argument instead.
+A field whose metadata has ``positional=True`` becomes a positional argument instead, and
+``option="name"`` spells its option ``--name`` instead of the field name.
 A module may instead define its own ``SUBCOMMANDS`` (name -> :class:`Subcommand`), for
 commands with sub-subcommands such as ``snakenav terrain generate``; each entry has the
 same ``Config``/``run``/``HELP`` triple.
@@ -137,7 +138,7 @@ def add_config_options(parser, cls, prefix: str = "", owner: str | None = None,
         if "(default" not in text:
             text += f" (default: {'none' if default is None else _show(default)})"
         kw["help"] = text.replace("%", "%%")
-        name = f.name.replace("_", "-")
+        name = str(meta.pop("option", f.name)).replace("_", "-")
         if name in taken and option_prefix:
             name = f"{option_prefix}-{name}"
         taken.add(name)

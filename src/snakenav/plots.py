@@ -268,6 +268,24 @@ __all__ = ["top_view", "side_view", "snake_colours", "court_figure", "elevation_
            "draw_materials", "draw_elevation", "MATERIAL_COLOURS"]
 
 
+def _draw_court_boundary(ax, task, L: float, extent) -> None:
+    """The boundary between the court's materials (white line) over ``extent`` [L], if any."""
+    try:
+        fmap = task.friction_map()
+    except (AttributeError, ValueError):
+        return
+    if not getattr(fmap, "regions", None):
+        return
+    from .ground.courts import material_grid  # noqa: PLC0415
+
+    x = np.linspace(extent[0], extent[1], 400)
+    y = np.linspace(extent[2], extent[3], 400)
+    X, Y = np.meshgrid(x, y)
+    m = material_grid(fmap, X * L, Y * L)
+    if np.ptp(m) > 0:
+        ax.contour(x, y, m, levels=[0.5], colors="w", linewidths=1.2, linestyles="--")
+
+
 def plot_reach(folder, config, task, targets, res, tracks, track_index) -> list[Path]:
     """The reachability figures of ``snakenav reach``: heatmap, action distributions, tracks."""
     plt = _pyplot()
@@ -277,18 +295,25 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index) -> list[
     d_e = np.asarray(res["final_distance"]).reshape(n, n)
     ok = np.asarray(res["success"])
     axis = targets[0, :n] / L
-    lo, hi = _edges(axis) if n > 1 else (-0.5, 0.5)
+    axis_y = targets[1, ::n] / L
+    lo, hi = _edges(axis) if n > 1 else (axis[0] - 0.5, axis[0] + 0.5)
+    lo_y, hi_y = _edges(axis_y) if n > 1 else (axis_y[0] - 0.5, axis_y[0] + 0.5)
+    tail = np.asarray(getattr(task, "tail", (0.0, 0.0))) / L
+    heading = float(getattr(task, "heading", 0.0))
+    head = tail + np.array([np.cos(heading), np.sin(heading)])
     title = f"{config.policy} on {task.friction} ground: {100 * ok.mean():.1f} % of {ok.size} targets in {config.time:g} s"
     paths = []
 
     fig, ax = plt.subplots(figsize=(5.6, 4.8), constrained_layout=True)
-    im = ax.imshow(d_e, origin="lower", extent=(lo, hi, lo, hi), cmap="magma_r", vmin=0.0,
+    im = ax.imshow(d_e, origin="lower", extent=(lo, hi, lo_y, hi_y), cmap="magma_r", vmin=0.0,
                    vmax=max(1.0, float(np.nanmax(d_e)) if np.isfinite(d_e).any() else 1.0), interpolation="nearest")
     fig.colorbar(im, ax=ax, label="final distance $d_e$ [L]")
     if n > 1:
-        ax.contour(axis, axis, d_e, levels=[task.success_radius], colors="c", linewidths=0.8)
-    ax.plot([0.0, 1.0], [0.0, 0.0], "-", color="limegreen", lw=3, solid_capstyle="round", label="snake at start")
-    ax.plot([0.0], [0.0], "o", color="limegreen", ms=4)
+        ax.contour(axis, axis_y, d_e, levels=[task.success_radius], colors="c", linewidths=0.8)
+    _draw_court_boundary(ax, task, L, (lo, hi, lo_y, hi_y))
+    ax.plot([tail[0], head[0]], [tail[1], head[1]], "-", color="limegreen", lw=3, solid_capstyle="round",
+            label="snake at start")
+    ax.plot([tail[0]], [tail[1]], "o", color="limegreen", ms=4)
     ax.set_xlabel("target x [L]")
     ax.set_ylabel("target y [L]")
     ax.set_title(title, fontsize="small")

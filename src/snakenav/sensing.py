@@ -103,7 +103,7 @@ class FPFSpec:
     sigma_w: float = 0.1
     learning_rate: float = 1.0
     learning_time: float | None = 5.0
-    learning_rate_min: float = 0.1
+    learning_rate_min: float = 0.4
     update_dt: float = 0.01
     seed: int = 0
 

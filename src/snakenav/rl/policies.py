@@ -3,8 +3,11 @@
 A *controller* is any object with ``act(obs) -> actions``: ``obs`` (B, 6) float32 in the
 layout :data:`snakenav.rl.task.OBS_LAYOUT`, actions (B, 2) in [-1, 1]
 (:data:`snakenav.rl.task.ACTION_LAYOUT`).  ``snakenav reach`` accepts a shipped policy name
-(``anisotropic``, ``isotropic``), a policy ``.zip`` written by ``snakenav train``, or the
-built-in baseline ``steer`` (no learning: full lift and Phi' proportional to the bearing).
+(``anisotropic``, ``isotropic``), a policy ``.zip`` written by ``snakenav train``, the
+built-in baseline ``steer`` (no learning: full lift and Phi' proportional to the bearing), or
+``switch``: the paper's policy switch between the shipped ``anisotropic`` and ``isotropic``
+policies on the sensed H1 (:class:`snakenav.control.PolicySwitch`).  Every controller here is
+a batched :class:`snakenav.control.Controller`.
 
 Every policy saved by snakenav records its observation layout (``snakenav_meta``); a file
 for another layout, or one that is not a readable SB3 policy, is refused with
@@ -23,11 +26,14 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .task import ACTION_LAYOUT, OBS_LAYOUT, OBS_VERSION
+from ..control import Controller as BatchController
+from ..control import Decision, Sensed, action_normals
+from .task import ACTION_LAYOUT, OBS_LAYOUT, OBS_VERSION, REGIMES, TaskSpec
 
 POLICY_PACKAGE = "snakenav.data"
 POLICY_DIR = "policies"
 BASELINES = ("steer",)
+SWITCH = "switch"
 ACTION_MODES = ("mean", "sampled")
 
 
@@ -48,7 +54,7 @@ def policy_meta(task_dict: dict[str, Any], extra: dict[str, Any] | None = None) 
     return meta
 
 
-class SteerController:
+class SteerController(BatchController):
     """Baseline without learning: A = ``lift``, Phi' = 1/2 + ``gain`` * bearing / pi, clipped.
 
     With the calibration's remap Phi' = 0 is the strongest right turn and Phi' = 1 the
@@ -69,15 +75,25 @@ class SteerController:
         a[:, 1] = np.clip(2.0 * self.gain * obs[:, 1], -1.0, 1.0)  # Phi' - 1/2 = gain * alpha / pi
         return a
 
+    def decide(self, sensed: Sensed) -> Decision:
+        return Decision(self.act(sensed.obs), None, np.zeros(sensed.n, dtype=np.int64))
 
-class PPOController:
-    """A trained Stable-Baselines3 PPO policy: the mean action, or sampled ones (``deterministic=False``)."""
+
+class PPOController(BatchController):
+    """A trained Stable-Baselines3 PPO policy: the mean action, or sampled ones (``deterministic=False``).
+
+    As a batched controller (:meth:`decide`) it acts with the remap regime of its own training
+    task, and its sampled actions are mean + std * xi with xi a pure function of
+    (``seed``, the episode's key, the period): a snake's actions do not depend on the batch.
+    """
 
     def __init__(self, model, source: str, meta: dict[str, Any], path: str | Path | None = None,
-                 deterministic: bool = True):
+                 deterministic: bool = True, seed: int = 0):
         self.model, self.name, self.meta = model, source, meta
         self.path = None if path is None else Path(path)
         self.deterministic = bool(deterministic)
+        self.seed = int(seed)
+        self.regime = REGIMES.index(policy_task(meta).remap_regime)
 
     @property
     def actions(self) -> str:
@@ -93,6 +109,31 @@ class PPOController:
     @property
     def task(self) -> dict[str, Any]:
         return dict(self.meta.get("task", {}))
+
+    def mean_std(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and standard deviation (B, 2) of the policy's Gaussian at ``obs`` (B, 6)."""
+        import torch  # noqa: PLC0415
+
+        with torch.no_grad():
+            t = torch.as_tensor(np.asarray(obs, dtype=np.float32)).to(self.model.policy.device)
+            dist = self.model.policy.get_distribution(t).distribution
+            return dist.mean.cpu().numpy().astype(np.float64), dist.stddev.cpu().numpy().astype(np.float64)
+
+    def decide(self, sensed: Sensed) -> Decision:
+        mean, std = self.mean_std(sensed.obs)
+        if not self.deterministic:
+            mean = mean + std * action_normals(self.seed, sensed.keys, sensed.step, mean.shape[1])
+        return Decision(np.clip(mean, -1.0, 1.0), np.full(sensed.n, self.regime, dtype=np.int64),
+                        np.zeros(sensed.n, dtype=np.int64))
+
+
+def policy_task(meta: dict[str, Any] | None) -> TaskSpec:
+    """The TaskSpec a policy was trained with (from its metadata; defaults for missing fields)."""
+    from dataclasses import fields  # noqa: PLC0415
+
+    names = {f.name for f in fields(TaskSpec)}
+    task = dict((meta or {}).get("task", {}) or {})
+    return TaskSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in task.items() if k in names})
 
 
 def policy_folder() -> Path:
@@ -156,14 +197,52 @@ def default_actions(meta: dict[str, Any] | None) -> str:
     return mode
 
 
-def load_controller(name_or_file: str, device: str = "cpu", actions: str | None = None):
-    """A controller from a shipped name, a policy file, a run folder or a baseline name.
+def load_switch(anisotropic: str = "anisotropic", isotropic: str = "isotropic", calibration=None,
+                seed: int = 0, **switch_options):
+    """The paper's policy switch over two policies (names or files, each with its own default
+    action mode), at the threshold H_s of ``calibration`` (default: the shipped one)."""
+    from ..calibration import load_calibration  # noqa: PLC0415
+    from ..config import SnakeSpec  # noqa: PLC0415
+    from ..control import PolicySwitch, check_same  # noqa: PLC0415
+    from ..sensing import FPFSpec  # noqa: PLC0415
+
+    subs = [load_controller(p, seed=seed) for p in (anisotropic, isotropic)]
+    check_same(subs, ("snake", "sensing"))
+    for sub, want in zip(subs, REGIMES):
+        if REGIMES[sub.regime] != want:
+            raise PolicyError(f"the {want} policy of a switch must use the {want} phase remap; "
+                              f"{sub.name!r} uses {REGIMES[sub.regime]!r}")
+    scales = [{k: policy_task(s.meta).to_dict()[k] for k in ("distance_max", "speed_max", "force_max")}
+              for s in subs]
+    if scales[0] != scales[1]:
+        raise PolicyError(f"the switch's policies observe on different scales: {scales[0]} vs {scales[1]}")
+    if calibration is None:
+        meta = subs[0].meta
+        snake = SnakeSpec.from_dict(meta["snake"]) if meta.get("snake") else None
+        sensing = FPFSpec(**meta["sensing"]) if meta.get("sensing") else None
+        calibration = load_calibration(snake=snake, sensing=sensing)
+    sw = PolicySwitch(subs[0], subs[1], threshold=calibration.H_s, name=SWITCH, **switch_options)
+    task = dict(subs[0].meta.get("task", {}))
+    task.update(friction="court-I", remap=None)
+    sw.meta = {**subs[0].meta, "task": task, "kind": "policy-switch", "switch": sw.describe()}
+    sw.actions = "auto"
+    return sw
+
+
+def load_controller(name_or_file: str, device: str = "cpu", actions: str | None = None, seed: int = 0):
+    """A controller from a shipped name, a policy file, a run folder, a baseline name or
+    ``"switch"`` (the paper's policy switch over the shipped anisotropic and isotropic policies).
 
     ``actions``: ``"mean"`` or ``"sampled"`` for a PPO policy; None (default) uses the mode the
-    policy records for itself (:func:`default_actions`)."""
+    policy records for itself (:func:`default_actions`); ``seed`` seeds sampled actions."""
     check_actions(actions)
     if name_or_file in BASELINES:
         return SteerController()
+    if name_or_file == SWITCH:
+        if actions is not None:
+            raise PolicyError("the switch runs each sub-policy with its own default action mode; "
+                              "give no --actions (or 'auto') with --policy switch")
+        return load_switch(seed=seed)
     path = Path(name_or_file)
     if path.is_dir():
         if not (path / "model.zip").is_file():
@@ -180,9 +259,10 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
                               f"{list(shipped)} or baseline {list(BASELINES)}")
     model, meta = load_ppo(path, device=device)
     mode = actions or default_actions(meta)
-    return PPOController(model, str(name_or_file), meta, path=path, deterministic=mode == "mean")
+    return PPOController(model, str(name_or_file), meta, path=path, deterministic=mode == "mean", seed=seed)
 
 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_ppo",
+           "load_switch", "policy_task", "SWITCH",
            "ACTION_MODES", "check_actions", "default_actions",
            "shipped_policies", "shipped_policy_path", "policy_meta"]

@@ -62,6 +62,20 @@ class ReachConfig:
         "or 'auto': the mode the policy records for itself (the shipped isotropic policy: sampled)",
         choices=("auto", "mean", "sampled")))
     seed: int = field(default=0, metadata=_opt("seed of the sampled actions (with --actions sampled)", metavar="S"))
+    half_width: float | None = field(default=None, metadata=_opt(
+        "court half-width [L]: targets fill the square |x|, |y| <= H L (default: the policy's training court, "
+        "3 L for the shipped policies; the paper's courts I-IV: 5)", metavar="H"))
+    targets: tuple[float, ...] | None = field(default=None, metadata=_opt(
+        "target square XMIN XMAX YMIN YMAX [m] covered by the grid (default: the whole court)", metavar="M"))
+    tail: tuple[float, ...] | None = field(default=None, metadata=_opt(
+        "start position of the tail X Y [m] (default: the policy's, the origin)", metavar="X"))
+    heading: float | None = field(default=None, metadata=_opt(
+        "start heading [rad] from +x (default: the policy's, 0)", metavar="RAD"))
+    hysteresis: float | None = field(default=None, metadata=_opt(
+        "--policy switch: hysteresis delta [N] around H_s (default 0: the paper's single threshold)", metavar="N"))
+    warmup: int | None = field(default=None, metadata=_opt(
+        "--policy switch: periods after the start run with the anisotropic policy whatever H1 says "
+        "(default 8: H1 is valid from then on, docs/sensing.md)", metavar="K"))
     chunk: int = field(default=1024, metadata=_opt("most snakes per engine batch", metavar="B"))
     out: str | None = field(default=None, metadata=_opt("run folder (default: runs/reach-<policy>-<date>)",
                                                        metavar="DIR"))
@@ -82,42 +96,67 @@ class ReachConfig:
         if isinstance(self.time, bool) or not isinstance(self.time, (int, float)) or not math.isfinite(self.time) \
                 or self.time <= 0:
             raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
+        if self.policy != "switch":
+            given = [n for n in ("hysteresis", "warmup") if getattr(self, n) is not None]
+            if given:
+                raise ValueError(f"--{given[0]} applies to --policy switch only, not to {self.policy!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
-def target_grid(n: int, half_width: float) -> np.ndarray:
-    """(2, n*n) targets [m]: an n x n grid over [-h, h]^2, x fastest (row-major in y)."""
+def target_grid(n: int, half_width: float | None = None, square=None) -> np.ndarray:
+    """(2, n*n) targets [m]: an n x n grid over [-h, h]^2, or over ``square`` (xmin, xmax, ymin,
+    ymax), both ends included, x fastest (row-major in y); n = 1: the square's centre."""
+    if square is None:
+        square = (-half_width, half_width, -half_width, half_width)
+    x0, x1, y0, y1 = (float(v) for v in square)
     if n == 1:
-        axis = np.zeros(1)
+        ax, ay = np.array([0.5 * (x0 + x1)]), np.array([0.5 * (y0 + y1)])
     else:
-        axis = np.linspace(-half_width, half_width, n)
-    X, Y = np.meshgrid(axis, axis)
+        ax, ay = np.linspace(x0, x1, n), np.linspace(y0, y1, n)
+    X, Y = np.meshgrid(ax, ay)
     return np.stack([X.ravel(), Y.ravel()])
 
 
 def example_indices(targets: np.ndarray, L: float, k: int = N_EXAMPLES) -> np.ndarray:
-    """Grid targets nearest to k points evenly spread on a circle of radius 2.5 L."""
+    """Grid targets nearest to k points evenly spread on a circle around the grid's centre
+    (radius 2.5 L, or 80 % of the grid's half-size if that is smaller)."""
     ang = np.linspace(0.0, 2.0 * np.pi, k, endpoint=False)
-    pts = 2.5 * L * np.stack([np.cos(ang), np.sin(ang)])
+    centre = 0.5 * (targets.min(axis=1) + targets.max(axis=1))
+    half = 0.5 * float(np.min(targets.max(axis=1) - targets.min(axis=1)))
+    rad = 2.5 * L if half <= 0 else min(2.5 * L, 0.8 * half) if half < 2.5 * L / 0.8 else 2.5 * L
+    pts = centre[:, None] + rad * np.stack([np.cos(ang), np.sin(ang)])
     d = np.hypot(targets[0][:, None] - pts[0][None], targets[1][:, None] - pts[1][None])
     return np.unique(np.argmin(d, axis=0))
+
+
+def sensed_of(core: NavigationCore, obs: np.ndarray):
+    """The :class:`snakenav.control.Sensed` record of a NavigationCore's batch."""
+    from ..control import Sensed  # noqa: PLC0415
+
+    return Sensed(obs=obs, H=core.H, time=core.steps * core.T, step=core.steps.copy(), keys=core.keys.copy())
 
 
 def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpec | None = None,
                 track: np.ndarray | None = None, bar=None, seeds=None, lanes: int = 8) -> dict[str, np.ndarray]:
     """Run one snake per target (2, M) with ``controller``; finished snakes leave the batch.
 
-    ``seeds`` (M,) seed each target's episode generator (its sensors' noise); default 0..M-1.
-    ``snakenav reach`` passes the targets' global indices, so a target's run does not depend
-    on the chunk it falls in.  ``lanes``: snakes per SIMD block (fixed, so that results do not
-    depend on the batch composition).
+    ``controller``: a :class:`snakenav.control.Controller` (or any object with ``act(obs)``).
+    ``seeds`` (M,) seed each target's episode generator (its sensors' noise and its key for
+    sampled actions); default 0..M-1.  ``snakenav reach`` passes the targets' global indices, so
+    a target's run does not depend on the chunk it falls in.  ``lanes``: snakes per SIMD block
+    (fixed, so that results do not depend on the batch composition).
 
     Returns per target: final and minimum distance [L], time [s], success, failed, the actions
-    (M, steps, 2) (NaN after the run ended) and, for the indices ``track``, the centre-of-mass
-    track (len(track), steps * samples + 1, 2) [m].
+    (M, steps, 2), the active sub-controller (M, steps) (index into ``controller.labels``; -1
+    after the run ended), H1 per period (M, steps) [N], the actions NaN after the run ended,
+    and, for the indices ``track``, the centre-of-mass and head tracks
+    (len(track), steps * samples + 1, 2) [m].
     """
+    from ..control import as_controller  # noqa: PLC0415
+
+    ctrl = as_controller(controller)
     M = targets.shape[1]
     W = int(lanes)
     seeds = np.arange(M) if seeds is None else np.asarray(seeds)
@@ -131,15 +170,20 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     core.check_targets(targets)
     core.seed(seeds[src])
     obs = core.reset(targets=targets[:, src])
+    ctrl.start(live.size)
     steps = core.max_steps
     L, T = core.L, core.T
     K = core.snake.samples_per_period
     track = np.zeros(0, np.int64) if track is None else np.asarray(track, dtype=np.int64)
     tracks = np.full((track.size, steps * K + 1, 2), np.nan)
+    head_tracks = np.full((track.size, steps + 1, 2), np.nan)
     mass = core.model.mass
     com0 = np.einsum("i,cib->cb", mass, core.state.x[:2]) / mass.sum()
     tracks[:, 0] = com0[:, track].T
+    head_tracks[:, 0] = core.head[:, track].T
     actions = np.full((M, steps, 2), np.nan)
+    active = np.full((M, steps), -1, dtype=np.int8)
+    H1 = np.full((M, steps), np.nan)
     final = np.full(M, np.nan)
     mind = np.full(M, np.nan)
     t_used = np.full(M, np.nan)
@@ -147,16 +191,20 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     failed = np.zeros(M, bool)
     where_track = {int(t): j for j, t in enumerate(track)}
     for k in range(steps):
-        a = np.asarray(controller.act(obs), dtype=np.float64).reshape(live.size, 2)
+        dec = ctrl.decide(sensed_of(core, obs))
+        a = np.asarray(dec.actions, dtype=np.float64).reshape(live.size, 2)
         real = live >= 0
         actions[live[real], k] = np.clip(a[real], -1.0, 1.0)
-        obs, _, term, trunc, infos = core.step(a)
+        active[live[real], k] = np.asarray(dec.active)[real]
+        obs, _, term, trunc, infos = core.step(a, regime=dec.regime)
+        H1[live[real], k] = core.H[0, real]
         if track.size:
             seg = core.last_com_track
             for s, t in enumerate(live):
                 j = where_track.get(int(t))
                 if j is not None:
                     tracks[j, 1 + k * K: 1 + (k + 1) * K] = seg[:, :, s]
+                    head_tracks[j, 1 + k] = core.head[:, s]
         done = (term | trunc) & real
         if bar is not None:
             bar.update(int(real.sum()))
@@ -176,22 +224,26 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
                 break
             keep = np.concatenate([keep, np.full(-keep.size % W, keep[-1])])
             core.keep(keep)
+            ctrl.keep(keep)
             obs = obs[keep]
             live = np.where(np.arange(keep.size) < np.count_nonzero(~done & real), live[keep], -1)
     return {"final_distance": final, "min_distance": mind, "time": t_used, "success": success, "failed": failed,
-            "actions": actions, "tracks": tracks}
+            "actions": actions, "active": active, "H1": H1, "tracks": tracks, "head_tracks": head_tracks}
 
 
 def _policy_task(controller, config: ReachConfig) -> TaskSpec:
     """The policy's own training task (observation scales, remap regime, court) on the
-    requested ground and with the requested time limit."""
-    from dataclasses import fields, replace  # noqa: PLC0415
+    requested ground, court, start pose and targets and with the requested time limit."""
+    from dataclasses import replace  # noqa: PLC0415
 
-    meta_task = dict((getattr(controller, "meta", None) or {}).get("task", {}) or {})
-    names = {f.name for f in fields(TaskSpec)}
-    base = TaskSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta_task.items() if k in names})
+    from .policies import policy_task  # noqa: PLC0415
+
+    base = policy_task(getattr(controller, "meta", None))
+    given = {k: getattr(config, k) for k in ("tail", "heading", "targets") if getattr(config, k) is not None}
+    if config.half_width is not None:
+        given["target_half_width"] = float(config.half_width)
     return replace(base, friction=config.friction or base.friction, remap=base.remap_regime,
-                   time_limit=float(config.time), success_radius=float(config.success_radius))
+                   time_limit=float(config.time), success_radius=float(config.success_radius), **given)
 
 
 def _policy_snake(controller, config: ReachConfig) -> SnakeSpec:
@@ -225,30 +277,45 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     from tqdm import tqdm  # noqa: PLC0415
 
     from ..runio import CONFIG_NAME, RunFolderExists, create_run_folder, read_config, write_config  # noqa: PLC0415
-    from .policies import load_controller  # noqa: PLC0415
+    from .policies import PolicyError, load_controller  # noqa: PLC0415
 
     from dataclasses import replace  # noqa: PLC0415
 
     digest = None
     if controller is None:
-        controller = load_controller(config.policy, actions=None if config.actions == "auto" else config.actions)
-        digest = _file_digest(getattr(controller, "path", config.policy))
+        if config.policy == "switch":
+            from .policies import load_switch  # noqa: PLC0415
+            if config.actions != "auto":
+                raise PolicyError("the switch runs each sub-policy with its own default action mode "
+                                  "(anisotropic: mean, isotropic: sampled); give no --actions with --policy switch")
+            opts = {k: getattr(config, k) for k in ("hysteresis", "warmup") if getattr(config, k) is not None}
+            controller = load_switch(seed=config.seed, **opts)
+            digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
+        else:
+            controller = load_controller(config.policy, actions=None if config.actions == "auto" else config.actions,
+                                         seed=config.seed)
+            digest = _file_digest(getattr(controller, "path", config.policy))
     else:
         config = replace(config, policy=_controller_name(controller))
     # the mode actually used is recorded ('auto' resolved), so that a resumed run compares like with like
     # ('auto' stays for controllers that do not say how they act, e.g. the steer baseline)
     mode = getattr(controller, "actions", None)
     config = replace(config, actions=mode if mode in ("mean", "sampled") else "auto")
-    if config.actions == "sampled":
+    if config.actions == "sampled":  # objects that sample through PyTorch's generator (act(obs))
         import torch  # noqa: PLC0415
         torch.manual_seed(int(config.seed))
     task = _policy_task(controller, config)
     snake = _policy_snake(controller, config)
     config = replace(config, snake=snake)
     task.max_steps(snake.period)
+    task.check_pose(snake.length)
+    if getattr(controller, "describe", None) is not None:
+        config_extra = {"switch": controller.describe()}
+    else:
+        config_extra = {}
     out = Path(config.out or datetime.now().strftime(f"runs/reach-{Path(config.policy).stem}-%Y%m%d-%H%M%S"))
     record = {**config.to_dict(), "task": task.to_dict(), "controller": _controller_name(controller),
-              "policy_sha256": digest}
+              "policy_sha256": digest, **config_extra}
     resume = False
     if out.is_dir() and (out / CONFIG_NAME).is_file() and not config.overwrite:
         old = read_config(out)
@@ -266,7 +333,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     (folder / CHUNKS).mkdir(exist_ok=True)
 
     L = config.snake.length
-    targets = target_grid(config.grid, task.target_half_width * L)
+    targets = target_grid(config.grid, square=task.target_square(L))
     M = targets.shape[1]
     examples = example_indices(targets, L) if M >= N_EXAMPLES else np.arange(M)
     starts = list(range(0, M, config.chunk))
@@ -308,8 +375,9 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
 
     L = config.snake.length
     cat = {k: np.concatenate([p[k] for p in parts]) for k in
-           ("final_distance", "min_distance", "time", "success", "failed", "actions", "index")}
+           ("final_distance", "min_distance", "time", "success", "failed", "actions", "index", "active", "H1")}
     tracks = np.concatenate([p["tracks"] for p in parts]) if parts else np.zeros((0, 1, 2))
+    head_tracks = np.concatenate([p["head_tracks"] for p in parts]) if parts else np.zeros((0, 1, 2))
     track_index = np.concatenate([p["track_index"] for p in parts])
     M = targets.shape[1]
     rows = [{"index": i, "x": float(targets[0, i]), "y": float(targets[1, i]), "x_L": float(targets[0, i] / L),
@@ -317,8 +385,9 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
              "min_distance_L": float(cat["min_distance"][i]), "time_s": float(cat["time"][i]),
              "success": bool(cat["success"][i]), "failed": bool(cat["failed"][i])} for i in range(M)]
     write_csv(folder, TARGETS_CSV, rows, CSV_COLUMNS)
-    write_npz(folder, ARRAYS, targets=targets, track_index=track_index, tracks=tracks, **cat)
+    write_npz(folder, ARRAYS, targets=targets, track_index=track_index, tracks=tracks, head_tracks=head_tracks, **cat)
     ok = cat["success"]
+    ran = cat["active"] >= 0
     summary = {
         "success_rate": float(ok.mean()), "n_targets": int(M), "n_success": int(ok.sum()),
         "n_failed": int(cat["failed"].sum()), "grid": int(config.grid), "time_limit": float(config.time),
@@ -328,7 +397,11 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
         "median_final_distance_L": float(np.median(cat["final_distance"])),
         "wall_time_s": float(wall), "resumed": bool(resumed), "chunk": int(config.chunk),
         "chunks_wall_s": [float(p["wall_s"]) for p in parts],
+        "target_square_m": list(task.target_square(L)), "half_width_L": float(task.target_half_width),
+        "tail_m": list(task.tail), "heading_rad": float(task.heading),
     }
+    if int(cat["active"].max(initial=0)) > 0 or config.policy == "switch":
+        summary["fraction_of_periods_isotropic_policy"] = float((cat["active"][ran] == 1).mean()) if ran.any() else None
     (folder / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
     from ..plots import plot_reach  # noqa: PLC0415
     plot_reach(folder, config, task, targets, cat, tracks, track_index)
@@ -344,7 +417,7 @@ def run(config: ReachConfig) -> None:
 
     try:
         folder = run_reach(config)
-    except PolicyError as exc:
+    except (PolicyError, ValueError) as exc:
         raise InputError(str(exc)) from exc
     summary = json.loads((folder / SUMMARY).read_text())
     print(f"snakenav reach: {summary['n_success']}/{summary['n_targets']} targets reached "

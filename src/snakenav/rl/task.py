@@ -31,9 +31,16 @@ centre of mass c and heading psi (the tail-to-head direction in the x-y plane), 
 * **termination**: success d < 0.3 L, or a numerical blow-up of the snake (reported in
   ``info["failed"]``); **truncation**: the time limit.
 
-Episodes start with the tail at the origin and the snake straight along +x; the target is
-drawn uniformly in the 6 L x 6 L square centred on the origin (redrawn while it would already
-count as reached), with the episode's own generator, so the same seed gives the same episode.
+Episodes start with the tail at ``tail`` (default the origin) and the snake straight along
+``heading`` (default +x), resting on the ground; the target is drawn uniformly in the target
+square (default the whole court, the 2 h x 2 h square centred on the origin with
+h = ``target_half_width``, 3 L on flat ground as in the paper and 5 L for its courts) and
+redrawn while it would already count as reached, with the episode's own generator, so the same
+seed gives the same episode.
+
+The remap regime turning Phi' into Phi is per snake: ``step(actions, regime=...)`` takes one
+regime per snake (indices into :data:`REGIMES`), so that a policy switch runs each sub-policy
+with its own remap.
 """
 
 from __future__ import annotations
@@ -47,9 +54,14 @@ import numpy as np
 from ..config import FRICTION_PRESETS, FrictionMap, SnakeSpec
 from ..sensing import FPFSpec
 
+REGIMES = ("anisotropic", "isotropic")  # remap regimes, indexed by ``step(..., regime=)``
 OBS_LAYOUT = ("distance", "bearing", "v_forward", "v_lateral", "H1", "H2")
 OBS_VERSION = "snakenav-nav-obs-1"
 ACTION_LAYOUT = ("lift", "phase_prime")
+
+
+def _is_real(v: Any) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v)
 
 
 def _positive(name: str, value: Any) -> float:
@@ -72,7 +84,16 @@ class TaskSpec:
     friction: str = "anisotropic"
     remap: str | None = None
     time_limit: float = 40.0
-    target_half_width: float = 3.0
+    target_half_width: float = field(default=3.0, metadata={
+        "option": "half-width", "metavar": "H",
+        "help": "court half-width [L]: the court is the square |x|, |y| <= H L centred on the origin; start pose "
+                "and targets must lie on it (paper: 3 L on flat ground, 5 L for the courts I-IV)"})
+    tail: tuple[float, ...] = field(default=(0.0, 0.0), metadata={
+        "metavar": "X", "help": "start position of the tail X Y [m] (the snake starts straight, resting on the ground)"})
+    heading: float = field(default=0.0, metadata={
+        "metavar": "RAD", "help": "start heading [rad] from +x (tail-to-head direction)"})
+    targets: tuple[float, ...] | None = field(default=None, metadata={
+        "metavar": "M", "help": "target square XMIN XMAX YMIN YMAX [m] (default: the whole court)"})
     success_radius: float = 0.3
     zone_radii: tuple[float, ...] = (1.5, 0.75, 0.3)
     zone_bonuses: tuple[float, ...] = (1.0, 5.0, 10.0)
@@ -96,6 +117,46 @@ class TaskSpec:
             raise ValueError(f"zone_radii {self.zone_radii} and zone_bonuses {self.zone_bonuses} differ in length")
         for r in self.zone_radii:
             _positive("zone radius", r)
+        tail = tuple(self.tail) if isinstance(self.tail, (tuple, list)) else self.tail
+        if not isinstance(tail, tuple) or len(tail) != 2 or not all(_is_real(v) for v in tail):
+            raise ValueError(f"tail needs 2 finite values X Y [m], got {self.tail!r}")
+        object.__setattr__(self, "tail", tuple(float(v) for v in tail))
+        if not _is_real(self.heading):
+            raise ValueError(f"heading must be a finite number [rad], got {self.heading!r}")
+        if self.targets is not None:
+            sq = tuple(self.targets) if isinstance(self.targets, (tuple, list)) else self.targets
+            if not isinstance(sq, tuple) or len(sq) != 4 or not all(_is_real(v) for v in sq):
+                raise ValueError(f"targets needs 4 finite values XMIN XMAX YMIN YMAX [m], got {self.targets!r}")
+            if not (sq[0] <= sq[1] and sq[2] <= sq[3]):
+                raise ValueError(f"targets square XMIN XMAX YMIN YMAX = {' '.join(f'{v:g}' for v in sq)} m needs "
+                                 f"XMIN <= XMAX and YMIN <= YMAX")
+            object.__setattr__(self, "targets", tuple(float(v) for v in sq))
+
+    def target_square(self, length: float) -> tuple[float, float, float, float]:
+        """(xmin, xmax, ymin, ymax) [m] of the targets for a snake of length L [m]."""
+        if self.targets is not None:
+            return tuple(self.targets)  # type: ignore[return-value]
+        h = self.target_half_width * length
+        return (-h, h, -h, h)
+
+    def check_pose(self, length: float) -> None:
+        """Refuse a start pose or a target square that leaves the court (ValueError naming it)."""
+        h = self.target_half_width * length
+        tol = h * 1e-9
+        tail = np.asarray(self.tail)
+        head = tail + length * np.array([math.cos(self.heading), math.sin(self.heading)])
+        for name, p in (("tail", tail), ("head", head)):
+            if np.any(np.abs(p) > h + tol):
+                extra = "" if name == "tail" else f" (tail {tail[0]:g} {tail[1]:g} m, heading {self.heading:g} rad)"
+                raise ValueError(f"start pose off the court: the {name} at ({p[0]:g}, {p[1]:g}) m{extra} lies "
+                                 f"outside |x|, |y| <= {h:g} m (half-width {self.target_half_width:g} L of "
+                                 f"L = {length:g} m); move --tail/--heading or widen --half-width")
+        if self.targets is not None:
+            x0, x1, y0, y1 = self.targets
+            if max(abs(x0), abs(x1), abs(y0), abs(y1)) > h + tol:
+                raise ValueError(f"target square {x0:g} {x1:g} {y0:g} {y1:g} m lies (partly) off the court "
+                                 f"|x|, |y| <= {h:g} m (half-width {self.target_half_width:g} L); shrink --targets "
+                                 f"or widen --half-width")
 
     @property
     def remap_regime(self) -> str:
@@ -171,8 +232,10 @@ class NavigationCore:
         self.L = self.snake.length
         self.T = self.snake.period
         self.max_steps = self.task.max_steps(self.T)
-        self._template = init_state(self.model, 1, tail=(0.0, 0.0), heading=0.0, seeds=[0])
-        self.state = init_state(self.model, self.n, tail=(0.0, 0.0), heading=0.0, seeds=np.zeros(self.n, np.int64))
+        self.task.check_pose(self.L)
+        tail, heading = self.task.tail, self.task.heading
+        self._template = init_state(self.model, 1, tail=tail, heading=heading, seeds=[0])
+        self.state = init_state(self.model, self.n, tail=tail, heading=heading, seeds=np.zeros(self.n, np.int64))
         self.rngs = [np.random.default_rng() for _ in range(self.n)]
         self.target = np.zeros((2, self.n))
         self.dist = np.zeros(self.n)
@@ -182,6 +245,9 @@ class NavigationCore:
         self.min_dist = np.zeros(self.n)
         self._obs = np.zeros((self.n, len(OBS_LAYOUT)), dtype=np.float32)
         self.com = np.zeros((2, self.n))
+        self.keys = np.zeros(self.n, dtype=np.int64)  # per-episode key (its sensor seed): seeds sampled actions
+        self.H = np.zeros((2, self.n))  # H1, H2 of the last period [N] (0 before the first)
+        self.last_output = None
 
     # -- episodes ---------------------------------------------------------------------------
     def seed(self, seeds) -> None:
@@ -189,13 +255,14 @@ class NavigationCore:
         self.rngs = [np.random.default_rng(None if s is None else int(s)) for s in seeds]
 
     def _draw_target(self, b: int) -> np.ndarray:
-        L, hw = self.L, self.task.target_half_width
+        x0, x1, y0, y1 = self.task.target_square(self.L)
         head = self._template.x[:2, -1, 0]
         for _ in range(1000):
-            g = self.rngs[b].uniform(-hw * L, hw * L, size=2)
-            if np.hypot(*(g - head)) >= self.task.success_radius * L:
+            g = self.rngs[b].uniform((x0, y0), (x1, y1))
+            if np.hypot(*(g - head)) >= self.task.success_radius * self.L:
                 return g
-        raise RuntimeError("could not draw a target outside the success radius")  # pragma: no cover
+        raise ValueError(f"no target can be drawn: the target square {x0:g} {x1:g} {y0:g} {y1:g} m lies within "
+                         f"the success radius of the start head position ({head[0]:g}, {head[1]:g}) m")
 
     def reset(self, idx=None, targets=None) -> np.ndarray:
         """Start new episodes in slots ``idx`` (default all); returns all observations (B, 6).
@@ -219,12 +286,14 @@ class NavigationCore:
             for name in ("theta", "omega", "r", "hhat", "seed", "count"):
                 getattr(st.sensors, name)[..., b] = getattr(sens, name)[..., 0]
             self.target[:, b] = g
+            self.keys[b] = sensor_seed
         head = st.x[:2, -1, idx]
         self.dist[idx] = np.hypot(*(self.target[:, idx] - head))
         self.min_dist[idx] = self.dist[idx]
         self.steps[idx] = 0
         self.zones[:, idx] = self.dist[idx][None, :] < np.asarray(self.task.zone_radii)[:, None] * self.L
         self.episode_return[idx] = 0.0
+        self.H[:, idx] = 0.0
         mass = self.model.mass
         self.com[:, idx] = np.einsum("i,cib->cb", mass, st.x[:2][:, :, idx]) / mass.sum()
         zero_v = np.zeros((2, idx.size))
@@ -233,7 +302,7 @@ class NavigationCore:
         return self._obs.copy()
 
     def check_targets(self, targets) -> None:
-        """Refuse targets outside the court (the task's target square)."""
+        """Refuse targets outside the court (|x|, |y| <= target_half_width L)."""
         targets = np.asarray(targets, dtype=np.float64)
         lim = self.task.target_half_width * self.L
         bad = ~np.all(np.isfinite(targets), axis=0) | np.any(np.abs(targets) > lim * (1 + 1e-9), axis=0)
@@ -244,15 +313,28 @@ class NavigationCore:
                              f"({self.task.target_half_width:g} L)")
 
     # -- stepping ---------------------------------------------------------------------------
-    def controls(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def controls(self, actions: np.ndarray, regime=None) -> tuple[np.ndarray, np.ndarray]:
+        """(lift A, phase Phi) per snake from actions (B, 2); ``regime`` (B,) indices into
+        :data:`REGIMES` choose each snake's phase remap (None: the task's ``remap_regime``)."""
         a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.n, 2), -1.0, 1.0)
         lift = 0.5 * (a[:, 0] + 1.0)
         phase_prime = 0.5 * (a[:, 1] + 1.0)
-        phase = np.clip(self.calibration.remap(phase_prime, self.task.remap_regime), 0.0, 1.0)
-        return lift, phase
+        if regime is None:
+            phase = self.calibration.remap(phase_prime, self.task.remap_regime)
+        else:
+            regime = np.broadcast_to(np.asarray(regime), (self.n,))
+            if regime.dtype.kind not in "iu" or regime.min(initial=0) < 0 or regime.max(initial=0) >= len(REGIMES):
+                raise ValueError(f"regime must be indices into {list(REGIMES)}, got {regime!r}")
+            phase = np.empty(self.n)
+            for k, name in enumerate(REGIMES):
+                sel = regime == k
+                if np.any(sel):
+                    phase[sel] = self.calibration.remap(phase_prime[sel], name)
+        return lift, np.clip(phase, 0.0, 1.0)
 
-    def step(self, actions):
-        """Advance every slot one period with ``actions`` (B, 2) in [-1, 1].
+    def step(self, actions, regime=None):
+        """Advance every slot one period with ``actions`` (B, 2) in [-1, 1]; ``regime`` (B,)
+        (indices into :data:`REGIMES`, None: the task's) picks each snake's phase remap.
 
         Returns (obs (B, 6) float32, reward (B,), terminated (B,), truncated (B,), infos).
         """
@@ -261,8 +343,9 @@ class NavigationCore:
         a = np.asarray(actions, dtype=np.float64).reshape(self.n, 2)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"actions must be finite, got {a[~np.isfinite(a).all(axis=1)][0]!r}")
-        lift, phase = self.controls(a)
+        lift, phase = self.controls(a, regime)
         self.state, out = advance(self.model, self.state, Control(lift=lift, phase=phase), lanes=self.lanes)
+        self.last_output = out  # the engine's full StepOutput of this period (forces, hhat, tracks)
         L = self.L
         head = out.x[:2, -1, :]
         dist = np.hypot(*(self.target - head))
@@ -281,6 +364,7 @@ class NavigationCore:
         self.episode_return += reward
         idx = np.arange(self.n)
         H = np.where(np.isfinite(out.H), out.H, 0.0)
+        self.H = H
         self.last_com_track = out.com_track[:, :2]
         self._obs = self._observe(idx, vel, H, heading=out.heading, head=head)
         infos = []
@@ -327,9 +411,9 @@ class NavigationCore:
         idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
         self.state = self.state.select(idx)
         self.rngs = [self.rngs[i] for i in idx]
-        for name in ("target", "com", "zones"):
+        for name in ("target", "com", "zones", "H"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[:, idx]))
-        for name in ("dist", "steps", "episode_return", "min_dist", "_obs"):
+        for name in ("dist", "steps", "episode_return", "min_dist", "_obs", "keys"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
         self.n = int(idx.size)
 
@@ -339,4 +423,4 @@ class NavigationCore:
         return self.state.x[:2, -1, :].copy()
 
 
-__all__ = ["TaskSpec", "NavigationCore", "score_step", "OBS_LAYOUT", "OBS_VERSION", "ACTION_LAYOUT", "wrap_angle"]
+__all__ = ["TaskSpec", "NavigationCore", "score_step", "REGIMES", "OBS_LAYOUT", "OBS_VERSION", "ACTION_LAYOUT", "wrap_angle"]

@@ -1,0 +1,231 @@
+"""Controllers: per control period, the observations and sensing outputs of B snakes -> actions.
+
+One batched interface serves every way of driving the snakes (a learned policy, the ``steer``
+baseline, the policy switch of the paper's Figure 3, and the adaptations of its Figures 4-5
+wrapped around them).  Once per gait period the caller (``snakenav reach``, the Figure 3
+experiments) hands the controller a :class:`Sensed` record of the whole batch and receives a
+:class:`Decision`:
+
+* ``actions`` (B, 2) in [-1, 1]: lift A = (a0 + 1) / 2 and Phi' = (a1 + 1) / 2, the paper's
+  action {A, Phi'};
+* ``regime`` (B,): the phase remap each snake's Phi' goes through (indices into
+  :data:`snakenav.rl.task.REGIMES`; None: the task's own), so that each sub-policy of a switch
+  keeps the remap it was trained with;
+* ``active`` (B,): which of the controller's ``labels`` acted (recorded per period by
+  ``snakenav reach`` and drawn by the Figure 3b command).
+
+A controller may hold state per snake (the switch remembers its active policy for the
+hysteresis).  The batch changes between periods only through :meth:`Controller.start` (B new
+episodes), :meth:`Controller.restart` (episodes restarted in some slots) and
+:meth:`Controller.keep` (finished snakes leave the batch, the others keep their order).
+
+Controllers compose: :class:`PolicySwitch` holds two controllers and asks both for their
+decision every period (a policy's forward pass costs microseconds next to the physics), then
+takes each snake's from the active one, so wrapping a sub-policy in an adaptation (head raising,
+lift amplification) needs no change to the switch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numba
+import numpy as np
+
+from .sensing import gaussian
+
+__all__ = ["Sensed", "Decision", "Controller", "ActController", "PolicySwitch", "as_controller",
+           "action_normals", "SWITCH_WARMUP", "SWITCH_HYSTERESIS"]
+
+# The switch's defaults (docs/sensing.md, "The policy switch", gives the measurements behind them)
+SWITCH_WARMUP = 3  # periods run with the initial policy after a reset, while the filter settles
+SWITCH_HYSTERESIS = 0.0  # N: the paper's rule, one threshold
+
+
+@dataclass(frozen=True)
+class Sensed:
+    """What a controller is given each period, for B snakes (batch axis first for obs).
+
+    obs: (B, 6) float32 observation (:data:`snakenav.rl.task.OBS_LAYOUT`);
+    H: (2, B) cycle-averaged sensing outputs H1 (lateral), H2 (vertical) of the last period [N]
+    (0 before the first period of an episode); time: (B,) time since the episode's start [s];
+    step: (B,) periods done in the episode; keys: (B,) int64 per-episode keys (they seed
+    sampled actions, so that a snake's actions do not depend on the rest of the batch).
+    """
+
+    obs: np.ndarray
+    H: np.ndarray
+    time: np.ndarray
+    step: np.ndarray
+    keys: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.obs.shape[0])
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A controller's output for B snakes: actions (B, 2) in [-1, 1]; regime (B,) int64 indices
+    into :data:`snakenav.rl.task.REGIMES` or None (the task's remap); active (B,) int64 index
+    into the controller's ``labels``."""
+
+    actions: np.ndarray
+    regime: np.ndarray | None
+    active: np.ndarray
+
+
+class Controller:
+    """Base class of batched controllers (see the module docstring for the protocol).
+
+    Subclasses implement :meth:`decide`; stateless ones need nothing else.  ``labels`` names
+    the sub-controllers that ``Decision.active`` indexes; ``meta`` describes the task and snake
+    the controller was made for (``task``, ``snake``, ``sensing`` dicts, as stored with a
+    trained policy).
+    """
+
+    labels: tuple[str, ...] = ("policy",)
+    meta: dict[str, Any]  # set by subclasses that know their task and snake
+    name: str  # set by subclasses; reach names a controller without one by its class
+
+    def start(self, n: int) -> None:
+        """B = ``n`` new episodes in every slot."""
+
+    def restart(self, idx) -> None:
+        """New episodes in the slots ``idx`` (the others go on)."""
+
+    def keep(self, idx) -> None:
+        """Only the slots ``idx`` go on, in that order."""
+
+    def decide(self, sensed: Sensed) -> Decision:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class ActController(Controller):
+    """Adapter of any object with ``act(obs) -> actions`` (and optionally ``meta``, ``name``)."""
+
+    def __init__(self, inner, regime: int | None = None):
+        self.inner = inner
+        self.regime = regime
+        self.meta = dict(getattr(inner, "meta", None) or {})
+        self.name = str(getattr(inner, "name", None) or f"{type(inner).__module__}.{type(inner).__qualname__}")
+
+    def decide(self, sensed: Sensed) -> Decision:
+        a = np.asarray(self.inner.act(sensed.obs), dtype=np.float64).reshape(sensed.n, 2)
+        regime = None if self.regime is None else np.full(sensed.n, self.regime, dtype=np.int64)
+        return Decision(np.clip(a, -1.0, 1.0), regime, np.zeros(sensed.n, dtype=np.int64))
+
+
+def as_controller(obj) -> Controller:
+    """``obj`` itself if it is a :class:`Controller`, else an :class:`ActController` around it."""
+    if isinstance(obj, Controller):
+        return obj
+    if not callable(getattr(obj, "act", None)):
+        raise TypeError(f"a controller needs decide(sensed) or act(obs), got {type(obj).__name__}")
+    return ActController(obj)
+
+
+@numba.njit(cache=True)
+def _normals(seed, keys, steps, out):
+    width = out.shape[1]
+    for b in range(keys.shape[0]):
+        for j in range(width):
+            out[b, j] = gaussian(seed, keys[b], steps[b] * width + j)
+
+
+def action_normals(seed: int, keys, steps, width: int = 2) -> np.ndarray:
+    """(B, width) standard normals, a pure function of (seed, key_b, step_b): the noise of
+    sampled actions (counter-based, :func:`snakenav.sensing.gaussian`)."""
+    keys = np.ascontiguousarray(keys, dtype=np.int64)
+    steps = np.ascontiguousarray(np.broadcast_to(steps, keys.shape), dtype=np.int64)
+    out = np.empty((keys.shape[0], int(width)))
+    _normals(np.int64(seed), keys, steps, out)
+    return out
+
+
+class PolicySwitch(Controller):
+    """The paper's policy switch (Figure 3): H1 < H_s -> the isotropic policy, else the anisotropic one.
+
+    anisotropic, isotropic: controllers (each keeps its own remap regime and action mode);
+    threshold: H_s [N]; hysteresis: delta >= 0 [N]: the switch goes to the isotropic policy when
+    H1 < H_s - delta and back to the anisotropic one when H1 >= H_s + delta, and keeps its
+    choice in between (delta = 0: exactly the paper's rule, a flip at H_s); warmup: periods
+    after a reset during which the ``initial`` policy acts whatever H1 says (H1 is 0 before the
+    first period and the filter needs a few periods to settle); initial: ``"anisotropic"``
+    (the paper's snake starts with it) or ``"isotropic"``.
+    """
+
+    labels = ("anisotropic", "isotropic")
+
+    def __init__(self, anisotropic, isotropic, threshold: float, hysteresis: float = SWITCH_HYSTERESIS,
+                 warmup: int = SWITCH_WARMUP, initial: str = "anisotropic", name: str = "switch"):
+        if not (isinstance(threshold, (int, float)) and math.isfinite(threshold) and threshold > 0):
+            raise ValueError(f"threshold H_s must be a finite number > 0 N, got {threshold!r}")
+        if not (isinstance(hysteresis, (int, float)) and math.isfinite(hysteresis) and 0 <= hysteresis < threshold):
+            raise ValueError(f"hysteresis must be a number in [0, H_s = {threshold:g}) N, got {hysteresis!r}")
+        if isinstance(warmup, bool) or not isinstance(warmup, (int, np.integer)) or warmup < 1:
+            raise ValueError(f"warmup must be an integer >= 1 period (H1 is 0 before the first), got {warmup!r}")
+        if initial not in self.labels:
+            raise ValueError(f"initial must be one of {list(self.labels)}, got {initial!r}")
+        self.subs = (as_controller(anisotropic), as_controller(isotropic))
+        self.threshold = float(threshold)
+        self.hysteresis = float(hysteresis)
+        self.warmup = int(warmup)
+        self.initial = self.labels.index(initial)
+        self.name = name
+        self.meta = dict(getattr(self.subs[0], "meta", {}))
+        self.active = np.zeros(0, dtype=np.int64)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "policy-switch", "threshold_N": self.threshold, "hysteresis_N": self.hysteresis,
+                "warmup_periods": self.warmup, "initial": self.labels[self.initial],
+                "sub_policies": [s.name for s in self.subs]}
+
+    def start(self, n: int) -> None:
+        self.active = np.full(int(n), self.initial, dtype=np.int64)
+        for s in self.subs:
+            s.start(n)
+
+    def restart(self, idx) -> None:
+        self.active[np.asarray(idx, dtype=np.int64)] = self.initial
+        for s in self.subs:
+            s.restart(idx)
+
+    def keep(self, idx) -> None:
+        self.active = np.ascontiguousarray(self.active[np.asarray(idx, dtype=np.int64)])
+        for s in self.subs:
+            s.keep(idx)
+
+    def choose(self, H1, step) -> np.ndarray:
+        """Update and return the active policy per snake from H1 (B,) [N] and the period count (B,)."""
+        H1 = np.asarray(H1, dtype=np.float64)
+        if self.active.shape != H1.shape:
+            self.start(H1.shape[0])
+        act = self.active.copy()
+        act[H1 < self.threshold - self.hysteresis] = 1
+        act[H1 >= self.threshold + self.hysteresis] = 0
+        act[np.asarray(step) < self.warmup] = self.initial
+        self.active = act
+        return act
+
+    def decide(self, sensed: Sensed) -> Decision:
+        act = self.choose(sensed.H[0], sensed.step)
+        subs = [s.decide(sensed) for s in self.subs]
+        actions = np.where((act == 0)[:, None], subs[0].actions, subs[1].actions)
+        regimes = []
+        for d in subs:
+            if d.regime is None:
+                raise ValueError("each sub-policy of a switch must name its remap regime")
+            regimes.append(d.regime)
+        regime = np.where(act == 0, regimes[0], regimes[1]).astype(np.int64)
+        return Decision(actions, regime, act)
+
+
+def check_same(controllers: Sequence[Controller], keys: Sequence[str] = ("snake",)) -> None:
+    """Refuse sub-controllers made for different snakes (their ``meta``)."""
+    for k in keys:
+        vals = [getattr(c, "meta", {}).get(k) for c in controllers if getattr(c, "meta", {}).get(k) is not None]
+        if any(v != vals[0] for v in vals[1:]):
+            raise ValueError(f"the sub-policies were made for different {k} specs; a switch needs one snake")
