@@ -8,7 +8,10 @@ rate.  From it :func:`calibrate` derives
 * ``H_s``: the switching threshold, the mean of the two regimes' H1 levels (per friction
   the average over Phi of the H1 means, then the mean of the two frictions);
 * ``H_r``: the lower bound of anisotropic H1, ``min over Phi of (H1_mean - H1_std)``;
-* ``H_i``: the upper bound of isotropic H1, ``max over Phi of (H1_mean + H1_std)``;
+* ``H_i``: the upper bound of isotropic H1, ``max over Phi of (H1_mean + H1_std)``
+  (these three from the open-loop sweep; ``snakenav calibrate``
+  (:mod:`snakenav.experiments.sensing_check`) replaces them by thresholds measured on the H1
+  that the snake sees while it navigates, and records the rule and the data in ``thresholds``);
 * per friction a **phase remap** Phi' -> Phi: a monotone piecewise-linear map that makes the
   turning rate vary linearly with the action Phi' in [0, 1].  The branch of the measured
   turning curve from the Phi of the strongest right turn (most negative rate) forward in Phi
@@ -97,6 +100,7 @@ class Calibration:
     sweep: dict[str, Any] = field(default_factory=dict)
     fingerprint: dict[str, str] = field(default_factory=dict)
     version: str = "unknown"
+    thresholds: dict[str, Any] = field(default_factory=dict)  # provenance of H_s, H_r, H_i (rule, data)
 
     @property
     def frictions(self) -> tuple[str, ...]:
@@ -134,6 +138,7 @@ class Calibration:
             "turn_range": {k: list(v) for k, v in self.turn_range.items()},
             "fingerprint": dict(self.fingerprint),
             "snake": self.snake, "sensing": self.sensing, "sweep": self.sweep,
+            "thresholds": self.thresholds or {"rule": "open-loop sweep (calibrate)", "source": "sweep"},
         }
 
     @classmethod
@@ -163,7 +168,8 @@ class Calibration:
                                    f"regenerate it with `{REGENERATE}`") from None
         return cls(remaps=remaps, turn_range=turn, snake=dict(data.get("snake", {})),
                    sensing=dict(data.get("sensing", {})), sweep=dict(data.get("sweep", {})),
-                   fingerprint=fp_, version=str(data.get("snakenav_version", "unknown")), **H)
+                   fingerprint=fp_, version=str(data.get("snakenav_version", "unknown")),
+                   thresholds=dict(data.get("thresholds", {}) or {}), **H)
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)

@@ -44,6 +44,8 @@ SUBCOMMANDS: dict[str, str] = {
     "sweep": "snakenav.experiments.sweep",
     "train": "snakenav.rl.train",
     "reach": "snakenav.rl.reach",
+    "calibrate": "snakenav.experiments.calibrate",
+    "sensing-check": "snakenav.experiments.sensing_check",
 }
 
 

@@ -216,11 +216,10 @@ def load_switch(anisotropic: str = "anisotropic", isotropic: str = "isotropic", 
               for s in subs]
     if scales[0] != scales[1]:
         raise PolicyError(f"the switch's policies observe on different scales: {scales[0]} vs {scales[1]}")
-    if calibration is None:
+    if calibration is None:  # the shipped one, for the policies' snake and today's sensing (as reach runs them)
         meta = subs[0].meta
         snake = SnakeSpec.from_dict(meta["snake"]) if meta.get("snake") else None
-        sensing = FPFSpec(**meta["sensing"]) if meta.get("sensing") else None
-        calibration = load_calibration(snake=snake, sensing=sensing)
+        calibration = load_calibration(snake=snake, sensing=FPFSpec())
     sw = PolicySwitch(subs[0], subs[1], threshold=calibration.H_s, name=SWITCH, **switch_options)
     task = dict(subs[0].meta.get("task", {}))
     task.update(friction="court-I", remap=None)

@@ -355,6 +355,7 @@ class NavigationCore:
         reward = np.where(failed, 0.0, reward)
         com = out.com[:2]
         vel = (com - self.com) / self.T
+        self.vel = vel
         self.com = com.copy()
         self.dist = dist
         self.min_dist = np.minimum(self.min_dist, self.dist)
@@ -406,11 +407,27 @@ class NavigationCore:
         ], axis=1)
         return np.clip(obs, -1.0, 1.0).astype(np.float32)
 
+    def retarget(self, idx) -> np.ndarray:
+        """New targets for the slots ``idx`` (drawn by their generators) while their snakes go on
+        (rod, sensors and period count unchanged; zone bonuses re-armed); returns all observations."""
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        for b in idx:
+            self.target[:, b] = self._draw_target(int(b))
+        head = self.state.x[:2, -1, idx]
+        self.dist[idx] = np.hypot(*(self.target[:, idx] - head))
+        self.min_dist[idx] = self.dist[idx]
+        self.zones[:, idx] = self.dist[idx][None, :] < np.asarray(self.task.zone_radii)[:, None] * self.L
+        vel = getattr(self, "vel", np.zeros((2, self.n)))[:, idx]
+        self._obs[idx] = self._observe(idx, vel, self.H[:, idx])
+        return self._obs.copy()
+
     def keep(self, idx) -> None:
         """Keep only the slots ``idx`` (in that order): finished episodes leave the batch."""
         idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
         self.state = self.state.select(idx)
         self.rngs = [self.rngs[i] for i in idx]
+        if hasattr(self, "vel"):
+            self.vel = np.ascontiguousarray(self.vel[:, idx])
         for name in ("target", "com", "zones", "H"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[:, idx]))
         for name in ("dist", "steps", "episode_return", "min_dist", "_obs", "keys"):
