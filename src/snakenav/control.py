@@ -119,8 +119,10 @@ class ActController(Controller):
 
 
 def as_controller(obj) -> Controller:
-    """``obj`` itself if it is a :class:`Controller`, else an :class:`ActController` around it."""
-    if isinstance(obj, Controller):
+    """``obj`` itself if it is a controller (a :class:`Controller`, or any object with ``decide``,
+    ``start``, ``restart`` and ``keep``), else an :class:`ActController` around its ``act``."""
+    if isinstance(obj, Controller) or all(callable(getattr(obj, m, None)) for m in ("decide", "start", "restart",
+                                                                                     "keep")):
         return obj
     if not callable(getattr(obj, "act", None)):
         raise TypeError(f"a controller needs decide(sensed) or act(obs), got {type(obj).__name__}")

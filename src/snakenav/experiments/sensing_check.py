@@ -170,6 +170,23 @@ def thresholds_from(h1: dict[str, np.ndarray], warmup: int) -> dict[str, Any]:
     }
 
 
+def _load_checked_calibration(path):
+    """The calibration ``path`` (None: shipped), refused (InputError) unless it was made for the
+    shipped policies' snake and today's sensing."""
+    from ..calibration import CalibrationError, load_calibration  # noqa: PLC0415
+    from ..config import SnakeSpec  # noqa: PLC0415
+    from ..rl.policies import load_controller  # noqa: PLC0415
+    from ..runio import InputError  # noqa: PLC0415
+    from ..sensing import FPFSpec  # noqa: PLC0415
+
+    meta = load_controller(POLICIES[0]).meta
+    snake = SnakeSpec.from_dict(meta["snake"]) if meta.get("snake") else SnakeSpec()
+    try:
+        return load_calibration(path, snake=snake, sensing=FPFSpec())
+    except CalibrationError as exc:
+        raise InputError(str(exc)) from None
+
+
 def _policy_digests() -> dict[str, str]:
     import hashlib  # noqa: PLC0415
 
@@ -201,13 +218,9 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
 
     from tqdm import tqdm  # noqa: PLC0415
 
-    from ..calibration import CalibrationError, load_calibration  # noqa: PLC0415
-    from ..runio import InputError, create_run_folder, package_version, write_config  # noqa: PLC0415
+    from ..runio import create_run_folder, package_version, write_config  # noqa: PLC0415
 
-    try:
-        base = load_calibration(config.sweep_calibration)
-    except CalibrationError as exc:
-        raise InputError(str(exc)) from None
+    base = _load_checked_calibration(config.sweep_calibration)
     spec = config.measure
     out = Path(config.out or datetime.now().strftime("runs/calibrate-%Y%m%d-%H%M%S"))
     folder = create_run_folder(out, overwrite=config.overwrite)
@@ -325,13 +338,7 @@ def court_step_response(n: int, periods: int, calibration=None, seed: int = 0) -
 def sensing_check(config: SensingCheckConfig) -> dict[str, Any]:
     from tqdm import tqdm  # noqa: PLC0415
 
-    from ..calibration import CalibrationError, load_calibration  # noqa: PLC0415
-    from ..runio import InputError  # noqa: PLC0415
-
-    try:
-        cal = load_calibration(config.calibration)
-    except CalibrationError as exc:
-        raise InputError(str(exc)) from None
+    cal = _load_checked_calibration(config.calibration)
     spec = config.measure
     t0 = _time.perf_counter()
     total = len(POLICIES) * len(GROUNDS) * spec.seeds * spec.targets * spec.periods + config.step_targets * \

@@ -111,13 +111,24 @@ class PPOController(BatchController):
         return dict(self.meta.get("task", {}))
 
     def mean_std(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Mean and standard deviation (B, 2) of the policy's Gaussian at ``obs`` (B, 6)."""
+        """Mean and standard deviation (B, 2) of the policy's Gaussian at ``obs`` (B, 6).
+
+        Evaluated one snake at a time: a batched float32 matrix product rounds differently with
+        the batch size, and the snake's chaotic dynamics would amplify that into different runs
+        (the network is tiny; B forward passes cost far less than one period of physics)."""
         import torch  # noqa: PLC0415
 
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, len(OBS_LAYOUT))
+        mean = np.empty((obs.shape[0], len(ACTION_LAYOUT)))
+        std = np.empty_like(mean)
+        policy = self.model.policy
         with torch.no_grad():
-            t = torch.as_tensor(np.asarray(obs, dtype=np.float32)).to(self.model.policy.device)
-            dist = self.model.policy.get_distribution(t).distribution
-            return dist.mean.cpu().numpy().astype(np.float64), dist.stddev.cpu().numpy().astype(np.float64)
+            t = torch.as_tensor(obs).to(policy.device)
+            for b in range(obs.shape[0]):
+                dist = policy.get_distribution(t[b:b + 1]).distribution
+                mean[b] = dist.mean.cpu().numpy()[0]
+                std[b] = dist.stddev.cpu().numpy()[0]
+        return mean, std
 
     def decide(self, sensed: Sensed) -> Decision:
         mean, std = self.mean_std(sensed.obs)

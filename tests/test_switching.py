@@ -1,0 +1,262 @@
+"""Policy switching (the paper's Figure 3): controllers, the switch rule, courts in the task and
+in `snakenav reach`, the closed-loop calibration and the sensing check at tiny size."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from snakenav.cli import main  # noqa: E402
+from snakenav.control import Decision, PolicySwitch, Sensed, action_normals  # noqa: E402
+from snakenav.experiments.sensing_check import accuracies, thresholds_from  # noqa: E402
+from snakenav.rl.policies import load_controller, load_switch  # noqa: E402
+from snakenav.rl.task import REGIMES, NavigationCore, TaskSpec  # noqa: E402
+
+
+class _Fixed:
+    """A stateless sub-controller with one fixed action and remap regime."""
+
+    def __init__(self, action, regime):
+        self.action, self.regime, self.meta, self.name = np.asarray(action, float), regime, {}, f"fixed{regime}"
+
+    def start(self, n):
+        pass
+
+    def restart(self, idx):
+        pass
+
+    def keep(self, idx):
+        pass
+
+    def decide(self, sensed):
+        n = sensed.n
+        return Decision(np.tile(self.action, (n, 1)), np.full(n, self.regime), np.zeros(n, np.int64))
+
+
+def _sensed(H1, step):
+    H1 = np.atleast_1d(np.asarray(H1, float))
+    n = H1.size
+    step = np.broadcast_to(np.asarray(step, np.int64), (n,)).copy()
+    return Sensed(obs=np.zeros((n, 6), np.float32), H=np.stack([H1, np.zeros(n)]), time=step.astype(float),
+                  step=step, keys=np.arange(n, dtype=np.int64))
+
+
+def _switch(**kw):
+    return PolicySwitch(_Fixed([0.5, 0.5], 0), _Fixed([-0.5, -0.5], 1), threshold=0.2, **kw)
+
+
+@pytest.mark.parametrize("H_s", [0.2, 0.3141])
+def test_switch_flips_exactly_at_threshold(H_s):
+    sw = PolicySwitch(_Fixed([0.5, 0.5], 0), _Fixed([-0.5, -0.5], 1), threshold=H_s, warmup=1)
+    H1 = np.array([H_s - 1e-12, H_s, H_s + 1e-12, 0.0, 1.0, np.nextafter(H_s, 0.0)])
+    sw.start(H1.size)
+    d = sw.decide(_sensed(H1, 5))
+    assert d.active.tolist() == [1, 0, 0, 1, 0, 1]  # H1 < H_s -> isotropic (1), else anisotropic (0)
+    assert d.regime.tolist() == [1, 0, 0, 1, 0, 1]  # each snake gets the remap of the policy that acts
+    assert np.array_equal(d.actions[d.active == 0], np.tile([0.5, 0.5], (3, 1)))
+    assert np.array_equal(d.actions[d.active == 1], np.tile([-0.5, -0.5], (3, 1)))
+
+
+def test_switch_hysteresis_edges():
+    sw = _switch(hysteresis=0.05, warmup=1)
+    sw.start(1)
+    trace = [0.30, 0.151, 0.1500001, 0.149999, 0.20, 0.249999, 0.25, 0.20, 0.1499]
+    want = [0, 0, 0, 1, 1, 1, 0, 0, 1]  # to isotropic below H_s - d, back at H_s + d, kept in between
+    got = [int(sw.decide(_sensed([h], 3)).active[0]) for h in trace]
+    assert got == want
+
+
+def test_switch_warmup_and_initial_policy():
+    sw = _switch(warmup=4, initial="anisotropic")
+    sw.start(2)
+    for step in range(4):  # H1 says isotropic, but the warm-up runs the initial policy
+        assert sw.decide(_sensed([0.0, 0.01], step)).active.tolist() == [0, 0]
+    assert sw.decide(_sensed([0.0, 0.5], 4)).active.tolist() == [1, 0]
+    sw.restart([0])  # a new episode in slot 0 starts again with the initial policy
+    assert sw.decide(_sensed([0.0, 0.0], [0, 5])).active.tolist() == [0, 1]
+    sw.keep([1])
+    assert sw.active.tolist() == [1]
+    iso_first = _switch(warmup=2, initial="isotropic")
+    iso_first.start(1)
+    assert iso_first.decide(_sensed([0.9], 0)).active.tolist() == [1]
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(threshold=-1.0), "threshold H_s"), (dict(threshold=0.2, hysteresis=0.3), "hysteresis"),
+    (dict(threshold=0.2, warmup=0), "warmup"), (dict(threshold=0.2, initial="sand"), "initial"),
+])
+def test_switch_bad_values(kw, message):
+    with pytest.raises(ValueError, match=message):
+        PolicySwitch(_Fixed([0, 0], 0), _Fixed([0, 0], 1), **kw)
+
+
+def test_shipped_switch_sub_policies_keep_their_remap_and_action_mode():
+    sw = load_switch(seed=3)
+    aniso, iso = sw.subs
+    assert REGIMES[aniso.regime] == "anisotropic" and aniso.actions == "mean"
+    assert REGIMES[iso.regime] == "isotropic" and iso.actions == "sampled"  # the shipped isotropic default
+    assert iso.seed == 3
+    from snakenav.calibration import load_calibration
+    assert sw.threshold == load_calibration().H_s
+    # decisions of a mixed batch: each snake acts with the active sub-policy's actions and remap
+    obs = np.random.default_rng(0).uniform(-1, 1, (4, 6)).astype(np.float32)
+    sens = Sensed(obs=obs, H=np.array([[0.0, 0.9, 0.0, 0.9], [0.4] * 4]), time=np.full(4, 20.0),
+                  step=np.full(4, 20), keys=np.arange(4, dtype=np.int64))
+    sw.start(4)
+    d = sw.decide(sens)
+    assert d.active.tolist() == [1, 0, 1, 0] and d.regime.tolist() == [1, 0, 1, 0]
+    da, di = aniso.decide(sens), iso.decide(sens)
+    assert np.array_equal(d.actions[1], da.actions[1]) and np.array_equal(d.actions[0], di.actions[0])
+
+
+def test_sampled_actions_do_not_depend_on_the_batch():
+    pol = load_controller("isotropic", actions="sampled", seed=7)
+    rng = np.random.default_rng(1)
+    obs = rng.uniform(-1, 1, (5, 6)).astype(np.float32)
+    keys = np.array([11, 12, 13, 14, 15])
+    full = pol.decide(Sensed(obs, np.zeros((2, 5)), np.zeros(5), np.full(5, 3), keys))
+    one = pol.decide(Sensed(obs[2:3], np.zeros((2, 1)), np.zeros(1), np.full(1, 3), keys[2:3]))
+    assert np.array_equal(full.actions[2], one.actions[0])
+    mean = load_controller("isotropic", actions="mean").decide(Sensed(obs, np.zeros((2, 5)), np.zeros(5),
+                                                                      np.full(5, 3), keys))
+    assert not np.allclose(full.actions, mean.actions)  # sampling moves the actions
+    other_step = pol.decide(Sensed(obs, np.zeros((2, 5)), np.zeros(5), np.full(5, 4), keys))
+    assert not np.array_equal(other_step.actions, full.actions)  # new noise every period
+    z = action_normals(7, np.arange(4000), 0)
+    assert abs(z.mean()) < 0.05 and abs(z.std() - 1.0) < 0.05
+
+
+def test_per_snake_remap_regime():
+    core = NavigationCore(3, TaskSpec(friction="court-I", target_half_width=5.0), lanes=1)
+    a = np.array([[0.0, -0.6], [0.0, -0.6], [0.0, 0.2]])
+    _, ph = core.controls(a, regime=np.array([0, 1, 1]))
+    cal = core.calibration
+    assert ph[0] == pytest.approx(cal.remap(0.2, "anisotropic"))
+    assert ph[1] == pytest.approx(cal.remap(0.2, "isotropic"))
+    assert ph[2] == pytest.approx(cal.remap(0.6, "isotropic"))
+    _, default = core.controls(a)
+    assert default[1] == pytest.approx(cal.remap(0.2, "anisotropic"))  # a court's task default
+    with pytest.raises(ValueError, match="regime"):
+        core.controls(a, regime=np.array([0, 2, 1]))
+
+
+def test_task_start_pose_and_target_square():
+    L = 0.8
+    task = TaskSpec(friction="court-I", target_half_width=5.0, tail=(-1.0, 0.5), heading=np.pi / 2,
+                    targets=(-4.0, -2.0, -1.0, 0.0))
+    core = NavigationCore(6, task, lanes=1)
+    core.seed(range(6))
+    core.reset()
+    assert np.allclose(core.state.x[:2, 0], [[-1.0] * 6, [0.5] * 6], atol=1e-9)  # tail
+    assert np.allclose(core.state.x[0, -1], -1.0, atol=1e-9) and np.allclose(core.state.x[1, -1], 0.5 + L, atol=1e-3)
+    t = core.target
+    assert np.all((t[0] >= -4.0) & (t[0] <= -2.0) & (t[1] >= -1.0) & (t[1] <= 0.0))
+    assert np.ptp(t[0]) > 0.1  # drawn, not fixed
+    z = core.state.x[2]
+    assert np.allclose(z, 0.009, atol=1e-6)  # resting on the ground
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(tail=(3.9, 0.0)), "start pose off the court"),
+    (dict(tail=(0.0, 0.0), heading=np.pi / 2, target_half_width=0.9), "start pose off the court"),
+    (dict(targets=(-5.0, 0.0, 0.0, 1.0)), "off the court"),
+])
+def test_pose_or_targets_off_the_court_are_refused(kw, message):
+    task = TaskSpec(friction="court-I", **{"target_half_width": 5.0, **kw})
+    with pytest.raises(ValueError, match=message):
+        NavigationCore(1, task)
+
+
+def test_reach_switch_on_a_court_end_to_end(tmp_path, capsys):
+    out = tmp_path / "sw"
+    assert main(["reach", "--policy", "switch", "--friction", "court-I", "--half-width", "5", "--grid", "2",
+                 "--time", "3", "--targets", "-4", "-3", "-1", "0", "--warmup", "1", "--out", str(out),
+                 "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_targets"] == 4 and summary["friction"] == "court-I"
+    assert summary["target_square_m"] == [-4.0, -3.0, -1.0, 0.0]
+    assert 0.0 <= summary["fraction_of_periods_isotropic_policy"] <= 1.0
+    cfg = json.loads((out / "config.json").read_text())["config"]
+    assert cfg["switch"]["kind"] == "policy-switch" and cfg["switch"]["warmup_periods"] == 1
+    data = np.load(out / "reach.npz")
+    assert data["active"].shape == (4, 3) and set(np.unique(data["active"])) <= {0, 1}
+    assert np.all(data["active"][:, 0] == 0)  # the warm-up period runs the anisotropic policy
+    assert np.all(np.isfinite(data["H1"]))
+    assert np.allclose(data["targets"][0], [-4, -3, -4, -3]) and np.allclose(data["targets"][1], [-1, -1, 0, 0])
+    for name in ("heatmap.png", "trajectories.png", "actions.png"):
+        assert (out / name).stat().st_size > 0
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--policy", "switch", "--friction", "court-IX"], "court-IX"),
+    (["--policy", "switch", "--friction", "court-I", "--targets", "-5", "0", "0", "1"], "off the court"),
+    (["--policy", "switch", "--friction", "court-I", "--half-width", "5", "--tail", "3.9", "0"],
+     "start pose off the court"),
+    (["--policy", "steer", "--warmup", "3"], "--policy switch only"),
+    (["--policy", "switch", "--actions", "mean"], "own default action mode"),
+])
+def test_reach_bad_court_input(tmp_path, capsys, args, message):
+    with pytest.raises(SystemExit) as exc:
+        main(["reach", "--grid", "1", "--time", "1", "--out", str(tmp_path / "x"), "--no-progress", *args])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_stale_calibration_is_refused_by_the_sensing_check(tmp_path, capsys):
+    from snakenav.calibration import load_calibration
+    cal = load_calibration().to_dict()
+    cal["sensing"]["sigma_w"] = 0.2
+    cal["fingerprint"]["sensing"] = "0" * 16
+    path = tmp_path / "calibration.json"
+    path.write_text(json.dumps(cal))
+    with pytest.raises(SystemExit) as exc:
+        main(["sensing-check", "--calibration", str(path), "--seeds", "1", "--targets", "1", "--periods", "3",
+              "--warmup", "1", "--step-targets", "0", "--no-progress"])
+    assert exc.value.code == 2
+    assert "stale" in capsys.readouterr().err
+
+
+def test_thresholds_rule_on_known_distributions():
+    rng = np.random.default_rng(0)
+    h1 = {"anisotropic|anisotropic": rng.uniform(0.30, 0.50, (3, 20, 8)),
+          "isotropic|anisotropic": rng.uniform(0.26, 0.50, (3, 20, 8)),
+          "anisotropic|isotropic": rng.uniform(0.05, 0.20, (3, 20, 8)),
+          "isotropic|isotropic": rng.uniform(0.05, 0.22, (3, 20, 8))}
+    h1["isotropic|anisotropic"][:, :2] = 0.0  # a warm-up left out
+    th = thresholds_from(h1, warmup=2)
+    assert th["worst_case_accuracy_at_H_s"] == 1.0
+    assert 0.22 <= th["H_s"] <= 0.26  # inside the gap between the grounds
+    assert th["H_i"] < th["H_s"] < th["H_r"]
+    acc = accuracies(h1, th["H_s"], 2)
+    assert all(a == 1.0 for v in acc.values() for a in v)
+    assert min(accuracies(h1, th["H_s"], 0)["isotropic|anisotropic"]) < 1.0  # the warm-up counts when included
+    # overlapping grounds: the rule maximises the worst case
+    h1["isotropic|isotropic"][:, 5:] = rng.uniform(0.05, 0.28, (3, 15, 8))
+    th2 = thresholds_from(h1, warmup=2)
+    worst = min(min(v) for v in accuracies(h1, th2["H_s"], 2).values())
+    for h in (th2["H_s"] - 0.01, th2["H_s"] + 0.01):
+        assert min(min(v) for v in accuracies(h1, h, 2).values()) <= worst + 1e-12
+
+
+def test_calibrate_and_sensing_check_tiny(tmp_path, capsys):
+    cal_dir = tmp_path / "cal"
+    assert main(["calibrate", "--seeds", "1", "--targets", "2", "--periods", "6", "--warmup", "2",
+                 "--out", str(cal_dir), "--no-progress"]) == 0
+    cal = json.loads((cal_dir / "calibration.json").read_text())
+    th = cal["thresholds"]
+    assert th["source"] == "snakenav calibrate" and "rule" in th and th["measure"]["seeds"] == 1
+    assert cal["H_s"] == th["H_s"] and set(th["policies"]) == {"anisotropic", "isotropic"}
+    capsys.readouterr()
+    assert main(["sensing-check", "--calibration", str(cal_dir / "calibration.json"), "--seeds", "2",
+                 "--targets", "2", "--periods", "6", "--warmup", "2", "--step-targets", "2", "--step-periods", "4",
+                 "--json", "--no-progress"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    per = res["accuracy"]
+    assert len(per) == 4 and all(len(v) == 2 for v in per.values())
+    assert res["min_accuracy"] == min(min(v) for v in per.values())
+    assert res["threshold_H_s_N"] == cal["H_s"] and res["warmup_periods"] == 2
+    assert res["step_response"]["court"] == "court-I"
