@@ -260,3 +260,35 @@ def test_calibrate_and_sensing_check_tiny(tmp_path, capsys):
     assert res["min_accuracy"] == min(min(v) for v in per.values())
     assert res["threshold_H_s_N"] == cal["H_s"] and res["warmup_periods"] == 2
     assert res["step_response"]["court"] == "court-I"
+
+
+def test_train_on_a_court_with_start_pose_and_target_square(tmp_path):
+    from snakenav.rl.policies import load_controller as load
+    from snakenav.rl.train import TrainConfig, run_train
+
+    out = tmp_path / "court"
+    task = TaskSpec(friction="court-I", target_half_width=5.0, time_limit=6.0, tail=(0.5, -0.5), heading=0.3,
+                    targets=(-4.0, 4.0, -4.0, -2.0))
+    run_train(TrainConfig(total_steps=32, n_envs=4, n_steps=8, batch_size=16, n_epochs=1, checkpoint_every=32,
+                          progress=False, out=str(out), task=task))
+    pol = load(str(out))
+    t = pol.meta["task"]
+    assert t["friction"] == "court-I" and t["target_half_width"] == 5.0
+    assert tuple(t["tail"]) == (0.5, -0.5) and tuple(t["targets"]) == (-4.0, 4.0, -4.0, -2.0)
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["command"] == "train"
+
+
+def test_court_trace_tiny(tmp_path):
+    out = tmp_path / "trace"
+    assert main(["court-trace", "--time", "3", "--out", str(out)]) == 0
+    d = np.load(out / "trace.npz")
+    assert d["force_lateral"].shape == d["measurement_lateral"].shape == d["hhat_lateral"].shape == (300,)
+    # the filter's input is the noisy force: noise of std sigma_w / sqrt(dt) = 1 N around the force
+    resid = d["measurement_lateral"] - d["force_lateral"]
+    assert 0.8 < resid.std() < 1.2
+    assert d["H"].shape == (3, 2) and d["active"].tolist() == [0, 0, 0]  # warm-up: anisotropic policy
+    assert set(np.unique(d["ground"])) == {"anisotropic"}  # the start lies on court I's disc
+    s = json.loads((out / "trace.json").read_text())
+    assert s["labels"] == ["anisotropic", "isotropic"] and not s["success"]
+    assert (out / "trace.png").stat().st_size > 0

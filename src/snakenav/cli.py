@@ -46,6 +46,7 @@ SUBCOMMANDS: dict[str, str] = {
     "reach": "snakenav.rl.reach",
     "calibrate": "snakenav.experiments.calibrate",
     "sensing-check": "snakenav.experiments.sensing_check",
+    "court-trace": "snakenav.experiments.court_trace",
 }
 
 

@@ -371,3 +371,72 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index) -> list[
     fig.savefig(paths[-1], dpi=130)
     plt.close(fig)
     return paths
+
+
+def plot_court_trace(path, task, L: float, data, labels, threshold: float, title: str = "") -> Path:
+    """Figure 3a-b: the track on the court coloured by the active policy, and over time the
+    noisy lateral force (dots), h_hat_1 (line), H1 per period (squares) against H_s and the
+    active policy (shaded where the isotropic policy acts)."""
+    plt = _pyplot()
+    path = Path(path)
+    com, tgt = np.asarray(data["com"]) / L, np.asarray(data["target"]) / L
+    active = np.asarray(data["active"])
+    K = max(1, (com.shape[0] - 1) // max(active.size, 1))
+    fig = plt.figure(figsize=(11.0, 4.6), constrained_layout=True)
+    gs = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.9))
+    ax = fig.add_subplot(gs[:, 0])
+    hw = task.target_half_width
+    ext = (-hw, hw, -hw, hw)
+    try:
+        from .ground.courts import material_grid  # noqa: PLC0415
+        fmap = task.friction_map()
+        x = np.linspace(-hw, hw, 300)
+        X, Y = np.meshgrid(x, x)
+        m = material_grid(fmap, X * L, Y * L)
+        names = [mat.name for mat in fmap.materials]
+        aniso = names.index("anisotropic") if "anisotropic" in names else 0
+        ax.imshow((m == aniso).astype(float), origin="lower", extent=ext, cmap="Greys", vmin=-1.5, vmax=2.5,
+                  interpolation="nearest")
+    except (ValueError, AttributeError):
+        pass
+    colours = {0: "tab:red", 1: "tab:blue"}
+    for k in range(active.size):
+        seg = com[k * K: (k + 1) * K + 1]
+        ax.plot(seg[:, 0], seg[:, 1], "-", color=colours.get(int(active[k]), "k"), lw=1.4)
+    ax.plot(tgt[0], tgt[1], "*", color="gold", ms=14, mec="k")
+    ax.add_patch(plt.Circle((tgt[0], tgt[1]), task.success_radius, fill=False, color="k", lw=0.8))
+    for k, lab in enumerate(labels[:2]):
+        ax.plot([], [], "-", color=colours[k], label=f"{lab} policy" if len(labels) > 1 else lab)
+    ax.set_xlim(-hw, hw)
+    ax.set_ylim(-hw, hw)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [L]")
+    ax.set_ylabel("y [L]")
+    ax.legend(fontsize="x-small", loc="upper right")
+    ax.set_title("court (dark: anisotropic), centre-of-mass track", fontsize="small")
+
+    tf, tp = np.asarray(data["t_filter"]), np.asarray(data["t_period"])
+    a1 = fig.add_subplot(gs[0, 1])
+    a1.plot(tf, np.asarray(data["measurement_lateral"]), ".", color="tab:blue", ms=1.0, alpha=0.25,
+            label=r"noisy measurement $dZ/dt$")
+    a1.plot(tf, np.asarray(data["force_lateral"]), "-", color="0.6", lw=0.5, label="$F_l$ (noise-free)")
+    a1.plot(tf, np.asarray(data["hhat_lateral"]), "-", color="k", lw=0.8, label=r"$\hat h_1$")
+    a1.set_ylim(-1.5, 1.5)
+    a1.set_ylabel("lateral force [N]")
+    a1.legend(fontsize="x-small", loc="upper right", ncol=3)
+    a2 = fig.add_subplot(gs[1, 1], sharex=a1)
+    H1 = np.asarray(data["H"])[:, 0]
+    for k in range(active.size):
+        if int(active[k]) == 1:
+            a2.axvspan(tp[k] - 1.0 * (tp[0] if tp.size else 1.0), tp[k], color="tab:blue", alpha=0.12, lw=0)
+    a2.plot(tp, H1, "s", color="tab:red", ms=3.5, label="$H_1$ (per period)")
+    a2.axhline(threshold, color="k", ls="--", lw=0.9, label=f"$H_s$ = {threshold:.3f} N")
+    a2.set_ylim(0.0, max(0.7, float(np.nanmax(H1)) + 0.05 if H1.size else 0.7))
+    a2.set_xlabel("time [s]")
+    a2.set_ylabel("$H_1$ [N]")
+    a2.legend(fontsize="x-small", loc="upper right", title="shaded: isotropic policy", title_fontsize="x-small")
+    if title:
+        fig.suptitle(title, fontsize="small")
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path

@@ -1,0 +1,160 @@
+"""``snakenav court-trace``: one snake on a court with what it senses (the paper's Figure 3a-b).
+
+    snakenav court-trace --out runs/fig3b                        # switch, court I, target (-5 L, -1.25 L), 80 s
+    snakenav court-trace --policy anisotropic --court court-III --target 3 1 --out runs/trace
+
+The snake starts as in training (tail at ``--tail``, default the origin, heading +x) and is
+driven by ``--policy`` (default ``switch``, the paper's policy switch) until it reaches the
+target or the time is up.  The run folder holds ``trace.npz`` (per filter step: the noise-free
+mid-body lateral force F_l, the noisy measurement the filter receives F_l + sigma_w xi /
+sqrt(dt) (the same numbers as inside the engine), the group estimate h_hat_1; per period: H1,
+H2, the active policy, the actions; per sample: the centre-of-mass and the material under it),
+``trace.json`` (outcome, switching times) and ``trace.png``: the court with the track coloured
+by the active policy, and the sensing over time against H_s (Figure 3b).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import SnakeSpec
+
+
+def _opt(help: str, **kw) -> dict[str, Any]:
+    return {"help": help, **kw}
+
+
+@dataclass(frozen=True)
+class CourtTraceConfig:
+    """One snake on a court, with its sensing trace."""
+
+    policy: str = field(default="switch", metadata=_opt(
+        "'switch' (the paper's policy switch), a shipped policy name, a policy .zip or run folder", metavar="NAME"))
+    court: str = field(default="court-I", metadata=_opt("friction court or preset", metavar="COURT"))
+    half_width: float = field(default=5.0, metadata=_opt("court half-width [L]", metavar="H"))
+    target: tuple[float, ...] = field(default=(-4.0, -1.0), metadata=_opt(
+        "target X Y [m] (default: the paper's (-5 L, -1.25 L) for L = 0.8 m)", metavar="M"))
+    tail: tuple[float, ...] = field(default=(0.0, 0.0), metadata=_opt("start position of the tail X Y [m]",
+                                                                      metavar="M"))
+    heading: float = field(default=0.0, metadata=_opt("start heading [rad] from +x", metavar="RAD"))
+    time: float = field(default=80.0, metadata=_opt("time limit [s] (whole periods)", metavar="S"))
+    seed: int = field(default=0, metadata=_opt("episode seed (sensor noise, sampled actions)", metavar="S"))
+    out: str | None = field(default=None, metadata=_opt("run folder (default: runs/court-trace-<date>)",
+                                                       metavar="DIR"))
+    overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
+
+    def __post_init__(self) -> None:
+        for name in ("target", "tail"):
+            v = getattr(self, name)
+            if not isinstance(v, tuple) or len(v) != 2 or not all(
+                    isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v):
+                raise ValueError(f"{name} needs 2 finite values X Y [m], got {v!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _noise(seeds: int, counter0: int, n: int) -> np.ndarray:
+    """The engine's measurement noise xi of the lateral group for one snake: n values from counter0."""
+    from ..sensing import gaussian  # noqa: PLC0415
+
+    return np.array([gaussian(np.int64(seeds), np.int64(0), np.int64(counter0 + k)) for k in range(n)])
+
+
+def court_trace(config: CourtTraceConfig) -> Path:
+    from datetime import datetime  # noqa: PLC0415
+
+    from ..ground.courts import material_grid  # noqa: PLC0415
+    from ..rl.policies import PolicyError, load_controller, load_switch, policy_task  # noqa: PLC0415
+    from ..rl.reach import sensed_of  # noqa: PLC0415
+    from ..rl.task import NavigationCore  # noqa: PLC0415
+    from ..runio import InputError, create_run_folder, write_config  # noqa: PLC0415
+
+    try:
+        ctrl = load_switch(seed=config.seed) if config.policy == "switch" else load_controller(config.policy,
+                                                                                                seed=config.seed)
+        base = policy_task(ctrl.meta)
+        task = replace(base, friction=config.court, remap=base.remap_regime, target_half_width=config.half_width,
+                       tail=config.tail, heading=config.heading, time_limit=float(config.time))
+        snake = SnakeSpec.from_dict(ctrl.meta["snake"]) if ctrl.meta.get("snake") else SnakeSpec()
+        core = NavigationCore(1, task, snake, lanes=1)
+        target = np.asarray(config.target, dtype=np.float64).reshape(2, 1)
+        core.seed([config.seed])
+        obs = core.reset(targets=target)
+    except (PolicyError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    out = Path(config.out or datetime.now().strftime("runs/court-trace-%Y%m%d-%H%M%S"))
+    folder = create_run_folder(out, overwrite=config.overwrite)
+    write_config(folder, "court-trace", {**config.to_dict(), "task": task.to_dict()})
+    labels = tuple(getattr(ctrl, "labels", ("policy",)))
+    ctrl.start(1)
+    sens = core.sensing
+    hdt = sens.update_dt
+    F, noisy, hhat, H, active, acts, com = [], [], [], [], [], [], [core.com[:, 0].copy()]
+    success = failed = False
+    for _ in range(core.max_steps):
+        c0 = int(core.state.sensors.count[0])
+        seed = int(core.state.sensors.seed[0])
+        dec = ctrl.decide(sensed_of(core, obs))
+        obs, _, term, trunc, infos = core.step(dec.actions, regime=dec.regime)
+        o = core.last_output
+        f = o.sensed_forces[:, 0, 0]
+        F.append(f)
+        noisy.append(f + sens.sigma_w / math.sqrt(hdt) * _noise(seed, c0, f.size))
+        hhat.append(o.hhat[:, 0, 0])
+        H.append(core.H[:, 0].copy())
+        active.append(int(np.asarray(dec.active)[0]))
+        acts.append(np.asarray(dec.actions)[0])
+        com.append(core.last_com_track[:, :, 0])
+        success, failed = bool(infos[0]["success"]), bool(infos[0]["failed"])
+        if term[0] or trunc[0]:
+            break
+    F, noisy, hhat = np.concatenate(F), np.concatenate(noisy), np.concatenate(hhat)
+    H, active, acts = np.stack(H), np.asarray(active), np.stack(acts)
+    com = np.concatenate([com[0][None]] + com[1:])  # (samples + 1, 2)
+    fmap = core.friction_map
+    names = np.array([m.name for m in fmap.materials])
+    ground = names[material_grid(fmap, com[:, 0], com[:, 1])]
+    t_filter = hdt * np.arange(1, F.size + 1)
+    t_period = core.T * np.arange(1, H.shape[0] + 1)
+    t_sample = core.T / core.snake.samples_per_period * np.arange(com.shape[0])
+    np.savez_compressed(folder / "trace.npz", t_filter=t_filter, force_lateral=F, measurement_lateral=noisy,
+                        hhat_lateral=hhat, t_period=t_period, H=H, active=active, actions=acts, t_sample=t_sample,
+                        com=com, ground=ground.astype("U16"), target=target[:, 0])
+    threshold = getattr(ctrl, "threshold", core.calibration.H_s)
+    # the decision of period k is taken at its start, k T
+    switches = [float(k * core.T) for k in range(1, active.size) if active[k] != active[k - 1]]
+    summary = {"success": success, "failed": failed, "time_s": float(t_period[-1]),
+               "final_distance_L": float(core.dist[0] / core.L), "threshold_H_s_N": float(threshold),
+               "switch_times_s": switches, "labels": list(labels),
+               "fraction_isotropic_policy": float((active == 1).mean()) if len(labels) > 1 else None}
+    (folder / "trace.json").write_text(json.dumps(summary, indent=2) + "\n")
+    from ..plots import plot_court_trace  # noqa: PLC0415
+    plot_court_trace(folder / "trace.png", task, core.L, np.load(folder / "trace.npz"), labels, threshold,
+                     title=f"{config.policy} on {config.court}: " + ("reached" if success else "missed") +
+                     f" in {t_period[-1]:g} s")
+    return folder
+
+
+Config = CourtTraceConfig
+
+
+def run(config: CourtTraceConfig) -> None:
+    folder = court_trace(config)
+    s = json.loads((folder / "trace.json").read_text())
+    print(f"snakenav court-trace: {'reached' if s['success'] else 'missed'} the target in {s['time_s']:g} s "
+          f"(final distance {s['final_distance_L']:.2f} L; policy switches at {s['switch_times_s']} s); "
+          f"wrote {folder}")
+
+
+HELP = "one snake on a court with its sensing trace: force, h_hat, H1 against H_s, active policy (Figure 3b)"
+
+__all__ = ["CourtTraceConfig", "court_trace"]
