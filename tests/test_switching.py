@@ -100,6 +100,7 @@ def test_shipped_switch_sub_policies_keep_their_remap_and_action_mode():
     assert REGIMES[aniso.regime] == "anisotropic" and aniso.actions == "mean"
     assert REGIMES[iso.regime] == "isotropic" and iso.actions == "sampled"  # the shipped isotropic default
     assert iso.seed == 3
+    assert sw.warmup == 8 and sw.hysteresis == 0.0  # the documented defaults (docs/sensing.md)
     from snakenav.calibration import load_calibration
     assert sw.threshold == load_calibration().H_s
     # decisions of a mixed batch: each snake acts with the active sub-policy's actions and remap

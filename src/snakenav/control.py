@@ -40,7 +40,7 @@ __all__ = ["Sensed", "Decision", "Controller", "ActController", "PolicySwitch", 
            "action_normals", "SWITCH_WARMUP", "SWITCH_HYSTERESIS"]
 
 # The switch's defaults (docs/sensing.md, "The policy switch", gives the measurements behind them)
-SWITCH_WARMUP = 3  # periods run with the initial policy after a reset, while the filter settles
+SWITCH_WARMUP = 8  # periods run with the initial policy after a reset, while the filter settles
 SWITCH_HYSTERESIS = 0.0  # N: the paper's rule, one threshold
 
 
