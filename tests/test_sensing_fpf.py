@@ -246,13 +246,14 @@ def test_spec_rejects_bad_values(field, value):
 def test_spec_defaults_are_the_labs_but_sigma_w_step_and_schedule():
     """The lab's N, omega spread and initial eta = 1/s; sigma_w = 0.1 (lab 0.2); filter step 0.01 s
     (lab 0.05 s: at sigma_w = 0.1 one 0.05 s step kicks the phases by up to ~0.5 rad); eta decreasing
-    as eta0 tau / (tau + t), tau = 5 s, floored at 0.1/s (a constant eta = 1/s keeps the weights
-    noisy, ~sigma_w sqrt(eta / 2) each, and biases H upward). docs/sensing.md has the measurements."""
+    as eta0 tau / (tau + t), tau = 5 s, floored at 0.4/s (a constant eta = 1/s keeps the weights
+    noisy, ~sigma_w sqrt(eta / 2) each, and biases H upward; the floor lets H1 follow a change of
+    ground within seconds). docs/sensing.md has the measurements."""
     spec = FPFSpec()
     assert (spec.n_oscillators, spec.omega_spread, spec.period, spec.sigma_w, spec.learning_rate,
             spec.learning_time, spec.learning_rate_min, spec.update_dt) == (100, 0.01, 1.0, 0.1, 1.0, 5.0, 0.4, 0.01)
-    assert spec.eta_schedule == (1.0, 5.0, 0.1)
-    assert FPFSpec(learning_time=None).eta_schedule == (1.0, math.inf, 0.1)
+    assert spec.eta_schedule == (1.0, 5.0, 0.4)
+    assert FPFSpec(learning_time=None).eta_schedule == (1.0, math.inf, 0.4)
     assert FPFSpec(learning_rate=0.05).eta_schedule == (0.05, 5.0, 0.05)  # floor capped at eta0
     with pytest.raises(Exception):
         spec.sigma_w = 1.0  # frozen
