@@ -293,3 +293,28 @@ def test_court_trace_tiny(tmp_path):
     s = json.loads((out / "trace.json").read_text())
     assert s["labels"] == ["anisotropic", "isotropic"] and not s["success"]
     assert (out / "trace.png").stat().st_size > 0
+
+
+def test_court_compare_classifies_switch_fresh_and_mix_match(tmp_path, capsys):
+    from snakenav.rl.train import TrainConfig, run_train
+
+    pol = tmp_path / "fresh-I"
+    run_train(TrainConfig(total_steps=16, n_envs=2, n_steps=8, batch_size=16, n_epochs=1, checkpoint_every=16,
+                          progress=False, out=str(pol), task=TaskSpec(friction="court-I", target_half_width=5.0,
+                                                                      time_limit=4.0)))
+    common = ["--grid", "1", "--time", "2", "--half-width", "5", "--no-progress"]
+    runs = {"fresh": ["--policy", str(pol), "--friction", "court-I"],
+            "mix": ["--policy", str(pol), "--friction", "court-III"],
+            "switch": ["--policy", "switch", "--friction", "court-I", "--warmup", "1"]}
+    for name, args in runs.items():
+        assert main(["reach", *args, *common, "--out", str(tmp_path / name)]) == 0
+    fig = tmp_path / "fig3e.png"
+    assert main(["court-compare", *(str(tmp_path / n) for n in runs), "--out", str(fig)]) == 0
+    rows = {r["run"].rsplit("/", 1)[-1]: r for r in json.loads(fig.with_suffix(".json").read_text())}
+    assert rows["fresh"]["kind"] == "fresh" and rows["fresh"]["trained_on"] == "court-I"
+    assert rows["mix"]["kind"] == "mix-match" and rows["mix"]["court"] == "court-III"
+    assert rows["switch"]["kind"] == "switch"
+    assert fig.stat().st_size > 0
+    with pytest.raises(SystemExit) as exc:
+        main(["court-compare", str(tmp_path), "--out", str(fig)])
+    assert exc.value.code == 2 and "not a finished" in capsys.readouterr().err

@@ -47,6 +47,7 @@ SUBCOMMANDS: dict[str, str] = {
     "calibrate": "snakenav.experiments.calibrate",
     "sensing-check": "snakenav.experiments.sensing_check",
     "court-trace": "snakenav.experiments.court_trace",
+    "court-compare": "snakenav.experiments.court_compare",
 }
 
 
@@ -123,8 +124,9 @@ def add_config_options(parser, cls, prefix: str = "", owner: str | None = None,
         default = _default_of(f)
         text = meta.pop("help", f"{owner}.{f.name}" if owner else f.name)
         if meta.pop("positional", False):
+            item = typing.get_args(tp)[0] if typing.get_origin(tp) is tuple else tp
             parser.add_argument(prefix + f.name, metavar=meta.pop("metavar", f.name.upper()),
-                                help=text.replace("%", "%%"), type=tp, **meta)
+                                help=text.replace("%", "%%"), type=item, **meta)
             continue
         kw: dict[str, Any] = {"dest": prefix + f.name, "default": argparse.SUPPRESS}
         if tp is bool:

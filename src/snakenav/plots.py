@@ -440,3 +440,39 @@ def plot_court_trace(path, task, L: float, data, labels, threshold: float, title
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return path
+
+
+def plot_court_compare(path, rows) -> Path:
+    """Figure 3e: success per court, one bar per controller kind (switch, fresh), with the
+    mix-match runs' range shaded."""
+    plt = _pyplot()
+    path = Path(path)
+    courts = sorted({r["court"] for r in rows}, key=lambda c: (len(c), c))
+    kinds = [k for k in ("switch", "fresh", "other") if any(r["kind"] == k for r in rows)]
+    colours = {"switch": "tab:red", "fresh": "tab:blue", "other": "0.5"}
+    fig, ax = plt.subplots(figsize=(1.6 + 1.5 * len(courts), 3.6), constrained_layout=True)
+    width = 0.8 / max(len(kinds), 1)
+    for i, court in enumerate(courts):
+        mix = [r["success_rate"] for r in rows if r["court"] == court and r["kind"] == "mix-match"]
+        if mix:
+            ax.fill_between([i - 0.45, i + 0.45], 100 * min(mix), 100 * max(mix), color="0.85", lw=0,
+                            label="mix-match range" if i == 0 else None)
+        for j, kind in enumerate(kinds):
+            vals = [r for r in rows if r["court"] == court and r["kind"] == kind]
+            if not vals:
+                continue
+            v = vals[0]
+            x = i - 0.4 + (j + 0.5) * width
+            ax.bar(x, 100 * v["success_rate"], width * 0.9, color=colours[kind],
+                   label=kind if i == courts.index(next(r["court"] for r in rows if r["kind"] == kind)) else None)
+            ax.text(x, 100 * v["success_rate"] + 1, f"{100 * v['success_rate']:.1f}", ha="center", fontsize=7)
+            ax.text(x, 2, f"{v['grid']}$^2$", ha="center", fontsize=6, color="w")
+    ax.set_xticks(range(len(courts)))
+    ax.set_xticklabels(courts)
+    ax.set_ylim(0, 105)
+    ax.set_ylabel("targets reached [%]")
+    ax.legend(fontsize="x-small", loc="lower right")
+    ax.set_title("reachability per court (grid size at the bar's foot)", fontsize="small")
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path

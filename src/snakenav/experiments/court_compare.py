@@ -1,0 +1,96 @@
+"""``snakenav court-compare``: success per court of several controllers (the paper's Figure 3e).
+
+    snakenav court-compare runs/reach-switch-court-I runs/reach-fresh-court-I runs/reach-switch-court-II ... \\
+        --out runs/fig3e.png
+
+Reads the ``summary.json`` and ``config.json`` of ``snakenav reach`` run folders and draws, per
+court, one bar per controller: the policy switch (``--policy switch``) and the policy trained
+on that court ("fresh": a policy whose training court is the court it is tested on).  Runs of a
+policy trained on another court are the paper's mix-match runs: their lowest and highest
+success on a court give the shaded band.  Writes the figure and a ``.json`` table beside it.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+def _opt(help: str, **kw) -> dict[str, Any]:
+    return {"help": help, **kw}
+
+
+@dataclass(frozen=True)
+class CourtCompareConfig:
+    """Success per court of the reach runs given."""
+
+    runs: tuple[str, ...] = field(default=(), metadata=_opt("reach run folders", positional=True, nargs="+",
+                                                            metavar="RUN"))
+    out: str = field(default="court-compare.png", metadata=_opt("figure path (.png); the table goes beside it "
+                                                                "as .json", metavar="FILE"))
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def classify(folder: Path) -> dict[str, Any]:
+    """One reach run: its court, its controller's kind (switch, fresh, mix-match, other), success."""
+    from ..runio import InputError  # noqa: PLC0415
+
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+        cfg = json.loads((folder / "config.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{str(folder)!r} is not a finished `snakenav reach` run folder ({exc})") from None
+    if cfg.get("command") != "reach":
+        raise InputError(f"{str(folder)!r} holds a `snakenav {cfg.get('command')}` run, not a reach run")
+    court = summary["friction"]
+    policy = summary["policy"]
+    trained_on = None
+    if policy == "switch":
+        kind = "switch"
+    else:
+        from ..rl.policies import PolicyError, load_controller  # noqa: PLC0415
+        try:
+            trained_on = load_controller(policy).meta.get("task", {}).get("friction")
+        except (PolicyError, ValueError):
+            trained_on = None
+        kind = "fresh" if trained_on == court else ("mix-match" if trained_on and trained_on.startswith("court")
+                                                     else "other")
+    return {"run": str(folder), "court": court, "policy": policy, "kind": kind, "trained_on": trained_on,
+            "success_rate": float(summary["success_rate"]), "grid": int(summary["grid"]),
+            "time_limit_s": float(summary["time_limit"]), "wall_time_s": float(summary.get("wall_time_s", 0.0))}
+
+
+def court_compare(config: CourtCompareConfig) -> Path:
+    from ..plots import plot_court_compare  # noqa: PLC0415
+    from ..runio import InputError  # noqa: PLC0415
+
+    if not config.runs:
+        raise InputError("give at least one reach run folder")
+    rows = [classify(Path(r)) for r in config.runs]
+    out = Path(config.out)
+    if out.suffix.lower() != ".png":
+        raise InputError(f"--out must name a .png file, got {config.out!r}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(rows, indent=2) + "\n")
+    plot_court_compare(out, rows)
+    return out
+
+
+Config = CourtCompareConfig
+
+
+def run(config: CourtCompareConfig) -> None:
+    out = court_compare(config)
+    for r in json.loads(out.with_suffix(".json").read_text()):
+        print(f"  {r['court']:10s} {r['kind']:9s} {r['policy']:28s} {100 * r['success_rate']:5.1f} % "
+              f"({r['grid']} x {r['grid']}, {r['time_limit_s']:g} s)")
+    print(f"snakenav court-compare: wrote {out}")
+
+
+HELP = "success per court of reach runs: switch vs fresh policies with mix-match bounds (Figure 3e)"
+
+__all__ = ["CourtCompareConfig", "court_compare", "classify"]
