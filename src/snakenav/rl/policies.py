@@ -233,7 +233,7 @@ def load_switch(anisotropic: str = "anisotropic", isotropic: str = "isotropic", 
         calibration = load_calibration(snake=snake, sensing=FPFSpec())
     sw = PolicySwitch(subs[0], subs[1], threshold=calibration.H_s, name=SWITCH, **switch_options)
     task = dict(subs[0].meta.get("task", {}))
-    task.update(friction="court-I", remap=None)
+    task.update(friction="court-I", remap=None, target_half_width=5.0, time_limit=80.0)  # the paper's courts
     sw.meta = {**subs[0].meta, "task": task, "kind": "policy-switch", "switch": sw.describe()}
     sw.actions = "auto"
     return sw

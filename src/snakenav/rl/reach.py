@@ -54,7 +54,9 @@ class ReachConfig:
     friction: str | None = field(default=None, metadata=_opt(
         "ground: friction preset or court (default: the policy's training ground)", metavar="PRESET"))
     grid: int = field(default=49, metadata=_opt("targets per side of the N x N grid", metavar="N"))
-    time: float = field(default=40.0, metadata=_opt("time limit per target [s] (whole periods)", metavar="S"))
+    time: float | None = field(default=None, metadata=_opt(
+        "time limit per target [s] (whole periods; default: the policy's training time limit, 40 s for the shipped "
+        "flat policies, 80 s for the switch as on the paper's courts)", metavar="S"))
     success_radius: float = field(default=0.3, metadata=_opt("success: final head-target distance below this [L]",
                                                              metavar="D"))
     actions: str = field(default="auto", metadata=_opt(
@@ -93,8 +95,8 @@ class ReachConfig:
             raise ValueError(f"success_radius must be a finite number > 0 L, got {self.success_radius!r}")
         if isinstance(self.chunk, bool) or not isinstance(self.chunk, int) or self.chunk < 1:
             raise ValueError(f"chunk must be an int >= 1, got {self.chunk!r}")
-        if isinstance(self.time, bool) or not isinstance(self.time, (int, float)) or not math.isfinite(self.time) \
-                or self.time <= 0:
+        if self.time is not None and (isinstance(self.time, bool) or not isinstance(self.time, (int, float))
+                                      or not math.isfinite(self.time) or self.time <= 0):
             raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
         if self.policy != "switch":
             given = [n for n in ("hysteresis", "warmup") if getattr(self, n) is not None]
@@ -242,8 +244,9 @@ def _policy_task(controller, config: ReachConfig) -> TaskSpec:
     given = {k: getattr(config, k) for k in ("tail", "heading", "targets") if getattr(config, k) is not None}
     if config.half_width is not None:
         given["target_half_width"] = float(config.half_width)
+    time_limit = base.time_limit if config.time is None else float(config.time)
     return replace(base, friction=config.friction or base.friction, remap=base.remap_regime,
-                   time_limit=float(config.time), success_radius=float(config.success_radius), **given)
+                   time_limit=time_limit, success_radius=float(config.success_radius), **given)
 
 
 def _policy_snake(controller, config: ReachConfig) -> SnakeSpec:
@@ -306,7 +309,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
         torch.manual_seed(int(config.seed))
     task = _policy_task(controller, config)
     snake = _policy_snake(controller, config)
-    config = replace(config, snake=snake)
+    config = replace(config, snake=snake, time=task.time_limit)  # the time limit used is recorded
     task.max_steps(snake.period)
     task.check_pose(snake.length)
     if getattr(controller, "describe", None) is not None:
