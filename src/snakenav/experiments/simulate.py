@@ -16,6 +16,8 @@ run folder holds:
   (P+1, 3, n+1, B) [m] node positions at the end of every interval (row 0: the start);
   ``contact_lateral`` / ``contact_vertical`` (P, n, B) [N] interval means; per snake
   ``lift``, ``phase``, ``finite``, ``fail_time``;
+* ``bodies.npz`` with ``--record-bodies HZ``: every snake's nodes at HZ frames per second
+  (:mod:`snakenav.viewer.record`), for ``snakenav view`` and ``snakenav video``;
 * ``summary.csv``: one row per snake (displacement of the centre of mass, heading change,
   finite flag, failure);
 * ``top_view.png`` (over the court's regions or the terrain's elevation when given) and
@@ -79,6 +81,10 @@ class SimulateConfig:
     heading_spread: float = field(default=0.0, metadata=_opt(
         "standard deviation of random initial headings [rad] (0: all along +x)"))
     snapshots: int = field(default=5, metadata=_opt("body snapshots drawn in the figures"))
+    record_bodies: float = field(default=0.0, metadata=_opt(
+        "record every snake's whole body at this many frames per second for `snakenav view` / "
+        "`snakenav video` (bodies.npz; 0: off, the viewer then shows the bodies at the period ends)",
+        metavar="HZ"))
     progress: bool = field(default=True, metadata=_opt("show a progress bar of simulated time"))
     snake: SnakeSpec = field(default_factory=SnakeSpec)
     load: MeshLoad = field(default_factory=MeshLoad)
@@ -113,6 +119,9 @@ class SimulateConfig:
             raise ValueError(f"heading_spread must be >= 0 rad, got {self.heading_spread!r}")
         if not isinstance(self.snapshots, int) or self.snapshots < 1:
             raise ValueError(f"snapshots must be an int >= 1, got {self.snapshots!r}")
+        from ..viewer.record import check_record_rate  # noqa: PLC0415
+
+        check_record_rate(self.record_bodies, self.snake)
 
     @property
     def sample_interval(self) -> float:
@@ -171,8 +180,9 @@ def run_simulate(config: SimulateConfig) -> Path:
     from tqdm import tqdm  # noqa: PLC0415
 
     from .. import plots  # noqa: PLC0415
-    from ..rod.model import Control, advance, build_model, init_state  # noqa: PLC0415
+    from ..rod.model import Control, build_model, init_state  # noqa: PLC0415
     from ..runio import InputError, create_run_folder, write_config, write_csv, write_npz  # noqa: PLC0415
+    from ..viewer.record import BodyRecorder, advance_recorded, size_note  # noqa: PLC0415
 
     spec = config.snake
     B = config.batch
@@ -200,10 +210,16 @@ def run_simulate(config: SimulateConfig) -> Path:
     off_ground = np.zeros(B, dtype=np.int64)
     reported = np.zeros(B, dtype=bool)
     t = 0.0
+    hz = config.record_bodies
+    bodies = BodyRecorder(hz, state.x) if hz else None
+    if hz:
+        print(size_note("simulate", hz, config.time, spec.n_elem + 1, B), file=sys.stderr)
     with tqdm(total=config.time, unit="s", desc="simulated time", disable=not config.progress,
               file=sys.stderr, bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s [{elapsed}<{remaining}]") as bar:
         for duration in config.intervals():
-            state, step = advance(model, state, control, duration)
+            state, step, frames, offsets = advance_recorded(model, state, control, duration, hz=hz)
+            if bodies is not None:
+                bodies.add(t, frames, offsets)
             K = step.com_track.shape[0]
             times.append(t + duration * np.arange(1, K + 1) / K)
             coms.append(step.com_track)
@@ -228,6 +244,8 @@ def run_simulate(config: SimulateConfig) -> Path:
               heading=heading, nodes=nodes, contact_lateral=np.stack(c_lat),
               contact_vertical=np.stack(c_vert), off_ground=off_ground, lift=lift, phase=phase, finite=finite,
               fail_time=state.fail_time, heading0=heading0)
+    if bodies is not None:
+        bodies.save(folder, radius=spec.radius, length=spec.length)
 
     ground_name = config.court or config.friction
     disp = com[-1] - com[0]

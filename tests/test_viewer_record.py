@@ -1,0 +1,70 @@
+"""Body recording (``--record-bodies``): the motion is the unrecorded one bit for bit, frames
+land at the requested rate, bad rates are refused with the allowed ones."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from snakenav import cli
+from snakenav.config import SnakeSpec
+from snakenav.viewer.record import BODIES, check_record_rate, estimate_bytes, frames_per_interval
+
+TINY = ["--n-elem", "16", "--dt", "2.5e-4", "--no-progress"]
+
+
+def _simulate(out, *extra):
+    return cli.main(["simulate", "--friction", "anisotropic", "--lift", "1", "--phase", "0.2", "0.7", *TINY,
+                     "--out", str(out), *extra])
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("record")
+    # 2.5 s: two whole periods and a half-period remainder (a shorter last interval)
+    assert _simulate(root / "plain", "--time", "2.5") == 0
+    assert _simulate(root / "rec", "--time", "2.5", "--record-bodies", "4") == 0
+    return root
+
+
+def test_recording_does_not_change_the_motion(runs):
+    a = np.load(runs / "plain" / "trajectories.npz")
+    b = np.load(runs / "rec" / "trajectories.npz")
+    for key in ("com", "nodes", "heading", "time"):
+        assert np.array_equal(a[key], b[key]), key
+    assert not (runs / "plain" / BODIES).exists()  # off by default
+
+
+def test_frames_at_the_rate_and_equal_to_the_period_end_nodes(runs):
+    bodies = np.load(runs / "rec" / BODIES)
+    traj = np.load(runs / "rec" / "trajectories.npz")
+    t = bodies["time"]
+    assert np.allclose(t, np.arange(11) * 0.25)  # 4 Hz over 2.5 s, the start included
+    x = bodies["x"]
+    assert x.shape == (11, 3, 17, 2) and x.dtype == np.float32
+    # the frames at t = 1 s and 2 s are the nodes stored at the period ends
+    for k, row in ((4, 1), (8, 2)):
+        assert np.array_equal(x[k], traj["nodes"][row].astype(np.float32))
+    assert np.array_equal(x[-1], traj["nodes"][-1].astype(np.float32))
+    assert list(bodies["snake"]) == [0, 1] and float(bodies["radius"]) == SnakeSpec().radius
+
+
+@pytest.mark.parametrize("hz", [3.0, 0.5, 40.0, -1.0, float("nan")])
+def test_bad_rates_refused_with_the_allowed_ones(hz):
+    with pytest.raises(ValueError, match="record_bodies"):
+        check_record_rate(hz, SnakeSpec())
+    if hz == 3.0:
+        with pytest.raises(ValueError, match="allowed: 1, 2, 4, 5, 10, 20 Hz"):
+            frames_per_interval(hz, SnakeSpec())
+
+
+def test_cli_refuses_bad_rate(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        _simulate(tmp_path / "x", "--time", "1", "--record-bodies", "3")
+    assert exc.value.code == 2
+    assert "record_bodies = 3 Hz" in capsys.readouterr().err
+
+
+def test_size_estimate():
+    # 3 snakes, 51 nodes, 20 s at 10 Hz: 201 frames of 3 x 51 x 3 float32
+    assert estimate_bytes(10, 20, 51, 3) == 201 * 3 * 51 * 3 * 4
