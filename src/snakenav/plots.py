@@ -286,8 +286,15 @@ def _draw_court_boundary(ax, task, L: float, extent) -> None:
         ax.contour(x, y, m, levels=[0.5], colors="w", linewidths=1.2, linestyles="--")
 
 
-def plot_reach(folder, config, task, targets, res, tracks, track_index) -> list[Path]:
-    """The reachability figures of ``snakenav reach``: heatmap, action distributions, tracks."""
+def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tracks=None) -> list[Path]:
+    """The reachability figures of ``snakenav reach``: heatmap, action distributions, tracks.
+
+    ``trajectories.png`` draws each example's head track (head_tracks (k, steps+1, 2) [m]: the
+    head at the end of every step, where success is checked) over its centre-of-mass track
+    (faint), its success circle, and marks a reached target with a star and a missed one with
+    a cross at the target and a cross at the head's final position.  Without head tracks (an
+    old run folder) it draws the centre-of-mass tracks only and says so.
+    """
     plt = _pyplot()
     folder = Path(folder)
     L = config.snake.length
@@ -351,22 +358,41 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index) -> list[
     hw = task.target_half_width
     ax.add_patch(plt.Rectangle((-hw, -hw), 2 * hw, 2 * hw, fill=False, ls="--", color="0.6", lw=0.8))
     colours = snake_colours(max(len(track_index), 1))
+    have_heads = head_tracks is not None and np.isfinite(np.asarray(head_tracks, float)).any()
     for j, t in enumerate(track_index):
         tr = tracks[j] / L
         good = np.isfinite(tr[:, 0])
         c = colours[j]
-        ax.plot(tr[good, 0], tr[good, 1], "-", color=c, lw=1.0)
-        mark = "*" if ok[t] else "x"
-        ax.plot(targets[0, t] / L, targets[1, t] / L, mark, color=c, ms=10 if mark == "*" else 7)
-        ax.add_patch(plt.Circle((targets[0, t] / L, targets[1, t] / L), task.success_radius, fill=False, color=c,
-                                lw=0.6))
+        ax.plot(tr[good, 0], tr[good, 1], "-", color=c, lw=0.6 if have_heads else 1.0,
+                alpha=0.35 if have_heads else 1.0)
+        end = None
+        if have_heads:
+            hd = np.asarray(head_tracks[j], float) / L
+            hd = hd[np.isfinite(hd[:, 0])]
+            if len(hd):
+                ax.plot(hd[:, 0], hd[:, 1], ".-", color=c, lw=1.2, ms=2.5)
+                end = hd[-1]
+        tx, ty = targets[0, t] / L, targets[1, t] / L
+        ax.add_patch(plt.Circle((tx, ty), task.success_radius, fill=ok[t], color=c, lw=0.8,
+                                alpha=0.25 if ok[t] else 1.0))
+        if ok[t]:
+            ax.plot(tx, ty, "*", color=c, ms=10, mec="k", mew=0.4)
+        else:
+            ax.plot(tx, ty, "x", color=c, ms=8, mew=2.0)
+            if end is not None:  # where the head stopped: the miss distance is the gap to the circle
+                ax.plot([end[0], tx], [end[1], ty], ":", color=c, lw=0.8)
+                ax.plot(end[0], end[1], "X", color=c, ms=7, mec="k", mew=0.5)
     ax.plot([0.0, 1.0], [0.0, 0.0], "-", color="k", lw=3, solid_capstyle="round")
     ax.set_aspect("equal")
     ax.set_xlim(-hw - 0.5, hw + 0.5)
     ax.set_ylim(-hw - 0.5, hw + 0.5)
     ax.set_xlabel("x [L]")
     ax.set_ylabel("y [L]")
-    ax.set_title(f"example centre-of-mass tracks ({config.policy}; * reached, x missed)", fontsize="small")
+    n_miss = int(sum(1 for t in track_index if not ok[t]))
+    what = ("head tracks at the step ends (faint: centre of mass)" if have_heads
+            else "centre-of-mass tracks (no head tracks in this run folder)")
+    ax.set_title(f"example {what}\n{config.policy}: * reached (filled circle), "
+                 f"x missed ({n_miss} of {len(track_index)}; X: final head)", fontsize="small")
     paths.append(folder / "trajectories.png")
     fig.savefig(paths[-1], dpi=130)
     plt.close(fig)

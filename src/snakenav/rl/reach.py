@@ -15,7 +15,11 @@ final distance d_e, the minimum distance, the time used, success, failure); ``su
 (``success_rate``, ``n_targets``, ``grid``, ``time_limit`` and more); ``reach.npz`` (all arrays,
 including every run's actions); ``heatmap.png`` (d_e over the grid, like Figure 2c);
 ``actions.png`` (the distributions of A and Phi' over the first and the second half of each
-run, like Figure 2d) and ``trajectories.png`` (example centre-of-mass tracks, like Figure 2e).
+run, like Figure 2d) and ``trajectories.png`` (example head tracks, like Figure 2e).  With
+``--record-bodies HZ`` it also holds ``bodies.npz``, the whole bodies of the example targets
+(or ``--record-targets``) at HZ frames per second for ``snakenav view`` and ``snakenav video``
+(:mod:`snakenav.viewer.record`: replayed from the recorded actions after the run; adding it to
+a finished run folder only replays).
 """
 
 from __future__ import annotations
@@ -81,9 +85,22 @@ class ReachConfig:
                                                        metavar="DIR"))
     overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder instead of resuming"))
     progress: bool = field(default=True, metadata=_opt("show a progress bar"))
+    record_bodies: float = field(default=0.0, metadata=_opt(
+        "record whole bodies of the example targets at this many frames per second for `snakenav view` "
+        "(bodies.npz; 0: off)", metavar="HZ"))
+    record_targets: tuple[int, ...] = field(default=(), metadata=_opt(
+        "target indices (rows of targets.csv) whose bodies --record-bodies records (default: the example "
+        "targets drawn in trajectories.png)", metavar="I"))
     snake: SnakeSpec = field(default_factory=SnakeSpec)
 
     def __post_init__(self) -> None:
+        from ..viewer.record import check_record_rate  # noqa: PLC0415
+
+        check_record_rate(self.record_bodies, self.snake)
+        if not isinstance(self.record_targets, tuple) or not all(
+                isinstance(i, int) and not isinstance(i, bool) and 0 <= i < self.grid ** 2 for i in self.record_targets):
+            raise ValueError(f"record_targets must be target indices in [0, {self.grid ** 2 - 1}] "
+                             f"(grid {self.grid} x {self.grid}), got {self.record_targets!r}")
         if self.actions not in ("auto", "mean", "sampled"):
             raise ValueError(f"actions must be 'auto', 'mean' or 'sampled', got {self.actions!r}")
         if isinstance(self.grid, bool) or not isinstance(self.grid, int) or self.grid < 1:
@@ -359,7 +376,12 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
                 tmp.replace(path)
             parts.append(part)
     wall = float(sum(float(p["wall_s"]) for p in parts))  # compute time of every chunk, resumed or not
-    return _write_results(folder, config, task, targets, parts, wall, resume)
+    folder = _write_results(folder, config, task, targets, parts, wall, resume)
+    if config.record_bodies:
+        from ..viewer.record import record_reach_bodies  # noqa: PLC0415
+
+        record_reach_bodies(folder, config, task, targets, examples)
+    return folder
 
 
 def _plain(d):
@@ -367,7 +389,7 @@ def _plain(d):
 
 
 def _comparable(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in d.items() if k not in ("overwrite", "progress", "out")}
+    return {k: v for k, v in d.items() if k not in ("overwrite", "progress", "out", "record_bodies", "record_targets")}
 
 
 def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, parts, wall, resumed) -> Path:
@@ -404,7 +426,7 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
         summary["fraction_of_periods_isotropic_policy"] = float((cat["active"][ran] == 1).mean()) if ran.any() else None
     (folder / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
     from ..plots import plot_reach  # noqa: PLC0415
-    plot_reach(folder, config, task, targets, cat, tracks, track_index)
+    plot_reach(folder, config, task, targets, cat, tracks, track_index, head_tracks=head_tracks)
     return folder
 
 

@@ -208,3 +208,37 @@ def replay_reach(task, snake, targets: np.ndarray, seeds: np.ndarray, actions: n
         ran = (k < used)[:, None, None]
         com[:, 1 + k * K: 1 + (k + 1) * K] = np.where(ran, seg, np.nan)
     return rec, used * T, com
+
+
+def record_reach_bodies(folder, config, task, targets: np.ndarray, examples: np.ndarray):
+    """``snakenav reach --record-bodies``: replay the chosen targets and write ``bodies.npz``.
+
+    The targets are ``config.record_targets`` or else ``examples``; their actions come from
+    the folder's ``reach.npz``.  Returns the written path.
+    """
+    import sys  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    folder = Path(folder)
+    with np.load(folder / "reach.npz") as data:
+        actions, success, failed = data["actions"], data["success"], data["failed"]
+        tracks, track_index = data["tracks"], data["track_index"]
+    idx = np.asarray(config.record_targets or tuple(int(i) for i in examples), dtype=np.int64)
+    print(size_note("reach", config.record_bodies, config.time, config.snake.n_elem + 1, idx.size), file=sys.stderr)
+    rec, end_time, com = replay_reach(task, config.snake, targets[:, idx], idx, actions[idx], config.record_bodies)
+    err = 0.0
+    for j, t in enumerate(idx):  # the replay must be the run: compare with the run's own COM tracks
+        hit = np.flatnonzero(track_index == t)
+        if hit.size:
+            ref = tracks[hit[0]]
+            n = min(ref.shape[0], com.shape[1])
+            ok = np.isfinite(ref[:n, 0]) & np.isfinite(com[j, :n, 0])
+            if ok.any():
+                err = max(err, float(np.abs(ref[:n][ok] - com[j, :n][ok]).max()))
+    if err > 1e-9:
+        print(f"snakenav reach: the replayed bodies differ from the run by up to {err:.3g} m "
+              f"(centre of mass); they are written anyway", file=sys.stderr)
+    return rec.save(folder, radius=config.snake.radius, length=config.snake.length, snake=idx, end_time=end_time,
+                    targets=targets[:, idx], success=success[idx], failed=failed[idx],
+                    success_radius=np.float64(task.success_radius * config.snake.length),
+                    replay_max_com_error_m=np.float64(err))
