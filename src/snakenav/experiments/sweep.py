@@ -16,7 +16,9 @@ The run folder holds ``config.json``, ``sweep.csv`` (one row per friction and Ph
 ``tracks.npz`` (COM tracks and per-period H, heading), ``sweep.png`` (H1 and H2 against Phi
 with error bars for both frictions, and a row of COM-track insets per friction coloured by
 Phi) and ``calibration.json`` (:mod:`snakenav.calibration`: H_s, H_r, H_i, phase remaps),
-written when both the anisotropic and the isotropic ground were swept.
+written when both the anisotropic and the isotropic ground were swept.  ``--record-bodies HZ``
+adds ``bodies.npz`` (every snake's nodes at HZ frames per second, in the rows' order, for
+``snakenav view``; :mod:`snakenav.viewer.record`).
 """
 
 from __future__ import annotations
@@ -62,6 +64,9 @@ class SweepConfig:
         "run folder (default: runs/sweep-<date>-<time>)", metavar="DIR"))
     overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
     progress: bool = field(default=True, metadata=_opt("show a progress bar of simulated time"))
+    record_bodies: float = field(default=0.0, metadata=_opt(
+        "record whole bodies at this many frames per second for `snakenav view` (bodies.npz; 0: off)",
+        metavar="HZ"))
     snake: SnakeSpec = field(default_factory=SnakeSpec)
     sensing: FPFSpec = field(default_factory=FPFSpec, metadata={"option_prefix": "fpf"})
 
@@ -91,6 +96,9 @@ class SweepConfig:
             # the filter's oscillators run at 2 pi / its period; the sweep's signals repeat with T
             raise ValueError(f"the FPF period {self.sensing.period:g} s differs from the gait period "
                              f"T = {T:g} s: give both --period and --fpf-period")
+        from ..viewer.record import check_record_rate  # noqa: PLC0415
+
+        check_record_rate(self.record_bodies, self.snake)
 
     @property
     def periods(self) -> int:
@@ -115,7 +123,8 @@ class SweepConfig:
 def sweep_friction(config: SweepConfig, friction: str, bar=None) -> dict[str, np.ndarray]:
     """Run the K snakes of one friction; per-period H (P, 2, K), heading (P+1, K), COM track."""
     from ..config import FrictionMap  # noqa: PLC0415
-    from ..rod.model import Control, Ground, advance, build_model, init_state  # noqa: PLC0415
+    from ..rod.model import Control, Ground, build_model, init_state  # noqa: PLC0415
+    from ..viewer.record import BodyRecorder, advance_recorded  # noqa: PLC0415
 
     phase = config.phase_values()
     K = phase.size
@@ -126,8 +135,11 @@ def sweep_friction(config: SweepConfig, friction: str, bar=None) -> dict[str, np
     com0 = np.einsum("i,cib->cb", mass, state.x) / mass.sum()
     d0 = state.x[:, -1, :] - state.x[:, 0, :]
     H, headings, tracks, ends = [], [np.arctan2(d0[1], d0[0])], [com0[None]], [com0]
-    for _ in range(config.periods):
-        state, out = advance(model, state, control)
+    bodies = BodyRecorder(config.record_bodies, state.x) if config.record_bodies else None
+    for p in range(config.periods):
+        state, out, frames, offsets = advance_recorded(model, state, control, hz=config.record_bodies)
+        if bodies is not None:
+            bodies.add(p * config.snake.period, frames, offsets)
         H.append(out.H)
         headings.append(out.heading)
         tracks.append(out.com_track)
@@ -136,7 +148,7 @@ def sweep_friction(config: SweepConfig, friction: str, bar=None) -> dict[str, np
             bar.update(config.snake.period)
     return {"phase": phase, "H": np.stack(H), "heading": np.unwrap(np.stack(headings), axis=0),
             "com": np.concatenate(tracks, axis=0), "com_end": np.stack(ends),
-            "finite": state.alive.astype(bool)}
+            "finite": state.alive.astype(bool), "bodies": bodies}
 
 
 def summarize(config: SweepConfig, friction: str, res: dict[str, np.ndarray]) -> list[dict[str, Any]]:
@@ -172,6 +184,11 @@ def run_sweep(config: SweepConfig) -> Path:
     folder = create_run_folder(out, overwrite=config.overwrite)
     write_config(folder, "sweep", config.to_dict())
     t0 = _time.perf_counter()
+    if config.record_bodies:
+        from ..viewer.record import size_note  # noqa: PLC0415
+
+        print(size_note("sweep", config.record_bodies, config.time, config.snake.n_elem + 1,
+                        config.phases * len(config.frictions)), file=sys.stderr)
     results, rows = {}, []
     total = config.time * len(config.frictions)
     with tqdm(total=total, unit="s", desc="simulated time", disable=not config.progress, file=sys.stderr,
@@ -189,6 +206,10 @@ def run_sweep(config: SweepConfig) -> Path:
     write_csv(folder, SWEEP_CSV, rows, COLUMNS)
     write_npz(folder, TRACKS, phase=config.phase_values(), frictions=np.array(config.frictions),
               **{f"{f}_{k}": results[f][k] for f in results for k in ("H", "heading", "com", "finite")})
+    if config.record_bodies:
+        from ..viewer.record import save_sweep_bodies  # noqa: PLC0415
+
+        save_sweep_bodies(folder, config, [results[f]["bodies"] for f in config.frictions])
     cal = None
     if {"anisotropic", "isotropic"} <= set(config.frictions):
         try:

@@ -242,3 +242,17 @@ def record_reach_bodies(folder, config, task, targets: np.ndarray, examples: np.
                     targets=targets[:, idx], success=success[idx], failed=failed[idx],
                     success_radius=np.float64(task.success_radius * config.snake.length),
                     replay_max_com_error_m=np.float64(err))
+
+
+def save_sweep_bodies(folder, config, recorders) -> "Path":  # noqa: F821
+    """``snakenav sweep --record-bodies``: one ``bodies.npz``, snakes in ``sweep.csv``'s row order
+    (friction outer, phase inner)."""
+    first = recorders[0]
+    x = np.concatenate([np.stack(r.frames) for r in recorders], axis=-1)
+    S = x.shape[-1]
+    t = np.asarray(first.time)
+    from ..runio import write_npz  # noqa: PLC0415
+
+    return write_npz(folder, BODIES, time=t, x=x, snake=np.arange(S), end_time=np.full(S, t[-1]),
+                     hz=np.float64(first.hz), radius=np.float64(config.snake.radius),
+                     length=np.float64(config.snake.length))
