@@ -47,6 +47,8 @@ SUBCOMMANDS: dict[str, str] = {
     "calibrate": "snakenav.experiments.calibrate",
     "sensing-check": "snakenav.experiments.sensing_check",
     "court-trace": "snakenav.experiments.court_trace",
+    "view": "snakenav.viewer.view",
+    "video": "snakenav.viewer.video",
 }
 
 
