@@ -21,7 +21,7 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
-__all__ = ["find_chromium", "HeadlessChromium", "BrowserError"]
+__all__ = ["find_chromium", "HeadlessChromium", "BrowserError", "inspect_view", "set_all_snakes"]
 
 
 class BrowserError(RuntimeError):
@@ -178,3 +178,60 @@ class HeadlessChromium:
         if path is not None:
             Path(path).write_bytes(data)
         return data
+
+
+_SCRUB_TO = """(() => {
+  const s = document.getElementById("scrub");
+  s.value = String(%s);
+  s.dispatchEvent(new Event("input"));
+  return Number(s.value);
+})()"""
+
+_SELECT = """(() => {
+  const e = document.getElementById(%s);
+  e.value = %s;
+  e.dispatchEvent(new Event("change"));
+})()"""
+
+_NEXT_FRAME = "new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => r(true))))"
+
+
+def inspect_view(browser: HeadlessChromium, page: str | Path, radius: str | None = None,
+                 view: str | None = None, screenshot: str | Path | None = None) -> dict[str, Any]:
+    """Open a ``view.html``, read its state, scrub to the last frame through the time slider and
+    read the drawn heads back.  The code path of the browser test and of the README's pictures.
+
+    Returns: ``load_s`` (navigation to ready [s]), ``load_ms_page`` (the page's own
+    performance.now() at ready), ``n_snakes``, ``drawn``, ``frames``, ``errors`` (the page's
+    and the browser's), ``png_start`` / ``png_end`` (screenshots at the first and last frame),
+    ``heads_end`` (S, 3) [m] (the head balls' positions), ``time_text``, ``status_end``.
+    """
+    load_s = browser.open(page)
+    out: dict[str, Any] = {"load_s": load_s}
+    v = "window.snakenavViewer"
+    out["load_ms_page"] = browser.evaluate(f"{v}.loadMs")
+    out["n_snakes"] = browser.evaluate(f"{v}.nSnakes")
+    out["frames"] = browser.evaluate(f"{v}.frames")
+    out["drawn"] = browser.evaluate(f"{v}.drawnSnakes()")
+    if radius is not None:
+        browser.evaluate(_SELECT % (json.dumps("thick"), json.dumps(str(radius))))
+    if view is not None:
+        browser.evaluate(f"{v}.viewAll({json.dumps(view)})")
+    browser.evaluate(_NEXT_FRAME)
+    out["png_start"] = browser.screenshot()
+    browser.evaluate(_SCRUB_TO % "document.getElementById('scrub').max")
+    browser.evaluate(_NEXT_FRAME)
+    out["frame_end"] = browser.evaluate(f"{v}.frame")
+    out["heads_end"] = browser.evaluate(f"{v}.headPositions()")
+    out["time_text"] = browser.evaluate(f"{v}.timeText()")
+    out["status_end"] = browser.evaluate(f"{v}.statusTexts()")
+    out["png_end"] = browser.screenshot(screenshot)
+    out["errors"] = list(browser.evaluate(f"{v}.errors")) + browser.errors()
+    return out
+
+
+def set_all_snakes(browser: HeadlessChromium, on: bool) -> int:
+    """Click the panel's 'all' or 'none' button; returns the number of snakes drawn after it."""
+    browser.evaluate(f"document.getElementById({json.dumps('all' if on else 'none')}).click()")
+    browser.evaluate(_NEXT_FRAME)
+    return browser.evaluate("window.snakenavViewer.drawnSnakes()")

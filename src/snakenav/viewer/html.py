@@ -167,7 +167,7 @@ html, body { margin: 0; height: 100%; font: 13px/1.35 system-ui, sans-serif; col
 #bar { position: absolute; left: 0; right: 0; bottom: 0; display: flex; gap: 8px; align-items: center;
        padding: 6px 10px; background: rgba(255,255,255,0.88); border-top: 1px solid #c9d0d8; }
 #bar input[type=range] { flex: 1; }
-#panel { position: absolute; top: 8px; left: 8px; max-width: 380px; max-height: calc(100% - 70px); overflow: auto;
+#panel { position: absolute; top: 8px; left: 8px; max-width: 520px; max-height: calc(100% - 70px); overflow: auto;
          padding: 8px 10px; background: rgba(255,255,255,0.88); border: 1px solid #c9d0d8; border-radius: 6px; }
 #title { font-weight: 600; margin-bottom: 4px; }
 #note { color: #8a4b00; margin-bottom: 4px; }

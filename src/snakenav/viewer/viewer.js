@@ -350,11 +350,11 @@ viewAll(D.view || "3d");
 setFrame(0);
 requestAnimationFrame(tick);
 
+Object.defineProperties(dbg, {  // live values (Object.assign would copy them once)
+  frame: { get: () => frame }, time: { get: () => time[frame] }, renders: { get: () => renders },
+});
 Object.assign(dbg, {
   THREE, nSnakes: S, frames: F, nodes: N,
-  get frame() { return frame; },
-  get time() { return time[frame]; },
-  get renders() { return renders; },
   setFrame, play: () => setPlaying(true), pause: () => setPlaying(false), viewAll,
   drawnSnakes: () => snakes.filter(sn => sn.group.visible && sn.body.visible
     && sn.body.geometry.attributes.position.count === N * ring && sn.group.parent === scene).length,
