@@ -3,21 +3,34 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
+# three.js for `snakenav view`, from the npm registry into a git-ignored folder (never committed);
+# the same version as snakenav.viewer.html.THREE_VERSION (tests/test_viewer_html.py checks it)
+THREE_VERSION := 0.183.2
+THREE := .viewer-deps/node_modules/three/package.json
 
-.PHONY: demo test bench clean clean-cache
+.PHONY: demo test bench clean clean-cache viewer-deps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[rl,test]'
+	$(PY) -m pip install --quiet -e '.[rl,test,viz]'
 	touch $(STAMP)
 
+## viewer-deps: three.js for `snakenav view` (npm install into .viewer-deps/)
+viewer-deps: $(THREE)
+
+$(THREE): Makefile
+	@if command -v npm >/dev/null 2>&1; then \
+	  npm install --prefix .viewer-deps --no-save --no-audit --no-fund --loglevel=error three@$(THREE_VERSION) \
+	  && touch $(THREE); \
+	else echo "npm not found: snakenav view needs three.js (Debian: apt-get install npm; then make viewer-deps)"; fi
+
 ## demo: open-loop gaits on both frictions, written with figures under demo/
-demo: $(STAMP)
+demo: $(STAMP) $(THREE)
 	$(VENV)/bin/snakenav demo --out demo --overwrite
 
 ## test: the test suite (CI runs this)
-test: $(STAMP)
+test: $(STAMP) $(THREE)
 	$(PY) -m pytest -q
 
 ## bench: engine throughput against PyElastica 1.0.0 on this machine
@@ -29,4 +42,4 @@ clean-cache:
 	find src -name '*.nbi' -delete; find src -name '*.nbc' -delete
 
 clean: clean-cache
-	rm -rf $(VENV) demo .pytest_cache
+	rm -rf $(VENV) demo .pytest_cache .viewer-deps

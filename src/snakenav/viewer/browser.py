@@ -90,7 +90,7 @@ class HeadlessChromium:
             raise BrowserError("Chromium has no page target")
         self._ws = websocket.create_connection(pages[0]["webSocketDebuggerUrl"], timeout=self.timeout,
                                                suppress_origin=True)
-        for method in ("Runtime.enable", "Log.enable", "Page.enable"):
+        for method in ("Runtime.enable", "Log.enable", "Page.enable", "Network.enable"):
             self.send(method)
         return self
 
@@ -171,6 +171,10 @@ class HeadlessChromium:
             elif m == "Log.entryAdded" and p.get("entry", {}).get("level") == "error":
                 out.append(p["entry"].get("text", ""))
         return out
+
+    def requests(self) -> list[str]:
+        """URLs of every request the page made so far (the page itself included)."""
+        return [ev["params"]["request"]["url"] for ev in self.events if ev["method"] == "Network.requestWillBeSent"]
 
     def screenshot(self, path: str | Path | None = None) -> bytes:
         """PNG of the page (written to ``path`` when given)."""
