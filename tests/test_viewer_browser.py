@@ -82,6 +82,8 @@ def test_page_draws_the_run(runs, browser, name):
     scene = load_scene(runs / name)
     r = inspect_view(browser, runs / name / "view.html", radius="2")
     assert r["errors"] == []
+    fetched = [u for u in browser.requests() if not u.startswith(("file:", "blob:", "data:"))]
+    assert fetched == []  # nothing from the network: three.js is inlined
     assert r["n_snakes"] == scene.n_snakes and r["drawn"] == scene.n_snakes
     img = _png(r["png_end"])
     assert _busy(img) > 0.3  # the ground and the snakes cover the canvas
@@ -126,3 +128,17 @@ def test_view_errors_exit_2(runs, tmp_path, capsys, monkeypatch):
         cli.main(["view", str(runs / "court")])
     err = capsys.readouterr().err
     assert exc.value.code == 2 and "make viewer-deps" in err and "SNAKENAV_THREE" in err
+
+
+def test_3_snake_20_s_page_is_small_and_opens_fast(browser, tmp_path):
+    """The budget of issue 16: a 3-snake, 20 s run (51 nodes, 20 frames/s) under 5 MB, ready in
+    under 2 s (navigation to the viewer's first drawn frame; the best of two loads)."""
+    from _viewer_data import synthetic_scene
+
+    from snakenav.viewer.html import write_view
+
+    page = write_view(synthetic_scene(snakes=3, nodes=51, seconds=20.0, hz=20.0), tmp_path / "view.html")
+    assert page.stat().st_size < 5e6
+    times = [browser.open(page) for _ in range(2)]
+    assert browser.evaluate("window.snakenavViewer.drawnSnakes()") == 3
+    assert min(times) < 2.0, times

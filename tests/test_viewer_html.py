@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from snakenav.viewer import html as vhtml
-from snakenav.viewer.scene import GroundRaster, Scene
+from _viewer_data import synthetic_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,23 +30,6 @@ def test_no_third_party_build_in_the_repository():
         pytest.skip("not a git checkout")
     assert not [f for f in files if "three" in Path(f).name.lower() and f.endswith(".js")]
     assert "/.viewer-deps/" in (ROOT / ".gitignore").read_text()
-
-
-def synthetic_scene(snakes=3, nodes=51, seconds=20.0, hz=20.0, targets=False) -> Scene:
-    """A scene of the size of a real run (the viewer's cost depends on the sizes only)."""
-    t = np.arange(int(seconds * hz) + 1) / hz
-    s = np.linspace(0, 0.8, nodes)
-    x = np.zeros((t.size, snakes, nodes, 3), np.float32)
-    for b in range(snakes):
-        x[:, b, :, 0] = s[None, :] + 0.02 * t[:, None]
-        x[:, b, :, 1] = 0.05 * np.sin(2 * np.pi * (s[None, :] / 0.4 - t[:, None])) + 0.3 * b
-        x[:, b, :, 2] = 0.009
-    xs, ys = np.linspace(-1, 2, 256), np.linspace(-1, 1.6, 222)
-    ground = GroundRaster("plane", xs, ys, (xs[None, :] ** 2 + ys[:, None] ** 2 < 1).astype(np.int16),
-                          ["isotropic", "anisotropic"], ["#e3c98a", "#8c8c96"])
-    return Scene("simulate", "synthetic", t, x, [f"snake {b}" for b in range(snakes)], ["#1f77b4", "#ff7f0e",
-                 "#2ca02c"][:snakes], np.full(snakes, t[-1]), ["finished"] * snakes, 0.009, 0.8, ground,
-                 targets=np.zeros((snakes, 2)) if targets else None, success_radius=0.24 if targets else 0.0)
 
 
 def test_payload_round_trips():
@@ -81,7 +64,10 @@ def test_page_is_self_contained_and_small(tmp_path):
     for name in ("three", "orbit", "app"):
         block = text.split(f'id="module-{name}">')[1].split("</script>")[0]
         assert "@snakenav-module:" in block
-        assert not re.search(r"""\bfrom\s*["'](?!@snakenav-module)""", block)
+        for line in block.splitlines():
+            if line.strip().startswith(("*", "//")):
+                continue  # a doc comment (OrbitControls.js shows its own import line in one)
+            assert not re.search(r"""\bfrom\s*["'](?!@snakenav-module)""", line), line[:200]
     payload = json.loads(text.split('id="snakenav-data">')[1].split("</script>")[0])
     assert payload["snakes"] == 3 and payload["frames"] == 401
 
