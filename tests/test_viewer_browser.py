@@ -44,7 +44,8 @@ TINY = ["--n-elem", "16", "--dt", "2.5e-4", "--no-progress"]
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """A 3-snake court-I run, a 2-snake mesh-terrain run, a 9-target reach run (3 recorded)."""
+    """A 3-snake court-I run, a 2-snake mesh-terrain run, a 9-target reach run (3 recorded), a
+    3-phase sweep on both frictions (6 snakes)."""
     root = tmp_path_factory.mktemp("views")
     assert cli.main(["simulate", "--court", "court-I", "--lift", "1", "--phase", "0.2", "0.45", "0.7",
                      "--time", "2", "--record-bodies", "10", *TINY, "--out", str(root / "court")]) == 0
@@ -55,7 +56,9 @@ def runs(tmp_path_factory):
                      "--out", str(root / "mesh")]) == 0
     assert cli.main(["reach", "--policy", "steer", "--grid", "3", "--time", "3", "--record-bodies", "5",
                      "--record-targets", "0", "4", "7", "--no-progress", "--out", str(root / "reach")]) == 0
-    for name in ("court", "mesh", "reach"):
+    assert cli.main(["sweep", "--phases", "3", "--time", "2", "--window", "1", "--record-bodies", "5", *TINY,
+                     "--out", str(root / "sweep")]) == 0
+    for name in ("court", "mesh", "reach", "sweep"):
         assert cli.main(["view", str(root / name)]) == 0
     return root
 
@@ -77,7 +80,7 @@ def _busy(img: np.ndarray, background=(0xee / 255, 0xf1 / 255, 0xf5 / 255)) -> f
     return float((np.abs(img - np.asarray(background)).max(axis=2) > 0.03).mean())
 
 
-@pytest.mark.parametrize("name", ["court", "mesh", "reach"])
+@pytest.mark.parametrize("name", ["court", "mesh", "reach", "sweep"])
 def test_page_draws_the_run(runs, browser, name):
     scene = load_scene(runs / name)
     r = inspect_view(browser, runs / name / "view.html", radius="2")

@@ -68,3 +68,23 @@ def test_cli_refuses_bad_rate(tmp_path, capsys):
 def test_size_estimate():
     # 3 snakes, 51 nodes, 20 s at 10 Hz: 201 frames of 3 x 51 x 3 float32
     assert estimate_bytes(10, 20, 51, 3) == 201 * 3 * 51 * 3 * 4
+
+
+def test_sweep_records_bodies_without_changing_it(tmp_path):
+    args = ["sweep", "--phases", "2", "--time", "2", "--window", "1", *TINY]
+    assert cli.main([*args, "--out", str(tmp_path / "plain")]) == 0
+    assert cli.main([*args, "--record-bodies", "5", "--out", str(tmp_path / "rec")]) == 0
+    a, b = np.load(tmp_path / "plain" / "tracks.npz"), np.load(tmp_path / "rec" / "tracks.npz")
+    for f in ("anisotropic", "isotropic"):
+        assert np.array_equal(a[f"{f}_com"], b[f"{f}_com"])  # the motion, bit for bit
+        # H: per-period means merged from sub-interval means (equal up to rounding)
+        assert np.allclose(a[f"{f}_H"], b[f"{f}_H"], rtol=1e-12, atol=0)
+    bodies = np.load(tmp_path / "rec" / BODIES)
+    assert bodies["x"].shape == (11, 3, 17, 4) and list(bodies["snake"]) == [0, 1, 2, 3]
+    # snake order = sweep.csv rows (friction outer, phase inner): each recorded body's node mean
+    # lies at its own snake's centre of mass (equal node masses but the two end nodes)
+    com = np.concatenate([b["anisotropic_com"][-1, :2], b["isotropic_com"][-1, :2]], axis=1)  # (2, 4)
+    mid = bodies["x"][-1, :2].mean(axis=1)  # (2, 4)
+    d = np.hypot(*(mid[:, :, None] - com[:, None, :]))
+    # (phases 0 and 1 are the same gait; the frictions differ)
+    assert d.diagonal().max() < 0.01 and min(d[0, 2], d[0, 3], d[1, 2], d[1, 3]) > 0.02, d
