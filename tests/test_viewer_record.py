@@ -88,3 +88,14 @@ def test_sweep_records_bodies_without_changing_it(tmp_path):
     d = np.hypot(*(mid[:, :, None] - com[:, None, :]))
     # (phases 0 and 1 are the same gait; the frictions differ)
     assert d.diagonal().max() < 0.01 and min(d[0, 2], d[0, 3], d[1, 2], d[1, 3]) > 0.02, d
+
+
+def test_scene_without_bodies_shows_the_period_ends(runs):
+    from snakenav.viewer.scene import load_scene
+
+    plain = load_scene(runs / "plain")
+    assert "--record-bodies" in plain.note and plain.x.shape == (4, 2, 17, 3)  # t = 0, 1, 2, 2.5 s
+    rec = load_scene(runs / "rec")
+    assert rec.note == "" and rec.x.shape == (11, 2, 17, 3)
+    assert np.array_equal(plain.x[-1], rec.x[-1])
+    assert plain.ground.kind == "plane" and plain.ground.names == ["anisotropic"]

@@ -384,8 +384,13 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
                 ax.plot(end[0], end[1], "X", color=c, ms=7, mec="k", mew=0.5)
     ax.plot([0.0, 1.0], [0.0, 0.0], "-", color="k", lw=3, solid_capstyle="round")
     ax.set_aspect("equal")
-    ax.set_xlim(-hw - 0.5, hw + 0.5)
-    ax.set_ylim(-hw - 0.5, hw + 0.5)
+    lim = hw + 0.5
+    if have_heads:  # keep every final head in view
+        ends = np.asarray(head_tracks, float) / L
+        if np.isfinite(ends).any():
+            lim = max(lim, float(np.nanmax(np.abs(ends))) + 0.2)
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
     ax.set_xlabel("x [L]")
     ax.set_ylabel("y [L]")
     n_miss = int(sum(1 for t in track_index if not ok[t]))

@@ -7,7 +7,9 @@ writes one ``snakenav simulate`` run folder per set under ``--out`` with its fig
 for every policy shipped with the package (``anisotropic``, ``isotropic``), a small
 reachability test on its own ground (``--reach-grid`` x ``--reach-grid`` targets, 40 s;
 ``snakenav reach``) writes ``reach-<policy>/`` with its heatmap, action distributions and
-trajectories.  ``--reach-grid 0`` skips it.
+trajectories.  ``--reach-grid 0`` skips it.  Every run folder also gets a ``view.html``
+(``snakenav view``: bodies recorded at 10 frames/s) when three.js is installed
+(``make viewer-deps``); ``--no-views`` skips them.
 """
 
 from __future__ import annotations
@@ -36,6 +38,8 @@ class DemoConfig:
     progress: bool = field(default=True, metadata={"help": "show progress bars"})
     reach_grid: int = field(default=7, metadata={"help": "targets per side of each shipped policy's reachability "
                                                          "test (0: skip)", "metavar": "N"})
+    views: bool = field(default=True, metadata={"help": "record bodies and write view.html into every run folder "
+                                                    "(skipped with a note when three.js is not installed)"})
     snake: SnakeSpec = field(default_factory=SnakeSpec)
 
     def __post_init__(self) -> None:
@@ -45,18 +49,44 @@ class DemoConfig:
             raise ValueError(f"reach_grid must be an int >= 0, got {self.reach_grid!r}")
 
 
+VIEW_HZ = 10.0
+
+
+def _views_possible(config: DemoConfig) -> bool:
+    if not config.views:
+        return False
+    from ..viewer.html import ThreeMissing, find_three  # noqa: PLC0415
+
+    try:
+        find_three()
+    except ThreeMissing as exc:
+        print(f"views skipped: {exc}")
+        return False
+    return True
+
+
+def _view(folder: Path) -> None:
+    from ..viewer.view import ViewConfig, run_view  # noqa: PLC0415
+
+    run_view(ViewConfig(run_folder=str(folder)))
+
+
 def run_demo(config: DemoConfig) -> Path:
     root = Path(config.out)
+    views = _views_possible(config)
     for name, kw in SETS.items():
         folder = run_simulate(SimulateConfig(out=str(root / name), time=config.time, overwrite=config.overwrite,
-                                             progress=config.progress, snake=config.snake, **kw))
+                                             progress=config.progress, snake=config.snake,
+                                             record_bodies=VIEW_HZ if views else 0.0, **kw))
         print(f"{name}: {folder}/top_view.png, {folder}/side_view.png, {folder}/summary.csv")
+        if views:
+            _view(folder)
     if config.reach_grid:
-        _demo_reach(config, root)
+        _demo_reach(config, root, views)
     return root
 
 
-def _demo_reach(config: DemoConfig, root: Path) -> None:
+def _demo_reach(config: DemoConfig, root: Path, views: bool = False) -> None:
     try:
         from ..rl.policies import shipped_policies  # noqa: PLC0415
         from ..rl.reach import ReachConfig, SUMMARY, run_reach  # noqa: PLC0415
@@ -68,11 +98,14 @@ def _demo_reach(config: DemoConfig, root: Path) -> None:
     for name in shipped_policies():
         folder = run_reach(ReachConfig(policy=name, grid=config.reach_grid, time=40.0,
                                        out=str(root / f"reach-{name}"), overwrite=config.overwrite,
-                                       progress=config.progress, snake=config.snake))
+                                       progress=config.progress, snake=config.snake,
+                                       record_bodies=VIEW_HZ if views else 0.0))
         s = json.loads((folder / SUMMARY).read_text())
         print(f"reach-{name}: {s['n_success']}/{s['n_targets']} targets reached on {s['friction']} ground "
               f"({s['actions']} actions); "
               f"{folder}/heatmap.png, {folder}/trajectories.png")
+        if views:
+            _view(folder)
 
 
 Config = DemoConfig
