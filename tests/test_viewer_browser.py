@@ -113,9 +113,35 @@ def test_selector_hides_and_shows_snakes(runs, browser):
     assert browser.errors() == []
 
 
+def test_play_and_follow(runs, browser):
+    browser.open(runs / "court" / "view.html")
+    v = "window.snakenavViewer"
+    browser.evaluate(f"{v}.play()")
+    # playing advances the time (wait for it: software WebGL on a loaded machine draws slowly)
+    state = browser.evaluate(f"""new Promise(r => {{ const t0 = performance.now(); (function wait() {{
+        if ({v}.frame > 0 || performance.now() - t0 > 10000) r([{v}.frame, {v}.ticks, {v}.simTime]);
+        else setTimeout(wait, 50); }})(); }})""")
+    assert state[0] > 0, state
+    browser.evaluate(f"{v}.pause()")
+    browser.evaluate("document.getElementById('follow').click()")
+    browser.evaluate(f"{v}.setFrame(0)")
+    before = np.asarray(browser.evaluate(f"{v}.cameraTarget()"))
+    last = browser.evaluate(f"{v}.frames") - 1
+    browser.evaluate(f"{v}.setFrame({last})")
+    after = np.asarray(browser.evaluate(f"{v}.cameraTarget()"))
+    scene = load_scene(runs / "court")
+    # the camera followed the snakes: its target moved by their (tail, middle, head) mean
+    mean = lambda k: scene.x[k][:, [0, scene.x.shape[2] // 2, -1]].reshape(-1, 3).mean(axis=0)  # noqa: E731
+    assert np.allclose(after - before, mean(last) - mean(0), atol=1e-5)
+    assert browser.errors() == []
+
+
 def test_view_errors_exit_2(runs, tmp_path, capsys, monkeypatch):
     (tmp_path / "empty").mkdir()
-    for folder, message in ((tmp_path / "nope", "does not exist"), (tmp_path / "empty", "no config.json")):
+    (tmp_path / "train").mkdir()
+    (tmp_path / "train" / "config.json").write_text('{"command": "train", "config": {}}')
+    for folder, message in ((tmp_path / "nope", "does not exist"), (tmp_path / "empty", "no config.json"),
+                            (tmp_path / "train", "is a 'train' run folder")):
         with pytest.raises(SystemExit) as exc:
             cli.main(["view", str(folder)])
         assert exc.value.code == 2 and message in capsys.readouterr().err

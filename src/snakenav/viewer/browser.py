@@ -63,12 +63,13 @@ class HeadlessChromium:
     def __enter__(self) -> "HeadlessChromium":
         import websocket  # noqa: PLC0415  (websocket-client, a test dependency)
 
-        self._profile = tempfile.TemporaryDirectory(prefix="snakenav-chromium-")
+        self._profile = tempfile.TemporaryDirectory(prefix="snakenav-chromium-", ignore_cleanup_errors=True)
         args = [self.binary, "--headless=new", "--remote-debugging-port=0", f"--user-data-dir={self._profile.name}",
                 f"--window-size={self.width},{self.height}", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
                 "--ignore-gpu-blocklist", "--no-first-run", "--no-default-browser-check", "--disable-extensions",
                 "--disable-background-networking", "--disable-component-update", "--mute-audio",
-                "--hide-scrollbars", "about:blank"]
+                "--hide-scrollbars", "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
+                "--disable-backgrounding-occluded-windows", "about:blank"]
         if hasattr(os, "geteuid") and os.geteuid() == 0:
             args.insert(1, "--no-sandbox")  # Chromium refuses to run as root with its sandbox
         self._proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -144,12 +145,14 @@ class HeadlessChromium:
              timeout: float | None = None) -> float:
         """Open a local file and wait until ``ready`` is true; returns the seconds it took."""
         url = Path(path).resolve().as_uri()
+        # mark the current document, so that its own 'ready' is not taken for the new page's
+        self.evaluate("window.__snakenavLeaving = true")
         t0 = time.perf_counter()
         self.send("Page.navigate", url=url)
         deadline = t0 + (timeout or self.timeout)
         while True:
             try:
-                if self.evaluate(f"Boolean({ready})"):
+                if self.evaluate(f"!window.__snakenavLeaving && Boolean({ready})"):
                     return time.perf_counter() - t0
             except BrowserError:
                 pass  # the page is still being replaced

@@ -296,7 +296,9 @@ function frameAt(tm) {
   return lo;
 }
 
+let ticks = 0;
 function tick(now) {
+  ticks++;
   if (playing) {
     if (last !== null) simTime += speed * (now - last) / 1000;
     last = now;
@@ -352,6 +354,7 @@ requestAnimationFrame(tick);
 
 Object.defineProperties(dbg, {  // live values (Object.assign would copy them once)
   frame: { get: () => frame }, time: { get: () => time[frame] }, renders: { get: () => renders },
+  ticks: { get: () => ticks }, simTime: { get: () => simTime }, playing: { get: () => playing },
 });
 Object.assign(dbg, {
   THREE, nSnakes: S, frames: F, nodes: N,
@@ -361,6 +364,7 @@ Object.assign(dbg, {
   headPositions: () => snakes.map(sn => sn.head.position.toArray()),
   statusTexts: () => statusCells.map(c => c.textContent),
   timeText: () => $("time").textContent,
+  cameraTarget: () => controls.target.toArray(),
   render,
 });
 dbg.loadMs = performance.now();
