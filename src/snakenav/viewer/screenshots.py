@@ -32,7 +32,7 @@ def make_runs(root: Path) -> dict[str, Path]:
     main(["simulate", "--court", "court-I", "--tail", "1.5", "-0.6", "--lift", "1", "--phase", "0.2", "0.45", "0.7",
           "--time", "20", "--record-bodies", "20", "--no-progress", "--out", str(court), "--overwrite"])
     terrain = root / "gravel-sand.obj"
-    main(["terrain", "generate", "gravel-sand", "--seed", "3", "--size", "3", "--out", str(terrain)])
+    main(["terrain", "generate", "gravel-sand", "--seed", "3", "--size", "3", "--out", str(terrain), "--overwrite"])
     mesh = root / "terrain"
     main(["simulate", "--terrain", str(terrain), "--tail", "-0.5", "-0.2", "--lift", "1", "--phase", "0.2", "0.7",
           "--time", "10", "--record-bodies", "10", "--no-progress", "--out", str(mesh), "--overwrite"])
