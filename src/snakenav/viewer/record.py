@@ -36,7 +36,7 @@ import numpy as np
 BODIES = "bodies.npz"
 
 __all__ = ["BODIES", "frames_per_interval", "advance_recorded", "BodyRecorder", "replay_reach",
-           "estimate_bytes", "size_note", "check_record_rate"]
+           "record_reach_bodies", "save_sweep_bodies", "estimate_bytes", "size_note", "check_record_rate"]
 
 
 def check_record_rate(hz: float, spec) -> None:
@@ -244,14 +244,15 @@ def record_reach_bodies(folder, config, task, targets: np.ndarray, examples: np.
                     replay_max_com_error_m=np.float64(err))
 
 
-def save_sweep_bodies(folder, config, recorders) -> "Path":  # noqa: F821
+def save_sweep_bodies(folder, config, recorders):
     """``snakenav sweep --record-bodies``: one ``bodies.npz``, snakes in ``sweep.csv``'s row order
-    (friction outer, phase inner)."""
+    (friction outer, phase inner); returns its path."""
+    from ..runio import write_npz  # noqa: PLC0415
+
     first = recorders[0]
     x = np.concatenate([np.stack(r.frames) for r in recorders], axis=-1)
     S = x.shape[-1]
     t = np.asarray(first.time)
-    from ..runio import write_npz  # noqa: PLC0415
 
     return write_npz(folder, BODIES, time=t, x=x, snake=np.arange(S), end_time=np.full(S, t[-1]),
                      hz=np.float64(first.hz), radius=np.float64(config.snake.radius),
