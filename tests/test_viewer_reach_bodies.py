@@ -57,3 +57,18 @@ def test_bad_record_targets_refused(reach_folder, capsys):
 def test_summary_unchanged_by_recording(reach_folder):
     s = json.loads((reach_folder / "summary.json").read_text())
     assert s["resumed"] is True and s["n_targets"] == 9
+
+
+def test_switch_policy_replay_uses_the_recorded_remaps(tmp_path):
+    """The switch changes the phase remap per snake and period; the replay follows the
+    recorded regimes, so it is still the run."""
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "sw"
+    assert main(["reach", "--policy", "switch", "--friction", "court-I", "--half-width", "5", "--grid", "2",
+                 "--time", "4", "--targets", "-4", "-3", "-1", "0", "--warmup", "1", "--record-bodies", "4",
+                 "--record-targets", "0", "1", "2", "3", "--out", str(out), "--no-progress"]) == 0
+    r = np.load(out / "reach.npz")
+    assert set(np.unique(r["regime"])) <= {-1, 0, 1} and r["regime"].shape == r["active"].shape
+    b = np.load(out / BODIES)
+    assert float(b["replay_max_com_error_m"]) == 0.0
+    assert np.allclose(b["targets"], r["targets"])

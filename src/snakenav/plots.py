@@ -382,7 +382,7 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
             if end is not None:  # where the head stopped: the miss distance is the gap to the circle
                 ax.plot([end[0], tx], [end[1], ty], ":", color=c, lw=0.8)
                 ax.plot(end[0], end[1], "X", color=c, ms=7, mec="k", mew=0.5)
-    ax.plot([0.0, 1.0], [0.0, 0.0], "-", color="k", lw=3, solid_capstyle="round")
+    ax.plot([tail[0], head[0]], [tail[1], head[1]], "-", color="k", lw=3, solid_capstyle="round")
     ax.set_aspect("equal")
     lim = hw + 0.5
     if have_heads:  # keep every final head in view

@@ -200,6 +200,7 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     head_tracks[:, 0] = core.head[:, track].T
     actions = np.full((M, steps, 2), np.nan)
     active = np.full((M, steps), -1, dtype=np.int8)
+    regime = np.full((M, steps), -1, dtype=np.int8)  # remap regime used (-1: the task's), for replays
     H1 = np.full((M, steps), np.nan)
     final = np.full(M, np.nan)
     mind = np.full(M, np.nan)
@@ -213,6 +214,8 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
         real = live >= 0
         actions[live[real], k] = np.clip(a[real], -1.0, 1.0)
         active[live[real], k] = np.asarray(dec.active)[real]
+        if dec.regime is not None:
+            regime[live[real], k] = np.asarray(dec.regime)[real]
         obs, _, term, trunc, infos = core.step(a, regime=dec.regime)
         H1[live[real], k] = core.H[0, real]
         if track.size:
@@ -245,7 +248,8 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
             obs = obs[keep]
             live = np.where(np.arange(keep.size) < np.count_nonzero(~done & real), live[keep], -1)
     return {"final_distance": final, "min_distance": mind, "time": t_used, "success": success, "failed": failed,
-            "actions": actions, "active": active, "H1": H1, "tracks": tracks, "head_tracks": head_tracks}
+            "actions": actions, "active": active, "H1": H1, "tracks": tracks, "head_tracks": head_tracks,
+            "regime": regime}
 
 
 def _policy_task(controller, config: ReachConfig) -> TaskSpec:
@@ -407,7 +411,10 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
              "min_distance_L": float(cat["min_distance"][i]), "time_s": float(cat["time"][i]),
              "success": bool(cat["success"][i]), "failed": bool(cat["failed"][i])} for i in range(M)]
     write_csv(folder, TARGETS_CSV, rows, CSV_COLUMNS)
-    write_npz(folder, ARRAYS, targets=targets, track_index=track_index, tracks=tracks, head_tracks=head_tracks, **cat)
+    regime = np.concatenate([p["regime"] if "regime" in p else np.full(p["actions"].shape[:2], -1, np.int8)
+                             for p in parts])  # chunks from before regimes were recorded: the task's
+    write_npz(folder, ARRAYS, targets=targets, track_index=track_index, tracks=tracks, head_tracks=head_tracks,
+              regime=regime, **cat)
     ok = cat["success"]
     ran = cat["active"] >= 0
     summary = {

@@ -168,14 +168,16 @@ class BodyRecorder:
 
 
 def replay_reach(task, snake, targets: np.ndarray, seeds: np.ndarray, actions: np.ndarray, hz: float,
-                 lanes: int = 8):
+                 lanes: int = 8, regime: np.ndarray | None = None):
     """Replay reach episodes from their actions, recording bodies at ``hz``.
 
     targets (2, S) [m], seeds (S,) the episodes' seeds (the target indices), actions
-    (S, steps, 2) as :func:`snakenav.rl.reach.run_targets` records them (NaN after an
-    episode ended).  Returns (recorder, end_time (S,) [s], com_track (S, steps*K+1, 2) [m]).
+    (S, steps, 2) and regime (S, steps) (the phase remap used, indices into
+    :data:`snakenav.rl.task.REGIMES`, -1 or None: the task's) as
+    :func:`snakenav.rl.reach.run_targets` records them (actions NaN after an episode ended).
+    Returns (recorder, end_time (S,) [s], com_track (S, steps*K+1, 2) [m]).
     """
-    from ..rl.task import NavigationCore  # noqa: PLC0415
+    from ..rl.task import REGIMES, NavigationCore  # noqa: PLC0415
     from ..rod.model import Control  # noqa: PLC0415
 
     S = targets.shape[1]
@@ -194,12 +196,16 @@ def replay_reach(task, snake, targets: np.ndarray, seeds: np.ndarray, actions: n
     com = np.full((S, steps * K + 1, 2), np.nan)
     com[:, 0] = (np.einsum("i,cib->cb", mass, core.state.x[:2]) / mass.sum())[:, :S].T
     last = np.zeros((S + pad, 2))
+    default = REGIMES.index(task.remap_regime)
+    if regime is None:
+        regime = np.full(actions.shape[:2], -1)
+    regime = np.where(np.asarray(regime) < 0, default, regime).astype(np.int64)
     t = 0.0
     for k in range(steps):
         a = actions[src, k]
         a = np.where(np.isfinite(a), a, last)  # an ended episode goes on with its last action (not shown)
         last = a
-        lift, phase = core.controls(a)
+        lift, phase = core.controls(a, regime[src, k])
         core.state, out, frames, offsets = advance_recorded(core.model, core.state,
                                                             Control(lift=lift, phase=phase), T, hz=hz, lanes=W)
         rec.add(t, frames, offsets)
@@ -223,9 +229,11 @@ def record_reach_bodies(folder, config, task, targets: np.ndarray, examples: np.
     with np.load(folder / "reach.npz") as data:
         actions, success, failed = data["actions"], data["success"], data["failed"]
         tracks, track_index = data["tracks"], data["track_index"]
+        regime = data["regime"] if "regime" in data.files else None
     idx = np.asarray(config.record_targets or tuple(int(i) for i in examples), dtype=np.int64)
     print(size_note("reach", config.record_bodies, config.time, config.snake.n_elem + 1, idx.size), file=sys.stderr)
-    rec, end_time, com = replay_reach(task, config.snake, targets[:, idx], idx, actions[idx], config.record_bodies)
+    rec, end_time, com = replay_reach(task, config.snake, targets[:, idx], idx, actions[idx], config.record_bodies,
+                                      regime=None if regime is None else regime[idx])
     err = 0.0
     for j, t in enumerate(idx):  # the replay must be the run: compare with the run's own COM tracks
         hit = np.flatnonzero(track_index == t)
