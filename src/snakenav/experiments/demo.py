@@ -4,10 +4,12 @@ Runs the paper's open-loop characterisation on flat ground with the default corn
 slithering and steering on anisotropic ground (no lift, and full lift at three phases) and
 sidewinding on isotropic ground (full lift at three phases), each set as one batch, and
 writes one ``snakenav simulate`` run folder per set under ``--out`` with its figures.  Then,
-for every policy shipped with the package (``anisotropic``, ``isotropic``), a small
-reachability test on its own ground (``--reach-grid`` x ``--reach-grid`` targets, 40 s;
-``snakenav reach``) writes ``reach-<policy>/`` with its heatmap, action distributions and
-trajectories.  ``--reach-grid 0`` skips it.  Every run folder also gets a ``view.html``
+for the shipped flat-ground policies (``anisotropic``, ``isotropic``), a small reachability
+test on its own ground (``--reach-grid`` x ``--reach-grid`` targets, 40 s; ``snakenav reach``)
+writes ``reach-<policy>/`` with its heatmap, action distributions and trajectories, and the
+policy switch crosses court I to the paper's Figure 3 target (``snakenav court-trace``,
+``switch-court-I/trace.png``).  ``--reach-grid 0`` skips both.  Every run folder also gets a
+``view.html``
 (``snakenav view``: bodies recorded at 10 frames/s) when three.js is installed
 (``make viewer-deps``); ``--no-views`` skips them.
 """
@@ -95,7 +97,7 @@ def _demo_reach(config: DemoConfig, root: Path, views: bool = False) -> None:
         return
     import json  # noqa: PLC0415
 
-    for name in shipped_policies():
+    for name in [p for p in shipped_policies() if p in FLAT_POLICIES]:
         folder = run_reach(ReachConfig(policy=name, grid=config.reach_grid, time=40.0,
                                        out=str(root / f"reach-{name}"), overwrite=config.overwrite,
                                        progress=config.progress, snake=config.snake,
@@ -106,7 +108,16 @@ def _demo_reach(config: DemoConfig, root: Path, views: bool = False) -> None:
               f"{folder}/heatmap.png, {folder}/trajectories.png")
         if views:
             _view(folder)
+    from .court_trace import CourtTraceConfig, court_trace  # noqa: PLC0415
 
+    folder = court_trace(CourtTraceConfig(out=str(root / "switch-court-I"), overwrite=config.overwrite))
+    s = json.loads((folder / "trace.json").read_text())
+    print(f"switch-court-I: the policy switch on court I, target (-5 L, -1.25 L): "
+          f"{'reached' if s['success'] else 'missed'} in {s['time_s']:g} s, switches at {s['switch_times_s']} s; "
+          f"{folder}/trace.png")
+
+
+FLAT_POLICIES = ("anisotropic", "isotropic")  # the demo's reach tests: the shipped flat-ground policies
 
 Config = DemoConfig
 run = run_demo
