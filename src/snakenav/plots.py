@@ -478,7 +478,10 @@ def plot_court_compare(path, rows) -> Path:
     mix-match runs' range shaded."""
     plt = _pyplot()
     path = Path(path)
-    courts = sorted({r["court"] for r in rows}, key=lambda c: (len(c), c))
+    from .ground.courts import court_names  # noqa: PLC0415
+
+    order = list(court_names())
+    courts = sorted({r["court"] for r in rows}, key=lambda c: (order.index(c) if c in order else len(order), c))
     kinds = [k for k in ("switch", "fresh", "other") if any(r["kind"] == k for r in rows)]
     colours = {"switch": "tab:red", "fresh": "tab:blue", "other": "0.5"}
     fig, ax = plt.subplots(figsize=(1.6 + 1.5 * len(courts), 3.6), constrained_layout=True)
@@ -500,9 +503,9 @@ def plot_court_compare(path, rows) -> Path:
             ax.text(x, 2, f"{v['grid']}$^2$", ha="center", fontsize=6, color="w")
     ax.set_xticks(range(len(courts)))
     ax.set_xticklabels(courts)
-    ax.set_ylim(0, 105)
+    ax.set_ylim(0, 118)
     ax.set_ylabel("targets reached [%]")
-    ax.legend(fontsize="x-small", loc="lower right")
+    ax.legend(fontsize="x-small", loc="upper center", ncol=3)
     ax.set_title("reachability per court (grid size at the bar's foot)", fontsize="small")
     fig.savefig(path, dpi=130)
     plt.close(fig)
