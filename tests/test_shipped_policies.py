@@ -23,3 +23,16 @@ def test_shipped_policy_loads_by_name_with_its_model_card(name):
     for needed in ("snakenav train", "steps trained", "wall time", "machine", "Reachability",
                    f"actions by default: **{ctl.actions}**"):
         assert needed in card, needed
+
+
+def test_shipped_fresh_court_I_policy_records_its_court_and_budget():
+    """The Figure 3 policy trained from scratch on court I: its court protocol and, in its card,
+    the same training budget as the shipped flat policies."""
+    assert "court-I" in shipped_policies()
+    ctl = load_controller("court-I")
+    task = ctl.task
+    assert task["friction"] == "court-I" and task["target_half_width"] == 5.0 and task["time_limit"] == 80.0
+    flat = load_controller("anisotropic")
+    assert ctl.model.num_timesteps == flat.model.num_timesteps == 196_608
+    card = shipped_policy_path("court-I").with_suffix(".md").read_text()
+    assert "same training budget" in card and "court-I" in card
