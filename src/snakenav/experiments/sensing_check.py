@@ -277,7 +277,6 @@ class SensingCheckConfig:
 def court_step_response(n: int, periods: int, calibration=None, seed: int = 0) -> dict[str, Any]:
     """Seconds from each crossing of court I's disc edge (centre of mass) to the first period
     whose H1 is on the correct side of H_s for the new ground, with the switch driving."""
-    from ..control import PolicySwitch  # noqa: F401, PLC0415
     from ..ground.courts import material_grid  # noqa: PLC0415
     from ..rl.policies import load_switch, policy_task  # noqa: PLC0415
     from ..rl.reach import sensed_of  # noqa: PLC0415

@@ -247,6 +247,7 @@ class NavigationCore:
         self.com = np.zeros((2, self.n))
         self.keys = np.zeros(self.n, dtype=np.int64)  # per-episode key (its sensor seed): seeds sampled actions
         self.H = np.zeros((2, self.n))  # H1, H2 of the last period [N] (0 before the first)
+        self.vel = np.zeros((2, self.n))  # period-mean centre-of-mass velocity of the last period [m/s]
         self.last_output = None
 
     # -- episodes ---------------------------------------------------------------------------
@@ -294,6 +295,7 @@ class NavigationCore:
         self.zones[:, idx] = self.dist[idx][None, :] < np.asarray(self.task.zone_radii)[:, None] * self.L
         self.episode_return[idx] = 0.0
         self.H[:, idx] = 0.0
+        self.vel[:, idx] = 0.0
         mass = self.model.mass
         self.com[:, idx] = np.einsum("i,cib->cb", mass, st.x[:2][:, :, idx]) / mass.sum()
         zero_v = np.zeros((2, idx.size))
@@ -417,7 +419,7 @@ class NavigationCore:
         self.dist[idx] = np.hypot(*(self.target[:, idx] - head))
         self.min_dist[idx] = self.dist[idx]
         self.zones[:, idx] = self.dist[idx][None, :] < np.asarray(self.task.zone_radii)[:, None] * self.L
-        vel = getattr(self, "vel", np.zeros((2, self.n)))[:, idx]
+        vel = self.vel[:, idx]
         self._obs[idx] = self._observe(idx, vel, self.H[:, idx])
         return self._obs.copy()
 
@@ -426,9 +428,7 @@ class NavigationCore:
         idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
         self.state = self.state.select(idx)
         self.rngs = [self.rngs[i] for i in idx]
-        if hasattr(self, "vel"):
-            self.vel = np.ascontiguousarray(self.vel[:, idx])
-        for name in ("target", "com", "zones", "H"):
+        for name in ("target", "com", "zones", "H", "vel"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[:, idx]))
         for name in ("dist", "steps", "episode_return", "min_dist", "_obs", "keys"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
