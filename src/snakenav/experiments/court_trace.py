@@ -23,8 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from ..config import SnakeSpec
-
 
 def _opt(help: str, **kw) -> dict[str, Any]:
     return {"help": help, **kw}
@@ -73,7 +71,7 @@ def court_trace(config: CourtTraceConfig) -> Path:
     from datetime import datetime  # noqa: PLC0415
 
     from ..ground.courts import material_grid  # noqa: PLC0415
-    from ..rl.policies import PolicyError, load_controller, load_switch, policy_task  # noqa: PLC0415
+    from ..rl.policies import PolicyError, load_controller, load_switch, policy_snake, policy_task  # noqa: PLC0415
     from ..rl.reach import sensed_of  # noqa: PLC0415
     from ..rl.task import NavigationCore  # noqa: PLC0415
     from ..runio import InputError, create_run_folder, write_config  # noqa: PLC0415
@@ -84,7 +82,7 @@ def court_trace(config: CourtTraceConfig) -> Path:
         base = policy_task(ctrl.meta)
         task = replace(base, friction=config.court, remap=base.remap_regime, target_half_width=config.half_width,
                        tail=config.tail, heading=config.heading, time_limit=float(config.time))
-        snake = SnakeSpec.from_dict(ctrl.meta["snake"]) if ctrl.meta.get("snake") else SnakeSpec()
+        snake = policy_snake(ctrl.meta)
         core = NavigationCore(1, task, snake, lanes=1)
         target = np.asarray(config.target, dtype=np.float64).reshape(2, 1)
         core.seed([config.seed])

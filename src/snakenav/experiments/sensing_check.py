@@ -86,16 +86,15 @@ def navigate_h1(policy: str, ground: str, sensor_seed: int, n: int, periods: int
     """H1 per period (periods, n) [N] of ``n`` snakes driven by ``policy`` on the homogeneous
     ``ground`` towards random targets (new ones on arrival), sensors seeded ``sensor_seed``;
     NaN after a snake failed."""
-    from ..rl.policies import load_controller, policy_task  # noqa: PLC0415
+    from ..rl.policies import load_controller, policy_snake, policy_task  # noqa: PLC0415
     from ..rl.reach import sensed_of  # noqa: PLC0415
     from ..rl.task import NavigationCore  # noqa: PLC0415
     from ..sensing import FPFSpec  # noqa: PLC0415
-    from ..config import SnakeSpec  # noqa: PLC0415
 
     ctrl = load_controller(policy, seed=sensor_seed)
     task = replace(policy_task(ctrl.meta), friction=ground, remap=policy_task(ctrl.meta).remap_regime,
                    time_limit=float(periods))
-    snake = SnakeSpec.from_dict(ctrl.meta["snake"]) if ctrl.meta.get("snake") else SnakeSpec()
+    snake = policy_snake(ctrl.meta)
     sensing = replace(FPFSpec(), seed=int(sensor_seed))
     core = NavigationCore(n, task, snake, sensing, calibration=calibration, lanes=8)
     core.seed(target_seed0 + np.arange(n))
@@ -174,13 +173,11 @@ def _load_checked_calibration(path):
     """The calibration ``path`` (None: shipped), refused (InputError) unless it was made for the
     shipped policies' snake and today's sensing."""
     from ..calibration import CalibrationError, load_calibration  # noqa: PLC0415
-    from ..config import SnakeSpec  # noqa: PLC0415
-    from ..rl.policies import load_controller  # noqa: PLC0415
+    from ..rl.policies import load_controller, policy_snake  # noqa: PLC0415
     from ..runio import InputError  # noqa: PLC0415
     from ..sensing import FPFSpec  # noqa: PLC0415
 
-    meta = load_controller(POLICIES[0]).meta
-    snake = SnakeSpec.from_dict(meta["snake"]) if meta.get("snake") else SnakeSpec()
+    snake = policy_snake(load_controller(POLICIES[0]).meta)
     try:
         return load_calibration(path, snake=snake, sensing=FPFSpec())
     except CalibrationError as exc:

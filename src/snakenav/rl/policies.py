@@ -208,12 +208,19 @@ def default_actions(meta: dict[str, Any] | None) -> str:
     return mode
 
 
+def policy_snake(meta: dict[str, Any] | None):
+    """The SnakeSpec a policy was trained with (from its metadata; the default snake if none)."""
+    from ..config import SnakeSpec  # noqa: PLC0415
+
+    snake = (meta or {}).get("snake")
+    return SnakeSpec.from_dict(snake) if snake else SnakeSpec()
+
+
 def load_switch(anisotropic: str = "anisotropic", isotropic: str = "isotropic", calibration=None,
                 seed: int = 0, **switch_options):
     """The paper's policy switch over two policies (names or files, each with its own default
     action mode), at the threshold H_s of ``calibration`` (default: the shipped one)."""
     from ..calibration import load_calibration  # noqa: PLC0415
-    from ..config import SnakeSpec  # noqa: PLC0415
     from ..control import PolicySwitch, check_same  # noqa: PLC0415
     from ..sensing import FPFSpec  # noqa: PLC0415
 
@@ -229,8 +236,7 @@ def load_switch(anisotropic: str = "anisotropic", isotropic: str = "isotropic", 
         raise PolicyError(f"the switch's policies observe on different scales: {scales[0]} vs {scales[1]}")
     if calibration is None:  # the shipped one, for the policies' snake and today's sensing (as reach runs them)
         meta = subs[0].meta
-        snake = SnakeSpec.from_dict(meta["snake"]) if meta.get("snake") else None
-        calibration = load_calibration(snake=snake, sensing=FPFSpec())
+        calibration = load_calibration(snake=policy_snake(meta), sensing=FPFSpec())
     sw = PolicySwitch(subs[0], subs[1], threshold=calibration.H_s, name=SWITCH, **switch_options)
     task = dict(subs[0].meta.get("task", {}))
     task.update(friction="court-I", remap=None, target_half_width=5.0, time_limit=80.0)  # the paper's courts
@@ -273,6 +279,6 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
 
 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_ppo",
-           "load_switch", "policy_task", "SWITCH",
+           "load_switch", "policy_task", "policy_snake", "SWITCH",
            "ACTION_MODES", "check_actions", "default_actions",
            "shipped_policies", "shipped_policy_path", "policy_meta"]
