@@ -69,7 +69,20 @@ def test_snake_crawls_20_s_on_a_cropped_patch_of_real_mars_terrain():
     # the dense area near the rover, (-24..-20, 40.5..44.5) m, moved to the origin
     patch = load_mesh(MARS, up_axis="y", translate=(22.0, -42.5, 0.0), crop=(-2.0, 2.0, -2.0, 2.0))
     assert patch.report.n_cropped > 0
-    ground = Ground(mesh=build_grid(patch))
+    grid = build_grid(patch)
+    # Under the default penetration limit (R: an element's centreline reached the surface) the
+    # raw scan flags every one of these starts within 20 s as "deep penetration" (overlapping
+    # stereo layers and rocks sharper than an element: contact is queried at element centres);
+    # each is reported per snake and frozen, none is pushed through.
+    flagged = build_model(SnakeSpec(), Ground(mesh=grid))
+    st = init_state(flagged, 4, tail=np.array([[-1.6, -1.2], [-1.7, -0.8], [-1.5, -1.5], [-1.2, -1.3]]).T,
+                    heading=np.zeros(4))
+    for _ in range(20):
+        st, o = advance(flagged, st, Control(np.ones(4), np.array([0.7, 0.2, 0.7, 0.2])))
+    assert all(("deep penetration" in r) != f for r, f in zip(o.fail_reason, o.finite)), o.fail_reason
+    assert np.all(st.fail_time[~o.finite] > 1.0)  # none at the start: the snakes start resting on the scan
+    # With a looser limit (4 R) the rest of the test is the scan's behaviour before the flag:
+    ground = Ground(mesh=grid, penetration_limit=4 * SnakeSpec().radius)
     model = build_model(SnakeSpec(), ground)
     # The patch has no data (stereo shadow) for x > 0.6 m and y > 1.2 m, and overlapping
     # stereo wedges in places: a snake that crawls into a hole falls through it, one caught

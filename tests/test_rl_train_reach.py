@@ -91,22 +91,39 @@ def test_kill_and_resume_continues_step_counter_and_model(tmp_path):
     assert segments[-1]["steps_done"] == saved + 32 and segments[-1]["segment_steps"] == 32
 
 
-def test_corrupt_checkpoint_and_foreign_folders_are_refused(smoke_run, tmp_path):
+def test_corrupt_checkpoints_fall_back_to_an_intact_one_and_foreign_folders_are_refused(smoke_run, tmp_path, capsys):
     import shutil
+
+    from stable_baselines3 import PPO
 
     run = tmp_path / "copy"
     shutil.copytree(smoke_run, run)
-    (latest_checkpoint(run) / "model.zip").write_bytes(b"not a zip")
-    with pytest.raises(CheckpointError, match="corrupt: model.zip"):
-        resume_train(run, progress=False)
-    (latest_checkpoint(run) / "checkpoint.json").write_text("{")
-    with pytest.raises(CheckpointError, match="corrupt: checkpoint.json"):
-        resume_train(run, progress=False)
-    with pytest.raises(CheckpointError, match="no config.json"):
+    newest, previous = sorted((run / "checkpoints").glob("step-*"), reverse=True)[:2]
+    steps = int(json.loads((previous / "checkpoint.json").read_text())["num_timesteps"])
+    (newest / "model.zip").write_bytes(b"not a zip")
+    (run / "model.zip").unlink()
+    # the damaged newest checkpoint is skipped with a warning; training goes on from the previous one
+    resume_train(run, total_steps=steps + 32, progress=False)
+    assert "corrupt: model.zip" in capsys.readouterr().err
+    assert PPO.load(run / "model.zip").num_timesteps == steps + 32
+    for ckpt in (run / "checkpoints").glob("step-*"):
+        (ckpt / "checkpoint.json").write_text("{")
+    with pytest.raises(CheckpointError, match="no intact checkpoint"):
+        resume_train(run, total_steps=steps + 64, progress=False)
+    assert "corrupt: checkpoint.json" in capsys.readouterr().err
+    with pytest.raises(CheckpointError, match="not a training run folder"):
         resume_train(tmp_path / "nothing", progress=False)
     with pytest.raises(SystemExit) as exc:
         main(["train", "--resume", str(tmp_path / "nothing")])
     assert exc.value.code == 2
+
+
+def test_resume_to_fewer_steps_than_trained_is_refused(smoke_run, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--resume", str(smoke_run), "--total-steps", "128", "--no-progress"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "already trained 256 steps" in err and "--total-steps above 256" in err
 
 
 def test_policy_for_another_observation_layout_is_refused(tmp_path):

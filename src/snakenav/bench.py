@@ -189,6 +189,12 @@ def format_table(result: dict) -> str:
 
 def run(config: BenchConfig) -> dict:
     """CLI runner: prints the result (one JSON object with ``--json``) and returns it."""
+    from .runio import check_budget  # noqa: PLC0415
+
+    work = config.snakes * config.sim_time / config.dt * config.n_elem
+    check_budget(f"bench of {config.snakes} snakes x {config.n_elem} elements for {config.sim_time:g} s",
+                 memory_bytes=800.0 * config.snakes * (config.n_elem + 1) + 1e6,
+                 element_steps=work * (2.0 if config.compare is None else 60.0))  # PyElastica: ~30x slower
     result = run_bench(config.snakes, config.n_elem, config.dt, config.sim_time, config.compare)
     if config.json:
         print(json.dumps(result))

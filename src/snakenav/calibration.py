@@ -47,6 +47,14 @@ class CalibrationError(ValueError):
     """A calibration file cannot be read, is corrupt, or was made for other specs."""
 
 
+class StaleCalibration(CalibrationError):
+    """A calibration made for another SnakeSpec or FPFSpec: ``spec`` names which, ``differs`` how."""
+
+    def __init__(self, spec: str, differs: str, message: str):
+        super().__init__(message)
+        self.spec, self.differs = spec, differs
+
+
 def _spec_dict(spec: Any) -> dict[str, Any]:
     if spec is None:
         return {}
@@ -163,18 +171,24 @@ class Calibration:
                 raise ValueError("thresholds are not finite")
             turn = {str(k): (float(v[0]), float(v[1])) for k, v in dict(data.get("turn_range", {})).items()}
             fp_ = {str(k): str(v) for k, v in dict(data.get("fingerprint", {})).items()}
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            parts = {k: data.get(k, {}) for k in ("snake", "sensing", "sweep", "thresholds")}
+            for k, v in parts.items():
+                if v is not None and not isinstance(v, Mapping):
+                    raise TypeError(f"{k!r} must be an object, got {type(v).__name__}")
+            if parts["snake"] is None or parts["sensing"] is None:
+                raise TypeError("'snake' and 'sensing' must be objects, got null")
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
             raise CalibrationError(f"{source} is corrupt ({type(exc).__name__}: {exc}); "
                                    f"regenerate it with `{REGENERATE}`") from None
-        return cls(remaps=remaps, turn_range=turn, snake=dict(data.get("snake", {})),
-                   sensing=dict(data.get("sensing", {})), sweep=dict(data.get("sweep", {})),
+        return cls(remaps=remaps, turn_range=turn, snake=dict(parts["snake"]),
+                   sensing=dict(parts["sensing"]), sweep=dict(parts["sweep"] or {}),
                    fingerprint=fp_, version=str(data.get("snakenav_version", "unknown")),
-                   thresholds=dict(data.get("thresholds", {}) or {}), **H)
+                   thresholds=dict(parts["thresholds"] or {}), **H)
 
     def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        return path
+        from .runio import atomic_write_text  # noqa: PLC0415
+
+        return atomic_write_text(Path(path), json.dumps(self.to_dict(), indent=2) + "\n")
 
     def check(self, snake: Any = None, sensing: Any = None, source: str = "calibration") -> None:
         """Raise :class:`CalibrationError` if made for another ``snake`` or ``sensing`` spec."""
@@ -187,7 +201,8 @@ class Calibration:
                 continue
             diff = sorted(k for k in set(given) | set(stored) if given.get(k) != stored.get(k))
             shown = ", ".join(f"{k}: calibrated {stored.get(k)!r}, given {given.get(k)!r}" for k in diff[:6])
-            raise CalibrationError(
+            raise StaleCalibration(
+                name, shown or "fingerprint differs",
                 f"{source} is stale: it was made for another {name} ({shown or 'fingerprint differs'}); "
                 f"regenerate it for these specs with `{REGENERATE}` and pass its calibration.json")
 
@@ -304,5 +319,5 @@ def calibrate(rows: Sequence[Mapping[str, Any]], snake: Any = None, sensing: Any
                        fingerprint=fingerprint(snake, sensing, sweep), version=version)
 
 
-__all__ = ["Calibration", "CalibrationError", "calibrate", "phase_remap", "load_calibration", "fingerprint",
+__all__ = ["Calibration", "CalibrationError", "StaleCalibration", "calibrate", "phase_remap", "load_calibration", "fingerprint",
            "CALIBRATION_NAME"]

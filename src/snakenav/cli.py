@@ -20,9 +20,9 @@ commands with sub-subcommands such as ``snakenav terrain generate``; each entry 
 same ``Config``/``run``/``HELP`` triple.
 
 Defaults live only in the dataclasses: options that are not given are not passed, so the
-config's own defaults apply.  Invalid values (and unusable input files, raised by ``run`` as
-:class:`snakenav.runio.InputError`) are refused with their own error message and exit
-status 2, like any argparse usage error.  Adding a subcommand is one line in
+config's own defaults apply.  Every failure (an invalid value, an unusable input file raised
+by ``run`` as :class:`snakenav.runio.InputError`, any other error) is one line on stderr with
+exit status 2; ``--debug`` shows the traceback.  Adding a subcommand is one line in
 :data:`SUBCOMMANDS`.
 """
 
@@ -161,6 +161,8 @@ def config_from_options(cls, values: dict[str, Any]):
     kwargs: dict[str, Any] = {}
     nested: dict[str, dict[str, Any]] = {}
     for key, value in values.items():
+        if key.startswith("_"):  # argparse bookkeeping and the common options (--debug, --allow-large)
+            continue
         head, _, rest = key.partition(".")
         if rest:
             nested.setdefault(head, {})[rest] = value
@@ -180,10 +182,31 @@ def _first_paragraph(doc: str | None) -> str:
     return (doc or "").strip().split("\n\n")[0]
 
 
+def _printable(text: str) -> str:
+    """``text`` on one line: control characters (a pasted CR, a NUL in a value) shown escaped."""
+    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in " ".join(text.split("\n")))
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors: ``snakenav CMD: error: MESSAGE (see snakenav CMD --help)``."""
+
+    def error(self, message):  # noqa: D401
+        self.exit(2, f"{self.prog}: error: {_printable(message)} (see {self.prog} --help)\n")
+
+
+def _add_common(p) -> None:
+    """Options every command has, outside its config: ``--debug`` and ``--allow-large``."""
+    g = p.add_argument_group("common options")
+    g.add_argument("--debug", dest="_debug", action="store_true",
+                   help="show the full traceback of an error instead of its one-line message")
+    g.add_argument("--allow-large", dest="_allow_large", action="store_true",
+                   help="run jobs whose estimated memory or run time is past the limits (see docs/reliability.md)")
+
+
 def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentParser:
     from .runio import package_version  # noqa: PLC0415
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="snakenav", description="Batched Cosserat-rod snakes: simulate, benchmark, train, evaluate.")
     parser.add_argument("--version", action="version", version=f"snakenav {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -199,33 +222,69 @@ def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentPars
                                      description=command.description or command.HELP,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
                 add_config_options(q, command.Config)
+                _add_common(q)
                 q.set_defaults(_module=command, _parser=q)
             continue
         add_config_options(p, module.Config)
+        _add_common(p)
         p.set_defaults(_module=module, _parser=p)
     return parser
 
 
+def _one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line, naming the file of an OSError."""
+    if isinstance(exc, OSError) and not isinstance(exc, FileExistsError) and exc.strerror:
+        where = f"{exc.filename!r}: " if exc.filename else ""
+        return f"{where}{exc.strerror}"
+    if isinstance(exc, MemoryError):
+        return "out of memory (make the job smaller; docs/reliability.md lists the limits)"
+    return _printable(str(exc)).strip() or type(exc).__name__
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``snakenav COMMAND [options]``; returns the exit status (2 for usage errors)."""
-    from .runio import InputError, RunFolderExists  # noqa: PLC0415
+    """Run ``snakenav COMMAND [options]``; returns 0, or raises SystemExit(2) on any error.
+
+    Every failure is one line on stderr, ``snakenav COMMAND: error: ...``, and exit status 2;
+    ``--debug`` shows the traceback instead.  A run folder replaced with ``--overwrite`` whose
+    new run fails before it started cleanly is put back.
+    """
+    from . import runio  # noqa: PLC0415
 
     argv = list(sys.argv[1:] if argv is None else argv)
     # build only the named subcommand's parser when it is known (faster start-up)
     named = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser([named] if named in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
-    values = {k: v for k, v in vars(args).items()
-              if k not in ("command", "subcommand", "_module", "_parser")}
+    values = {k: v for k, v in vars(args).items() if k not in ("command", "subcommand") and not k.startswith("_")}
     module, sub = args._module, args._parser
+    debug = bool(getattr(args, "_debug", False))
+    runio.allow_large(bool(getattr(args, "_allow_large", False)))
     try:
         config = config_from_options(module.Config, values)
     except (ValueError, TypeError) as exc:
-        sub.error(str(exc))
+        if debug:
+            raise
+        sub.error(_one_line(exc))
     try:
         module.run(config)
-    except (RunFolderExists, InputError) as exc:
-        sub.error(str(exc))
+        runio.run_started_all()
+    except KeyboardInterrupt:
+        runio.restore_replaced()
+        sub.exit(130, f"{sub.prog}: interrupted; rerun the same command to resume where it can\n")
+    except SystemExit:
+        raise
+    except BaseException as exc:  # noqa: BLE001 -- one error path for every failure
+        restored = runio.restore_replaced()
+        if debug:
+            raise
+        known = isinstance(exc, (runio.RunFolderExists, runio.InputError, ValueError, OSError, MemoryError))
+        msg = _one_line(exc) if known else (f"internal error ({type(exc).__name__}: {_one_line(exc)}); "
+                                            f"run again with --debug for the traceback and please report it")
+        if restored:
+            msg += f" (the replaced run folder {', '.join(repr(str(r)) for r in restored)} was put back)"
+        sub.exit(2, f"{sub.prog}: error: {_printable(msg)}\n")
+    finally:
+        runio.release_all()
     return 0
 
 

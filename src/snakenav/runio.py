@@ -8,11 +8,15 @@ tables, figures).  Folders are never silently overwritten.
 from __future__ import annotations
 
 import csv
+import fcntl
+import io
 import json
 import math
+import os
 import platform
 import shutil
 import subprocess
+import time
 from datetime import datetime, timezone
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -70,27 +74,272 @@ def provenance() -> dict[str, Any]:
     }
 
 
-def create_run_folder(path: str | Path, overwrite: bool = False) -> Path:
-    """Create the run folder ``path`` and return it.
+MARKER_NAME = ".snakenav-run.json"
+LOCK_NAME = ".snakenav.lock"
 
-    An existing empty folder is used as is.  A non-empty one is refused unless
-    ``overwrite``; even then only a previous run folder (one holding ``config.json``) is
-    cleared, so that ``--out ~ --overwrite`` cannot delete an unrelated folder.
+
+class RunFolderBusy(RunFolderExists):
+    """Another snakenav process is writing into the run folder (it holds the folder's lock)."""
+
+
+def check_out_path(path: str | Path, what: str = "--out") -> Path:
+    """``path`` as a Path, refused (InputError) when it cannot become a folder or file.
+
+    Refused: an empty string, a path below an existing file, and a path whose nearest
+    existing ancestor is not writable (``/proc/...``, a read-only mount).
     """
+    if path is None or not str(path).strip():
+        raise InputError(f"{what} must name a folder, got an empty string")
     path = Path(path)
+    probe = path.parent if path.name else path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise InputError(f"{what} {str(path)!r} lies below {str(probe)!r}, which is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise InputError(f"{what} {str(path)!r}: cannot write into {str(probe)!r} (permission denied or "
+                         f"read-only file system)")
+    return path
+
+
+def out_path(given: str | Path | None, default: str) -> Path:
+    """The run folder to write: ``given`` (checked; an empty string is refused) or, when no
+    ``--out`` was given, ``default`` formatted with the current time (``runs/reach-%Y%m%d-%H%M%S``)."""
+    if given is None:
+        return check_out_path(datetime.now().strftime(default))
+    return check_out_path(given)
+
+
+def read_marker(folder: str | Path) -> dict[str, Any] | None:
+    """The run marker of ``folder`` (the command and status snakenav wrote), None if absent or unreadable.
+
+    A run folder written before markers existed counts when its ``config.json`` carries
+    snakenav's provenance (``command``, ``snakenav_version``, ``git_commit``, ``created_utc``);
+    its status is then 'unknown'.
+    """
+    folder = Path(folder)
+    try:
+        data = json.loads((folder / MARKER_NAME).read_text())
+    except (OSError, ValueError):
+        try:
+            cfg = json.loads((folder / CONFIG_NAME).read_text())
+        except (OSError, ValueError):
+            return None
+        keys = ("command", "snakenav_version", "git_commit", "created_utc", "config")
+        if isinstance(cfg, dict) and all(k in cfg for k in keys) and isinstance(cfg["command"], str):
+            return {"command": cfg["command"], "status": "unknown", "legacy": True}
+        return None
+    return data if isinstance(data, dict) and isinstance(data.get("command"), str) else None
+
+
+def write_marker(folder: str | Path, command: str, status: str = "running") -> None:
+    """Mark ``folder`` as a snakenav run of ``command``; ``status`` is 'running' or 'complete'."""
+    atomic_write_text(Path(folder) / MARKER_NAME, json.dumps(
+        {"command": command, "status": status, "pid": os.getpid(), "snakenav_version": package_version(),
+         "updated_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}) + "\n")
+
+
+_LOCKS: dict[str, Any] = {}
+
+
+def lock_run_folder(folder: str | Path) -> None:
+    """Hold ``folder``'s lock until this process ends (RunFolderBusy if another process holds it).
+
+    The lock is an advisory ``flock`` on ``.snakenav.lock``: the kernel releases it when the
+    holder exits, killed or not, so a stale lock never blocks a resume.
+    """
+    folder = Path(folder)
+    key = str(folder.resolve())
+    if key in _LOCKS:
+        return
+    path = folder / LOCK_NAME
+    fh = open(path, "a+")
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.seek(0)
+        holder = fh.read().strip() or "unknown"
+        fh.close()
+        raise RunFolderBusy(f"run folder {str(folder)!r} is in use by another snakenav process (pid {holder}); "
+                            f"wait for it to finish or choose another --out") from None
+    fh.seek(0)
+    fh.truncate()
+    fh.write(str(os.getpid()))
+    fh.flush()
+    _LOCKS[key] = fh
+
+
+def unlock_run_folder(folder: str | Path) -> None:
+    fh = _LOCKS.pop(str(Path(folder).resolve()), None)
+    if fh is not None:
+        fh.close()
+
+
+# run folders replaced with --overwrite whose old content is kept aside until the new run has
+# started cleanly: new folder -> the old folder's temporary name beside it
+_REPLACED: dict[str, Path] = {}
+
+
+def create_run_folder(path: str | Path, overwrite: bool = False, command: str | None = None) -> Path:
+    """Create the run folder ``path`` of ``command`` (locked, marked) and return it.
+
+    An existing empty folder is used as is.  A non-empty one is refused unless ``overwrite``,
+    and even then only a snakenav run folder of the same command (one holding the marker
+    ``.snakenav-run.json`` that names ``command``) is replaced, so that ``--out ~ --overwrite``
+    cannot delete an unrelated folder.  The old run is not deleted at once: it is renamed
+    beside the new one and removed by :func:`run_started` (when the new run has started
+    cleanly) or put back by :func:`restore_replaced` (when it failed before that).
+    """
+    path = check_out_path(path)
     if path.exists() and not path.is_dir():
         raise RunFolderExists(f"run folder {str(path)!r} exists and is not a folder")
-    if path.is_dir() and any(path.iterdir()):
+    # a folder holding only snakenav's marker and lock is a start killed before it wrote anything
+    if path.is_dir() and any(p.name not in (MARKER_NAME, LOCK_NAME) for p in path.iterdir()):
         if not overwrite:
             raise RunFolderExists(
                 f"run folder {str(path)!r} exists and is not empty; pass --overwrite to replace it "
                 f"or choose another --out")
-        if not (path / CONFIG_NAME).is_file():
+        marker = read_marker(path)
+        if marker is None:
             raise RunFolderExists(
-                f"refusing to overwrite {str(path)!r}: it is not a snakenav run folder (no {CONFIG_NAME})")
-        shutil.rmtree(path)
-    path.mkdir(parents=True, exist_ok=True)
+                f"refusing to overwrite {str(path)!r}: it is not a snakenav run folder (no {MARKER_NAME} "
+                f"marker); it was left as it is")
+        if command is not None and marker["command"] != command:
+            raise RunFolderExists(
+                f"refusing to overwrite {str(path)!r}: it holds a `snakenav {marker['command']}` run, not a "
+                f"`snakenav {command}` run; it was left as it is")
+        lock_run_folder(path)  # refuses while another process writes there
+        unlock_run_folder(path)
+        aside = path.parent / f".{path.name}.replaced-{os.getpid()}-{int(time.time() * 1000)}"
+        os.replace(path, aside)
+        _REPLACED[str(path.resolve())] = aside
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create run folder {str(path)!r}: {exc.strerror or exc}") from None
+    lock_run_folder(path)
+    if command is not None:
+        write_marker(path, command)
     return path
+
+
+def run_started(folder: str | Path) -> None:
+    """The run in ``folder`` has started cleanly: delete the run it replaced (if any)."""
+    aside = _REPLACED.pop(str(Path(folder).resolve()), None)
+    if aside is not None:
+        shutil.rmtree(aside, ignore_errors=True)
+
+
+def finish_run(folder: str | Path, command: str) -> None:
+    """Mark the run in ``folder`` complete (its marker's status; written last) and drop what it replaced."""
+    run_started(folder)
+    write_marker(folder, command, status="complete")
+    unlock_run_folder(folder)
+
+
+def run_started_all() -> None:
+    """Every run of this process has started cleanly: delete what they replaced."""
+    for key in list(_REPLACED):
+        run_started(key)
+
+
+def release_all() -> None:
+    """Release every run-folder lock this process holds (the CLI does at the end of a command)."""
+    for key in list(_LOCKS):
+        unlock_run_folder(key)
+
+
+def restore_replaced() -> list[Path]:
+    """Put back every run folder replaced by this process whose new run never started; returns them."""
+    restored = []
+    for key, aside in list(_REPLACED.items()):
+        new = Path(key)
+        unlock_run_folder(new)
+        shutil.rmtree(new, ignore_errors=True)
+        os.replace(aside, new)
+        restored.append(new)
+        del _REPLACED[key]
+    return restored
+
+
+def run_is_complete(folder: str | Path) -> bool:
+    marker = read_marker(folder)
+    return marker is not None and marker.get("status") == "complete"
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file and a rename: never a half-written file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return path
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+    return path
+
+
+# ---- limits: refuse runaway jobs up front --------------------------------------------------
+# ``snakenav --allow-large`` (any command) or ``allow_large(True)`` lifts them.
+LIMITS = {"allow_large": False, "memory_fraction": 0.6, "max_hours": 24.0}
+# element-steps per second per core of the CPU engine (measured: 57 env-steps/s x 4 000 steps
+# x 50 elements on one core of the 2-core Xeon); used only for the refusal estimate
+NOMINAL_ELEMENT_STEPS_PER_S = 1.1e7
+
+
+class TooLarge(InputError):
+    """A job whose estimated memory or run time is past the limits (``--allow-large`` lifts them)."""
+
+
+def allow_large(flag: bool = True) -> None:
+    LIMITS["allow_large"] = bool(flag)
+
+
+def total_memory_bytes() -> float:
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal:"):
+                return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 8.0 * 2 ** 30
+
+
+def _bytes(n: float) -> str:
+    for unit, size in (("TiB", 2 ** 40), ("GiB", 2 ** 30), ("MiB", 2 ** 20)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n / 1024:.3g} KiB"
+
+
+def check_budget(what: str, memory_bytes: float = 0.0, element_steps: float = 0.0, cores: int | None = None) -> None:
+    """Refuse (TooLarge) a job estimated past ``LIMITS``: memory above a fraction of this machine's
+    RAM, or a run time (``element_steps`` at the nominal CPU rate on ``cores``) above ``max_hours``.
+
+    The message gives the estimate, the limit and the option that lifts it.
+    """
+    if LIMITS["allow_large"]:
+        return
+    mem_limit = LIMITS["memory_fraction"] * total_memory_bytes()
+    if not math.isfinite(memory_bytes) or memory_bytes > mem_limit:
+        raise TooLarge(f"{what} would need about {_bytes(memory_bytes) if math.isfinite(memory_bytes) else 'unbounded'} "
+                       f"of memory, more than the limit of {_bytes(mem_limit)} "
+                       f"({100 * LIMITS['memory_fraction']:.0f} % of this machine's RAM); make it smaller or pass "
+                       f"--allow-large to run it anyway")
+    cores = cores or os.cpu_count() or 1
+    hours = element_steps / (NOMINAL_ELEMENT_STEPS_PER_S * cores) / 3600.0
+    if not math.isfinite(hours) or hours > LIMITS["max_hours"]:
+        raise TooLarge(f"{what} would take about {hours:.3g} h of compute on {cores} cores ({element_steps:.3g} "
+                       f"element-steps), more than the limit of {LIMITS['max_hours']:g} h; make it smaller or "
+                       f"pass --allow-large to run it anyway")
 
 
 def _jsonable(value: Any) -> Any:
@@ -115,9 +364,7 @@ def write_config(folder: str | Path, command: str, config: Mapping[str, Any],
     data = {"command": command, "config": dict(config), **provenance()}
     if extra:
         data.update(extra)
-    out = Path(folder) / CONFIG_NAME
-    out.write_text(json.dumps(_jsonable(data), indent=2, sort_keys=False) + "\n")
-    return out
+    return atomic_write_text(Path(folder) / CONFIG_NAME, json.dumps(_jsonable(data), indent=2, sort_keys=False) + "\n")
 
 
 def read_config(folder: str | Path) -> dict[str, Any]:
@@ -126,9 +373,9 @@ def read_config(folder: str | Path) -> dict[str, Any]:
 
 def write_npz(folder: str | Path, name: str, **arrays: Any) -> Path:
     """Compressed ``name`` (.npz) of the given arrays."""
-    out = Path(folder) / name
-    np.savez_compressed(out, **{k: np.asarray(v) for k, v in arrays.items()})
-    return out
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    return atomic_write_bytes(Path(folder) / name, buf.getvalue())
 
 
 def write_csv(folder: str | Path, name: str, rows: Iterable[Mapping[str, Any]],
@@ -137,13 +384,12 @@ def write_csv(folder: str | Path, name: str, rows: Iterable[Mapping[str, Any]],
     rows = list(rows)
     if columns is None:
         columns = list(rows[0]) if rows else []
-    out = Path(folder) / name
-    with out.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=columns, extrasaction="raise")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: _format_cell(row[k]) for k in columns})
-    return out
+    fh = io.StringIO(newline="")
+    writer = csv.DictWriter(fh, fieldnames=columns, extrasaction="raise")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _format_cell(row[k]) for k in columns})
+    return atomic_write_text(Path(folder) / name, fh.getvalue())
 
 
 def read_csv(path: str | Path) -> list[dict[str, str]]:
@@ -161,5 +407,7 @@ def _format_cell(value: Any) -> Any:
     return value
 
 
-__all__ = ["RunFolderExists", "create_run_folder", "write_config", "read_config", "write_npz",
+__all__ = ["RunFolderExists", "RunFolderBusy", "InputError", "create_run_folder", "check_out_path", "out_path", "lock_run_folder",
+           "run_started", "run_started_all", "finish_run", "release_all", "restore_replaced", "run_is_complete", "read_marker", "write_marker",
+           "atomic_write_text", "atomic_write_bytes", "check_budget", "allow_large", "TooLarge", "write_config", "read_config", "write_npz",
            "write_csv", "read_csv", "git_commit", "package_version", "provenance"]

@@ -66,12 +66,12 @@ def classify(folder: Path) -> dict[str, Any]:
 
 def court_compare(config: CourtCompareConfig) -> Path:
     from ..plots import plot_court_compare  # noqa: PLC0415
-    from ..runio import InputError  # noqa: PLC0415
+    from ..runio import InputError, check_out_path  # noqa: PLC0415
 
     if not config.runs:
         raise InputError("give at least one reach run folder")
     rows = [classify(Path(r)) for r in config.runs]
-    out = Path(config.out)
+    out = check_out_path(config.out)
     if out.suffix.lower() != ".png":
         raise InputError(f"--out must name a .png file, got {config.out!r}")
     out.parent.mkdir(parents=True, exist_ok=True)

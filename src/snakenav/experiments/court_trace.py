@@ -74,7 +74,7 @@ def court_trace(config: CourtTraceConfig) -> Path:
     from ..rl.policies import PolicyError, load_controller, load_switch, policy_snake, policy_task  # noqa: PLC0415
     from ..rl.reach import sensed_of  # noqa: PLC0415
     from ..rl.task import NavigationCore  # noqa: PLC0415
-    from ..runio import InputError, create_run_folder, write_config  # noqa: PLC0415
+    from ..runio import InputError, create_run_folder, finish_run, out_path, write_config  # noqa: PLC0415
 
     try:
         ctrl = load_switch(seed=config.seed) if config.policy == "switch" else load_controller(config.policy,
@@ -83,14 +83,19 @@ def court_trace(config: CourtTraceConfig) -> Path:
         task = replace(base, friction=config.court, remap=base.remap_regime, target_half_width=config.half_width,
                        tail=config.tail, heading=config.heading, time_limit=float(config.time))
         snake = policy_snake(ctrl.meta)
+        task.preflight(snake, command="court-trace")
+        from ..runio import check_budget  # noqa: PLC0415
+
+        check_budget(f"court-trace of {task.time_limit:g} s", memory_bytes=4.0e4 * task.time_limit / snake.period,
+                     element_steps=task.time_limit / snake.dt * snake.n_elem, cores=1)
         core = NavigationCore(1, task, snake, lanes=1)
         target = np.asarray(config.target, dtype=np.float64).reshape(2, 1)
         core.seed([config.seed])
         obs = core.reset(targets=target)
     except (PolicyError, ValueError) as exc:
         raise InputError(str(exc)) from None
-    out = Path(config.out or datetime.now().strftime("runs/court-trace-%Y%m%d-%H%M%S"))
-    folder = create_run_folder(out, overwrite=config.overwrite)
+    out = out_path(config.out, "runs/court-trace-%Y%m%d-%H%M%S")
+    folder = create_run_folder(out, overwrite=config.overwrite, command="court-trace")
     write_config(folder, "court-trace", {**config.to_dict(), "task": task.to_dict()})
     labels = tuple(getattr(ctrl, "labels", ("policy",)))
     ctrl.start(1)
@@ -139,6 +144,7 @@ def court_trace(config: CourtTraceConfig) -> Path:
     plot_court_trace(folder / "trace.png", task, core.L, np.load(folder / "trace.npz"), labels, threshold,
                      title=f"{config.policy} on {config.court}: " + ("reached" if success else "missed") +
                      f" in {t_period[-1]:g} s")
+    finish_run(folder, "court-trace")
     return folder
 
 

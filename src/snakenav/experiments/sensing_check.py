@@ -210,17 +210,28 @@ class CalibrateConfig:
         return asdict(self)
 
 
+def _check_budget(command: str, snake_periods: int) -> None:
+    """Refuse (runio.TooLarge) a measurement of ``snake_periods`` snake-periods past the limits."""
+    from ..config import SnakeSpec  # noqa: PLC0415
+    from ..runio import check_budget  # noqa: PLC0415
+
+    s = SnakeSpec()
+    check_budget(f"{command} of {snake_periods} snake-periods", memory_bytes=200.0 * snake_periods,
+                 element_steps=float(snake_periods) * s.period / s.dt * s.n_elem)
+
+
 def calibrate_closed_loop(config: CalibrateConfig) -> Path:
     from datetime import datetime  # noqa: PLC0415
 
     from tqdm import tqdm  # noqa: PLC0415
 
-    from ..runio import create_run_folder, package_version, write_config  # noqa: PLC0415
+    from ..runio import create_run_folder, finish_run, out_path, package_version, write_config  # noqa: PLC0415
 
     base = _load_checked_calibration(config.sweep_calibration)
     spec = config.measure
-    out = Path(config.out or datetime.now().strftime("runs/calibrate-%Y%m%d-%H%M%S"))
-    folder = create_run_folder(out, overwrite=config.overwrite)
+    _check_budget("calibrate", len(POLICIES) * len(GROUNDS) * spec.seeds * spec.targets * spec.periods)
+    out = out_path(config.out, "runs/calibrate-%Y%m%d-%H%M%S")
+    folder = create_run_folder(out, overwrite=config.overwrite, command="calibrate")
     write_config(folder, "calibrate", config.to_dict())
     t0 = _time.perf_counter()
     total = len(POLICIES) * len(GROUNDS) * spec.seeds * spec.targets * spec.periods
@@ -239,6 +250,7 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
     cal = replace(base, H_s=th["H_s"], H_r=th["H_r"], H_i=th["H_i"], thresholds=block)
     cal.save(folder / "calibration.json")
     (folder / "thresholds.json").write_text(json.dumps(block, indent=2) + "\n")
+    finish_run(folder, "calibrate")
     return folder
 
 
@@ -339,6 +351,7 @@ def sensing_check(config: SensingCheckConfig) -> dict[str, Any]:
     t0 = _time.perf_counter()
     total = len(POLICIES) * len(GROUNDS) * spec.seeds * spec.targets * spec.periods + config.step_targets * \
         config.step_periods
+    _check_budget("sensing-check", total)
     with tqdm(total=total, unit="snake-s", disable=not config.progress, file=sys.stderr, desc="sensing-check") as bar:
         h1 = closed_loop_h1(spec, CHECK_TARGETS, calibration=cal, bar=bar)
         acc = accuracies(h1, cal.H_s, spec.warmup)
@@ -355,8 +368,10 @@ def sensing_check(config: SensingCheckConfig) -> dict[str, Any]:
         "target_seeds": f"{CHECK_TARGETS} + k", "step_response": step,
         "wall_time_s": _time.perf_counter() - t0,
     }
-    if config.out:
-        out = Path(config.out)
+    if config.out is not None:
+        from ..runio import check_out_path  # noqa: PLC0415
+
+        out = check_out_path(config.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "check.json").write_text(json.dumps(result, indent=2) + "\n")
         np.savez_compressed(out / "h1.npz", **{k.replace("|", "__"): v for k, v in h1.items()})

@@ -81,6 +81,9 @@ class SimulateConfig:
     heading_spread: float = field(default=0.0, metadata=_opt(
         "standard deviation of random initial headings [rad] (0: all along +x)"))
     snapshots: int = field(default=5, metadata=_opt("body snapshots drawn in the figures"))
+    penetration_limit: float | None = field(default=None, metadata=_opt(
+        "penetration [m] past which a snake is flagged 'deep penetration' and frozen instead of pushed out "
+        "(default: the radius R, i.e. an element's centreline reached the surface; inf: never flag)", metavar="M"))
     record_bodies: float = field(default=0.0, metadata=_opt(
         "record every snake's whole body at this many frames per second for `snakenav view` / "
         "`snakenav video` (bodies.npz; 0: off, the viewer then shows the bodies at the period ends)",
@@ -113,10 +116,12 @@ class SimulateConfig:
         if abs(k - round(k)) > 1e-6 * max(k, 1.0) or round(k) < 1:
             raise ValueError(f"time = {self.time:g} s must be a whole number of sampling intervals "
                              f"({interval:g} s = period / samples_per_period)")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
-            raise TypeError(f"seed must be an int, got {self.seed!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or not 0 <= self.seed < 2 ** 63:
+            raise ValueError(f"seed must be an int in [0, 2^63), got {self.seed!r}")
         if not math.isfinite(self.heading_spread) or self.heading_spread < 0:
             raise ValueError(f"heading_spread must be >= 0 rad, got {self.heading_spread!r}")
+        if self.penetration_limit is not None and not (self.penetration_limit > 0):
+            raise ValueError(f"penetration_limit must be > 0 m (inf: never flag), got {self.penetration_limit!r}")
         if not isinstance(self.snapshots, int) or self.snapshots < 1:
             raise ValueError(f"snapshots must be an int >= 1, got {self.snapshots!r}")
         from ..viewer.record import check_record_rate  # noqa: PLC0415
@@ -145,6 +150,17 @@ class SimulateConfig:
         if rest > 1e-9 * T:
             out.append(round(rest / self.sample_interval) * self.sample_interval)
         return out
+
+    def check_budget(self) -> None:
+        """Refuse (runio.TooLarge) a run whose recorded arrays or compute are past the limits."""
+        from ..runio import check_budget  # noqa: PLC0415
+
+        spec, B = self.snake, self.batch
+        periods = math.ceil(self.time / spec.period)
+        # per period: the node snapshot, the COM track, contact samples (x2 while gathered and stacked)
+        per_period = 8.0 * B * (3 * (spec.n_elem + 1) + 6 * spec.samples_per_period + 8)
+        check_budget(f"simulate of {B} snakes for {self.time:g} s", memory_bytes=2.0 * periods * per_period,
+                     element_steps=self.time / spec.dt * spec.n_elem * B, cores=1)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -181,11 +197,14 @@ def run_simulate(config: SimulateConfig) -> Path:
 
     from .. import plots  # noqa: PLC0415
     from ..rod.model import Control, build_model, init_state  # noqa: PLC0415
-    from ..runio import InputError, create_run_folder, write_config, write_csv, write_npz  # noqa: PLC0415
+    from ..runio import (InputError, create_run_folder, out_path, finish_run, run_started,  # noqa: PLC0415
+                         write_config, write_csv, write_npz)
     from ..viewer.record import BodyRecorder, advance_recorded, size_note  # noqa: PLC0415
 
     spec = config.snake
     B = config.batch
+    config.check_budget()
+    out = out_path(config.out, "runs/simulate-%Y%m%d-%H%M%S")
     lift, phase = config.grid()
     ground = make_ground(config)  # before the run folder: a bad terrain leaves nothing behind
     model = build_model(spec, ground)
@@ -197,9 +216,9 @@ def run_simulate(config: SimulateConfig) -> Path:
         raise InputError(f"cannot place the snakes: {exc}") from None
     control = Control(lift=lift, phase=phase)
 
-    out = config.out or datetime.now().strftime("runs/simulate-%Y%m%d-%H%M%S")
-    folder = create_run_folder(out, overwrite=config.overwrite)
+    folder = create_run_folder(out, overwrite=config.overwrite, command="simulate")
     write_config(folder, "simulate", config.to_dict())
+    run_started(folder)
 
     mass = model.mass
     com0 = np.einsum("i,cib->cb", mass, state.x) / mass.sum()
@@ -282,6 +301,7 @@ def run_simulate(config: SimulateConfig) -> Path:
         under = surface_heights(ground.mesh, nodes[picks][:, 0], nodes[picks][:, 1])
     plots.side_view(nodes[picks], labels, spec.length, folder / SIDE_VIEW, under,
                     spec.radius, snap_times, title=f"Side view: {title}")
+    finish_run(folder, "simulate")
     return folder
 
 
@@ -293,10 +313,11 @@ def make_ground(config: SimulateConfig):
 
     fmap = court(config.court, length=config.snake.length) if config.court else None
     if config.terrain is None:
-        return Ground(friction=fmap or FrictionMap.uniform(config.friction))
+        return Ground(friction=fmap or FrictionMap.uniform(config.friction), penetration_limit=config.penetration_limit)
     mesh = config.load.load(config.terrain, default_class=config.friction,
                             materials=material_names_at(fmap) if fmap else None)
-    return Ground(friction=FrictionMap.uniform(config.friction), mesh=index_terrain(mesh))
+    return Ground(friction=FrictionMap.uniform(config.friction), mesh=index_terrain(mesh),
+                  penetration_limit=config.penetration_limit)
 
 
 def _underlay(ground, config: SimulateConfig, com, nodes, length: float) -> dict[str, Any]:

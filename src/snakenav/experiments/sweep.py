@@ -23,6 +23,8 @@ adds ``bodies.npz`` (every snake's nodes at HZ frames per second, in the rows' o
 
 from __future__ import annotations
 
+import io
+import json
 import math
 import sys
 import time as _time
@@ -173,16 +175,84 @@ def summarize(config: SweepConfig, friction: str, res: dict[str, np.ndarray]) ->
     return rows
 
 
+PIECES = "pieces"
+_NOT_COMPARED = ("overwrite", "progress", "out")
+
+
+def _open_sweep_folder(config: SweepConfig) -> tuple[Path, bool]:
+    """(run folder, resumed): a new folder, or the folder of an interrupted run of the same sweep."""
+    from ..runio import (CONFIG_NAME, RunFolderExists, create_run_folder, lock_run_folder, out_path,  # noqa: PLC0415
+                         read_config, write_config)
+
+    out = out_path(config.out, "runs/sweep-%Y%m%d-%H%M%S")
+    if out.is_dir() and (out / CONFIG_NAME).is_file() and not config.overwrite:
+        try:
+            old = read_config(out)
+        except (OSError, ValueError) as exc:
+            raise RunFolderExists(f"run folder {str(out)!r} has an unreadable {CONFIG_NAME} ({exc}); pass "
+                                  f"--overwrite to replace it or choose another --out") from None
+        was = {k: v for k, v in (old.get("config") or {}).items() if k not in _NOT_COMPARED}
+        now = {k: v for k, v in json.loads(json.dumps(config.to_dict(), default=str)).items() if k not in _NOT_COMPARED}
+        if old.get("command") != "sweep" or was != now:
+            differ = sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k))
+            raise RunFolderExists(f"run folder {str(out)!r} holds a different run (differs in: "
+                                  f"{', '.join(differ) or 'command'}); pass --overwrite to replace it or choose "
+                                  f"another --out")
+        lock_run_folder(out)
+        return out, True
+    folder = create_run_folder(out, overwrite=config.overwrite, command="sweep")
+    write_config(folder, "sweep", config.to_dict())
+    return folder, False
+
+
+def _save_piece(path: Path, res: dict[str, Any]) -> None:
+    from ..runio import atomic_write_bytes  # noqa: PLC0415
+
+    arrays = {k: v for k, v in res.items() if k != "bodies"}
+    if res.get("bodies") is not None:
+        arrays["bodies_time"] = np.asarray(res["bodies"].time)
+        arrays["bodies_x"] = np.stack(res["bodies"].frames)
+        arrays["bodies_hz"] = np.float64(res["bodies"].hz)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_piece(path: Path, config: SweepConfig) -> dict[str, Any] | None:
+    """A saved ground of an interrupted sweep; None (with a warning) if it is unreadable or does not fit."""
+    from types import SimpleNamespace  # noqa: PLC0415
+
+    try:
+        with np.load(path) as data:
+            res = {k: data[k] for k in data.files}
+        if res["H"].shape != (config.periods, 2, config.phases) or (config.record_bodies and "bodies_x" not in res):
+            raise ValueError("its shape does not fit this sweep")
+    except Exception as exc:  # noqa: BLE001 -- any damage: recompute this ground
+        print(f"snakenav sweep: {str(path)!r} is unreadable or partial ({type(exc).__name__}: {exc}); "
+              f"recomputing it", file=sys.stderr)
+        return None
+    res["bodies"] = (SimpleNamespace(time=list(res.pop("bodies_time")), frames=res.pop("bodies_x"),
+                                     hz=float(res.pop("bodies_hz"))) if "bodies_x" in res else None)
+    return res
+
+
 def run_sweep(config: SweepConfig) -> Path:
-    """Run the sweep of ``config`` and write its run folder; returns the folder."""
+    """Run the sweep of ``config`` and write its run folder; returns the folder.
+
+    Each ground's batch (every phase of it in one engine call) is saved in ``pieces/`` as soon
+    as it is done; rerunning the same command on the same ``--out`` resumes from them.
+    """
     from tqdm import tqdm  # noqa: PLC0415
 
     from ..calibration import CALIBRATION_NAME, calibrate  # noqa: PLC0415
-    from ..runio import create_run_folder, package_version, write_config, write_csv, write_npz  # noqa: PLC0415
+    from ..runio import check_budget, finish_run, package_version, run_started, write_config, write_csv, write_npz  # noqa: PLC0415
 
-    out = config.out or datetime.now().strftime("runs/sweep-%Y%m%d-%H%M%S")
-    folder = create_run_folder(out, overwrite=config.overwrite)
-    write_config(folder, "sweep", config.to_dict())
+    K, G = config.phases, len(config.frictions)
+    check_budget(f"sweep of {K} phases x {G} grounds for {config.time:g} s",
+                 memory_bytes=3.0 * 8.0 * G * K * config.periods * (8 + 3 * config.snake.samples_per_period),
+                 element_steps=config.time / config.snake.dt * config.snake.n_elem * K * G)
+    folder, resumed = _open_sweep_folder(config)
+    (folder / PIECES).mkdir(exist_ok=True)
     t0 = _time.perf_counter()
     if config.record_bodies:
         from ..viewer.record import size_note  # noqa: PLC0415
@@ -195,7 +265,15 @@ def run_sweep(config: SweepConfig) -> Path:
               bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s [{elapsed}<{remaining}]") as bar:
         for friction in config.frictions:
             bar.set_description(f"{friction}")
-            res = sweep_friction(config, friction, bar)
+            piece = folder / PIECES / f"{friction}.npz"
+            res = _load_piece(piece, config) if piece.is_file() else None
+            if res is None:
+                res = sweep_friction(config, friction, bar)
+                _save_piece(piece, res)
+                run_started(folder)
+            else:
+                bar.total -= config.time
+                bar.refresh()
             results[friction] = res
             rows.extend(summarize(config, friction, res))
             for r in rows[-config.phases:]:
@@ -223,7 +301,8 @@ def run_sweep(config: SweepConfig) -> Path:
               file=sys.stderr)
     plot_sweep(rows, results, folder / SWEEP_PNG, cal, title=f"A = {config.lift:g}, {config.time:g} s, "
                f"statistics over the last {config.window:g} s")
-    write_config(folder, "sweep", config.to_dict(), extra={"wall_time_s": round(wall, 2)})
+    write_config(folder, "sweep", config.to_dict(), extra={"wall_time_s": round(wall, 2), "resumed": resumed})
+    finish_run(folder, "sweep")
     return folder
 
 

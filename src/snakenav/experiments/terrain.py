@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,11 @@ L = 0.8  # snake length [m]: the unit of horizontal axes
 UP_AXES = ("z", "y", "x", "-z", "-y", "-x")
 GENERATOR_NAMES = ("asphalt", "gravel-sand", "mars")
 ALL_COURTS = "courts"  # `terrain show courts`: the four courts in one figure
+
+# measured peak memory of loading and indexing a mesh, per byte of its file (8 M triangles,
+# OBJ: 8.5 GB peak), and of generating a terrain per grid cell; used for the refusal estimate
+MESH_PEAK_BYTES_PER_FILE_BYTE = 30.0
+GENERATE_BYTES_PER_CELL = 600.0
 
 
 def _opt(help: str, **kw) -> dict[str, Any]:
@@ -79,14 +85,31 @@ class MeshLoad:
         or unusable file.
         """
         from ..ground.mesh import load_mesh  # noqa: PLC0415
+        from ..runio import check_budget  # noqa: PLC0415
 
+        try:
+            size = Path(path).stat().st_size
+        except FileNotFoundError:
+            raise InputError(f"terrain file {str(path)!r} not found") from None
+        except OSError as exc:
+            raise InputError(f"cannot read terrain file {str(path)!r}: {exc.strerror or exc}") from None
+        if Path(path).is_dir():
+            raise InputError(f"terrain file {str(path)!r} is a folder, not a mesh file")
+        peak = MESH_PEAK_BYTES_PER_FILE_BYTE * size
+        check_budget(f"loading and indexing {str(path)!r} ({size / 2 ** 20:.3g} MiB)", memory_bytes=peak)
+        if peak > 2 ** 30:
+            print(f"snakenav: loading {str(path)!r} ({size / 2 ** 20:.3g} MiB) will take about "
+                  f"{peak / 2 ** 30:.3g} GiB of memory at its peak", file=sys.stderr)
         try:
             return load_mesh(path, scale=self.scale, up_axis=self.up_axis, translate=self.translate,
                              crop=self.crop, materials=materials, default_class=default_class)
         except FileNotFoundError:
             raise InputError(f"terrain file {str(path)!r} not found") from None
-        except (ValueError, OSError, UnicodeError, IndexError, KeyError) as exc:
-            raise InputError(f"cannot use terrain file {str(path)!r}: {exc}") from None
+        except MemoryError:
+            raise InputError(f"terrain file {str(path)!r} does not fit in memory") from None
+        except Exception as exc:  # noqa: BLE001 -- any reader failure (trimesh, a missing codec) is the file's
+            raise InputError(f"cannot use terrain file {str(path)!r}: {type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())}") from None
 
 
 def index_terrain(mesh):
@@ -163,12 +186,29 @@ def generate_terrain(name: str, seed: int, size: float | None = None, resolution
     return fn(seed, **kw)
 
 
+def generator_cells(name: str, size: float | None, resolution: float | None) -> float:
+    """Grid cells (size / resolution)^2 of a generator run, its defaults where None."""
+    import inspect  # noqa: PLC0415
+
+    from ..ground import generators  # noqa: PLC0415
+
+    fn = {"asphalt": generators.asphalt, "gravel-sand": generators.gravel_sand, "mars": generators.mars}[name]
+    params = inspect.signature(fn).parameters
+    size = size if size is not None else params["size"].default
+    resolution = resolution if resolution is not None else params["resolution"].default
+    return (float(size) / float(resolution) + 1.0) ** 2
+
+
 def run_generate(config: GenerateConfig) -> Path:
     from ..ground.mesh import save_obj  # noqa: PLC0415
 
-    path = config.path
+    from ..runio import check_budget, check_out_path  # noqa: PLC0415
+
+    path = check_out_path(config.path)
     if path.suffix.lower() != ".obj":
         raise InputError(f"--out must end in .obj, got {str(path)!r}")
+    cells = generator_cells(config.name, config.size, config.resolution)
+    check_budget(f"terrain generate {config.name} ({cells:.3g} grid cells)", memory_bytes=GENERATE_BYTES_PER_CELL * cells)
     if path.exists() and not config.overwrite:
         raise InputError(f"{str(path)!r} exists; pass --overwrite to replace it")
     try:
@@ -224,8 +264,10 @@ def run_show(config: ShowConfig) -> Path:
     from ..ground import rasters  # noqa: PLC0415
     from ..ground.courts import court  # noqa: PLC0415
 
+    from ..runio import check_out_path  # noqa: PLC0415
+
     tracks = _read_tracks(config.track) if config.track else None
-    path = config.path
+    path = check_out_path(config.path)
     if config.is_court:
         names = list(COURTS) if config.target.lower() == ALL_COURTS else [config.target]
         half = config.extent * L

@@ -28,6 +28,7 @@ Every loader goes through the same validation (`mesh_from_arrays`), whose outcom
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -497,7 +498,18 @@ def _read_trimesh(path: str):
     """PLY/STL through trimesh without processing; PLY polygons are taken from the raw data."""
     import trimesh
 
-    loaded = trimesh.load(path, process=False, force="mesh")
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    with open(path, "rb") as fh:
+        data = fh.read()
+    binary_stl = len(data) >= 84 and len(data) == 84 + 50 * int.from_bytes(data[80:84], "little")
+    if ext == "stl" and data[:5].lower() == b"solid" and not binary_stl:
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError:
+            # an ASCII STL with non-UTF-8 bytes (a Latin-1 solid name): trimesh would call on the
+            # optional charset_normalizer; only numbers and keywords matter, so re-encode as UTF-8
+            data = data.decode("latin-1").encode("utf-8")
+    loaded = trimesh.load(io.BytesIO(data), file_type=ext, process=False, force="mesh")
     v = np.asarray(loaded.vertices, dtype=np.float64)
     faces = np.asarray(loaded.faces, dtype=np.int64)
     raw = loaded.metadata.get("_ply_raw") if isinstance(loaded.metadata, dict) else None

@@ -173,6 +173,15 @@ def load_ppo(path: str | Path, device: str = "cpu"):
     if not zipfile.is_zipfile(path):
         raise PolicyError(f"policy file {str(path)!r} is not a Stable-Baselines3 zip archive")
     try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise PolicyError(f"policy file {str(path)!r} is a damaged zip archive ({exc})") from None
+    lacking = [n for n in ("data", "policy.pth") if n not in names]
+    if lacking:
+        raise PolicyError(f"policy file {str(path)!r} is a zip archive but not a Stable-Baselines3 model "
+                          f"(it has no {' or '.join(repr(n) for n in lacking)} entry)")
+    try:
         model = PPO.load(path, device=device)
     except Exception as exc:  # noqa: BLE001 - any failure to unpickle is a corrupt/foreign file
         raise PolicyError(f"policy file {str(path)!r} cannot be loaded: {type(exc).__name__}: {exc}") from exc

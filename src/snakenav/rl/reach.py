@@ -296,11 +296,10 @@ def _file_digest(path) -> str | None:
 
 def run_reach(config: ReachConfig, controller=None) -> Path:
     """Run the test of ``config`` (or of the given ``controller`` object); returns the folder."""
-    from datetime import datetime  # noqa: PLC0415
-
     from tqdm import tqdm  # noqa: PLC0415
 
-    from ..runio import CONFIG_NAME, RunFolderExists, create_run_folder, read_config, write_config  # noqa: PLC0415
+    from ..runio import (CONFIG_NAME, RunFolderExists, check_budget, create_run_folder, finish_run,  # noqa: PLC0415
+                         lock_run_folder, out_path, read_config, run_started, write_config)
     from .policies import PolicyError, load_controller  # noqa: PLC0415
 
     from dataclasses import replace  # noqa: PLC0415
@@ -331,18 +330,28 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     task = _policy_task(controller, config)
     snake = _policy_snake(controller, config)
     config = replace(config, snake=snake, time=task.time_limit)  # the time limit used is recorded
-    task.max_steps(snake.period)
-    task.check_pose(snake.length)
+    task.preflight(snake, command="reach")
+    M = config.grid ** 2
+    steps = task.max_steps(snake.period)
+    # kept per target: actions (2), H1, active, regime per period and the summary row; a chunk's
+    # batch holds the engine state and the example tracks on top
+    check_budget(f"reach of {M} targets for {task.time_limit:g} s",
+                 memory_bytes=3.0 * M * (steps * 8.0 * 4 + 256.0) + 2.0e5 * min(config.chunk, M),
+                 element_steps=float(M) * task.time_limit / snake.dt * snake.n_elem)
     if getattr(controller, "describe", None) is not None:
         config_extra = {"switch": controller.describe()}
     else:
         config_extra = {}
-    out = Path(config.out or datetime.now().strftime(f"runs/reach-{Path(config.policy).stem}-%Y%m%d-%H%M%S"))
+    out = out_path(config.out, f"runs/reach-{Path(config.policy).stem}-%Y%m%d-%H%M%S")
     record = {**config.to_dict(), "task": task.to_dict(), "controller": _controller_name(controller),
               "policy_sha256": digest, **config_extra}
     resume = False
     if out.is_dir() and (out / CONFIG_NAME).is_file() and not config.overwrite:
-        old = read_config(out)
+        try:
+            old = read_config(out)
+        except (OSError, ValueError) as exc:
+            raise RunFolderExists(f"run folder {str(out)!r} has an unreadable {CONFIG_NAME} ({exc}); pass "
+                                  f"--overwrite to replace it or choose another --out") from None
         was, now = _comparable(old.get("config", {})), _comparable(_plain(record))
         if old.get("command") != "reach" or was != now:
             differ = sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k))
@@ -350,8 +359,9 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
                                   f"{', '.join(differ) or 'command'}); pass --overwrite to replace it or choose "
                                   f"another --out")
         resume = True
+        lock_run_folder(out)
     if not resume:
-        folder = create_run_folder(out, overwrite=config.overwrite)
+        folder = create_run_folder(out, overwrite=config.overwrite, command="reach")
         write_config(folder, "reach", record)
     folder = out
     (folder / CHUNKS).mkdir(exist_ok=True)
@@ -361,16 +371,14 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     M = targets.shape[1]
     examples = example_indices(targets, L) if M >= N_EXAMPLES else np.arange(M)
     starts = list(range(0, M, config.chunk))
-    steps = task.max_steps(config.snake.period)
     parts = []
     with tqdm(total=M * steps, unit="snake-s", disable=not config.progress, file=sys.stderr, dynamic_ncols=True,
               desc="reach") as bar:
         for c, s0 in enumerate(starts):
             path = folder / CHUNKS / f"chunk-{c:04d}.npz"
             idx = np.arange(s0, min(s0 + config.chunk, M))
-            if path.is_file():
-                with np.load(path) as data:
-                    part = {k: data[k] for k in data.files}
+            part = _load_chunk(path, idx) if path.is_file() else None
+            if part is not None:
                 bar.total -= idx.size * steps
                 bar.refresh()
             else:
@@ -381,6 +389,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
                 tmp = path.with_suffix(".tmp.npz")
                 np.savez_compressed(tmp, **part)
                 tmp.replace(path)
+                run_started(folder)
             parts.append(part)
     wall = float(sum(float(p["wall_s"]) for p in parts))  # compute time of every chunk, resumed or not
     folder = _write_results(folder, config, task, targets, parts, wall, resume)
@@ -388,7 +397,29 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
         from ..viewer.record import record_reach_bodies  # noqa: PLC0415
 
         record_reach_bodies(folder, config, task, targets, examples)
+    finish_run(folder, "reach")
     return folder
+
+
+_CHUNK_KEYS = ("final_distance", "min_distance", "time", "success", "failed", "actions", "index", "active", "H1",
+               "tracks", "head_tracks", "track_index", "wall_s")
+
+
+def _load_chunk(path: Path, idx: np.ndarray) -> dict[str, np.ndarray] | None:
+    """A saved chunk, or None (with a warning: it is recomputed) when it is truncated, corrupt or another chunk's."""
+    try:
+        with np.load(path) as data:
+            part = {k: data[k] for k in data.files}
+        missing = [k for k in _CHUNK_KEYS if k not in part]
+        if missing:
+            raise ValueError(f"it lacks {', '.join(missing)}")
+        if not np.array_equal(part["index"], idx):
+            raise ValueError("it holds other targets than this chunk's")
+    except Exception as exc:  # noqa: BLE001 -- any damage: recompute the chunk
+        print(f"snakenav reach: warning: {str(path)!r} is unreadable ({type(exc).__name__}: {exc}); recomputing "
+              f"its targets", file=sys.stderr)
+        return None
+    return part
 
 
 def _plain(d):

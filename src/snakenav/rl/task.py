@@ -170,6 +170,22 @@ class TaskSpec:
         from ..ground.courts import court  # noqa: PLC0415
         return court(self.friction)
 
+    def preflight(self, snake: SnakeSpec, sensing: FPFSpec | None = None, command: str = "reach") -> None:
+        """Refuse (ValueError naming the value) what a NavigationCore of this task and ``snake``
+        cannot run (time limit, start pose, target square, calibration), before any file is written."""
+        from ..calibration import StaleCalibration, load_calibration  # noqa: PLC0415
+
+        self.max_steps(snake.period)
+        self.check_pose(snake.length)
+        try:
+            load_calibration(snake=snake, sensing=sensing or FPFSpec())
+        except StaleCalibration as exc:
+            raise ValueError(
+                f"`snakenav {command}` uses the shipped calibration, made for the default {exc.spec}, and the "
+                f"given options differ from it ({exc.differs}); leave those options at their defaults, or make a "
+                f"calibration for them with `snakenav sweep` and pass it from Python "
+                f"(NavigationCore(..., calibration=load_calibration(PATH)))") from None
+
     def max_steps(self, period: float) -> int:
         k = self.time_limit / period
         if abs(k - round(k)) > 1e-6 * max(k, 1.0) or round(k) < 1:

@@ -191,15 +191,20 @@ def save_checkpoint(folder: Path, model, vec, venv) -> Path:
     return final
 
 
-def latest_checkpoint(folder: str | Path) -> Path:
-    """The newest complete checkpoint of a run folder (CheckpointError if there is none)."""
+def checkpoints(folder: str | Path) -> list[Path]:
+    """The complete checkpoints of a run folder, newest first (CheckpointError if there is none)."""
     root = Path(folder) / CHECKPOINTS
     if not root.is_dir():
         raise CheckpointError(f"{str(folder)!r} has no {CHECKPOINTS}/ folder: nothing to resume")
-    done = sorted(p for p in root.glob("step-*") if (p / CKPT_JSON).is_file())
+    done = sorted((p for p in root.glob("step-*") if (p / CKPT_JSON).is_file()), reverse=True)
     if not done:
         raise CheckpointError(f"{str(root)!r} holds no complete checkpoint (none has {CKPT_JSON})")
-    return done[-1]
+    return done
+
+
+def latest_checkpoint(folder: str | Path) -> Path:
+    """The newest complete checkpoint of a run folder (CheckpointError if there is none)."""
+    return checkpoints(folder)[0]
 
 
 def _read_checkpoint(ckpt: Path) -> dict[str, Any]:
@@ -345,7 +350,12 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
         model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False, progress_bar=False)
         _log_segment(folder, start, int(model.num_timesteps), time.perf_counter() - t0, final=True)
     save_checkpoint(folder, model, vec, venv)
-    model.save(folder / FINAL_MODEL)
+    tmp = folder / f".{FINAL_MODEL}.tmp.zip"
+    model.save(tmp)
+    os.replace(tmp, folder / FINAL_MODEL)
+    from ..runio import finish_run  # noqa: PLC0415
+
+    finish_run(folder, "train")
     return folder
 
 
@@ -353,59 +363,92 @@ def run_train(config: TrainConfig, argv=None) -> Path:
     """Train (or resume) and return the run folder; ``argv`` (the command line) is recorded."""
     from datetime import datetime  # noqa: PLC0415
 
-    from ..runio import create_run_folder, write_config  # noqa: PLC0415
+    from ..runio import create_run_folder, out_path, run_started, write_config  # noqa: PLC0415
 
     if config.resume:
         return resume_train(config.resume, total_steps=config.total_steps, progress=config.progress)
-    out = config.out or datetime.now().strftime(f"runs/train-{config.task.friction}-%Y%m%d-%H%M%S")
-    folder = create_run_folder(out, overwrite=config.overwrite)
+    preflight(config)
+    out = out_path(config.out, f"runs/train-{config.task.friction}-%Y%m%d-%H%M%S")
+    folder = create_run_folder(out, overwrite=config.overwrite, command="train")
     write_config(folder, "train", config.to_dict(), extra={"argv": list(argv) if argv is not None else None})
     model, vec, venv = _build(config, folder)
     save_checkpoint(folder, model, vec, venv)  # step 0: a kill at any time leaves something to resume
+    run_started(folder)
     return _learn(config, folder, model, vec, venv)
 
 
-def resume_train(run: str | Path, total_steps: int | None = None, progress: bool = True) -> Path:
-    """Continue the run in ``run`` from its newest complete checkpoint."""
-    from stable_baselines3 import PPO  # noqa: PLC0415
-    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
+def preflight(config: TrainConfig, done: int = 0) -> None:
+    """Refuse (ValueError) a training the task cannot run or past the limits, before any file is written."""
+    from ..runio import check_budget  # noqa: PLC0415
+    from ..sensing import FPFSpec  # noqa: PLC0415
 
-    from ..runio import read_config  # noqa: PLC0415
+    config.task.preflight(config.snake, FPFSpec(), command="train")
+    spec = config.snake
+    remaining = max(config.steps - done, 0)
+    check_budget(f"training of {remaining} steps ({config.n_envs} envs)",
+                 memory_bytes=8.0 * config.n_envs * config.n_steps * 64 + 4.0e8,
+                 element_steps=float(remaining) * spec.period / spec.dt * spec.n_elem)
+
+
+def resume_train(run: str | Path, total_steps: int | None = None, progress: bool = True) -> Path:
+    """Continue the run in ``run`` from its newest intact checkpoint (a damaged one is skipped with a warning)."""
+    from ..runio import CONFIG_NAME, lock_run_folder, read_config, run_started  # noqa: PLC0415
     from .env import SnakeVecEnv  # noqa: PLC0415
 
     folder = Path(run)
+    if not folder.is_dir():
+        raise CheckpointError(f"--resume {str(folder)!r}: not a training run folder "
+                              f"({'it does not exist' if not folder.exists() else 'it is a file'})")
     try:
         data = read_config(folder)
+    except FileNotFoundError:
+        raise CheckpointError(f"--resume {str(folder)!r}: not a training run folder (no {CONFIG_NAME})") from None
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"--resume {str(folder)!r}: {CONFIG_NAME} is unreadable ({exc})") from None
+    if not isinstance(data, dict) or data.get("command") != "train":
+        what = data.get("command") if isinstance(data, dict) else None
+        raise CheckpointError(f"--resume {str(folder)!r}: it holds a {what!r} run, not a `snakenav train` run")
+    try:
         config = TrainConfig.from_dict(data["config"])
-    except FileNotFoundError as exc:
-        raise CheckpointError(f"{str(folder)!r} is not a training run folder (no config.json)") from exc
     except (ValueError, KeyError, TypeError) as exc:
-        raise CheckpointError(f"{str(folder)!r}: config.json is corrupt or from another version ({exc})") from exc
-    if data.get("command") != "train":
-        raise CheckpointError(f"{str(folder)!r} is a {data.get('command')!r} run, not a training run")
+        raise CheckpointError(f"--resume {str(folder)!r}: its {CONFIG_NAME} is corrupt or from another version "
+                              f"({type(exc).__name__}: {exc})") from exc
     config = replace(config, resume=None, progress=progress,
                      total_steps=total_steps if total_steps is not None else config.total_steps)
-    ckpt = latest_checkpoint(folder)
-    saved = _read_checkpoint(ckpt)
+    lock_run_folder(folder)
+    try:
+        checkpoints(folder)
+    except CheckpointError:  # killed before its first checkpoint: start it again from its config
+        print(f"snakenav train: {str(folder)!r} has no checkpoint yet; starting the run again from its config",
+              file=sys.stderr)
+        preflight(config)
+        model, vec, venv = _build(config, folder)
+        save_checkpoint(folder, model, vec, venv)
+        run_started(folder)
+        return _learn(config, folder, model, vec, venv)
     import torch  # noqa: PLC0415
 
     torch.set_num_threads(config.torch_threads)
     venv = SnakeVecEnv(config.n_envs, task=config.task, snake=config.snake, seed=config.seed)
-    env, vec = venv, None
-    if config.normalize_reward:
+    ckpt = model = vec = saved = None
+    for candidate in checkpoints(folder):
         try:
-            vec = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
-        except Exception as exc:  # noqa: BLE001
-            raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: vecnormalize.pkl unreadable ({exc})") from exc
-        env = vec
-    try:
-        model = PPO.load(ckpt / "model.zip", env=env, device="cpu")
-    except Exception as exc:  # noqa: BLE001
-        raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: model.zip unreadable ({exc})") from exc
-    if int(model.num_timesteps) != saved["num_timesteps"]:
-        raise CheckpointError(f"checkpoint {str(ckpt)!r} is inconsistent: model at step {model.num_timesteps}, "
-                              f"{CKPT_JSON} says {saved['num_timesteps']}")
+            model, vec, saved = _load_checkpoint(candidate, config, venv)
+        except CheckpointError as exc:
+            print(f"snakenav train: warning: {exc}; trying the previous checkpoint", file=sys.stderr)
+            continue
+        ckpt = candidate
+        break
+    if ckpt is None:
+        raise CheckpointError(f"--resume {str(folder)!r}: no intact checkpoint left to resume from")
+    done = int(model.num_timesteps)
+    if config.steps < done or (config.steps == done and (folder / FINAL_MODEL).is_file()):
+        raise CheckpointError(f"--resume {str(folder)!r} --total-steps {config.steps}: the run has already "
+                              f"trained {done} steps; give --total-steps above {done} to continue it")
+    # config.steps == done without model.zip (killed after its last checkpoint): _learn writes model.zip
+    preflight(config, done)
     _set_rng_states(venv, saved["rng"])
+    run_started(folder)
     # the restored slot generators continue: drop the seeds PPO.load handed the env, and make
     # learn() start fresh episodes (the saved last observation belongs to the killed process)
     venv._pending_seed = None
@@ -421,6 +464,30 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
     print(f"snakenav train: resuming {str(folder)!r} from {ckpt.name} ({saved['num_timesteps']} steps) "
           f"to {config.steps}", file=sys.stderr)
     return _learn(config, folder, model, vec, venv)
+
+
+def _load_checkpoint(ckpt: Path, config: TrainConfig, venv):
+    """(model, VecNormalize or None, saved info) of one checkpoint (CheckpointError naming the damaged file)."""
+    from stable_baselines3 import PPO  # noqa: PLC0415
+    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
+
+    saved = _read_checkpoint(ckpt)
+    env, vec = venv, None
+    if config.normalize_reward:
+        try:
+            vec = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
+        except Exception as exc:  # noqa: BLE001
+            raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: vecnormalize.pkl unreadable ({exc})") from exc
+        env = vec
+    try:
+        model = PPO.load(ckpt / "model.zip", env=env, device="cpu")
+    except Exception as exc:  # noqa: BLE001
+        raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: model.zip unreadable "
+                              f"({type(exc).__name__}: {exc})") from exc
+    if int(model.num_timesteps) != saved["num_timesteps"]:
+        raise CheckpointError(f"checkpoint {str(ckpt)!r} is inconsistent: model at step {model.num_timesteps}, "
+                              f"{CKPT_JSON} says {saved['num_timesteps']}")
+    return model, vec, saved
 
 
 Config = TrainConfig  # the CLI's config class

@@ -39,11 +39,16 @@ FAIL_NONFINITE = 1
 FAIL_VELOCITY = 2
 FAIL_STRETCH = 3
 FAIL_ROTATION = 4
+FAIL_PENETRATION = 5
 FAIL_NAMES = {FAIL_NONE: "", FAIL_NONFINITE: "non-finite state", FAIL_VELOCITY: "node speed above limit",
-              FAIL_STRETCH: "element stretch outside [0.5, 2]", FAIL_ROTATION: "rotation above 1 rad per step or 120 deg between elements"}
+              FAIL_STRETCH: "element stretch outside [0.5, 2]", FAIL_ROTATION: "rotation above 1 rad per step or 120 deg between elements",
+              FAIL_PENETRATION: "deep penetration: an element's centreline reached the ground surface (penetration above R), "
+                                "e.g. a body behind a one-sided wall or under an overlapping layer"}
 
 MAX_SPEED = 50.0  # m/s, absurd for a 0.8 m snake
-MAX_DIST = 1.0e4  # m from the origin
+# m from the origin: a bound on a finite state, far beyond any terrain (georeferenced scans in UTM
+# coordinates lie within 1e7 m; float64 keeps 1e-9 m resolution there)
+MAX_DIST = 1.0e8
 
 
 @njit(inline="always")
@@ -151,9 +156,9 @@ def advance_kernel(
     contact_last / contact_mean (2, n, B) lateral and vertical contact force per element at
     the last step / averaged over the call; off_ground (B,) element-steps outside the ground.
     """
-    dt, radius, gravity, damp_v, k_c, nu_c, surf_tol, slip_tol, omega, ramp, inv_wl_l, inv_wl_v = (
+    dt, radius, gravity, damp_v, k_c, nu_c, surf_tol, slip_tol, omega, ramp, inv_wl_l, inv_wl_v, deep_tol = (
         scal[0], scal[1], scal[2], scal[3], scal[4], scal[5], scal[6], scal[7], scal[8], scal[9],
-        scal[10], scal[11])
+        scal[10], scal[11], scal[12])
     n = l0.shape[0]
     B = x.shape[2]
     i_mid0 = int(round(0.4 * n))
@@ -182,6 +187,7 @@ def advance_kernel(
         qmu = np.empty((3, n, W))
         wave = np.empty((4, W))
         maxrot = np.zeros(W)
+        deep = np.zeros(W, dtype=np.int64)  # an element penetrated deeper than R since the last check
         sacc = np.zeros((2, W))
         kap = np.empty((3, n, W))
         vrs = np.empty((n, W))
@@ -434,6 +440,8 @@ def advance_kernel(
                     cF[0, i, j] = Fx
                     cF[1, i, j] = Fy
                     cF[2, i, j] = Fz
+                    if qg[i, j] < -deep_tol:  # deeper than the limit (default R: the centreline reached the surface)
+                        deep[j] = 1
                     a0, a1, a2 = matvec(q00, q01, q02, q10, q11, q12, q20, q21, q22, Tx, Ty, Tz)
                     tq[0, i, j] += a0
                     tq[1, i, j] += a1
@@ -530,6 +538,8 @@ def advance_kernel(
                             sp = vl[0, i, j] ** 2 + vl[1, i, j] ** 2 + vl[2, i, j] ** 2
                             if code == FAIL_NONE and not sp < MAX_SPEED * MAX_SPEED:
                                 code = FAIL_VELOCITY
+                        if code == FAIL_NONE and deep[j] != 0:
+                            code = FAIL_PENETRATION
                         for i in range(n):
                             if code == FAIL_NONE and not (0.5 < e[i, j] < 2.0):
                                 code = FAIL_STRETCH
@@ -541,6 +551,7 @@ def advance_kernel(
                             fcl[j] = code
                             ftl[j] = tl[j]
                     maxrot[j] = 0.0
+                    deep[j] = 0
                     if al[j] != 0:
                         snap_t[j] = tl[j]
                         for c in range(3):

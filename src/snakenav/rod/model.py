@@ -58,6 +58,14 @@ class Ground:
     friction: FrictionMap = field(default_factory=lambda: FrictionMap.uniform("anisotropic"))
     height: float = 0.0
     mesh: object | None = None
+    # penetration [m] past which a snake is flagged (deep penetration) instead of pushed out;
+    # None: the snake's radius R, i.e. an element's centreline reached the surface
+    penetration_limit: float | None = None
+
+    def __post_init__(self) -> None:
+        lim = self.penetration_limit
+        if lim is not None and not (isinstance(lim, (int, float)) and lim > 0 and not math.isnan(lim)):
+            raise ValueError(f"penetration_limit must be a length > 0 [m] (or inf: never flag), got {lim!r}")
 
     def arrays(self):
         class_mu, base, regions = friction_map_arrays(self.friction)
@@ -160,6 +168,7 @@ def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
         spec.contact_stiffness, spec.contact_damping, spec.surface_tol, spec.slip_velocity_tol,
         2.0 * math.pi / spec.period, spec.ramp_time,
         1.0 / spec.lateral_wavelength, 1.0 / spec.vertical_wavelength,
+        spec.radius if ground.penetration_limit is None else min(float(ground.penetration_limit), 1e300),
     ])
     nf = np.zeros((3, n + 1)) if node_force is None else np.ascontiguousarray(node_force, dtype=np.float64)
     if nf.shape != (3, n + 1) or not np.all(np.isfinite(nf)):

@@ -253,7 +253,9 @@ def run_video(config: VideoConfig) -> Path:
     from .scene import load_scene  # noqa: PLC0415
 
     scene = load_scene(config.run_folder, pixels=200)
-    out = Path(config.out) if config.out else Path(config.run_folder) / "run.mp4"
+    from ..runio import check_out_path  # noqa: PLC0415
+
+    out = check_out_path(config.out) if config.out is not None else Path(config.run_folder) / "run.mp4"
     if out.exists() and not config.overwrite:
         raise InputError(f"{str(out)!r} exists; pass --overwrite to replace it or choose another --out")
     if out.suffix.lower() != ".mp4":

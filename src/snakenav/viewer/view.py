@@ -54,7 +54,9 @@ def run_view(config: ViewConfig) -> Path:
 
     find_three(config.three)  # before any work: a missing three.js is one clear line
     scene = load_scene(config.run_folder, pixels=config.pixels)
-    out = Path(config.out) if config.out else Path(config.run_folder) / "view.html"
+    from ..runio import check_out_path  # noqa: PLC0415
+
+    out = check_out_path(config.out) if config.out is not None else Path(config.run_folder) / "view.html"
     write_view(scene, out, config.three, config.view)
     size = out.stat().st_size / 1e6
     print(f"snakenav view: {scene.n_snakes} snake(s), {scene.x.shape[0]} frames "

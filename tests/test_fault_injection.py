@@ -1,0 +1,154 @@
+"""Fault injection: ``kill -9`` of ``reach``, ``sweep`` and ``train`` at random moments, then the
+same command again, compared with an uninterrupted run.
+
+``reach`` and ``sweep`` must end byte for byte like the uninterrupted run; ``train`` must end at
+its step count with at most one checkpoint interval redone; no temporary file and no folder
+that looks complete may be left by a killed run.  The kill moments are drawn from a seeded
+generator over the uninterrupted run's own wall time; ``SNAKENAV_FAULTS`` sets the kills per
+command (the campaign in docs/reliability.md used 10).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from snakenav import runio
+
+KILLS = int(os.environ.get("SNAKENAV_FAULTS", "2"))
+COMMANDS = {
+    "reach": ["reach", "--policy", "steer", "--grid", "4", "--time", "3", "--chunk", "3", "--no-progress"],
+    "sweep": ["sweep", "--phases", "3", "--time", "2", "--window", "1", "--no-progress"],
+}
+RESULTS = {"reach": ["targets.csv", "summary.json", "reach.npz"], "sweep": ["sweep.csv", "calibration.json", "tracks.npz"]}
+
+
+def _run(argv, out: Path, kill_after: float | None = None) -> tuple[int | None, float]:
+    """Run ``snakenav ARGV --out OUT`` in a subprocess; SIGKILL it after ``kill_after`` s if still running."""
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "snakenav.cli", *argv, "--out", str(out)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        if kill_after is None:
+            _, err = proc.communicate(timeout=900)
+            assert proc.returncode == 0, err.decode()[-2000:]
+            return 0, time.perf_counter() - t0
+        try:
+            proc.wait(timeout=kill_after)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            return None, kill_after
+        return proc.returncode, time.perf_counter() - t0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def _reference(tmp_path_factory, name):
+    out = tmp_path_factory.mktemp(f"{name}-ref") / "run"
+    _, wall = _run(COMMANDS[name], out)
+    return out, wall
+
+
+@pytest.fixture(scope="module")
+def references(tmp_path_factory):
+    return {name: _reference(tmp_path_factory, name) for name in COMMANDS}
+
+
+def _no_leftovers(folder: Path) -> None:
+    tmp = [p for p in folder.rglob("*") if ".tmp" in p.name]
+    assert not tmp, tmp
+
+
+@pytest.mark.parametrize("name", list(COMMANDS))
+def test_kill_then_rerun_equals_the_uninterrupted_run(tmp_path, references, name):
+    ref, wall = references[name]
+    rng = np.random.default_rng(11 if name == "reach" else 12)
+    killed = 0
+    # start-up (imports, cache load) takes part of the wall time; draw over all of it
+    for k, moment in enumerate(rng.uniform(0.2, 1.0, KILLS) * wall):
+        out = tmp_path / f"run{k}"
+        rc, _ = _run(COMMANDS[name], out, kill_after=float(moment))
+        killed += rc is None
+        if rc is None and runio.run_is_complete(out):  # killed after it finished (interpreter exit)
+            assert all((out / r).is_file() for r in RESULTS[name])
+        _run(COMMANDS[name], out)  # the same command again resumes (or starts, if nothing was written)
+        assert runio.run_is_complete(out)
+        for result in RESULTS[name]:
+            a, b = (ref / result).read_bytes(), (out / result).read_bytes()
+            if result.endswith(".json"):  # wall times and the resumed flag differ; the numbers may not
+                a, b = (_numbers(json.loads(x)) for x in (a, b))
+            assert a == b, (name, result, moment)
+        _no_leftovers(out)
+    assert killed >= 1
+
+
+def _numbers(d):
+    skip = ("wall", "resumed", "chunks_wall_s", "snakenav_version", "created")
+    return {k: v for k, v in d.items() if not any(s in k for s in skip)}
+
+
+def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    every, total = 16, 96
+    argv = ["train", "--n-envs", "2", "--n-steps", "8", "--batch-size", "16", "--n-epochs", "1",
+            "--checkpoint-every", str(every), "--total-steps", str(total), "--time-limit", "4", "--no-progress"]
+    out = tmp_path / "train"
+    rng = np.random.default_rng(13)
+    _, wall = _run(argv, tmp_path / "reference")  # the uninterrupted run's wall time (compiled, imported)
+    killed = 0
+    for moment in rng.uniform(0.3, 0.95, KILLS) * wall:
+        done_before = _steps_checkpointed(out)
+        args = argv if not (out / "config.json").is_file() else ["train", "--resume", str(out), "--no-progress"]
+        rc, _ = _run(args, out, kill_after=float(moment))
+        if rc is None:
+            killed += 1
+            # marked complete only once model.zip is written (a kill during interpreter exit)
+            assert not runio.run_is_complete(out) or (out / "model.zip").is_file()
+        assert _steps_checkpointed(out) >= done_before  # nothing already saved is lost
+        _no_leftovers(out)
+        if (out / "model.zip").is_file():
+            break
+    assert killed >= 1
+    if not (out / "model.zip").is_file():
+        _run(["train", "--resume", str(out), "--no-progress"], out)
+    from stable_baselines3 import PPO
+
+    assert PPO.load(out / "model.zip").num_timesteps == total
+    assert runio.run_is_complete(out)
+    # work redone: steps trained in all segments minus the total; each kill loses at most the
+    # steps since its last checkpoint (< one interval, plus the rollout in flight)
+    segments: dict[int, dict] = {}
+    for line in (out / "wall_time.jsonl").read_text().splitlines():
+        d = json.loads(line)
+        segments[d["segment_start"]] = d
+    starts = sorted(segments)
+    assert 1 <= len(starts) <= 1 + killed  # one segment per process that reached a checkpoint
+    for a, b in zip(starts, starts[1:]):
+        # a resumed segment starts at the newest checkpoint of the killed one: its last logged
+        # checkpoint, or one interval later when the kill fell between writing a checkpoint and
+        # logging it; so at most the steps since that checkpoint (< one interval) are redone
+        last = segments[a]["steps_done"]
+        assert last <= b <= last + every, (a, b, last)
+    _no_leftovers(out)
+
+
+def _steps_checkpointed(out: Path) -> int:
+    root = out / "checkpoints"
+    if not root.is_dir():
+        return 0
+    done = [int(json.loads((p / "checkpoint.json").read_text())["num_timesteps"])
+            for p in root.glob("step-*") if (p / "checkpoint.json").is_file()]
+    return max(done, default=0)
