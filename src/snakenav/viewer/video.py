@@ -252,7 +252,14 @@ def write_video(scene, out: str | Path, view: str = "top", fps: int = 20, speed:
 def run_video(config: VideoConfig) -> Path:
     from .scene import load_scene  # noqa: PLC0415
 
+    from ..runio import check_budget  # noqa: PLC0415
+
     scene = load_scene(config.run_folder, pixels=200)
+    frames = float(scene.time[-1]) / config.speed * config.fps + 1
+    w, h = config.size
+    # frames are encoded one at a time; the compute estimate counts one draw as 1e5 element-steps
+    check_budget(f"video of {frames:.3g} frames at {w} x {h}", memory_bytes=40.0 * w * h + 1e8,
+                 element_steps=1e5 * frames * max(1.0, w * h / 7e5), cores=1)
     from ..runio import check_out_path  # noqa: PLC0415
 
     out = check_out_path(config.out) if config.out is not None else Path(config.run_folder) / "run.mp4"

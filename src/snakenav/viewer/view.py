@@ -53,6 +53,9 @@ def run_view(config: ViewConfig) -> Path:
     from .scene import load_scene  # noqa: PLC0415
 
     find_three(config.three)  # before any work: a missing three.js is one clear line
+    from ..runio import check_budget  # noqa: PLC0415
+
+    check_budget(f"view with a {config.pixels} px ground raster", memory_bytes=200.0 * float(config.pixels) ** 2)
     scene = load_scene(config.run_folder, pixels=config.pixels)
     from ..runio import check_out_path  # noqa: PLC0415
 
