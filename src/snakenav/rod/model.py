@@ -9,6 +9,8 @@ control interval.  State is data: frozen dataclasses of NumPy arrays, batch axis
 from __future__ import annotations
 
 import math
+import sys
+import time
 from dataclasses import dataclass, field
 
 import numba
@@ -434,6 +436,13 @@ def advance(model: RodModel, state: RodState, control: Control,
     H_acc = np.zeros((2, B))
     k_l = 2.0 * math.pi / spec.lateral_wavelength * model.s_head
     k_v = 2.0 * math.pi / spec.vertical_wavelength * model.s_head
+    first = not advance_kernel.signatures  # nothing loaded in this process yet: a cache load or a compile
+    if first:
+        from tqdm import tqdm  # noqa: PLC0415 -- writes above a running progress bar
+
+        tqdm.write("snakenav: loading the compiled engine (the first run after an install or an update compiles "
+                   "it, about 2 minutes; later runs load it from the cache in seconds)", file=sys.stderr)
+        t_load = time.perf_counter()
     advance_kernel(
         model.rest_lengths, model.rest_voronoi, model.mass, model.inertia, model.shear_matrix,
         model.bend_matrix, model.rot_rate, np.exp(-model.rot_rate * spec.dt),
@@ -443,6 +452,10 @@ def advance(model: RodModel, state: RodState, control: Control,
         st.x, st.v, st.Q, st.w, st.time, st.alive, st.fail_time, st.fail_code,
         lat, lat_ph, lift, phase, n_steps, sample_every, lanes or block_width(B),
         com, mid, c_last, c_mean, off, *fpf, sense_samples, H_acc)
+    if first:
+        took = time.perf_counter() - t_load
+        tqdm.write(f"snakenav: engine ready in {took:.1f} s" + (" (compiled and cached)" if took > 15 else
+                                                                 " (from the cache)"), file=sys.stderr)
     finite = st.alive.astype(bool)
     mass = model.mass
     com_now = np.einsum("i,cib->cb", mass, st.x) / mass.sum()

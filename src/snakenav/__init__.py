@@ -1,0 +1,58 @@
+"""snakenav: batched Cosserat-rod soft snakes that sense the ground and learn to navigate terrain.
+
+The public API (imported lazily, so that ``import snakenav`` stays fast and the learning stack
+is only loaded when it is used)::
+
+    import snakenav as sn
+    spec = sn.SnakeSpec()                                   # the corn snake, numerics included
+    model = sn.build_model(spec, sn.Ground(friction=sn.FrictionMap.uniform("anisotropic")))
+    state = sn.init_state(model, batch=8)
+    state, out = sn.advance(model, state, sn.Control.constant(8, lift=0.5, phase=0.3))
+
+Specs: :class:`SnakeSpec`, :class:`FPFSpec`, :class:`FrictionMap`, :func:`court`; engine:
+:class:`Ground`, :func:`build_model`, :func:`init_state`, :class:`Control`, :func:`advance`;
+terrain: :func:`load_mesh`, :func:`build_grid`; sensing: :func:`run_fpf`,
+:func:`load_calibration`; navigation: :class:`TaskSpec`, :class:`NavigationCore`,
+:func:`load_controller`, :func:`load_switch`, :func:`run_reach`, :func:`run_train`.  The command
+line is ``snakenav`` (or ``python -m snakenav``); docs/ describes every part.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = ["SnakeSpec", "FrictionMap", "FrictionClass", "Region", "FPFSpec", "court", "Ground", "RodModel",
+           "RodState", "Control", "StepOutput", "build_model", "init_state", "advance", "load_mesh",
+           "mesh_from_arrays", "build_grid", "run_fpf", "load_calibration", "Calibration", "TaskSpec",
+           "NavigationCore", "load_controller", "load_switch", "run_reach", "run_train", "resume_train",
+           "InputError", "__version__"]
+
+_WHERE = {
+    "SnakeSpec": "config", "FrictionMap": "config", "FrictionClass": "config", "Region": "config",
+    "FPFSpec": "sensing", "run_fpf": "sensing", "court": "ground.courts",
+    "Ground": "rod.model", "RodModel": "rod.model", "RodState": "rod.model", "Control": "rod.model",
+    "StepOutput": "rod.model", "build_model": "rod.model", "init_state": "rod.model", "advance": "rod.model",
+    "load_mesh": "ground.mesh", "mesh_from_arrays": "ground.mesh", "build_grid": "ground.grid",
+    "load_calibration": "calibration", "Calibration": "calibration",
+    "TaskSpec": "rl.task", "NavigationCore": "rl.task", "load_controller": "rl.policies",
+    "load_switch": "rl.policies", "run_reach": "rl.reach", "run_train": "rl.train", "resume_train": "rl.train",
+    "InputError": "runio",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name == "__version__":
+        from .runio import package_version
+
+        return package_version()
+    where = _WHERE.get(name)
+    if where is None:
+        raise AttributeError(f"module 'snakenav' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{where}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
