@@ -25,6 +25,14 @@ import pytest
 from snakenav import runio
 
 KILLS = int(os.environ.get("SNAKENAV_FAULTS", "2"))
+TALLY: dict[str, int] = {}
+
+
+def _count(key: str, n: int = 1) -> None:
+    TALLY[key] = TALLY.get(key, 0) + n
+    if os.environ.get("SNAKENAV_FUZZ_REPORT"):  # the campaign's tallies, one JSON line per update
+        with open(os.environ["SNAKENAV_FUZZ_REPORT"] + ".faults", "w") as fh:
+            fh.write(json.dumps(TALLY) + "\n")
 COMMANDS = {
     "reach": ["reach", "--policy", "steer", "--grid", "4", "--time", "3", "--chunk", "3", "--no-progress"],
     "sweep": ["sweep", "--phases", "3", "--time", "2", "--window", "1", "--no-progress"],
@@ -92,6 +100,8 @@ def test_kill_then_rerun_equals_the_uninterrupted_run(tmp_path, references, name
                 a, b = (_numbers(json.loads(x)) for x in (a, b))
             assert a == b, (name, result, moment)
         _no_leftovers(out)
+        _count(f"{name}:killed", rc is None)
+        _count(f"{name}:recovered identical", rc is None)
     assert killed >= 1
 
 
@@ -109,7 +119,7 @@ def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone
     rng = np.random.default_rng(13)
     _, wall = _run(argv, tmp_path / "reference")  # the uninterrupted run's wall time (compiled, imported)
     killed = 0
-    for moment in rng.uniform(0.3, 0.95, KILLS) * wall:
+    for moment in rng.uniform(0.25, 0.6, KILLS) * wall:  # a resumed run needs less than the full wall time
         done_before = _steps_checkpointed(out)
         args = argv if not (out / "config.json").is_file() else ["train", "--resume", str(out), "--no-progress"]
         rc, _ = _run(args, out, kill_after=float(moment))
@@ -128,6 +138,7 @@ def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone
 
     assert PPO.load(out / "model.zip").num_timesteps == total
     assert runio.run_is_complete(out)
+    _count("train:killed", killed)
     # work redone: steps trained in all segments minus the total; each kill loses at most the
     # steps since its last checkpoint (< one interval, plus the rollout in flight)
     segments: dict[int, dict] = {}
@@ -143,6 +154,7 @@ def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone
         last = segments[a]["steps_done"]
         assert last <= b <= last + every, (a, b, last)
     _no_leftovers(out)
+    _count("train:recovered within one interval", killed)
 
 
 def _steps_checkpointed(out: Path) -> int:

@@ -264,10 +264,12 @@ def run_show(config: ShowConfig) -> Path:
     from ..ground import rasters  # noqa: PLC0415
     from ..ground.courts import court  # noqa: PLC0415
 
-    from ..runio import check_out_path  # noqa: PLC0415
+    from ..runio import check_budget, check_out_path  # noqa: PLC0415
 
     tracks = _read_tracks(config.track) if config.track else None
     path = check_out_path(config.path)
+    panels = len(COURTS) if config.is_court and config.target.lower() == ALL_COURTS else 1
+    check_budget(f"terrain show with {config.pixels} x {config.pixels} px", memory_bytes=60.0 * panels * float(config.pixels) ** 2)
     if config.is_court:
         names = list(COURTS) if config.target.lower() == ALL_COURTS else [config.target]
         half = config.extent * L
