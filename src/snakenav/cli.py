@@ -48,6 +48,7 @@ SUBCOMMANDS: dict[str, str] = {
     "sensing-check": "snakenav.experiments.sensing_check",
     "court-trace": "snakenav.experiments.court_trace",
     "court-compare": "snakenav.experiments.court_compare",
+    "reproduce": "snakenav.experiments.reproduce",
     "view": "snakenav.viewer.view",
     "video": "snakenav.viewer.video",
 }

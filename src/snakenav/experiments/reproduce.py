@@ -1,0 +1,343 @@
+"""``snakenav reproduce``: rerun the paper's experiments as stages and write one report.
+
+Each stage is an ordinary run folder inside ``--out``, made by the same command a user would
+type (the report names it): the pre-training sweep and calibration (Figure 2a), the closed-loop
+thresholds, flat reachability of both shipped policies (Figure 2c-f), the court I trace
+(Figure 3b), the policy switch and the fresh policies on courts I-IV (Figure 3c, e).  A stage
+whose folder is complete is not redone; an interrupted one is rerun with its command, which
+resumes (``reach``, ``sweep``) or starts it again (``calibrate``, ``court-trace``).  The asphalt
+(Figure 4) and complex-terrain (Figure 5) experiments need head raising and lift amplification,
+which this release does not have yet: their rows say so.
+
+``--scale full`` uses the paper's protocol where it fits (49 x 49 flat grids, 40 s; court I
+41 x 41 instead of 81 x 81, which is about 2.5 h per map on one core; courts II-IV 17 x 17);
+``quick`` runs the whole chain on small grids in about 10 minutes on the 2-core machine;
+``smoke`` (for the test suite) on the smallest.  The report, ``report.md`` and a
+self-contained ``report.html`` (figures embedded), puts every headline number beside the
+paper's (``snakenav/data/paper.json``) with the protocol, the difference, the wall time and the
+machine of each stage, the commit and the calibration used.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+SCALES = ("quick", "full", "smoke")
+STATE = "reproduce.json"
+
+
+def _opt(help: str, **kw) -> dict[str, Any]:
+    return {"help": help, **kw}
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """``snakenav reproduce``: the paper's experiments as resumable stages, and a report."""
+
+    out: str = field(default="reproduce", metadata=_opt("folder of the stages and the report", metavar="DIR"))
+    scale: str = field(default="quick", metadata=_opt(
+        "quick (about 10 min on 2 cores), full (the paper's protocol where it fits) or smoke (tests)",
+        choices=SCALES))
+    only: tuple[str, ...] = field(default=(), metadata=_opt(
+        "run only these stages (names as in the report); the report still lists every stage", metavar="STAGE"))
+    progress: bool = field(default=False, metadata=_opt("show each stage's own progress bar"))
+
+    def __post_init__(self) -> None:
+        if self.scale not in SCALES:
+            raise ValueError(f"scale must be one of {list(SCALES)}, got {self.scale!r}")
+        names = [s.name for s in stages(self.scale)]
+        for s in self.only:
+            if s not in names:
+                raise ValueError(f"unknown stage {s!r}; stages: {', '.join(names)}")
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    figure: str
+    argv: tuple[str, ...]           # the command, without --out
+    estimate_s: float               # rough wall time on the 2-core machine (for the progress line)
+    rows: Callable[[Path], list[dict[str, Any]]] = field(repr=False, compare=False, default=lambda f: [])
+
+
+# ---- stage definitions ---------------------------------------------------------------------------
+GRIDS = {  # scale -> (flat grid, flat time, court I grid, courts II-IV grid, court time)
+    "full": (49, 40, 41, 17, 80),
+    "quick": (7, 40, 7, 5, 80),
+    "smoke": (2, 2, 2, 2, 2),
+}
+
+
+def _shipped() -> tuple[str, ...]:
+    from ..rl.policies import shipped_policies  # noqa: PLC0415
+
+    return shipped_policies()
+
+
+def stages(scale: str) -> list[Stage]:
+    g_flat, t_flat, g_one, g_courts, t_court = GRIDS[scale]
+    sweep = {"full": (), "quick": ("--phases", "6", "--time", "10", "--window", "5"),
+             "smoke": ("--phases", "3", "--time", "2", "--window", "1")}[scale]
+    cal = {"full": (), "quick": ("--seeds", "2", "--targets", "4", "--periods", "20"),
+           "smoke": ("--seeds", "1", "--targets", "1", "--periods", "2", "--warmup", "1")}[scale]
+    trace = () if scale != "smoke" else ("--time", "2")
+    out = [
+        Stage("sweep", "2a", ("sweep", *sweep), {"full": 600, "quick": 60, "smoke": 10}[scale], _sweep_rows),
+        Stage("calibrate", "3a", ("calibrate", *cal), {"full": 900, "quick": 60, "smoke": 10}[scale], _calibrate_rows),
+        Stage("flat-anisotropic", "2c-d", ("reach", "--policy", "anisotropic", "--grid", str(g_flat), "--time", str(t_flat)),
+              g_flat ** 2 * 0.6, _reach_rows("flat-anisotropic")),
+        Stage("flat-isotropic", "2e-f", ("reach", "--policy", "isotropic", "--grid", str(g_flat), "--time", str(t_flat)),
+              g_flat ** 2 * 0.6, _reach_rows("flat-isotropic")),
+        Stage("court-I-trace", "3b", ("court-trace", *trace), 20, lambda f: []),
+        Stage("court-I-switch", "3c", ("reach", "--policy", "switch", "--friction", "court-I", "--half-width", "5",
+                                       "--time", str(t_court), "--grid", str(g_one)),
+              g_one ** 2 * 1.3, _reach_rows("court-I-switch")),
+    ]
+    shipped = _shipped()
+    if "court-I" in shipped:
+        out.append(Stage("court-I-fresh", "3c", ("reach", "--policy", "court-I", "--grid", str(g_one), "--time",
+                                                 str(t_court)), g_one ** 2 * 0.8, _reach_rows("court-I-fresh")))
+    for court in ("court-II", "court-III", "court-IV"):
+        out.append(Stage(f"{court}-switch", "3e", ("reach", "--policy", "switch", "--friction", court, "--half-width",
+                                                   "5", "--time", str(t_court), "--grid", str(g_courts)),
+                         g_courts ** 2 * 1.3, _reach_rows(f"{court}-switch")))
+        if court in shipped:
+            out.append(Stage(f"{court}-fresh", "3e", ("reach", "--policy", court, "--grid", str(g_courts), "--time",
+                                                      str(t_court)), g_courts ** 2 * 0.8, _reach_rows(f"{court}-fresh")))
+    return out
+
+
+# ---- results of a stage folder -------------------------------------------------------------------
+def _reach_rows(key: str):
+    def rows(folder: Path) -> list[dict[str, Any]]:
+        s = json.loads((folder / "summary.json").read_text())
+        return [{"key": key, "ours": 100.0 * s["success_rate"], "unit": "%",
+                 "detail": f"{s['n_success']}/{s['n_targets']}",
+                 "protocol": f"{s['grid']} x {s['grid']} targets, {s['time_limit']:g} s, {s['friction']}",
+                 "figure_file": "heatmap.png"}]
+    return rows
+
+
+def _sweep_rows(folder: Path) -> list[dict[str, Any]]:
+    if not (folder / "calibration.json").is_file():
+        return [{"key": "H_s (open-loop sweep)", "paper_key": "H_s", "ours": None, "unit": "N",
+                 "detail": "no calibration: the sweep had too few phases", "protocol": "fixed-phase gaits, A = 1"}]
+    cal = json.loads((folder / "calibration.json").read_text())
+    return [{"key": "H_s (open-loop sweep)", "paper_key": "H_s", "ours": cal["H_s"], "unit": "N",
+             "detail": f"H_i {cal['H_i']:.3f} < H_s < H_r {cal['H_r']:.3f} N" if cal["H_i"] < cal["H_s"] < cal["H_r"]
+             else f"H_i {cal['H_i']:.3f}, H_r {cal['H_r']:.3f} N",
+             "protocol": "fixed-phase gaits, A = 1", "figure_file": "sweep.png"}]
+
+
+def _calibrate_rows(folder: Path) -> list[dict[str, Any]]:
+    th = json.loads((folder / "thresholds.json").read_text())
+    return [{"key": "H_s", "ours": th["H_s"], "unit": "N", "protocol": "closed loop: both shipped policies on both grounds",
+             "detail": f"worst-case accuracy {th['worst_case_accuracy_at_H_s']:.3f}"},
+            {"key": "H_r", "ours": th["H_r"], "unit": "N", "protocol": "closed loop: 5th percentile of anisotropic H1",
+             "detail": f"H_i {th['H_i']:.3f} N"}]
+
+
+# ---- running -------------------------------------------------------------------------------------
+def _load_state(root: Path) -> dict[str, Any]:
+    try:
+        return json.loads((root / STATE).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _save_state(root: Path, state: dict[str, Any]) -> None:
+    from ..runio import atomic_write_text  # noqa: PLC0415
+
+    atomic_write_text(root / STATE, json.dumps(state, indent=2) + "\n")
+
+
+def _command(stage: Stage, folder: Path, progress: bool) -> list[str]:
+    argv = [*stage.argv, "--out", str(folder)]
+    if stage.argv[0] in ("sweep", "reach", "calibrate"):
+        argv.append("--progress" if progress else "--no-progress")
+    return argv
+
+
+def run_stage(stage: Stage, root: Path, progress: bool) -> float:
+    """Run (or resume) one stage with its own command; returns its wall time [s]."""
+    from ..cli import main  # noqa: PLC0415
+    from ..runio import CONFIG_NAME, InputError, read_marker  # noqa: PLC0415
+
+    folder = root / stage.name
+    argv = _command(stage, folder, progress)
+    marker = read_marker(folder) if folder.exists() else None
+    if marker is not None and stage.argv[0] in ("calibrate", "court-trace") and (folder / CONFIG_NAME).is_file():
+        argv.append("--overwrite")  # these commands do not resume: a partial run starts again
+    t0 = time.perf_counter()
+    try:
+        main(argv)
+    except SystemExit as exc:
+        if exc.code:
+            raise InputError(f"stage {stage.name} failed: `snakenav {' '.join(argv)}` exited with status "
+                             f"{exc.code} (its error is above); rerun snakenav reproduce to resume") from None
+    return time.perf_counter() - t0
+
+
+def reproduce(config: ReproduceConfig) -> Path:
+    from ..runio import check_out_path, run_is_complete  # noqa: PLC0415
+
+    root = check_out_path(config.out)
+    root.mkdir(parents=True, exist_ok=True)
+    state = _load_state(root)
+    if state.get("scale") not in (None, config.scale):
+        from ..runio import RunFolderExists  # noqa: PLC0415
+
+        raise RunFolderExists(f"{str(root)!r} holds a reproduction at scale {state['scale']!r}, not "
+                              f"{config.scale!r}; choose another --out")
+    state.setdefault("scale", config.scale)
+    state.setdefault("stages", {})
+    todo = stages(config.scale)
+    chosen = [s for s in todo if not config.only or s.name in config.only]
+    for k, stage in enumerate(chosen, 1):
+        folder = root / stage.name
+        cmd = "snakenav " + " ".join(_command(stage, folder, False))
+        if run_is_complete(folder):
+            print(f"[{k}/{len(chosen)}] {stage.name}: done ({folder})", file=sys.stderr)
+            continue
+        print(f"[{k}/{len(chosen)}] {stage.name} (Figure {stage.figure}): {cmd}  (about "
+              f"{max(stage.estimate_s / 60, 0.1):.1f} min on 2 cores)", file=sys.stderr, flush=True)
+        wall = run_stage(stage, root, config.progress)
+        prev = state["stages"].get(stage.name, {})
+        state["stages"][stage.name] = {"command": cmd, "wall_s": prev.get("wall_s", 0.0) + wall,
+                                       "figure": stage.figure}
+        _save_state(root, state)
+    write_report(root, config.scale, todo, state)
+    return root
+
+
+# ---- the report ----------------------------------------------------------------------------------
+def paper_numbers() -> dict[str, Any]:
+    from importlib.resources import files  # noqa: PLC0415
+
+    return json.loads(files("snakenav").joinpath("data").joinpath("paper.json").read_text())
+
+
+def _fmt(v, unit):
+    if v is None:
+        return "—"
+    return f"{v:.1f} %" if unit == "%" else f"{v:.3f} {unit}"
+
+
+def collect(root: Path, todo: list[Stage], state: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per headline number: paper, ours, protocol, difference, stage, wall time."""
+    from ..runio import run_is_complete  # noqa: PLC0415
+
+    paper = paper_numbers()["results"]
+    rows: list[dict[str, Any]] = []
+    seen = set()
+    for stage in todo:
+        folder = root / stage.name
+        done = run_is_complete(folder)
+        got = stage.rows(folder) if done else []
+        info = state.get("stages", {}).get(stage.name, {})
+        for r in got:
+            p = paper.get(r.get("paper_key") or r["key"]) or paper.get(stage.name.rsplit("-", 1)[0], {})
+            diff = (r["ours"] - p["value"]) if p.get("value") is not None and r["ours"] is not None else None
+            rows.append({**r, "stage": stage.name, "figure": stage.figure, "paper": p.get("paper", "—"),
+                         "paper_protocol": p.get("protocol", ""), "difference": diff,
+                         "wall_s": info.get("wall_s"), "command": info.get("command")})
+            seen.add(stage.name)
+        if not done:
+            p = paper.get(stage.name) or paper.get(stage.name.rsplit("-", 1)[0], {})
+            rows.append({"key": stage.name, "stage": stage.name, "figure": stage.figure, "ours": None, "unit": "",
+                         "paper": p.get("paper", "—"), "paper_protocol": p.get("protocol", ""),
+                         "detail": "not run yet", "protocol": "", "difference": None, "wall_s": None,
+                         "command": info.get("command")})
+    for key in ("asphalt-plain", "asphalt-head-raising", "complex-within-1L", "complex-reached"):
+        p = paper[key]
+        rows.append({"key": key, "stage": "—", "figure": p["figure"], "ours": None, "unit": p["unit"],
+                     "paper": p["paper"], "detail": "not available in this release: needs head raising and lift "
+                     "amplification on meshes (the 3D-terrain work)", "protocol": "",
+                     "paper_protocol": p["protocol"], "difference": None, "wall_s": None, "command": None})
+    return rows
+
+
+def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any]) -> Path:
+    from ..bench import cpu_model  # noqa: PLC0415
+    from ..calibration import load_calibration  # noqa: PLC0415
+    from ..runio import atomic_write_text, git_commit, package_version  # noqa: PLC0415
+
+    import os  # noqa: PLC0415
+
+    rows = collect(root, todo, state)
+    cal = load_calibration()
+    machine = f"{cpu_model()}, {os.cpu_count()} cores"
+    head = [f"# snakenav reproduction of the paper ({scale} scale)", "",
+            f"- snakenav {package_version()}, commit `{git_commit()}`; machine: {machine}",
+            f"- calibration: the shipped one (H_i {cal.H_i:.4f} N, H_s {cal.H_s:.4f} N, H_r {cal.H_r:.4f} N; "
+            f"rule: {cal.thresholds.get('rule', 'open-loop sweep')})",
+            f"- paper numbers: `snakenav/data/paper.json` ({paper_numbers()['source']})",
+            f"- rerun: `snakenav reproduce --scale {scale} --out {root}` (finished stages are not redone)", "",
+            "| figure | result | paper | ours | difference | protocol (ours) | paper's protocol | stage | wall time |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    body = []
+    for r in rows:
+        diff = "—" if r["difference"] is None else (f"{r['difference']:+.1f} points" if r["unit"] == "%"
+                                                      else f"{r['difference']:+.3f} {r['unit']}")
+        ours = _fmt(r["ours"], r["unit"]) + (f" ({r['detail']})" if r.get("detail") else "")
+        wall = "—" if r["wall_s"] is None else f"{r['wall_s'] / 60:.1f} min"
+        body.append(f"| {r['figure']} | {r['key']} | {r['paper']} | {ours} | {diff} | {r['protocol']} | "
+                    f"{r['paper_protocol'] if 'paper_protocol' in r else ''} | {r['stage']} | {wall} |")
+    commands = ["", "## Commands", ""] + [f"- {name}: `{s['command']}` ({s['wall_s'] / 60:.1f} min)"
+                                          for name, s in state.get("stages", {}).items()]
+    notes = ["", "## Protocol differences", "",
+             "- PPO budget: the shipped policies were trained for 196 608 steps (the paper: 10 M); their "
+             "model cards give the training command and wall time.",
+             "- Grids: `full` runs court I at 41 x 41 (the paper 81 x 81) and courts II-IV at 17 x 17; `quick` and "
+             "`smoke` use the small grids in the protocol column.",
+             "- Thresholds: the paper takes H_s as the mean of the two homogeneous H1 levels; ours are calibrated on "
+             "the closed-loop H1 of the shipped policies (docs/sensing.md)."]
+    md = "\n".join(head + body + commands + notes) + "\n"
+    atomic_write_text(root / "report.md", md)
+    atomic_write_text(root / "report.html", _html(root, head, rows, body, commands + notes, todo))
+    return root / "report.md"
+
+
+def _html(root: Path, head, rows, body, tail, todo) -> str:
+    import html  # noqa: PLC0415
+
+    def cells(line):
+        return [html.escape(c.strip()).replace("`", "") for c in line.strip().strip("|").split("|")]
+
+    out = ["<!doctype html><html><head><meta charset='utf-8'><title>snakenav reproduction</title>",
+           "<style>body{font-family:sans-serif;max-width:1200px;margin:2em auto}table{border-collapse:collapse}"
+           "td,th{border:1px solid #ccc;padding:4px 8px;font-size:13px}img{max-width:560px;margin:6px}</style>"
+           "</head><body>", f"<h1>{html.escape(head[0].lstrip('# '))}</h1><ul>"]
+    out += [f"<li>{html.escape(x.lstrip('- '))}</li>" for x in head[2:6] if x]
+    out.append("</ul><table><tr>" + "".join(f"<th>{c}</th>" for c in cells(head[7])) + "</tr>")
+    out += ["<tr>" + "".join(f"<td>{c}</td>" for c in cells(line)) + "</tr>" for line in body]
+    out.append("</table><h2>Figures</h2>")
+    for stage in todo:
+        for name in ("sweep.png", "heatmap.png", "trace.png"):
+            path = root / stage.name / name
+            if path.is_file():
+                data = base64.b64encode(path.read_bytes()).decode()
+                out.append(f"<figure><img alt='{stage.name}' src='data:image/png;base64,{data}'>"
+                           f"<figcaption>{html.escape(stage.name)} (Figure {stage.figure}): {name}</figcaption></figure>")
+    out += [f"<p>{html.escape(x.lstrip('#- '))}</p>" for x in tail if x.strip()]
+    out.append("</body></html>")
+    return "\n".join(out) + "\n"
+
+
+Config = ReproduceConfig
+
+
+def run(config: ReproduceConfig) -> None:
+    root = reproduce(config)
+    print(f"snakenav reproduce: wrote {root / 'report.md'} and {root / 'report.html'}")
+
+
+HELP = "rerun the paper's experiments as resumable stages and write report.md / report.html beside the paper's numbers"
+
+__all__ = ["ReproduceConfig", "reproduce", "stages", "collect", "write_report", "paper_numbers"]

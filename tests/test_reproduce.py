@@ -1,0 +1,66 @@
+"""`snakenav reproduce` at the smoke scale end to end, killed between two stages and resumed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from snakenav import runio  # noqa: E402
+from snakenav.experiments.reproduce import paper_numbers, stages  # noqa: E402
+
+ROWS = ["flat-anisotropic", "flat-isotropic", "court-I-switch", "court-I-fresh", "court-II-switch", "court-III-switch",
+        "court-IV-switch", "asphalt-plain", "asphalt-head-raising", "complex-within-1L", "complex-reached", "| H_s |",
+        "| H_r |"]
+
+
+def test_paper_numbers_are_the_papers():
+    p = paper_numbers()["results"]
+    assert p["court-I-switch"]["value"] == 86.2 and p["court-I-fresh"]["value"] == 81.1
+    assert p["asphalt-plain"]["value"] == 20.8 and p["asphalt-head-raising"]["value"] == 88.1
+    assert p["complex-within-1L"]["value"] == 55.7 and p["H_s"]["value"] == 0.375 and p["H_r"]["value"] == 0.4375
+
+
+def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_stages(tmp_path):
+    out = tmp_path / "repro"
+    cmd = [sys.executable, "-m", "snakenav", "reproduce", "--scale", "smoke", "--out", str(out)]
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.time() + 900
+        while time.time() < deadline and not runio.run_is_complete(out / "calibrate"):
+            assert proc.poll() is None, proc.stderr.read().decode()[-3000:]
+            time.sleep(0.2)
+        assert runio.run_is_complete(out / "sweep")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    first = {name: (out / name / runio.MARKER_NAME).read_text() for name in ("sweep", "calibrate")}
+    assert not (out / "report.md").exists()
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "[1/" in done.stderr and "sweep: done" in done.stderr and "calibrate: done" in done.stderr
+    for name, marker in first.items():  # finished stages were not redone
+        assert (out / name / runio.MARKER_NAME).read_text() == marker
+    for stage in stages("smoke"):
+        assert runio.run_is_complete(out / stage.name), stage.name
+    report = (out / "report.md").read_text()
+    for row in ROWS:
+        assert row in report, row
+    assert "86.2 %" in report and "81.1 %" in report and "20.8 %" in report and "0.4375 N" in report
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") >= 5 and "http" not in html.split("<body>")[1].split("Figures")[0]
+    state = json.loads((out / "reproduce.json").read_text())
+    assert state["scale"] == "smoke" and set(state["stages"]) == {s.name for s in stages("smoke")}
+    # another scale into the same folder is refused
+    again = subprocess.run([*cmd[:-4], "--scale", "quick", "--out", str(out)], env=env, capture_output=True,
+                           text=True, timeout=300)
+    assert again.returncode == 2 and "scale 'smoke'" in again.stderr
