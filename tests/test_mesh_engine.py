@@ -107,3 +107,21 @@ def test_snake_crawls_20_s_on_a_cropped_patch_of_real_mars_terrain():
     # resting on the surface, not sunk through it
     assert np.all(state.x[2][on] > terrain[on] - model.spec.radius)
     assert np.isfinite(z0).all()
+
+
+def test_a_thick_snake_rests_on_a_flat_mesh_as_on_the_plane(tmp_path):
+    """The mesh search margin follows the snake's radius (2 R): a snake of radius 0.025 m, more
+    than the default snake's 2 R = 0.018 m, rests on a flat mesh at its radius, as on the plane,
+    instead of sinking until its elements come within a fixed margin of the surface."""
+    from snakenav.cli import main
+
+    mesh = tmp_path / "floor.obj"
+    mesh.write_text("v -2 -2 0\nv 3 -2 0\nv 3 2 0\nv -2 2 0\nf 1 2 3\nf 1 3 4\n")
+    z = {}
+    for name, extra in (("plane", []), ("mesh", ["--terrain", str(mesh)])):
+        out = tmp_path / name
+        assert main(["simulate", "--radius", "0.025", "--dt", "5e-5", "--time", "2", "--out", str(out),
+                     "--no-progress", *extra]) == 0
+        z[name] = np.load(out / "trajectories.npz")["nodes"][-1, 2, :, 0]
+    assert abs(z["plane"].mean() - 0.025) < 1e-4
+    assert np.max(np.abs(z["mesh"] - z["plane"])) < 1e-4

@@ -316,7 +316,7 @@ def make_ground(config: SimulateConfig):
         return Ground(friction=fmap or FrictionMap.uniform(config.friction), penetration_limit=config.penetration_limit)
     mesh = config.load.load(config.terrain, default_class=config.friction,
                             materials=material_names_at(fmap) if fmap else None)
-    return Ground(friction=FrictionMap.uniform(config.friction), mesh=index_terrain(mesh),
+    return Ground(friction=FrictionMap.uniform(config.friction), mesh=index_terrain(mesh, radius=config.snake.radius),
                   penetration_limit=config.penetration_limit)
 
 

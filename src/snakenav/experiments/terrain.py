@@ -112,13 +112,17 @@ class MeshLoad:
                              f"{' '.join(str(exc).split())}") from None
 
 
-def index_terrain(mesh):
-    """The grid-indexed contact ground of ``mesh`` (an overflow becomes an InputError)."""
-    from ..ground.grid import GridOverflowError, build_grid  # noqa: PLC0415
+def index_terrain(mesh, radius: float | None = None):
+    """The grid-indexed contact ground of ``mesh`` (an overflow becomes an InputError).
+
+    ``radius`` [m]: the snake's; the search margin is 2 radius, so that an element sinking up to
+    its radius still finds its face (default: 2 R of the default snake).
+    """
+    from ..ground.grid import DEFAULT_MARGIN, GridOverflowError, build_grid  # noqa: PLC0415
     from ..ground.mesh import MeshError  # noqa: PLC0415
 
     try:
-        return build_grid(mesh)
+        return build_grid(mesh, margin=DEFAULT_MARGIN if radius is None else 2.0 * float(radius))
     except (GridOverflowError, MeshError, ValueError) as exc:
         raise InputError(f"cannot index terrain {mesh.report.source!r}: {exc}") from None
 
