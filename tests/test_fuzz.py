@@ -126,6 +126,7 @@ BASE = {
     "sensing-check": ["--seeds", "1", "--targets", "1", "--periods", "2", "--warmup", "1", "--step-targets", "0",
                       "--no-progress", "--json"],
     "court-trace": ["--time", "2", "--out", "out/trace"],
+    "reproduce": ["--scale", "smoke", "--only", "calibrate", "--out", "out/repro"],
     "court-compare": ["reach", "--out", "out/compare.png"],
     "view": ["reach", "--out", "out/view.html"],
     "video": ["reach", "--out", "out/run.mp4", "--size", "64", "64", "--fps", "2"],
