@@ -95,3 +95,40 @@ def test_snake_across_the_court_I_boundary_feels_both_materials():
     assert ratios["court-I"] > 3.0, ratios
     assert ratios["court-II"] < 1 / 3.0, ratios
     assert 0.4 < ratios["anisotropic"] < 2.5 and 0.4 < ratios["isotropic"] < 2.5, ratios
+
+
+def test_one_friction_scaling_for_uniform_maps_courts_and_mesh_faces(tmp_path):
+    """A snake of another length (0.6 m) gets the same Froude-number friction on a uniform map,
+    on a court of that material and on a flat mesh: the same coefficients, the same crawl."""
+    import numpy as np
+
+    from snakenav.cli import main
+    from snakenav.config import FrictionClass, FrictionMap, SnakeSpec, friction_scale
+    from snakenav.experiments.terrain import index_terrain
+    from snakenav.ground.courts import court
+    from snakenav.ground.mesh import load_mesh
+    from snakenav.rl.task import TaskSpec
+
+    spec = SnakeSpec(length=0.6)
+    expected = FrictionClass.preset("anisotropic", length=0.6)
+    assert abs(expected.mu_f - 0.6 / (9.81 * 0.1)) < 1e-12
+    uniform = FrictionMap.uniform("anisotropic", **friction_scale(spec)).materials[0]
+    courted = next(m for m in court("court-III", **friction_scale(spec)).materials if m.name == "anisotropic")
+    task = next(m for m in TaskSpec(friction="court-III").friction_map(spec).materials if m.name == "anisotropic")
+    mesh = tmp_path / "floor.obj"
+    mesh.write_text("v -3 -3 0\nv 3 -3 0\nv 3 3 0\nv -3 3 0\nf 1 2 3\nf 1 3 4\n")
+    faces = index_terrain(load_mesh(mesh), snake=spec).class_mu[0]
+    for m in (uniform, courted, task):
+        assert (m.mu_f, m.mu_b, m.mu_t) == (expected.mu_f, expected.mu_b, expected.mu_t)
+    assert np.allclose(faces, (expected.mu_f, expected.mu_b, expected.mu_t), rtol=0, atol=1e-15)
+    # the same crawl: plane, a court-III strip wide enough to hold the whole run, the flat mesh
+    runs = {"plane": [], "court": ["--court", "court-III"], "mesh": ["--terrain", str(mesh)]}
+    dx = {}
+    for name, extra in runs.items():
+        out = tmp_path / name
+        assert main(["simulate", "--length", "0.6", "--time", "3", "--out", str(out), "--no-progress", *extra]) == 0
+        com = np.load(out / "trajectories.npz")["com"]
+        dx[name] = com[-1, 0, 0] - com[0, 0, 0]
+    assert dx["plane"] > 0.02
+    assert abs(dx["court"] - dx["plane"]) < 1e-9  # the same coefficients everywhere on the strip
+    assert abs(dx["mesh"] - dx["plane"]) < 0.05 * dx["plane"]

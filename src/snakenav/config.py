@@ -185,6 +185,13 @@ class SnakeSpec(_Spec):
 FRICTION_PRESETS = {"anisotropic": 10.0, "isotropic": 1.0}
 
 
+def friction_scale(spec: "SnakeSpec | None") -> dict[str, float]:
+    """The snake quantities every ground's friction is scaled by (mu_f = L / (T^2 g Fr)): the one
+    rule for uniform maps, courts and mesh faces (``FrictionClass.preset(..., **friction_scale(spec))``)."""
+    spec = spec if spec is not None else SnakeSpec()
+    return {"length": float(spec.length), "period": float(spec.period), "gravity": float(spec.gravity)}
+
+
 def froude_mu(length: float = 0.8, period: float = 1.0, froude: float = 0.1,
               gravity: float = GRAVITY) -> float:
     """Forward kinetic friction coefficient from the Froude number, Fr = (L/T^2)/(g mu_f)."""
@@ -206,12 +213,13 @@ class FrictionClass(_Spec):
 
     @classmethod
     def preset(cls, name: str, froude: float = 0.1, length: float = 0.8, period: float = 1.0,
-               backward_ratio: float = 1.5) -> "FrictionClass":
-        """``anisotropic`` (mu_t/mu_f = 10) or ``isotropic`` (mu_t/mu_f = 1) ground."""
+               backward_ratio: float = 1.5, gravity: float = GRAVITY) -> "FrictionClass":
+        """``anisotropic`` (mu_t/mu_f = 10) or ``isotropic`` (mu_t/mu_f = 1) ground for a snake of
+        ``length`` and gait ``period`` under ``gravity`` (mu_f from the Froude number)."""
         if name not in FRICTION_PRESETS:
             raise ValueError(f"unknown friction preset {name!r}; choose from {sorted(FRICTION_PRESETS)}")
         _check_range("froude", froude, lo=0.0)
-        mu_f = froude_mu(length, period, froude)
+        mu_f = froude_mu(length, period, froude, gravity)
         return cls(name, mu_f, backward_ratio * mu_f, FRICTION_PRESETS[name] * mu_f)
 
 

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import FRICTION_PRESETS, FrictionMap, SnakeSpec
+from ..config import FRICTION_PRESETS, FrictionMap, SnakeSpec, friction_scale
 from ..ground.courts import COURTS
 from .terrain import MeshLoad
 
@@ -311,12 +311,14 @@ def make_ground(config: SimulateConfig):
     from ..rod.model import Ground  # noqa: PLC0415
     from .terrain import index_terrain  # noqa: PLC0415
 
-    fmap = court(config.court, length=config.snake.length) if config.court else None
+    scale = friction_scale(config.snake)
+    fmap = court(config.court, **scale) if config.court else None
     if config.terrain is None:
-        return Ground(friction=fmap or FrictionMap.uniform(config.friction), penetration_limit=config.penetration_limit)
+        return Ground(friction=fmap or FrictionMap.uniform(config.friction, **scale),
+                      penetration_limit=config.penetration_limit)
     mesh = config.load.load(config.terrain, default_class=config.friction,
                             materials=material_names_at(fmap) if fmap else None)
-    return Ground(friction=FrictionMap.uniform(config.friction), mesh=index_terrain(mesh, radius=config.snake.radius),
+    return Ground(friction=FrictionMap.uniform(config.friction, **scale), mesh=index_terrain(mesh, snake=config.snake),
                   penetration_limit=config.penetration_limit)
 
 

@@ -130,7 +130,10 @@ def sweep_friction(config: SweepConfig, friction: str, bar=None) -> dict[str, np
 
     phase = config.phase_values()
     K = phase.size
-    model = build_model(config.snake, Ground(friction=FrictionMap.uniform(friction)), sensing=config.sensing)
+    from ..config import friction_scale  # noqa: PLC0415
+
+    model = build_model(config.snake, Ground(friction=FrictionMap.uniform(friction, **friction_scale(config.snake))),
+                        sensing=config.sensing)
     state = init_state(model, K)
     control = Control(lift=np.full(K, float(config.lift)), phase=phase)
     mass = model.mass

@@ -112,17 +112,29 @@ class MeshLoad:
                              f"{' '.join(str(exc).split())}") from None
 
 
-def index_terrain(mesh, radius: float | None = None):
+def index_terrain(mesh, radius: float | None = None, snake=None):
     """The grid-indexed contact ground of ``mesh`` (an overflow becomes an InputError).
 
-    ``radius`` [m]: the snake's; the search margin is 2 radius, so that an element sinking up to
-    its radius still finds its face (default: 2 R of the default snake).
+    ``snake`` (a SnakeSpec): its radius sets the search margin (2 R, so that an element sinking
+    up to its radius still finds its face) and its length, period and gravity the face friction
+    (mu_f = L / (T^2 g Fr), as on uniform maps and courts); ``radius`` [m] overrides the margin's.
+    Default: the default snake.
     """
-    from ..ground.grid import DEFAULT_MARGIN, GridOverflowError, build_grid  # noqa: PLC0415
-    from ..ground.mesh import MeshError  # noqa: PLC0415
+    from ..config import FRICTION_PRESETS, FrictionClass, SnakeSpec, friction_scale  # noqa: PLC0415
+    from ..ground.grid import GridOverflowError, build_grid  # noqa: PLC0415
+    from ..ground.mesh import MeshError, friction_table  # noqa: PLC0415
 
+    spec = snake if snake is not None else SnakeSpec()
+    r = spec.radius if radius is None else float(radius)
+    scale = friction_scale(spec)
+    table = {}
+    for c in mesh.class_names:
+        if c in FRICTION_PRESETS:
+            m = FrictionClass.preset(c, **scale)
+            table[c] = (m.mu_f, m.mu_b, m.mu_t)
     try:
-        return build_grid(mesh, margin=DEFAULT_MARGIN if radius is None else 2.0 * float(radius))
+        class_mu = friction_table(mesh.class_names, table) if len(table) == len(mesh.class_names) else None
+        return build_grid(mesh, margin=2.0 * r, class_mu=class_mu)
     except (GridOverflowError, MeshError, ValueError) as exc:
         raise InputError(f"cannot index terrain {mesh.report.source!r}: {exc}") from None
 

@@ -95,11 +95,14 @@ def _lookup(name: str) -> str:
     raise ValueError(f"unknown court {name!r}; choose from {list(COURTS)}")
 
 
-def court(name: str, length: float = COURT_LENGTH, froude: float = 0.1, **sizes: float) -> FrictionMap:
+def court(name: str, length: float = COURT_LENGTH, froude: float = 0.1, period: float = 1.0,
+          gravity: float | None = None, **sizes: float) -> FrictionMap:
     """The friction map of court ``name`` (court-I .. court-IV) in metres.
 
     ``sizes`` override the court's sizes, in units of L (e.g. ``court("court-I", radius=2)``);
-    ``length`` is L [m]; the two materials are ``FrictionClass.preset`` at ``froude`` for L.
+    ``length`` is L [m]; the two materials are ``FrictionClass.preset`` at ``froude`` for the
+    snake of that length, gait ``period`` and ``gravity`` (the same rule as uniform maps and mesh
+    faces, :func:`snakenav.config.friction_scale`).
     """
     key = _lookup(name)
     preset = COURTS[key]
@@ -115,7 +118,8 @@ def court(name: str, length: float = COURT_LENGTH, froude: float = 0.1, **sizes:
     regions = tuple(
         Region(kind, tuple(length * sum(c * values[s] for s, c in p.items()) for p in params), material)
         for kind, params, material in preset.regions)
-    materials = tuple(FrictionClass.preset(m, froude=froude, length=length)
+    extra = {} if gravity is None else {"gravity": float(gravity)}
+    materials = tuple(FrictionClass.preset(m, froude=froude, length=length, period=period, **extra)
                       for m in ("anisotropic", "isotropic"))
     return FrictionMap(materials=materials, base=preset.base, regions=regions, name=key)
 

@@ -164,11 +164,16 @@ class TaskSpec:
             return self.remap
         return self.friction if self.friction in FRICTION_PRESETS else "anisotropic"
 
-    def friction_map(self) -> FrictionMap:
+    def friction_map(self, snake: SnakeSpec | None = None) -> FrictionMap:
+        """The task's ground for ``snake`` (default: the default snake): court sizes in its L, friction
+        from its Froude number (snakenav.config.friction_scale), as in ``snakenav simulate``."""
+        from ..config import friction_scale  # noqa: PLC0415
+
+        scale = friction_scale(snake)
         if self.friction in FRICTION_PRESETS:
-            return FrictionMap.uniform(self.friction)
+            return FrictionMap.uniform(self.friction, **scale)
         from ..ground.courts import court  # noqa: PLC0415
-        return court(self.friction)
+        return court(self.friction, **scale)
 
     def preflight(self, snake: SnakeSpec, sensing: FPFSpec | None = None, command: str = "reach") -> None:
         """Refuse (ValueError naming the value) what a NavigationCore of this task and ``snake``
@@ -243,7 +248,7 @@ class NavigationCore:
         self.lanes = lanes
         if friction_map is not None and not isinstance(friction_map, FrictionMap):
             raise TypeError(f"friction_map must be a snakenav.config.FrictionMap, got {type(friction_map).__name__}")
-        self.friction_map = friction_map if friction_map is not None else self.task.friction_map()
+        self.friction_map = friction_map if friction_map is not None else self.task.friction_map(self.snake)
         self.model = build_model(self.snake, Ground(friction=self.friction_map), sensing=self.sensing)
         self.L = self.snake.length
         self.T = self.snake.period
