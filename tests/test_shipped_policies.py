@@ -25,14 +25,21 @@ def test_shipped_policy_loads_by_name_with_its_model_card(name):
         assert needed in card, needed
 
 
-def test_shipped_fresh_court_I_policy_records_its_court_and_budget():
-    """The Figure 3 policy trained from scratch on court I: its court protocol and, in its card,
+FRESH_COURT_POLICIES = [c for c in ("court-I", "court-II", "court-III", "court-IV") if c in shipped_policies()]
+
+
+def test_the_fresh_court_policies_of_figure_3e_are_shipped():
+    assert FRESH_COURT_POLICIES[:2] == ["court-I", "court-II"], FRESH_COURT_POLICIES
+
+
+@pytest.mark.parametrize("name", FRESH_COURT_POLICIES)
+def test_shipped_fresh_court_policy_records_its_court_and_budget(name):
+    """The Figure 3 policies trained from scratch on a court: its court protocol and, in its card,
     the same training budget as the shipped flat policies."""
-    assert "court-I" in shipped_policies()
-    ctl = load_controller("court-I")
+    ctl = load_controller(name)
     task = ctl.task
-    assert task["friction"] == "court-I" and task["target_half_width"] == 5.0 and task["time_limit"] == 80.0
+    assert task["friction"] == name and task["target_half_width"] == 5.0 and task["time_limit"] == 80.0
     flat = load_controller("anisotropic")
     assert ctl.model.num_timesteps == flat.model.num_timesteps == 196_608
-    card = shipped_policy_path("court-I").with_suffix(".md").read_text()
-    assert "same training budget" in card and "court-I" in card
+    card = shipped_policy_path(name).with_suffix(".md").read_text()
+    assert "same training budget" in card and name in card and "| 80 s |" in card
