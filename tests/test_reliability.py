@@ -33,7 +33,7 @@ def cli(capsys, *argv) -> tuple[int, str]:
 def refused(capsys, *argv, match: str = "") -> str:
     """Run ``argv``, assert a clean one-line refusal (status 2) containing ``match``; return it."""
     rc, err = cli(capsys, *argv)
-    lines = [x for x in err.splitlines() if x.strip() and not x.startswith(("snakenav: loading", "\r"))]
+    lines = [x for x in err.splitlines() if x.strip() and not x.startswith(("snakenav: loading", "snakenav: engine ready", "\r"))]
     assert rc == 2, err
     assert "Traceback" not in err, err
     assert len(lines) == 1, err
