@@ -16,6 +16,13 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[rl,test,viz]'
 	touch $(STAMP)
 
+# the CUDA extra for the test suite: numba-cuda and the CUDA toolkit wheels (~460 MB), so that
+# the CUDA driver's tests run in numba-cuda's simulator and its PTX compile test runs (no GPU needed)
+CUDA_STAMP := $(VENV)/.cuda-stamp
+$(CUDA_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e '.[cuda]'
+	touch $(CUDA_STAMP)
+
 ## viewer-deps: three.js for `snakenav view` (npm install into .viewer-deps/)
 viewer-deps: $(THREE)
 
@@ -30,7 +37,7 @@ demo: $(STAMP) $(THREE)
 	$(VENV)/bin/snakenav demo --out demo --overwrite
 
 ## test: the test suite (CI runs this)
-test: $(STAMP) $(THREE)
+test: $(STAMP) $(CUDA_STAMP) $(THREE)
 	$(PY) -m pytest -q
 
 ## bench: engine throughput against PyElastica 1.0.0 on this machine

@@ -19,12 +19,8 @@ def _controls(B):
 
 
 def test_batch_equals_separate_runs(model):
-    """B snakes in one batch give what each gives alone, to round-off.
-
-    The blocks are pinned at 2 snakes (the default width depends on the thread count): blocks
-    narrower than the SIMD registers take the lone snake's scalar path.  Wider blocks take the
-    vector path, whose round-off differs and which frictional contact amplifies to ~1e-5 m in
-    1 s; ``test_a_snake_does_not_depend_on_its_block_mates`` covers those."""
+    """B snakes in one batch give bit for bit what each gives alone (the engine compiles without
+    reassociation, so the vector path of a block and the scalar path of a lone snake round alike)."""
     B = 5
     state = init_state(model, B, heading=np.linspace(0, 2, B))
     ctl = _controls(B)
@@ -32,21 +28,57 @@ def test_batch_equals_separate_runs(model):
     for b in range(B):
         single = state.select([b])
         s1, o1 = advance(model, single, Control(ctl.lift[[b]], ctl.phase[[b]]), duration=1.0)
-        np.testing.assert_allclose(s1.x[..., 0], batch_state.x[..., b], rtol=0, atol=1e-11)
-        np.testing.assert_allclose(o1.mid_forces[..., 0], batch_out.mid_forces[..., b], rtol=0, atol=1e-8)
-
-
-def test_a_snake_does_not_depend_on_its_block_mates(model):
-    """In a block of fixed width (8, vectorised), a snake's run is bit for bit the same whoever
-    shares the block: here its own copies instead of four other snakes."""
-    B = 5
-    state = init_state(model, B, heading=np.linspace(0, 2, B))
-    ctl = _controls(B)
-    batch_state, _ = advance(model, state, ctl, duration=1.0, lanes=8)
-    for b in (0, 3):
-        same = [b] * B
-        s1, _ = advance(model, state.select(same), Control(ctl.lift[same], ctl.phase[same]), duration=1.0, lanes=8)
         assert np.array_equal(s1.x[..., 0], batch_state.x[..., b])
+        assert np.array_equal(o1.mid_forces[..., 0], batch_out.mid_forces[..., b])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_snake_does_not_depend_on_its_batch_position_block_width_or_batch_size(seed):
+    """Determinism as an engine property: random snakes, controls and grounds (uniform, court,
+    with sensing), run as one batch at block widths 1, 3, 8 and 32 and as sub-batches in another
+    order: every snake's state, samples and sensing are bit for bit the same."""
+    from snakenav.ground.courts import court
+    from snakenav.sensing import FPFSpec
+
+    rng = np.random.default_rng(seed)
+    ground = Ground(friction=court(["court-I", "court-II", "court-IV"][seed]))
+    m = build_model(SnakeSpec(n_elem=20), ground, sensing=FPFSpec())
+    B = 11
+    state = init_state(m, B, tail=rng.uniform(-0.5, 0.5, (2, B)), heading=rng.uniform(-3, 3, B),
+                       seeds=rng.integers(0, 1000, B))
+    ctl = Control(rng.uniform(0, 1, B), rng.uniform(0, 1, B))
+    ref_state, ref_out = advance(m, state, ctl, duration=1.0, lanes=1)
+    for lanes in (3, 8, 32):
+        s, o = advance(m, state, ctl, duration=1.0, lanes=lanes)
+        for name in ("x", "v", "Q", "w"):
+            assert np.array_equal(getattr(s, name), getattr(ref_state, name)), (lanes, name)
+        assert np.array_equal(o.hhat, ref_out.hhat) and np.array_equal(o.com_track, ref_out.com_track)
+    perm = rng.permutation(B)
+    for part in (perm[:4], perm[4:]):
+        s, o = advance(m, state.select(part), Control(ctl.lift[part], ctl.phase[part]), duration=1.0)
+        assert np.array_equal(s.x, ref_state.x[..., part])
+        assert np.array_equal(o.hhat, ref_out.hhat[..., part])
+
+
+def test_a_snake_does_not_depend_on_the_thread_count(tmp_path):
+    """The same batch in processes with 1 and 2 numba threads: identical results."""
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "from snakenav.config import SnakeSpec\n"
+            "from snakenav.rod.model import Control, Ground, advance, build_model, init_state\n"
+            "m = build_model(SnakeSpec(n_elem=20), Ground())\n"
+            "s, _ = advance(m, init_state(m, 9, heading=np.linspace(0, 3, 9)),"
+            " Control(np.linspace(0, 1, 9), np.linspace(0, 1, 9)), duration=1.0)\n"
+            "np.save(sys.argv[1], s.x)\n")
+    out = []
+    for threads in ("1", "2"):
+        f = tmp_path / f"x{threads}.npy"
+        env = dict(__import__("os").environ, NUMBA_NUM_THREADS=threads)
+        subprocess.run([sys.executable, "-c", code, str(f)], check=True, env=env, timeout=600)
+        out.append(np.load(f))
+    assert np.array_equal(out[0], out[1])
 
 
 def test_same_inputs_give_bit_identical_results(model):
@@ -130,3 +162,19 @@ def test_contact_outputs_balance_weight_at_rest(model):
     assert out.contact_vertical[:, 0].sum() == pytest.approx(weight, rel=1e-3)
     assert np.abs(out.contact_lateral).max() < 1e-9
     assert out.mid_forces[-1, 1, 0] == pytest.approx(0.2 * weight, rel=0.05)
+
+
+def test_friction_law_is_checked_and_changes_only_the_friction():
+    """The two friction laws agree on a snake that lies still (no slip: no friction) and differ
+    once it crawls; an unknown law is refused by name."""
+    with pytest.raises(ValueError, match="friction_law must be one of total, cancellation, got 'coulomb'"):
+        Ground(friction_law="coulomb")
+    spec = SnakeSpec(n_elem=20)
+    runs = {}
+    for law in ("total", "cancellation"):
+        m = build_model(spec, Ground(friction=FrictionMap.uniform("isotropic"), friction_law=law))
+        st, out = advance(m, init_state(m, 2), Control(np.array([0.0, 1.0]), np.array([0.0, 0.25]),
+                                                        lateral=np.array([0.0, 1.0])), duration=2.0)
+        runs[law] = st.x
+    assert np.abs(runs["total"][..., 0] - runs["cancellation"][..., 0]).max() < 1e-9  # at rest: the same
+    assert np.abs(runs["total"][..., 1] - runs["cancellation"][..., 1]).max() > 1e-3  # crawling: not

@@ -7,7 +7,7 @@ import pytest
 
 from snakenav.config import FrictionMap, SnakeSpec
 from snakenav.ground.generators import heightfield_to_mesh
-from snakenav.ground.grid import build_grid
+from snakenav.ground.grid import build_grid, query_points
 from snakenav.ground.mesh import load_mesh
 from snakenav.ground.terrain import surface_heights
 from snakenav.rod.model import Control, Ground, advance, build_model, init_state
@@ -102,10 +102,17 @@ def test_snake_crawls_20_s_on_a_cropped_patch_of_real_mars_terrain():
     assert all(bool(r) != bool(f) for r, f in zip(out.fail_reason, ok))
     assert ok.sum() >= 2, out.fail_reason
     assert np.all(moved[ok] > 0.5 * L)  # they really crawled
-    terrain = surface_heights(ground.mesh, state.x[0], state.x[1])  # NaN over data holes
-    on = np.isfinite(terrain) & ok[None, :]
-    # resting on the surface, not sunk through it
-    assert np.all(state.x[2][on] > terrain[on] - model.spec.radius)
+    # resting on the surface they touch, not sunk through it: the element centres' signed
+    # distance to the nearest face (the scan's top layer is not always that face: where stereo
+    # layers overlap a snake can crawl on the lower one, ~5 R under the upper) stays within the
+    # 4 R limit, and typically within 0.5 R of resting contact
+    R = model.spec.radius
+    centres = 0.5 * (state.x[:, 1:, :] + state.x[:, :-1, :])[:, :, ok].reshape(3, -1).T
+    q = query_points(ground.mesh, centres, R)
+    found = q["status"] == 0
+    assert found.mean() > 0.5  # the rest is lifted (more than the 2 R search margin above the ground)
+    assert np.all(q["gap"][found] > -4 * R)
+    assert np.median(q["gap"][found]) > -0.5 * R
     assert np.isfinite(z0).all()
 
 

@@ -1,6 +1,6 @@
 """The same snake in PyElastica 1.0.0 and in snakenav: node positions agree.
 
-Setup: the engine's default snake (n = 30, dt = 2.5e-4 s), anisotropic ground, lateral
+Setup: the engine's default snake (n = 50, dt = 2.5e-4 s), anisotropic ground, lateral
 muscle wave only (no lift), 4 s from rest (1 s torque ramp), built in PyElastica by
 :func:`snakenav.reference.build_reference` (``RodPlaneContactWithAnisotropicFriction``
 with zero static friction, ``MuscleTorques`` with the same B-spline, ``GravityForces``,
@@ -46,7 +46,7 @@ elastica = pytest.importorskip("elastica")
 from snakenav import reference  # noqa: E402
 
 SECONDS = 4
-SPEC = SnakeSpec()  # the engine's default resolution (n = 30, dt = 2.5e-4 s)
+SPEC = SnakeSpec()  # the engine's default resolution (n = 50, dt = 2.5e-4 s)
 FRICTION = FrictionMap.uniform("anisotropic")
 
 
@@ -174,3 +174,50 @@ def test_with_the_engines_contact_law_the_rest_agrees(engine_run, monkeypatch):
     print(f"engine law in PyElastica: max node distance [mm]: {np.round(node, 3)}; COM: {np.round(com, 3)}")
     assert node[0] < 1.0
     assert np.all(node < 4.0)
+
+
+LIFT_SECONDS = 4
+
+
+def _heading(x):
+    d = x[:2, -1] - x[:2, 0]
+    return np.arctan2(d[1], d[0])
+
+
+@pytest.mark.parametrize("ground_name", ["anisotropic", "isotropic"])
+def test_lifted_gait_agrees_with_pyelastica_under_the_same_friction_law(ground_name):
+    """Both waves (lift A = 1 at Phi = 0.25: a lifting, turning gait) for 4 s on each ground,
+    with PyElastica's friction law in both codes (the engine's ``friction_law="cancellation"``;
+    the vertical wave in PyElastica is ``reference.vertical_muscle_torques``).
+
+    The gait is sensitive: nudging the interior nodes by 1e-9 m changes the engine's turn by up
+    to 4 % on anisotropic ground (stick-slip at the contacts).  So the engine runs an ensemble
+    of 6 such nudged copies, and PyElastica's centre-of-mass displacement and turn must lie
+    within 2 % of the ensemble mean, or within three standard errors of it where the spread is
+    wider.  Measured: isotropic 0.3 % (displacement) and 0.1 % (turn) from the single
+    un-nudged run; anisotropic 0.7 % and 2.8 % from the mean (standard error 1.4 %).
+    """
+    fmap = FrictionMap.uniform(ground_name)
+    model = build_model(SPEC, Ground(friction=fmap, friction_law="cancellation"))
+    B = 6
+    state = init_state(model, B)
+    rng = np.random.default_rng(0)
+    state.x[:, 1:-1, 1:] += rng.normal(0.0, 1e-9, state.x[:, 1:-1, 1:].shape)
+    x0 = state.x.copy()
+    for _ in range(LIFT_SECONDS):
+        state, out = advance(model, state, Control.constant(B, lift=1.0, phase=0.25))
+        assert out.finite.all()
+    theirs, _ = reference.run_reference(SPEC, fmap.materials[0], LIFT_SECONDS, lift=1.0, lift_phase=0.25)
+    start = x0[:, :, 0]
+    d_theirs = (_com(model, theirs) - _com(model, start))[:2]
+    turn_theirs = np.angle(np.exp(1j * (_heading(theirs) - _heading(start))))
+    d_ours = np.stack([(_com(model, state.x[:, :, b]) - _com(model, x0[:, :, b]))[:2] for b in range(B)])
+    turn_ours = np.array([np.angle(np.exp(1j * (_heading(state.x[:, :, b]) - _heading(x0[:, :, b]))))
+                          for b in range(B)])
+    print(f"{ground_name}: COM displacement ours {d_ours.mean(0)} (+- {d_ours.std(0)}), PyElastica {d_theirs} [m]; "
+          f"turn ours {turn_ours.mean():.4f} (+- {turn_ours.std():.4f}), PyElastica {turn_theirs:.4f} rad")
+    assert np.linalg.norm(d_theirs) > 0.05 and abs(turn_theirs) > 0.3  # the gait moves and turns the snake
+    se_d = np.linalg.norm(d_ours.std(0, ddof=1)) / np.sqrt(B)
+    se_t = turn_ours.std(ddof=1) / np.sqrt(B)
+    assert np.linalg.norm(d_ours.mean(0) - d_theirs) < max(0.02 * np.linalg.norm(d_theirs), 3 * se_d)
+    assert abs(turn_ours.mean() - turn_theirs) < max(0.02 * abs(turn_theirs), 3 * se_t)

@@ -22,6 +22,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from . import targets as _targets  # noqa: F401 -- first: its cache locator must see every compiled function
+
 __all__ = ["SnakeSpec", "FrictionMap", "FrictionClass", "Region", "FPFSpec", "court", "Ground", "RodModel",
            "RodState", "Control", "StepOutput", "build_model", "init_state", "advance", "load_mesh",
            "mesh_from_arrays", "build_grid", "run_fpf", "load_calibration", "Calibration", "TaskSpec",

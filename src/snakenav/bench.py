@@ -120,7 +120,7 @@ def run_bench(snakes: int, n_elem: int, dt: float, sim_time: float, compare: str
 
     from .config import FrictionMap  # noqa: PLC0415
     from .rod import engine  # noqa: PLC0415
-    from .rod.model import Control, Ground, advance, build_model, init_state  # noqa: PLC0415
+    from .rod.model import Control, Ground, advance, build_model, get_backend, init_state  # noqa: PLC0415
 
     BenchConfig(snakes=snakes, n_elem=n_elem, dt=dt, sim_time=sim_time, compare=compare)
     spec = bench_spec(n_elem, dt, sim_time)
@@ -146,10 +146,20 @@ def run_bench(snakes: int, n_elem: int, dt: float, sim_time: float, compare: str
     state, out = advance(model, state, control, n_steps * spec.dt)
     wall = time.perf_counter() - t1
     rod_steps = snakes * n_steps / wall
+    backend = get_backend()
+    if backend == "cuda":
+        from .targets import cuda_module, simulator_enabled  # noqa: PLC0415
+
+        cuda = cuda_module()
+        device = "numba CUDA simulator" if simulator_enabled() else cuda.get_current_device().name
+        device = device.decode() if isinstance(device, bytes) else str(device)
+        kind = "compiled (CUDA: numba-cuda compiles per process)"
+    else:
+        device = f"{cpu_model()}, {numba.get_num_threads()} threads"
     result: dict[str, Any] = {
         "snakes": snakes, "n_elem": n_elem, "dt": dt, "sim_time": sim_time,
-        "backend": "numba-cpu",
-        "device": f"{cpu_model()}, {numba.get_num_threads()} threads",
+        "backend": "numba-cuda" if backend == "cuda" else "numba-cpu",
+        "device": device,
         "threads": numba.get_num_threads(), "cpu_count": os.cpu_count(),
         "compile_s": compile_s, "compile_kind": kind, "warmup_sim_time": warm_duration,
         "n_steps": n_steps, "wall_s": wall, "rod_steps_per_s": rod_steps,

@@ -53,15 +53,12 @@ SUBCOMMANDS: dict[str, str] = {
     "video": "snakenav.viewer.video",
 }
 
+# the commands that run the rod engine: they take --backend
+ENGINE_COMMANDS = frozenset({"demo", "simulate", "bench", "sweep", "train", "reach", "calibrate", "sensing-check",
+                             "court-trace", "reproduce"})
 
-@dataclasses.dataclass(frozen=True)
-class Subcommand:
-    """One entry of a module's own ``SUBCOMMANDS``: its config class, runner, help and description."""
 
-    Config: type
-    run: Any
-    HELP: str
-    description: str = ""
+from .commands import Subcommand  # noqa: E402,F401 -- re-exported: the type lives in a neutral module
 
 
 def _none_or(kind):
@@ -195,9 +192,14 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {_printable(message)} (see {self.prog} --help)\n")
 
 
-def _add_common(p) -> None:
-    """Options every command has, outside its config: ``--debug`` and ``--allow-large``."""
+def _add_common(p, engine: bool = False) -> None:
+    """Options every command has, outside its config: ``--debug`` and ``--allow-large``; and
+    ``--backend`` for the commands that run the engine."""
     g = p.add_argument_group("common options")
+    if engine:
+        g.add_argument("--backend", dest="_backend", choices=("cpu", "cuda"), default=None,
+                       help="the engine's backend: cpu (numba, parallel over snakes; the default, or "
+                            "$SNAKENAV_BACKEND) or cuda (numba-cuda on an NVIDIA GPU, pip install -e '.[cuda]')")
     g.add_argument("--debug", dest="_debug", action="store_true",
                    help="show the full traceback of an error instead of its one-line message")
     g.add_argument("--allow-large", dest="_allow_large", action="store_true",
@@ -223,11 +225,11 @@ def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentPars
                                      description=command.description or command.HELP,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
                 add_config_options(q, command.Config)
-                _add_common(q)
+                _add_common(q, engine=name in ENGINE_COMMANDS)
                 q.set_defaults(_module=command, _parser=q)
             continue
         add_config_options(p, module.Config)
-        _add_common(p)
+        _add_common(p, engine=name in ENGINE_COMMANDS)
         p.set_defaults(_module=module, _parser=p)
     return parser
 
@@ -266,7 +268,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if debug:
             raise
         sub.error(_one_line(exc))
+    from .targets import CudaUnavailableError  # noqa: PLC0415
+
     try:
+        backend = getattr(args, "_backend", None)
+        if backend is not None:
+            from .rod.model import set_backend  # noqa: PLC0415
+
+            set_backend(backend)
         module.run(config)
         runio.run_started_all()
     except KeyboardInterrupt:
@@ -278,7 +287,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         restored = runio.restore_replaced()
         if debug:
             raise
-        known = isinstance(exc, (runio.RunFolderExists, runio.InputError, ValueError, OSError, MemoryError))
+        known = isinstance(exc, (runio.RunFolderExists, runio.InputError, ValueError, OSError, MemoryError,
+                                 CudaUnavailableError))
         msg = _one_line(exc) if known else (f"internal error ({type(exc).__name__}: {_one_line(exc)}); "
                                             f"run again with --debug for the traceback and please report it")
         if restored:

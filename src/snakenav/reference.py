@@ -12,6 +12,10 @@ The rod matches :func:`snakenav.rod.model.build_model` term by term:
   2 pi / lambda, phase shift -2 pi Phi, direction +z and ramp-up time: PyElastica evaluates
   beta(s) sin(omega t - k s + phase) with s = (n - i) / n for interior node i, the arc
   length from the head, exactly the engine's ``s_head``;
+* the vertical (lift) wave as :class:`VerticalMuscleTorques`, a PyElastica forcing written
+  here: the engine's torque m_v(s, t) = A beta_v(s) sin(omega t - k_v s - 2 pi Phi) about the
+  horizontal binormal z x t at each interior node, + to the element ahead, - to the one
+  behind (PyElastica's own ``MuscleTorques`` has a fixed direction, not a body-following one);
 * ``RodPlaneContactWithAnisotropicFriction`` with static mu = 0 and kinetic
   [mu_f, mu_b, mu_t], the same k, nu and slip-velocity tolerance (its surface tolerance is
   fixed at 1e-4 m, the engine's default ``surface_tol``).
@@ -19,9 +23,11 @@ The rod matches :func:`snakenav.rod.model.build_model` term by term:
 Known differences of the contact laws (Gazzola et al. 2018, eq. 4.8, in both codes):
 PyElastica applies the normal response (force cancellation + penalty + damping) without
 clamping it at zero, and scales the kinetic friction by the force-cancellation part alone;
-the engine clamps the whole normal force at N >= 0 and scales friction by that N.  The
-two agree whenever the penalty and damping terms are small against the weight, which is
-the regime of a snake lying on flat ground (see tests/test_pyelastica_reference.py).
+the engine clamps the whole normal force at N >= 0 and scales friction by that N (its
+default ``friction_law="total"``), or, with ``Ground(friction_law="cancellation")`` (``simulate
+--friction-law cancellation``), by the force-cancellation part as PyElastica does.  The two
+laws agree whenever the penalty and damping terms are small against the weight, which is the
+regime of a snake lying on flat ground (see tests/test_pyelastica_reference.py).
 """
 
 from __future__ import annotations
@@ -42,13 +48,42 @@ def _elastica():
     return elastica
 
 
+def vertical_muscle_torques(spec: SnakeSpec, lift: float, lift_phase: float):
+    """The PyElastica forcing of the engine's vertical wave (see the module docstring), for a
+    rod of ``spec`` with activation {A, Phi} = {lift, lift_phase}."""
+    ea = _elastica()
+    from .rod.model import bspline_envelope  # noqa: PLC0415
+
+    n = spec.n_elem
+    s_head = 1.0 - np.arange(1, n) / n
+    beta = lift * bspline_envelope(spec.vertical_coeffs, s_head)
+    ks = 2.0 * math.pi / spec.vertical_wavelength * s_head
+    omega = 2.0 * math.pi / spec.period
+
+    class VerticalMuscleTorques(ea.NoForces):
+        """m_v = A beta_v(s) sin(omega t - k s - 2 pi Phi) about z x t at each interior node."""
+
+        def apply_torques(self, system, time: np.float64 = np.float64(0.0)):
+            r = min(1.0, time / spec.ramp_time) if spec.ramp_time > 0.0 else 1.0
+            m = r * beta * np.sin(omega * time - ks - 2.0 * math.pi * lift_phase)
+            t = system.tangents
+            ax = t[0, :-1] + t[0, 1:]
+            ay = t[1, :-1] + t[1, 1:]
+            h = m / (np.sqrt(ax * ax + ay * ay) + 1e-12)
+            lab = np.stack([-ay * h, ax * h, np.zeros_like(h)])  # (3, n-1) at the interior nodes
+            Q = system.director_collection
+            system.external_torques[:, 1:] += np.einsum("ijk,jk->ik", Q[:, :, 1:], lab)
+            system.external_torques[:, :-1] -= np.einsum("ijk,jk->ik", Q[:, :, :-1], lab)
+
+    return VerticalMuscleTorques
+
+
 def build_reference(spec: SnakeSpec, friction: FrictionClass, lateral: float = 1.0,
-                    lateral_phase: float = 0.0):
+                    lateral_phase: float = 0.0, lift: float = 0.0, lift_phase: float = 0.0):
     """A finalized PyElastica simulator holding one snake of ``spec`` on a plane at z = 0.
 
-    Only the lateral wave is built (the vertical wave has no PyElastica counterpart with a
-    body-following axis); ``lateral`` and ``lateral_phase`` are the wave's {A, Phi}.
-    Returns ``(simulator, rod)``.
+    ``lateral``, ``lateral_phase`` and ``lift``, ``lift_phase`` are the two waves' {A, Phi}
+    (the engine's ``Control``).  Returns ``(simulator, rod)``.
     """
     ea = _elastica()
     if spec.rotational_damping is not None:
@@ -75,6 +110,8 @@ def build_reference(spec: SnakeSpec, friction: FrictionClass, lateral: float = 1
             period=spec.period, wave_number=2.0 * math.pi / spec.lateral_wavelength,
             phase_shift=-2.0 * math.pi * lateral_phase, direction=np.array([0.0, 0.0, 1.0]),
             rest_lengths=rod.rest_lengths, ramp_up_time=spec.ramp_time, with_spline=True)
+    if lift > 0.0:
+        sim.add_forcing_to(rod).using(vertical_muscle_torques(spec, lift, lift_phase))
     plane = ea.Plane(plane_origin=np.array([0.0, 0.0, 0.0]), plane_normal=np.array([0.0, 0.0, 1.0]))
     sim.append(plane)
     sim.detect_contact_between(rod, plane).using(
@@ -86,7 +123,7 @@ def build_reference(spec: SnakeSpec, friction: FrictionClass, lateral: float = 1
 
 
 def run_reference(spec: SnakeSpec, friction: FrictionClass, duration: float, lateral: float = 1.0,
-                  lateral_phase: float = 0.0, samples: int = 0):
+                  lateral_phase: float = 0.0, samples: int = 0, lift: float = 0.0, lift_phase: float = 0.0):
     """Simulate the PyElastica snake for ``duration`` seconds with position Verlet.
 
     Returns ``(x, track)``: final node positions (3, n+1) [m] and, when ``samples`` > 0,
@@ -95,7 +132,7 @@ def run_reference(spec: SnakeSpec, friction: FrictionClass, duration: float, lat
     _elastica()
     from elastica.timestepper.symplectic_steppers import PositionVerlet  # noqa: PLC0415
 
-    sim, rod = build_reference(spec, friction, lateral, lateral_phase)
+    sim, rod = build_reference(spec, friction, lateral, lateral_phase, lift, lift_phase)
     stepper = PositionVerlet()
     dt = np.float64(spec.dt)
     n_steps = int(round(duration / spec.dt))
@@ -120,4 +157,4 @@ def pyelastica_version() -> str:
         return "not installed"
 
 
-__all__ = ["build_reference", "run_reference", "pyelastica_version"]
+__all__ = ["build_reference", "run_reference", "vertical_muscle_torques", "pyelastica_version"]

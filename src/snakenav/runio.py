@@ -368,6 +368,38 @@ def read_config(folder: str | Path) -> dict[str, Any]:
     return json.loads((Path(folder) / CONFIG_NAME).read_text())
 
 
+def open_resumable(out: str | Path, command: str, record: Mapping[str, Any], overwrite: bool = False,
+                   comparable=None) -> tuple[Path, bool]:
+    """The run folder of ``command`` at ``out``: (folder, resumed).
+
+    An existing run folder with a config.json is resumed (and locked) when it holds the same
+    command with the same ``record``, compared after ``comparable`` (a function of the config
+    dict that drops what may differ between a run and its resume, e.g. the progress bar);
+    a different run is refused, naming the keys that differ.  Otherwise (no folder, or
+    ``overwrite``) a new folder is made with :func:`create_run_folder` and its config written.
+    """
+    out = Path(out)
+    same = comparable or (lambda d: dict(d))
+    if out.is_dir() and (out / CONFIG_NAME).is_file() and not overwrite:
+        try:
+            old = read_config(out)
+        except (OSError, ValueError) as exc:
+            raise RunFolderExists(f"run folder {str(out)!r} has an unreadable {CONFIG_NAME} ({exc}); pass "
+                                  f"--overwrite to replace it or choose another --out") from None
+        was = same(old.get("config") or {})
+        now = same(json.loads(json.dumps(_jsonable(dict(record)), default=str)))
+        if old.get("command") != command or was != now:
+            differ = sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k))
+            raise RunFolderExists(f"run folder {str(out)!r} holds a different run (differs in: "
+                                  f"{', '.join(differ) or 'command'}); pass --overwrite to replace it or choose "
+                                  f"another --out")
+        lock_run_folder(out)
+        return out, True
+    folder = create_run_folder(out, overwrite=overwrite, command=command)
+    write_config(folder, command, record)
+    return folder, False
+
+
 def write_npz(folder: str | Path, name: str, **arrays: Any) -> Path:
     """Compressed ``name`` (.npz) of the given arrays."""
     buf = io.BytesIO()
@@ -406,5 +438,5 @@ def _format_cell(value: Any) -> Any:
 
 __all__ = ["RunFolderExists", "RunFolderBusy", "InputError", "create_run_folder", "check_out_path", "out_path", "lock_run_folder",
            "run_started", "run_started_all", "finish_run", "release_all", "restore_replaced", "run_is_complete", "read_marker", "write_marker",
-           "atomic_write_text", "atomic_write_bytes", "check_budget", "allow_large", "TooLarge", "write_config", "read_config", "write_npz",
+           "atomic_write_text", "atomic_write_bytes", "open_resumable", "check_budget", "allow_large", "TooLarge", "write_config", "read_config", "write_npz",
            "write_csv", "read_csv", "git_commit", "package_version", "provenance"]

@@ -49,7 +49,7 @@ def classify(folder: Path) -> dict[str, Any]:
     court = summary["friction"]
     policy = summary["policy"]
     trained_on = None
-    if policy == "switch":
+    if policy == "switch" or policy.startswith("switch:"):
         kind = "switch"
     else:
         from ..rl.policies import PolicyError, load_controller  # noqa: PLC0415

@@ -35,9 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from ..config import FRICTION_PRESETS, FrictionMap, SnakeSpec, friction_scale
+from ..config import FRICTION_PRESETS, SnakeSpec
 from ..ground.courts import COURTS
-from .terrain import MeshLoad
+from ..ground.loading import MeshLoad
 
 TRAJECTORIES = "trajectories.npz"
 SUMMARY = "summary.csv"
@@ -84,6 +84,10 @@ class SimulateConfig:
     penetration_limit: float | None = field(default=None, metadata=_opt(
         "penetration [m] past which a snake is flagged 'deep penetration' and frozen instead of pushed out "
         "(default: the radius R, i.e. an element's centreline reached the surface; inf: never flag)", metavar="M"))
+    friction_law: str = field(default="total", metadata=_opt(
+        "how kinetic friction scales with the contact: 'total' (with the whole normal force, the default and "
+        "the law of every shipped result) or 'cancellation' (with its part that cancels the body's push into "
+        "the ground only: PyElastica 1.0's law)", choices=("total", "cancellation")))
     record_bodies: float = field(default=0.0, metadata=_opt(
         "record every snake's whole body at this many frames per second for `snakenav view` / "
         "`snakenav video` (bodies.npz; 0: off, the viewer then shows the bodies at the period ends)",
@@ -306,20 +310,12 @@ def run_simulate(config: SimulateConfig) -> Path:
 
 
 def make_ground(config: SimulateConfig):
-    """The :class:`~snakenav.rod.model.Ground` of ``config``: plane, court or mesh terrain."""
-    from ..ground.courts import court, material_names_at  # noqa: PLC0415
-    from ..rod.model import Ground  # noqa: PLC0415
-    from .terrain import index_terrain  # noqa: PLC0415
+    """The :class:`~snakenav.ground.contact.Ground` of ``config``: plane, court or mesh terrain
+    (:func:`snakenav.ground.loading.make_ground`)."""
+    from ..ground.loading import make_ground as ground_of  # noqa: PLC0415
 
-    scale = friction_scale(config.snake)
-    fmap = court(config.court, **scale) if config.court else None
-    if config.terrain is None:
-        return Ground(friction=fmap or FrictionMap.uniform(config.friction, **scale),
-                      penetration_limit=config.penetration_limit)
-    mesh = config.load.load(config.terrain, default_class=config.friction,
-                            materials=material_names_at(fmap) if fmap else None)
-    return Ground(friction=FrictionMap.uniform(config.friction, **scale), mesh=index_terrain(mesh, snake=config.snake),
-                  penetration_limit=config.penetration_limit)
+    return ground_of(config.friction, config.court, config.terrain, config.load, config.snake,
+                     config.penetration_limit, config.friction_law)
 
 
 def _underlay(ground, config: SimulateConfig, com, nodes, length: float) -> dict[str, Any]:

@@ -24,7 +24,6 @@ adds ``bodies.npz`` (every snake's nodes at HZ frames per second, in the rows' o
 from __future__ import annotations
 
 import io
-import json
 import math
 import sys
 import time as _time
@@ -184,28 +183,11 @@ _NOT_COMPARED = ("overwrite", "progress", "out")
 
 def _open_sweep_folder(config: SweepConfig) -> tuple[Path, bool]:
     """(run folder, resumed): a new folder, or the folder of an interrupted run of the same sweep."""
-    from ..runio import (CONFIG_NAME, RunFolderExists, create_run_folder, lock_run_folder, out_path,  # noqa: PLC0415
-                         read_config, write_config)
+    from ..runio import open_resumable, out_path  # noqa: PLC0415
 
     out = out_path(config.out, "runs/sweep-%Y%m%d-%H%M%S")
-    if out.is_dir() and (out / CONFIG_NAME).is_file() and not config.overwrite:
-        try:
-            old = read_config(out)
-        except (OSError, ValueError) as exc:
-            raise RunFolderExists(f"run folder {str(out)!r} has an unreadable {CONFIG_NAME} ({exc}); pass "
-                                  f"--overwrite to replace it or choose another --out") from None
-        was = {k: v for k, v in (old.get("config") or {}).items() if k not in _NOT_COMPARED}
-        now = {k: v for k, v in json.loads(json.dumps(config.to_dict(), default=str)).items() if k not in _NOT_COMPARED}
-        if old.get("command") != "sweep" or was != now:
-            differ = sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k))
-            raise RunFolderExists(f"run folder {str(out)!r} holds a different run (differs in: "
-                                  f"{', '.join(differ) or 'command'}); pass --overwrite to replace it or choose "
-                                  f"another --out")
-        lock_run_folder(out)
-        return out, True
-    folder = create_run_folder(out, overwrite=config.overwrite, command="sweep")
-    write_config(folder, "sweep", config.to_dict())
-    return folder, False
+    return open_resumable(out, "sweep", config.to_dict(), overwrite=config.overwrite,
+                          comparable=lambda d: {k: v for k, v in d.items() if k not in _NOT_COMPARED})
 
 
 def _save_piece(path: Path, res: dict[str, Any]) -> None:

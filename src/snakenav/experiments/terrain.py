@@ -14,129 +14,24 @@ Mesh files are read with the load options ``--up-axis --scale --translate --crop
 from __future__ import annotations
 
 import json
-import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..cli import Subcommand
+from ..commands import Subcommand
 from ..ground.courts import COURTS, court_names
+from ..ground.loading import MeshLoad, _finite, _opt, index_terrain  # noqa: F401 -- MeshLoad, index_terrain: re-exported
 from ..runio import InputError
 
 R = 0.009  # snake radius [m]: the unit of elevation maps
 L = 0.8  # snake length [m]: the unit of horizontal axes
-UP_AXES = ("z", "y", "x", "-z", "-y", "-x")
 GENERATOR_NAMES = ("asphalt", "gravel-sand", "mars")
 ALL_COURTS = "courts"  # `terrain show courts`: the four courts in one figure
 
-# measured peak memory of loading and indexing a mesh, per byte of its file (8 M triangles,
-# OBJ: 8.5 GB peak), and of generating a terrain per grid cell; used for the refusal estimate
-MESH_PEAK_BYTES_PER_FILE_BYTE = 30.0
+# measured peak memory of generating a terrain per grid cell; used for the refusal estimate
 GENERATE_BYTES_PER_CELL = 600.0
-
-
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
-
-
-def _finite(name: str, value, lo: float | None = None) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    if lo is not None and value <= lo:
-        raise ValueError(f"{name} must be > {lo:g}, got {value!r}")
-
-
-@dataclass(frozen=True)
-class MeshLoad:
-    """How a mesh file is read into the engine frame: x = R(up_axis) (scale x_file) + translate,
-    then the faces whose centroid lies outside ``crop`` are dropped."""
-
-    up_axis: str = field(default="z", metadata=_opt(
-        "the file's up axis, turned to +z (Y-up files are common)", choices=UP_AXES))
-    scale: float = field(default=1.0, metadata=_opt("file units to metres", metavar="S"))
-    translate: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata=_opt(
-        "translation after scaling and turning [m]", metavar="D"))
-    crop: tuple[float, ...] | None = field(default=None, metadata=_opt(
-        "keep faces with centroid in XMIN XMAX YMIN YMAX [m] (final frame)", metavar="C"))
-
-    def __post_init__(self) -> None:
-        if self.up_axis not in UP_AXES:
-            raise ValueError(f"up_axis must be one of {UP_AXES}, got {self.up_axis!r}")
-        _finite("scale", self.scale, lo=0.0)
-        if not isinstance(self.translate, tuple) or len(self.translate) != 3:
-            raise ValueError(f"translate needs 3 values (dx dy dz) [m], got {self.translate!r}")
-        for v in self.translate:
-            _finite("translate", v)
-        if self.crop is not None:
-            if not isinstance(self.crop, tuple) or len(self.crop) != 4:
-                raise ValueError(f"crop needs 4 values (xmin xmax ymin ymax) [m], got {self.crop!r}")
-            for v in self.crop:
-                _finite("crop", v)
-            if not (self.crop[0] < self.crop[1] and self.crop[2] < self.crop[3]):
-                raise ValueError(f"crop must have xmin < xmax and ymin < ymax, got {self.crop}")
-
-    def load(self, path, materials=None, default_class: str = "anisotropic"):
-        """The validated :class:`~snakenav.ground.mesh.TriangleMesh` of ``path``.
-
-        Raises :class:`~snakenav.runio.InputError` (one clear line) for a missing, unreadable
-        or unusable file.
-        """
-        from ..ground.mesh import load_mesh  # noqa: PLC0415
-        from ..runio import check_budget  # noqa: PLC0415
-
-        try:
-            size = Path(path).stat().st_size
-        except FileNotFoundError:
-            raise InputError(f"terrain file {str(path)!r} not found") from None
-        except OSError as exc:
-            raise InputError(f"cannot read terrain file {str(path)!r}: {exc.strerror or exc}") from None
-        if Path(path).is_dir():
-            raise InputError(f"terrain file {str(path)!r} is a folder, not a mesh file")
-        peak = MESH_PEAK_BYTES_PER_FILE_BYTE * size
-        check_budget(f"loading and indexing {str(path)!r} ({size / 2 ** 20:.3g} MiB)", memory_bytes=peak)
-        if peak > 2 ** 30:
-            print(f"snakenav: loading {str(path)!r} ({size / 2 ** 20:.3g} MiB) will take about "
-                  f"{peak / 2 ** 30:.3g} GiB of memory at its peak", file=sys.stderr)
-        try:
-            return load_mesh(path, scale=self.scale, up_axis=self.up_axis, translate=self.translate,
-                             crop=self.crop, materials=materials, default_class=default_class)
-        except FileNotFoundError:
-            raise InputError(f"terrain file {str(path)!r} not found") from None
-        except MemoryError:
-            raise InputError(f"terrain file {str(path)!r} does not fit in memory") from None
-        except Exception as exc:  # noqa: BLE001 -- any reader failure (trimesh, a missing codec) is the file's
-            raise InputError(f"cannot use terrain file {str(path)!r}: {type(exc).__name__}: "
-                             f"{' '.join(str(exc).split())}") from None
-
-
-def index_terrain(mesh, radius: float | None = None, snake=None):
-    """The grid-indexed contact ground of ``mesh`` (an overflow becomes an InputError).
-
-    ``snake`` (a SnakeSpec): its radius sets the search margin (2 R, so that an element sinking
-    up to its radius still finds its face) and its length, period and gravity the face friction
-    (mu_f = L / (T^2 g Fr), as on uniform maps and courts); ``radius`` [m] overrides the margin's.
-    Default: the default snake.
-    """
-    from ..config import FRICTION_PRESETS, FrictionClass, SnakeSpec, friction_scale  # noqa: PLC0415
-    from ..ground.grid import GridOverflowError, build_grid  # noqa: PLC0415
-    from ..ground.mesh import MeshError, friction_table  # noqa: PLC0415
-
-    spec = snake if snake is not None else SnakeSpec()
-    r = spec.radius if radius is None else float(radius)
-    scale = friction_scale(spec)
-    table = {}
-    for c in mesh.class_names:
-        if c in FRICTION_PRESETS:
-            m = FrictionClass.preset(c, **scale)
-            table[c] = (m.mu_f, m.mu_b, m.mu_t)
-    try:
-        class_mu = friction_table(mesh.class_names, table) if len(table) == len(mesh.class_names) else None
-        return build_grid(mesh, margin=2.0 * r, class_mu=class_mu)
-    except (GridOverflowError, MeshError, ValueError) as exc:
-        raise InputError(f"cannot index terrain {mesh.report.source!r}: {exc}") from None
 
 
 def _read_tracks(run_folder):

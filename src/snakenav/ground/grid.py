@@ -61,6 +61,7 @@ to 2 skin along the surface. The result is identical to `mesh_query`'s, not an a
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -85,6 +86,9 @@ __all__ = [
     "query_points",
     "CACHE_SLOTS",
     "DEFAULT_SKIN",
+    "SKIN_PER_RADIUS",
+    "MeshArrays",
+    "placeholder_mesh",
     "new_cache",
     "cached_nearest_hot",
     "cached_nearest_rebuild",
@@ -103,7 +107,20 @@ _FACE_DATA_WIDTH = 18
 CACHE_SLOTS = 16
 #: Move [m] an element may make before its cached candidate list is rebuilt (the list holds the
 #: faces within d_min + 2 skin of where it was built). Exactness does not depend on it, speed does.
-DEFAULT_SKIN = 0.05 * SNAKE_RADIUS
+SKIN_PER_RADIUS = 0.05
+DEFAULT_SKIN = SKIN_PER_RADIUS * SNAKE_RADIUS  # the engine uses SKIN_PER_RADIUS x the snake's radius
+
+
+#: The `ground` tuple of the mesh queries, field by field (layout in the module docstring).
+MeshArrays = namedtuple("MeshArrays", ["x0", "y0", "inv_cell", "nx", "ny", "cutoff", "cell_count",
+                                       "cell_faces", "face_data", "face_class", "class_mu", "cell_bound"])
+
+
+def placeholder_mesh() -> MeshArrays:
+    """Mesh arrays of the engine's types that index nothing (the ground is a plane)."""
+    return MeshArrays(0.0, 0.0, 1.0, 1, 1, 0.0, np.zeros(1, np.int32), np.full((1, 1), -1, np.int32),
+                      np.zeros((1, _FACE_DATA_WIDTH)), np.zeros(1, np.int32), np.zeros((1, 3)),
+                      np.full((1, 1), np.inf))
 _PAD = 1e-11  # [m] covers rounding in the cache's distance bounds (<< TIE)
 
 
@@ -154,9 +171,9 @@ class MeshGround:
     def n_faces(self) -> int:
         return int(self.face_data.shape[0])
 
-    def arrays(self) -> tuple:
+    def arrays(self) -> MeshArrays:
         """The `ground` tuple for `mesh_query` (layout in the module docstring)."""
-        return (float(self.x0), float(self.y0), float(1.0 / self.cell_size), int(self.nx),
+        return MeshArrays(float(self.x0), float(self.y0), float(1.0 / self.cell_size), int(self.nx),
                 int(self.ny), float(self.margin), self.cell_count, self.cell_faces,
                 self.face_data, self.face_class, self.class_mu, self.cell_bound)
 

@@ -54,7 +54,9 @@ class ReachConfig:
     """One reachability test: a controller, a ground and a grid of targets."""
 
     policy: str = field(default="anisotropic", metadata=_opt(
-        "shipped policy name, policy .zip, training run folder, or the baseline 'steer'", metavar="NAME_OR_FILE"))
+        "shipped policy name, policy .zip, training run folder, the baseline 'steer', 'switch' (the paper's "
+        "policy switch over the shipped anisotropic and isotropic policies) or 'switch:ANISO,ISO' (the switch "
+        "over two other policies)", metavar="NAME_OR_FILE"))
     friction: str | None = field(default=None, metadata=_opt(
         "ground: friction preset or court (default: the policy's training ground)", metavar="PRESET"))
     grid: int = field(default=49, metadata=_opt("targets per side of the N x N grid", metavar="N"))
@@ -115,7 +117,7 @@ class ReachConfig:
         if self.time is not None and (isinstance(self.time, bool) or not isinstance(self.time, (int, float))
                                       or not math.isfinite(self.time) or self.time <= 0):
             raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
-        if self.policy != "switch":
+        if switch_parts(self.policy) is None:
             given = [n for n in ("hysteresis", "warmup") if getattr(self, n) is not None]
             if given:
                 raise ValueError(f"--{given[0]} applies to --policy switch only, not to {self.policy!r}")
@@ -158,14 +160,15 @@ def sensed_of(core: NavigationCore, obs: np.ndarray):
 
 
 def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpec | None = None,
-                track: np.ndarray | None = None, bar=None, seeds=None, lanes: int = 8) -> dict[str, np.ndarray]:
+                track: np.ndarray | None = None, bar=None, seeds=None, lanes: int | None = None) -> dict[str, np.ndarray]:
     """Run one snake per target (2, M) with ``controller``; finished snakes leave the batch.
 
     ``controller``: a :class:`snakenav.control.Controller` (or any object with ``act(obs)``).
     ``seeds`` (M,) seed each target's episode generator (its sensors' noise and its key for
     sampled actions); default 0..M-1.  ``snakenav reach`` passes the targets' global indices, so
-    a target's run does not depend on the chunk it falls in.  ``lanes``: snakes per SIMD block
-    (fixed, so that results do not depend on the batch composition).
+    a target's run does not depend on the chunk it falls in (nor on the batch composition: the
+    engine's result for a snake does not depend on its batch, docs/engine.md).  ``lanes``: snakes
+    per SIMD block (speed only; None: the engine's default).
 
     Returns per target: final and minimum distance [L], time [s], success, failed, the actions
     (M, steps, 2), the active sub-controller (M, steps) (index into ``controller.labels``; -1
@@ -177,18 +180,12 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
 
     ctrl = as_controller(controller)
     M = targets.shape[1]
-    W = int(lanes)
     seeds = np.arange(M) if seeds is None else np.asarray(seeds)
-    # the batch is padded to whole blocks of W snakes (copies of the last one, ignored): every
-    # snake is then computed in a full block of the same width, by the same instructions,
-    # whatever the chunk, the batch size after early exits or the thread count
-    pad = -M % W
-    live = np.concatenate([np.arange(M), np.full(pad, -1)])  # slot -> target index (-1: padding)
-    src = np.where(live >= 0, live, M - 1)
-    core = NavigationCore(M + pad, task, snake, lanes=W)
+    live = np.arange(M)  # slot -> target index
+    core = NavigationCore(M, task, snake, lanes=lanes)
     core.check_targets(targets)
-    core.seed(seeds[src])
-    obs = core.reset(targets=targets[:, src])
+    core.seed(seeds)
+    obs = core.reset(targets=targets)
     ctrl.start(live.size)
     steps = core.max_steps
     L, T = core.L, core.T
@@ -213,13 +210,12 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     for k in range(steps):
         dec = ctrl.decide(sensed_of(core, obs))
         a = np.asarray(dec.actions, dtype=np.float64).reshape(live.size, 2)
-        real = live >= 0
-        actions[live[real], k] = np.clip(a[real], -1.0, 1.0)
-        active[live[real], k] = np.asarray(dec.active)[real]
+        actions[live, k] = np.clip(a, -1.0, 1.0)
+        active[live, k] = np.asarray(dec.active)
         if dec.regime is not None:
-            regime[live[real], k] = np.asarray(dec.regime)[real]
+            regime[live, k] = np.asarray(dec.regime)
         obs, _, term, trunc, infos = core.step(a, regime=dec.regime)
-        H1[live[real], k] = core.H[0, real]
+        H1[live, k] = core.H[0]
         if track.size:
             seg = core.last_com_track
             for s, t in enumerate(live):
@@ -227,9 +223,9 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
                 if j is not None:
                     tracks[j, 1 + k * K: 1 + (k + 1) * K] = seg[:, :, s]
                     head_tracks[j, 1 + k] = core.head[:, s]
-        done = (term | trunc) & real
+        done = term | trunc
         if bar is not None:
-            bar.update(int(real.sum()))
+            bar.update(int(live.size))
         if np.any(done):
             idx = np.flatnonzero(done)
             tgt = live[idx]
@@ -238,20 +234,33 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
             t_used[tgt] = core.steps[idx] * T
             success[tgt] = [infos[i]["success"] for i in idx]
             failed[tgt] = [infos[i]["failed"] for i in idx]
-            keep = np.flatnonzero(~done & real)
+            keep = np.flatnonzero(~done)
             if bar is not None:
                 bar.total -= int(idx.size) * (steps - k - 1)
                 bar.refresh()
             if keep.size == 0:
                 break
-            keep = np.concatenate([keep, np.full(-keep.size % W, keep[-1])])
             core.keep(keep)
             ctrl.keep(keep)
             obs = obs[keep]
-            live = np.where(np.arange(keep.size) < np.count_nonzero(~done & real), live[keep], -1)
+            live = live[keep]
     return {"final_distance": final, "min_distance": mind, "time": t_used, "success": success, "failed": failed,
             "actions": actions, "active": active, "H1": H1, "tracks": tracks, "head_tracks": head_tracks,
             "regime": regime}
+
+
+def switch_parts(policy: str):
+    """(anisotropic, isotropic) of ``--policy switch`` (the shipped pair) or
+    ``--policy switch:ANISO,ISO`` (any two policies: names, .zip files or training run folders);
+    None for any other policy."""
+    if policy == "switch":
+        return ("anisotropic", "isotropic")
+    if not policy.startswith("switch:"):
+        return None
+    parts = tuple(p.strip() for p in policy[len("switch:"):].split(","))
+    if len(parts) != 2 or not all(parts):
+        raise ValueError(f"--policy switch:ANISO,ISO needs two policies separated by a comma, got {policy!r}")
+    return parts
 
 
 def _policy_task(controller, config: ReachConfig) -> TaskSpec:
@@ -298,21 +307,21 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     """Run the test of ``config`` (or of the given ``controller`` object); returns the folder."""
     from tqdm import tqdm  # noqa: PLC0415
 
-    from ..runio import (CONFIG_NAME, RunFolderExists, check_budget, create_run_folder, finish_run,  # noqa: PLC0415
-                         lock_run_folder, out_path, read_config, run_started, write_config)
+    from ..runio import check_budget, finish_run, open_resumable, out_path, run_started  # noqa: PLC0415
     from .policies import PolicyError, load_controller  # noqa: PLC0415
 
     from dataclasses import replace  # noqa: PLC0415
 
     digest = None
     if controller is None:
-        if config.policy == "switch":
+        parts = switch_parts(config.policy)
+        if parts is not None:
             from .policies import load_switch  # noqa: PLC0415
             if config.actions != "auto":
                 raise PolicyError("the switch runs each sub-policy with its own default action mode "
                                   "(anisotropic: mean, isotropic: sampled); give no --actions with --policy switch")
             opts = {k: getattr(config, k) for k in ("hysteresis", "warmup") if getattr(config, k) is not None}
-            controller = load_switch(seed=config.seed, **opts)
+            controller = load_switch(*parts, seed=config.seed, **opts)
             digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
         else:
             controller = load_controller(config.policy, actions=None if config.actions == "auto" else config.actions,
@@ -345,25 +354,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     out = out_path(config.out, f"runs/reach-{Path(config.policy).stem}-%Y%m%d-%H%M%S")
     record = {**config.to_dict(), "task": task.to_dict(), "controller": _controller_name(controller),
               "policy_sha256": digest, **config_extra}
-    resume = False
-    if out.is_dir() and (out / CONFIG_NAME).is_file() and not config.overwrite:
-        try:
-            old = read_config(out)
-        except (OSError, ValueError) as exc:
-            raise RunFolderExists(f"run folder {str(out)!r} has an unreadable {CONFIG_NAME} ({exc}); pass "
-                                  f"--overwrite to replace it or choose another --out") from None
-        was, now = _comparable(old.get("config", {})), _comparable(_plain(record))
-        if old.get("command") != "reach" or was != now:
-            differ = sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k))
-            raise RunFolderExists(f"run folder {str(out)!r} holds a different run (differs in: "
-                                  f"{', '.join(differ) or 'command'}); pass --overwrite to replace it or choose "
-                                  f"another --out")
-        resume = True
-        lock_run_folder(out)
-    if not resume:
-        folder = create_run_folder(out, overwrite=config.overwrite, command="reach")
-        write_config(folder, "reach", record)
-    folder = out
+    folder, resume = open_resumable(out, "reach", record, overwrite=config.overwrite, comparable=_comparable)
     (folder / CHUNKS).mkdir(exist_ok=True)
 
     L = config.snake.length
@@ -422,10 +413,6 @@ def _load_chunk(path: Path, idx: np.ndarray) -> dict[str, np.ndarray] | None:
     return part
 
 
-def _plain(d):
-    return json.loads(json.dumps(d, default=str))
-
-
 def _comparable(d: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in d.items() if k not in ("overwrite", "progress", "out", "record_bodies", "record_targets")}
 
@@ -463,7 +450,7 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
         "target_square_m": list(task.target_square(L)), "half_width_L": float(task.target_half_width),
         "tail_m": list(task.tail), "heading_rad": float(task.heading),
     }
-    if int(cat["active"].max(initial=0)) > 0 or config.policy == "switch":
+    if int(cat["active"].max(initial=0)) > 0 or switch_parts(config.policy) is not None:
         summary["fraction_of_periods_isotropic_policy"] = float((cat["active"][ran] == 1).mean()) if ran.any() else None
     (folder / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
     from ..plots import plot_reach  # noqa: PLC0415

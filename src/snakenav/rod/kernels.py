@@ -17,14 +17,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
-_fm = {"contract", "reassoc", "nsz", "arcp"}  # fast-math without nnan/ninf: NaNs must survive
-
-
-def kernel(fn):
-    """Compile a scalar physics function for the CPU, inlined into its callers."""
-    return njit(inline="always", fastmath=_fm, error_model="numpy")(fn)
+from ..targets import kernel  # noqa: F401 -- the decorator, re-exported for earlier imports
 
 
 @kernel
@@ -129,7 +122,7 @@ def relative_rotation_vector(a00, a01, a02, a10, a11, a12, a20, a21, a22,
 @kernel
 def contact_force(fx, fy, fz, vx, vy, vz, wx, wy, wz, tx, ty, tz,
                   nx, ny, nz, gap, radius, mu_f, mu_b, mu_t,
-                  k, nu, surface_tol, slip_tol):
+                  k, nu, surface_tol, slip_tol, law):
     """Ground reaction and anisotropic kinetic Coulomb friction on one element (lab frame).
 
     Normal law (Gazzola et al. 2018, eq. 4.8): within ``surface_tol`` of the surface the
@@ -139,6 +132,9 @@ def contact_force(fx, fy, fz, vx, vy, vz, wx, wy, wz, tx, ty, tz,
     projected on it (axial a, coefficient mu_f forward / mu_b backward) and across it
     (r = a x n, coefficient mu_t) on the slip velocity of the contact point, v + w x (-R n);
     each component ramps in between 1x and 2x ``slip_tol`` (PyElastica's regularisation).
+    The friction scales with the normal force N (``law`` 0, the engine's default "total" law)
+    or with its force-cancellation part max(-f.n, 0) alone (``law`` 1, "cancellation":
+    PyElastica 1.0's law, which leaves the penalty and damping terms out of the friction).
 
     Returns (Fx, Fy, Fz, Tx, Ty, Tz, N, f_axial, f_rolling): force, torque about the
     centreline (lab frame), normal force magnitude and the two friction components.
@@ -168,8 +164,9 @@ def contact_force(fx, fy, fz, vx, vy, vz, wx, wy, wz, tx, ty, tz,
     wr = min(max(abs(vr) * inv_slip - 1.0, 0.0), 1.0)
     speed = math.sqrt(va * va + vr * vr) + 1e-14
     mu_a = mu_f if va > 0.0 else mu_b
-    fa = -wa * mu_a * N * va / speed
-    fr = -wr * mu_t * N * vr / speed
+    Nf = N if law == 0 else -min(fn, 0.0)
+    fa = -wa * mu_a * Nf * va / speed
+    fr = -wr * mu_t * Nf * vr / speed
     Fx = N * nx + fa * ax + fr * rx
     Fy = N * ny + fa * ay + fr * ry
     Fz = N * nz + fa * az + fr * rz

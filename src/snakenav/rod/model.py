@@ -9,23 +9,23 @@ control interval.  State is data: frozen dataclasses of NumPy arrays, batch axis
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
 from scipy.interpolate import BSpline
 
-from ..config import FrictionMap, SnakeSpec
+from ..config import SnakeSpec
 from ..sensing import N_BASIS, FPFSpec
-from ..ground.plane import friction_map_arrays
+from ..ground.contact import GROUND_MESH, GROUND_PLANE, EngineGround, Ground  # noqa: F401 -- re-exported
 from . import engine
-from .engine import FAIL_NAMES, advance_kernel
+from .bundles import EngineControl, EngineModel, EngineOutputs, EngineSensing, engine_model, engine_state
+from .engine import FAIL_NAMES
 
 SHEAR_COEFFICIENT = 27.0 / 28.0  # Timoshenko shear correction for a circular section (Kaneko 1975)
-GROUND_PLANE = 0
-GROUND_MESH = 1
 
 
 def bspline_envelope(coeffs, s):
@@ -40,52 +40,6 @@ def bspline_envelope(coeffs, s):
     pts = np.linspace(0.0, 1.0, c.shape[0] - 2)
     knots = np.concatenate([np.full(deg, pts[0]), pts, np.full(deg, pts[-1])])
     return BSpline(knots, c, deg, extrapolate=False)(np.asarray(s, dtype=np.float64))
-
-
-def _no_mesh():
-    """Placeholder mesh arrays with the types of MeshGround.arrays() (one compiled kernel)."""
-    return (0.0, 0.0, 1.0, 1, 1, 0.0, np.zeros(1, np.int32), np.full((1, 1), -1, np.int32),
-            np.zeros((1, 18)), np.zeros(1, np.int32), np.zeros((1, 3)), np.full((1, 1), np.inf))
-
-
-@dataclass(frozen=True, eq=False)
-class Ground:
-    """The ground the snakes crawl on: one contact operator for the engine.
-
-    Either an analytic horizontal plane at ``height`` whose friction is the ``friction`` map,
-    or, when ``mesh`` is given, a grid-indexed triangle terrain
-    (:func:`snakenav.ground.grid.build_grid`) whose faces carry their own friction classes.
-    """
-
-    friction: FrictionMap = field(default_factory=lambda: FrictionMap.uniform("anisotropic"))
-    height: float = 0.0
-    mesh: object | None = None
-    # penetration [m] past which a snake is flagged (deep penetration) instead of pushed out;
-    # None: the snake's radius R, i.e. an element's centreline reached the surface
-    penetration_limit: float | None = None
-
-    def __post_init__(self) -> None:
-        lim = self.penetration_limit
-        if lim is not None and not (isinstance(lim, (int, float)) and lim > 0 and not math.isnan(lim)):
-            raise ValueError(f"penetration_limit must be a length > 0 [m] (or inf: never flag), got {lim!r}")
-
-    def arrays(self):
-        class_mu, base, regions = friction_map_arrays(self.friction)
-        if self.mesh is None:
-            return (GROUND_PLANE, float(self.height), class_mu, np.int64(base), regions, _no_mesh())
-        mesh_arrays = self.mesh.arrays()
-        return (GROUND_MESH, 0.0, class_mu, np.int64(base), regions, mesh_arrays)
-
-    def surface_height(self, x, y):
-        if self.mesh is None:
-            return np.full(np.broadcast(x, y).shape, self.height)
-        from ..ground.terrain import surface_heights
-        z = surface_heights(self.mesh, x, y)
-        if not np.all(np.isfinite(z)):
-            bad = np.flatnonzero(~np.isfinite(np.ravel(z)))[0]
-            xb, yb = np.broadcast_to(x, z.shape).ravel()[bad], np.broadcast_to(y, z.shape).ravel()[bad]
-            raise ValueError(f"no terrain surface under ({xb:.3f}, {yb:.3f}) m: the snake must start on the mesh")
-        return z
 
 
 @dataclass(frozen=True)
@@ -104,11 +58,11 @@ class RodModel:
     s_head: np.ndarray            # (n-1,) arc length of interior nodes from the head / L
     beta_lateral: np.ndarray      # (n-1,) [N m]
     beta_vertical: np.ndarray     # (n-1,) [N m]
-    scalars: np.ndarray           # see engine.advance_kernel
-    ground_arrays: tuple
+    ground_arrays: EngineGround   # the engine's ground bundle
     node_force: np.ndarray        # (3, n+1) constant external force per node [N]
     clamp_tail: bool              # tail node and first element held fixed
     sensing: FPFSpec | None = None  # coupled-oscillator sensing of mid-body contact forces
+    bundle: EngineModel | None = None  # the engine's model bundle (set by build_model)
 
     @property
     def n_elem(self) -> int:
@@ -165,18 +119,12 @@ def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
     s_head = 1.0 - np.arange(1, n) / n
     beta_l = bspline_envelope(spec.lateral_coeffs, s_head)
     beta_v = bspline_envelope(spec.vertical_coeffs, s_head)
-    scal = np.array([
-        spec.dt, spec.radius, spec.gravity, math.exp(-spec.damping * spec.dt),
-        spec.contact_stiffness, spec.contact_damping, spec.surface_tol, spec.slip_velocity_tol,
-        2.0 * math.pi / spec.period, spec.ramp_time,
-        1.0 / spec.lateral_wavelength, 1.0 / spec.vertical_wavelength,
-        spec.radius if ground.penetration_limit is None else min(float(ground.penetration_limit), 1e300),
-    ])
     nf = np.zeros((3, n + 1)) if node_force is None else np.ascontiguousarray(node_force, dtype=np.float64)
     if nf.shape != (3, n + 1) or not np.all(np.isfinite(nf)):
         raise ValueError(f"node_force must be a finite (3, {n + 1}) array, got shape {nf.shape}")
-    return RodModel(spec, ground, l0, D0, mass, J, S, Bm, rot_rate, s_head, beta_l, beta_v, scal,
-                    ground.arrays(), nf, bool(clamp_tail), sensing)
+    model = RodModel(spec, ground, l0, D0, mass, J, S, Bm, rot_rate, s_head, beta_l, beta_v,
+                     ground.arrays(), nf, bool(clamp_tail), sensing)
+    return replace(model, bundle=engine_model(model))
 
 
 @dataclass(frozen=True)
@@ -380,6 +328,33 @@ class StepOutput:
     H: np.ndarray | None = None
 
 
+BACKENDS = ("cpu", "cuda")
+_backend = [os.environ.get("SNAKENAV_BACKEND", "cpu") or "cpu"]
+
+
+def check_backend(name: str) -> str:
+    """``name`` if it is an engine backend, else a clear error."""
+    if name not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {name!r}")
+    return name
+
+
+def set_backend(name: str) -> None:
+    """Choose the engine backend of this process: "cpu" or "cuda" (checked to be usable now)."""
+    check_backend(name)
+    if name == "cuda":
+        from ..targets import cuda_module  # noqa: PLC0415
+
+        cuda_module()  # a clear error where CUDA cannot run
+    _backend[0] = name
+    os.environ["SNAKENAV_BACKEND"] = name  # worker processes inherit it
+
+
+def get_backend() -> str:
+    """The engine backend of this process (``set_backend``; default "cpu", or $SNAKENAV_BACKEND)."""
+    return check_backend(_backend[0])
+
+
 def block_width(batch: int, threads: int | None = None) -> int:
     """Snakes per parallel block: enough blocks for every thread, at most ``engine.LANES``."""
     threads = threads or numba.get_num_threads()
@@ -387,12 +362,16 @@ def block_width(batch: int, threads: int | None = None) -> int:
 
 
 def advance(model: RodModel, state: RodState, control: Control,
-            duration: float | None = None, lanes: int | None = None) -> tuple[RodState, StepOutput]:
+            duration: float | None = None, lanes: int | None = None,
+            backend: str | None = None) -> tuple[RodState, StepOutput]:
     """Advance every snake of ``state`` by ``duration`` seconds (default: one period T).
 
     One compiled call; no Python runs inside the time-step loop.  Returns a new state (the
-    input is not modified) and the interval's outputs.
+    input is not modified) and the interval's outputs.  ``backend``: "cpu" (the numba CPU
+    driver, ``lanes`` snakes per SIMD block) or "cuda" (the numba-cuda driver, one GPU
+    thread per snake); None: :func:`get_backend`.
     """
+    backend = get_backend() if backend is None else check_backend(backend)
     spec = model.spec
     duration = spec.period if duration is None else float(duration)
     n_steps = duration / spec.dt
@@ -410,52 +389,56 @@ def advance(model: RodModel, state: RodState, control: Control,
     lat, lat_ph, lift, phase = control.arrays(B)
     n = model.n_elem
     K = n_steps // sample_every
-    com = np.zeros((K, 6, B))
-    mid = np.zeros((K, 2, B))
-    c_last = np.zeros((2, n, B))
-    c_mean = np.zeros((2, n, B))
-    off = np.zeros(B, dtype=np.int64)
-    sens = model.sensing
-    if sens is not None:
-        if st.sensors is None:
-            raise ValueError("the model senses but the state has no sensor state: build it with init_state")
-        sense_every = int(round(sens.update_dt / spec.dt))
-        if n_steps % sense_every:
-            raise ValueError(f"duration {duration} s must be a whole number of sensing updates "
-                             f"({sens.update_dt:g} s)")
-        ss = st.sensors
-        fpf = (True, sense_every, sens.sigma_w, *sens.eta_schedule, ss.theta, ss.omega, ss.r, ss.hhat,
-               ss.seed, ss.count)
-        Ks = n_steps // sense_every
-    else:
-        dummy = np.zeros((2, 1, B))
-        fpf = (False, 1, 1.0, 0.0, math.inf, 0.0, dummy, dummy, np.zeros((2, N_BASIS, B)), np.zeros((2, B)),
-               np.zeros(B, np.int64), np.zeros(B, np.int64))
-        Ks = 0
-    sense_samples = np.zeros((Ks, 4, B))
-    H_acc = np.zeros((2, B))
-    k_l = 2.0 * math.pi / spec.lateral_wavelength * model.s_head
-    k_v = 2.0 * math.pi / spec.vertical_wavelength * model.s_head
-    first = not advance_kernel.signatures  # nothing loaded in this process yet: a cache load or a compile
+    sensing, Ks = _sensing_bundle(model, st, n_steps, B, duration)
+    out = EngineOutputs(np.zeros((K, 6, B)), np.zeros((K, 2, B)), np.zeros((2, n, B)), np.zeros((2, n, B)),
+                        np.zeros(B, dtype=np.int64), np.zeros((Ks, 4, B)), np.zeros((2, B)))
+    ctrl = EngineControl(lat, lat_ph, lift, phase)
+    if backend == "cuda":
+        from .cuda_engine import engine_for  # noqa: PLC0415
+
+        engine_for(model).advance(engine_state(st), ctrl, sensing, out, n_steps, sample_every)
+        return st, step_output(model, st, out, duration)
+    first = not engine.advance_cpu.signatures  # nothing loaded in this process yet: a cache load or a compile
     if first:
         from tqdm import tqdm  # noqa: PLC0415 -- writes above a running progress bar
 
         tqdm.write("snakenav: loading the compiled engine (the first run after an install or an update compiles "
                    "it, about 2 minutes; later runs load it from the cache in seconds)", file=sys.stderr)
         t_load = time.perf_counter()
-    advance_kernel(
-        model.rest_lengths, model.rest_voronoi, model.mass, model.inertia, model.shear_matrix,
-        model.bend_matrix, model.rot_rate, np.exp(-model.rot_rate * spec.dt),
-        model.node_force, model.clamp_tail,
-        model.beta_lateral, model.beta_vertical,
-        np.sin(k_l), np.cos(k_l), np.sin(k_v), np.cos(k_v), model.scalars, model.ground_arrays,
-        st.x, st.v, st.Q, st.w, st.time, st.alive, st.fail_time, st.fail_code,
-        lat, lat_ph, lift, phase, n_steps, sample_every, lanes or block_width(B),
-        com, mid, c_last, c_mean, off, *fpf, sense_samples, H_acc)
+    engine.advance_cpu(model.bundle, model.ground_arrays, engine_state(st), ctrl, sensing, out,
+                       n_steps, sample_every, lanes or block_width(B))
     if first:
         took = time.perf_counter() - t_load
         tqdm.write(f"snakenav: engine ready in {took:.1f} s" + (" (compiled and cached)" if took > 15 else
                                                                  " (from the cache)"), file=sys.stderr)
+    return st, step_output(model, st, out, duration)
+
+
+def _sensing_bundle(model: RodModel, st: RodState, n_steps: int, B: int, duration: float):
+    """The engine's sensing bundle for an interval of ``n_steps`` (placeholder arrays when the
+    model does not sense) and the number of sensing samples it records."""
+    spec = model.spec
+    sens = model.sensing
+    if sens is None:
+        dummy = np.zeros((2, 1, B))
+        return EngineSensing(False, 1, 1.0, 0.0, math.inf, 0.0, dummy, dummy, np.zeros((2, N_BASIS, B)),
+                             np.zeros((2, B)), np.zeros(B, np.int64), np.zeros(B, np.int64)), 0
+    if st.sensors is None:
+        raise ValueError("the model senses but the state has no sensor state: build it with init_state")
+    sense_every = int(round(sens.update_dt / spec.dt))
+    if n_steps % sense_every:
+        raise ValueError(f"duration {duration} s must be a whole number of sensing updates "
+                         f"({sens.update_dt:g} s)")
+    ss = st.sensors
+    eta0, tau, eta_min = sens.eta_schedule
+    return EngineSensing(True, sense_every, float(sens.sigma_w), float(eta0), float(tau), float(eta_min),
+                         ss.theta, ss.omega, ss.r, ss.hhat, ss.seed, ss.count), n_steps // sense_every
+
+
+def step_output(model: RodModel, st: RodState, out: EngineOutputs, duration: float) -> StepOutput:
+    """The :class:`StepOutput` of an interval from the state after it and the engine's outputs."""
+    sens = model.sensing
+    com, mid, c_last, c_mean, off, sense_samples, H_acc = out
     finite = st.alive.astype(bool)
     mass = model.mass
     com_now = np.einsum("i,cib->cb", mass, st.x) / mass.sum()
@@ -471,8 +454,8 @@ def advance(model: RodModel, state: RodState, control: Control,
         sensed_forces=sense_samples[:, :2] if sens is not None else None,
         hhat=sense_samples[:, 2:] if sens is not None else None,
         H=H_acc / duration if sens is not None else None)
-    return st, out
+    return out
 
 
-__all__ = ["Ground", "RodModel", "RodState", "SensorState", "Control", "StepOutput", "build_model", "init_state",
+__all__ = ["set_backend", "get_backend", "BACKENDS", "Ground", "RodModel", "RodState", "SensorState", "Control", "StepOutput", "build_model", "init_state",
            "advance", "bspline_envelope", "engine"]

@@ -1,0 +1,88 @@
+"""The ground the snakes crawl on, as the engine sees it: :class:`Ground` and its bundle.
+
+A :class:`Ground` is an analytic horizontal plane with a friction map (courts included) or a
+grid-indexed triangle mesh whose faces carry their friction classes; ``Ground.arrays()`` is the
+engine's ground bundle :class:`EngineGround` (one of the drivers' typed arguments, see
+:mod:`snakenav.rod.bundles`).  Mesh files are read and indexed by :mod:`snakenav.ground.loading`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import FrictionMap
+from .grid import placeholder_mesh
+from .plane import friction_map_arrays
+
+GROUND_PLANE = 0
+GROUND_MESH = 1
+
+EngineGround = namedtuple("EngineGround", [
+    "kind",      # 0 plane, 1 mesh
+    "height",    # plane height [m]
+    "class_mu",  # (C, 3) (mu_f, mu_b, mu_t) per friction class
+    "base",      # the plane's base class
+    "regions",   # (R, 6) friction-map regions (snakenav.ground.plane)
+    "mesh",      # snakenav.ground.grid.MeshArrays (a placeholder on a plane)
+    "friction_law",  # 0 "total", 1 "cancellation" (FRICTION_LAWS)
+])
+
+#: How kinetic friction scales with the contact (snakenav.rod.kernels.contact_force): "total",
+#: with the whole normal force (cancellation + penalty + damping, clamped >= 0; the engine's
+#: default and the law of every shipped result), or "cancellation", with the part of it that
+#: cancels the body's push into the ground only (PyElastica 1.0's law).
+FRICTION_LAWS = ("total", "cancellation")
+
+
+
+@dataclass(frozen=True, eq=False)
+class Ground:
+    """The ground the snakes crawl on: one contact operator for the engine.
+
+    Either an analytic horizontal plane at ``height`` whose friction is the ``friction`` map,
+    or, when ``mesh`` is given, a grid-indexed triangle terrain
+    (:func:`snakenav.ground.grid.build_grid`) whose faces carry their own friction classes.
+    """
+
+    friction: FrictionMap = field(default_factory=lambda: FrictionMap.uniform("anisotropic"))
+    height: float = 0.0
+    mesh: object | None = None
+    # penetration [m] past which a snake is flagged (deep penetration) instead of pushed out;
+    # None: the snake's radius R, i.e. an element's centreline reached the surface
+    penetration_limit: float | None = None
+    # how kinetic friction scales with the contact: FRICTION_LAWS ("total": the default)
+    friction_law: str = "total"
+
+    def __post_init__(self) -> None:
+        lim = self.penetration_limit
+        if lim is not None and not (isinstance(lim, (int, float)) and lim > 0 and not math.isnan(lim)):
+            raise ValueError(f"penetration_limit must be a length > 0 [m] (or inf: never flag), got {lim!r}")
+        if self.friction_law not in FRICTION_LAWS:
+            raise ValueError(f"friction_law must be one of {', '.join(FRICTION_LAWS)}, got {self.friction_law!r}")
+
+    def arrays(self) -> EngineGround:
+        """The engine's ground bundle (:class:`EngineGround`)."""
+        class_mu, base, regions = friction_map_arrays(self.friction)
+        law = np.int64(FRICTION_LAWS.index(self.friction_law))
+        if self.mesh is None:
+            return EngineGround(GROUND_PLANE, float(self.height), class_mu, np.int64(base), regions,
+                                placeholder_mesh(), law)
+        return EngineGround(GROUND_MESH, 0.0, class_mu, np.int64(base), regions, self.mesh.arrays(), law)
+
+    def surface_height(self, x, y):
+        if self.mesh is None:
+            return np.full(np.broadcast(x, y).shape, self.height)
+        from .terrain import surface_heights
+        z = surface_heights(self.mesh, x, y)
+        if not np.all(np.isfinite(z)):
+            bad = np.flatnonzero(~np.isfinite(np.ravel(z)))[0]
+            xb, yb = np.broadcast_to(x, z.shape).ravel()[bad], np.broadcast_to(y, z.shape).ravel()[bad]
+            raise ValueError(f"no terrain surface under ({xb:.3f}, {yb:.3f}) m: the snake must start on the mesh")
+        return z
+
+
+__all__ = ["Ground", "EngineGround", "FRICTION_LAWS", "GROUND_PLANE", "GROUND_MESH"]

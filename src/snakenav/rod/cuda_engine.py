@@ -1,0 +1,353 @@
+"""The CUDA driver: the operators of :mod:`snakenav.rod.operators` on an NVIDIA GPU.
+
+One thread per snake.  Each thread runs the whole control interval (``n_steps`` time steps)
+of its snake, calling the operators in the order of the CPU driver (:mod:`snakenav.rod.engine`)
+on the batch's arrays with ``j`` = its snake.  Why one thread per snake, not one per element:
+
+- the arrays are batch-last ([component, element, snake]), so the 32 threads of a warp read 32
+  consecutive snakes' values of the same element: every load and store is coalesced;
+- a snake's step is a chain of element -> node -> element dependencies (internal forces,
+  couples, contact, the kicks); with a thread per element each step would need about eight
+  block-wide barriers and a reduction for the failure checks, and a snake of 50 elements
+  would fill only part of a warp;
+- the batch sizes this engine is for (a PPO rollout of 1 024 - 16 384 snakes, a reachability
+  map of thousands of targets) give thousands of threads, enough to fill a GPU.
+
+Below about 1 000 snakes a GPU is under-filled this way; the CPU driver is the better choice
+there.  (Not measured on a GPU here: this project's sessions had none; benchmarks/gpu.sh
+measures both sizes where one is lent.)
+
+The workspace (element strains, forces, couples, ground queries, snapshots, mesh caches) is
+allocated once per batch size by :class:`CudaEngine`, on the device, not per call.
+``NUMBA_ENABLE_CUDASIM=1`` runs this same driver in numba's CUDA simulator (pure Python,
+for tests at tiny sizes).
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numpy as np
+
+from ..ground.grid import CACHE_SLOTS
+from ..targets import cuda_kernel, cuda_module, kernel, simulator_enabled
+from .operators import (FAIL_NONE, drift_element, drift_node, element_contact, element_internal, failure_code,
+                        keep_snapshot, kick_element, kick_node, muscle_torque, muscle_waves, node_contact,
+                        node_forces, query_mesh, query_plane_map, query_uniform_plane, record_sample,
+                        restore_snapshot, sense_update, voronoi_bend_twist, voronoi_curvature)
+
+THREADS_PER_BLOCK = 128
+
+CudaWorkspace = namedtuple("CudaWorkspace", [
+    "e", "tan", "ff", "tq", "F", "cF", "qn", "qg", "qmu", "wave", "kap", "vrs", "cll", "cml",
+    "snap_x", "snap_v", "snap_Q", "snap_w", "snap_t", "sacc", "cache_f", "cache_d",
+])
+
+
+@kernel
+def _drift_snake(b, n, x, v, Q, w, h):
+    """Kinematic step of length h for snake b (operators drift_node, drift_element)."""
+    for i in range(n + 1):
+        drift_node(i, b, x, v, h)
+    for i in range(n):
+        drift_element(i, b, Q, w, h)
+
+
+def _advance_cuda(model, ground, state, control, sensing, out, ws, n_steps, sample_every):
+    """One thread: snake b = the thread's global index, ``n_steps`` steps (see the CPU driver)."""
+    b = cuda.grid(1)
+    x = state.x
+    B = x.shape[2]
+    if b >= B:
+        return
+    v = state.v
+    Q = state.Q
+    w = state.w
+    n = model.l0.shape[0]
+    dt = model.dt
+    half = 0.5 * dt
+    mesh = ground.mesh
+    uniform_plane = ground.kind == 0 and ground.regions.shape[0] == 0
+    base = ground.base
+    hdt = sensing.sense_every * dt
+    e = ws.e
+    tan = ws.tan
+    ff = ws.ff
+    tq = ws.tq
+    F = ws.F
+    cF = ws.cF
+    qn = ws.qn
+    qg = ws.qg
+    qmu = ws.qmu
+    cll = ws.cll
+    cml = ws.cml
+    # the interval starts from the state given: snapshot it, empty caches and sums
+    for c in range(2):
+        for i in range(n):
+            cml[c, i, b] = 0.0
+            cll[c, i, b] = 0.0
+    ws.sacc[0, b] = 0.0
+    ws.sacc[1, b] = 0.0
+    if ground.kind == 1:
+        for i in range(n):
+            ws.cache_f[i * B + b, 0] = -1
+    keep_snapshot(b, n, x, v, Q, w, ws.snap_x, ws.snap_v, ws.snap_Q, ws.snap_w)
+    ws.snap_t[b] = state.time[b]
+    t = state.time[b]
+    al = state.alive[b]
+    la = control.lat_amp[b]
+    lp = control.lat_phase[b]
+    va = control.vert_amp[b]
+    vp = control.vert_phase[b]
+    maxrot = 0.0
+    deep = 0
+    off = 0
+    sample = 0
+    for step in range(n_steps):
+        if step % sample_every == 0:
+            _drift_snake(b, n, x, v, Q, w, half)
+        ws.wave[0, b], ws.wave[1, b], ws.wave[2, b], ws.wave[3, b] = muscle_waves(
+            t + half, model.ramp, model.omega, la, lp, va, vp)
+        for i in range(n):
+            element_internal(i, b, x, v, Q, w, model.l0, model.S, model.J, e, tan, ff, tq)
+        for i in range(n - 1):
+            voronoi_curvature(i, b, Q, ws.kap, ws.vrs)
+        for i in range(n - 1):
+            voronoi_bend_twist(i, b, ws.kap, e, model.l0, model.D0, model.Bm, tq)
+        for i in range(n - 1):
+            maxrot = max(maxrot, ws.vrs[i, b])
+        for i in range(n - 1):
+            muscle_torque(i, b, ws.wave, model.beta_l, model.beta_v, model.sks_l, model.cks_l, model.sks_v,
+                          model.cks_v, tan, Q, tq)
+        for i in range(n + 1):
+            node_forces(i, b, n, ff, model.mass, model.gravity, model.node_force, F)
+        if uniform_plane:
+            for i in range(n):
+                query_uniform_plane(i, b, x, ground.height, model.radius, ground.class_mu[base, 0],
+                                    ground.class_mu[base, 1], ground.class_mu[base, 2], qn, qg, qmu)
+        elif ground.kind == 1:
+            for i in range(n):
+                off += query_mesh(i, b, i * B + b, x, mesh, ws.cache_f, ws.cache_d, model.skin, model.radius,
+                                  qn, qg, qmu)
+        else:
+            for i in range(n):
+                query_plane_map(i, b, x, ground.height, ground.class_mu, base, ground.regions, model.radius,
+                                qn, qg, qmu)
+        for i in range(n):
+            if element_contact(i, b, n, F, v, Q, w, tan, qn, qg, qmu, model.mass, model.radius, model.k_c,
+                               model.nu_c, model.surf_tol, model.slip_tol, ground.friction_law, model.deep_tol,
+                               cF, tq, cll, cml) != 0:
+                deep = 1
+        if sensing.on:
+            for i in range(model.i_mid0, model.i_mid1):
+                ws.sacc[0, b] += cll[0, i, b]
+                ws.sacc[1, b] += cll[1, i, b]
+        for i in range(n + 1):
+            node_contact(i, b, n, cF, F)
+        for c in range(3):
+            for i in range(n + 1):
+                kick_node(c, i, b, v, F, model.mass, dt, model.damp_v)
+            for i in range(n):
+                kick_element(c, i, b, w, tq, model.J, e, dt, model.rot_rate, model.rot_decay)
+        if model.clamp_tail:
+            for c in range(3):
+                v[c, 0, b] = 0.0
+                w[c, 0, b] = 0.0
+        if (step + 1) % sample_every == 0:
+            _drift_snake(b, n, x, v, Q, w, half)
+        else:
+            _drift_snake(b, n, x, v, Q, w, dt)
+        t += dt
+        if sensing.on and (step + 1) % sensing.sense_every == 0:
+            ks = (step + 1) // sensing.sense_every - 1
+            sense_update(b, b, ks, al, ws.sacc, sensing.sense_every, hdt, sensing.sigma_w, sensing.eta,
+                         sensing.eta_tau, sensing.eta_min, sensing.theta, sensing.omega, sensing.r, sensing.hhat,
+                         sensing.seed, sensing.count, out.H_acc, out.sense_samples)
+        if (step + 1) % sample_every == 0:
+            if al != 0:
+                code = failure_code(b, n, x, v, e, w, maxrot, deep, dt)
+                if code != FAIL_NONE:
+                    al = 0
+                    state.fail_code[b] = code
+                    state.fail_time[b] = t
+            maxrot = 0.0
+            deep = 0
+            if al != 0:
+                ws.snap_t[b] = t
+                keep_snapshot(b, n, x, v, Q, w, ws.snap_x, ws.snap_v, ws.snap_Q, ws.snap_w)
+            else:
+                t = ws.snap_t[b]
+                restore_snapshot(b, n, x, v, Q, w, ws.snap_x, ws.snap_Q)
+            record_sample(b, b, sample, n, x, v, model.mass, model.inv_total_mass, cll, model.i_mid0,
+                          model.i_mid1, out.com_samples, out.mid_samples)
+            sample += 1
+    state.time[b] = t
+    state.alive[b] = al
+    out.off_ground[b] = off
+    inv_steps = 1.0 / max(n_steps, 1)
+    for c in range(2):
+        for i in range(n):
+            out.contact_last[c, i, b] = cll[c, i, b]
+            out.contact_mean[c, i, b] = cml[c, i, b] * inv_steps
+
+
+def _scatter_slots(dst, src, idx):
+    """dst[..., idx[k]] = src[..., k] on the device (one thread per entry of a flattened (R, K))."""
+    t = cuda.grid(1)
+    K = idx.shape[0]
+    R = src.shape[0]
+    if t < R * K:
+        r = t // K
+        k = t - r * K
+        dst[r, idx[k]] = src[r, k]
+
+
+_compiled: dict = {}
+cuda = None  # numba.cuda, bound on first use (NUMBA_ENABLE_CUDASIM must be set before its import)
+
+
+def _kernels():
+    """The compiled CUDA kernels (numba-cuda compiles them lazily, per argument types)."""
+    global cuda
+    if not _compiled:
+        cuda = cuda_module()
+        _compiled["advance"] = cuda_kernel(_advance_cuda)
+        _compiled["scatter"] = cuda_kernel(_scatter_slots)
+    return _compiled
+
+
+def _to_device(cuda, obj):
+    """A bundle (named tuple, nested) with every NumPy array copied to the device."""
+    if isinstance(obj, np.ndarray):
+        return cuda.to_device(np.ascontiguousarray(obj))
+    if isinstance(obj, tuple) and hasattr(obj, "_fields"):
+        return type(obj)(*(_to_device(cuda, a) for a in obj))
+    return obj
+
+
+def _to_host(obj):
+    if hasattr(obj, "copy_to_host"):
+        return obj.copy_to_host()
+    if isinstance(obj, tuple) and hasattr(obj, "_fields"):
+        return type(obj)(*(_to_host(a) for a in obj))
+    return obj
+
+
+class CudaEngine:
+    """The CUDA backend for one model: the model and ground bundles on the device (copied once),
+    the workspace for the batch size last used (allocated once per size) and, between calls of
+    :meth:`advance_device`, the batch's state (so that a training keeps it on the GPU)."""
+
+    def __init__(self, model):
+        self.cuda = cuda_module()
+        self.model = model
+        self.kernels = _kernels()
+        self.d_model = _to_device(self.cuda, model.bundle)
+        self.d_ground = _to_device(self.cuda, model.ground_arrays)
+        self._ws_batch = 0
+        self.ws = None
+
+    def workspace(self, B: int) -> CudaWorkspace:
+        if self._ws_batch != B:
+            n = self.model.n_elem
+            z = lambda *shape, dtype=np.float64: self.cuda.device_array(shape, dtype=dtype)  # noqa: E731
+            n_cache = n * B if self.model.ground.mesh is not None else 1
+            self.ws = CudaWorkspace(
+                e=z(n, B), tan=z(3, n, B), ff=z(3, n, B), tq=z(3, n, B), F=z(3, n + 1, B), cF=z(3, n, B),
+                qn=z(3, n, B), qg=z(n, B), qmu=z(3, n, B), wave=z(4, B), kap=z(3, n, B), vrs=z(n, B),
+                cll=z(2, n, B), cml=z(2, n, B), snap_x=z(3, n + 1, B), snap_v=z(3, n + 1, B),
+                snap_Q=z(9, n, B), snap_w=z(3, n, B), snap_t=z(B), sacc=z(2, B),
+                cache_f=z(n_cache, CACHE_SLOTS + 1, dtype=np.int32), cache_d=z(n_cache, CACHE_SLOTS + 4))
+            self._ws_batch = B
+        return self.ws
+
+    def launch(self, d_state, d_control, d_sensing, d_out, n_steps: int, sample_every: int) -> None:
+        B = d_state.x.shape[2]
+        ws = self.workspace(B)
+        blocks = (B + THREADS_PER_BLOCK - 1) // THREADS_PER_BLOCK
+        threads = THREADS_PER_BLOCK
+        if simulator_enabled():
+            threads = min(B, 8)  # the simulator runs each thread as a Python thread
+            blocks = (B + threads - 1) // threads
+        self.kernels["advance"][blocks, threads](self.d_model, self.d_ground, d_state, d_control, d_sensing, d_out,
+                                                 ws, int(n_steps), int(sample_every))
+        self.cuda.synchronize()
+
+    def advance(self, state_bundle, control, sensing, out, n_steps: int, sample_every: int):
+        """Host bundles in, host bundles out: the state, the sensing state and the outputs are
+        copied to the device, advanced and copied back (in place into the given arrays)."""
+        d_state = _to_device(self.cuda, state_bundle)
+        d_sensing = _to_device(self.cuda, sensing)
+        d_out = _to_device(self.cuda, out)
+        self.launch(d_state, _to_device(self.cuda, control), d_sensing, d_out, n_steps, sample_every)
+        for host, dev in ((state_bundle, d_state), (sensing, d_sensing), (out, d_out)):
+            for h, d in zip(host, dev):
+                if isinstance(h, np.ndarray):
+                    d.copy_to_host(h)
+
+    def scatter(self, d_array, host_columns: np.ndarray, idx) -> None:
+        """Write host columns (..., K) into the device array's batch slots ``idx`` (K,)."""
+        idx = np.ascontiguousarray(np.asarray(idx, dtype=np.int64))
+        R = int(np.prod(d_array.shape[:-1]))
+        src = self.cuda.to_device(np.ascontiguousarray(host_columns.reshape(R, idx.size)))
+        dst = d_array.reshape(R, d_array.shape[-1])
+        total = R * idx.size
+        threads = min(THREADS_PER_BLOCK, max(total, 1))
+        self.kernels["scatter"][(total + threads - 1) // threads, threads](dst, src, self.cuda.to_device(idx))
+
+
+def compile_ptx_for(ground: str = "plane", cc=(9, 0)) -> str:
+    """PTX of the advance kernel for the argument types of a small model on a ``ground`` of
+    "plane" or "mesh" (a check that the whole call tree compiles for the CUDA target; needs
+    numba-cuda's NVVM, not a GPU)."""
+    import numba  # noqa: PLC0415
+
+    from ..config import SnakeSpec  # noqa: PLC0415
+    from ..ground.generators import heightfield_to_mesh  # noqa: PLC0415
+    from ..ground.grid import build_grid  # noqa: PLC0415
+    from ..sensing import FPFSpec  # noqa: PLC0415
+    from ..targets import rebuild, to_cuda  # noqa: PLC0415
+    from .bundles import EngineControl, EngineOutputs, engine_state  # noqa: PLC0415
+    from .model import Control, Ground, _sensing_bundle, build_model, init_state  # noqa: PLC0415
+
+    global cuda
+    cuda = cuda_module(require_device=False)
+    if ground == "mesh":
+        g = Ground(mesh=build_grid(heightfield_to_mesh(np.zeros((5, 5)), x0=-1.0, y0=-1.0, dx=0.5)))
+    else:
+        g = Ground()
+    model = build_model(SnakeSpec(n_elem=6), g, sensing=FPFSpec())
+    B = 2
+    st = init_state(model, B)
+    sensing, Ks = _sensing_bundle(model, st, 200, B, 0.02)
+    n = model.n_elem
+    out = EngineOutputs(np.zeros((1, 6, B)), np.zeros((1, 2, B)), np.zeros((2, n, B)), np.zeros((2, n, B)),
+                        np.zeros(B, dtype=np.int64), np.zeros((Ks, 4, B)), np.zeros((2, B)))
+    ctrl = EngineControl(*Control.constant(B).arrays(B))
+    z = lambda *shape, dtype=np.float64: np.zeros(shape, dtype=dtype)  # noqa: E731
+    ws = CudaWorkspace(
+        e=z(n, B), tan=z(3, n, B), ff=z(3, n, B), tq=z(3, n, B), F=z(3, n + 1, B), cF=z(3, n, B),
+        qn=z(3, n, B), qg=z(n, B), qmu=z(3, n, B), wave=z(4, B), kap=z(3, n, B), vrs=z(n, B),
+        cll=z(2, n, B), cml=z(2, n, B), snap_x=z(3, n + 1, B), snap_v=z(3, n + 1, B),
+        snap_Q=z(9, n, B), snap_w=z(3, n, B), snap_t=z(B), sacc=z(2, B),
+        cache_f=z(n * B, CACHE_SLOTS + 1, dtype=np.int32), cache_d=z(n * B, CACHE_SLOTS + 4))
+    args = (model.bundle, model.ground_arrays, engine_state(st), ctrl, sensing, out, ws, 200, 20)
+    sig = tuple(numba.typeof(a) for a in args)
+    ptx, _ = cuda.compile_ptx(rebuild(_advance_cuda, to_cuda), sig, cc=cc)
+    return ptx
+
+
+_engines: dict = {}
+
+
+def engine_for(model) -> CudaEngine:
+    """The :class:`CudaEngine` of ``model`` (one per model object, kept while it lives)."""
+    key = id(model)
+    eng = _engines.get(key)
+    if eng is None or eng.model is not model:
+        eng = CudaEngine(model)
+        _engines[key] = eng
+    return eng
+
+
+__all__ = ["compile_ptx_for", "CudaEngine", "CudaWorkspace", "engine_for", "THREADS_PER_BLOCK"]

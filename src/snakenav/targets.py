@@ -1,0 +1,144 @@
+"""Compile targets: the physics is written once, as plain scalar Python functions, and
+compiled for the CPU by numba and for NVIDIA GPUs by numba-cuda.
+
+A neutral module (it imports nothing of snakenav), so that the rod, the ground and the
+sensing can all decorate their functions without importing one another.
+
+- :func:`kernel` compiles a per-element or per-node function for the CPU (``numba.njit``,
+  inlined into its caller so that the batched loops still vectorise across snakes).
+- :func:`to_cuda` makes the numba-cuda device function (``cuda.jit(device=True)``) of any
+  such function, from the same Python source: it rebuilds the function with every compiled
+  function it calls replaced by that function's own device version (recursively, memoised),
+  so one call tree exists per target and none of its source is duplicated.
+
+numba-cuda is optional (``pip install -e '.[cuda]'``); without a GPU the CUDA driver still
+runs under numba's CUDA simulator (``NUMBA_ENABLE_CUDASIM=1``, Python speed: tests only).
+"""
+
+from __future__ import annotations
+
+import os
+import types
+from pathlib import Path
+
+from numba import njit
+from numba.core import caching
+from numba.core.registry import CPUDispatcher
+
+# fast-math without nnan/ninf: NaNs must survive so that a blow-up is seen and reported
+FASTMATH = frozenset({"contract", "nsz"})
+
+
+def kernel(fn):
+    """Compile a scalar physics function for the CPU, inlined into its callers."""
+    return njit(inline="always", fastmath=set(FASTMATH), error_model="numpy")(fn)
+
+
+def simulator_enabled() -> bool:
+    """True when numba's CUDA simulator replaces the GPU (NUMBA_ENABLE_CUDASIM=1)."""
+    return os.environ.get("NUMBA_ENABLE_CUDASIM", "0") not in ("", "0")
+
+
+class CudaUnavailableError(RuntimeError):
+    """The CUDA backend was asked for where it cannot run."""
+
+
+def cuda_module(require_device: bool = True):
+    """``numba.cuda`` once it is usable (a GPU and its driver, or the simulator), else a clear
+    error; ``require_device=False``: the module only (compiling to PTX needs no GPU)."""
+    try:
+        from numba import cuda  # noqa: PLC0415
+    except ImportError as exc:  # pragma: no cover - numba always ships numba.cuda or numba-cuda
+        raise CudaUnavailableError(f"numba.cuda cannot be imported ({exc}); install the CUDA extra: "
+                                   "pip install -e '.[cuda]'") from exc
+    if simulator_enabled() or not require_device:
+        return cuda
+    try:
+        ok = cuda.is_available()
+    except Exception as exc:  # noqa: BLE001 - the driver's own errors are many
+        raise CudaUnavailableError(f"the CUDA backend needs an NVIDIA GPU and its driver: {exc}") from exc
+    if not ok:
+        raise CudaUnavailableError(
+            "the CUDA backend needs an NVIDIA GPU with its driver, and numba-cuda (pip install -e '.[cuda]'); "
+            "none was found on this machine. Use --backend cpu, or NUMBA_ENABLE_CUDASIM=1 to run the CUDA "
+            "driver in numba's simulator (Python speed, for tests)")
+    return cuda
+
+
+_PACKAGE = Path(__file__).resolve().parent
+# the sources every compiled engine function may inline: a change to any of them must
+# invalidate the cache of all (numba itself compares only the decorated function's own file)
+_PHYSICS_SOURCES = ("targets.py", "sensing.py", "rod/kernels.py", "rod/operators.py", "rod/engine.py",
+                    "ground/grid.py", "ground/plane.py")
+
+
+def physics_source_stamp() -> tuple:
+    """(path, mtime, size) of every source file the compiled engine inlines."""
+    out = []
+    for name in _PHYSICS_SOURCES:
+        st = (_PACKAGE / name).stat()
+        out.append((name, st.st_mtime, st.st_size))
+    return tuple(out)
+
+
+class PhysicsCacheLocator(caching.InTreeCacheLocator):
+    """numba's in-tree cache (``__pycache__`` beside the source) for snakenav's functions, with
+    one source stamp over all the physics sources: editing an operator recompiles the drivers
+    that inline it (numba alone would load the stale driver from the cache)."""
+
+    def get_source_stamp(self):
+        return physics_source_stamp()
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        try:
+            Path(py_file).resolve().relative_to(_PACKAGE)
+        except (ValueError, OSError):
+            return None  # not ours: numba's own locators
+        return super().from_function(py_func, py_file)
+
+
+if PhysicsCacheLocator not in caching.CacheImpl._locator_classes:
+    caching.CacheImpl._locator_classes.insert(0, PhysicsCacheLocator)
+
+
+_device_memo: dict = {}
+
+
+def python_source(fn):
+    """The Python function behind a numba dispatcher (or ``fn`` itself)."""
+    return getattr(fn, "py_func", fn)
+
+
+def rebuild(fn, resolve):
+    """``fn``'s Python function rebuilt with every CPU-compiled function it names replaced by
+    ``resolve(that dispatcher)`` (the same code object: nothing of the source is copied)."""
+    src = python_source(fn)
+    glb = dict(src.__globals__)
+    for name in src.__code__.co_names:
+        obj = glb.get(name)
+        if isinstance(obj, CPUDispatcher):
+            glb[name] = resolve(obj)
+    new = types.FunctionType(src.__code__, glb, src.__name__, src.__defaults__, src.__closure__)
+    new.__doc__ = src.__doc__
+    new.__qualname__ = src.__qualname__
+    new.__module__ = src.__module__
+    return new
+
+
+def to_cuda(fn):
+    """The numba-cuda device function of the compiled function ``fn`` (see the module docstring)."""
+    key = python_source(fn)
+    if key not in _device_memo:
+        cuda = cuda_module(require_device=False)
+        _device_memo[key] = cuda.jit(device=True)(rebuild(fn, to_cuda))
+    return _device_memo[key]
+
+
+def cuda_kernel(fn):
+    """A numba-cuda kernel (``cuda.jit``) from the Python driver ``fn``, its callees as device functions."""
+    return cuda_module(require_device=False).jit(rebuild(fn, to_cuda))
+
+
+__all__ = ["FASTMATH", "kernel", "to_cuda", "rebuild", "cuda_kernel", "cuda_module", "simulator_enabled",
+           "CudaUnavailableError", "python_source"]
