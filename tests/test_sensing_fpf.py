@@ -154,8 +154,8 @@ def test_batch_does_not_depend_on_thread_count():
 
 
 def test_batch_matches_run_fpf_and_snake_is_independent_of_batch():
-    """fpf_update_batch with counter = step equals run_fpf (noise on); snake b's noise stream is
-    b*G + g, so a lone snake with the same initial state gives the same result."""
+    """fpf_update_batch with counter = step equals run_fpf (noise on); snake b's noise key is
+    sensor_key(seed, b) (stream g), so a lone snake with the same initial state gives the same result."""
     spec = FPFSpec(seed=9, n_oscillators=25)
     stepped = _batch_steps(spec, 3, 30, numba.get_num_threads())
     samples, _ = periodic_signal(30, spec.update_dt, 2, 3)
@@ -170,7 +170,8 @@ def test_batch_matches_run_fpf_and_snake_is_independent_of_batch():
 
 def test_batch_noise_stream_layout():
     """One fpf_update_batch step equals fpf_update_lane with dZ = y dt + sigma_w sqrt(dt) xi,
-    xi = gaussian(seed, b*G + g, counter), for every lane (the documented stream layout)."""
+    xi = gaussian(sensor_key(seed, b), g, counter), for every lane (the documented layout, the
+    engine's)."""
     spec = FPFSpec(seed=4, n_oscillators=15)
     batched, single = fpf_init(spec, 2, 3), fpf_init(spec, 2, 3)
     for st in (batched, single):
@@ -181,7 +182,8 @@ def test_batch_noise_stream_layout():
                      spec.learning_rate, spec.seed, counter)
     for g in range(2):
         for b in range(3):
-            dZ = y[g, b] * dt + spec.sigma_w * math.sqrt(dt) * gaussian(spec.seed, b * 2 + g, counter)
+            dZ = y[g, b] * dt + spec.sigma_w * math.sqrt(dt) * gaussian(int(sensing.sensor_key(spec.seed, b)), g,
+                                                                        counter)
             _lane_steps(single.theta, single.omega, single.r, single.hhat, g, b, np.array([dZ]),
                         dt, spec.sigma_w, spec.learning_rate)
     assert np.array_equal(batched.theta, single.theta)
@@ -372,3 +374,24 @@ def test_learning_rate_schedule():
     a, _ = run_fpf(FPFSpec(n_oscillators=20), samples)
     b, _ = run_fpf(FPFSpec(n_oscillators=20, learning_time=None), samples)
     assert np.array_equal(a[:1], b[:1]) and not np.allclose(a[-1], b[-1])
+
+
+def test_the_engines_filter_equals_the_offline_filter_for_the_same_seeds():
+    """One convention for state and noise: the engine's in-loop FPF (sensor seeds 0 .. B-1)
+    and run_fpf on the forces the engine sensed give the same estimates and phases (to the
+    rounding of the measurement's multiply-add, which the engine may fuse)."""
+    from snakenav.config import SnakeSpec
+    from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+
+    for seed in (0, 3):
+        spec = FPFSpec(seed=seed)
+        model = build_model(SnakeSpec(n_elem=20), Ground(), sensing=spec)
+        state = init_state(model, 3, heading=np.array([0.0, 1.0, 2.0]))
+        start = fpf_init(spec, 2, 3)
+        assert np.array_equal(state.sensors.theta, start.theta) and np.array_equal(state.sensors.omega, start.omega)
+        end, out = advance(model, state, Control(np.array([0.0, 0.5, 1.0]), np.array([0.1, 0.4, 0.8])), duration=2.0)
+        signal = np.ascontiguousarray(out.sensed_forces)  # (updates, 2, B): the mean forces the filter saw
+        hhat, offline = run_fpf(spec, signal)
+        np.testing.assert_allclose(hhat, out.hhat, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(offline.theta, end.sensors.theta, rtol=0, atol=1e-8)
+        assert np.abs(out.hhat).max() > 0.01  # the filter really tracked a signal

@@ -168,22 +168,39 @@ class FPFState:
         return self.theta.shape[2]
 
 
-def fpf_init(spec: FPFSpec, n_groups: int, batch: int) -> FPFState:
+#: The noise key of snake b's sensors: sensor seed + spec seed x KEY_STRIDE (sensor_key).
+KEY_STRIDE = 1_000_003
+
+
+def sensor_key(spec_seed, sensor_seed):
+    """The noise key of a snake's sensors (the ``seed`` of :func:`gaussian`), one convention
+    for the engine and the offline filter: ``sensor_seed + spec_seed * KEY_STRIDE`` (int64);
+    group g's noise at update n is ``gaussian(key, g, n)``."""
+    return np.asarray(sensor_seed, dtype=np.int64) + np.int64(spec_seed) * np.int64(KEY_STRIDE)
+
+
+def fpf_init(spec: FPFSpec, n_groups: int, batch: int, seeds=None) -> FPFState:
     """Initial state: theta ~ U[0, 2 pi), omega_i = omega0 (1 + spread U[-1, 1]), r = 0.
 
-    Drawn from ``np.random.default_rng(spec.seed)`` (theta first, then omega), so the same
-    spec gives the same state. hhat = 0 (consistent with r = 0).
+    Snake b's phases and then frequencies are drawn from ``default_rng([spec.seed, seeds[b]])``
+    (default seeds: 0 .. batch-1), so a snake's sensors do not depend on its batch, and the
+    engine's sensors (snakenav.rod.model.SensorState.init, two groups) start in the same state
+    as this filter's for the same seeds.  hhat = 0 (consistent with r = 0).
     """
     for name, value in (("n_groups", n_groups), ("batch", batch)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    shape = (n_groups, spec.n_oscillators, batch)
-    rng = np.random.default_rng(spec.seed)
-    theta = rng.uniform(0.0, _TWO_PI, size=shape)
-    omega = spec.omega0 * (1.0 + spec.omega_spread * rng.uniform(-1.0, 1.0, size=shape))
+    seeds = np.arange(batch) if seeds is None else np.broadcast_to(np.asarray(seeds, dtype=np.int64), (batch,))
+    N = spec.n_oscillators
+    theta = np.empty((n_groups, N, batch))
+    omega = np.empty((n_groups, N, batch))
+    for b, sd in enumerate(seeds):
+        rng = np.random.default_rng([spec.seed, int(sd)])
+        theta[..., b] = rng.uniform(0.0, _TWO_PI, size=(n_groups, N))
+        omega[..., b] = spec.omega0 * (1.0 + spec.omega_spread * rng.uniform(-1.0, 1.0, size=(n_groups, N)))
     r = np.zeros((n_groups, N_BASIS, batch))
     hhat = np.zeros((n_groups, batch))
-    return FPFState(np.ascontiguousarray(theta), np.ascontiguousarray(omega), r, hhat)
+    return FPFState(theta, omega, r, hhat)
 
 
 # --------------------------------------------------------------------------------------------
@@ -351,9 +368,9 @@ def fpf_update_lane(theta, omega, r, hhat, g, b, dZ, dt, sigma_w, eta):
 
 @numba.njit(inline="always")
 def _noisy_lane(theta, omega, r, hhat, g, b, y, dt, sigma_w, eta, seed, counter, noise_scale):
-    """Lane update with dZ = y dt + noise_scale sigma_w sqrt(dt) xi, xi = gaussian(seed, b G + g, counter)."""
-    n_groups = theta.shape[0]
-    xi = gaussian(seed, b * n_groups + g, counter)
+    """Lane update with dZ = y dt + noise_scale sigma_w sqrt(dt) xi, xi = gaussian(key, g, counter),
+    key = b + seed KEY_STRIDE (sensor_key: the engine's convention for sensor seeds 0 .. B-1)."""
+    xi = gaussian(np.int64(b) + np.int64(seed) * np.int64(KEY_STRIDE), g, counter)
     dZ = y * dt + noise_scale * sigma_w * math.sqrt(dt) * xi
     return fpf_update_lane(theta, omega, r, hhat, g, b, dZ, dt, sigma_w, eta)
 
@@ -363,7 +380,7 @@ def fpf_update_batch(theta, omega, r, hhat, y, dt, sigma_w, eta, seed, counter, 
     """One FPF step for every group g and snake b (prange over b), in place.
 
     y: (G, B) current signal [N]. Measurement dZ = y dt + sigma_w sqrt(dt) xi with
-    xi = gaussian(seed, stream=b*G + g, counter): the stream depends on (b, g) only, so a
+    xi = gaussian(sensor_key(seed, b), g, counter): the stream depends on (b, g) only, so a
     snake's noise does not change with the batch size; the caller must pass a new counter
     (e.g. the update index) at every call. Results do not depend on the thread count.
     The weight step is learning_rate_at(eta, tau, eta_min, counter, dt) (constant eta by default).
@@ -394,8 +411,8 @@ def run_fpf(spec: FPFSpec, signal, dt: float | None = None, *, noise: bool = Tru
     """Run the FPF offline on a sampled signal.
 
     signal: (T_steps, G, B) force samples [N], one per filter step of dt [s] (default
-    spec.update_dt). noise=True adds the measurement noise sigma_w dW (stream b*G + g,
-    counter counter0 + step, seed spec.seed), exactly as `fpf_update_batch`; noise=False feeds
+    spec.update_dt). noise=True adds the measurement noise sigma_w dW (gaussian(sensor_key(
+    spec.seed, b), g, counter0 + step)), exactly as `fpf_update_batch` and the engine; noise=False feeds
     dZ = y dt. state: start from a copy of this state instead of fpf_init(spec, G, B).
     The weight step follows spec's schedule (`learning_rate_at`) with n = counter0 + step, so
     counter0 is also the number of steps the given state has already done.

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.interpolate import BSpline
 
 from ..config import SnakeSpec
-from ..sensing import N_BASIS, FPFSpec
+from ..sensing import N_BASIS, FPFSpec, fpf_init, sensor_key
 from ..ground.contact import GROUND_MESH, GROUND_PLANE, EngineGround, Ground  # noqa: F401 -- re-exported
 from . import engine
 from .bundles import EngineControl, EngineModel, EngineOutputs, EngineSensing, engine_model, engine_state
@@ -155,19 +155,15 @@ class SensorState:
 
     @staticmethod
     def init(spec: FPFSpec, seeds) -> "SensorState":
-        """Phases U[0, 2 pi) and frequencies omega0 (1 + spread U[-1, 1]) drawn per snake from
-        ``default_rng([spec.seed, seed_b])``, so a snake's sensors do not depend on its batch."""
+        """The two groups' initial state of :func:`snakenav.sensing.fpf_init` (phases and
+        frequencies drawn per snake from ``default_rng([spec.seed, seed_b])``, so a snake's
+        sensors do not depend on its batch) and the noise keys ``sensor_key(spec.seed, seed_b)``:
+        the offline filter's convention, so both give the same numbers for the same seeds."""
         seeds = np.asarray(seeds, dtype=np.int64)
         B = seeds.shape[0]
-        N = spec.n_oscillators
-        theta = np.empty((2, N, B))
-        omega = np.empty((2, N, B))
-        for b, sd in enumerate(seeds):
-            rng = np.random.default_rng([spec.seed, int(sd)])
-            theta[..., b] = rng.uniform(0.0, 2.0 * math.pi, size=(2, N))
-            omega[..., b] = spec.omega0 * (1.0 + spec.omega_spread * rng.uniform(-1.0, 1.0, size=(2, N)))
-        return SensorState(theta, omega, np.zeros((2, N_BASIS, B)), np.zeros((2, B)),
-                           (seeds + np.int64(spec.seed) * 1_000_003).astype(np.int64), np.zeros(B, np.int64))
+        st = fpf_init(spec, 2, B, seeds)
+        return SensorState(st.theta, st.omega, st.r, st.hhat, sensor_key(spec.seed, seeds).astype(np.int64),
+                           np.zeros(B, np.int64))
 
 
 @dataclass(frozen=True)
