@@ -31,14 +31,15 @@ def _flat_mesh():
     return Ground(mesh=build_grid(mesh))
 
 
-def _compare(ground, lift, phase, sensing=None, B=2, seed=0):
+def _compare(ground, lift, phase, sensing=None, B=2, seed=0, head_raise=None):
     model = build_model(SPEC, ground, sensing=sensing)
     rng = np.random.default_rng(seed)
     state = init_state(model, B, tail=(-0.3 + 0.05 * rng.random(B), 0.05 * rng.random(B)),
                        heading=rng.uniform(-0.5, 0.5, B))
     state.v[:] = rng.normal(0.0, 0.02, state.v.shape)  # moving from the start: friction and damping act
     state.w[:] = rng.normal(0.0, 0.5, state.w.shape)
-    control = Control(np.full(B, lift), np.full(B, phase))
+    control = Control(np.full(B, lift), np.full(B, phase),
+                      head_raise=None if head_raise is None else np.full(B, head_raise))
     duration = STEPS * SPEC.dt
     s_cpu, o_cpu = advance(model, state, control, duration, backend="cpu")
     s_gpu, o_gpu = advance(model, state, control, duration, backend="cuda")
@@ -80,8 +81,8 @@ def test_lifted_gait_with_sensing_on_a_friction_map():
     _compare(Ground(friction=court("court-II")), lift=1.0, phase=0.25, sensing=FPFSpec(update_dt=0.01), seed=2)
 
 
-def test_lifted_gait_on_a_mesh():
-    _compare(_flat_mesh(), lift=1.0, phase=0.75, seed=3)
+def test_lifted_gait_with_head_raising_on_a_mesh():
+    _compare(_flat_mesh(), lift=1.0, phase=0.75, seed=3, head_raise=0.8)
 
 
 def test_a_frozen_snake_is_reported_by_both_drivers():

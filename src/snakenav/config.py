@@ -192,6 +192,46 @@ def friction_scale(spec: "SnakeSpec | None") -> dict[str, float]:
     return {"length": float(spec.length), "period": float(spec.period), "gravity": float(spec.gravity)}
 
 
+@dataclass(frozen=True)
+class HeadRaiseSpec(_Spec):
+    """The head-raising input (the paper's Figure 4; its sizes are left to the paper's
+    supplement, so these are our choices, docs/parameters.md).
+
+    At activation h in [0, 1] (``Control.head_raise``) the interior node at arc length s from
+    the head gets a vertical couple that raises the anterior segment, -h gain w (s L)^2 / 2 for
+    s <= segment (w = m g / L, the body's weight per length: gain = 1 holds the segment up as a
+    cantilever against its own weight, gain > 1 lifts it), falling linearly to 0 at
+    2 segment (the body behind carries the moment through its contact); and the lateral wave
+    there is scaled by alpha(s) = 1 - h (1 - lateral_min) for s <= segment, rising linearly
+    to 1 at 2 segment (a raised head is not swept sideways as hard).  The segment lifts only
+    where h gain > 1 (measured at h = 1: the head 2.7 cm, 3 R, up after 3 s, the first ~0.13 L
+    off the ground; at h = 0.5 it stays down): the controllers switch it on and off (h = 0 or 1).
+    """
+
+    segment: float = 0.2      # anterior segment raised, fraction of L
+    gain: float = 1.5         # raising couple / the segment's own weight moment
+    lateral_min: float = 0.5  # alpha on the raised segment at full activation
+
+    def __post_init__(self) -> None:
+        _check_range("segment", self.segment, lo=0.0, hi=0.5)
+        _check_range("gain", self.gain, lo=0.0, lo_open=False, hi=10.0)
+        _check_range("lateral_min", self.lateral_min, lo=0.0, lo_open=False, hi=1.0)
+
+    def profiles(self, s_head, length: float, weight_per_length: float):
+        """(raise_torque [N m], raise_lateral = 1 - alpha) at full activation, per interior node
+        at arc lengths ``s_head`` (fractions of L from the head)."""
+        import numpy as np  # noqa: PLC0415
+
+        s = np.asarray(s_head, dtype=np.float64)
+        a = self.segment
+        base = weight_per_length * (a * length) ** 2 / 2.0
+        inside = weight_per_length * (s * length) ** 2 / 2.0
+        taper = np.clip((2.0 * a - s) / a, 0.0, 1.0)
+        torque = self.gain * np.where(s <= a, inside, base * taper)
+        lateral = (1.0 - self.lateral_min) * np.where(s <= a, 1.0, taper)
+        return torque, lateral
+
+
 def froude_mu(length: float = 0.8, period: float = 1.0, froude: float = 0.1,
               gravity: float = GRAVITY) -> float:
     """Forward kinetic friction coefficient from the Froude number, Fr = (L/T^2)/(g mu_f)."""

@@ -36,6 +36,8 @@ EngineModel = namedtuple("EngineModel", [
     "node_force",  # (3, n+1) constant external force per node [N]
     "beta_l",      # (n-1,) lateral envelope [N m]
     "beta_v",      # (n-1,) vertical envelope [N m]
+    "raise_torque",   # (n-1,) head-raising couple at full activation [N m] (HeadRaiseSpec)
+    "raise_lateral",  # (n-1,) 1 - alpha(s) at full activation
     "sks_l", "cks_l", "sks_v", "cks_v",  # (n-1,) sin, cos of k s of the two waves
     "clamp_tail",  # bool: tail node and first element held fixed
     "dt",          # time step [s]
@@ -55,7 +57,7 @@ EngineModel = namedtuple("EngineModel", [
 
 EngineState = namedtuple("EngineState", ["x", "v", "Q", "w", "time", "alive", "fail_time", "fail_code"])
 
-EngineControl = namedtuple("EngineControl", ["lat_amp", "lat_phase", "vert_amp", "vert_phase"])
+EngineControl = namedtuple("EngineControl", ["lat_amp", "lat_phase", "vert_amp", "vert_phase", "head_raise"])
 
 EngineSensing = namedtuple("EngineSensing", [
     "on", "sense_every", "sigma_w", "eta", "eta_tau", "eta_min",
@@ -85,6 +87,7 @@ def engine_model(model) -> EngineModel:
         S=model.shear_matrix, Bm=model.bend_matrix, rot_rate=model.rot_rate,
         rot_decay=np.exp(-model.rot_rate * spec.dt), node_force=model.node_force,
         beta_l=model.beta_lateral, beta_v=model.beta_vertical,
+        raise_torque=np.ascontiguousarray(model.raise_torque), raise_lateral=np.ascontiguousarray(model.raise_lateral),
         sks_l=np.sin(k_l), cks_l=np.cos(k_l), sks_v=np.sin(k_v), cks_v=np.cos(k_v),
         clamp_tail=bool(model.clamp_tail), dt=float(spec.dt), radius=float(spec.radius),
         gravity=float(spec.gravity), damp_v=math.exp(-spec.damping * spec.dt),

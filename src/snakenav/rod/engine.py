@@ -106,6 +106,8 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
     node_force = model.node_force
     beta_l = model.beta_l
     beta_v = model.beta_v
+    raise_torque = model.raise_torque
+    raise_lateral = model.raise_lateral
     sks_l = model.sks_l
     cks_l = model.cks_l
     sks_v = model.sks_v
@@ -157,6 +159,7 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
     lat_phase = control.lat_phase
     vert_amp = control.vert_amp
     vert_phase = control.vert_phase
+    head_raise = control.head_raise
     fpf_on = sensing.on
     sense_every = sensing.sense_every
     sigma_w = sensing.sigma_w
@@ -221,6 +224,7 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
         lp = np.empty(W)
         va_ = np.empty(W)
         vp = np.empty(W)
+        hrl = np.empty(W)
         cll = np.zeros((2, n, W))
         cml = np.zeros((2, n, W))
         # mesh contact: per-element candidate caches (rows i * W + j), empty at the start
@@ -239,6 +243,7 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
             lp[j] = lat_phase[b]
             va_[j] = vert_amp[b]
             vp[j] = vert_phase[b]
+            hrl[j] = head_raise[b]
         _copy_lanes(xl, 0, x, b0, W)
         _copy_lanes(vl, 0, v, b0, W)
         _copy_lanes(wl, 0, w, b0, W)
@@ -273,7 +278,8 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
                     maxrot[j] = max(maxrot[j], vrs[i, j])
             for i in range(n - 1):
                 for j in range(W):
-                    muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, tan, Ql, tq)
+                    muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque,
+                                  raise_lateral, tan, Ql, tq)
             # 4. nodal forces, the ground under each element, contact and friction
             for i in range(n + 1):
                 for j in range(W):

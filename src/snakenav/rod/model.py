@@ -18,7 +18,7 @@ import numba
 import numpy as np
 from scipy.interpolate import BSpline
 
-from ..config import SnakeSpec
+from ..config import HeadRaiseSpec, SnakeSpec
 from ..sensing import N_BASIS, FPFSpec, fpf_init, sensor_key
 from ..ground.contact import GROUND_MESH, GROUND_PLANE, EngineGround, Ground  # noqa: F401 -- re-exported
 from . import engine
@@ -62,6 +62,9 @@ class RodModel:
     node_force: np.ndarray        # (3, n+1) constant external force per node [N]
     clamp_tail: bool              # tail node and first element held fixed
     sensing: FPFSpec | None = None  # coupled-oscillator sensing of mid-body contact forces
+    head_raise: HeadRaiseSpec = HeadRaiseSpec()  # the head-raising input's profiles
+    raise_torque: np.ndarray | None = None   # (n-1,) raising couple at full activation [N m]
+    raise_lateral: np.ndarray | None = None  # (n-1,) 1 - alpha(s) at full activation
     bundle: EngineModel | None = None  # the engine's model bundle (set by build_model)
 
     @property
@@ -70,7 +73,8 @@ class RodModel:
 
 
 def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
-                node_force=None, clamp_tail: bool = False, sensing: FPFSpec | None = None) -> RodModel:
+                node_force=None, clamp_tail: bool = False, sensing: FPFSpec | None = None,
+                head_raise: HeadRaiseSpec | None = None) -> RodModel:
     """Model arrays for ``spec`` on ``ground``.
 
     ``node_force`` (3, n+1) [N] adds a constant external force per node and ``clamp_tail``
@@ -122,8 +126,10 @@ def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
     nf = np.zeros((3, n + 1)) if node_force is None else np.ascontiguousarray(node_force, dtype=np.float64)
     if nf.shape != (3, n + 1) or not np.all(np.isfinite(nf)):
         raise ValueError(f"node_force must be a finite (3, {n + 1}) array, got shape {nf.shape}")
+    hr = head_raise or HeadRaiseSpec()
+    raise_torque, raise_lateral = hr.profiles(s_head, spec.length, mass.sum() * spec.gravity / spec.length)
     model = RodModel(spec, ground, l0, D0, mass, J, S, Bm, rot_rate, s_head, beta_l, beta_v,
-                     ground.arrays(), nf, bool(clamp_tail), sensing)
+                     ground.arrays(), nf, bool(clamp_tail), sensing, hr, raise_torque, raise_lateral)
     return replace(model, bundle=engine_model(model))
 
 
@@ -271,6 +277,7 @@ class Control:
     phase: np.ndarray
     lateral: np.ndarray | None = None
     lateral_phase: np.ndarray | None = None
+    head_raise: np.ndarray | None = None  # head-raising activation in [0, 1] (HeadRaiseSpec); default 0
 
     @staticmethod
     def constant(batch: int, lift: float = 0.0, phase: float = 0.0) -> "Control":
@@ -279,7 +286,8 @@ class Control:
     def arrays(self, batch: int):
         out = []
         for name, val, default in (("lateral", self.lateral, 1.0), ("lateral_phase", self.lateral_phase, 0.0),
-                                   ("lift", self.lift, None), ("phase", self.phase, None)):
+                                   ("lift", self.lift, None), ("phase", self.phase, None),
+                                   ("head_raise", self.head_raise, 0.0)):
             a = np.full(batch, default) if val is None else np.asarray(val, dtype=np.float64)
             a = np.ascontiguousarray(np.broadcast_to(a, (batch,)), dtype=np.float64)
             if not np.all(np.isfinite(a)):
@@ -382,13 +390,13 @@ def advance(model: RodModel, state: RodState, control: Control,
         raise ValueError(f"state has {state.x.shape[1] - 1} elements, model has {model.n_elem}")
     B = state.batch
     st = state.copy()
-    lat, lat_ph, lift, phase = control.arrays(B)
+    lat, lat_ph, lift, phase, head = control.arrays(B)
     n = model.n_elem
     K = n_steps // sample_every
     sensing, Ks = _sensing_bundle(model, st, n_steps, B, duration)
     out = EngineOutputs(np.zeros((K, 6, B)), np.zeros((K, 2, B)), np.zeros((2, n, B)), np.zeros((2, n, B)),
                         np.zeros(B, dtype=np.int64), np.zeros((Ks, 4, B)), np.zeros((2, B)))
-    ctrl = EngineControl(lat, lat_ph, lift, phase)
+    ctrl = EngineControl(lat, lat_ph, lift, phase, head)
     if backend == "cuda":
         from .cuda_engine import engine_for  # noqa: PLC0415
 

@@ -77,15 +77,19 @@ def muscle_waves(t, ramp, omega, lat_amp, lat_phase, vert_amp, vert_phase):
 
 
 @kernel
-def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, tan, Q, tq):
+def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise, raise_torque, raise_lateral,
+                  tan, Q, tq):
     """Muscle couple at the node between elements i and i+1 (lab frame, then local).
 
     m(s, t) = beta(s) sin(omega t - k s - 2 pi Phi) from sin(a - b) = sin a cos b - cos a sin b
     with the spatial part k s precomputed (sks, cks); lateral about +z, vertical about the
-    horizontal binormal z x t; + to element i+1, - to element i.
+    horizontal binormal z x t; + to element i+1, - to element i.  Head raising at activation
+    h = hraise[j] (snakenav.config.HeadRaiseSpec): the lateral couple times 1 - h raise_lateral
+    and a couple -h raise_torque about z x t (negative: it turns the head-side element up).
     """
-    m_l = beta_l[i] * (wave[0, j] * cks_l[i] - wave[1, j] * sks_l[i])
-    m_v = beta_v[i] * (wave[2, j] * cks_v[i] - wave[3, j] * sks_v[i])
+    h = hraise[j]
+    m_l = beta_l[i] * (wave[0, j] * cks_l[i] - wave[1, j] * sks_l[i]) * (1.0 - h * raise_lateral[i])
+    m_v = beta_v[i] * (wave[2, j] * cks_v[i] - wave[3, j] * sks_v[i]) - h * raise_torque[i]
     ax = tan[0, i, j] + tan[0, i + 1, j]
     ay = tan[1, i, j] + tan[1, i + 1, j]
     hinv = m_v / (math.sqrt(ax * ax + ay * ay) + 1e-12)
