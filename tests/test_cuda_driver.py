@@ -31,7 +31,7 @@ def _flat_mesh():
     return Ground(mesh=build_grid(mesh))
 
 
-def _compare(ground, lift, phase, sensing=None, B=2, seed=0, head_raise=None):
+def _compare(ground, lift, phase, sensing=None, B=2, seed=0, head_raise=None, lift_gain=None):
     model = build_model(SPEC, ground, sensing=sensing)
     rng = np.random.default_rng(seed)
     state = init_state(model, B, tail=(-0.3 + 0.05 * rng.random(B), 0.05 * rng.random(B)),
@@ -39,7 +39,8 @@ def _compare(ground, lift, phase, sensing=None, B=2, seed=0, head_raise=None):
     state.v[:] = rng.normal(0.0, 0.02, state.v.shape)  # moving from the start: friction and damping act
     state.w[:] = rng.normal(0.0, 0.5, state.w.shape)
     control = Control(np.full(B, lift), np.full(B, phase),
-                      head_raise=None if head_raise is None else np.full(B, head_raise))
+                      head_raise=None if head_raise is None else np.full(B, head_raise),
+                      lift_gain=None if lift_gain is None else np.full(B, lift_gain))
     duration = STEPS * SPEC.dt
     s_cpu, o_cpu = advance(model, state, control, duration, backend="cpu")
     s_gpu, o_gpu = advance(model, state, control, duration, backend="cuda")
@@ -75,10 +76,11 @@ def test_crawling_gait_on_anisotropic_ground(seed):
     assert np.all(out.contact_vertical.sum(axis=0) > 0)  # the snake rests on the ground
 
 
-def test_lifted_gait_with_sensing_on_a_friction_map():
+def test_amplified_lifted_gait_with_sensing_on_a_friction_map():
     from snakenav.ground.courts import court
 
-    _compare(Ground(friction=court("court-II")), lift=1.0, phase=0.25, sensing=FPFSpec(update_dt=0.01), seed=2)
+    _compare(Ground(friction=court("court-II")), lift=1.0, phase=0.25, sensing=FPFSpec(update_dt=0.01), seed=2,
+             lift_gain=3.0)
 
 
 def test_lifted_gait_with_head_raising_on_a_mesh():

@@ -232,6 +232,36 @@ class HeadRaiseSpec(_Spec):
         return torque, lateral
 
 
+@dataclass(frozen=True)
+class LiftAmplificationSpec(_Spec):
+    """How the lift gain zeta >= 1 (``Control.lift_gain``, the paper's lift amplification) reaches
+    the whole body, and its stability guard (our choices, docs/parameters.md).
+
+    The vertical envelope beta_v(s) is head-weighted (under 10 % of its peak over the rear third), so multiplying
+    it would lift the head only.  At gain zeta the envelope becomes
+    beta_v(s) + (zeta - 1) max(beta_v(s), floor mean(beta_v)), so the extra lift is spread over
+    the entire body (at least ``floor`` x the envelope's mean at every node), capped per node at
+    max(beta_v(s), cap) [N m]: measured, a uniform envelope of 0.04 N m (the head value of the
+    default lift at A = 1) keeps every element in contact on both grounds for 10 s at any phase,
+    one of 0.08 N m lifts the body off and blows it up (docs/parameters.md).
+    """
+
+    floor: float = 1.0   # the extra envelope is at least floor x mean(beta_v) at every node
+    cap: float = 0.04    # most vertical envelope per node [N m] that the gain may reach
+
+    def __post_init__(self) -> None:
+        _check_range("floor", self.floor, lo=0.0, lo_open=False, hi=10.0)
+        _check_range("cap", self.cap, lo=0.0, lo_open=False, hi=1.0)
+
+    def profiles(self, beta_v):
+        """(extra envelope per unit zeta - 1, per-node cap) [N m] for the interior nodes."""
+        import numpy as np  # noqa: PLC0415
+
+        b = np.asarray(beta_v, dtype=np.float64)
+        extra = np.maximum(b, self.floor * b.mean())
+        return extra, np.maximum(b, self.cap)
+
+
 def froude_mu(length: float = 0.8, period: float = 1.0, froude: float = 0.1,
               gravity: float = GRAVITY) -> float:
     """Forward kinetic friction coefficient from the Froude number, Fr = (L/T^2)/(g mu_f)."""

@@ -38,6 +38,8 @@ EngineModel = namedtuple("EngineModel", [
     "beta_v",      # (n-1,) vertical envelope [N m]
     "raise_torque",   # (n-1,) head-raising couple at full activation [N m] (HeadRaiseSpec)
     "raise_lateral",  # (n-1,) 1 - alpha(s) at full activation
+    "lift_extra",     # (n-1,) extra vertical envelope per unit (zeta - 1) [N m] (LiftAmplificationSpec)
+    "lift_cap",       # (n-1,) most vertical envelope the lift gain reaches [N m]
     "sks_l", "cks_l", "sks_v", "cks_v",  # (n-1,) sin, cos of k s of the two waves
     "clamp_tail",  # bool: tail node and first element held fixed
     "dt",          # time step [s]
@@ -57,7 +59,8 @@ EngineModel = namedtuple("EngineModel", [
 
 EngineState = namedtuple("EngineState", ["x", "v", "Q", "w", "time", "alive", "fail_time", "fail_code"])
 
-EngineControl = namedtuple("EngineControl", ["lat_amp", "lat_phase", "vert_amp", "vert_phase", "head_raise"])
+EngineControl = namedtuple("EngineControl", ["lat_amp", "lat_phase", "vert_amp", "vert_phase", "head_raise",
+                                             "lift_gain"])
 
 EngineSensing = namedtuple("EngineSensing", [
     "on", "sense_every", "sigma_w", "eta", "eta_tau", "eta_min",
@@ -88,6 +91,7 @@ def engine_model(model) -> EngineModel:
         rot_decay=np.exp(-model.rot_rate * spec.dt), node_force=model.node_force,
         beta_l=model.beta_lateral, beta_v=model.beta_vertical,
         raise_torque=np.ascontiguousarray(model.raise_torque), raise_lateral=np.ascontiguousarray(model.raise_lateral),
+        lift_extra=np.ascontiguousarray(model.lift_extra), lift_cap=np.ascontiguousarray(model.lift_cap),
         sks_l=np.sin(k_l), cks_l=np.cos(k_l), sks_v=np.sin(k_v), cks_v=np.cos(k_v),
         clamp_tail=bool(model.clamp_tail), dt=float(spec.dt), radius=float(spec.radius),
         gravity=float(spec.gravity), damp_v=math.exp(-spec.damping * spec.dt),

@@ -108,6 +108,8 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
     beta_v = model.beta_v
     raise_torque = model.raise_torque
     raise_lateral = model.raise_lateral
+    lift_extra = model.lift_extra
+    lift_cap = model.lift_cap
     sks_l = model.sks_l
     cks_l = model.cks_l
     sks_v = model.sks_v
@@ -160,6 +162,7 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
     vert_amp = control.vert_amp
     vert_phase = control.vert_phase
     head_raise = control.head_raise
+    lift_gain = control.lift_gain
     fpf_on = sensing.on
     sense_every = sensing.sense_every
     sigma_w = sensing.sigma_w
@@ -225,6 +228,7 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
         va_ = np.empty(W)
         vp = np.empty(W)
         hrl = np.empty(W)
+        gnl = np.empty(W)
         cll = np.zeros((2, n, W))
         cml = np.zeros((2, n, W))
         # mesh contact: per-element candidate caches (rows i * W + j), empty at the start
@@ -244,6 +248,7 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
             va_[j] = vert_amp[b]
             vp[j] = vert_phase[b]
             hrl[j] = head_raise[b]
+            gnl[j] = lift_gain[b]
         _copy_lanes(xl, 0, x, b0, W)
         _copy_lanes(vl, 0, v, b0, W)
         _copy_lanes(wl, 0, w, b0, W)
@@ -279,7 +284,7 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
             for i in range(n - 1):
                 for j in range(W):
                     muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque,
-                                  raise_lateral, tan, Ql, tq)
+                                  raise_lateral, gnl, lift_extra, lift_cap, tan, Ql, tq)
             # 4. nodal forces, the ground under each element, contact and friction
             for i in range(n + 1):
                 for j in range(W):

@@ -18,7 +18,7 @@ import numba
 import numpy as np
 from scipy.interpolate import BSpline
 
-from ..config import HeadRaiseSpec, SnakeSpec
+from ..config import HeadRaiseSpec, LiftAmplificationSpec, SnakeSpec
 from ..sensing import N_BASIS, FPFSpec, fpf_init, sensor_key
 from ..ground.contact import GROUND_MESH, GROUND_PLANE, EngineGround, Ground  # noqa: F401 -- re-exported
 from . import engine
@@ -65,6 +65,9 @@ class RodModel:
     head_raise: HeadRaiseSpec = HeadRaiseSpec()  # the head-raising input's profiles
     raise_torque: np.ndarray | None = None   # (n-1,) raising couple at full activation [N m]
     raise_lateral: np.ndarray | None = None  # (n-1,) 1 - alpha(s) at full activation
+    lift_amplification: LiftAmplificationSpec = LiftAmplificationSpec()
+    lift_extra: np.ndarray | None = None  # (n-1,) extra vertical envelope per unit (zeta - 1) [N m]
+    lift_cap: np.ndarray | None = None    # (n-1,) most vertical envelope the gain reaches [N m]
     bundle: EngineModel | None = None  # the engine's model bundle (set by build_model)
 
     @property
@@ -74,7 +77,8 @@ class RodModel:
 
 def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
                 node_force=None, clamp_tail: bool = False, sensing: FPFSpec | None = None,
-                head_raise: HeadRaiseSpec | None = None) -> RodModel:
+                head_raise: HeadRaiseSpec | None = None,
+                lift_amplification: LiftAmplificationSpec | None = None) -> RodModel:
     """Model arrays for ``spec`` on ``ground``.
 
     ``node_force`` (3, n+1) [N] adds a constant external force per node and ``clamp_tail``
@@ -128,8 +132,11 @@ def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
         raise ValueError(f"node_force must be a finite (3, {n + 1}) array, got shape {nf.shape}")
     hr = head_raise or HeadRaiseSpec()
     raise_torque, raise_lateral = hr.profiles(s_head, spec.length, mass.sum() * spec.gravity / spec.length)
+    la = lift_amplification or LiftAmplificationSpec()
+    lift_extra, lift_cap = la.profiles(beta_v)
     model = RodModel(spec, ground, l0, D0, mass, J, S, Bm, rot_rate, s_head, beta_l, beta_v,
-                     ground.arrays(), nf, bool(clamp_tail), sensing, hr, raise_torque, raise_lateral)
+                     ground.arrays(), nf, bool(clamp_tail), sensing, hr, raise_torque, raise_lateral,
+                     la, lift_extra, lift_cap)
     return replace(model, bundle=engine_model(model))
 
 
@@ -265,6 +272,11 @@ def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0, seeds=
         fail_time=np.full(batch, np.nan), fail_code=np.zeros(batch, dtype=np.int64), sensors=sensors)
 
 
+# the paper's lift amplification peaks at 1 + 3 / (0.15 sqrt(2 pi)) = 8.98; the cap of
+# LiftAmplificationSpec bounds the envelope whatever the gain
+MAX_LIFT_GAIN = 20.0
+
+
 @dataclass(frozen=True)
 class Control:
     """Muscle activation per snake for one control interval, each (B,).
@@ -278,6 +290,7 @@ class Control:
     lateral: np.ndarray | None = None
     lateral_phase: np.ndarray | None = None
     head_raise: np.ndarray | None = None  # head-raising activation in [0, 1] (HeadRaiseSpec); default 0
+    lift_gain: np.ndarray | None = None   # lift amplification zeta >= 1 (LiftAmplificationSpec); default 1
 
     @staticmethod
     def constant(batch: int, lift: float = 0.0, phase: float = 0.0) -> "Control":
@@ -287,13 +300,18 @@ class Control:
         out = []
         for name, val, default in (("lateral", self.lateral, 1.0), ("lateral_phase", self.lateral_phase, 0.0),
                                    ("lift", self.lift, None), ("phase", self.phase, None),
-                                   ("head_raise", self.head_raise, 0.0)):
+                                   ("head_raise", self.head_raise, 0.0), ("lift_gain", self.lift_gain, 1.0)):
             a = np.full(batch, default) if val is None else np.asarray(val, dtype=np.float64)
             a = np.ascontiguousarray(np.broadcast_to(a, (batch,)), dtype=np.float64)
             if not np.all(np.isfinite(a)):
                 bad = int(np.flatnonzero(~np.isfinite(a))[0])
                 raise ValueError(f"control {name} of snake {bad} is not finite: {float(a[bad])!r}")
-            if a.min() < 0.0 or a.max() > 1.0:  # amplitudes and phases alike live in [0, 1]
+            if name == "lift_gain":
+                if a.min() < 1.0 or a.max() > MAX_LIFT_GAIN:
+                    bad = int(np.flatnonzero((a < 1) | (a > MAX_LIFT_GAIN))[0])
+                    raise ValueError(f"control lift_gain must be in [1, {MAX_LIFT_GAIN:g}]; snake {bad} has "
+                                     f"{float(a[bad])!r}")
+            elif a.min() < 0.0 or a.max() > 1.0:  # amplitudes and phases alike live in [0, 1]
                 bad = int(np.flatnonzero((a < 0) | (a > 1))[0])
                 raise ValueError(f"control {name} must be in [0, 1]; snake {bad} has {float(a[bad])!r}")
             out.append(a)
@@ -390,13 +408,13 @@ def advance(model: RodModel, state: RodState, control: Control,
         raise ValueError(f"state has {state.x.shape[1] - 1} elements, model has {model.n_elem}")
     B = state.batch
     st = state.copy()
-    lat, lat_ph, lift, phase, head = control.arrays(B)
+    lat, lat_ph, lift, phase, head, gain = control.arrays(B)
     n = model.n_elem
     K = n_steps // sample_every
     sensing, Ks = _sensing_bundle(model, st, n_steps, B, duration)
     out = EngineOutputs(np.zeros((K, 6, B)), np.zeros((K, 2, B)), np.zeros((2, n, B)), np.zeros((2, n, B)),
                         np.zeros(B, dtype=np.int64), np.zeros((Ks, 4, B)), np.zeros((2, B)))
-    ctrl = EngineControl(lat, lat_ph, lift, phase, head)
+    ctrl = EngineControl(lat, lat_ph, lift, phase, head, gain)
     if backend == "cuda":
         from .cuda_engine import engine_for  # noqa: PLC0415
 

@@ -78,7 +78,7 @@ def muscle_waves(t, ramp, omega, lat_amp, lat_phase, vert_amp, vert_phase):
 
 @kernel
 def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise, raise_torque, raise_lateral,
-                  tan, Q, tq):
+                  gain, lift_extra, lift_cap, tan, Q, tq):
     """Muscle couple at the node between elements i and i+1 (lab frame, then local).
 
     m(s, t) = beta(s) sin(omega t - k s - 2 pi Phi) from sin(a - b) = sin a cos b - cos a sin b
@@ -86,10 +86,13 @@ def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise
     horizontal binormal z x t; + to element i+1, - to element i.  Head raising at activation
     h = hraise[j] (snakenav.config.HeadRaiseSpec): the lateral couple times 1 - h raise_lateral
     and a couple -h raise_torque about z x t (negative: it turns the head-side element up).
+    Lift amplification at gain zeta = gain[j] (snakenav.config.LiftAmplificationSpec): the
+    vertical envelope beta_v + (zeta - 1) lift_extra, at most lift_cap.
     """
     h = hraise[j]
+    env = min(beta_v[i] + (gain[j] - 1.0) * lift_extra[i], lift_cap[i])
     m_l = beta_l[i] * (wave[0, j] * cks_l[i] - wave[1, j] * sks_l[i]) * (1.0 - h * raise_lateral[i])
-    m_v = beta_v[i] * (wave[2, j] * cks_v[i] - wave[3, j] * sks_v[i]) - h * raise_torque[i]
+    m_v = env * (wave[2, j] * cks_v[i] - wave[3, j] * sks_v[i]) - h * raise_torque[i]
     ax = tan[0, i, j] + tan[0, i + 1, j]
     ay = tan[1, i, j] + tan[1, i + 1, j]
     hinv = m_v / (math.sqrt(ax * ax + ay * ay) + 1e-12)
