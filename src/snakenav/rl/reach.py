@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from ..config import SnakeSpec
+from ..ground.loading import MeshLoad
 from .task import NavigationCore, TaskSpec
 
 TARGETS_CSV = "targets.csv"
@@ -95,6 +96,11 @@ class ReachConfig:
     record_targets: tuple[int, ...] = field(default=(), metadata=_opt(
         "target indices (rows of targets.csv) whose bodies --record-bodies records (default: the example "
         "targets drawn in trajectories.png)", metavar="I"))
+    terrain: str | None = field(default=None, metadata=_opt(
+        "mesh terrain to run on (OBJ/PLY/STL, read with --up-axis --scale --translate --crop as `snakenav simulate "
+        "--terrain` reads it; faces without a material get --friction); default: the analytic plane",
+        metavar="FILE"))
+    load: MeshLoad = field(default_factory=MeshLoad)
     snake: SnakeSpec = field(default_factory=SnakeSpec)
 
     def __post_init__(self) -> None:
@@ -275,6 +281,10 @@ def _policy_task(controller, config: ReachConfig) -> TaskSpec:
     if config.half_width is not None:
         given["target_half_width"] = float(config.half_width)
     time_limit = base.time_limit if config.time is None else float(config.time)
+    if config.terrain is not None:
+        ld = config.load
+        given.update(terrain=config.terrain, terrain_up_axis=ld.up_axis, terrain_scale=ld.scale,
+                     terrain_translate=ld.translate, terrain_crop=ld.crop)
     return replace(base, friction=config.friction or base.friction, remap=base.remap_regime,
                    time_limit=time_limit, success_radius=float(config.success_radius), **given)
 

@@ -94,6 +94,19 @@ class TaskSpec:
         "metavar": "RAD", "help": "start heading [rad] from +x (tail-to-head direction)"})
     targets: tuple[float, ...] | None = field(default=None, metadata={
         "metavar": "M", "help": "target square XMIN XMAX YMIN YMAX [m] (default: the whole court)"})
+    terrain: str | None = field(default=None, metadata={
+        "metavar": "FILE", "help": "mesh terrain the task runs on (OBJ/PLY/STL, read with --up-axis --scale --translate --crop as "
+                                   "`snakenav simulate --terrain` reads it; faces without a material get the task's "
+                                   "friction); default: the analytic plane"})
+    terrain_up_axis: str = field(default="z", metadata={
+        "option": "up-axis", "choices": ("z", "y", "x", "-z", "-y", "-x"),
+        "help": "the terrain file's up axis, turned to +z (Y-up files are common)"})
+    terrain_scale: float = field(default=1.0, metadata={"option": "scale", "metavar": "S",
+                                                        "help": "terrain file units to metres"})
+    terrain_translate: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata={
+        "option": "translate", "metavar": "D", "help": "terrain translation after scaling and turning [m]"})
+    terrain_crop: tuple[float, ...] | None = field(default=None, metadata={
+        "option": "crop", "metavar": "C", "help": "keep terrain faces with centroid in XMIN XMAX YMIN YMAX [m]"})
     success_radius: float = 0.3
     zone_radii: tuple[float, ...] = (1.5, 0.75, 0.3)
     zone_bonuses: tuple[float, ...] = (1.0, 5.0, 10.0)
@@ -131,6 +144,30 @@ class TaskSpec:
                 raise ValueError(f"targets square XMIN XMAX YMIN YMAX = {' '.join(f'{v:g}' for v in sq)} m needs "
                                  f"XMIN <= XMAX and YMIN <= YMAX")
             object.__setattr__(self, "targets", tuple(float(v) for v in sq))
+        if self.terrain is not None and (not isinstance(self.terrain, str) or not self.terrain.strip()):
+            raise ValueError(f"terrain must be a mesh file path, got {self.terrain!r}")
+        for name in ("terrain_translate", "terrain_crop"):
+            v = getattr(self, name)
+            if isinstance(v, list):
+                object.__setattr__(self, name, tuple(v))
+        self.mesh_load()  # the load options' own checks
+
+    def mesh_load(self):
+        """The :class:`~snakenav.ground.loading.MeshLoad` of the terrain-* options."""
+        from ..ground.loading import MeshLoad  # noqa: PLC0415
+
+        return MeshLoad(up_axis=self.terrain_up_axis, scale=self.terrain_scale, translate=self.terrain_translate,
+                        crop=self.terrain_crop)
+
+    def ground(self, snake: SnakeSpec | None = None):
+        """The task's :class:`~snakenav.ground.contact.Ground` for ``snake``: the friction map's plane,
+        or the terrain mesh (loaded and indexed once per process for the same file, options and snake)."""
+        from ..rod.model import Ground  # noqa: PLC0415
+
+        snake = snake or SnakeSpec()
+        if self.terrain is None:
+            return Ground(friction=self.friction_map(snake))
+        return _terrain_ground(self, snake)
 
     def target_square(self, length: float) -> tuple[float, float, float, float]:
         """(xmin, xmax, ymin, ymax) [m] of the targets for a snake of length L [m]."""
@@ -182,6 +219,8 @@ class TaskSpec:
 
         self.max_steps(snake.period)
         self.check_pose(snake.length)
+        if self.terrain is not None:
+            self.check_terrain(snake)
         try:
             load_calibration(snake=snake, sensing=sensing or FPFSpec())
         except StaleCalibration as exc:
@@ -191,6 +230,19 @@ class TaskSpec:
                 f"calibration for them with `snakenav sweep` and pass it from Python "
                 f"(NavigationCore(..., calibration=load_calibration(PATH)))") from None
 
+    def check_terrain(self, snake: SnakeSpec) -> None:
+        """Load the terrain (an InputError names a missing or unusable file) and refuse a target
+        square off its indexed region or a start pose with no surface under it."""
+        ground = self.ground(snake)
+        x0, x1, y0, y1 = ground.mesh.region
+        tx0, tx1, ty0, ty1 = self.target_square(snake.length)
+        if tx0 < x0 or tx1 > x1 or ty0 < y0 or ty1 > y1:
+            raise ValueError(f"target square {tx0:g} {tx1:g} {ty0:g} {ty1:g} m is off the terrain, whose indexed "
+                             f"region is x {x0:g}..{x1:g}, y {y0:g}..{y1:g} m; shrink --targets or --half-width")
+        tail = np.asarray(self.tail)
+        head = tail + snake.length * np.array([math.cos(self.heading), math.sin(self.heading)])
+        ground.surface_height(np.array([tail[0], head[0]]), np.array([tail[1], head[1]]))  # names a point off it
+
     def max_steps(self, period: float) -> int:
         k = self.time_limit / period
         if abs(k - round(k)) > 1e-6 * max(k, 1.0) or round(k) < 1:
@@ -199,6 +251,31 @@ class TaskSpec:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+_TERRAINS: dict = {}
+
+
+def _terrain_ground(task: TaskSpec, snake: SnakeSpec):
+    from pathlib import Path  # noqa: PLC0415
+
+    from ..ground.loading import make_ground  # noqa: PLC0415
+
+    path = Path(task.terrain).expanduser()
+    try:
+        st = path.resolve().stat()
+        stamp = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    except OSError:
+        stamp = (str(path), None, None)  # make_ground names the problem
+    key = (stamp, task.mesh_load(), task.friction, snake.radius, snake.length, snake.period, snake.gravity)
+    ground = _TERRAINS.get(key)
+    if ground is None:
+        court = task.friction if task.friction not in FRICTION_PRESETS else None
+        preset = task.friction if court is None else "anisotropic"
+        ground = make_ground(preset, court, str(path), task.mesh_load(), snake)
+        _TERRAINS.clear()  # one terrain at a time: meshes are large
+        _TERRAINS[key] = ground
+    return ground
 
 
 def wrap_angle(a):
@@ -249,7 +326,13 @@ class NavigationCore:
         if friction_map is not None and not isinstance(friction_map, FrictionMap):
             raise TypeError(f"friction_map must be a snakenav.config.FrictionMap, got {type(friction_map).__name__}")
         self.friction_map = friction_map if friction_map is not None else self.task.friction_map(self.snake)
-        self.model = build_model(self.snake, Ground(friction=self.friction_map), sensing=self.sensing)
+        if self.task.terrain is not None:
+            if friction_map is not None:
+                raise ValueError("give either a friction_map or a task terrain (its faces carry their friction)")
+            ground = self.task.ground(self.snake)
+        else:
+            ground = Ground(friction=self.friction_map)
+        self.model = build_model(self.snake, ground, sensing=self.sensing)
         self.L = self.snake.length
         self.T = self.snake.period
         self.max_steps = self.task.max_steps(self.T)
@@ -325,8 +408,16 @@ class NavigationCore:
         return self._obs.copy()
 
     def check_targets(self, targets) -> None:
-        """Refuse targets outside the court (|x|, |y| <= target_half_width L)."""
+        """Refuse targets outside the court (|x|, |y| <= target_half_width L) or off the terrain mesh."""
         targets = np.asarray(targets, dtype=np.float64)
+        mesh = self.model.ground.mesh
+        if mesh is not None:
+            x0, x1, y0, y1 = mesh.region
+            off = ~((targets[0] >= x0) & (targets[0] <= x1) & (targets[1] >= y0) & (targets[1] <= y1))
+            if np.any(off):
+                k = int(np.flatnonzero(off)[0])
+                raise ValueError(f"target ({targets[0, k]:g}, {targets[1, k]:g}) m is off the terrain, whose indexed "
+                                 f"region is x {x0:g}..{x1:g}, y {y0:g}..{y1:g} m")
         lim = self.task.target_half_width * self.L
         bad = ~np.all(np.isfinite(targets), axis=0) | np.any(np.abs(targets) > lim * (1 + 1e-9), axis=0)
         if np.any(bad):
