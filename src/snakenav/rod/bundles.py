@@ -78,6 +78,12 @@ EngineOutputs = namedtuple("EngineOutputs", [
 ])
 
 
+def engine_outputs(K: int, Ks: int, n: int, B: int) -> EngineOutputs:
+    """Zeroed outputs of an interval with K samples and Ks sensing updates, n elements, B snakes."""
+    return EngineOutputs(np.zeros((K, 6, B)), np.zeros((K, 2, B)), np.zeros((2, n, B)), np.zeros((2, n, B)),
+                         np.zeros(B, dtype=np.int64), np.zeros((Ks, 4, B)), np.zeros((2, B)))
+
+
 def engine_model(model) -> EngineModel:
     """The :class:`EngineModel` of a :class:`snakenav.rod.model.RodModel`."""
     spec = model.spec
@@ -109,4 +115,4 @@ def engine_state(state) -> EngineState:
 
 
 __all__ = ["EngineModel", "EngineGround", "EngineState", "EngineControl", "EngineSensing", "EngineOutputs",
-           "engine_model", "engine_state"]
+           "engine_model", "engine_outputs", "engine_state"]

@@ -226,18 +226,24 @@ def _to_device(cuda, obj):
     return obj
 
 
-def _to_host(obj):
-    if hasattr(obj, "copy_to_host"):
-        return obj.copy_to_host()
-    if isinstance(obj, tuple) and hasattr(obj, "_fields"):
-        return type(obj)(*(_to_host(a) for a in obj))
-    return obj
+def workspace_arrays(n: int, B: int, mesh: bool, alloc) -> CudaWorkspace:
+    """The driver's workspace for n elements and B snakes, each array made by ``alloc(shape, dtype)``
+    (device arrays for a run, host arrays to type a compile); mesh caches only on a mesh."""
+    z = lambda *shape, dtype=np.float64: alloc(shape, dtype)  # noqa: E731
+    n_cache = n * B if mesh else 1
+    return CudaWorkspace(
+        e=z(n, B), tan=z(3, n, B), ff=z(3, n, B), tq=z(3, n, B), F=z(3, n + 1, B), cF=z(3, n, B),
+        qn=z(3, n, B), qg=z(n, B), qmu=z(3, n, B), wave=z(4, B), kap=z(3, n, B), vrs=z(n, B),
+        cll=z(2, n, B), cml=z(2, n, B), snap_x=z(3, n + 1, B), snap_v=z(3, n + 1, B),
+        snap_Q=z(9, n, B), snap_w=z(3, n, B), snap_t=z(B), sacc=z(2, B),
+        cache_f=z(n_cache, CACHE_SLOTS + 1, dtype=np.int32), cache_d=z(n_cache, CACHE_SLOTS + 4))
 
 
 class CudaEngine:
-    """The CUDA backend for one model: the model and ground bundles on the device (copied once),
-    the workspace for the batch size last used (allocated once per size) and, between calls of
-    :meth:`advance_device`, the batch's state (so that a training keeps it on the GPU)."""
+    """The CUDA backend for one model: the model and ground bundles on the device (copied once) and
+    the workspace for the batch size last used (allocated once per size).  :meth:`advance` copies
+    the state, sensing and outputs in and out per call; :meth:`launch` takes device bundles, for
+    callers that keep the state on the GPU (none does yet)."""
 
     def __init__(self, model):
         self.cuda = cuda_module()
@@ -250,15 +256,8 @@ class CudaEngine:
 
     def workspace(self, B: int) -> CudaWorkspace:
         if self._ws_batch != B:
-            n = self.model.n_elem
-            z = lambda *shape, dtype=np.float64: self.cuda.device_array(shape, dtype=dtype)  # noqa: E731
-            n_cache = n * B if self.model.ground.mesh is not None else 1
-            self.ws = CudaWorkspace(
-                e=z(n, B), tan=z(3, n, B), ff=z(3, n, B), tq=z(3, n, B), F=z(3, n + 1, B), cF=z(3, n, B),
-                qn=z(3, n, B), qg=z(n, B), qmu=z(3, n, B), wave=z(4, B), kap=z(3, n, B), vrs=z(n, B),
-                cll=z(2, n, B), cml=z(2, n, B), snap_x=z(3, n + 1, B), snap_v=z(3, n + 1, B),
-                snap_Q=z(9, n, B), snap_w=z(3, n, B), snap_t=z(B), sacc=z(2, B),
-                cache_f=z(n_cache, CACHE_SLOTS + 1, dtype=np.int32), cache_d=z(n_cache, CACHE_SLOTS + 4))
+            self.ws = workspace_arrays(self.model.n_elem, B, self.model.ground.mesh is not None,
+                                       lambda shape, dtype: self.cuda.device_array(shape, dtype=dtype))
             self._ws_batch = B
         return self.ws
 
@@ -308,7 +307,7 @@ def compile_ptx_for(ground: str = "plane", cc=(9, 0)) -> str:
     from ..ground.grid import build_grid  # noqa: PLC0415
     from ..sensing import FPFSpec  # noqa: PLC0415
     from ..targets import rebuild, to_cuda  # noqa: PLC0415
-    from .bundles import EngineControl, EngineOutputs, engine_state  # noqa: PLC0415
+    from .bundles import EngineControl, engine_outputs, engine_state  # noqa: PLC0415
     from .model import Control, Ground, _sensing_bundle, build_model, init_state  # noqa: PLC0415
 
     global cuda
@@ -322,16 +321,10 @@ def compile_ptx_for(ground: str = "plane", cc=(9, 0)) -> str:
     st = init_state(model, B)
     sensing, Ks = _sensing_bundle(model, st, 200, B, 0.02)
     n = model.n_elem
-    out = EngineOutputs(np.zeros((1, 6, B)), np.zeros((1, 2, B)), np.zeros((2, n, B)), np.zeros((2, n, B)),
-                        np.zeros(B, dtype=np.int64), np.zeros((Ks, 4, B)), np.zeros((2, B)))
+    out = engine_outputs(1, Ks, n, B)
     ctrl = EngineControl(*Control.constant(B).arrays(B))
-    z = lambda *shape, dtype=np.float64: np.zeros(shape, dtype=dtype)  # noqa: E731
-    ws = CudaWorkspace(
-        e=z(n, B), tan=z(3, n, B), ff=z(3, n, B), tq=z(3, n, B), F=z(3, n + 1, B), cF=z(3, n, B),
-        qn=z(3, n, B), qg=z(n, B), qmu=z(3, n, B), wave=z(4, B), kap=z(3, n, B), vrs=z(n, B),
-        cll=z(2, n, B), cml=z(2, n, B), snap_x=z(3, n + 1, B), snap_v=z(3, n + 1, B),
-        snap_Q=z(9, n, B), snap_w=z(3, n, B), snap_t=z(B), sacc=z(2, B),
-        cache_f=z(n * B, CACHE_SLOTS + 1, dtype=np.int32), cache_d=z(n * B, CACHE_SLOTS + 4))
+    # the mesh caches' full shape for both grounds: one signature types both
+    ws = workspace_arrays(n, B, True, lambda shape, dtype: np.zeros(shape, dtype=dtype))
     args = (model.bundle, model.ground_arrays, engine_state(st), ctrl, sensing, out, ws, 200, 20)
     sig = tuple(numba.typeof(a) for a in args)
     ptx, _ = cuda.compile_ptx(rebuild(_advance_cuda, to_cuda), sig, cc=cc)
@@ -351,4 +344,4 @@ def engine_for(model) -> CudaEngine:
     return eng
 
 
-__all__ = ["compile_ptx_for", "CudaEngine", "CudaWorkspace", "engine_for", "THREADS_PER_BLOCK"]
+__all__ = ["compile_ptx_for", "CudaEngine", "CudaWorkspace", "workspace_arrays", "engine_for", "THREADS_PER_BLOCK"]

@@ -22,7 +22,8 @@ from ..config import HeadRaiseSpec, LiftAmplificationSpec, SnakeSpec
 from ..sensing import N_BASIS, FPFSpec, fpf_init, sensor_key
 from ..ground.contact import GROUND_MESH, GROUND_PLANE, EngineGround, Ground  # noqa: F401 -- re-exported
 from . import engine
-from .bundles import EngineControl, EngineModel, EngineOutputs, EngineSensing, engine_model, engine_state
+from .bundles import (EngineControl, EngineModel, EngineOutputs, EngineSensing, engine_model, engine_outputs,
+                      engine_state)
 from .engine import FAIL_NAMES
 
 SHEAR_COEFFICIENT = 27.0 / 28.0  # Timoshenko shear correction for a circular section (Kaneko 1975)
@@ -298,22 +299,19 @@ class Control:
 
     def arrays(self, batch: int):
         out = []
-        for name, val, default in (("lateral", self.lateral, 1.0), ("lateral_phase", self.lateral_phase, 0.0),
-                                   ("lift", self.lift, None), ("phase", self.phase, None),
-                                   ("head_raise", self.head_raise, 0.0), ("lift_gain", self.lift_gain, 1.0)):
+        # (name, value, default, lo, hi): amplitudes and phases live in [0, 1], the lift gain in [1, MAX]
+        for name, val, default, lo, hi in (
+                ("lateral", self.lateral, 1.0, 0.0, 1.0), ("lateral_phase", self.lateral_phase, 0.0, 0.0, 1.0),
+                ("lift", self.lift, None, 0.0, 1.0), ("phase", self.phase, None, 0.0, 1.0),
+                ("head_raise", self.head_raise, 0.0, 0.0, 1.0), ("lift_gain", self.lift_gain, 1.0, 1.0, MAX_LIFT_GAIN)):
             a = np.full(batch, default) if val is None else np.asarray(val, dtype=np.float64)
             a = np.ascontiguousarray(np.broadcast_to(a, (batch,)), dtype=np.float64)
             if not np.all(np.isfinite(a)):
                 bad = int(np.flatnonzero(~np.isfinite(a))[0])
                 raise ValueError(f"control {name} of snake {bad} is not finite: {float(a[bad])!r}")
-            if name == "lift_gain":
-                if a.min() < 1.0 or a.max() > MAX_LIFT_GAIN:
-                    bad = int(np.flatnonzero((a < 1) | (a > MAX_LIFT_GAIN))[0])
-                    raise ValueError(f"control lift_gain must be in [1, {MAX_LIFT_GAIN:g}]; snake {bad} has "
-                                     f"{float(a[bad])!r}")
-            elif a.min() < 0.0 or a.max() > 1.0:  # amplitudes and phases alike live in [0, 1]
-                bad = int(np.flatnonzero((a < 0) | (a > 1))[0])
-                raise ValueError(f"control {name} must be in [0, 1]; snake {bad} has {float(a[bad])!r}")
+            if a.min() < lo or a.max() > hi:
+                bad = int(np.flatnonzero((a < lo) | (a > hi))[0])
+                raise ValueError(f"control {name} must be in [{lo:g}, {hi:g}]; snake {bad} has {float(a[bad])!r}")
             out.append(a)
         return out
 
@@ -412,8 +410,7 @@ def advance(model: RodModel, state: RodState, control: Control,
     n = model.n_elem
     K = n_steps // sample_every
     sensing, Ks = _sensing_bundle(model, st, n_steps, B, duration)
-    out = EngineOutputs(np.zeros((K, 6, B)), np.zeros((K, 2, B)), np.zeros((2, n, B)), np.zeros((2, n, B)),
-                        np.zeros(B, dtype=np.int64), np.zeros((Ks, 4, B)), np.zeros((2, B)))
+    out = engine_outputs(K, Ks, n, B)
     ctrl = EngineControl(lat, lat_ph, lift, phase, head, gain)
     if backend == "cuda":
         from .cuda_engine import engine_for  # noqa: PLC0415
