@@ -28,14 +28,14 @@ def test_profiles_follow_the_spec():
 
 @pytest.mark.parametrize("heading", [0.0, 2.0])
 def test_head_raising_lifts_the_anterior_segment_only(heading):
-    """Resting snake, no waves: at h = 1 (a couple 1.5 x the segment's weight moment) the head
-    rises above the ground (measured: 2.7 cm, 3 R, after 3 s; the first ~0.13 L lifted) and
-    the posterior half stays on it; at h = 0.5 (0.75 x the weight moment, below the cantilever
-    threshold) and at h = 0 the head stays down."""
+    """Resting snake, no waves: at h = 1 (a couple 4 x the segment's weight moment, faded out
+    towards a pitch of 30 deg) the head rises above the ground (measured: 1.2 cm after 3 s) and the posterior half stays on
+    it; at h = 0.2 (0.8 x the weight moment, below the cantilever threshold) and at h = 0 the
+    head stays down."""
     m = build_model(SPEC, Ground())
     B = 3
     st = init_state(m, B, heading=heading)
-    ctl = Control(np.zeros(B), np.zeros(B), lateral=np.zeros(B), head_raise=np.array([0.0, 0.5, 1.0]))
+    ctl = Control(np.zeros(B), np.zeros(B), lateral=np.zeros(B), head_raise=np.array([0.0, 0.2, 1.0]))
     for _ in range(3):
         st, out = advance(m, st, ctl)
     assert out.finite.all()
@@ -44,5 +44,5 @@ def test_head_raising_lifts_the_anterior_segment_only(heading):
     head = z[-1]
     assert abs(head[0] - R) < 1e-3  # no activation: still resting
     assert abs(head[1] - R) < 2e-3  # h gain < 1: the segment is not held up
-    assert head[2] > R + 0.02
+    assert head[2] > R + 0.01
     assert np.all(np.abs(z[: SPEC.n_elem // 2, 2] - R) < 2e-3)  # the posterior half stays down

@@ -483,14 +483,19 @@ def test_gravel_sand_has_basin_cliffs_and_relief():
     z, x, y = heights_on_grid(m)
     assert np.ptp(z) > 30 * R
     dx = x[1] - x[0]
+    steep = []
     for theta in np.linspace(0, 2 * np.pi, 24, endpoint=False):
         r = np.arange(0.85 * basin, 1.15 * basin, dx)
         i = np.round((r * np.cos(theta) - x[0]) / dx).astype(int)
         j = np.round((r * np.sin(theta) - y[0]) / dx).astype(int)
         prof = z[j, i]
-        run = int(np.ceil(6 * R / dx))  # rise within a horizontal run of 6 R
+        run = int(np.ceil(13 * R / dx))  # rise within a horizontal run of 13 R (the widest cliff: 12 R)
         rise = (prof[run:] - prof[:-run]).max()
         assert rise > 15 * R, (theta, rise / R)
+        run = int(np.ceil(4.5 * R / dx))
+        steep.append((prof[run:] - prof[:-run]).max() / R)
+    # the cliffs' width varies around the rim (3 R .. 12 R): steep on one side, smoother on the other
+    assert max(steep) > 15 and min(steep) < 0.6 * max(steep), steep
     cls = m.face_classes()
     c = m.face_centroids()
     rc = np.hypot(c[:, 0], c[:, 1])
@@ -617,3 +622,29 @@ def test_cached_query_with_more_faces_near_a_point_than_list_slots():
     c = query_points(ground, path, R, "cached", skin=5e-4)
     assert_identical(c, query_points(ground, path, R, "grid"))
     assert_identical(c, query_points(ground, path, R, "brute"))
+
+
+def test_elevation_statistics_measure_the_generators_features():
+    """`terrain info`'s elevation statistics recover what the generators put in (units of R)."""
+    from snakenav.ground.grid import build_grid
+    from snakenav.ground.statistics import elevation_statistics
+
+    def build_mesh_ground(mesh):
+        return build_grid(mesh)
+
+    st = elevation_statistics(build_mesh_ground(asphalt(3, size=2.0, n_cracks=3)), R)
+    assert st["fraction_within_1R"] >= 0.9  # "predominantly flat"
+    assert 1.0 < st["height_range_R"] < 4.0
+    b, c = st["bumps"], st["cracks"]
+    assert b["count"] >= 10 and 0.5 <= b["height_R"]["max"] <= 2.0  # bumps of 0.3..1.2 R (overlaps add up)
+    assert 2.0 <= b["diameter_R"]["median"] <= 20.0
+    assert c["count"] >= 1 and 0.3 <= c["depth_R"]["max"] <= 0.8  # cracks R/2 deep
+    assert c["width_R"]["median"] < 3.0 and c["length_R"]["max"] > 30.0  # narrow and long (1-3 L = 89-267 R)
+    assert "boundaries" not in st  # one material
+    gs = elevation_statistics(build_mesh_ground(gravel_sand(11, size=5 * L, resolution=2 * R, basin_radius=1.5 * L)),
+                              R, cliff_reach=13.0)
+    assert gs["height_range_R"] > 30.0
+    rim = gs["boundaries"]["anisotropic/isotropic"]
+    assert rim["from"] == "isotropic" and rim["rise_median_R"] > 15.0  # cliffs above 15 R, climbed from the sand
+    with pytest.raises(ValueError, match="radius"):
+        elevation_statistics(build_mesh_ground(asphalt(3, size=0.5)), -1.0)

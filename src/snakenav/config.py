@@ -198,28 +198,38 @@ class HeadRaiseSpec(_Spec):
     supplement, so these are our choices, docs/parameters.md).
 
     At activation h in [0, 1] (``Control.head_raise``) the interior node at arc length s from
-    the head gets a vertical couple that raises the anterior segment, -h gain w (s L)^2 / 2 for
-    s <= segment (w = m g / L, the body's weight per length: gain = 1 holds the segment up as a
-    cantilever against its own weight, gain > 1 lifts it), falling linearly to 0 at
-    2 segment (the body behind carries the moment through its contact); and the lateral wave
-    there is scaled by alpha(s) = 1 - h (1 - lateral_min) for s <= segment, rising linearly
-    to 1 at 2 segment (a raised head is not swept sideways as hard).  The segment lifts only
-    where h gain > 1 (measured at h = 1: the head 2.7 cm, 3 R, up after 3 s, the first ~0.13 L
-    off the ground; at h = 0.5 it stays down): the controllers switch it on and off (h = 0 or 1).
+    the head gets a vertical couple that raises the anterior segment, -h gain w (s L)^2 / 2 f
+    for s <= segment (w = m g / L, the body's weight per length: gain = 1 holds the segment up
+    as a cantilever against its own weight, gain > 1 lifts it), falling linearly to 0 at
+    2 segment (the body behind carries the moment through its contact).  f = clip(1 -
+    sin(pitch) / sin(max_pitch), 0, 1) fades the couple out as the node's pitch approaches
+    max_pitch, so the segment settles raised (a constant couple turns it past vertical).  On
+    the segment the lateral wave is scaled by alpha(s) = 1 - h (1 - lateral_min) and the
+    vertical wave by 1 - h (1 - vertical_min), both rising linearly to 1 at 2 segment (the raised
+    head is held, not swept or flapped).  Measured with the shipped anisotropic policy's gait
+    (docs/parameters.md): these defaults hold the head ~2.4 R up whenever h = 1 and never blew up
+    in 8 x 20 periods, switched on and off at random; the first choice (segment 0.2 L, gain
+    1.5, waves kept) blew up every snake within 5 periods.  The controllers switch it on and off
+    (h = 0 or 1).
     """
 
-    segment: float = 0.2      # anterior segment raised, fraction of L
-    gain: float = 1.5         # raising couple / the segment's own weight moment
+    segment: float = 0.1      # anterior segment raised, fraction of L
+    gain: float = 4.0         # raising couple / the segment's own weight moment
     lateral_min: float = 0.5  # alpha on the raised segment at full activation
+    vertical_min: float = 0.0  # the vertical wave's factor on the raised segment at full activation
+    max_pitch: float = 30.0   # deg: the raising couple fades out as a node's pitch approaches this
 
     def __post_init__(self) -> None:
         _check_range("segment", self.segment, lo=0.0, hi=0.5)
+        _check_range("max_pitch", self.max_pitch, lo=0.0, hi=90.0)
         _check_range("gain", self.gain, lo=0.0, lo_open=False, hi=10.0)
         _check_range("lateral_min", self.lateral_min, lo=0.0, lo_open=False, hi=1.0)
+        _check_range("vertical_min", self.vertical_min, lo=0.0, lo_open=False, hi=1.0)
 
     def profiles(self, s_head, length: float, weight_per_length: float):
-        """(raise_torque [N m], raise_lateral = 1 - alpha) at full activation, per interior node
-        at arc lengths ``s_head`` (fractions of L from the head)."""
+        """(raise_torque [N m], raise_lateral = 1 - alpha, raise_vertical = 1 - the vertical wave's
+        factor) at full activation, per interior node at arc lengths ``s_head`` (fractions of L
+        from the head)."""
         import numpy as np  # noqa: PLC0415
 
         s = np.asarray(s_head, dtype=np.float64)
@@ -228,8 +238,8 @@ class HeadRaiseSpec(_Spec):
         inside = weight_per_length * (s * length) ** 2 / 2.0
         taper = np.clip((2.0 * a - s) / a, 0.0, 1.0)
         torque = self.gain * np.where(s <= a, inside, base * taper)
-        lateral = (1.0 - self.lateral_min) * np.where(s <= a, 1.0, taper)
-        return torque, lateral
+        profile = np.where(s <= a, 1.0, taper)
+        return torque, (1.0 - self.lateral_min) * profile, (1.0 - self.vertical_min) * profile
 
 
 @dataclass(frozen=True)

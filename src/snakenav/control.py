@@ -12,7 +12,10 @@ experiments) hands the controller a :class:`Sensed` record of the whole batch an
   :data:`snakenav.rl.task.REGIMES`; None: the task's own), so that each sub-policy of a switch
   keeps the remap it was trained with;
 * ``active`` (B,): which of the controller's ``labels`` acted (recorded per period by
-  ``snakenav reach`` and drawn by the Figure 3b command).
+  ``snakenav reach`` and drawn by the Figure 3b command);
+* ``head_raise`` (B,) in [0, 1] and ``lift_gain`` (B,) >= 1: the two engine inputs of the
+  paper's policy adaptations (Figures 4-5; None: off, 0 and 1), set by :class:`HeadRaising` and
+  :class:`LiftAmplification` around a sub-policy.
 
 A controller may hold state per snake (the switch remembers its active policy for the
 hysteresis).  The batch changes between periods only through :meth:`Controller.start` (B new
@@ -36,8 +39,9 @@ import numpy as np
 
 from .sensing import gaussian
 
-__all__ = ["Sensed", "Decision", "Controller", "ActController", "PolicySwitch", "as_controller",
-           "action_normals", "SWITCH_WARMUP", "SWITCH_HYSTERESIS"]
+__all__ = ["Sensed", "Decision", "Controller", "ActController", "PolicySwitch", "HeadRaising",
+           "LiftAmplification", "lift_amplification", "as_controller", "action_normals", "SWITCH_WARMUP",
+           "SWITCH_HYSTERESIS", "PAPER_ZETA"]
 
 # The switch's defaults (docs/sensing.md, "The policy switch", gives the measurements behind them)
 SWITCH_WARMUP = 8  # periods run with the initial policy after a reset, while the filter settles
@@ -70,11 +74,22 @@ class Sensed:
 class Decision:
     """A controller's output for B snakes: actions (B, 2) in [-1, 1]; regime (B,) int64 indices
     into :data:`snakenav.rl.task.REGIMES` or None (the task's remap); active (B,) int64 index
-    into the controller's ``labels``."""
+    into the controller's ``labels``; head_raise (B,) in [0, 1] (``Control.head_raise``; None:
+    0) and lift_gain (B,) >= 1 (``Control.lift_gain``, the paper's zeta; None: 1)."""
 
     actions: np.ndarray
     regime: np.ndarray | None
     active: np.ndarray
+    head_raise: np.ndarray | None = None
+    lift_gain: np.ndarray | None = None
+
+    def head_raise_or_default(self) -> np.ndarray:
+        n = np.asarray(self.actions).shape[0]
+        return np.zeros(n) if self.head_raise is None else np.asarray(self.head_raise, dtype=np.float64)
+
+    def lift_gain_or_default(self) -> np.ndarray:
+        n = np.asarray(self.actions).shape[0]
+        return np.ones(n) if self.lift_gain is None else np.asarray(self.lift_gain, dtype=np.float64)
 
 
 class Controller:
@@ -183,7 +198,8 @@ class PolicySwitch(Controller):
     def describe(self) -> dict[str, Any]:
         return {"kind": "policy-switch", "threshold_N": self.threshold, "hysteresis_N": self.hysteresis,
                 "warmup_periods": self.warmup, "initial": self.labels[self.initial],
-                "sub_policies": [s.name for s in self.subs]}
+                "sub_policies": [s.name for s in self.subs],
+                "adaptations": [s.describe() if callable(getattr(s, "describe", None)) else None for s in self.subs]}
 
     def start(self, n: int) -> None:
         self.active = np.full(int(n), self.initial, dtype=np.int64)
@@ -222,7 +238,114 @@ class PolicySwitch(Controller):
                 raise ValueError("each sub-policy of a switch must name its remap regime")
             regimes.append(d.regime)
         regime = np.where(act == 0, regimes[0], regimes[1]).astype(np.int64)
-        return Decision(actions, regime, act)
+        head_raise = lift_gain = None  # each snake gets the adaptation of its active sub-policy
+        if any(d.head_raise is not None for d in subs):
+            head_raise = np.where(act == 0, subs[0].head_raise_or_default(), subs[1].head_raise_or_default())
+        if any(d.lift_gain is not None for d in subs):
+            lift_gain = np.where(act == 0, subs[0].lift_gain_or_default(), subs[1].lift_gain_or_default())
+        return Decision(actions, regime, act, head_raise, lift_gain)
+
+
+class _Adaptation(Controller):
+    """A sub-controller with a sensing-driven engine input added (the paper's policy
+    adaptations): the inner controller's actions, remap and labels unchanged."""
+
+    def __init__(self, inner, warmup: int, name: str):
+        if isinstance(warmup, bool) or not isinstance(warmup, (int, np.integer)) or warmup < 0:
+            raise ValueError(f"warmup must be an integer >= 0 periods, got {warmup!r}")
+        self.inner = as_controller(inner)
+        self.warmup = int(warmup)
+        self.name = name
+        self.labels = tuple(getattr(self.inner, "labels", ("policy",)))
+        self.meta = dict(getattr(self.inner, "meta", {}) or {})
+        for attr in ("path", "actions", "regime"):
+            if hasattr(self.inner, attr):
+                setattr(self, attr, getattr(self.inner, attr))
+
+    def start(self, n: int) -> None:
+        self.inner.start(n)
+
+    def restart(self, idx) -> None:
+        self.inner.restart(idx)
+
+    def keep(self, idx) -> None:
+        self.inner.keep(idx)
+
+    def _on(self, sensed: Sensed) -> np.ndarray:
+        """Periods in which the adaptation may act: after the warm-up (H1 is 0 before the first
+        period and settles over the first few)."""
+        return np.asarray(sensed.step) >= self.warmup
+
+
+class HeadRaising(_Adaptation):
+    """The paper's head raising (Figure 4c): the inner (anisotropic) policy, plus the head-raising
+    input h = 1 (``Control.head_raise``, :class:`snakenav.config.HeadRaiseSpec`) in every period
+    whose H1 from the period before is below ``threshold`` H_r, h = 0 otherwise.
+
+    warmup: periods after a reset without head raising (H1 starts at 0: without it every
+    snake would raise its head at the start).
+    """
+
+    def __init__(self, inner, threshold: float, warmup: int = SWITCH_WARMUP, name: str = "head-raising"):
+        if not (isinstance(threshold, (int, float)) and math.isfinite(threshold) and threshold > 0):
+            raise ValueError(f"threshold H_r must be a finite number > 0 N, got {threshold!r}")
+        super().__init__(inner, warmup, name)
+        self.threshold = float(threshold)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "head-raising", "threshold_H_r_N": self.threshold, "warmup_periods": self.warmup,
+                "inner": self.inner.name}
+
+    def decide(self, sensed: Sensed) -> Decision:
+        d = self.inner.decide(sensed)
+        on = self._on(sensed) & (np.asarray(sensed.H[0], dtype=np.float64) < self.threshold)
+        return Decision(d.actions, d.regime, d.active, on.astype(np.float64), d.lift_gain)
+
+
+# The paper's amplification factor (Figure 5c): zeta = 1 + scale / (sigma sqrt(2 pi)) exp(-2 (H1 - centre)^2 / sigma^2)
+# over the window H_i < H1 < H_s; its window (0.225, 0.375) N is the one its numbers imply (H_s = 0.375 N, centre
+# 0.3 N its midpoint, sigma = 0.15 N its width: "sigma restricts the span of amplification in between H_i and H_s")
+PAPER_ZETA = {"scale": 3.0, "sigma": 0.15, "centre": 0.3, "window": (0.225, 0.375)}
+
+
+def lift_amplification(H1, low: float, high: float, zeta=PAPER_ZETA) -> np.ndarray:
+    """The lift gain zeta per snake from H1 (B,) [N] for the window ``low`` = H_i < H1 < ``high``
+    = H_s: the paper's formula with the calibrated window mapped affinely onto the paper's
+    (u = 0.225 + 0.15 (H1 - H_i) / (H_s - H_i); with the paper's thresholds u = H1, the formula
+    itself), 1 outside the window.  Inside it zeta runs from 5.84 at the edges to 8.98 at the
+    centre, as in the paper."""
+    if not (math.isfinite(low) and math.isfinite(high) and 0 < low < high):
+        raise ValueError(f"the lift window needs 0 < H_i < H_s, got H_i = {low!r}, H_s = {high!r} N")
+    H1 = np.asarray(H1, dtype=np.float64)
+    w0, w1 = zeta["window"]
+    u = w0 + (w1 - w0) * (H1 - low) / (high - low)
+    sigma = zeta["sigma"]
+    z = 1.0 + zeta["scale"] / (sigma * math.sqrt(2.0 * math.pi)) * np.exp(-2.0 * (u - zeta["centre"]) ** 2 / sigma**2)
+    return np.where((H1 > low) & (H1 < high), z, 1.0)
+
+
+class LiftAmplification(_Adaptation):
+    """The paper's lift amplification (Figure 5c): the inner (isotropic) policy, with its lift
+    multiplied by zeta(H1) (:func:`lift_amplification`, ``Control.lift_gain``,
+    :class:`snakenav.config.LiftAmplificationSpec`) while H_i = ``low`` < H1 < ``high`` = H_s;
+    Phi is the policy's.  warmup: periods after a reset without amplification."""
+
+    def __init__(self, inner, low: float, high: float, warmup: int = SWITCH_WARMUP, zeta=PAPER_ZETA,
+                 name: str = "lift-amplification"):
+        lift_amplification(np.zeros(1), low, high, zeta)  # checks the window
+        super().__init__(inner, warmup, name)
+        self.low, self.high, self.zeta = float(low), float(high), dict(zeta)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "lift-amplification", "window_N": [self.low, self.high], "warmup_periods": self.warmup,
+                "zeta": {k: list(v) if isinstance(v, tuple) else v for k, v in self.zeta.items()},
+                "inner": self.inner.name}
+
+    def decide(self, sensed: Sensed) -> Decision:
+        d = self.inner.decide(sensed)
+        gain = lift_amplification(sensed.H[0], self.low, self.high, self.zeta)
+        gain = np.where(self._on(sensed), gain, 1.0)
+        return Decision(d.actions, d.regime, d.active, d.head_raise, gain)
 
 
 def check_same(controllers: Sequence[Controller], keys: Sequence[str] = ("snake",)) -> None:

@@ -269,7 +269,22 @@ __all__ = ["top_view", "side_view", "snake_colours", "court_figure", "elevation_
 
 
 def _draw_court_boundary(ax, task, L: float, extent) -> None:
-    """The boundary between the court's materials (white line) over ``extent`` [L], if any."""
+    """The boundary between the court's (or the terrain's) materials (white dashed line) over
+    ``extent`` [L], if any."""
+    if getattr(task, "terrain", None) is not None:
+        from .ground.rasters import classes_at  # noqa: PLC0415
+        try:
+            mesh = task.ground().mesh
+        except (OSError, ValueError):
+            return
+        x = np.linspace(extent[0], extent[1], 300)
+        y = np.linspace(extent[2], extent[3], 300)
+        X, Y = np.meshgrid(x, y)
+        c = classes_at(mesh, X.ravel() * L, Y.ravel() * L).reshape(X.shape).astype(float)
+        c[c < 0] = np.nan
+        if np.nanmax(c) > np.nanmin(c):
+            ax.contour(x, y, c, levels=[0.5], colors="w", linewidths=1.2, linestyles="--")
+        return
     try:
         fmap = task.friction_map()
     except (AttributeError, ValueError):
@@ -326,6 +341,24 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
     ax.set_title(title, fontsize="small")
     ax.legend(fontsize="x-small", loc="upper right")
     paths.append(folder / "heatmap.png")
+    fig.savefig(paths[-1], dpi=130)
+    plt.close(fig)
+
+    d_min = np.asarray(res["min_distance"]).reshape(n, n)  # the paper's Figure 5e: the closest approach
+    fig, ax = plt.subplots(figsize=(5.6, 4.8), constrained_layout=True)
+    im = ax.imshow(d_min, origin="lower", extent=(lo, hi, lo_y, hi_y), cmap="magma_r", vmin=0.0,
+                   vmax=max(1.0, float(np.nanmax(d_min)) if np.isfinite(d_min).any() else 1.0),
+                   interpolation="nearest")
+    fig.colorbar(im, ax=ax, label="minimum distance $d_{min}$ [L]")
+    if n > 1:
+        ax.contour(axis, axis_y, d_min, levels=[task.success_radius, 1.0], colors=["c", "w"], linewidths=0.8)
+    _draw_court_boundary(ax, task, L, (lo, hi, lo_y, hi_y))
+    within = float(np.mean(d_min < 1.0))
+    ax.set_xlabel("target x [L]")
+    ax.set_ylabel("target y [L]")
+    ax.set_title(f"{config.policy}: {100 * within:.1f} % within 1 L, {100 * ok.mean():.1f} % reached "
+                 f"({ok.size} targets, {config.time:g} s)", fontsize="small")
+    paths.append(folder / "heatmap-min-distance.png")
     fig.savefig(paths[-1], dpi=130)
     plt.close(fig)
 
@@ -404,10 +437,14 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
     return paths
 
 
-def plot_court_trace(path, task, L: float, data, labels, threshold: float, title: str = "") -> Path:
+def plot_court_trace(path, task, L: float, data, labels, threshold: float, title: str = "", mesh=None,
+                     thresholds: dict | None = None) -> Path:
     """Figure 3a-b: the track on the court coloured by the active policy, and over time the
     noisy lateral force (dots), h_hat_1 (line), H1 per period (squares) against H_s and the
-    active policy (shaded where the isotropic policy acts)."""
+    active policy (shaded where the isotropic policy acts).  On a terrain (``mesh``) the map
+    is its elevation in R; where the trace holds the adaptations (Figures 4c, 5d), the periods
+    with head raising and with lift amplification are marked and H_r, H_i drawn
+    (``thresholds``: {"H_s", "H_r", "H_i"} [N])."""
     plt = _pyplot()
     path = Path(path)
     com, tgt = np.asarray(data["com"]) / L, np.asarray(data["target"]) / L
@@ -418,7 +455,26 @@ def plot_court_trace(path, task, L: float, data, labels, threshold: float, title
     ax = fig.add_subplot(gs[:, 0])
     hw = task.target_half_width
     ext = (-hw, hw, -hw, hw)
+    files = getattr(data, "files", data)
+    hr = np.asarray(data["head_raise"]) if "head_raise" in files else np.zeros(active.size)
+    gain = np.asarray(data["lift_gain"]) if "lift_gain" in files else np.ones(active.size)
+    if mesh is not None:
+        from .ground.rasters import elevation_raster  # noqa: PLC0415
+        from .ground.mesh import SNAKE_RADIUS  # noqa: PLC0415
+        pts = np.concatenate([com, tgt[:, None].T])
+        lo = np.nanmin(pts, axis=0) - 1.0
+        hi = np.nanmax(pts, axis=0) + 1.0
+        x0, x1, y0, y1 = mesh.region
+        box = (max(lo[0] * L, x0), min(hi[0] * L, x1)), (max(lo[1] * L, y0), min(hi[1] * L, y1))
+        xs, ys, z, _ = elevation_raster(mesh, *box, pixels=300)
+        zr = (z - np.nanmin(z)) / SNAKE_RADIUS
+        im = ax.imshow(zr, origin="lower", extent=(xs[0] / L, xs[-1] / L, ys[0] / L, ys[-1] / L), cmap="terrain",
+                       interpolation="nearest")
+        fig.colorbar(im, ax=ax, shrink=0.6, label="Z / R")
+        ext = (xs[0] / L, xs[-1] / L, ys[0] / L, ys[-1] / L)
     try:
+        if mesh is not None:
+            raise ValueError("a terrain: no friction map")
         from .ground.courts import material_grid  # noqa: PLC0415
         fmap = task.friction_map()
         x = np.linspace(-hw, hw, 300)
@@ -434,17 +490,25 @@ def plot_court_trace(path, task, L: float, data, labels, threshold: float, title
     for k in range(active.size):
         seg = com[k * K: (k + 1) * K + 1]
         ax.plot(seg[:, 0], seg[:, 1], "-", color=colours.get(int(active[k]), "k"), lw=1.4)
+        if hr[k] > 0 or gain[k] > 1:
+            ax.plot(seg[-1, 0], seg[-1, 1], "^" if hr[k] > 0 else "o", color="tab:orange" if hr[k] > 0 else "tab:green",
+                    ms=3.5)
     ax.plot(tgt[0], tgt[1], "*", color="gold", ms=14, mec="k")
     ax.add_patch(plt.Circle((tgt[0], tgt[1]), task.success_radius, fill=False, color="k", lw=0.8))
     for k, lab in enumerate(labels[:2]):
         ax.plot([], [], "-", color=colours[k], label=f"{lab} policy" if len(labels) > 1 else lab)
-    ax.set_xlim(-hw, hw)
-    ax.set_ylim(-hw, hw)
+    if hr.any():
+        ax.plot([], [], "^", color="tab:orange", ms=3.5, label="head raising")
+    if (gain > 1).any():
+        ax.plot([], [], "o", color="tab:green", ms=3.5, label="lift amplification")
+    ax.set_xlim(ext[0], ext[1])
+    ax.set_ylim(ext[2], ext[3])
     ax.set_aspect("equal")
     ax.set_xlabel("x [L]")
     ax.set_ylabel("y [L]")
     ax.legend(fontsize="x-small", loc="upper right")
-    ax.set_title("court (dark: anisotropic), centre-of-mass track", fontsize="small")
+    ax.set_title("court (dark: anisotropic), centre-of-mass track" if mesh is None else
+                 "terrain elevation, centre-of-mass track", fontsize="small")
 
     tf, tp = np.asarray(data["t_filter"]), np.asarray(data["t_period"])
     a1 = fig.add_subplot(gs[0, 1])
@@ -457,15 +521,26 @@ def plot_court_trace(path, task, L: float, data, labels, threshold: float, title
     a1.legend(fontsize="x-small", loc="upper right", ncol=3)
     a2 = fig.add_subplot(gs[1, 1], sharex=a1)
     H1 = np.asarray(data["H"])[:, 0]
+    T = tp[0] if tp.size else 1.0
     for k in range(active.size):
         if int(active[k]) == 1:
-            a2.axvspan(tp[k] - 1.0 * (tp[0] if tp.size else 1.0), tp[k], color="tab:blue", alpha=0.12, lw=0)
+            a2.axvspan(tp[k] - T, tp[k], color="tab:blue", alpha=0.12, lw=0)
+        if hr[k] > 0:
+            a2.axvspan(tp[k] - T, tp[k], color="tab:orange", alpha=0.25, lw=0)
+        if gain[k] > 1:
+            a2.axvspan(tp[k] - T, tp[k], color="tab:green", alpha=0.25, lw=0)
     a2.plot(tp, H1, "s", color="tab:red", ms=3.5, label="$H_1$ (per period)")
     a2.axhline(threshold, color="k", ls="--", lw=0.9, label=f"$H_s$ = {threshold:.3f} N")
+    if thresholds and hr.any():
+        a2.axhline(thresholds["H_r"], color="tab:orange", ls=":", lw=1.1, label=f"$H_r$ = {thresholds['H_r']:.3f} N")
+    if thresholds and (gain > 1).any():
+        a2.axhline(thresholds["H_i"], color="tab:green", ls=":", lw=1.1, label=f"$H_i$ = {thresholds['H_i']:.3f} N")
     a2.set_ylim(0.0, max(0.7, float(np.nanmax(H1)) + 0.05 if H1.size else 0.7))
     a2.set_xlabel("time [s]")
     a2.set_ylabel("$H_1$ [N]")
-    a2.legend(fontsize="x-small", loc="upper right", title="shaded: isotropic policy", title_fontsize="x-small")
+    shaded = "shaded: isotropic policy" + (", head raising (orange)" if hr.any() else "") + \
+        (", lift amplification (green)" if (gain > 1).any() else "")
+    a2.legend(fontsize="x-small", loc="upper right", title=shaded, title_fontsize="x-small", ncol=2)
     if title:
         fig.suptitle(title, fontsize="small")
     fig.savefig(path, dpi=130)

@@ -2,6 +2,9 @@
 
     snakenav court-trace --out runs/fig3b                        # switch, court I, target (-5 L, -1.25 L), 80 s
     snakenav court-trace --policy anisotropic --court court-III --target 3 1 --out runs/trace
+    snakenav court-trace --policy head-raising --terrain asphalt.obj --target -2.4 -2.4 --time 60 --out runs/fig4c
+    snakenav court-trace --policy combined --terrain gravel-sand.obj --tail 0.8 -3 --target -3.15 0.95 \
+        --time 100 --out runs/fig5d
 
 The snake starts as in training (tail at ``--tail``, default the origin, heading +x) and is
 driven by ``--policy`` (default ``switch``, the paper's policy switch) until it reaches the
@@ -11,6 +14,11 @@ sqrt(dt) (the same numbers as inside the engine), the group estimate h_hat_1; pe
 H2, the active policy, the actions; per sample: the centre-of-mass and the material under it),
 ``trace.json`` (outcome, switching times) and ``trace.png``: the court with the track coloured
 by the active policy, and the sensing over time against H_s (Figure 3b).
+
+On a mesh (``--terrain FILE``, read as ``snakenav simulate --terrain`` reads it) the map is the
+terrain's elevation in units of R, and with the adaptation controllers (``head-raising``,
+``combined``, Figures 4-5) the trace also holds the head-raising input and the lift gain per
+period, the figure the thresholds H_r and H_i and the band that acted (Figures 4c and 5d).
 """
 
 from __future__ import annotations
@@ -23,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from ..ground.loading import MeshLoad
+
 
 def _opt(help: str, **kw) -> dict[str, Any]:
     return {"help": help, **kw}
@@ -33,7 +43,8 @@ class CourtTraceConfig:
     """One snake on a court, with its sensing trace."""
 
     policy: str = field(default="switch", metadata=_opt(
-        "'switch' (the paper's policy switch), a shipped policy name, a policy .zip or run folder", metavar="NAME"))
+        "'switch' (the paper's policy switch), 'head-raising' or 'combined' (the adaptations of Figures 4-5), "
+        "a shipped policy name, a policy .zip or run folder", metavar="NAME"))
     court: str = field(default="court-I", metadata=_opt("friction court or preset", metavar="COURT"))
     half_width: float = field(default=5.0, metadata=_opt("court half-width [L]", metavar="H"))
     target: tuple[float, ...] = field(default=(-4.0, -1.0), metadata=_opt(
@@ -46,6 +57,10 @@ class CourtTraceConfig:
     out: str | None = field(default=None, metadata=_opt("run folder (default: runs/court-trace-<date>)",
                                                        metavar="DIR"))
     overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
+    terrain: str | None = field(default=None, metadata=_opt(
+        "mesh terrain to run on (OBJ/PLY/STL, read with --up-axis --scale --translate --crop as `snakenav simulate "
+        "--terrain` reads it; the court then only names the friction of faces without a material)", metavar="FILE"))
+    load: MeshLoad = field(default_factory=MeshLoad)
 
     def __post_init__(self) -> None:
         for name in ("target", "tail"):
@@ -80,8 +95,13 @@ def court_trace(config: CourtTraceConfig) -> Path:
         ctrl = load_switch(seed=config.seed) if config.policy == "switch" else load_controller(config.policy,
                                                                                                 seed=config.seed)
         base = policy_task(ctrl.meta)
+        terrain = {}
+        if config.terrain is not None:
+            ld = config.load
+            terrain = dict(terrain=config.terrain, terrain_up_axis=ld.up_axis, terrain_scale=ld.scale,
+                           terrain_translate=ld.translate, terrain_crop=ld.crop)
         task = replace(base, friction=config.court, remap=base.remap_regime, target_half_width=config.half_width,
-                       tail=config.tail, heading=config.heading, time_limit=float(config.time))
+                       tail=config.tail, heading=config.heading, time_limit=float(config.time), **terrain)
         snake = policy_snake(ctrl.meta)
         task.preflight(snake, command="court-trace")
         from ..runio import check_budget  # noqa: PLC0415
@@ -102,12 +122,17 @@ def court_trace(config: CourtTraceConfig) -> Path:
     sens = core.sensing
     hdt = sens.update_dt
     F, noisy, hhat, H, active, acts, com = [], [], [], [], [], [], [core.com[:, 0].copy()]
+    head_raise, lift_gain, head_z = [], [], []
     success = failed = False
     for _ in range(core.max_steps):
         c0 = int(core.state.sensors.count[0])
         seed = int(core.state.sensors.seed[0])
         dec = ctrl.decide(sensed_of(core, obs))
-        obs, _, term, trunc, infos = core.step(dec.actions, regime=dec.regime)
+        obs, _, term, trunc, infos = core.step(dec.actions, regime=dec.regime, head_raise=dec.head_raise,
+                                               lift_gain=dec.lift_gain)
+        head_raise.append(float(dec.head_raise_or_default()[0]))
+        lift_gain.append(float(dec.lift_gain_or_default()[0]))
+        head_z.append(float(core.state.x[2, -1, 0]))
         o = core.last_output
         f = o.sensed_forces[:, 0, 0]
         F.append(f)
@@ -123,27 +148,40 @@ def court_trace(config: CourtTraceConfig) -> Path:
     F, noisy, hhat = np.concatenate(F), np.concatenate(noisy), np.concatenate(hhat)
     H, active, acts = np.stack(H), np.asarray(active), np.stack(acts)
     com = np.concatenate([com[0][None]] + com[1:])  # (samples + 1, 2)
-    fmap = core.friction_map
-    names = np.array([m.name for m in fmap.materials])
-    ground = names[material_grid(fmap, com[:, 0], com[:, 1])]
+    mesh = core.model.ground.mesh
+    if mesh is None:
+        fmap = core.friction_map
+        names = np.array([m.name for m in fmap.materials])
+        ground = names[material_grid(fmap, com[:, 0], com[:, 1])]
+    else:
+        from ..ground.rasters import classes_at  # noqa: PLC0415
+        cls = classes_at(mesh, com[:, 0], com[:, 1])
+        names = np.array(list(mesh.class_names) + ["none"])
+        ground = names[np.where(cls >= 0, cls, len(names) - 1)]
     t_filter = hdt * np.arange(1, F.size + 1)
     t_period = core.T * np.arange(1, H.shape[0] + 1)
     t_sample = core.T / core.snake.samples_per_period * np.arange(com.shape[0])
     np.savez_compressed(folder / "trace.npz", t_filter=t_filter, force_lateral=F, measurement_lateral=noisy,
                         hhat_lateral=hhat, t_period=t_period, H=H, active=active, actions=acts, t_sample=t_sample,
-                        com=com, ground=ground.astype("U16"), target=target[:, 0])
+                        com=com, ground=ground.astype("U16"), target=target[:, 0],
+                        head_raise=np.asarray(head_raise), lift_gain=np.asarray(lift_gain), head_z=np.asarray(head_z))
     threshold = getattr(ctrl, "threshold", core.calibration.H_s)
     # the decision of period k is taken at its start, k T
     switches = [float(k * core.T) for k in range(1, active.size) if active[k] != active[k - 1]]
     summary = {"success": success, "failed": failed, "time_s": float(t_period[-1]),
                "final_distance_L": float(core.dist[0] / core.L), "threshold_H_s_N": float(threshold),
                "switch_times_s": switches, "labels": list(labels),
-               "fraction_isotropic_policy": float((active == 1).mean()) if len(labels) > 1 else None}
+               "fraction_isotropic_policy": float((active == 1).mean()) if len(labels) > 1 else None,
+               "fraction_head_raising": float(np.mean(np.asarray(head_raise) > 0)),
+               "fraction_lift_amplified": float(np.mean(np.asarray(lift_gain) > 1)),
+               "thresholds_N": {"H_s": core.calibration.H_s, "H_r": core.calibration.H_r, "H_i": core.calibration.H_i},
+               "terrain": config.terrain, "left_terrain": bool(infos[0].get("left_terrain", False))}
     (folder / "trace.json").write_text(json.dumps(summary, indent=2) + "\n")
     from ..plots import plot_court_trace  # noqa: PLC0415
+    where = Path(config.terrain).name if config.terrain else config.court
     plot_court_trace(folder / "trace.png", task, core.L, np.load(folder / "trace.npz"), labels, threshold,
-                     title=f"{config.policy} on {config.court}: " + ("reached" if success else "missed") +
-                     f" in {t_period[-1]:g} s")
+                     title=f"{config.policy} on {where}: " + ("reached" if success else "missed") +
+                     f" in {t_period[-1]:g} s", mesh=mesh, thresholds=summary["thresholds_N"])
     finish_run(folder, "court-trace")
     return folder
 

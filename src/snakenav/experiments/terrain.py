@@ -61,7 +61,7 @@ class GenerateConfig:
         metavar="FILE"))
     size: float | None = field(default=None, metadata=_opt(
         "side of the square terrain centred on the origin [m] (default: the generator's: "
-        "asphalt 8 L, gravel-sand 10 L, mars 8 L)", metavar="M"))
+        "asphalt 10 L, gravel-sand 10 L, mars 8 L)", metavar="M"))
     resolution: float | None = field(default=None, metadata=_opt(
         "grid spacing [m] (default: the generator's: asphalt R, gravel-sand and mars 1.5 R)",
         metavar="M"))
@@ -92,7 +92,7 @@ def generate_terrain(name: str, seed: int, size: float | None = None, resolution
     kw = {k: v for k, v in (("size", size), ("resolution", resolution)) if v is not None}
     if name == "gravel-sand" and size is not None:
         # the sandy basin and the hills scale with a small court so that it keeps its rim
-        kw.setdefault("basin_radius", min(2 * L, 0.2 * size))
+        kw.setdefault("basin_radius", min(3 * L, 0.3 * size))
         kw.setdefault("hill_wavelength", min(4 * L, 0.4 * size))
     return fn(seed, **kw)
 
@@ -215,6 +215,7 @@ class InfoConfig:
 def terrain_info(mesh, ground) -> dict[str, Any]:
     """Counts, bounds [m], relief [R], validation report and grid occupancy of a terrain."""
     from ..ground.grid import grid_stats  # noqa: PLC0415
+    from ..ground.statistics import elevation_statistics  # noqa: PLC0415
 
     lo, hi = mesh.bounds
     counts = np.bincount(mesh.face_class, minlength=len(mesh.class_names))
@@ -229,6 +230,7 @@ def terrain_info(mesh, ground) -> dict[str, Any]:
         "report": mesh.report.as_dict(),
         "grid": grid_stats(ground).as_dict(),
         "indexed_region": list(ground.region),
+        "elevation": elevation_statistics(ground, R),
     }
 
 
@@ -257,9 +259,37 @@ def run_info(config: InfoConfig) -> dict[str, Any]:
                            f"{grid['n_empty_cells']} empty cells"),
         ("grid memory", f"{grid['memory_bytes'] / 2**20:.3g} MiB"),
     ]
+    rows += _elevation_rows(info["elevation"])
     width = max(len(k) for k, _ in rows)
     print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))
     return info
+
+
+def _elevation_rows(el: dict[str, Any]) -> list[tuple[str, str]]:
+    """The table rows of :func:`snakenav.ground.statistics.elevation_statistics` (units of R)."""
+    def rng(d):
+        return "-" if d is None else f"{d['min']:.2g} .. {d['max']:.2g} (median {d['median']:.2g})"
+
+    p = el["percentiles_R"]
+    b, c = el["bumps"], el["cracks"]
+    rows = [
+        ("elevation range", f"{el['height_range_R']:.3g} R; 1-99 % of the area within {p['1']:+.2g} .. "
+                            f"{p['99']:+.2g} R of the median"),
+        ("flat area", f"{100 * el['fraction_within_1R']:.1f} % within +-R of the median, "
+                      f"{100 * el['fraction_within_half_R']:.1f} % within +-R/2"),
+        (f"bumps (> {b['level_R']:g} R)", f"{b['count']} ({b['per_m2']:.2g} per m^2, {100 * b['area_fraction']:.2g} % "
+                                          f"of the area); height {rng(b['height_R'])} R, diameter "
+                                          f"{rng(b['diameter_R'])} R"),
+        (f"cracks (< -{c['level_R']:g} R)", f"{c['count']}; depth {rng(c['depth_R'])} R, width {rng(c['width_R'])} R, "
+                                            f"length {rng(c['length_R'])} R"),
+    ]
+    for name, d in el.get("classes", {}).items():
+        rows.append((f"class {name}", f"{100 * d['area_fraction']:.1f} % of the area, elevation range "
+                                      f"{d['height_range_R']:.3g} R"))
+    for name, d in el.get("boundaries", {}).items():
+        rows.append((f"boundary {name}", f"rise from the {d['from']} side within {d['reach_R']:g} R: median "
+                                         f"{d['rise_median_R']:.3g} R, 10th percentile {d['rise_p10_R']:.3g} R"))
+    return rows
 
 
 SUBCOMMANDS = {

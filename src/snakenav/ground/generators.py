@@ -120,7 +120,7 @@ def _add_bumps(z, x, rng, count, height, width):
 
 def asphalt(
     seed: int,
-    size: float = 8 * L,
+    size: float = 10 * L,
     resolution: float = R,
     bump_density: float = 20.0,
     bump_height=(0.3 * R, 1.2 * R),
@@ -133,7 +133,8 @@ def asphalt(
 ) -> TriangleMesh:
     """Mostly flat anisotropic ground with bumps and cracks at the scale of the snake's radius.
 
-    size: side of the square centred on the origin [m] (default 8 L); resolution: grid spacing
+    size: side of the square centred on the origin [m] (default 10 L: the paper's targets within
+    +-3 L and 2 L of room for the snakes' detours); resolution: grid spacing
     [m] (default R). bump_density: Gaussian bumps per m^2, heights uniform in bump_height, 1-sigma
     widths uniform in bump_width [m]. n_cracks grooves along smooth random paths of length in
     crack_length, depth crack_depth and full width crack_width (cos^2 profile) [m]. roughness: rms
@@ -176,9 +177,9 @@ def gravel_sand(
     seed: int,
     size: float = 10 * L,
     resolution: float = 1.5 * R,
-    basin_radius: float = 2 * L,
+    basin_radius: float = 3 * L,
     cliff_height: float = 20 * R,
-    cliff_width: float = 3 * R,
+    cliff_width=(3 * R, 12 * R),
     relief: float = 36 * R,
     hill_wavelength: float = 4 * L,
     gravel_roughness: float = 0.3 * R,
@@ -190,9 +191,14 @@ def gravel_sand(
     (1 L, -3.75 L) and targets); resolution [m]. The basin is the disc of radius basin_radius
     (rim radius varies by +-5 % with angle) around the origin; its floor (class "isotropic",
     ripples of amplitude sand_ripple) lies cliff_height below the lowest point of the gravel
-    surface along the rim, and the ground rises from floor to gravel across cliff_width (a
+    surface along the rim, and the ground rises from floor to gravel across the cliff's width (a
     smoothstep), so every rim cliff rises at least cliff_height - sand_ripple (default 19.8 R >
-    15 R) within cliff_width. The gravel surface (class "anisotropic") is a smooth fractal field
+    15 R). cliff_width: the width [m], or (narrowest, widest) varying smoothly with the angle
+    around the rim (default 3 R .. 12 R: steep cliffs and smoother ones, as the paper's
+    failed target (-3 L, 0) "due to a relatively smoother cliff" implies). With the default
+    radius of 3 L the rim crosses the paper's Figure 5e target square (x 2.125 .. 4.125 L,
+    |y| <= 1 L) and passes near (-3 L, 0), and the start (1 L, -3.75 L) lies on the gravel
+    (the paper's layout). The gravel surface (class "anisotropic") is a smooth fractal field
     of hills (largest wavelength hill_wavelength) plus pebble-scale roughness in
     [0, gravel_roughness]; the hill amplitude is solved for so that the highest gravel point lies
     at least `relief` above the basin floor, so the total relief is at least `relief` (default
@@ -200,6 +206,10 @@ def gravel_sand(
     """
     if cliff_height >= relief:
         raise ValueError("relief must exceed cliff_height")
+    widths = np.atleast_1d(np.asarray(cliff_width, dtype=np.float64))
+    if widths.size not in (1, 2) or not np.all(np.isfinite(widths)) or widths.min() <= 0:
+        raise ValueError(f"cliff_width must be a width > 0 m or (narrowest, widest), got {cliff_width!r}")
+    w_lo, w_hi = float(widths.min()), float(widths.max())
     rng = np.random.default_rng(seed)
     x, n = _grid(size, resolution)
     gx, gy = np.meshgrid(x, x)
@@ -209,11 +219,13 @@ def gravel_sand(
     theta = np.arctan2(gy, gx)
     phases = rng.uniform(0, 2 * np.pi, 3)
     rim = basin_radius * (1 + 0.05 / 3 * sum(np.sin((k + 2) * theta + phases[k]) for k in range(3)))
-    s = np.clip((r - rim) / cliff_width + 0.5, 0.0, 1.0)
+    phase_w = rng.uniform(0, 2 * np.pi)
+    width = w_lo + (w_hi - w_lo) * 0.5 * (1 + np.sin(theta + phase_w))  # one steep and one smooth side
+    s = np.clip((r - rim) / width + 0.5, 0.0, 1.0)
     step = s * s * (3 - 2 * s)  # 0 on the floor, 1 on the gravel
-    on_rim = np.abs(r - rim) <= cliff_width  # samples around the rim
+    on_rim = np.abs(r - rim) <= width  # samples around the rim
     m = hills[on_rim].min()  # lowest normalised hill height at the rim
-    top = hills[r >= rim + cliff_width / 2].max()  # highest one on the gravel
+    top = hills[r >= rim + width / 2].max()  # highest one on the gravel
     # floor = amp m - cliff_height and max(z) >= amp top: choose amp so that max - floor = relief
     amp = (relief - cliff_height) / max(top - m, 1e-3)
     gravel = amp * hills + pebbles

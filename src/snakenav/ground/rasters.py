@@ -13,7 +13,7 @@ from .courts import material_grid
 from .grid import mesh_nearest
 from .terrain import surface_heights
 
-__all__ = ["pixel_axes", "court_raster", "elevation_raster"]
+__all__ = ["pixel_axes", "court_raster", "elevation_raster", "classes_at"]
 
 
 def pixel_axes(xlim, ylim, pixels: int = 400) -> tuple[np.ndarray, np.ndarray]:
@@ -55,3 +55,19 @@ def elevation_raster(ground, xlim=None, ylim=None, pixels: int = 400):
         _faces_near(ground.arrays(), pts, face)
         cls[ok] = np.where(face >= 0, ground.face_class[np.maximum(face, 0)], -1)
     return xs, ys, z, cls
+
+
+def classes_at(ground, x, y) -> np.ndarray:
+    """Friction class index (-1: no surface) of the top face under each point (x, y) [m] of a
+    grid-indexed terrain."""
+    x = np.asarray(x, dtype=np.float64).ravel()
+    y = np.asarray(y, dtype=np.float64).ravel()
+    z = surface_heights(ground, x, y)
+    cls = np.full(x.shape, -1, dtype=np.int64)
+    ok = np.isfinite(z)
+    if ok.any():
+        pts = np.ascontiguousarray(np.column_stack([x[ok], y[ok], z[ok] + 1e-6]))
+        face = np.empty(len(pts), dtype=np.int64)
+        _faces_near(ground.arrays(), pts, face)
+        cls[ok] = np.where(face >= 0, ground.face_class[np.maximum(face, 0)], -1)
+    return cls

@@ -34,6 +34,9 @@ POLICY_PACKAGE = "snakenav.data"
 POLICY_DIR = "policies"
 BASELINES = ("steer",)
 SWITCH = "switch"
+HEAD_RAISING = "head-raising"      # the paper's Figure 4: the anisotropic policy + head raising while H1 < H_r
+COMBINED = "combined"              # Figure 5c: the switch over (anisotropic + head raising, isotropic + lift amp.)
+ADAPTED = (HEAD_RAISING, COMBINED)
 ACTION_MODES = ("mean", "sampled")
 
 
@@ -229,11 +232,15 @@ def load_switch(anisotropic: str = "anisotropic", isotropic: str = "isotropic", 
                 seed: int = 0, **switch_options):
     """The paper's policy switch over two policies (names or files, each with its own default
     action mode), at the threshold H_s of ``calibration`` (default: the shipped one)."""
-    from ..calibration import load_calibration  # noqa: PLC0415
-    from ..control import PolicySwitch, check_same  # noqa: PLC0415
-    from ..sensing import FPFSpec  # noqa: PLC0415
-
     subs = [load_controller(p, seed=seed) for p in (anisotropic, isotropic)]
+    return _make_switch(subs, _calibration_for(subs[0], calibration), SWITCH, **switch_options)
+
+
+def _make_switch(subs, calibration, name: str, **switch_options):
+    """The switch at H_s of ``calibration`` over two controllers (checked: one snake, one sensing,
+    the anisotropic and isotropic remaps, one observation scale)."""
+    from ..control import PolicySwitch, check_same  # noqa: PLC0415
+
     check_same(subs, ("snake", "sensing"))
     for sub, want in zip(subs, REGIMES):
         if REGIMES[sub.regime] != want:
@@ -243,14 +250,57 @@ def load_switch(anisotropic: str = "anisotropic", isotropic: str = "isotropic", 
               for s in subs]
     if scales[0] != scales[1]:
         raise PolicyError(f"the switch's policies observe on different scales: {scales[0]} vs {scales[1]}")
-    if calibration is None:  # the shipped one, for the policies' snake and today's sensing (as reach runs them)
-        meta = subs[0].meta
-        calibration = load_calibration(snake=policy_snake(meta), sensing=FPFSpec())
-    sw = PolicySwitch(subs[0], subs[1], threshold=calibration.H_s, name=SWITCH, **switch_options)
+    sw = PolicySwitch(subs[0], subs[1], threshold=calibration.H_s, name=name, **switch_options)
     task = dict(subs[0].meta.get("task", {}))
     task.update(friction="court-I", remap=None, target_half_width=5.0, time_limit=80.0)  # the paper's courts
     sw.meta = {**subs[0].meta, "task": task, "kind": "policy-switch", "switch": sw.describe()}
     sw.actions = "auto"
+    sw.path = None
+    return sw
+
+
+def _calibration_for(sub, calibration):
+    from ..calibration import load_calibration  # noqa: PLC0415
+    from ..sensing import FPFSpec  # noqa: PLC0415
+
+    if calibration is not None:
+        return calibration
+    return load_calibration(snake=policy_snake(sub.meta), sensing=FPFSpec())
+
+
+def load_head_raising(policy: str = "anisotropic", calibration=None, seed: int = 0, warmup: int | None = None):
+    """The paper's head-raising controller (Figure 4c): ``policy`` (default the shipped
+    anisotropic one) plus the head-raising input while H1 < H_r of ``calibration`` (default:
+    the shipped one)."""
+    from ..control import SWITCH_WARMUP, HeadRaising  # noqa: PLC0415
+
+    sub = load_controller(policy, seed=seed)
+    cal = _calibration_for(sub, calibration)
+    ctrl = HeadRaising(sub, threshold=cal.H_r, warmup=SWITCH_WARMUP if warmup is None else warmup, name=HEAD_RAISING)
+    task = dict(sub.meta.get("task", {}))
+    task.update(time_limit=60.0)  # the paper's asphalt test
+    ctrl.meta = {**sub.meta, "task": task, "kind": "head-raising", "head_raising": ctrl.describe()}
+    return ctrl
+
+
+def load_combined(anisotropic: str = "anisotropic", isotropic: str = "isotropic", calibration=None, seed: int = 0,
+                  head_raising: bool = True, lift_amplification: bool = True, **switch_options):
+    """The paper's combined controller (Figure 5c): the policy switch at H_s over the
+    anisotropic policy with head raising (H1 < H_r) and the isotropic policy with lift
+    amplification (H_i < H1 < H_s), thresholds from ``calibration`` (default: the shipped one).
+    ``head_raising`` / ``lift_amplification`` False leave that reflex out (the ablations of
+    Figure 5e)."""
+    from ..control import SWITCH_WARMUP, HeadRaising, LiftAmplification  # noqa: PLC0415
+
+    warmup = switch_options.get("warmup") or SWITCH_WARMUP
+    subs = [load_controller(p, seed=seed) for p in (anisotropic, isotropic)]
+    cal = _calibration_for(subs[0], calibration)
+    wrapped = (HeadRaising(subs[0], threshold=cal.H_r, warmup=warmup) if head_raising else subs[0],
+               LiftAmplification(subs[1], low=cal.H_i, high=cal.H_s, warmup=warmup) if lift_amplification
+               else subs[1])
+    sw = _make_switch(wrapped, cal, COMBINED, **switch_options)
+    sw.meta["task"].update(time_limit=100.0)  # the paper's complex-terrain test
+    sw.meta["kind"] = "combined"
     return sw
 
 
@@ -263,11 +313,16 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
     check_actions(actions)
     if name_or_file in BASELINES:
         return SteerController()
-    if name_or_file == SWITCH:
+    if name_or_file in (SWITCH, COMBINED):
         if actions is not None:
             raise PolicyError("the switch runs each sub-policy with its own default action mode; "
-                              "give no --actions (or 'auto') with --policy switch")
-        return load_switch(seed=seed)
+                              f"give no --actions (or 'auto') with --policy {name_or_file}")
+        return load_switch(seed=seed) if name_or_file == SWITCH else load_combined(seed=seed)
+    if name_or_file == HEAD_RAISING:
+        if actions is not None:
+            raise PolicyError("head-raising runs the anisotropic policy with its own action mode (mean); "
+                              "give no --actions (or 'auto') with --policy head-raising")
+        return load_head_raising(seed=seed)
     path = Path(name_or_file)
     if path.is_dir():
         if not (path / "model.zip").is_file():
@@ -288,6 +343,6 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
 
 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_ppo",
-           "load_switch", "policy_task", "policy_snake", "SWITCH",
+           "load_switch", "load_head_raising", "load_combined", "HEAD_RAISING", "COMBINED", "ADAPTED", "policy_task", "policy_snake", "SWITCH",
            "ACTION_MODES", "check_actions", "default_actions",
            "shipped_policies", "shipped_policy_path", "policy_meta"]

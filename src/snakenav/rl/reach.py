@@ -43,7 +43,8 @@ SUMMARY = "summary.json"
 ARRAYS = "reach.npz"
 CHUNKS = "chunks"
 N_EXAMPLES = 8
-CSV_COLUMNS = ["index", "x", "y", "x_L", "y_L", "final_distance_L", "min_distance_L", "time_s", "success", "failed"]
+CSV_COLUMNS = ["index", "x", "y", "x_L", "y_L", "final_distance_L", "min_distance_L", "time_s", "success", "failed",
+               "left_terrain"]
 
 
 def _opt(help: str, **kw) -> dict[str, Any]:
@@ -56,8 +57,10 @@ class ReachConfig:
 
     policy: str = field(default="anisotropic", metadata=_opt(
         "shipped policy name, policy .zip, training run folder, the baseline 'steer', 'switch' (the paper's "
-        "policy switch over the shipped anisotropic and isotropic policies) or 'switch:ANISO,ISO' (the switch "
-        "over two other policies)", metavar="NAME_OR_FILE"))
+        "policy switch over the shipped anisotropic and isotropic policies), 'switch:ANISO,ISO' (the switch "
+        "over two other policies), 'head-raising' (the anisotropic policy with head raising while H1 < H_r, "
+        "Figure 4) or 'combined' (the switch with head raising and lift amplification, Figure 5c)",
+        metavar="NAME_OR_FILE"))
     friction: str | None = field(default=None, metadata=_opt(
         "ground: friction preset or court (default: the policy's training ground)", metavar="PRESET"))
     grid: int = field(default=49, metadata=_opt("targets per side of the N x N grid", metavar="N"))
@@ -85,6 +88,10 @@ class ReachConfig:
     warmup: int | None = field(default=None, metadata=_opt(
         "--policy switch: periods after the start run with the anisotropic policy whatever H1 says "
         "(default 8: H1 is valid from then on, docs/sensing.md)", metavar="K"))
+    head_raising: bool = field(default=True, metadata=_opt(
+        "--policy combined: with head raising under the anisotropic policy (--no-head-raising: without)"))
+    lift_amplification: bool = field(default=True, metadata=_opt(
+        "--policy combined: with lift amplification under the isotropic policy (--no-lift-amplification: without)"))
     chunk: int = field(default=1024, metadata=_opt("most snakes per engine batch", metavar="B"))
     out: str | None = field(default=None, metadata=_opt("run folder (default: runs/reach-<policy>-<date>)",
                                                        metavar="DIR"))
@@ -123,10 +130,17 @@ class ReachConfig:
         if self.time is not None and (isinstance(self.time, bool) or not isinstance(self.time, (int, float))
                                       or not math.isfinite(self.time) or self.time <= 0):
             raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
-        if switch_parts(self.policy) is None:
-            given = [n for n in ("hysteresis", "warmup") if getattr(self, n) is not None]
-            if given:
-                raise ValueError(f"--{given[0]} applies to --policy switch only, not to {self.policy!r}")
+        switching = switch_parts(self.policy) is not None or self.policy == "combined"
+        given = [n for n in ("hysteresis", "warmup") if getattr(self, n) is not None
+                 and not (switching or (n == "warmup" and self.policy == "head-raising"))]
+        if self.policy != "combined":
+            off = [n for n in ("head_raising", "lift_amplification") if not getattr(self, n)]
+            if off:
+                raise ValueError(f"--no-{off[0].replace('_', '-')} applies to --policy combined only, "
+                                 f"not to {self.policy!r}")
+        if given:
+            raise ValueError(f"--{given[0]} applies to --policy switch, combined" + (" or head-raising" if
+                             given[0] == "warmup" else "") + f" only, not to {self.policy!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -207,11 +221,14 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     active = np.full((M, steps), -1, dtype=np.int8)
     regime = np.full((M, steps), -1, dtype=np.int8)  # remap regime used (-1: the task's), for replays
     H1 = np.full((M, steps), np.nan)
+    head_raise = np.full((M, steps), np.nan, dtype=np.float32)  # the adaptation inputs per period (NaN: ended)
+    lift_gain = np.full((M, steps), np.nan, dtype=np.float32)
     final = np.full(M, np.nan)
     mind = np.full(M, np.nan)
     t_used = np.full(M, np.nan)
     success = np.zeros(M, bool)
     failed = np.zeros(M, bool)
+    left = np.zeros(M, bool)
     where_track = {int(t): j for j, t in enumerate(track)}
     for k in range(steps):
         dec = ctrl.decide(sensed_of(core, obs))
@@ -220,7 +237,12 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
         active[live, k] = np.asarray(dec.active)
         if dec.regime is not None:
             regime[live, k] = np.asarray(dec.regime)
-        obs, _, term, trunc, infos = core.step(a, regime=dec.regime)
+        if dec.head_raise is not None:
+            head_raise[live, k] = np.asarray(dec.head_raise)
+        if dec.lift_gain is not None:
+            lift_gain[live, k] = np.asarray(dec.lift_gain)
+        obs, _, term, trunc, infos = core.step(a, regime=dec.regime, head_raise=dec.head_raise,
+                                               lift_gain=dec.lift_gain)
         H1[live, k] = core.H[0]
         if track.size:
             seg = core.last_com_track
@@ -240,6 +262,7 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
             t_used[tgt] = core.steps[idx] * T
             success[tgt] = [infos[i]["success"] for i in idx]
             failed[tgt] = [infos[i]["failed"] for i in idx]
+            left[tgt] = [infos[i].get("left_terrain", False) for i in idx]
             keep = np.flatnonzero(~done)
             if bar is not None:
                 bar.total -= int(idx.size) * (steps - k - 1)
@@ -251,8 +274,8 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
             obs = obs[keep]
             live = live[keep]
     return {"final_distance": final, "min_distance": mind, "time": t_used, "success": success, "failed": failed,
-            "actions": actions, "active": active, "H1": H1, "tracks": tracks, "head_tracks": head_tracks,
-            "regime": regime}
+            "left_terrain": left, "actions": actions, "active": active, "H1": H1, "tracks": tracks, "head_tracks": head_tracks,
+            "regime": regime, "head_raise": head_raise, "lift_gain": lift_gain}
 
 
 def switch_parts(policy: str):
@@ -333,6 +356,19 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
             opts = {k: getattr(config, k) for k in ("hysteresis", "warmup") if getattr(config, k) is not None}
             controller = load_switch(*parts, seed=config.seed, **opts)
             digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
+        elif config.policy in ("head-raising", "combined"):
+            from .policies import load_combined, load_head_raising  # noqa: PLC0415
+            if config.actions != "auto":
+                raise PolicyError(f"--policy {config.policy} runs each policy with its own default action mode "
+                                  "(anisotropic: mean, isotropic: sampled); give no --actions")
+            opts = {k: getattr(config, k) for k in ("hysteresis", "warmup") if getattr(config, k) is not None}
+            if config.policy == "combined":
+                controller = load_combined(seed=config.seed, head_raising=config.head_raising,
+                                           lift_amplification=config.lift_amplification, **opts)
+                digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
+            else:
+                controller = load_head_raising(seed=config.seed, **opts)
+                digest = _file_digest(controller.path)
         else:
             controller = load_controller(config.policy, actions=None if config.actions == "auto" else config.actions,
                                          seed=config.seed)
@@ -424,7 +460,9 @@ def _load_chunk(path: Path, idx: np.ndarray) -> dict[str, np.ndarray] | None:
 
 
 def _comparable(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in d.items() if k not in ("overwrite", "progress", "out", "record_bodies", "record_targets")}
+    # the reflex switches at their defaults compare equal to a run folder written before they existed
+    return {k: v for k, v in d.items() if k not in ("overwrite", "progress", "out", "record_bodies", "record_targets")
+            and not (k in ("head_raising", "lift_amplification") and v is True)}
 
 
 def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, parts, wall, resumed) -> Path:
@@ -437,29 +475,42 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
     head_tracks = np.concatenate([p["head_tracks"] for p in parts]) if parts else np.zeros((0, 1, 2))
     track_index = np.concatenate([p["track_index"] for p in parts])
     M = targets.shape[1]
+    left = np.concatenate([p["left_terrain"] if "left_terrain" in p else np.zeros(p["success"].shape, bool)
+                           for p in parts])  # chunks from before it was recorded: none left
     rows = [{"index": i, "x": float(targets[0, i]), "y": float(targets[1, i]), "x_L": float(targets[0, i] / L),
              "y_L": float(targets[1, i] / L), "final_distance_L": float(cat["final_distance"][i]),
              "min_distance_L": float(cat["min_distance"][i]), "time_s": float(cat["time"][i]),
-             "success": bool(cat["success"][i]), "failed": bool(cat["failed"][i])} for i in range(M)]
+             "success": bool(cat["success"][i]), "failed": bool(cat["failed"][i]),
+             "left_terrain": bool(left[i])} for i in range(M)]
     write_csv(folder, TARGETS_CSV, rows, CSV_COLUMNS)
     regime = np.concatenate([p["regime"] if "regime" in p else np.full(p["actions"].shape[:2], -1, np.int8)
                              for p in parts])  # chunks from before regimes were recorded: the task's
+    adapt = {}
+    for key in ("head_raise", "lift_gain"):  # chunks from before the adaptations were recorded: NaN (not recorded)
+        adapt[key] = np.concatenate([p[key] if key in p else np.full(p["actions"].shape[:2], np.nan, np.float32)
+                                     for p in parts])
     write_npz(folder, ARRAYS, targets=targets, track_index=track_index, tracks=tracks, head_tracks=head_tracks,
-              regime=regime, **cat)
+              regime=regime, left_terrain=left, **adapt, **cat)
     ok = cat["success"]
     ran = cat["active"] >= 0
     summary = {
         "success_rate": float(ok.mean()), "n_targets": int(M), "n_success": int(ok.sum()),
-        "n_failed": int(cat["failed"].sum()), "grid": int(config.grid), "time_limit": float(config.time),
+        "n_failed": int(cat["failed"].sum()), "n_left_terrain": int(left.sum()), "grid": int(config.grid), "time_limit": float(config.time),
         "policy": config.policy, "friction": task.friction, "remap": task.remap_regime,
         "actions": config.actions,
         "mean_time_success_s": float(cat["time"][ok].mean()) if ok.any() else None,
+        "within_1L_rate": float((cat["min_distance"] < 1.0).mean()),  # the paper's Figure 5e "within 1 L"
         "median_final_distance_L": float(np.median(cat["final_distance"])),
         "wall_time_s": float(wall), "resumed": bool(resumed), "chunk": int(config.chunk),
         "chunks_wall_s": [float(p["wall_s"]) for p in parts],
         "target_square_m": list(task.target_square(L)), "half_width_L": float(task.target_half_width),
         "tail_m": list(task.tail), "heading_rad": float(task.heading),
     }
+    for key, off, name in (("head_raise", 0.0, "fraction_of_periods_head_raising"),
+                           ("lift_gain", 1.0, "fraction_of_periods_lift_amplified")):
+        vals = adapt[key][ran]
+        if np.isfinite(vals).any() and np.nanmax(np.abs(vals - off)) > 0:
+            summary[name] = float((np.nan_to_num(vals, nan=off) != off).mean())
     if int(cat["active"].max(initial=0)) > 0 or switch_parts(config.policy) is not None:
         summary["fraction_of_periods_isotropic_policy"] = float((cat["active"][ran] == 1).mean()) if ran.any() else None
     (folder / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")

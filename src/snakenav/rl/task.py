@@ -278,6 +278,9 @@ def _terrain_ground(task: TaskSpec, snake: SnakeSpec):
     return ground
 
 
+EDGE_MARGIN = 0.5  # L: an episode on a mesh ends when the centre of mass comes this close to the terrain's edge
+
+
 def wrap_angle(a):
     """Angle(s) wrapped to (-pi, pi]."""
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2.0 * np.pi)
@@ -353,6 +356,14 @@ class NavigationCore:
         self.H = np.zeros((2, self.n))  # H1, H2 of the last period [N] (0 before the first)
         self.vel = np.zeros((2, self.n))  # period-mean centre-of-mass velocity of the last period [m/s]
         self.last_output = None
+        # on a mesh, an episode ends (a miss, "left_terrain") once the centre of mass comes within
+        # EDGE_MARGIN L of the edge of the terrain's indexed region: past it there is no ground
+        mesh = self.model.ground.mesh
+        self.terrain_box = None
+        if mesh is not None:
+            x0, x1, y0, y1 = mesh.region
+            m = EDGE_MARGIN * self.L
+            self.terrain_box = (x0 + m, x1 - m, y0 + m, y1 - m)
 
     # -- episodes ---------------------------------------------------------------------------
     def seed(self, seeds) -> None:
@@ -446,9 +457,11 @@ class NavigationCore:
                     phase[sel] = self.calibration.remap(phase_prime[sel], name)
         return lift, np.clip(phase, 0.0, 1.0)
 
-    def step(self, actions, regime=None):
+    def step(self, actions, regime=None, head_raise=None, lift_gain=None):
         """Advance every slot one period with ``actions`` (B, 2) in [-1, 1]; ``regime`` (B,)
-        (indices into :data:`REGIMES`, None: the task's) picks each snake's phase remap.
+        (indices into :data:`REGIMES`, None: the task's) picks each snake's phase remap;
+        ``head_raise`` (B,) in [0, 1] and ``lift_gain`` (B,) >= 1 are the engine's adaptation
+        inputs (``Control.head_raise``, ``Control.lift_gain``; None: 0 and 1).
 
         Returns (obs (B, 6) float32, reward (B,), terminated (B,), truncated (B,), infos).
         """
@@ -458,7 +471,8 @@ class NavigationCore:
         if not np.all(np.isfinite(a)):
             raise ValueError(f"actions must be finite, got {a[~np.isfinite(a).all(axis=1)][0]!r}")
         lift, phase = self.controls(a, regime)
-        self.state, out = advance(self.model, self.state, Control(lift=lift, phase=phase), lanes=self.lanes)
+        control = Control(lift=lift, phase=phase, head_raise=head_raise, lift_gain=lift_gain)
+        self.state, out = advance(self.model, self.state, control, lanes=self.lanes)
         self.last_output = out  # the engine's full StepOutput of this period (forces, hhat, tracks)
         L = self.L
         head = out.x[:2, -1, :]
@@ -474,7 +488,11 @@ class NavigationCore:
         self.dist = dist
         self.min_dist = np.minimum(self.min_dist, self.dist)
         self.steps += 1
-        terminated = success | failed
+        left = np.zeros(self.n, dtype=bool)
+        if self.terrain_box is not None:
+            x0, x1, y0, y1 = self.terrain_box
+            left = ~failed & ~success & ((com[0] < x0) | (com[0] > x1) | (com[1] < y0) | (com[1] > y1))
+        terminated = success | failed | left
         truncated = ~terminated & (self.steps >= self.max_steps)
         self.episode_return += reward
         idx = np.arange(self.n)
@@ -490,6 +508,8 @@ class NavigationCore:
                     "H1": float(H[0, b]), "H2": float(H[1, b])}
             if failed[b]:
                 info["fail_reason"] = out.fail_reason[b]
+            if left[b]:
+                info["left_terrain"] = True
             infos.append(info)
         return self._obs.copy(), reward.astype(np.float64), terminated, truncated, infos
 

@@ -38,6 +38,8 @@ EngineModel = namedtuple("EngineModel", [
     "beta_v",      # (n-1,) vertical envelope [N m]
     "raise_torque",   # (n-1,) head-raising couple at full activation [N m] (HeadRaiseSpec)
     "raise_lateral",  # (n-1,) 1 - alpha(s) at full activation
+    "raise_vertical",  # (n-1,) 1 - the vertical wave's factor at full activation
+    "raise_sin_pitch",  # sin of the pitch at which the raising couple has faded out (HeadRaiseSpec.max_pitch)
     "lift_extra",     # (n-1,) extra vertical envelope per unit (zeta - 1) [N m] (LiftAmplificationSpec)
     "lift_cap",       # (n-1,) most vertical envelope the lift gain reaches [N m]
     "sks_l", "cks_l", "sks_v", "cks_v",  # (n-1,) sin, cos of k s of the two waves
@@ -97,6 +99,8 @@ def engine_model(model) -> EngineModel:
         rot_decay=np.exp(-model.rot_rate * spec.dt), node_force=model.node_force,
         beta_l=model.beta_lateral, beta_v=model.beta_vertical,
         raise_torque=np.ascontiguousarray(model.raise_torque), raise_lateral=np.ascontiguousarray(model.raise_lateral),
+        raise_vertical=np.ascontiguousarray(model.raise_vertical),
+        raise_sin_pitch=math.sin(math.radians(model.head_raise.max_pitch)),
         lift_extra=np.ascontiguousarray(model.lift_extra), lift_cap=np.ascontiguousarray(model.lift_cap),
         sks_l=np.sin(k_l), cks_l=np.cos(k_l), sks_v=np.sin(k_v), cks_v=np.cos(k_v),
         clamp_tail=bool(model.clamp_tail), dt=float(spec.dt), radius=float(spec.radius),

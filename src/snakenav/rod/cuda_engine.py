@@ -119,6 +119,7 @@ def _advance_cuda(model, ground, state, control, sensing, out, ws, n_steps, samp
         for i in range(n - 1):
             muscle_torque(i, b, ws.wave, model.beta_l, model.beta_v, model.sks_l, model.cks_l, model.sks_v,
                           model.cks_v, control.head_raise, model.raise_torque, model.raise_lateral,
+                          model.raise_vertical, model.raise_sin_pitch,
                           control.lift_gain, model.lift_extra, model.lift_cap, tan, Q, tq)
         for i in range(n + 1):
             node_forces(i, b, n, ff, model.mass, model.gravity, model.node_force, F)

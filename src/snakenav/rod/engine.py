@@ -108,6 +108,8 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
     beta_v = model.beta_v
     raise_torque = model.raise_torque
     raise_lateral = model.raise_lateral
+    raise_sin_pitch = model.raise_sin_pitch
+    raise_vertical = model.raise_vertical
     lift_extra = model.lift_extra
     lift_cap = model.lift_cap
     sks_l = model.sks_l
@@ -284,7 +286,7 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
             for i in range(n - 1):
                 for j in range(W):
                     muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque,
-                                  raise_lateral, gnl, lift_extra, lift_cap, tan, Ql, tq)
+                                  raise_lateral, raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq)
             # 4. nodal forces, the ground under each element, contact and friction
             for i in range(n + 1):
                 for j in range(W):

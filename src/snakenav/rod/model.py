@@ -69,6 +69,7 @@ class RodModel:
     lift_amplification: LiftAmplificationSpec = LiftAmplificationSpec()
     lift_extra: np.ndarray | None = None  # (n-1,) extra vertical envelope per unit (zeta - 1) [N m]
     lift_cap: np.ndarray | None = None    # (n-1,) most vertical envelope the gain reaches [N m]
+    raise_vertical: np.ndarray | None = None  # (n-1,) 1 - the vertical wave's factor at full head raising
     bundle: EngineModel | None = None  # the engine's model bundle (set by build_model)
 
     @property
@@ -132,12 +133,13 @@ def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
     if nf.shape != (3, n + 1) or not np.all(np.isfinite(nf)):
         raise ValueError(f"node_force must be a finite (3, {n + 1}) array, got shape {nf.shape}")
     hr = head_raise or HeadRaiseSpec()
-    raise_torque, raise_lateral = hr.profiles(s_head, spec.length, mass.sum() * spec.gravity / spec.length)
+    raise_torque, raise_lateral, raise_vertical = hr.profiles(s_head, spec.length,
+                                                              mass.sum() * spec.gravity / spec.length)
     la = lift_amplification or LiftAmplificationSpec()
     lift_extra, lift_cap = la.profiles(beta_v)
     model = RodModel(spec, ground, l0, D0, mass, J, S, Bm, rot_rate, s_head, beta_l, beta_v,
                      ground.arrays(), nf, bool(clamp_tail), sensing, hr, raise_torque, raise_lateral,
-                     la, lift_extra, lift_cap)
+                     la, lift_extra, lift_cap, raise_vertical)
     return replace(model, bundle=engine_model(model))
 
 

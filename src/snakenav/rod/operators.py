@@ -78,23 +78,31 @@ def muscle_waves(t, ramp, omega, lat_amp, lat_phase, vert_amp, vert_phase):
 
 @kernel
 def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise, raise_torque, raise_lateral,
-                  gain, lift_extra, lift_cap, tan, Q, tq):
+                  raise_vertical, raise_sin_pitch, gain, lift_extra, lift_cap, tan, Q, tq):
     """Muscle couple at the node between elements i and i+1 (lab frame, then local).
 
     m(s, t) = beta(s) sin(omega t - k s - 2 pi Phi) from sin(a - b) = sin a cos b - cos a sin b
     with the spatial part k s precomputed (sks, cks); lateral about +z, vertical about the
     horizontal binormal z x t; + to element i+1, - to element i.  Head raising at activation
-    h = hraise[j] (snakenav.config.HeadRaiseSpec): the lateral couple times 1 - h raise_lateral
-    and a couple -h raise_torque about z x t (negative: it turns the head-side element up).
+    h = hraise[j] (snakenav.config.HeadRaiseSpec): the lateral couple times 1 - h raise_lateral,
+    the vertical wave's couple times 1 - h raise_vertical, and a couple -h raise_torque f about z x t (negative: it turns the head-side element up),
+    f = clip(1 - sin(pitch) / raise_sin_pitch, 0, 1) with sin(pitch) the upward slope of the
+    mean tangent at the node (towards the head): the couple fades out as the node's pitch
+    approaches the largest pitch, so the segment settles raised instead of being turned past
+    vertical (a constant couple flips it over: docs/parameters.md).
     Lift amplification at gain zeta = gain[j] (snakenav.config.LiftAmplificationSpec): the
     vertical envelope beta_v + (zeta - 1) lift_extra, at most lift_cap.
     """
     h = hraise[j]
     env = min(beta_v[i] + (gain[j] - 1.0) * lift_extra[i], lift_cap[i])
     m_l = beta_l[i] * (wave[0, j] * cks_l[i] - wave[1, j] * sks_l[i]) * (1.0 - h * raise_lateral[i])
-    m_v = env * (wave[2, j] * cks_v[i] - wave[3, j] * sks_v[i]) - h * raise_torque[i]
     ax = tan[0, i, j] + tan[0, i + 1, j]
     ay = tan[1, i, j] + tan[1, i + 1, j]
+    az = tan[2, i, j] + tan[2, i + 1, j]
+    up = az / (math.sqrt(ax * ax + ay * ay + az * az) + 1e-12)  # sin(pitch) of the mean tangent
+    f = min(max(1.0 - up / raise_sin_pitch, 0.0), 1.0)
+    m_v = (env * (1.0 - h * raise_vertical[i]) * (wave[2, j] * cks_v[i] - wave[3, j] * sks_v[i])
+           - h * raise_torque[i] * f)
     hinv = m_v / (math.sqrt(ax * ax + ay * ay) + 1e-12)
     mx = -ay * hinv
     my = ax * hinv

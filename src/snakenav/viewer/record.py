@@ -168,13 +168,15 @@ class BodyRecorder:
 
 
 def replay_reach(task, snake, targets: np.ndarray, seeds: np.ndarray, actions: np.ndarray, hz: float,
-                 lanes: int = 8, regime: np.ndarray | None = None):
+                 lanes: int = 8, regime: np.ndarray | None = None, head_raise: np.ndarray | None = None,
+                 lift_gain: np.ndarray | None = None):
     """Replay reach episodes from their actions, recording bodies at ``hz``.
 
     targets (2, S) [m], seeds (S,) the episodes' seeds (the target indices), actions
     (S, steps, 2) and regime (S, steps) (the phase remap used, indices into
-    :data:`snakenav.rl.task.REGIMES`, -1 or None: the task's) as
-    :func:`snakenav.rl.reach.run_targets` records them (actions NaN after an episode ended).
+    :data:`snakenav.rl.task.REGIMES`, -1 or None: the task's), head_raise and lift_gain (S, steps)
+    (the adaptation inputs; NaN or None: 0 and 1) as :func:`snakenav.rl.reach.run_targets`
+    records them (actions NaN after an episode ended).
     Returns (recorder, end_time (S,) [s], com_track (S, steps*K+1, 2) [m]).
     """
     from ..rl.task import REGIMES, NavigationCore  # noqa: PLC0415
@@ -200,6 +202,10 @@ def replay_reach(task, snake, targets: np.ndarray, seeds: np.ndarray, actions: n
     if regime is None:
         regime = np.full(actions.shape[:2], -1)
     regime = np.where(np.asarray(regime) < 0, default, regime).astype(np.int64)
+    adapt = []
+    for arr, off in ((head_raise, 0.0), (lift_gain, 1.0)):
+        arr = np.full(actions.shape[:2], off) if arr is None else np.asarray(arr, dtype=np.float64)
+        adapt.append(np.where(np.isfinite(arr), arr, off))
     t = 0.0
     for k in range(steps):
         a = actions[src, k]
@@ -207,7 +213,10 @@ def replay_reach(task, snake, targets: np.ndarray, seeds: np.ndarray, actions: n
         last = a
         lift, phase = core.controls(a, regime[src, k])
         core.state, out, frames, offsets = advance_recorded(core.model, core.state,
-                                                            Control(lift=lift, phase=phase), T, hz=hz, lanes=W)
+                                                            Control(lift=lift, phase=phase,
+                                                                    head_raise=adapt[0][src, k],
+                                                                    lift_gain=adapt[1][src, k]),
+                                                            T, hz=hz, lanes=W)
         rec.add(t, frames, offsets)
         t += T
         seg = out.com_track[:, :2, :S].transpose(2, 0, 1)  # (S, K, 2)
@@ -230,10 +239,14 @@ def record_reach_bodies(folder, config, task, targets: np.ndarray, examples: np.
         actions, success, failed = data["actions"], data["success"], data["failed"]
         tracks, track_index = data["tracks"], data["track_index"]
         regime = data["regime"] if "regime" in data.files else None
+        head_raise = data["head_raise"] if "head_raise" in data.files else None
+        lift_gain = data["lift_gain"] if "lift_gain" in data.files else None
     idx = np.asarray(config.record_targets or tuple(int(i) for i in examples), dtype=np.int64)
     print(size_note("reach", config.record_bodies, config.time, config.snake.n_elem + 1, idx.size), file=sys.stderr)
     rec, end_time, com = replay_reach(task, config.snake, targets[:, idx], idx, actions[idx], config.record_bodies,
-                                      regime=None if regime is None else regime[idx])
+                                      regime=None if regime is None else regime[idx],
+                                      head_raise=None if head_raise is None else head_raise[idx],
+                                      lift_gain=None if lift_gain is None else lift_gain[idx])
     err = 0.0
     for j, t in enumerate(idx):  # the replay must be the run: compare with the run's own COM tracks
         hit = np.flatnonzero(track_index == t)
