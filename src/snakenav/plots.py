@@ -351,7 +351,9 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
                    interpolation="nearest")
     fig.colorbar(im, ax=ax, label="minimum distance $d_{min}$ [L]")
     if n > 1:
-        ax.contour(axis, axis_y, d_min, levels=[task.success_radius, 1.0], colors=["c", "w"], linewidths=0.8)
+        levels = {float(task.success_radius): "c", 1.0: "w"}  # reached, within 1 L (one line if they coincide)
+        ax.contour(axis, axis_y, d_min, levels=sorted(levels), colors=[levels[k] for k in sorted(levels)],
+                   linewidths=0.8)
     _draw_court_boundary(ax, task, L, (lo, hi, lo_y, hi_y))
     within = float(np.mean(d_min < 1.0))
     ax.set_xlabel("target x [L]")
