@@ -78,6 +78,8 @@ def test_bad_terrain_input_is_one_clear_error(flat_obj, tmp_path, capsys):
          "is off the terrain"),
         (["--terrain", str(flat_obj), "--tail", "4", "0", "--half-width", "6", "--targets", "0", "1", "0", "1"],
          "no terrain surface under"),
+        (["--terrain", str(flat_obj), "--tail", "2.7", "0", "--heading", "1.5708", "--half-width", "6", "--targets",
+          "0", "1", "0", "1"], "of the terrain's edge"),
     ):
         with pytest.raises(SystemExit) as e:
             main(["reach", "--policy", "steer", "--grid", "2", "--time", "2", "--no-progress",

@@ -242,6 +242,12 @@ class TaskSpec:
         tail = np.asarray(self.tail)
         head = tail + snake.length * np.array([math.cos(self.heading), math.sin(self.heading)])
         ground.surface_height(np.array([tail[0], head[0]]), np.array([tail[1], head[1]]))  # names a point off it
+        mid = 0.5 * (tail + head)
+        m = EDGE_MARGIN * snake.length
+        if not (x0 + m <= mid[0] <= x1 - m and y0 + m <= mid[1] <= y1 - m):
+            raise ValueError(f"start pose (tail {tail[0]:g} {tail[1]:g} m, heading {self.heading:g} rad) puts the "
+                             f"snake's middle within {EDGE_MARGIN:g} L of the terrain's edge (indexed region x "
+                             f"{x0:g}..{x1:g}, y {y0:g}..{y1:g} m), where an episode ends as having left the terrain")
 
     def max_steps(self, period: float) -> int:
         k = self.time_limit / period
