@@ -6,8 +6,11 @@
     analytic plane.  Contact cost per element-step = (t_mesh - t_plane) / (B n_elem n_steps):
     the grid index should make it independent of the mesh size (issue 5: at most 2x growth
     from 1e3 to 1e6 triangles).
-(b) Engine speed on the generated asphalt terrain (``asphalt(seed=0)``: 8 L x 8 L at spacing R,
-    ~1e6 triangles) against the analytic plane at the same batch size (issue 5: at least 1/3).
+(b) Engine speed on the generated asphalt terrain (``asphalt(seed=0)``: 10 L x 10 L at spacing R,
+    ~1.6e6 triangles) against the analytic plane at the same batch size (issue 5: at least 1/3).
+(c) The same with lifted gaits (issue 13: at least 1/3 of the plane's speed with the same gait):
+    A = 1 at Phi = 0.25, and A = 1 with lift amplification zeta = 9 (the window's centre), where
+    elements more than 2 R above the ground used to search their cell every step.
 
 Every timing is the median of ``--repeat`` runs after a warm-up call (compilation excluded),
 the plane being timed again, interleaved with the mesh, for every row (the machine is shared,
@@ -41,13 +44,14 @@ def flat_mesh(n_triangles: int, edge: float):
     return heightfield_to_mesh(z, x0=-side / 2, y0=-side / 2, dx=edge)
 
 
-def _runner(ground: Ground, spec: SnakeSpec, snakes: int, sim_time: float):
+def _runner(ground: Ground, spec: SnakeSpec, snakes: int, sim_time: float, lift: float = 0.0, phase: float = 0.0,
+            lift_gain: float = 1.0):
     """A function timing one run of ``sim_time`` s of ``snakes`` snakes crawling from the origin."""
     model = build_model(spec, ground)
     heading = np.linspace(0.0, 2 * np.pi, snakes, endpoint=False)
     start = init_state(model, snakes, tail=(-0.4 * np.cos(heading), -0.4 * np.sin(heading)),
                        heading=heading)
-    ctl = Control.constant(snakes, lift=0.0, phase=0.0)
+    ctl = Control(np.full(snakes, lift), np.full(snakes, phase), lift_gain=np.full(snakes, lift_gain))
     advance(model, start, ctl, spec.period / spec.samples_per_period)  # warm-up (compilation)
 
     def run():
@@ -59,10 +63,11 @@ def _runner(ground: Ground, spec: SnakeSpec, snakes: int, sim_time: float):
 
 
 def time_against_plane(ground: Ground, spec: SnakeSpec, snakes: int, sim_time: float,
-                       repeat: int) -> tuple[dict, float]:
-    """(mesh result, plane wall [s]): medians of ``repeat`` interleaved runs of each."""
-    mesh_run = _runner(ground, spec, snakes, sim_time)
-    plane_run = _runner(Ground(FrictionMap.uniform("anisotropic")), spec, snakes, sim_time)
+                       repeat: int, **gait) -> tuple[dict, float]:
+    """(mesh result, plane wall [s]): medians of ``repeat`` interleaved runs of each (``gait``:
+    lift, phase, lift_gain of every snake)."""
+    mesh_run = _runner(ground, spec, snakes, sim_time, **gait)
+    plane_run = _runner(Ground(FrictionMap.uniform("anisotropic")), spec, snakes, sim_time, **gait)
     walls, plane_walls = [], []
     for _ in range(repeat):
         w, out = mesh_run()
@@ -80,6 +85,7 @@ def main(argv=None) -> int:
     parser.add_argument("--edge", type=float, default=0.07, help="triangle leg of the flat meshes [m]")
     parser.add_argument("--sizes", type=float, nargs="+", default=[1e3, 1e4, 1e5, 1e6])
     parser.add_argument("--json", metavar="FILE", help="also write the raw results here")
+    parser.add_argument("--parts", nargs="+", choices=("a", "b", "c"), default=["a", "b", "c"])
     args = parser.parse_args(argv)
 
     spec = SnakeSpec()
@@ -93,6 +99,17 @@ def main(argv=None) -> int:
                "cpu": cpu_model(), "threads": numba.get_num_threads(), "date": str(date.today()),
                "flat": [], "asphalt": None}
 
+    if "a" in args.parts:
+        _flat_part(args, spec, B, elem_steps, results)
+    if "b" in args.parts or "c" in args.parts:
+        _asphalt_part(args, spec, B, steps, results)
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(results, fh, indent=1)
+    return 0
+
+
+def _flat_part(args, spec, B, elem_steps, results) -> None:
     print("(a) flat meshes, triangle leg %.3g m\n" % args.edge)
     print("| triangles | footprint [m] | max faces/cell | build grid [s] | wall [s] | plane wall [s] "
           "| contact ns / element-step | finite | off-ground element-steps |")
@@ -118,11 +135,27 @@ def main(argv=None) -> int:
     print(f"\ncontact cost growth {first['triangles']:,} -> {last['triangles']:,} triangles: "
           f"{growth:.2f}x (target <= 2x)\n")
 
-    print("(b) generated asphalt terrain asphalt(seed=0) (defaults) vs the analytic plane\n")
+
+def _asphalt_part(args, spec, B, steps, results) -> None:
     mesh = asphalt(0)
     t0 = time.perf_counter()
     grid = build_grid(mesh)
     t_build = time.perf_counter() - t0
+    if "c" in args.parts:
+        print("(c) lifted gaits on asphalt(seed=0) vs the same gait on the analytic plane\n")
+        print("| gait | wall [s] | plane wall [s] | speed / plane | finite |")
+        print("|---|---:|---:|---:|---:|")
+        results["lifted"] = []
+        for name, gait in (("A = 1, Phi = 0.25", dict(lift=1.0, phase=0.25)),
+                           ("A = 1, Phi = 0.25, zeta = 9", dict(lift=1.0, phase=0.25, lift_gain=9.0))):
+            res, t_plane = time_against_plane(Ground(mesh=grid), spec, B, args.sim_time, args.repeat, **gait)
+            ratio = t_plane / res["wall_s"]
+            results["lifted"].append({"gait": name, **res, "plane_wall_s": t_plane, "speed_ratio": ratio})
+            print(f"| {name} | {res['wall_s']:.3f} | {t_plane:.3f} | {ratio:.2f} | {res['finite']}/{B} |")
+        print("\n(target speed ratio >= 1/3)\n")
+    if "b" not in args.parts:
+        return
+    print("(b) generated asphalt terrain asphalt(seed=0) (defaults) vs the analytic plane\n")
     res, t_plane = time_against_plane(Ground(mesh=grid), spec, B, args.sim_time, args.repeat)
     ratio = t_plane / res["wall_s"]
     st = grid_stats(grid)
@@ -136,10 +169,6 @@ def main(argv=None) -> int:
           f"{ratio:.2f} | {res['finite']}/{B} |")
     print(f"\n(grid built in {t_build:.2f} s, {st.mean_faces_per_cell:.3g} faces per cell on average, "
           f"max {st.max_faces_per_cell}; target speed ratio >= 1/3)")
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(results, fh, indent=1)
-    return 0
 
 
 if __name__ == "__main__":
