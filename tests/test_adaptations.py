@@ -159,6 +159,8 @@ def test_reach_combined_on_a_mesh_with_two_materials(tmp_path):
                  "--targets", "-1.5", "1.5", "-1", "1", "--warmup", "1", "--out", str(out), "--no-progress"]) == 0
     cfg = json.loads((out / "config.json").read_text())["config"]
     assert [a["kind"] for a in cfg["switch"]["adaptations"]] == ["head-raising", "lift-amplification"]
+    # the switch's own task names court I: it must not be painted over the terrain's materials
+    assert cfg["task"]["friction"] == "anisotropic"
     data = np.load(out / "reach.npz")
     ran = data["active"] >= 0
     iso = data["active"] == 1

@@ -45,7 +45,10 @@ class CourtTraceConfig:
     policy: str = field(default="switch", metadata=_opt(
         "'switch' (the paper's policy switch), 'head-raising' or 'combined' (the adaptations of Figures 4-5), "
         "a shipped policy name, a policy .zip or run folder", metavar="NAME"))
-    court: str = field(default="court-I", metadata=_opt("friction court or preset", metavar="COURT"))
+    court: str | None = field(default=None, metadata=_opt(
+        "friction court or preset (default: court-I; on a --terrain the faces' own materials, and this names the "
+        "friction of faces without one: a court given here is painted over the terrain by position)",
+        metavar="COURT"))
     half_width: float = field(default=5.0, metadata=_opt("court half-width [L]", metavar="H"))
     target: tuple[float, ...] = field(default=(-4.0, -1.0), metadata=_opt(
         "target X Y [m] (default: the paper's (-5 L, -1.25 L) for L = 0.8 m)", metavar="M"))
@@ -100,7 +103,8 @@ def court_trace(config: CourtTraceConfig) -> Path:
             ld = config.load
             terrain = dict(terrain=config.terrain, terrain_up_axis=ld.up_axis, terrain_scale=ld.scale,
                            terrain_translate=ld.translate, terrain_crop=ld.crop)
-        task = replace(base, friction=config.court, remap=base.remap_regime, target_half_width=config.half_width,
+        court = config.court or ("anisotropic" if config.terrain is not None else "court-I")
+        task = replace(base, friction=court, remap=base.remap_regime, target_half_width=config.half_width,
                        tail=config.tail, heading=config.heading, time_limit=float(config.time), **terrain)
         snake = policy_snake(ctrl.meta)
         task.preflight(snake, command="court-trace")
@@ -178,7 +182,7 @@ def court_trace(config: CourtTraceConfig) -> Path:
                "terrain": config.terrain, "left_terrain": bool(infos[0].get("left_terrain", False))}
     (folder / "trace.json").write_text(json.dumps(summary, indent=2) + "\n")
     from ..plots import plot_court_trace  # noqa: PLC0415
-    where = Path(config.terrain).name if config.terrain else config.court
+    where = Path(config.terrain).name if config.terrain else court
     plot_court_trace(folder / "trace.png", task, core.L, np.load(folder / "trace.npz"), labels, threshold,
                      title=f"{config.policy} on {where}: " + ("reached" if success else "missed") +
                      f" in {t_period[-1]:g} s", mesh=mesh, thresholds=summary["thresholds_N"])

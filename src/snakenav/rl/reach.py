@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import SnakeSpec
+from ..config import FRICTION_PRESETS, SnakeSpec
 from ..ground.loading import MeshLoad
 from .task import NavigationCore, TaskSpec
 
@@ -308,7 +308,12 @@ def _policy_task(controller, config: ReachConfig) -> TaskSpec:
         ld = config.load
         given.update(terrain=config.terrain, terrain_up_axis=ld.up_axis, terrain_scale=ld.scale,
                      terrain_translate=ld.translate, terrain_crop=ld.crop)
-    return replace(base, friction=config.friction or base.friction, remap=base.remap_regime,
+    friction = config.friction or base.friction
+    if config.terrain is not None and config.friction is None and friction not in FRICTION_PRESETS:
+        # a court named by the controller's own task (the switch's court I) must not be painted over
+        # the terrain's materials: faces without a material of their own get the anisotropic class
+        friction = "anisotropic"
+    return replace(base, friction=friction, remap=base.remap_regime,
                    time_limit=time_limit, success_radius=float(config.success_radius), **given)
 
 
