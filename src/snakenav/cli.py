@@ -14,7 +14,8 @@ A subcommand is a module listed in :data:`SUBCOMMANDS` that defines
 * ``HELP``: one line for ``snakenav --help``.
 
 A field whose metadata has ``positional=True`` becomes a positional argument instead, and
-``option="name"`` spells its option ``--name`` instead of the field name.
+``option="name"`` spells its option ``--name`` instead of the field name; ``nargs="?"`` with
+``const`` makes the option's value optional (``--ray`` alone means ``--ray local``).
 A module may instead define its own ``SUBCOMMANDS`` (name -> :class:`Subcommand`), for
 commands with sub-subcommands such as ``snakenav terrain generate``; each entry has the
 same ``Config``/``run``/``HELP`` triple.
@@ -138,6 +139,8 @@ def add_config_options(parser, cls, prefix: str = "", owner: str | None = None,
             kw["type"] = _none_or(tp) if optional else tp
         if "choices" in meta:
             kw["choices"] = meta.pop("choices")
+        if "nargs" in meta:  # an option whose value may be left out (--ray [ADDRESS]): the value is ``const``
+            kw["nargs"], kw["const"] = meta.pop("nargs"), meta.pop("const")
         if tp is not bool and ("metavar" in meta or "choices" not in kw):  # argparse shows the choices
             kw["metavar"] = meta.pop("metavar", f.name.upper())
         if "(default" not in text:

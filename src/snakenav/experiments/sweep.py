@@ -19,6 +19,10 @@ Phi) and ``calibration.json`` (:mod:`snakenav.calibration`: H_s, H_r, H_i, phase
 written when both the anisotropic and the isotropic ground were swept.  ``--record-bodies HZ``
 adds ``bodies.npz`` (every snake's nodes at HZ frames per second, in the rows' order, for
 ``snakenav view``; :mod:`snakenav.viewer.record`).
+
+With ``--ray [ADDRESS]`` each ground's phases run as Ray tasks (split into as many parts as
+the cluster runs at once, one part per ground with ``--record-bodies``; :mod:`snakenav.cluster`):
+each snake's run does not depend on its batch, so the files are those of a local sweep.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from ..cluster import RaySpec
 from ..config import FRICTION_PRESETS, SnakeSpec
 from ..sensing import FPFSpec
 
@@ -70,6 +75,7 @@ class SweepConfig:
         metavar="HZ"))
     snake: SnakeSpec = field(default_factory=SnakeSpec)
     sensing: FPFSpec = field(default_factory=FPFSpec, metadata={"option_prefix": "fpf"})
+    ray: RaySpec = field(default_factory=RaySpec)
 
     def __post_init__(self) -> None:
         if isinstance(self.phases, bool) or not isinstance(self.phases, int) or self.phases < 2:
@@ -121,13 +127,17 @@ class SweepConfig:
         return asdict(self)
 
 
-def sweep_friction(config: SweepConfig, friction: str, bar=None) -> dict[str, np.ndarray]:
-    """Run the K snakes of one friction; per-period H (P, 2, K), heading (P+1, K), COM track."""
+def sweep_friction(config: SweepConfig, friction: str, bar=None, phase: np.ndarray | None = None
+                   ) -> dict[str, np.ndarray]:
+    """Run the K snakes of one friction; per-period H (P, 2, K), heading (P+1, K), COM track.
+
+    ``phase``: a part of ``config.phase_values()`` to run instead of all of them (a Ray task's
+    share; ``bar`` then advances by that part's fraction of each period)."""
     from ..config import FrictionMap  # noqa: PLC0415
     from ..rod.model import Control, Ground, build_model, init_state  # noqa: PLC0415
     from ..viewer.record import BodyRecorder, advance_recorded  # noqa: PLC0415
 
-    phase = config.phase_values()
+    phase = config.phase_values() if phase is None else np.asarray(phase, dtype=np.float64)
     K = phase.size
     from ..config import friction_scale  # noqa: PLC0415
 
@@ -149,7 +159,7 @@ def sweep_friction(config: SweepConfig, friction: str, bar=None) -> dict[str, np
         tracks.append(out.com_track)
         ends.append(out.com_track[-1])
         if bar is not None:
-            bar.update(config.snake.period)
+            bar.update(config.snake.period * K / config.phases)
     return {"phase": phase, "H": np.stack(H), "heading": np.unwrap(np.stack(headings), axis=0),
             "com": np.concatenate(tracks, axis=0), "com_end": np.stack(ends),
             "finite": state.alive.astype(bool), "bodies": bodies}
@@ -178,7 +188,7 @@ def summarize(config: SweepConfig, friction: str, res: dict[str, np.ndarray]) ->
 
 
 PIECES = "pieces"
-_NOT_COMPARED = ("overwrite", "progress", "out")
+_NOT_COMPARED = ("overwrite", "progress", "out", "ray")  # --ray: where it runs, not what it computes
 
 
 def _open_sweep_folder(config: SweepConfig) -> tuple[Path, bool]:
@@ -221,12 +231,58 @@ def _load_piece(path: Path, config: SweepConfig) -> dict[str, Any] | None:
     return res
 
 
+def _sweep_on_ray(config: SweepConfig, folder: Path, cluster, bar) -> dict[str, dict[str, Any]]:
+    """Every ground's results: the saved pieces loaded, the others run as Ray tasks (parts of
+    their phases) and saved as pieces as each ground completes."""
+    done: dict[str, dict[str, Any]] = {}
+    for f in config.frictions:
+        piece = folder / PIECES / f"{f}.npz"
+        res = _load_piece(piece, config) if piece.is_file() else None
+        if res is not None:
+            done[f] = res
+            bar.total -= config.time
+            bar.refresh()
+    todo = [f for f in config.frictions if f not in done]
+    if not todo:
+        return done
+    phase = config.phase_values()
+    n_parts = 1 if config.record_bodies else max(1, min(config.phases, -(-cluster.slots // len(todo))))
+    splits = np.array_split(np.arange(config.phases), n_parts)
+    jobs = [((f, j), {"friction": f, "phase": phase[ix]}, config.time * ix.size / config.phases)
+            for f in todo for j, ix in enumerate(splits)]
+    got: dict[str, dict[int, dict[str, Any]]] = {f: {} for f in todo}
+
+    def collect(key, res) -> None:
+        f, j = key
+        got[f][j] = res
+        if len(got[f]) == n_parts:  # the ground is complete: one piece, as a local run saves it
+            parts = [got[f][i] for i in range(n_parts)]
+            last = {"phase": 0, "H": 2, "heading": 1, "com": 2, "com_end": 2, "finite": 0}
+            res = {k: np.concatenate([p[k] for p in parts], axis=a) for k, a in last.items()}
+            res["bodies"] = parts[0]["bodies"]
+            _save_piece(folder / PIECES / f"{f}.npz", res)
+            from ..runio import run_started  # noqa: PLC0415
+
+            run_started(folder)
+            done[f] = res
+
+    cluster.map(sweep_friction, {"config": config}, jobs, collect, bar=bar, what="sweep part")
+    return done
+
+
 def run_sweep(config: SweepConfig) -> Path:
     """Run the sweep of ``config`` and write its run folder; returns the folder.
 
     Each ground's batch (every phase of it in one engine call) is saved in ``pieces/`` as soon
     as it is done; rerunning the same command on the same ``--out`` resumes from them.
     """
+    from ..cluster import cluster_session  # noqa: PLC0415
+
+    with cluster_session(config.ray, "sweep") as cluster:  # before any file: an unreachable cluster writes nothing
+        return _run_sweep(config, cluster)
+
+
+def _run_sweep(config: SweepConfig, cluster=None) -> Path:
     from tqdm import tqdm  # noqa: PLC0415
 
     from ..calibration import CALIBRATION_NAME, calibrate  # noqa: PLC0415
@@ -248,11 +304,14 @@ def run_sweep(config: SweepConfig) -> Path:
     total = config.time * len(config.frictions)
     with tqdm(total=total, unit="s", desc="simulated time", disable=not config.progress, file=sys.stderr,
               bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s [{elapsed}<{remaining}]") as bar:
+        ready = _sweep_on_ray(config, folder, cluster, bar) if cluster is not None else {}
         for friction in config.frictions:
             bar.set_description(f"{friction}")
             piece = folder / PIECES / f"{friction}.npz"
-            res = _load_piece(piece, config) if piece.is_file() else None
-            if res is None:
+            res = ready.get(friction) or (_load_piece(piece, config) if piece.is_file() else None)
+            if friction in ready:
+                pass  # counted by the Ray tasks' progress, or already loaded there
+            elif res is None:
                 res = sweep_friction(config, friction, bar)
                 _save_piece(piece, res)
                 run_started(folder)

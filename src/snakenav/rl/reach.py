@@ -20,6 +20,10 @@ run, like Figure 2d) and ``trajectories.png`` (example head tracks, like Figure 
 (or ``--record-targets``) at HZ frames per second for ``snakenav view`` and ``snakenav video``
 (:mod:`snakenav.viewer.record`: replayed from the recorded actions after the run; adding it to
 a finished run folder only replays).
+
+With ``--ray [ADDRESS]`` the chunks run as Ray tasks on a cluster (:mod:`snakenav.cluster`,
+docs/cluster.md), each snake seeded by its target's index as here, so the run folder is the
+same bit for bit; the driver saves each finished chunk, and a rerun resumes from them.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from ..cluster import RaySpec
 from ..config import SnakeSpec
 from ..ground.loading import MeshLoad
 from .task import NavigationCore, TaskSpec
@@ -102,6 +107,7 @@ class ReachConfig:
         metavar="FILE"))
     load: MeshLoad = field(default_factory=MeshLoad)
     snake: SnakeSpec = field(default_factory=SnakeSpec)
+    ray: RaySpec = field(default_factory=RaySpec)
 
     def __post_init__(self) -> None:
         from ..viewer.record import check_record_rate  # noqa: PLC0415
@@ -315,9 +321,8 @@ def _file_digest(path) -> str | None:
 
 def run_reach(config: ReachConfig, controller=None) -> Path:
     """Run the test of ``config`` (or of the given ``controller`` object); returns the folder."""
-    from tqdm import tqdm  # noqa: PLC0415
-
-    from ..runio import check_budget, finish_run, open_resumable, out_path, run_started  # noqa: PLC0415
+    from ..cluster import cluster_session  # noqa: PLC0415
+    from ..runio import check_budget, finish_run, open_resumable, out_path  # noqa: PLC0415
     from .policies import PolicyError, load_controller  # noqa: PLC0415
 
     from dataclasses import replace  # noqa: PLC0415
@@ -364,34 +369,14 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     out = out_path(config.out, f"runs/reach-{Path(config.policy).stem}-%Y%m%d-%H%M%S")
     record = {**config.to_dict(), "task": task.to_dict(), "controller": _controller_name(controller),
               "policy_sha256": digest, **config_extra}
-    folder, resume = open_resumable(out, "reach", record, overwrite=config.overwrite, comparable=_comparable)
-    (folder / CHUNKS).mkdir(exist_ok=True)
-
-    L = config.snake.length
-    targets = target_grid(config.grid, square=task.target_square(L))
-    M = targets.shape[1]
-    examples = example_indices(targets, L) if M >= N_EXAMPLES else np.arange(M)
-    starts = list(range(0, M, config.chunk))
-    parts = []
-    with tqdm(total=M * steps, unit="snake-s", disable=not config.progress, file=sys.stderr, dynamic_ncols=True,
-              desc="reach") as bar:
-        for c, s0 in enumerate(starts):
-            path = folder / CHUNKS / f"chunk-{c:04d}.npz"
-            idx = np.arange(s0, min(s0 + config.chunk, M))
-            part = _load_chunk(path, idx) if path.is_file() else None
-            if part is not None:
-                bar.total -= idx.size * steps
-                bar.refresh()
-            else:
-                track = np.flatnonzero(np.isin(idx, examples))
-                t0 = _time.perf_counter()
-                res = run_targets(controller, task, targets[:, idx], snake, track=track, bar=bar, seeds=idx)
-                part = {**res, "index": idx, "track_index": idx[track], "wall_s": np.float64(_time.perf_counter() - t0)}
-                tmp = path.with_suffix(".tmp.npz")
-                np.savez_compressed(tmp, **part)
-                tmp.replace(path)
-                run_started(folder)
-            parts.append(part)
+    with cluster_session(config.ray, "reach") as cluster:  # before any file: an unreachable cluster writes nothing
+        folder, resume = open_resumable(out, "reach", record, overwrite=config.overwrite, comparable=_comparable)
+        (folder / CHUNKS).mkdir(exist_ok=True)
+        L = config.snake.length
+        targets = target_grid(config.grid, square=task.target_square(L))
+        M = targets.shape[1]
+        examples = example_indices(targets, L) if M >= N_EXAMPLES else np.arange(M)
+        parts = _run_chunks(folder, config, controller, task, snake, targets, examples, steps, cluster)
     wall = float(sum(float(p["wall_s"]) for p in parts))  # compute time of every chunk, resumed or not
     folder = _write_results(folder, config, task, targets, parts, wall, resume)
     if config.record_bodies:
@@ -400,6 +385,60 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
         record_reach_bodies(folder, config, task, targets, examples)
     finish_run(folder, "reach")
     return folder
+
+
+def run_chunk(controller, task: TaskSpec, snake: SnakeSpec, targets: np.ndarray, index: np.ndarray,
+              track: np.ndarray, bar=None) -> dict[str, np.ndarray]:
+    """One chunk of a reach as saved in ``chunks/``: :func:`run_targets` of the targets (2, m)
+    with global indices ``index`` (their seeds), the example tracks ``track`` (positions in the
+    chunk), and the chunk's compute time.  The same function runs locally and as a Ray task."""
+    t0 = _time.perf_counter()
+    res = run_targets(controller, task, targets, snake, track=track, bar=bar, seeds=index)
+    return {**res, "index": index, "track_index": index[track], "wall_s": np.float64(_time.perf_counter() - t0)}
+
+
+def _run_chunks(folder: Path, config: ReachConfig, controller, task: TaskSpec, snake: SnakeSpec,
+                targets: np.ndarray, examples: np.ndarray, steps: int, cluster=None) -> list[dict[str, np.ndarray]]:
+    """Every chunk's results, in target order: the saved ones loaded, the others run here in
+    order or, with a ``cluster`` (:class:`snakenav.cluster.Cluster`), as one Ray task each;
+    each finished chunk is saved as it comes in."""
+    from tqdm import tqdm  # noqa: PLC0415
+
+    from ..runio import run_started  # noqa: PLC0415
+
+    M = targets.shape[1]
+    starts = list(range(0, M, config.chunk))
+    parts: dict[int, dict[str, np.ndarray]] = {}
+
+    def save(c: int, part: dict[str, np.ndarray]) -> None:
+        path = folder / CHUNKS / f"chunk-{c:04d}.npz"
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, **part)
+        tmp.replace(path)
+        run_started(folder)
+        parts[c] = part
+
+    with tqdm(total=M * steps, unit="snake-s", disable=not config.progress, file=sys.stderr, dynamic_ncols=True,
+              desc="reach" if cluster is None else f"reach on Ray ({cluster.slots} tasks at once)") as bar:
+        todo = []
+        for c, s0 in enumerate(starts):
+            path = folder / CHUNKS / f"chunk-{c:04d}.npz"
+            idx = np.arange(s0, min(s0 + config.chunk, M))
+            part = _load_chunk(path, idx) if path.is_file() else None
+            if part is not None:
+                bar.total -= idx.size * steps
+                bar.refresh()
+                parts[c] = part
+                continue
+            job = {"targets": targets[:, idx], "index": idx, "track": np.flatnonzero(np.isin(idx, examples))}
+            if cluster is None:
+                save(c, run_chunk(controller, task, snake, **job, bar=bar))
+            else:
+                todo.append((c, job, float(idx.size * steps)))
+        if todo:
+            cluster.map(run_chunk, {"controller": controller, "task": task, "snake": snake}, todo, save, bar=bar,
+                        what="reach chunk")
+    return [parts[c] for c in range(len(starts))]
 
 
 _CHUNK_KEYS = ("final_distance", "min_distance", "time", "success", "failed", "actions", "index", "active", "H1",
@@ -424,7 +463,9 @@ def _load_chunk(path: Path, idx: np.ndarray) -> dict[str, np.ndarray] | None:
 
 
 def _comparable(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in d.items() if k not in ("overwrite", "progress", "out", "record_bodies", "record_targets")}
+    # where it ran (--ray) does not change a result: a local run resumes on a cluster and back
+    return {k: v for k, v in d.items()
+            if k not in ("overwrite", "progress", "out", "record_bodies", "record_targets", "ray")}
 
 
 def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, parts, wall, resumed) -> Path:
@@ -486,4 +527,4 @@ def run(config: ReachConfig) -> None:
 
 HELP = "reachability test of a policy over a grid of targets (heatmap, actions, trajectories)"
 
-__all__ = ["ReachConfig", "run_reach", "run_targets", "target_grid", "example_indices"]
+__all__ = ["ReachConfig", "run_reach", "run_targets", "run_chunk", "target_grid", "example_indices"]
