@@ -23,6 +23,12 @@ $(CUDA_STAMP): $(STAMP)
 	$(PY) -m pip install --quiet -e '.[cuda]'
 	touch $(CUDA_STAMP)
 
+# the Ray extra for the test suite: the --ray tests start their own Ray cluster on this machine
+RAY_STAMP := $(VENV)/.ray-stamp
+$(RAY_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e '.[ray]'
+	touch $(RAY_STAMP)
+
 ## viewer-deps: three.js for `snakenav view` (npm install into .viewer-deps/)
 viewer-deps: $(THREE)
 
@@ -37,7 +43,7 @@ demo: $(STAMP) $(THREE)
 	$(VENV)/bin/snakenav demo --out demo --overwrite
 
 ## test: the test suite (CI runs this)
-test: $(STAMP) $(CUDA_STAMP) $(THREE)
+test: $(STAMP) $(CUDA_STAMP) $(RAY_STAMP) $(THREE)
 	$(PY) -m pytest -q
 
 ## bench: engine throughput against PyElastica 1.0.0 on this machine
