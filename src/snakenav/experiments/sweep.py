@@ -127,23 +127,24 @@ class SweepConfig:
         return asdict(self)
 
 
-def sweep_friction(config: SweepConfig, friction: str, bar=None, phase: np.ndarray | None = None
+def sweep_friction(config: SweepConfig, friction: str, bar=None, index: np.ndarray | None = None
                    ) -> dict[str, np.ndarray]:
     """Run the K snakes of one friction; per-period H (P, 2, K), heading (P+1, K), COM track.
 
-    ``phase``: a part of ``config.phase_values()`` to run instead of all of them (a Ray task's
-    share; ``bar`` then advances by that part's fraction of each period)."""
+    ``index``: the phases (indices into ``config.phase_values()``) to run instead of all of them,
+    a Ray task's share; each snake's sensors are seeded by its phase's index, as in the whole
+    batch, and ``bar`` advances by the share's fraction of each period."""
     from ..config import FrictionMap  # noqa: PLC0415
     from ..rod.model import Control, Ground, build_model, init_state  # noqa: PLC0415
     from ..viewer.record import BodyRecorder, advance_recorded  # noqa: PLC0415
 
-    phase = config.phase_values() if phase is None else np.asarray(phase, dtype=np.float64)
+    phase = config.phase_values() if index is None else config.phase_values()[np.asarray(index)]
     K = phase.size
     from ..config import friction_scale  # noqa: PLC0415
 
     model = build_model(config.snake, Ground(friction=FrictionMap.uniform(friction, **friction_scale(config.snake))),
                         sensing=config.sensing)
-    state = init_state(model, K)
+    state = init_state(model, K, seeds=index)
     control = Control(lift=np.full(K, float(config.lift)), phase=phase)
     mass = model.mass
     com0 = np.einsum("i,cib->cb", mass, state.x) / mass.sum()
@@ -245,10 +246,9 @@ def _sweep_on_ray(config: SweepConfig, folder: Path, cluster, bar) -> dict[str, 
     todo = [f for f in config.frictions if f not in done]
     if not todo:
         return done
-    phase = config.phase_values()
     n_parts = 1 if config.record_bodies else max(1, min(config.phases, -(-cluster.slots // len(todo))))
     splits = np.array_split(np.arange(config.phases), n_parts)
-    jobs = [((f, j), {"friction": f, "phase": phase[ix]}, config.time * ix.size / config.phases)
+    jobs = [((f, j), {"friction": f, "index": ix}, config.time * ix.size / config.phases)
             for f in todo for j, ix in enumerate(splits)]
     got: dict[str, dict[int, dict[str, Any]]] = {f: {} for f in todo}
 

@@ -88,6 +88,21 @@ class SnakeVecEnv(VecEnv):
     def task(self) -> TaskSpec:
         return self.core.task
 
+    @property
+    def sensing(self):
+        """The :class:`snakenav.sensing.FPFSpec` the snakes sense with."""
+        return self.core.sensing
+
+    def slot_rng_states(self) -> list[dict[str, Any]]:
+        """The state of every slot's episode generator (targets, sensor noise), for checkpoints."""
+        return [r.bit_generator.state for r in self.core.rngs]
+
+    def set_slot_rng_states(self, states) -> None:
+        if len(states) != self.num_envs:
+            raise ValueError(f"{len(states)} slot generator states for {self.num_envs} env slots")
+        for r, s in zip(self.core.rngs, states):
+            r.bit_generator.state = s
+
     # -- SB3 VecEnv interface ---------------------------------------------------------------
     def reset(self):
         seeds = self._seeds if any(s is not None for s in self._seeds) else None

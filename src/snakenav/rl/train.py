@@ -20,6 +20,11 @@ steps), 10 M steps in total; every PPO hyper-parameter is an option.  The run fo
 ``--resume RUN`` reloads the newest complete checkpoint and continues to the configured total:
 the step counter and the model continue from it, so at most one checkpoint interval of
 steps is redone after a kill.  Episodes in flight at the kill restart (new targets).
+
+``--ray ADDRESS --workers K`` collects the rollouts in K Ray actors, each stepping a shard of
+the ``n_envs`` snakes (:mod:`snakenav.rl.ray_env`), while the learner stays in this process;
+slot i is seeded ``seed + i`` in any shard, so the run is the local one, and a run resumes
+with any ``--ray`` / ``--workers`` (those of the resuming command; none: locally).
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from ..cluster import RaySpec
 from ..config import SnakeSpec
 from .task import TaskSpec
 
@@ -105,8 +111,12 @@ class TrainConfig:
         "continue the run in this folder from its newest complete checkpoint (other options are ignored "
         "except --total-steps, which may extend it)", metavar="RUN"))
     progress: bool = field(default=True, metadata=_opt("show a progress bar (steps/s, mean episode return)"))
+    workers: int = field(default=1, metadata=_opt(
+        "with --ray: Ray actors that step the n_envs snakes in shards (rollouts in parallel; the learner stays "
+        "here)", metavar="K"))
     task: TaskSpec = field(default_factory=TaskSpec)
     snake: SnakeSpec = field(default_factory=SnakeSpec)
+    ray: RaySpec = field(default_factory=RaySpec)
 
     def __post_init__(self) -> None:
         if self.total_steps is not None:
@@ -130,6 +140,11 @@ class TrainConfig:
             _finite("target_kl", self.target_kl, 0.0, lo_open=True)
         if not self.net_arch or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.net_arch):
             raise ValueError(f"net_arch must be positive layer sizes, got {self.net_arch!r}")
+        _int_at_least("workers", self.workers, 1)
+        if self.workers > 1 and not self.ray.enabled:
+            raise ValueError(f"--workers {self.workers} needs --ray ADDRESS (the workers are Ray actors)")
+        if self.workers > self.n_envs:
+            raise ValueError(f"workers {self.workers} exceeds n_envs {self.n_envs}: every worker needs a snake")
         if self.batch_size > self.n_envs * self.n_steps:
             raise ValueError(f"batch_size {self.batch_size} exceeds the rollout batch n_envs x n_steps = "
                              f"{self.n_envs * self.n_steps}")
@@ -147,6 +162,7 @@ class TrainConfig:
         data["task"] = TaskSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["task"].items()})
         data["snake"] = SnakeSpec.from_dict(data["snake"])
         data["net_arch"] = tuple(data["net_arch"])
+        data["ray"] = RaySpec(**data.get("ray", {}))  # runs from before --ray ran locally
         return cls(**data)
 
 
@@ -155,7 +171,7 @@ def _rng_states(venv) -> dict[str, Any]:
     import torch  # noqa: PLC0415
 
     return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-            "slots": [r.bit_generator.state for r in venv.core.rngs]}
+            "slots": venv.slot_rng_states()}
 
 
 def _set_rng_states(venv, states: dict[str, Any]) -> None:
@@ -166,8 +182,7 @@ def _set_rng_states(venv, states: dict[str, Any]) -> None:
     torch.set_rng_state(states["torch"])
     if len(states["slots"]) != venv.num_envs:
         raise CheckpointError(f"checkpoint has {len(states['slots'])} env slots, the run has {venv.num_envs}")
-    for r, s in zip(venv.core.rngs, states["slots"]):
-        r.bit_generator.state = s
+    venv.set_slot_rng_states(states["slots"])
 
 
 def save_checkpoint(folder: Path, model, vec, venv) -> Path:
@@ -278,16 +293,26 @@ class _Progress:
         return Callback(*args, **kwargs)
 
 
-def _build(config: TrainConfig, folder: Path):
+def _make_venv(config: TrainConfig, cluster=None):
+    """The env slots: one SnakeVecEnv here, or ``config.workers`` Ray actors on ``cluster``."""
+    if cluster is None:
+        from .env import SnakeVecEnv  # noqa: PLC0415
+
+        return SnakeVecEnv(config.n_envs, task=config.task, snake=config.snake, seed=config.seed)
+    from .ray_env import RayVecEnv  # noqa: PLC0415
+
+    return RayVecEnv(cluster, config.n_envs, config.workers, task=config.task, snake=config.snake, seed=config.seed)
+
+
+def _build(config: TrainConfig, folder: Path, cluster=None):
     import torch  # noqa: PLC0415
     from stable_baselines3 import PPO  # noqa: PLC0415
     from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
 
-    from .env import SnakeVecEnv  # noqa: PLC0415
     from .policies import policy_meta  # noqa: PLC0415
 
     torch.set_num_threads(config.torch_threads)
-    venv = SnakeVecEnv(config.n_envs, task=config.task, snake=config.snake, seed=config.seed)
+    venv = _make_venv(config, cluster)
     env = venv
     vec = None
     if config.normalize_reward:
@@ -301,7 +326,7 @@ def _build(config: TrainConfig, folder: Path):
         policy_kwargs={"net_arch": list(config.net_arch), "log_std_init": config.log_std_init},
         seed=config.seed, device="cpu", verbose=0)
     model.snakenav_meta = policy_meta(config.task.to_dict(), {"snake": config.snake.to_dict(),
-                                                              "sensing": asdict(venv.core.sensing),
+                                                              "sensing": asdict(venv.sensing),
                                                               "trained_with": "snakenav train"})
     model.set_logger(_logger(folder, 0))
     return model, vec, venv
@@ -365,16 +390,23 @@ def run_train(config: TrainConfig, argv=None) -> Path:
 
     from ..runio import create_run_folder, out_path, run_started, write_config  # noqa: PLC0415
 
+    from ..cluster import cluster_session  # noqa: PLC0415
+
     if config.resume:
-        return resume_train(config.resume, total_steps=config.total_steps, progress=config.progress)
+        return resume_train(config.resume, total_steps=config.total_steps, progress=config.progress,
+                            ray=config.ray, workers=config.workers)
     preflight(config)
     out = out_path(config.out, f"runs/train-{config.task.friction}-%Y%m%d-%H%M%S")
-    folder = create_run_folder(out, overwrite=config.overwrite, command="train")
-    write_config(folder, "train", config.to_dict(), extra={"argv": list(argv) if argv is not None else None})
-    model, vec, venv = _build(config, folder)
-    save_checkpoint(folder, model, vec, venv)  # step 0: a kill at any time leaves something to resume
-    run_started(folder)
-    return _learn(config, folder, model, vec, venv)
+    with cluster_session(config.ray, "train") as cluster:  # before any file: an unreachable cluster writes nothing
+        folder = create_run_folder(out, overwrite=config.overwrite, command="train")
+        write_config(folder, "train", config.to_dict(), extra={"argv": list(argv) if argv is not None else None})
+        model, vec, venv = _build(config, folder, cluster)
+        try:
+            save_checkpoint(folder, model, vec, venv)  # step 0: a kill at any time leaves something to resume
+            run_started(folder)
+            return _learn(config, folder, model, vec, venv)
+        finally:
+            venv.close()
 
 
 def preflight(config: TrainConfig, done: int = 0) -> None:
@@ -390,10 +422,14 @@ def preflight(config: TrainConfig, done: int = 0) -> None:
                  element_steps=float(remaining) * spec.period / spec.dt * spec.n_elem)
 
 
-def resume_train(run: str | Path, total_steps: int | None = None, progress: bool = True) -> Path:
-    """Continue the run in ``run`` from its newest intact checkpoint (a damaged one is skipped with a warning)."""
-    from ..runio import CONFIG_NAME, lock_run_folder, read_config, run_started  # noqa: PLC0415
-    from .env import SnakeVecEnv  # noqa: PLC0415
+def resume_train(run: str | Path, total_steps: int | None = None, progress: bool = True, ray: RaySpec | None = None,
+                 workers: int = 1) -> Path:
+    """Continue the run in ``run`` from its newest intact checkpoint (a damaged one is skipped with a warning).
+
+    ``ray``, ``workers``: where this segment collects its rollouts (default: here, in one
+    process), whatever the run used before; the rollouts do not depend on it."""
+    from ..cluster import cluster_session  # noqa: PLC0415
+    from ..runio import CONFIG_NAME, read_config  # noqa: PLC0415
 
     folder = Path(run)
     if not folder.is_dir():
@@ -413,8 +449,15 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
     except (ValueError, KeyError, TypeError) as exc:
         raise CheckpointError(f"--resume {str(folder)!r}: its {CONFIG_NAME} is corrupt or from another version "
                               f"({type(exc).__name__}: {exc})") from exc
-    config = replace(config, resume=None, progress=progress,
+    config = replace(config, resume=None, progress=progress, ray=ray or RaySpec(), workers=workers,
                      total_steps=total_steps if total_steps is not None else config.total_steps)
+    with cluster_session(config.ray, "train") as cluster:  # before the lock: an unreachable cluster changes nothing
+        return _resume(folder, config, cluster)
+
+
+def _resume(folder: Path, config: TrainConfig, cluster=None) -> Path:
+    from ..runio import lock_run_folder, run_started  # noqa: PLC0415
+
     lock_run_folder(folder)
     try:
         checkpoints(folder)
@@ -422,14 +465,26 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
         print(f"snakenav train: {str(folder)!r} has no checkpoint yet; starting the run again from its config",
               file=sys.stderr)
         preflight(config)
-        model, vec, venv = _build(config, folder)
-        save_checkpoint(folder, model, vec, venv)
-        run_started(folder)
-        return _learn(config, folder, model, vec, venv)
+        model, vec, venv = _build(config, folder, cluster)
+        try:
+            save_checkpoint(folder, model, vec, venv)
+            run_started(folder)
+            return _learn(config, folder, model, vec, venv)
+        finally:
+            venv.close()
     import torch  # noqa: PLC0415
 
     torch.set_num_threads(config.torch_threads)
-    venv = SnakeVecEnv(config.n_envs, task=config.task, snake=config.snake, seed=config.seed)
+    venv = _make_venv(config, cluster)
+    try:
+        return _resume_from_checkpoints(folder, config, venv)
+    finally:
+        venv.close()
+
+
+def _resume_from_checkpoints(folder: Path, config: TrainConfig, venv) -> Path:
+    from ..runio import run_started  # noqa: PLC0415
+
     ckpt = model = vec = saved = None
     for candidate in checkpoints(folder):
         try:
@@ -455,10 +510,10 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
     venv._reset_seeds()
     model._last_obs = None
     meta = dict(getattr(model, "snakenav_meta", {}) or {})
-    if meta.get("sensing") != asdict(venv.core.sensing):  # record the sensing the policy trains with from now on
+    if meta.get("sensing") != asdict(venv.sensing):  # record the sensing the policy trains with from now on
         meta.setdefault("sensing_history", []).append({"from_step": int(model.num_timesteps),
-                                                       "sensing": asdict(venv.core.sensing)})
-        meta["sensing"] = asdict(venv.core.sensing)
+                                                       "sensing": asdict(venv.sensing)})
+        meta["sensing"] = asdict(venv.sensing)
     model.snakenav_meta = meta
     model.set_logger(_logger(folder, int(model.num_timesteps)))
     print(f"snakenav train: resuming {str(folder)!r} from {ckpt.name} ({saved['num_timesteps']} steps) "

@@ -1,0 +1,93 @@
+"""``snakenav sweep --ray`` and ``snakenav train --ray --workers 2`` on a two-node Ray cluster
+(``ray.cluster_utils.Cluster``, one CPU per node, both on this machine): the sweep's files are the
+local sweep's; two PPO iterations with two rollout actors (one per node) train the very weights
+a local run trains, and a run resumed on the cluster continues as a local resume does."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+ray = pytest.importorskip("ray")
+pytest.importorskip("stable_baselines3")
+
+from snakenav.cli import main  # noqa: E402
+from snakenav.rl.task import TaskSpec  # noqa: E402
+from snakenav.rl.train import TrainConfig, resume_train, run_train  # noqa: E402
+
+SWEEP = ["sweep", "--frictions", "isotropic", "--phases", "5", "--time", "2", "--window", "1", "--no-progress"]
+# 4 snakes x 8 steps per rollout: 32 steps per PPO iteration
+SMALL = dict(n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False,
+             task=TaskSpec(time_limit=8.0))
+
+
+@pytest.fixture(scope="module")
+def two_nodes():
+    from ray.cluster_utils import Cluster
+
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
+    cluster.add_node(num_cpus=1)
+    cluster.wait_for_nodes()
+    ray.init(address=cluster.address, log_to_driver=False)
+    assert len([n for n in ray.nodes() if n["Alive"]]) == 2
+    yield cluster
+    ray.shutdown()
+    cluster.shutdown()
+
+
+def _params(folder):
+    from stable_baselines3 import PPO
+
+    model = PPO.load(folder / "model.zip", device="cpu")
+    return model.num_timesteps, {k: v.clone() for k, v in model.policy.state_dict().items()}
+
+
+def _same_params(a, b) -> bool:
+    return a[0] == b[0] and a[1].keys() == b[1].keys() and all(bool((a[1][k] == b[1][k]).all()) for k in a[1])
+
+
+def test_sweep_on_two_nodes_equals_the_local_sweep(two_nodes, tmp_path):
+    local, remote = tmp_path / "local", tmp_path / "ray"
+    assert main([*SWEEP, "--out", str(local)]) == 0
+    assert main([*SWEEP, "--ray", "auto", "--out", str(remote)]) == 0  # one ground in two parts, one per node
+    assert (remote / "sweep.csv").read_bytes() == (local / "sweep.csv").read_bytes()
+    with np.load(local / "tracks.npz") as a, np.load(remote / "tracks.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for k in a.files:
+            assert np.array_equal(a[k], b[k]), k
+    assert (remote / "pieces" / "isotropic.npz").is_file()
+
+
+def test_ppo_with_two_rollout_actors_trains_the_local_weights_and_resumes(two_nodes, tmp_path):
+    local, remote = tmp_path / "local", tmp_path / "ray"
+    run_train(TrainConfig(total_steps=32, out=str(local), **SMALL))
+    train = ["train", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16", "--n-epochs", "2", "--checkpoint-every",
+             "32", "--time-limit", "8", "--no-progress", "--ray", "auto", "--workers", "2"]
+    assert main([*train, "--total-steps", "32", "--out", str(remote)]) == 0
+    first = _params(local)
+    assert first[0] == 32 and _same_params(_params(remote), first)  # one PPO iteration, the same weights
+    # the second iteration after a resume, on the cluster and locally (a resume starts new episodes)
+    resume_train(local, total_steps=64, progress=False)
+    assert main([*train, "--resume", str(remote), "--total-steps", "64"]) == 0
+    second = _params(local)
+    assert second[0] == 64 and _same_params(_params(remote), second)
+    assert not _same_params(second, first)  # the comparison can tell two trainings apart
+    assert sorted(p.name for p in (remote / "checkpoints").glob("step-*")) == \
+        ["step-000000000", "step-000000032", "step-000000064"]
+    # and a run started on the cluster resumes locally, from any checkpoint, as it resumes there
+    shutil.rmtree(remote / "checkpoints" / "step-000000064")
+    (remote / "model.zip").unlink()
+    resume_train(remote, total_steps=64, progress=False)
+    assert _same_params(_params(remote), second)
+
+
+def test_bad_worker_counts_are_usage_errors(tmp_path, capsys):
+    for argv, says in ((["--workers", "0", "--ray"], "workers must be an integer >= 1"),
+                       (["--workers", "2"], "--workers 2 needs --ray ADDRESS"),
+                       (["--workers", "5", "--n-envs", "4", "--batch-size", "16", "--ray"], "workers 5 exceeds n_envs 4")):
+        with pytest.raises(SystemExit) as exc:
+            main(["train", *argv, "--out", str(tmp_path / "never")])
+        assert exc.value.code == 2 and says in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
