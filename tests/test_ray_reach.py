@@ -157,3 +157,24 @@ def test_bad_addresses_and_a_missing_ray_are_clear_errors(tmp_path, capsys, monk
     assert len(err.splitlines()) == 1 and not (tmp_path / "none").exists()
     with cluster_session(RaySpec(), "reach") as none:  # no --ray: no Ray at all
         assert none is None
+
+
+def test_reproduce_on_ray_writes_the_stage_folders_of_a_local_run(cluster, tmp_path):
+    """A whole stage (court-I-trace) as one Ray task, a reach stage with its chunks on Ray."""
+    only = ["reproduce", "--scale", "smoke", "--only", "court-I-trace", "flat-anisotropic"]
+    local, remote = tmp_path / "local", tmp_path / "ray"
+    assert main([*only, "--out", str(local)]) == 0
+    assert main([*only, "--ray", "--out", str(remote)]) == 0
+    assert (remote / "flat-anisotropic" / "targets.csv").read_bytes() == \
+        (local / "flat-anisotropic" / "targets.csv").read_bytes()
+    trace = {p.name for p in (remote / "court-I-trace").iterdir()}
+    assert trace == {p.name for p in (local / "court-I-trace").iterdir()} - {".snakenav.lock"}
+    assert (remote / "court-I-trace" / "trace.json").read_bytes() == (local / "court-I-trace" / "trace.json").read_bytes()
+    with np.load(remote / "court-I-trace" / "trace.npz") as a, np.load(local / "court-I-trace" / "trace.npz") as b:
+        assert sorted(a.files) == sorted(b.files) and all(np.array_equal(a[k], b[k]) for k in a.files)
+    config = json.loads((remote / "court-I-trace" / "config.json").read_text())
+    assert config["config"]["out"] == str(remote / "court-I-trace")  # not the worker's scratch folder
+    from snakenav.runio import run_is_complete
+
+    assert run_is_complete(remote / "court-I-trace") and (remote / "report.md").is_file()
+    assert main([*only, "--ray", "--out", str(remote)]) == 0  # finished stages are not redone

@@ -125,6 +125,11 @@ class Cluster:
         when a snake finishes early).  A task's exception is raised here as itself; a task
         lost ``spec.retries + 1`` times (its worker or node died) raises ClusterError.
         """
+        self.submit(fn, shared, jobs, what).wait(on_done, bar)
+
+    def submit(self, fn: Callable[..., Any], shared: dict[str, Any],
+               jobs: Iterable[tuple[Any, dict[str, Any], float]], what: str = "task") -> "Batch":
+        """Send the tasks of :meth:`map` and return at once; :meth:`Batch.wait` collects them."""
         ray = self.ray
         board = ray.remote(num_cpus=0)(ProgressBoard).remote()
         ref_shared = ray.put(shared)
@@ -135,6 +140,18 @@ class Cluster:
         for key, kwargs, share in jobs:
             pending[body.remote(fn, ref_shared, kwargs, board, key, self.spec.cpus, share)] = key
             units[key] = float(share)
+        return Batch(self, board, pending, units, what)
+
+
+class Batch:
+    """Tasks sent by :meth:`Cluster.submit`, not collected yet."""
+
+    def __init__(self, cluster: Cluster, board, pending: dict[Any, Any], units: dict[Any, float], what: str):
+        self.cluster, self.board, self.pending, self.units, self.what = cluster, board, pending, units, what
+
+    def wait(self, on_done: Callable[[Any, Any], None], bar=None) -> None:
+        """Collect every task as :meth:`Cluster.map` describes; cancels the rest on an error."""
+        ray, spec, pending, units = self.cluster.ray, self.cluster.spec, self.pending, self.units
         base_n = bar.n if bar is not None else 0.0
         base_total = (bar.total - sum(units.values())) if bar is not None else 0.0
         finished: dict[Any, tuple[float, float]] = {}  # key -> (done, lowered by)
@@ -149,21 +166,28 @@ class Cluster:
                         raise exc.as_instanceof_cause() from None
                     except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
                             ray.exceptions.ObjectLostError) as exc:
-                        raise ClusterError(f"{what} {key} was lost {self.spec.retries + 1} times on the Ray cluster "
+                        raise ClusterError(f"{self.what} {key} was lost {spec.retries + 1} times on the Ray cluster "
                                            f"(its worker or node died: {type(exc).__name__}); rerun the same "
                                            f"command to resume from the finished ones") from None
                     finished[key] = (done, lowered)
                     on_done(key, result)
                 if bar is not None:
-                    reported = ray.get(board.read.remote())
+                    reported = ray.get(self.board.read.remote())
                     now = {**{k: v for k, v in reported.items() if k in units}, **finished}
                     bar.total = base_total + sum(units[k] - now.get(k, (0.0, 0.0))[1] for k in units)
                     bar.n = base_n + sum(v[0] for v in now.values())
                     bar.refresh()
         finally:
-            for ref in pending:
-                ray.cancel(ref, force=True)
-            ray.kill(board)
+            self.cancel()
+
+    def cancel(self) -> None:
+        """Stop the tasks not collected yet (after an error or an interrupt)."""
+        for ref in self.pending:
+            self.cluster.ray.cancel(ref, force=True)
+        self.pending = {}
+        if self.board is not None:
+            self.cluster.ray.kill(self.board)
+            self.board = None
 
 
 class ProgressBoard:
@@ -254,4 +278,4 @@ def cluster_session(spec: RaySpec | None, command: str) -> Iterator[Cluster | No
         ray.shutdown()
 
 
-__all__ = ["RaySpec", "Cluster", "ClusterError", "cluster_session", "check_address", "import_ray", "RAY_INSTALL"]
+__all__ = ["RaySpec", "Cluster", "Batch", "ClusterError", "cluster_session", "check_address", "import_ray", "RAY_INSTALL"]

@@ -16,6 +16,12 @@ which this release does not have yet: their rows say so.
 self-contained ``report.html`` (figures embedded), puts every headline number beside the
 paper's (``snakenav/data/paper.json``) with the protocol, the difference, the wall time and the
 machine of each stage, the commit and the calibration used.
+
+``--ray [ADDRESS]`` runs the stages on a Ray cluster (:mod:`snakenav.cluster`): the stages that
+do not split (``calibrate``, ``court-trace``) go out first, each as one task that runs its
+command in a scratch folder on a worker and returns the folder's files, which the driver writes
+into ``--out``; meanwhile the driver runs the ``sweep`` and ``reach`` stages one after the other
+with ``--ray``, their chunks spread over the cluster.  The stage folders are those of a local run.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
+
+from ..cluster import RaySpec
 
 SCALES = ("quick", "full", "smoke")
 STATE = "reproduce.json"
@@ -47,6 +55,7 @@ class ReproduceConfig:
     only: tuple[str, ...] = field(default=(), metadata=_opt(
         "run only these stages (names as in the report); the report still lists every stage", metavar="STAGE"))
     progress: bool = field(default=False, metadata=_opt("show each stage's own progress bar"))
+    ray: RaySpec = field(default_factory=RaySpec)
 
     def __post_init__(self) -> None:
         if self.scale not in SCALES:
@@ -164,13 +173,23 @@ def _command(stage: Stage, folder: Path, progress: bool) -> list[str]:
     return argv
 
 
-def run_stage(stage: Stage, root: Path, progress: bool) -> float:
-    """Run (or resume) one stage with its own command; returns its wall time [s]."""
+CHUNKED = ("sweep", "reach")  # the commands that spread their own chunks over a cluster
+
+
+def _ray_options(ray: RaySpec) -> list[str]:
+    return ["--ray", ray.address, "--ray-cpus", str(ray.cpus), "--ray-retries", str(ray.retries)]
+
+
+def run_stage(stage: Stage, root: Path, progress: bool, ray: RaySpec | None = None) -> float:
+    """Run (or resume) one stage with its own command (with ``ray``: its chunks on the cluster
+    it is connected to); returns its wall time [s]."""
     from ..cli import main  # noqa: PLC0415
     from ..runio import CONFIG_NAME, InputError, read_marker  # noqa: PLC0415
 
     folder = root / stage.name
     argv = _command(stage, folder, progress)
+    if ray is not None and ray.enabled and stage.argv[0] in CHUNKED:
+        argv += _ray_options(ray)
     marker = read_marker(folder) if folder.exists() else None
     if marker is not None and stage.argv[0] in ("calibrate", "court-trace") and (folder / CONFIG_NAME).is_file():
         argv.append("--overwrite")  # these commands do not resume: a partial run starts again
@@ -184,10 +203,68 @@ def run_stage(stage: Stage, root: Path, progress: bool) -> float:
     return time.perf_counter() - t0
 
 
+def _remote_argv(stage: Stage) -> list[str]:
+    """The stage's command without its ``--out`` (a Ray worker writes into a scratch folder)."""
+    argv = _command(stage, Path("."), False)
+    i = argv.index("--out")
+    return argv[:i] + argv[i + 2:]
+
+
+def stage_files(argv: list[str], bar=None) -> dict[str, Any]:
+    """Run ``snakenav ARGV --out SCRATCH`` (a Ray task's work: one whole stage) and return the
+    run folder's files (relative path -> bytes) with the wall time [s]."""
+    import tempfile  # noqa: PLC0415
+
+    from ..cli import main  # noqa: PLC0415
+    from ..runio import LOCK_NAME, InputError  # noqa: PLC0415
+
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="snakenav-stage-") as tmp:
+        out = Path(tmp) / "run"
+        try:
+            main([*argv, "--out", str(out)])
+        except SystemExit as exc:
+            if exc.code:
+                raise InputError(f"`snakenav {' '.join(argv)}` exited with status {exc.code} on a Ray worker "
+                                 f"(its error is in the worker's log above)") from None
+        files = {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*"))
+                 if p.is_file() and p.name != LOCK_NAME}
+    return {"files": files, "wall_s": time.perf_counter() - t0}
+
+
+def _write_stage_folder(folder: Path, files: dict[str, bytes]) -> None:
+    """A stage's files from a Ray worker, written as the folder its command would have written
+    here (its config's ``out`` says this folder, not the worker's scratch one)."""
+    import shutil  # noqa: PLC0415
+
+    from ..runio import CONFIG_NAME, MARKER_NAME, atomic_write_bytes  # noqa: PLC0415
+
+    shutil.rmtree(folder, ignore_errors=True)  # an interrupted earlier try (these commands do not resume)
+    for rel, data in files.items():
+        if rel == MARKER_NAME:
+            continue  # last: the folder counts as complete only once every file is in place
+        if rel == CONFIG_NAME:
+            record = json.loads(data)
+            record.get("config", {})["out"] = str(folder)
+            data = (json.dumps(record, indent=2) + "\n").encode()
+        (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(folder / rel, data)
+    if MARKER_NAME in files:
+        atomic_write_bytes(folder / MARKER_NAME, files[MARKER_NAME])
+
+
 def reproduce(config: ReproduceConfig) -> Path:
-    from ..runio import check_out_path, run_is_complete  # noqa: PLC0415
+    from ..cluster import cluster_session  # noqa: PLC0415
+    from ..runio import check_out_path  # noqa: PLC0415
 
     root = check_out_path(config.out)
+    with cluster_session(config.ray, "reproduce") as cluster:  # before any file: an unreachable cluster writes nothing
+        return _reproduce(config, root, cluster)
+
+
+def _reproduce(config: ReproduceConfig, root: Path, cluster=None) -> Path:
+    from ..runio import run_is_complete  # noqa: PLC0415
+
     root.mkdir(parents=True, exist_ok=True)
     state = _load_state(root)
     if state.get("scale") not in (None, config.scale):
@@ -199,19 +276,45 @@ def reproduce(config: ReproduceConfig) -> Path:
     state.setdefault("stages", {})
     todo = stages(config.scale)
     chosen = [s for s in todo if not config.only or s.name in config.only]
+
+    def record(stage: Stage, wall: float) -> None:
+        prev = state["stages"].get(stage.name, {})
+        state["stages"][stage.name] = {"command": "snakenav " + " ".join(_command(stage, root / stage.name, False)),
+                                       "wall_s": prev.get("wall_s", 0.0) + wall, "figure": stage.figure}
+        _save_state(root, state)
+
+    sent, batch = {}, None
     for k, stage in enumerate(chosen, 1):
         folder = root / stage.name
         cmd = "snakenav " + " ".join(_command(stage, folder, False))
         if run_is_complete(folder):
             print(f"[{k}/{len(chosen)}] {stage.name}: done ({folder})", file=sys.stderr)
-            continue
-        print(f"[{k}/{len(chosen)}] {stage.name} (Figure {stage.figure}): {cmd}  (about "
-              f"{max(stage.estimate_s / 60, 0.1):.1f} min on 2 cores)", file=sys.stderr, flush=True)
-        wall = run_stage(stage, root, config.progress)
-        prev = state["stages"].get(stage.name, {})
-        state["stages"][stage.name] = {"command": cmd, "wall_s": prev.get("wall_s", 0.0) + wall,
-                                       "figure": stage.figure}
-        _save_state(root, state)
+        elif cluster is not None and stage.argv[0] not in CHUNKED:
+            print(f"[{k}/{len(chosen)}] {stage.name} (Figure {stage.figure}): {cmd}  (one Ray task)", file=sys.stderr)
+            sent[stage.name] = stage
+    try:
+        if sent:  # the whole stages go out first and run beside the chunked stages below
+            batch = cluster.submit(stage_files, {}, [(name, {"argv": _remote_argv(s)}, 0.0) for name, s in sent.items()],
+                                   what="stage")
+        for k, stage in enumerate(chosen, 1):
+            folder = root / stage.name
+            if stage.name in sent or run_is_complete(folder):
+                continue
+            cmd = "snakenav " + " ".join(_command(stage, folder, False))
+            print(f"[{k}/{len(chosen)}] {stage.name} (Figure {stage.figure}): {cmd}  (about "
+                  f"{max(stage.estimate_s / 60, 0.1):.1f} min on 2 cores{', chunks on Ray' if cluster else ''})",
+                  file=sys.stderr, flush=True)
+            record(stage, run_stage(stage, root, config.progress, config.ray))
+        if batch is not None:
+            def done(name: str, res: dict[str, Any]) -> None:
+                _write_stage_folder(root / name, res["files"])
+                record(sent[name], res["wall_s"])
+                print(f"{name}: done on Ray ({root / name})", file=sys.stderr)
+
+            batch.wait(done)
+    finally:
+        if batch is not None:
+            batch.cancel()
     write_report(root, config.scale, todo, state)
     return root
 
