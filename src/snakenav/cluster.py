@@ -267,7 +267,9 @@ def cluster_session(spec: RaySpec | None, command: str) -> Iterator[Cluster | No
                  configure_logging=True)
     except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
         hint = ("no cluster runs on this machine: start one with `ray start --head`, or give --ray local"
-                if address == "auto" else "see docs/cluster.md")
+                if address == "auto" else "a cluster with token authentication, the default of `ray start --head` "
+                "since Ray 2.59, needs RAY_AUTH_MODE=token here and its token in ~/.ray/auth_token or "
+                "$RAY_AUTH_TOKEN; docs/cluster.md")
         msg = " ".join(str(exc).split()) or type(exc).__name__
         raise ClusterError(f"cannot reach the Ray cluster at {address!r}: {msg[:300]} ({hint})") from None
     print(f"snakenav {command}: on Ray ({address}): {int(ray.cluster_resources().get('CPU', 0))} CPUs, "
