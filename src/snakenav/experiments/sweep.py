@@ -308,16 +308,16 @@ def _run_sweep(config: SweepConfig, cluster=None) -> Path:
         for friction in config.frictions:
             bar.set_description(f"{friction}")
             piece = folder / PIECES / f"{friction}.npz"
-            res = ready.get(friction) or (_load_piece(piece, config) if piece.is_file() else None)
-            if friction in ready:
-                pass  # counted by the Ray tasks' progress, or already loaded there
-            elif res is None:
-                res = sweep_friction(config, friction, bar)
-                _save_piece(piece, res)
-                run_started(folder)
-            else:
-                bar.total -= config.time
-                bar.refresh()
+            res = ready.get(friction)  # on Ray: run or loaded there, and counted on the bar
+            if res is None:
+                res = _load_piece(piece, config) if piece.is_file() else None
+                if res is None:
+                    res = sweep_friction(config, friction, bar)
+                    _save_piece(piece, res)
+                    run_started(folder)
+                else:
+                    bar.total -= config.time
+                    bar.refresh()
             results[friction] = res
             rows.extend(summarize(config, friction, res))
             for r in rows[-config.phases:]:
