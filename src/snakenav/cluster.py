@@ -174,9 +174,11 @@ class Batch:
                 if bar is not None:
                     reported = ray.get(self.board.read.remote())
                     now = {**{k: v for k, v in reported.items() if k in units}, **finished}
-                    bar.total = base_total + sum(units[k] - now.get(k, (0.0, 0.0))[1] for k in units)
-                    bar.n = base_n + sum(v[0] for v in now.values())
-                    bar.refresh()
+                    total = base_total + sum(units[k] - now.get(k, (0.0, 0.0))[1] for k in units)
+                    n = base_n + sum(v[0] for v in now.values())
+                    if (n, total) != (bar.n, bar.total):  # redraw on news only (a log file gets no repeats)
+                        bar.total, bar.n = total, n
+                        bar.refresh()
         finally:
             self.cancel()
 
