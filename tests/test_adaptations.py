@@ -189,3 +189,24 @@ def test_an_episode_ends_when_the_snake_leaves_the_terrain(tmp_path):
     info = infos[0]
     assert term[0] and info.get("left_terrain") and not info["failed"] and not info["success"]
     assert core.com[0, 0] > box[1]
+
+
+def test_court_trace_on_a_terrain_keeps_its_materials_and_records_the_reflexes(tmp_path):
+    """The combined controller's trace on a two-material mesh: the ground under the snake is the
+    faces' class (x < 0 isotropic, else anisotropic; court I would make the start anisotropic and
+    x = 1.5 m isotropic), and the reflex inputs are recorded per period."""
+    from snakenav.ground.generators import heightfield_to_mesh
+    from snakenav.ground.mesh import save_obj
+
+    path = tmp_path / "two.obj"
+    x = np.arange(61) * 0.1 - 3.0
+    cls = np.where(np.add.outer(np.zeros(60), x[:-1] + 0.05) < 0.0, "isotropic", "anisotropic")
+    save_obj(heightfield_to_mesh(np.zeros((61, 61)), x0=-3.0, y0=-3.0, dx=0.1, class_map=cls), path)
+    out = tmp_path / "trace"
+    assert main(["court-trace", "--policy", "combined", "--terrain", str(path), "--tail", "-1.8", "0",
+                 "--target", "1.5", "1.5", "--half-width", "2.5", "--time", "3", "--out", str(out)]) == 0
+    d = np.load(out / "trace.npz")
+    assert set(np.unique(d["ground"])) == {"isotropic"}  # the snake lies on the faces' sand, x < 0
+    assert d["head_raise"].shape == d["lift_gain"].shape == (3,) and np.all(d["lift_gain"] >= 1)
+    s = json.loads((out / "trace.json").read_text())
+    assert s["terrain"] == str(path) and s["threshold_H_s_N"] == pytest.approx(s["thresholds_N"]["H_s"])

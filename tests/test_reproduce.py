@@ -56,6 +56,9 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
     for row in ROWS:
         assert row in report, row
     assert "86.2 %" in report and "81.1 %" in report and "20.8 %" in report and "0.4375 N" in report
+    assert (out / "terrains" / "asphalt-seed1-2.4m.obj").is_file()  # generated once for both asphalt stages
+    asphalt = [ln for ln in report.splitlines() if "| asphalt-head-raising |" in ln]
+    assert asphalt and "not run" not in asphalt[0] and "/4)" in asphalt[0], asphalt  # a result of 2 x 2 targets
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") >= 5 and "http" not in html.split("<body>")[1].split("Figures")[0]
     state = json.loads((out / "reproduce.json").read_text())

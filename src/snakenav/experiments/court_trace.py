@@ -169,7 +169,9 @@ def court_trace(config: CourtTraceConfig) -> Path:
                         hhat_lateral=hhat, t_period=t_period, H=H, active=active, actions=acts, t_sample=t_sample,
                         com=com, ground=ground.astype("U16"), target=target[:, 0],
                         head_raise=np.asarray(head_raise), lift_gain=np.asarray(lift_gain), head_z=np.asarray(head_z))
-    threshold = getattr(ctrl, "threshold", core.calibration.H_s)
+    from ..control import PolicySwitch  # noqa: PLC0415
+    # the switch's own H_s (it may differ from the calibration's); head raising's threshold is H_r, not H_s
+    threshold = ctrl.threshold if isinstance(ctrl, PolicySwitch) else core.calibration.H_s
     # the decision of period k is taken at its start, k T
     switches = [float(k * core.T) for k in range(1, active.size) if active[k] != active[k - 1]]
     summary = {"success": success, "failed": failed, "time_s": float(t_period[-1]),

@@ -3,15 +3,18 @@
 Each stage is an ordinary run folder inside ``--out``, made by the same command a user would
 type (the report names it): the pre-training sweep and calibration (Figure 2a), the closed-loop
 thresholds, flat reachability of both shipped policies (Figure 2c-f), the court I trace
-(Figure 3b), the policy switch and the fresh policies on courts I-IV (Figure 3c, e).  A stage
-whose folder is complete is not redone; an interrupted one is rerun with its command, which
-resumes (``reach``, ``sweep``) or starts it again (``calibrate``, ``court-trace``).  The asphalt
-(Figure 4) and complex-terrain (Figure 5) experiments need head raising and lift amplification,
-which this release does not have yet: their rows say so.
+(Figure 3b), the policy switch and the fresh policies on courts I-IV (Figure 3c, e), the
+anisotropic policy without and with head raising on the generated asphalt (Figure 4d) and the
+combined controller on the gravel ground with its sandy basin (Figure 5e).  A stage whose folder
+is complete is not redone; an interrupted one is rerun with its command, which resumes
+(``reach``, ``sweep``) or starts it again (``calibrate``, ``court-trace``).  The terrains are
+generated once, seeded, into ``DIR/terrains/`` (``snakenav terrain generate NAME --seed 1``) by
+the first stage that needs them.
 
 ``--scale full`` uses the paper's protocol where it fits (49 x 49 flat grids, 40 s; court I
-41 x 41 instead of 81 x 81, which is about 2.5 h per map on one core; courts II-IV 17 x 17);
-``quick`` runs the whole chain on small grids in about 10 minutes on the 2-core machine;
+41 x 41 instead of 81 x 81, which is about 2.5 h per map on one core; courts II-IV 17 x 17;
+the asphalt 25 x 25 instead of 49 x 49, 60 s; the complex terrain 17 x 17, 100 s, as the
+paper); ``quick`` runs the whole chain on small grids in about 15 minutes on the 2-core machine;
 ``smoke`` (for the test suite) on the smallest.  The report, ``report.md`` and a
 self-contained ``report.html`` (figures embedded), puts every headline number beside the
 paper's (``snakenav/data/paper.json``) with the protocol, the difference, the wall time and the
@@ -50,7 +53,7 @@ class ReproduceConfig:
 
     out: str = field(default="reproduce", metadata=_opt("folder of the stages and the report", metavar="DIR"))
     scale: str = field(default="quick", metadata=_opt(
-        "quick (about 10 min on 2 cores), full (the paper's protocol where it fits) or smoke (tests)",
+        "quick (about 15 min on 2 cores), full (the paper's protocol where it fits) or smoke (tests)",
         choices=SCALES))
     only: tuple[str, ...] = field(default=(), metadata=_opt(
         "run only these stages (names as in the report); the report still lists every stage", metavar="STAGE"))
@@ -73,6 +76,7 @@ class Stage:
     argv: tuple[str, ...]           # the command, without --out
     estimate_s: float               # rough wall time on the 2-core machine (for the progress line)
     rows: Callable[[Path], list[dict[str, Any]]] = field(repr=False, compare=False, default=lambda f: [])
+    terrain: tuple[str, float | None] | None = None  # (generator, size [m] or None): "{terrain}" in argv
 
 
 # ---- stage definitions ---------------------------------------------------------------------------
@@ -119,7 +123,74 @@ def stages(scale: str) -> list[Stage]:
         if court in shipped:
             out.append(Stage(f"{court}-fresh", "3e", ("reach", "--policy", court, "--grid", str(g_courts), "--time",
                                                       str(t_court)), g_courts ** 2 * 0.8, _reach_rows(f"{court}-fresh")))
+    out += _terrain_stages(scale)
     return out
+
+
+TERRAIN_GRIDS = {  # scale -> (asphalt grid, asphalt size [m] or None: the generator's, complex grid or None: none)
+    "full": (25, None, 17),
+    "quick": (3, None, 3),
+    "smoke": (2, 2.4, None),  # a 3 L patch, targets within +-0.5 L: the tests' size
+}
+
+
+def _terrain_stages(scale: str) -> list[Stage]:
+    """Figures 4 and 5: the reach tests on the generated asphalt and the gravel with its sandy basin."""
+    g_asphalt, size, g_complex = TERRAIN_GRIDS[scale]
+    t_asphalt = "2" if scale == "smoke" else "60"
+    half = "0.5" if scale == "smoke" else "3"
+    common = ("--terrain", "{terrain}", "--half-width", half, "--grid", str(g_asphalt), "--time", t_asphalt)
+    cost = g_asphalt ** 2 * 2.0 + 30.0
+    out = [Stage("asphalt-plain", "4d", ("reach", "--policy", "anisotropic", *common), cost,
+                 _reach_rows("asphalt-plain"), terrain=("asphalt", size)),
+           Stage("asphalt-head-raising", "4d", ("reach", "--policy", "head-raising", *common), cost,
+                 _reach_rows("asphalt-head-raising"), terrain=("asphalt", size))]
+    if g_complex is not None:
+        out.append(Stage("complex-combined", "5e", (
+            "reach", "--policy", "combined", "--terrain", "{terrain}", "--tail", "0.8", "-3.0",  # (1 L, -3.75 L)
+            "--targets", "1.7", "3.3", "-0.8", "0.8",  # (2.125 .. 4.125 L, -1 .. 1 L)
+            "--half-width", "5", "--grid", str(g_complex), "--time", "100"), g_complex ** 2 * 6.0 + 30.0,
+            _complex_rows, terrain=("gravel-sand", None)))
+    return out
+
+
+def terrain_path(root: Path, stage: Stage) -> Path:
+    """Where the stage's terrain lies in ``root/terrains/``."""
+    name, size = stage.terrain
+    return root / "terrains" / (f"{name}-seed1" + ("" if size is None else f"-{size:g}m") + ".obj")
+
+
+def terrain_file(root: Path, stage: Stage) -> Path:
+    """The stage's terrain in ``root/terrains/``, generated (seed 1) if it is not there yet."""
+    from ..runio import atomic_write_bytes  # noqa: PLC0415
+    from .terrain import generate_terrain  # noqa: PLC0415
+
+    name, size = stage.terrain
+    path = terrain_path(root, stage)
+    if not path.is_file():
+        import tempfile  # noqa: PLC0415
+
+        from ..ground.mesh import save_obj  # noqa: PLC0415
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        print(f"{stage.name}: generating the terrain {path} (snakenav terrain generate {name} --seed 1"
+              + ("" if size is None else f" --size {size:g}") + ")", file=sys.stderr, flush=True)
+        mesh = generate_terrain(name, 1, size=size)
+        with tempfile.TemporaryDirectory(dir=path.parent) as tmp:  # whole or not at all: a kill leaves no half file
+            part = Path(tmp) / path.name
+            save_obj(mesh, part)
+            atomic_write_bytes(path, part.read_bytes())
+    return path
+
+
+def _complex_rows(folder: Path) -> list[dict[str, Any]]:
+    s = json.loads((folder / "summary.json").read_text())
+    protocol = f"{s['grid']} x {s['grid']} targets, {s['time_limit']:g} s, combined controller"
+    return [{"key": "complex-within-1L", "ours": 100.0 * s["within_1L_rate"], "unit": "%", "protocol": protocol,
+             "detail": f"{round(s['within_1L_rate'] * s['n_targets'])}/{s['n_targets']}",
+             "figure_file": "heatmap-min-distance.png"},
+            {"key": "complex-reached", "ours": 100.0 * s["success_rate"], "unit": "%", "protocol": protocol,
+             "detail": f"{s['n_success']}/{s['n_targets']}", "figure_file": "heatmap-min-distance.png"}]
 
 
 # ---- results of a stage folder -------------------------------------------------------------------
@@ -167,7 +238,9 @@ def _save_state(root: Path, state: dict[str, Any]) -> None:
 
 
 def _command(stage: Stage, folder: Path, progress: bool) -> list[str]:
-    argv = [*stage.argv, "--out", str(folder)]
+    terrain = str(folder.parent / "terrains" / "TERRAIN.obj") if stage.terrain is None else \
+        str(terrain_path(folder.parent, stage))
+    argv = [a.replace("{terrain}", terrain) for a in stage.argv] + ["--out", str(folder)]
     if stage.argv[0] in ("sweep", "reach", "calibrate"):
         argv.append("--progress" if progress else "--no-progress")
     return argv
@@ -187,6 +260,8 @@ def run_stage(stage: Stage, root: Path, progress: bool, ray: RaySpec | None = No
     from ..runio import CONFIG_NAME, InputError, read_marker  # noqa: PLC0415
 
     folder = root / stage.name
+    if stage.terrain is not None:
+        terrain_file(root, stage)
     argv = _command(stage, folder, progress)
     if ray is not None and ray.enabled and stage.argv[0] in CHUNKED:
         argv += _ray_options(ray)
@@ -357,12 +432,13 @@ def collect(root: Path, todo: list[Stage], state: dict[str, Any]) -> list[dict[s
                          "paper": p.get("paper", "—"), "paper_protocol": p.get("protocol", ""),
                          "detail": "not run yet", "protocol": "", "difference": None, "wall_s": None,
                          "command": info.get("command")})
-    for key in ("asphalt-plain", "asphalt-head-raising", "complex-within-1L", "complex-reached"):
-        p = paper[key]
-        rows.append({"key": key, "stage": "—", "figure": p["figure"], "ours": None, "unit": p["unit"],
-                     "paper": p["paper"], "detail": "not available in this release: needs head raising and lift "
-                     "amplification on meshes (the 3D-terrain work)", "protocol": "",
-                     "paper_protocol": p["protocol"], "difference": None, "wall_s": None, "command": None})
+    names = {s.name for s in todo}
+    if "complex-combined" not in names:  # a scale without the complex terrain (smoke)
+        for key in ("complex-within-1L", "complex-reached"):
+            p = paper[key]
+            rows.append({"key": key, "stage": "—", "figure": p["figure"], "ours": None, "unit": p["unit"],
+                         "paper": p["paper"], "detail": "not run at this scale", "protocol": "",
+                         "paper_protocol": p["protocol"], "difference": None, "wall_s": None, "command": None})
     return rows
 
 
