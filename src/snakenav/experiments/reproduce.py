@@ -130,7 +130,7 @@ def stages(scale: str) -> list[Stage]:
 TERRAIN_GRIDS = {  # scale -> (asphalt grid, asphalt size [m] or None: the generator's, complex grid or None: none)
     "full": (25, None, 17),
     "quick": (3, None, 3),
-    "smoke": (2, 2.4, None),  # a 3 L patch, targets within +-0.5 L: the tests' size
+    "smoke": (2, 2.4, None),  # a 3 L patch, targets within +-1.2 L
 }
 
 
@@ -138,7 +138,7 @@ def _terrain_stages(scale: str) -> list[Stage]:
     """Figures 4 and 5: the reach tests on the generated asphalt and the gravel with its sandy basin."""
     g_asphalt, size, g_complex = TERRAIN_GRIDS[scale]
     t_asphalt = "2" if scale == "smoke" else "60"
-    half = "0.5" if scale == "smoke" else "3"
+    half = "1.2" if scale == "smoke" else "3"
     common = ("--terrain", "{terrain}", "--half-width", half, "--grid", str(g_asphalt), "--time", t_asphalt)
     cost = g_asphalt ** 2 * 2.0 + 30.0
     out = [Stage("asphalt-plain", "4d", ("reach", "--policy", "anisotropic", *common), cost,

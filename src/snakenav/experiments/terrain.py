@@ -61,7 +61,7 @@ class GenerateConfig:
         metavar="FILE"))
     size: float | None = field(default=None, metadata=_opt(
         "side of the square terrain centred on the origin [m] (default: the generator's: "
-        "asphalt 10 L, gravel-sand 10 L, mars 8 L)", metavar="M"))
+        "asphalt 10 L, gravel-sand 14 L, mars 8 L)", metavar="M"))
     resolution: float | None = field(default=None, metadata=_opt(
         "grid spacing [m] (default: the generator's: asphalt R, gravel-sand and mars 1.5 R)",
         metavar="M"))

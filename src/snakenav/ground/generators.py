@@ -175,7 +175,7 @@ def asphalt(
 
 def gravel_sand(
     seed: int,
-    size: float = 10 * L,
+    size: float = 14 * L,
     resolution: float = 1.5 * R,
     basin_radius: float = 3 * L,
     cliff_height: float = 20 * R,
@@ -187,8 +187,9 @@ def gravel_sand(
 ) -> TriangleMesh:
     """Anisotropic gravel ground with an isotropic sandy basin at the centre, cliffs at its rim.
 
-    size: side of the square centred on the origin [m] (default 10 L, covering the paper's start
-    (1 L, -3.75 L) and targets); resolution [m]. The basin is the disc of radius basin_radius
+    size: side of the square centred on the origin [m] (default 14 L: the paper's start
+    (1 L, -3.75 L) and targets with room for the snakes' detours; at 10 L four snakes in five
+    started there left the terrain); resolution [m]. The basin is the disc of radius basin_radius
     (rim radius varies by +-5 % with angle) around the origin; its floor (class "isotropic",
     ripples of amplitude sand_ripple) lies cliff_height below the lowest point of the gravel
     surface along the rim, and the ground rises from floor to gravel across the cliff's width (a
