@@ -93,7 +93,7 @@ def generate_terrain(name: str, seed: int, size: float | None = None, resolution
     if name == "gravel-sand" and size is not None:
         # the sandy basin and the hills scale with a small court so that it keeps its rim
         kw.setdefault("basin_radius", min(3 * L, 0.3 * size))
-        kw.setdefault("hill_wavelength", min(4 * L, 0.4 * size))
+        kw.setdefault("hill_wavelength", min(8 * L, 0.6 * size))
     return fn(seed, **kw)
 
 

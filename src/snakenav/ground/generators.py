@@ -180,8 +180,8 @@ def gravel_sand(
     basin_radius: float = 3 * L,
     cliff_height: float = 20 * R,
     cliff_width=(3 * R, 12 * R),
-    relief: float = 36 * R,
-    hill_wavelength: float = 4 * L,
+    relief: float = 31 * R,
+    hill_wavelength: float = 8 * L,
     gravel_roughness: float = 0.3 * R,
     sand_ripple: float = 0.2 * R,
 ) -> TriangleMesh:
@@ -203,7 +203,10 @@ def gravel_sand(
     of hills (largest wavelength hill_wavelength) plus pebble-scale roughness in
     [0, gravel_roughness]; the hill amplitude is solved for so that the highest gravel point lies
     at least `relief` above the basin floor, so the total relief is at least `relief` (default
-    36 R > 30 R).
+    31 R > 30 R). The defaults keep the gravel's slopes gentle (median 3 deg, 90th percentile
+    5.5 deg at 14 L): with kinetic friction only, a slope makes the slipping body drift
+    downhill, and with hills of 4 L and 36 R (median 6 deg, 90th percentile 11 deg) every snake
+    started at the paper's pose drifted down the same valley whatever its target.
     """
     if cliff_height >= relief:
         raise ValueError("relief must exceed cliff_height")
