@@ -642,7 +642,7 @@ def test_elevation_statistics_measure_the_generators_features():
     assert c["width_R"]["median"] < 3.0 and c["length_R"]["max"] > 30.0  # narrow and long (1-3 L = 89-267 R)
     assert "boundaries" not in st  # one material
     gs = elevation_statistics(build_mesh_ground(gravel_sand(11, size=5 * L, resolution=2 * R, basin_radius=1.5 * L)),
-                              R, cliff_reach=13.0)
+                              R)
     assert gs["height_range_R"] > 30.0
     rim = gs["boundaries"]["anisotropic/isotropic"]
     assert rim["from"] == "isotropic" and rim["rise_median_R"] > 15.0  # cliffs above 15 R, climbed from the sand

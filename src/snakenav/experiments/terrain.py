@@ -287,8 +287,8 @@ def _elevation_rows(el: dict[str, Any]) -> list[tuple[str, str]]:
         rows.append((f"class {name}", f"{100 * d['area_fraction']:.1f} % of the area, elevation range "
                                       f"{d['height_range_R']:.3g} R"))
     for name, d in el.get("boundaries", {}).items():
-        rows.append((f"boundary {name}", f"rise from the {d['from']} side within {d['reach_R']:g} R: median "
-                                         f"{d['rise_median_R']:.3g} R, 10th percentile {d['rise_p10_R']:.3g} R"))
+        rows.append((f"boundary {name}", f"step up from the {d['from']} side within {d['reach_R']:g} R of it: "
+                                         f"median {d['rise_median_R']:.3g} R, 10th percentile {d['rise_p10_R']:.3g} R"))
     return rows
 
 

@@ -13,7 +13,8 @@ mesh, so that a generated (or scanned) terrain can be put beside the paper's des
 * cracks: connected regions deeper than ``crack_level`` below the median (count, depths,
   widths 2 area / perimeter and lengths perimeter / 2, the sizes of a long thin strip);
 * where the faces carry several friction classes, per class the height range, and along each
-  boundary between two classes the rise from the lower class to the higher one within
+  boundary between two classes the step across it: at every boundary pixel of the lower class,
+  the highest point of the higher class minus the lowest point of the lower class within
   ``cliff_reach`` (median and 10th percentile over the boundary): the basin's rim cliffs.
 
 All sizes are measured on a raster of the top surface with a pixel of at most R / 2.
@@ -54,13 +55,13 @@ def _summary(values) -> dict[str, float] | None:
 
 def elevation_statistics(ground, radius: float, pixels: int | None = None, bump_level: float = 0.25,
                          crack_level: float = 0.2, min_feature: float = 1.0,
-                         cliff_reach: float = 5.0) -> dict[str, Any]:
+                         cliff_reach: float = 8.0) -> dict[str, Any]:
     """The statistics of the module docstring for a :class:`~snakenav.ground.grid.MeshGround`.
 
     radius: the unit R [m]; pixels: raster side (default: a pixel of at most R / 2, at most
     2000); bump_level, crack_level: feature thresholds above / below the median [R];
     min_feature: smallest feature kept, as the side of a square [R]; cliff_reach: how far
-    across a class boundary the rise is measured [R].  Sizes are in R, areas in m^2.
+    on either side of a class boundary the step is measured [R] (default 8: a cliff 16 R wide).  Sizes are in R, areas in m^2.
     """
     from .rasters import elevation_raster  # noqa: PLC0415
 
@@ -129,20 +130,15 @@ def elevation_statistics(ground, radius: float, pixels: int | None = None, bump_
                 if a >= b:
                     continue
                 ia, ib = (cls == a) & ok, (cls == b) & ok
-                # pixels of one class next to the other: the rise to the highest pixel of the other class
-                # within `reach`, seen from the lower side (the cliff a snake on the lower class faces)
-                za = np.where(ia, z, -np.inf)
-                zb = np.where(ib, z, -np.inf)
-                size = 2 * reach + 1
-                top_a = ndimage.maximum_filter(za, size=size, mode="constant", cval=-np.inf)
-                top_b = ndimage.maximum_filter(zb, size=size, mode="constant", cval=-np.inf)
-                edge_a = ia & ndimage.binary_dilation(ib)
-                edge_b = ib & ndimage.binary_dilation(ia)
+                # at the lower class's pixels next to the other class: the highest point of the higher
+                # class minus the lowest of the lower class within `reach` (the cliff a snake below faces)
                 lower_a = float(np.median(z[ia])) < float(np.median(z[ib]))
-                if lower_a:
-                    rise = (top_b[edge_a] - z[edge_a]) / R
-                else:
-                    rise = (top_a[edge_b] - z[edge_b]) / R
+                lo_m, hi_m = (ia, ib) if lower_a else (ib, ia)
+                size = 2 * reach + 1
+                top = ndimage.maximum_filter(np.where(hi_m, z, -np.inf), size=size, mode="constant", cval=-np.inf)
+                bottom = ndimage.minimum_filter(np.where(lo_m, z, np.inf), size=size, mode="constant", cval=np.inf)
+                edge = lo_m & ndimage.binary_dilation(hi_m)
+                rise = (top[edge] - bottom[edge]) / R
                 rise = rise[np.isfinite(rise)]
                 if rise.size:
                     key = f"{names[a] if a < len(names) else a}/{names[b] if b < len(names) else b}"
