@@ -210,3 +210,23 @@ def test_court_trace_on_a_terrain_keeps_its_materials_and_records_the_reflexes(t
     assert d["head_raise"].shape == d["lift_gain"].shape == (3,) and np.all(d["lift_gain"] >= 1)
     s = json.loads((out / "trace.json").read_text())
     assert s["terrain"] == str(path) and s["threshold_H_s_N"] == pytest.approx(s["thresholds_N"]["H_s"])
+
+
+def test_reach_records_which_guard_flagged_a_snake(tmp_path):
+    """targets.csv names the blow-up guard of each failed snake (empty for the others) and the
+    summary counts them; every engine guard has a short name."""
+    import csv
+
+    from snakenav.rl.reach import FAIL_TAGS, _fail_codes
+    from snakenav.rod.engine import FAIL_NAMES
+
+    assert set(_fail_codes().values()) == set(FAIL_NAMES) == set(FAIL_TAGS)
+    assert all(FAIL_TAGS[c] for c in FAIL_NAMES if c != 0)
+    out = tmp_path / "r"
+    assert main(["reach", "--policy", "steer", "--grid", "2", "--time", "2", "--out", str(out), "--no-progress"]) == 0
+    with open(out / "targets.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert all(r["fail_reason"] == ("" if r["failed"] == "False" else r["fail_reason"]) for r in rows)
+    summary = json.loads((out / "summary.json").read_text())
+    assert sum(summary["failed_by_reason"].values()) == summary["n_failed"]
+    assert np.load(out / "reach.npz")["fail_code"].shape == (4,)

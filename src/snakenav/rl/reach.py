@@ -11,7 +11,8 @@ soon as it is done (``chunks/``), and running the command again with the same ``
 the same options resumes from them.
 
 The run folder holds ``config.json``; ``targets.csv`` (one row per target: its position, the
-final distance d_e, the minimum distance, the time used, success, failure); ``summary.json``
+final distance d_e, the minimum distance, the time used, success, failure and the engine guard
+that flagged it, whether it left a terrain); ``summary.json``
 (``success_rate``, ``n_targets``, ``grid``, ``time_limit`` and more); ``reach.npz`` (all arrays,
 including every run's actions); ``heatmap.png`` (d_e over the grid, like Figure 2c);
 ``actions.png`` (the distributions of A and Phi' over the first and the second half of each
@@ -49,7 +50,9 @@ ARRAYS = "reach.npz"
 CHUNKS = "chunks"
 N_EXAMPLES = 8
 CSV_COLUMNS = ["index", "x", "y", "x_L", "y_L", "final_distance_L", "min_distance_L", "time_s", "success", "failed",
-               "left_terrain"]
+               "fail_reason", "left_terrain"]
+# the engine's blow-up guards (snakenav.rod.engine.FAIL_NAMES) by short name, for targets.csv and summary.json
+FAIL_TAGS = {0: "", 1: "non-finite", 2: "speed", 3: "stretch", 4: "rotation", 5: "penetration"}
 
 
 def _opt(help: str, **kw) -> dict[str, Any]:
@@ -235,6 +238,8 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     success = np.zeros(M, bool)
     failed = np.zeros(M, bool)
     left = np.zeros(M, bool)
+    fail_code = np.zeros(M, np.int8)  # which guard flagged a failed snake (snakenav.rod.engine.FAIL_NAMES)
+    codes = _fail_codes()
     where_track = {int(t): j for j, t in enumerate(track)}
     for k in range(steps):
         dec = ctrl.decide(sensed_of(core, obs))
@@ -269,6 +274,8 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
             success[tgt] = [infos[i]["success"] for i in idx]
             failed[tgt] = [infos[i]["failed"] for i in idx]
             left[tgt] = [infos[i].get("left_terrain", False) for i in idx]
+            fail_code[tgt] = [codes.get(infos[i].get("fail_reason", ""), -1) if infos[i]["failed"] else 0
+                              for i in idx]
             keep = np.flatnonzero(~done)
             if bar is not None:
                 bar.total -= int(idx.size) * (steps - k - 1)
@@ -280,8 +287,14 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
             obs = obs[keep]
             live = live[keep]
     return {"final_distance": final, "min_distance": mind, "time": t_used, "success": success, "failed": failed,
-            "left_terrain": left, "actions": actions, "active": active, "H1": H1, "tracks": tracks, "head_tracks": head_tracks,
+            "left_terrain": left, "fail_code": fail_code, "actions": actions, "active": active, "H1": H1, "tracks": tracks, "head_tracks": head_tracks,
             "regime": regime, "head_raise": head_raise, "lift_gain": lift_gain}
+
+
+def _fail_codes() -> dict[str, int]:
+    from ..rod.engine import FAIL_NAMES  # noqa: PLC0415
+
+    return {name: int(code) for code, name in FAIL_NAMES.items()}
 
 
 def switch_parts(policy: str):
@@ -523,10 +536,13 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
     M = targets.shape[1]
     left = np.concatenate([p["left_terrain"] if "left_terrain" in p else np.zeros(p["success"].shape, bool)
                            for p in parts])  # chunks from before it was recorded: none left
+    fail_code = np.concatenate([p["fail_code"] if "fail_code" in p else np.where(p["failed"], -1, 0).astype(np.int8)
+                                for p in parts])  # -1: flagged by a guard not recorded (an older chunk)
     rows = [{"index": i, "x": float(targets[0, i]), "y": float(targets[1, i]), "x_L": float(targets[0, i] / L),
              "y_L": float(targets[1, i] / L), "final_distance_L": float(cat["final_distance"][i]),
              "min_distance_L": float(cat["min_distance"][i]), "time_s": float(cat["time"][i]),
              "success": bool(cat["success"][i]), "failed": bool(cat["failed"][i]),
+             "fail_reason": FAIL_TAGS.get(int(fail_code[i]), "unrecorded"),
              "left_terrain": bool(left[i])} for i in range(M)]
     write_csv(folder, TARGETS_CSV, rows, CSV_COLUMNS)
     regime = np.concatenate([p["regime"] if "regime" in p else np.full(p["actions"].shape[:2], -1, np.int8)
@@ -536,12 +552,15 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
         adapt[key] = np.concatenate([p[key] if key in p else np.full(p["actions"].shape[:2], np.nan, np.float32)
                                      for p in parts])
     write_npz(folder, ARRAYS, targets=targets, track_index=track_index, tracks=tracks, head_tracks=head_tracks,
-              regime=regime, left_terrain=left, **adapt, **cat)
+              regime=regime, left_terrain=left, fail_code=fail_code, **adapt, **cat)
     ok = cat["success"]
     ran = cat["active"] >= 0
     summary = {
         "success_rate": float(ok.mean()), "n_targets": int(M), "n_success": int(ok.sum()),
-        "n_failed": int(cat["failed"].sum()), "n_left_terrain": int(left.sum()), "grid": int(config.grid), "time_limit": float(config.time),
+        "n_failed": int(cat["failed"].sum()), "n_left_terrain": int(left.sum()),
+        "failed_by_reason": {FAIL_TAGS.get(int(c), "unrecorded"): int((fail_code == c).sum())
+                             for c in np.unique(fail_code[cat["failed"]])},
+        "grid": int(config.grid), "time_limit": float(config.time),
         "policy": config.policy, "friction": task.friction, "remap": task.remap_regime,
         "actions": config.actions,
         "mean_time_success_s": float(cat["time"][ok].mean()) if ok.any() else None,
