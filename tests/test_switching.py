@@ -10,39 +10,13 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from _controllers import Fixed as _Fixed  # noqa: E402
+from _controllers import sensed as _sensed  # noqa: E402
 from snakenav.cli import main  # noqa: E402
-from snakenav.control import Decision, PolicySwitch, Sensed, action_normals  # noqa: E402
+from snakenav.control import PolicySwitch, Sensed, action_normals  # noqa: E402
 from snakenav.experiments.sensing_check import accuracies, thresholds_from  # noqa: E402
 from snakenav.rl.policies import load_controller, load_switch  # noqa: E402
 from snakenav.rl.task import REGIMES, NavigationCore, TaskSpec  # noqa: E402
-
-
-class _Fixed:
-    """A stateless sub-controller with one fixed action and remap regime."""
-
-    def __init__(self, action, regime):
-        self.action, self.regime, self.meta, self.name = np.asarray(action, float), regime, {}, f"fixed{regime}"
-
-    def start(self, n):
-        pass
-
-    def restart(self, idx):
-        pass
-
-    def keep(self, idx):
-        pass
-
-    def decide(self, sensed):
-        n = sensed.n
-        return Decision(np.tile(self.action, (n, 1)), np.full(n, self.regime), np.zeros(n, np.int64))
-
-
-def _sensed(H1, step):
-    H1 = np.atleast_1d(np.asarray(H1, float))
-    n = H1.size
-    step = np.broadcast_to(np.asarray(step, np.int64), (n,)).copy()
-    return Sensed(obs=np.zeros((n, 6), np.float32), H=np.stack([H1, np.zeros(n)]), time=step.astype(float),
-                  step=step, keys=np.arange(n, dtype=np.int64))
 
 
 def _switch(**kw):

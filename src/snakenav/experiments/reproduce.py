@@ -162,12 +162,12 @@ def terrain_path(root: Path, stage: Stage) -> Path:
 
 def terrain_file(root: Path, stage: Stage) -> Path:
     """The stage's terrain in ``root/terrains/``, generated (seed 1) if it is not there yet."""
-    from ..runio import atomic_write_bytes  # noqa: PLC0415
     from .terrain import generate_terrain  # noqa: PLC0415
 
     name, size = stage.terrain
     path = terrain_path(root, stage)
     if not path.is_file():
+        import os  # noqa: PLC0415
         import tempfile  # noqa: PLC0415
 
         from ..ground.mesh import save_obj  # noqa: PLC0415
@@ -179,7 +179,7 @@ def terrain_file(root: Path, stage: Stage) -> Path:
         with tempfile.TemporaryDirectory(dir=path.parent) as tmp:  # whole or not at all: a kill leaves no half file
             part = Path(tmp) / path.name
             save_obj(mesh, part)
-            atomic_write_bytes(path, part.read_bytes())
+            os.replace(part, path)  # same folder: an atomic rename
     return path
 
 
@@ -238,9 +238,11 @@ def _save_state(root: Path, state: dict[str, Any]) -> None:
 
 
 def _command(stage: Stage, folder: Path, progress: bool) -> list[str]:
-    terrain = str(folder.parent / "terrains" / "TERRAIN.obj") if stage.terrain is None else \
-        str(terrain_path(folder.parent, stage))
-    argv = [a.replace("{terrain}", terrain) for a in stage.argv] + ["--out", str(folder)]
+    argv = list(stage.argv)
+    if stage.terrain is not None:
+        terrain = str(terrain_path(folder.parent, stage))
+        argv = [a.replace("{terrain}", terrain) for a in argv]
+    argv += ["--out", str(folder)]
     if stage.argv[0] in ("sweep", "reach", "calibrate"):
         argv.append("--progress" if progress else "--no-progress")
     return argv

@@ -47,23 +47,12 @@ def elevation_raster(ground, xlim=None, ylim=None, pixels: int = 400):
     xs, ys = pixel_axes(xlim, ylim, pixels)
     gx, gy = np.meshgrid(xs, ys)
     z = surface_heights(ground, gx, gy)
+    return xs, ys, z, _top_classes(ground, gx, gy, z)
+
+
+def _top_classes(ground, x, y, z) -> np.ndarray:
+    """Class index (-1: none) of the face just under each surface point (x, y, z) (z NaN: no surface)."""
     cls = np.full(z.shape, -1, dtype=np.int64)
-    ok = np.isfinite(z)
-    if ok.any():
-        pts = np.ascontiguousarray(np.column_stack([gx[ok], gy[ok], z[ok] + 1e-6]))
-        face = np.empty(len(pts), dtype=np.int64)
-        _faces_near(ground.arrays(), pts, face)
-        cls[ok] = np.where(face >= 0, ground.face_class[np.maximum(face, 0)], -1)
-    return xs, ys, z, cls
-
-
-def classes_at(ground, x, y) -> np.ndarray:
-    """Friction class index (-1: no surface) of the top face under each point (x, y) [m] of a
-    grid-indexed terrain."""
-    x = np.asarray(x, dtype=np.float64).ravel()
-    y = np.asarray(y, dtype=np.float64).ravel()
-    z = surface_heights(ground, x, y)
-    cls = np.full(x.shape, -1, dtype=np.int64)
     ok = np.isfinite(z)
     if ok.any():
         pts = np.ascontiguousarray(np.column_stack([x[ok], y[ok], z[ok] + 1e-6]))
@@ -71,3 +60,11 @@ def classes_at(ground, x, y) -> np.ndarray:
         _faces_near(ground.arrays(), pts, face)
         cls[ok] = np.where(face >= 0, ground.face_class[np.maximum(face, 0)], -1)
     return cls
+
+
+def classes_at(ground, x, y) -> np.ndarray:
+    """Friction class index (-1: no surface) of the top face under each point (x, y) [m] of a
+    grid-indexed terrain."""
+    x = np.asarray(x, dtype=np.float64).ravel()
+    y = np.asarray(y, dtype=np.float64).ravel()
+    return _top_classes(ground, x, y, surface_heights(ground, x, y))

@@ -23,6 +23,7 @@ All sizes are measured on a raster of the top surface with a pixel of at most R 
 from __future__ import annotations
 
 import math
+from itertools import combinations
 from typing import Any
 
 import numpy as np
@@ -111,41 +112,36 @@ def elevation_statistics(ground, radius: float, pixels: int | None = None, bump_
     out["cracks"] = {"level_R": crack_level, "count": len(keep),
                      "area_fraction": float(np.isin(labels, keep).sum() / ok.sum()),
                      "depth_R": _summary(depth), "width_R": _summary(width), "length_R": _summary(length)}
-    names = list(ground.class_names) if hasattr(ground, "class_names") else []
-    present = [c for c in np.unique(cls[cls >= 0])]
+    names = ground.class_names  # the raster's class indices index these
+    present = [int(c) for c in np.unique(cls[cls >= 0])]
     if len(present) > 1:
         from scipy import ndimage  # noqa: PLC0415
 
         per_class = {}
         for c in present:
             v = rel[(cls == c) & ok]
-            name = names[c] if c < len(names) else str(c)
-            per_class[name] = {"height_range_R": float(v.max() - v.min()), "median_R": float(np.median(v)),
-                               "area_fraction": float(v.size / ok.sum())}
+            per_class[names[c]] = {"height_range_R": float(v.max() - v.min()), "median_R": float(np.median(v)),
+                                   "area_fraction": float(v.size / ok.sum())}
         out["classes"] = per_class
         reach = max(1, int(round(cliff_reach * R / dx)))
         cliffs = {}
-        for a in present:
-            for b in present:
-                if a >= b:
-                    continue
-                ia, ib = (cls == a) & ok, (cls == b) & ok
-                # at the lower class's pixels next to the other class: the highest point of the higher
-                # class minus the lowest of the lower class within `reach` (the cliff a snake below faces)
-                lower_a = float(np.median(z[ia])) < float(np.median(z[ib]))
-                lo_m, hi_m = (ia, ib) if lower_a else (ib, ia)
-                size = 2 * reach + 1
-                top = ndimage.maximum_filter(np.where(hi_m, z, -np.inf), size=size, mode="constant", cval=-np.inf)
-                bottom = ndimage.minimum_filter(np.where(lo_m, z, np.inf), size=size, mode="constant", cval=np.inf)
-                edge = lo_m & ndimage.binary_dilation(hi_m)
-                rise = (top[edge] - bottom[edge]) / R
-                rise = rise[np.isfinite(rise)]
-                if rise.size:
-                    key = f"{names[a] if a < len(names) else a}/{names[b] if b < len(names) else b}"
-                    cliffs[key] = {"from": (names[a] if lower_a else names[b]) if names else None,
-                                   "reach_R": cliff_reach, "rise_median_R": float(np.median(rise)),
-                                   "rise_p10_R": float(np.percentile(rise, 10)),
-                                   "rise_max_R": float(rise.max()), "boundary_pixels": int(rise.size)}
+        size = 2 * reach + 1
+        for a, b in combinations(present, 2):
+            ia, ib = (cls == a) & ok, (cls == b) & ok
+            # at the lower class's pixels next to the other class: the highest point of the higher
+            # class minus the lowest of the lower class within `reach` (the cliff a snake below faces)
+            lower_a = float(np.median(z[ia])) < float(np.median(z[ib]))
+            lo_m, hi_m = (ia, ib) if lower_a else (ib, ia)
+            top = ndimage.maximum_filter(np.where(hi_m, z, -np.inf), size=size, mode="constant", cval=-np.inf)
+            bottom = ndimage.minimum_filter(np.where(lo_m, z, np.inf), size=size, mode="constant", cval=np.inf)
+            edge = lo_m & ndimage.binary_dilation(hi_m)
+            rise = (top[edge] - bottom[edge]) / R
+            rise = rise[np.isfinite(rise)]
+            if rise.size:
+                cliffs[f"{names[a]}/{names[b]}"] = {
+                    "from": names[a] if lower_a else names[b], "reach_R": cliff_reach,
+                    "rise_median_R": float(np.median(rise)), "rise_p10_R": float(np.percentile(rise, 10)),
+                    "rise_max_R": float(rise.max()), "boundary_pixels": int(rise.size)}
         out["boundaries"] = cliffs
     return out
 

@@ -70,7 +70,29 @@ class SnakeNavEnv(gym.Env):
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), infos[0]
 
 
-class SnakeVecEnv(VecEnv):
+class BatchVecEnv(VecEnv):
+    """A ``VecEnv`` whose slots are one object (a batch of snakes), not one env each: attribute
+    access and method calls act once on that object and are replicated per index."""
+
+    def get_attr(self, attr_name: str, indices=None):
+        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value, indices=None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
+        # the slots share one object: call once, replicate the result per index
+        result = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self):
+        return [None for _ in range(self.num_envs)]
+
+
+class SnakeVecEnv(BatchVecEnv):
     """B snakes as one SB3 ``VecEnv``: one engine call per step for the whole batch."""
 
     def __init__(self, n_envs: int, task: TaskSpec | None = None, snake=None, sensing=None, calibration=None,
@@ -135,22 +157,6 @@ class SnakeVecEnv(VecEnv):
     def close(self) -> None:
         pass
 
-    def get_attr(self, attr_name: str, indices=None):
-        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
-
-    def set_attr(self, attr_name: str, value, indices=None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
-        # the slots share one object: call once, replicate the result per index
-        result = getattr(self, method_name)(*method_args, **method_kwargs)
-        return [result for _ in self._get_indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class, indices=None):
-        return [False for _ in self._get_indices(indices)]
-
-    def get_images(self):
-        return [None for _ in range(self.num_envs)]
 
 
 def register() -> None:

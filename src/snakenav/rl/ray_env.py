@@ -16,9 +16,7 @@ from dataclasses import asdict
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
-
-from .env import action_space, observation_space
+from .env import BatchVecEnv, action_space, observation_space
 
 
 class EnvShard:
@@ -57,7 +55,7 @@ class EnvShard:
         return asdict(self.env.sensing)
 
 
-class RayVecEnv(VecEnv):
+class RayVecEnv(BatchVecEnv):
     """``n_envs`` snakes in ``workers`` Ray actors, as one SB3 ``VecEnv`` (see the module docstring)."""
 
     def __init__(self, cluster, n_envs: int, workers: int, task=None, snake=None, seed: int | None = None):
@@ -132,21 +130,6 @@ class RayVecEnv(VecEnv):
             self._ray.kill(a)
         self.actors = []
 
-    def get_attr(self, attr_name: str, indices=None):
-        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
-
-    def set_attr(self, attr_name: str, value, indices=None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
-        result = getattr(self, method_name)(*method_args, **method_kwargs)
-        return [result for _ in self._get_indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class, indices=None):
-        return [False for _ in self._get_indices(indices)]
-
-    def get_images(self):
-        return [None for _ in range(self.num_envs)]
 
 
 __all__ = ["RayVecEnv", "EnvShard"]
