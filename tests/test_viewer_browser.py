@@ -28,7 +28,7 @@ def _need(what: str, ok: bool) -> None:
         return
     if os.environ.get("CI") == "true":
         pytest.fail(f"{what} is missing on CI (.ci/run installs it)")
-    pytest.skip(f"{what} is not installed")
+    pytest.skip(f"{what} is not installed", allow_module_level=True)
 
 
 _need("Chromium (apt-get install chromium, or set SNAKENAV_CHROMIUM)", find_chromium() is not None)

@@ -100,9 +100,9 @@ def court_trace(config: CourtTraceConfig) -> Path:
         base = policy_task(ctrl.meta)
         terrain = {}
         if config.terrain is not None:
-            ld = config.load
-            terrain = dict(terrain=config.terrain, terrain_up_axis=ld.up_axis, terrain_scale=ld.scale,
-                           terrain_translate=ld.translate, terrain_crop=ld.crop)
+            from ..rl.task import terrain_options  # noqa: PLC0415
+
+            terrain = terrain_options(config.terrain, config.load)
         court = config.court or ("anisotropic" if config.terrain is not None else "court-I")
         task = replace(base, friction=court, remap=base.remap_regime, target_half_width=config.half_width,
                        tail=config.tail, heading=config.heading, time_limit=float(config.time), **terrain)

@@ -231,6 +231,7 @@ def terrain_info(mesh, ground) -> dict[str, Any]:
         "grid": grid_stats(ground).as_dict(),
         "indexed_region": list(ground.region),
         "elevation": elevation_statistics(ground, R),
+        "scan_surface": mesh.scan.as_dict() if mesh.scan is not None else None,
     }
 
 
@@ -260,6 +261,8 @@ def run_info(config: InfoConfig) -> dict[str, Any]:
         ("grid memory", f"{grid['memory_bytes'] / 2**20:.3g} MiB"),
     ]
     rows += _elevation_rows(info["elevation"])
+    if mesh.scan is not None:
+        rows.append(("scan surface (--surface top)", mesh.scan.describe()))
     width = max(len(k) for k, _ in rows)
     print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))
     return info

@@ -84,5 +84,28 @@ class Ground:
             raise ValueError(f"no terrain surface under ({xb:.3f}, {yb:.3f}) m: the snake must start on the mesh")
         return z
 
+    def rest_height(self, x, y, radius: float):
+        """Height [m] of the centre of a sphere of ``radius`` [m] resting on the ground above each
+        (x, y): on the plane ``height + radius``; on a mesh the highest of ``h(q) + sqrt(r^2 - |q - p|^2)``
+        over surface samples q within the radius of p = (x, y) (the centre, 3 rings of 12),
+        so that a body laid at these heights starts clear of a sloped or rough surface (on a
+        flat mesh it is ``h + radius``, as on the plane). Raises ValueError where the centre has no
+        surface under it."""
+        if self.mesh is None:
+            return self.surface_height(x, y) + radius
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        z = self.surface_height(x, y) + radius
+        from .terrain import surface_heights  # noqa: PLC0415
+
+        ang = 2.0 * np.pi * np.arange(12) / 12.0
+        for f in (1.0 / 3.0, 2.0 / 3.0, 1.0):
+            r = f * radius
+            lift = math.sqrt(max(radius * radius - r * r, 0.0))
+            for a in ang:
+                h = surface_heights(self.mesh, x + r * math.cos(a), y + r * math.sin(a))
+                z = np.where(np.isfinite(h), np.maximum(z, h + lift), z)  # a hole beside p: no support there
+        return z
+
 
 __all__ = ["Ground", "EngineGround", "FRICTION_LAWS", "GROUND_PLANE", "GROUND_MESH"]

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +41,13 @@ class MeshLoad:
         "translation after scaling and turning [m]", metavar="D"))
     crop: tuple[float, ...] | None = field(default=None, metadata=_opt(
         "keep faces with centroid in XMIN XMAX YMIN YMAX [m] (final frame)", metavar="C"))
+    surface: str = field(default="raw", metadata=_opt(
+        "raw: the faces as read; top: for raw scans, the upper layer resampled on a grid, holes filled "
+        "(snakenav.ground.scan)", choices=("raw", "top")))
+    surface_resolution: float = field(default=0.01, metadata=_opt(
+        "--surface top: grid spacing of the resampled surface [m]", metavar="M"))
+    fill_holes: bool = field(default=True, metadata=_opt(
+        "--surface top: fill the scan's holes by harmonic interpolation (--no-fill-holes: leave them open)"))
 
     def __post_init__(self) -> None:
         if self.up_axis not in UP_AXES:
@@ -57,6 +64,13 @@ class MeshLoad:
                 _finite("crop", v)
             if not (self.crop[0] < self.crop[1] and self.crop[2] < self.crop[3]):
                 raise ValueError(f"crop must have xmin < xmax and ymin < ymax, got {self.crop}")
+        from .scan import SURFACES  # noqa: PLC0415
+
+        if self.surface not in SURFACES:
+            raise ValueError(f"surface must be one of {SURFACES}, got {self.surface!r}")
+        _finite("surface_resolution", self.surface_resolution, lo=0.0)
+        if not isinstance(self.fill_holes, bool):
+            raise ValueError(f"fill_holes must be true or false, got {self.fill_holes!r}")
 
     def load(self, path, materials=None, default_class: str = "anisotropic"):
         """The validated :class:`~snakenav.ground.mesh.TriangleMesh` of ``path``.
@@ -81,8 +95,15 @@ class MeshLoad:
             print(f"snakenav: loading {str(path)!r} ({size / 2 ** 20:.3g} MiB) will take about "
                   f"{peak / 2 ** 30:.3g} GiB of memory at its peak", file=sys.stderr)
         try:
-            return load_mesh(path, scale=self.scale, up_axis=self.up_axis, translate=self.translate,
+            mesh = load_mesh(path, scale=self.scale, up_axis=self.up_axis, translate=self.translate,
                              crop=self.crop, materials=materials, default_class=default_class)
+            if self.surface == "top":
+                from .scan import top_surface  # noqa: PLC0415
+
+                mesh, report = top_surface(mesh, self.surface_resolution, fill_holes=self.fill_holes,
+                                           default_class=default_class)
+                mesh = replace(mesh, scan=report)
+            return mesh
         except FileNotFoundError:
             raise InputError(f"terrain file {str(path)!r} not found") from None
         except MemoryError:

@@ -111,6 +111,8 @@ class TriangleMesh:
     face_class: np.ndarray
     class_names: tuple[str, ...]
     report: MeshReport = field(default_factory=MeshReport)
+    # what snakenav.ground.scan.top_surface did, when the mesh is a resampled scan surface
+    scan: object | None = None
 
     @property
     def n_faces(self) -> int:

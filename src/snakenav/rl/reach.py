@@ -324,9 +324,9 @@ def _policy_task(controller, config: ReachConfig) -> TaskSpec:
         given["target_half_width"] = float(config.half_width)
     time_limit = base.time_limit if config.time is None else float(config.time)
     if config.terrain is not None:
-        ld = config.load
-        given.update(terrain=config.terrain, terrain_up_axis=ld.up_axis, terrain_scale=ld.scale,
-                     terrain_translate=ld.translate, terrain_crop=ld.crop)
+        from .task import terrain_options  # noqa: PLC0415
+
+        given.update(terrain_options(config.terrain, config.load))
     friction = config.friction or base.friction
     if config.terrain is not None and config.friction is None and friction not in FRICTION_PRESETS:
         # a court named by the controller's own task (the switch's court I) must not be painted over

@@ -107,6 +107,13 @@ class TaskSpec:
         "option": "translate", "metavar": "D", "help": "terrain translation after scaling and turning [m]"})
     terrain_crop: tuple[float, ...] | None = field(default=None, metadata={
         "option": "crop", "metavar": "C", "help": "keep terrain faces with centroid in XMIN XMAX YMIN YMAX [m]"})
+    terrain_surface: str = field(default="raw", metadata={
+        "option": "surface", "choices": ("raw", "top"),
+        "help": "raw: the terrain's faces as read; top: a raw scan's upper layer resampled, holes filled"})
+    terrain_surface_resolution: float = field(default=0.01, metadata={
+        "option": "surface-resolution", "metavar": "M", "help": "--surface top: grid spacing [m]"})
+    terrain_fill_holes: bool = field(default=True, metadata={
+        "option": "fill-holes", "help": "--surface top: fill the scan's holes"})
     success_radius: float = 0.3
     zone_radii: tuple[float, ...] = (1.5, 0.75, 0.3)
     zone_bonuses: tuple[float, ...] = (1.0, 5.0, 10.0)
@@ -157,7 +164,8 @@ class TaskSpec:
         from ..ground.loading import MeshLoad  # noqa: PLC0415
 
         return MeshLoad(up_axis=self.terrain_up_axis, scale=self.terrain_scale, translate=self.terrain_translate,
-                        crop=self.terrain_crop)
+                        crop=self.terrain_crop, surface=self.terrain_surface,
+                        surface_resolution=self.terrain_surface_resolution, fill_holes=self.terrain_fill_holes)
 
     def ground(self, snake: SnakeSpec | None = None):
         """The task's :class:`~snakenav.ground.contact.Ground` for ``snake``: the friction map's plane,
@@ -260,6 +268,14 @@ class TaskSpec:
 
 
 _TERRAINS: dict = {}
+
+
+def terrain_options(terrain: str, load) -> dict:
+    """The TaskSpec fields of mesh file ``terrain`` read with ``load`` (a
+    :class:`~snakenav.ground.loading.MeshLoad`): ``replace(task, **terrain_options(...))``."""
+    return dict(terrain=terrain, terrain_up_axis=load.up_axis, terrain_scale=load.scale,
+                terrain_translate=load.translate, terrain_crop=load.crop, terrain_surface=load.surface,
+                terrain_surface_resolution=load.surface_resolution, terrain_fill_holes=load.fill_holes)
 
 
 def _terrain_ground(task: TaskSpec, snake: SnakeSpec):

@@ -245,17 +245,33 @@ def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0, seeds=
     ch, sh = np.cos(heading), np.sin(heading)
     x = np.empty((3, n + 1, batch))
     x[0, 0], x[1, 0] = tail[0], tail[1]
-    x[2, 0] = model.ground.surface_height(x[0, 0], x[1, 0]) + model.spec.radius
+    R = model.spec.radius
+    rest = model.ground.rest_height  # a sphere of radius R resting on the ground (h + R on a plane)
+    mesh = model.ground.mesh is not None
+    x[2, 0] = rest(x[0, 0], x[1, 0], R)
     # lay the rod on the surface node by node: the horizontal step d is solved so that each
-    # element keeps its rest length over uneven ground (fixed point, a few iterations)
+    # element keeps its rest length over uneven ground (fixed point, a few iterations); on a mesh
+    # the element's centre is kept clear of the ground too (a rock between two nodes): the new
+    # node rises to 2 rest(centre) - z_i where that is higher than its own resting height
     for i in range(n):
         l0 = model.rest_lengths[i]
         d = np.full(batch, l0)
         for _ in range(6):
             xn, yn = x[0, i] + d * ch, x[1, i] + d * sh
-            zn = model.ground.surface_height(xn, yn) + model.spec.radius
+            zn = rest(xn, yn, R)
+            if mesh:
+                zn = np.maximum(zn, 2.0 * rest(0.5 * (x[0, i] + xn), 0.5 * (x[1, i] + yn), R) - x[2, i])
             d = np.sqrt(np.maximum(l0**2 - (zn - x[2, i]) ** 2, (0.2 * l0) ** 2))
         x[0, i + 1], x[1, i + 1], x[2, i + 1] = xn, yn, zn
+    if mesh:
+        strain = np.linalg.norm(np.diff(x, axis=1), axis=0) / model.rest_lengths[:, None]  # (n, B)
+        bad = np.abs(strain - 1.0) > MAX_START_STRAIN
+        if bad.any():
+            i, b = (int(v[0]) for v in np.nonzero(bad.T)[::-1])
+            raise ValueError(
+                f"start pose of snake {b} (tail {tail[0, b]:.3f} {tail[1, b]:.3f} m, heading {heading[b]:.3f} rad): "
+                f"the ground under it is too rough to lay the body straight (element {i} at "
+                f"{100.0 * strain[i, b]:.0f} % of its rest length, e.g. across a rock edge); move the start")
     # frames along the chords: d3 = tangent, d1 = the up direction made normal to it
     t = np.diff(x, axis=1)
     t /= np.linalg.norm(t, axis=0, keepdims=True)
@@ -278,6 +294,12 @@ def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0, seeds=
 # the paper's lift amplification peaks at 1 + 3 / (0.15 sqrt(2 pi)) = 8.98; the cap of
 # LiftAmplificationSpec bounds the envelope whatever the gain
 MAX_LIFT_GAIN = 20.0
+
+
+# init_state on a mesh refuses a start pose whose straight layout over the ground strains an
+# element by more than this (the fixed point cannot keep the rest length across a step higher
+# than an element: the body would start with a spring-loaded kink and blow up within 0.05 s)
+MAX_START_STRAIN = 0.1
 
 
 @dataclass(frozen=True)
