@@ -1,6 +1,6 @@
 """The combined controller on the real Mars scan (issue 13, item 5): several starts, 20 s each.
 
-Loads a patch of the Spirit Navcam mesh in ``../shared/terrains`` (4 m x 4 m near the rover,
+Loads a patch of the Spirit Navcam mesh in ``../shared/terrains`` (6 m x 6 m crop near the rover,
 moved to the origin) either as read (``--surface raw``) or as its upper layer resampled with the
 holes filled (``--surface top``, :mod:`snakenav.ground.scan`), picks ``--starts`` seeded random
 start poses on observed ground and one target per start 2 L away, and runs the combined
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 MARS = Path(__file__).resolve().parents[1].parent / "shared" / "terrains" / "mars-spirit-navcam.obj"
-PATCH = dict(up_axis="y", translate=(22.0, -42.5, 0.0), crop=(-2.0, 2.0, -2.0, 2.0))
+PATCH = dict(up_axis="y", translate=(22.0, -42.5, 0.0), crop=(-3.0, 3.0, -3.0, 3.0))
 
 
 def draw_starts(n: int, seed: int, L: float, margin: float = 0.6):

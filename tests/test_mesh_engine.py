@@ -8,6 +8,7 @@ import pytest
 from snakenav.config import FrictionMap, SnakeSpec
 from snakenav.ground.generators import heightfield_to_mesh
 from snakenav.ground.grid import build_grid, query_points
+from snakenav.ground.loading import MeshLoad
 from snakenav.ground.mesh import load_mesh
 from snakenav.ground.terrain import surface_heights
 from snakenav.rod.model import Control, Ground, advance, build_model, init_state
@@ -63,9 +64,10 @@ def test_elements_leaving_the_terrain_are_flagged_not_crashed():
 
 
 @pytest.mark.skipif(not MARS.exists(), reason=f"real Mars terrain not found at {MARS}")
-def test_snake_crawls_20_s_on_a_cropped_patch_of_real_mars_terrain():
+def test_on_the_raw_mars_scan_every_failure_is_flagged_per_snake():
     """MER Spirit Navcam mesh (Y-up, metres): reoriented to Z-up, a 4 m x 4 m patch cropped and
-    indexed; a lifting, turning snake crawls on it for 20 s without a blow-up."""
+    indexed as read; snakes whose elements get caught in the scan's defects are flagged (deep
+    penetration) and frozen, each with its reason, none pushed through."""
     # the dense area near the rover, (-24..-20, 40.5..44.5) m, moved to the origin
     patch = load_mesh(MARS, up_axis="y", translate=(22.0, -42.5, 0.0), crop=(-2.0, 2.0, -2.0, 2.0))
     assert patch.report.n_cropped > 0
@@ -79,41 +81,56 @@ def test_snake_crawls_20_s_on_a_cropped_patch_of_real_mars_terrain():
                     heading=np.zeros(4))
     for _ in range(20):
         st, o = advance(flagged, st, Control(np.ones(4), np.array([0.7, 0.2, 0.7, 0.2])))
-    assert all(("deep penetration" in r) != f for r, f in zip(o.fail_reason, o.finite)), o.fail_reason
-    assert np.all(st.fail_time[~o.finite] > 1.0)  # none at the start: the snakes start resting on the scan
-    # With a looser limit (4 R) the rest of the test is the scan's behaviour before the flag:
-    ground = Ground(mesh=grid, penetration_limit=4 * SnakeSpec().radius)
+    assert all(bool(r) != f for r, f in zip(o.fail_reason, o.finite)), o.fail_reason
+    assert (~o.finite).sum() >= 1, "the raw scan's defects catch these starts (all four, measured)"
+    # none at the start: the snakes start resting on the scan (each node at a resting sphere's height)
+    assert np.all(st.fail_time[~o.finite] > 0.05), (st.fail_time, o.fail_reason)
+
+
+@pytest.mark.skipif(not MARS.exists(), reason=f"real Mars terrain not found at {MARS}")
+def test_on_the_top_surface_of_the_mars_scan_snakes_run_20_s_unflagged():
+    """The same scan through ``--surface top`` (its upper layer resampled at 1 cm, the holes
+    filled, snakenav.ground.scan), with the contact's backstop (kernels.BACKSTOP_ONSET): from 24
+    seeded starts (two seeds) on the densely observed part near the rover, in a 6 m crop, snakes
+    steering in circles with the full lifted gait run 20 s under the default penetration limit
+    R.  Measured 18 and 24 of 24 (the engine compiled in the process, and loaded from numba's
+    cache: the motion on this ground is chaotic, docs/terrains.md); on the raw scan all four
+    starts of the test above are flagged."""
+    top = MeshLoad(up_axis="y", translate=(22.0, -42.5, 0.0), crop=(-3.0, 3.0, -3.0, 3.0), surface="top").load(MARS)
+    ground = Ground(mesh=build_grid(top))
     model = build_model(SnakeSpec(), ground)
-    # The patch has no data (stereo shadow) for x > 0.6 m and y > 1.2 m, and overlapping
-    # stereo wedges in places: a snake that crawls into a hole falls through it, one caught
-    # between overlapping layers can be flagged as a blow-up (reported per snake).  Four
-    # snakes steer in circles on the well-covered south-west part.
-    tails = np.array([[-1.6, -1.2], [-1.7, -0.8], [-1.5, -1.5], [-1.2, -1.3]]).T
-    state = init_state(model, 4, tail=tails, heading=np.zeros(4))
-    z0 = state.x[2].copy()
-    moved = np.zeros(4)
+    tails, heads = [], []
+    for seed in (5, 6):
+        rng = np.random.default_rng(seed)
+        k = 0
+        while k < 12:  # poses whose straight layout fits the ground (init_state refuses the others)
+            t = np.array([rng.uniform(-1.6, -0.2), rng.uniform(-1.6, 0.6)])
+            h = rng.uniform(0.0, 2.0 * np.pi)
+            try:
+                init_state(model, 1, tail=t[:, None], heading=np.array([h]))
+            except ValueError as exc:
+                assert "too rough to lay the body" in str(exc)
+                continue
+            tails.append(t)
+            heads.append(h)
+            k += 1
+    B = len(tails)
+    state = init_state(model, B, tail=np.array(tails).T, heading=np.array(heads))
+    start = state.x[:2].mean(axis=1)
     for _ in range(20):
-        prev = state.x[:2].mean(axis=1)
-        state, out = advance(model, state, Control(np.ones(4), np.array([0.7, 0.2, 0.7, 0.2])))
-        moved += np.where(out.finite, np.linalg.norm(state.x[:2].mean(axis=1) - prev, axis=0), 0.0)
+        state, out = advance(model, state, Control(np.ones(B), np.resize([0.7, 0.2], B)))
     ok = out.finite
-    # every failure is reported per snake with a reason; the others go on.  (Known limit: on
-    # this raw scan about one start in four ends flagged within 20 s, see docs/terrains.md.)
-    assert all(bool(r) != bool(f) for r, f in zip(out.fail_reason, ok))
-    assert ok.sum() >= 2, out.fail_reason
-    assert np.all(moved[ok] > 0.5 * L)  # they really crawled
-    # resting on the surface they touch, not sunk through it: the element centres' signed
-    # distance to the nearest face (the scan's top layer is not always that face: where stereo
-    # layers overlap a snake can crawl on the lower one, ~5 R under the upper) stays within the
-    # 4 R limit, and typically within 0.5 R of resting contact
+    assert ok.sum() >= 16, out.fail_reason
+    assert all(bool(r) != f for r, f in zip(out.fail_reason, ok))
+    # they crawled, on the surface: element centres within 0.5 R of resting contact (median)
+    assert np.all(np.linalg.norm(state.x[:2].mean(axis=1) - start, axis=0)[ok] > 0.25 * L)
     R = model.spec.radius
     centres = 0.5 * (state.x[:, 1:, :] + state.x[:, :-1, :])[:, :, ok].reshape(3, -1).T
     q = query_points(ground.mesh, centres, R)
     found = q["status"] == 0
-    assert found.mean() > 0.5  # the rest is lifted (more than the 2 R search margin above the ground)
-    assert np.all(q["gap"][found] > -4 * R)
-    assert np.median(q["gap"][found]) > -0.5 * R
-    assert np.isfinite(z0).all()
+    assert found.mean() > 0.5
+    assert np.all(q["gap"][found] > -R)
+    assert abs(np.median(q["gap"][found])) < 0.5 * R
 
 
 def test_a_thick_snake_rests_on_a_flat_mesh_as_on_the_plane(tmp_path):

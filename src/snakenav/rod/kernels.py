@@ -119,6 +119,18 @@ def relative_rotation_vector(a00, a01, a02, a10, a11, a12, a20, a21, a22,
     return f * vx, f * vy, f * vz, 1.0 - c
 
 
+# the contact's backstop (contact_force): an element deeper than BACKSTOP_ONSET R is pushed out by
+# a further BACKSTOP_GAIN * k per metre beyond that depth, and that part of the normal force makes no
+# friction.  Why: an element that drops off a rock edge (1-2 m/s, sqrt(2 g h) for h = 5-20 cm on a
+# raw scan) sinks past R under the penalty k alone (100 N/m: ~13 mm at 2 m/s) and is flagged; a
+# stiffer k everywhere changes every result, and under the "total" law a stiff penalty feeds the
+# friction (friction ~ N, N ~ penetration) into a growing oscillation between neighbouring elements
+# on differently sloped faces (measured: docs/terrains.md).  It is exactly zero above 0.5 R, so
+# ordinary contact (the test suite's plane, court, flat-mesh and PyElastica results) is unchanged.
+BACKSTOP_ONSET = 0.5
+BACKSTOP_GAIN = 19.0
+
+
 @kernel
 def contact_force(fx, fy, fz, vx, vy, vz, wx, wy, wz, tx, ty, tz,
                   nx, ny, nz, gap, radius, mu_f, mu_b, mu_t,
@@ -128,7 +140,8 @@ def contact_force(fx, fy, fz, vx, vy, vz, wx, wy, wz, tx, ty, tz,
     Normal law (Gazzola et al. 2018, eq. 4.8): within ``surface_tol`` of the surface the
     ground cancels the part of the element's total force ``f`` that pushes into it, plus a
     penalty ``k * penetration`` and a damping ``-nu * v_n``; the magnitude is clamped at 0
-    (no adhesion).  Friction acts in the contact's tangent plane along the element tangent
+    (no adhesion); beyond BACKSTOP_ONSET R of penetration a frictionless backstop adds
+    BACKSTOP_GAIN * k per metre (module note).  Friction acts in the contact's tangent plane along the element tangent
     projected on it (axial a, coefficient mu_f forward / mu_b backward) and across it
     (r = a x n, coefficient mu_t) on the slip velocity of the contact point, v + w x (-R n);
     each component ramps in between 1x and 2x ``slip_tol`` (PyElastica's regularisation).
@@ -167,6 +180,10 @@ def contact_force(fx, fy, fz, vx, vy, vz, wx, wy, wz, tx, ty, tz,
     Nf = N if law == 0 else -min(fn, 0.0)
     fa = -wa * mu_a * Nf * va / speed
     fr = -wr * mu_t * Nf * vr / speed
+    # the backstop: beyond BACKSTOP_ONSET R of penetration a stiff, frictionless spring (exactly 0
+    # above it, so ordinary contact is unchanged)
+    Nb = BACKSTOP_GAIN * k * max(-gap - BACKSTOP_ONSET * radius, 0.0)
+    N += Nb
     Fx = N * nx + fa * ax + fr * rx
     Fy = N * ny + fa * ay + fr * ry
     Fz = N * nz + fa * az + fr * rz
