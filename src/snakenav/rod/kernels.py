@@ -141,8 +141,8 @@ def contact_force(fx, fy, fz, vx, vy, vz, wx, wy, wz, tx, ty, tz,
     ground cancels the part of the element's total force ``f`` that pushes into it, plus a
     penalty ``k * penetration`` and a damping ``-nu * v_n``; the magnitude is clamped at 0
     (no adhesion); beyond BACKSTOP_ONSET R of penetration a frictionless backstop adds
-    BACKSTOP_GAIN * k per metre (module note).  Friction acts in the contact's tangent plane along the element tangent
-    projected on it (axial a, coefficient mu_f forward / mu_b backward) and across it
+    BACKSTOP_GAIN * k per metre (module note).  Friction acts in the contact's tangent plane
+    along the element tangent projected on it (axial a, coefficient mu_f forward / mu_b backward) and across it
     (r = a x n, coefficient mu_t) on the slip velocity of the contact point, v + w x (-R n);
     each component ramps in between 1x and 2x ``slip_tol`` (PyElastica's regularisation).
     The friction scales with the normal force N (``law`` 0, the engine's default "total" law)
