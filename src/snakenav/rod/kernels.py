@@ -120,8 +120,9 @@ def relative_rotation_vector(a00, a01, a02, a10, a11, a12, a20, a21, a22,
 
 
 # the contact's backstop (contact_force): an element deeper than BACKSTOP_ONSET R is pushed out by
-# a further BACKSTOP_GAIN * k per metre beyond that depth, and that part of the normal force makes no
-# friction.  Why: an element that drops off a rock edge (1-2 m/s, sqrt(2 g h) for h = 5-20 cm on a
+# a further BACKSTOP_GAIN * k per metre beyond that depth while it moves into the face, and that
+# part of the normal force makes no friction (an element moving out, e.g. behind a one-sided wall
+# that faces away, is left to the deep-penetration flag instead of being pulled through).  Why: an element that drops off a rock edge (1-2 m/s, sqrt(2 g h) for h = 5-20 cm on a
 # raw scan) sinks past R under the penalty k alone (100 N/m: ~13 mm at 2 m/s) and is flagged; a
 # stiffer k everywhere changes every result, and under the "total" law a stiff penalty feeds the
 # friction (friction ~ N, N ~ penetration) into a growing oscillation between neighbouring elements
@@ -182,8 +183,8 @@ def contact_force(fx, fy, fz, vx, vy, vz, wx, wy, wz, tx, ty, tz,
     fr = -wr * mu_t * Nf * vr / speed
     # the backstop: beyond BACKSTOP_ONSET R of penetration a stiff, frictionless spring (exactly 0
     # above it, so ordinary contact is unchanged)
-    Nb = BACKSTOP_GAIN * k * max(-gap - BACKSTOP_ONSET * radius, 0.0)
-    N += Nb
+    if vn < 0.0:  # only against motion into the face: a body behind a one-sided wall is not pulled through
+        N += BACKSTOP_GAIN * k * max(-gap - BACKSTOP_ONSET * radius, 0.0)
     Fx = N * nx + fa * ax + fr * rx
     Fy = N * ny + fa * ay + fr * ry
     Fz = N * nz + fa * az + fr * rz
