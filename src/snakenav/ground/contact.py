@@ -98,14 +98,16 @@ class Ground:
         z = self.surface_height(x, y) + radius
         from .terrain import surface_heights  # noqa: PLC0415
 
-        ang = 2.0 * np.pi * np.arange(12) / 12.0
-        for f in (1.0 / 3.0, 2.0 / 3.0, 1.0):
-            r = f * radius
-            lift = math.sqrt(max(radius * radius - r * r, 0.0))
-            for a in ang:
-                h = surface_heights(self.mesh, x + r * math.cos(a), y + r * math.sin(a))
-                z = np.where(np.isfinite(h), np.maximum(z, h + lift), z)  # a hole beside p: no support there
-        return z
+        # the 36 ring samples of every point in one query: offsets (36,), heights (36, *shape)
+        ang = np.tile(2.0 * np.pi * np.arange(12) / 12.0, 3)
+        r = np.repeat([f * radius for f in (1.0 / 3.0, 2.0 / 3.0, 1.0)], 12)
+        lift = np.sqrt(np.maximum(radius * radius - r * r, 0.0))
+        ex = (slice(None),) + (None,) * z.ndim
+        dx = np.array([ri * math.cos(a) for ri, a in zip(r, ang)])
+        dy = np.array([ri * math.sin(a) for ri, a in zip(r, ang)])
+        h = surface_heights(self.mesh, x + dx[ex], y + dy[ex]) + lift[ex]
+        # a hole beside p gives no support there
+        return np.maximum(z, np.max(np.where(np.isfinite(h), h, -np.inf), axis=0))
 
 
 __all__ = ["Ground", "EngineGround", "FRICTION_LAWS", "GROUND_PLANE", "GROUND_MESH"]
