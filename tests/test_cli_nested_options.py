@@ -66,3 +66,14 @@ def test_sweep_refuses_a_filter_period_that_differs_from_the_gait(tmp_path, caps
     assert exc.value.code == 2
     assert "--fpf-period" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_an_abbreviated_option_is_refused_not_taken_for_a_longer_one(tmp_path, capsys):
+    # simulate has --heading-spread and no --heading: argparse's prefix matching used to set the spread
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["simulate", "--heading", "0.5", "--time", "1", "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2
+    assert "unrecognized arguments: --heading 0.5" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    args = cli.build_parser(["simulate"]).parse_args(["simulate", "--heading-spread", "0.5"])
+    assert args.heading_spread == 0.5

@@ -63,6 +63,9 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
     assert html.count("data:image/png;base64,") >= 5 and "http" not in html.split("<body>")[1].split("Figures")[0]
     state = json.loads((out / "reproduce.json").read_text())
     assert state["scale"] == "smoke" and set(state["stages"]) == {s.name for s in stages("smoke")}
+    commit = runio.git_commit()  # each stage records the commit and machine it ran on
+    assert all(s["commit"] == commit and "cores" in s["machine"] for s in state["stages"].values()), state
+    assert f"commit `{commit}`" in report and "other commits" not in report
     # another scale into the same folder is refused
     again = subprocess.run([*cmd[:-4], "--scale", "quick", "--out", str(out)], env=env, capture_output=True,
                            text=True, timeout=300)

@@ -189,7 +189,13 @@ def _printable(text: str) -> str:
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line usage errors: ``snakenav CMD: error: MESSAGE (see snakenav CMD --help)``."""
+    """argparse with one-line usage errors: ``snakenav CMD: error: MESSAGE (see snakenav CMD --help)``,
+    and no abbreviated options: a prefix such as ``simulate --heading`` is refused instead of being
+    taken silently for ``--heading-spread``."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):  # noqa: D401
         self.exit(2, f"{self.prog}: error: {_printable(message)} (see {self.prog} --help)\n")

@@ -355,9 +355,13 @@ def _reproduce(config: ReproduceConfig, root: Path, cluster=None) -> Path:
     chosen = [s for s in todo if not config.only or s.name in config.only]
 
     def record(stage: Stage, wall: float) -> None:
+        from ..runio import git_commit  # noqa: PLC0415
+
         prev = state["stages"].get(stage.name, {})
         state["stages"][stage.name] = {"command": "snakenav " + " ".join(_command(stage, root / stage.name, False)),
-                                       "wall_s": prev.get("wall_s", 0.0) + wall, "figure": stage.figure}
+                                       "wall_s": prev.get("wall_s", 0.0) + wall, "figure": stage.figure,
+                                       "commit": git_commit(), "machine": _machine(),
+                                       "finished": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
         _save_state(root, state)
 
     sent, batch = {}, None
@@ -444,18 +448,26 @@ def collect(root: Path, todo: list[Stage], state: dict[str, Any]) -> list[dict[s
     return rows
 
 
-def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any]) -> Path:
+def _machine() -> str:
+    import os  # noqa: PLC0415
+
     from ..bench import cpu_model  # noqa: PLC0415
+
+    return f"{cpu_model()}, {os.cpu_count()} cores"
+
+
+def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any]) -> Path:
     from ..calibration import load_calibration  # noqa: PLC0415
     from ..runio import atomic_write_text, git_commit, package_version  # noqa: PLC0415
 
-    import os  # noqa: PLC0415
-
     rows = collect(root, todo, state)
     cal = load_calibration()
-    machine = f"{cpu_model()}, {os.cpu_count()} cores"
+    commit = git_commit()
+    ran_at = sorted({s.get("commit", "not recorded") for s in state.get("stages", {}).values()} - {commit})
     head = [f"# snakenav reproduction of the paper ({scale} scale)", "",
-            f"- snakenav {package_version()}, commit `{git_commit()}`; machine: {machine}",
+            f"- snakenav {package_version()}, report written at commit `{commit}`; machine: {_machine()}"
+            + (f" (some stages ran at other commits: {', '.join(f'`{c}`' for c in ran_at)}; see Commands)"
+               if ran_at else ""),
             f"- calibration: the shipped one (H_i {cal.H_i:.4f} N, H_s {cal.H_s:.4f} N, H_r {cal.H_r:.4f} N; "
             f"rule: {cal.thresholds.get('rule', 'open-loop sweep')})",
             f"- paper numbers: `snakenav/data/paper.json` ({paper_numbers()['source']})",
@@ -470,8 +482,11 @@ def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any
         wall = "—" if r["wall_s"] is None else f"{r['wall_s'] / 60:.1f} min"
         body.append(f"| {r['figure']} | {r['key']} | {r['paper']} | {ours} | {diff} | {r['protocol']} | "
                     f"{r['paper_protocol'] if 'paper_protocol' in r else ''} | {r['stage']} | {wall} |")
-    commands = ["", "## Commands", ""] + [f"- {name}: `{s['command']}` ({s['wall_s'] / 60:.1f} min)"
-                                          for name, s in state.get("stages", {}).items()]
+    commands = ["", "## Commands", ""] + [
+        f"- {name}: `{s['command']}` ({s['wall_s'] / 60:.1f} min"
+        + (f"; commit `{s['commit'][:12]}`, {s.get('machine', 'machine not recorded')}, {s.get('finished', '')}"
+           if "commit" in s else "; commit and machine not recorded") + ")"
+        for name, s in state.get("stages", {}).items()]
     notes = ["", "## Protocol differences", "",
              "- PPO budget: the shipped policies were trained for 196 608 steps (the paper: 10 M); their "
              "model cards give the training command and wall time.",
@@ -500,7 +515,7 @@ def _html(root: Path, head, rows, body, tail, todo) -> str:
     out += ["<tr>" + "".join(f"<td>{c}</td>" for c in cells(line)) + "</tr>" for line in body]
     out.append("</table><h2>Figures</h2>")
     for stage in todo:
-        for name in ("sweep.png", "heatmap.png", "trace.png"):
+        for name in ("sweep.png", "heatmap.png", "heatmap-min-distance.png", "trace.png"):
             path = root / stage.name / name
             if path.is_file():
                 data = base64.b64encode(path.read_bytes()).decode()
