@@ -11,3 +11,15 @@ from pathlib import Path
 HAS_GPU_DEVICE = Path("/dev/nvidiactl").exists() or Path("/dev/nvidia0").exists()
 if not HAS_GPU_DEVICE:
     os.environ.setdefault("NUMBA_ENABLE_CUDASIM", "1")
+
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist (``make test`` runs ``pytest -n 2 --dist loadgroup``) each test file runs
+    in one worker, so that its module fixtures are built once; both Ray files share one worker
+    (one Ray instance at a time on this machine)."""
+    import pytest  # noqa: PLC0415
+
+    for item in items:
+        name = Path(str(item.fspath)).name
+        item.add_marker(pytest.mark.xdist_group("ray" if name.startswith("test_ray_") else name))

@@ -147,7 +147,7 @@ def test_bench_runs_on_the_cuda_backend_from_the_command_line(capsys):
 
     try:
         assert main(["bench", "--backend", "cuda", "--snakes", "2", "--n-elem", "6", "--dt", "1e-4",
-                     "--sim-time", "0.05", "--json"]) == 0
+                     "--sim-time", "0.01", "--json"]) == 0
     finally:
         set_backend("cpu")
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

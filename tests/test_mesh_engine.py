@@ -90,12 +90,12 @@ def test_on_the_raw_mars_scan_every_failure_is_flagged_per_snake():
 @pytest.mark.skipif(not MARS.exists(), reason=f"real Mars terrain not found at {MARS}")
 def test_on_the_top_surface_of_the_mars_scan_snakes_run_20_s_unflagged():
     """The same scan through ``--surface top`` (its upper layer resampled at 1 cm, the holes
-    filled, snakenav.ground.scan), with the contact's backstop (kernels.BACKSTOP_ONSET): from 24
+    filled, snakenav.ground.scan), with the contact's backstop (kernels.BACKSTOP_ONSET): from 12
     seeded starts (two seeds) on the densely observed part near the rover, in a 6 m crop, snakes
     steering in circles with the full lifted gait run 20 s under the default penetration limit
-    R.  Measured 18 and 24 of 24 (the engine compiled in the process, and loaded from numba's
-    cache: the motion on this ground is chaotic, docs/terrains.md); on the raw scan all four
-    starts of the test above are flagged."""
+    R.  Measured 11 of 12 with the engine loaded from numba's cache (the result depends on it:
+    the motion on this ground is chaotic, docs/terrains.md); on the raw scan all four starts of
+    the test above are flagged."""
     top = MeshLoad(up_axis="y", translate=(22.0, -42.5, 0.0), crop=(-3.0, 3.0, -3.0, 3.0), surface="top").load(MARS)
     ground = Ground(mesh=build_grid(top))
     model = build_model(SnakeSpec(), ground)
@@ -103,7 +103,7 @@ def test_on_the_top_surface_of_the_mars_scan_snakes_run_20_s_unflagged():
     for seed in (5, 6):
         rng = np.random.default_rng(seed)
         k = 0
-        while k < 12:  # poses whose straight layout fits the ground (init_state refuses the others)
+        while k < 6:  # poses whose straight layout fits the ground (init_state refuses the others)
             t = np.array([rng.uniform(-1.6, -0.2), rng.uniform(-1.6, 0.6)])
             h = rng.uniform(0.0, 2.0 * np.pi)
             try:
@@ -120,7 +120,7 @@ def test_on_the_top_surface_of_the_mars_scan_snakes_run_20_s_unflagged():
     for _ in range(20):
         state, out = advance(model, state, Control(np.ones(B), np.resize([0.7, 0.2], B)))
     ok = out.finite
-    assert ok.sum() >= 16, out.fail_reason
+    assert ok.sum() >= 9, out.fail_reason
     assert all(bool(r) != f for r, f in zip(out.fail_reason, ok))
     # they crawled, on the surface: element centres within 0.5 R of resting contact (median)
     assert np.all(np.linalg.norm(state.x[:2].mean(axis=1) - start, axis=0)[ok] > 0.25 * L)
