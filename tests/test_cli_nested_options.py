@@ -69,11 +69,12 @@ def test_sweep_refuses_a_filter_period_that_differs_from_the_gait(tmp_path, caps
 
 
 def test_an_abbreviated_option_is_refused_not_taken_for_a_longer_one(tmp_path, capsys):
-    # simulate has --heading-spread and no --heading: argparse's prefix matching used to set the spread
+    # argparse's prefix matching took `simulate --heading 0.5` (before simulate had --heading) for
+    # --heading-spread; an abbreviation is now refused
     with pytest.raises(SystemExit) as exc:
-        cli.main(["simulate", "--heading", "0.5", "--time", "1", "--out", str(tmp_path / "x")])
+        cli.main(["simulate", "--heading-spr", "0.5", "--time", "1", "--out", str(tmp_path / "x")])
     assert exc.value.code == 2
-    assert "unrecognized arguments: --heading 0.5" in capsys.readouterr().err
+    assert "unrecognized arguments: --heading-spr 0.5" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
-    args = cli.build_parser(["simulate"]).parse_args(["simulate", "--heading-spread", "0.5"])
-    assert args.heading_spread == 0.5
+    args = cli.build_parser(["simulate"]).parse_args(["simulate", "--heading", "0.5"])
+    assert args.heading == 0.5 and "heading_spread" not in vars(args)  # not given: the config default

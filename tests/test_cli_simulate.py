@@ -84,6 +84,21 @@ def test_trajectories_match_summary(run_folder):
     np.testing.assert_allclose(data["com"][0, :, 0], [0.4, 0.0, 0.009], atol=1e-12)
 
 
+def test_heading_turns_the_start_pose(tmp_path):
+    """--heading lays every snake along that direction from its tail; the spread adds to it."""
+    for heading, spread in ((0.5 * np.pi, 0.0), (-2.0, 0.3)):
+        out = tmp_path / f"h{heading:g}-{spread:g}"
+        assert cli.main(["simulate", "--lift", "0", "--tail", "0.2", "-0.1", "--heading", str(heading),
+                         "--heading-spread", str(spread), "--seed", "3", "--n-elem", "16", "--dt", "2.5e-4",
+                         "--time", "0.1", "--no-progress", "--out", str(out)]) == 0
+        nodes = np.load(out / "trajectories.npz")["nodes"][0]  # (3, n + 1, B) at the start
+        want = heading + (np.random.default_rng(3).normal(0.0, spread, 1) if spread else 0.0)
+        np.testing.assert_allclose(nodes[:2, 0, 0], [0.2, -0.1], atol=1e-12)
+        d = nodes[:2, -1, 0] - nodes[:2, 0, 0]
+        np.testing.assert_allclose(np.arctan2(d[1], d[0]), np.angle(np.exp(1j * want)), atol=1e-9)
+        np.testing.assert_allclose(np.hypot(*d), 0.8, rtol=1e-9)
+
+
 def test_refuses_to_overwrite(run_folder, capsys):
     with pytest.raises(SystemExit) as exc:
         _simulate(run_folder)

@@ -67,8 +67,11 @@ class SimulateConfig:
     terrain: str | None = field(default=None, metadata=_opt(
         "mesh terrain file (.obj, .ply, .stl) instead of the analytic plane", metavar="FILE"))
     tail: tuple[float, ...] = field(default=(0.0, 0.0), metadata=_opt(
-        "initial tail position X Y [m] (the snakes start straight along +x, on the ground)",
+        "initial tail position X Y [m] (the snakes start straight along --heading, on the ground)",
         metavar="XY"))
+    heading: float = field(default=0.0, metadata=_opt(
+        "initial heading of the body, tail to head [rad] (0: along +x); --heading-spread adds random "
+        "deviations around it", metavar="RAD"))
     lift: tuple[float, ...] = field(default=(0.0,), metadata=_opt(
         "vertical-wave activation ratio(s) A in [0, 1]", metavar="A"))
     phase: tuple[float, ...] = field(default=(0.0,), metadata=_opt(
@@ -79,7 +82,7 @@ class SimulateConfig:
     overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
     seed: int = field(default=0, metadata=_opt("seed of the random initial headings"))
     heading_spread: float = field(default=0.0, metadata=_opt(
-        "standard deviation of random initial headings [rad] (0: all along +x)"))
+        "standard deviation of random initial headings around --heading [rad] (0: all along --heading)"))
     snapshots: int = field(default=5, metadata=_opt("body snapshots drawn in the figures"))
     penetration_limit: float | None = field(default=None, metadata=_opt(
         "penetration [m] past which a snake is flagged 'deep penetration' and frozen instead of pushed out "
@@ -122,6 +125,8 @@ class SimulateConfig:
                              f"({interval:g} s = period / samples_per_period)")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or not 0 <= self.seed < 2 ** 63:
             raise ValueError(f"seed must be an int in [0, 2^63), got {self.seed!r}")
+        if not isinstance(self.heading, (int, float)) or not math.isfinite(self.heading):
+            raise ValueError(f"heading must be a finite angle [rad], got {self.heading!r}")
         if not math.isfinite(self.heading_spread) or self.heading_spread < 0:
             raise ValueError(f"heading_spread must be >= 0 rad, got {self.heading_spread!r}")
         if self.penetration_limit is not None and not (self.penetration_limit > 0):
@@ -213,7 +218,8 @@ def run_simulate(config: SimulateConfig) -> Path:
     ground = make_ground(config)  # before the run folder: a bad terrain leaves nothing behind
     model = build_model(spec, ground)
     rng = np.random.default_rng(config.seed)
-    heading0 = rng.normal(0.0, config.heading_spread, B) if config.heading_spread > 0 else np.zeros(B)
+    heading0 = config.heading + (rng.normal(0.0, config.heading_spread, B) if config.heading_spread > 0
+                                 else np.zeros(B))
     try:
         state = init_state(model, B, tail=config.tail, heading=heading0)
     except ValueError as exc:  # no terrain under the start
