@@ -43,3 +43,26 @@ def test_shipped_fresh_court_policy_records_its_court_and_budget(name):
     assert ctl.model.num_timesteps == flat.model.num_timesteps == 196_608
     card = shipped_policy_path(name).with_suffix(".md").read_text()
     assert "same training budget" in card and name in card and "| 80 s |" in card
+
+
+def test_clip_distance_caps_only_the_distance_at_the_training_range():
+    """--clip-distance: the flat policies (targets in +-3 L, head starting at (1 L, 0)) see at most
+    5 L; the court policies (+-5 L) up to the corner of their court; nothing else changes."""
+    flat = load_controller("anisotropic", clip_distance=True)
+    assert flat.distance_clip == pytest.approx(2.0 * 5.0 / 8.0 - 1.0)
+    court = load_controller("court-III", clip_distance=True)
+    assert court.distance_clip == pytest.approx(2.0 * np.hypot(6.0, 5.0) / 8.0 - 1.0)
+    rng = np.random.default_rng(4)
+    obs = rng.uniform(-1, 1, (64, 6)).astype(np.float32)
+    seen = flat.observe(obs)
+    far = obs[:, 0] > flat.distance_clip
+    assert far.any() and (~far).any()
+    np.testing.assert_array_equal(seen[far, 0], np.float32(flat.distance_clip))
+    np.testing.assert_array_equal(seen[~far], obs[~far])
+    np.testing.assert_array_equal(seen[:, 1:], obs[:, 1:])
+    np.testing.assert_array_equal(load_controller("anisotropic").observe(obs), obs)  # off by default
+    # a far target changes the clipped policy's action, a near one does not
+    plain = load_controller("anisotropic")
+    m_far = [c.mean_std(obs[far][:4])[0] for c in (plain, flat)]
+    m_near = [c.mean_std(obs[~far][:4])[0] for c in (plain, flat)]
+    assert not np.allclose(m_far[0], m_far[1]) and np.array_equal(m_near[0], m_near[1])

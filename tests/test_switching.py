@@ -164,9 +164,22 @@ def test_reach_switch_on_a_court_end_to_end(tmp_path, capsys):
     assert np.allclose(data["targets"][0], [-4, -3, -4, -3]) and np.allclose(data["targets"][1], [-1, -1, 0, 0])
     for name in ("heatmap.png", "trajectories.png", "actions.png"):
         assert (out / name).stat().st_size > 0
+    # --clip-distance: two of these targets lie beyond the flat policies' 5 L from the start head (0.8, 0) m
+    clipped = tmp_path / "sw-clip"
+    assert main(["reach", "--policy", "switch", "--friction", "court-I", "--half-width", "5", "--grid", "2",
+                 "--time", "3", "--targets", "-4", "-3", "-1", "0", "--warmup", "1", "--clip-distance",
+                 "--out", str(clipped), "--no-progress"]) == 0
+    assert json.loads((clipped / "config.json").read_text())["config"]["clip_distance"] is True
+    assert cfg["clip_distance"] is False
+    first = [np.load(f / "reach.npz")["actions"][:, 0] for f in (out, clipped)]  # (targets, 2), first period
+    far = np.hypot(data["targets"][0] - 0.8, data["targets"][1]) > 5.0 * 0.8
+    assert far.tolist() == [True, False, True, False]
+    changed = np.abs(first[0] - first[1]).max(axis=-1) > 1e-3
+    assert changed.tolist() == far.tolist(), first  # the far ones acted on another input, the near ones did not
 
 
 @pytest.mark.parametrize("args, message", [
+    (["--policy", "steer", "--clip-distance"], "applies to trained policies"),
     (["--policy", "switch", "--friction", "court-IX"], "court-IX"),
     (["--policy", "switch", "--friction", "court-I", "--targets", "-5", "0", "0", "1"], "off the court"),
     (["--policy", "switch", "--friction", "court-I", "--half-width", "5", "--tail", "3.9", "0"],

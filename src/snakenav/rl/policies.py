@@ -91,12 +91,30 @@ class PPOController(BatchController):
     """
 
     def __init__(self, model, source: str, meta: dict[str, Any], path: str | Path | None = None,
-                 deterministic: bool = True, seed: int = 0):
+                 deterministic: bool = True, seed: int = 0, clip_distance: bool = False):
         self.model, self.name, self.meta = model, source, meta
         self.path = None if path is None else Path(path)
         self.deterministic = bool(deterministic)
         self.seed = int(seed)
-        self.regime = REGIMES.index(policy_task(meta).remap_regime)
+        task = policy_task(meta)
+        self.regime = REGIMES.index(task.remap_regime)
+        # clip_distance: targets farther than any at the start of a training episode are observed at
+        # that distance (in their own direction), so a policy trained on the flat +-3 L square is not
+        # asked about distances it never saw on the +-5 L courts (docs/learning.md)
+        self.distance_clip = None
+        if clip_distance:
+            length = policy_snake(meta).length
+            self.distance_clip = float(2.0 * task.start_distance_range(length) / (task.distance_max * length) - 1.0)
+
+    def observe(self, obs: np.ndarray) -> np.ndarray:
+        """``obs`` as this policy sees it: with ``clip_distance``, the distance entry capped at the
+        training range's (every other entry unchanged)."""
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, len(OBS_LAYOUT))
+        if self.distance_clip is None:
+            return obs
+        out = obs.copy()
+        out[:, 0] = np.minimum(out[:, 0], np.float32(self.distance_clip))
+        return out
 
     @property
     def actions(self) -> str:
@@ -106,7 +124,7 @@ class PPOController(BatchController):
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The mean action (``deterministic``) or one drawn from the policy's Gaussian, as in
         training (PyTorch's generator: seed it with ``torch.manual_seed`` for repeatable runs)."""
-        action, _ = self.model.predict(np.asarray(obs, dtype=np.float32), deterministic=self.deterministic)
+        action, _ = self.model.predict(self.observe(obs), deterministic=self.deterministic)
         return np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
 
     @property
@@ -121,7 +139,7 @@ class PPOController(BatchController):
         (the network is tiny; B forward passes cost far less than one period of physics)."""
         import torch  # noqa: PLC0415
 
-        obs = np.asarray(obs, dtype=np.float32).reshape(-1, len(OBS_LAYOUT))
+        obs = self.observe(obs)
         mean = np.empty((obs.shape[0], len(ACTION_LAYOUT)))
         std = np.empty_like(mean)
         policy = self.model.policy
@@ -229,10 +247,11 @@ def policy_snake(meta: dict[str, Any] | None):
 
 
 def load_switch(anisotropic: str = "anisotropic", isotropic: str = "isotropic", calibration=None,
-                seed: int = 0, **switch_options):
+                seed: int = 0, clip_distance: bool = False, **switch_options):
     """The paper's policy switch over two policies (names or files, each with its own default
-    action mode), at the threshold H_s of ``calibration`` (default: the shipped one)."""
-    subs = [load_controller(p, seed=seed) for p in (anisotropic, isotropic)]
+    action mode), at the threshold H_s of ``calibration`` (default: the shipped one);
+    ``clip_distance``: see :func:`load_controller`."""
+    subs = [load_controller(p, seed=seed, clip_distance=clip_distance) for p in (anisotropic, isotropic)]
     return _make_switch(subs, _calibration_for(subs[0], calibration), SWITCH, **switch_options)
 
 
@@ -268,13 +287,14 @@ def _calibration_for(sub, calibration):
     return load_calibration(snake=policy_snake(sub.meta), sensing=FPFSpec())
 
 
-def load_head_raising(policy: str = "anisotropic", calibration=None, seed: int = 0, warmup: int | None = None):
+def load_head_raising(policy: str = "anisotropic", calibration=None, seed: int = 0, warmup: int | None = None,
+                      clip_distance: bool = False):
     """The paper's head-raising controller (Figure 4c): ``policy`` (default the shipped
     anisotropic one) plus the head-raising input while H1 < H_r of ``calibration`` (default:
     the shipped one)."""
     from ..control import SWITCH_WARMUP, HeadRaising  # noqa: PLC0415
 
-    sub = load_controller(policy, seed=seed)
+    sub = load_controller(policy, seed=seed, clip_distance=clip_distance)
     cal = _calibration_for(sub, calibration)
     ctrl = HeadRaising(sub, threshold=cal.H_r, warmup=SWITCH_WARMUP if warmup is None else warmup, name=HEAD_RAISING)
     task = dict(sub.meta.get("task", {}))
@@ -284,7 +304,8 @@ def load_head_raising(policy: str = "anisotropic", calibration=None, seed: int =
 
 
 def load_combined(anisotropic: str = "anisotropic", isotropic: str = "isotropic", calibration=None, seed: int = 0,
-                  head_raising: bool = True, lift_amplification: bool = True, **switch_options):
+                  head_raising: bool = True, lift_amplification: bool = True, clip_distance: bool = False,
+                  **switch_options):
     """The paper's combined controller (Figure 5c): the policy switch at H_s over the
     anisotropic policy with head raising (H1 < H_r) and the isotropic policy with lift
     amplification (H_i < H1 < H_s), thresholds from ``calibration`` (default: the shipped one).
@@ -293,7 +314,7 @@ def load_combined(anisotropic: str = "anisotropic", isotropic: str = "isotropic"
     from ..control import SWITCH_WARMUP, HeadRaising, LiftAmplification  # noqa: PLC0415
 
     warmup = switch_options.get("warmup") or SWITCH_WARMUP
-    subs = [load_controller(p, seed=seed) for p in (anisotropic, isotropic)]
+    subs = [load_controller(p, seed=seed, clip_distance=clip_distance) for p in (anisotropic, isotropic)]
     cal = _calibration_for(subs[0], calibration)
     wrapped = (HeadRaising(subs[0], threshold=cal.H_r, warmup=warmup) if head_raising else subs[0],
                LiftAmplification(subs[1], low=cal.H_i, high=cal.H_s, warmup=warmup) if lift_amplification
@@ -304,12 +325,15 @@ def load_combined(anisotropic: str = "anisotropic", isotropic: str = "isotropic"
     return sw
 
 
-def load_controller(name_or_file: str, device: str = "cpu", actions: str | None = None, seed: int = 0):
+def load_controller(name_or_file: str, device: str = "cpu", actions: str | None = None, seed: int = 0,
+                    clip_distance: bool = False):
     """A controller from a shipped name, a policy file, a run folder, a baseline name or
     ``"switch"`` (the paper's policy switch over the shipped anisotropic and isotropic policies).
 
     ``actions``: ``"mean"`` or ``"sampled"`` for a PPO policy; None (default) uses the mode the
-    policy records for itself (:func:`default_actions`); ``seed`` seeds sampled actions."""
+    policy records for itself (:func:`default_actions`); ``seed`` seeds sampled actions;
+    ``clip_distance``: a PPO policy observes targets farther than any at the start of its
+    training episodes at that distance, in their own direction (:meth:`PPOController.observe`)."""
     check_actions(actions)
     if name_or_file in BASELINES:
         return SteerController()
@@ -317,12 +341,13 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
         if actions is not None:
             raise PolicyError("the switch runs each sub-policy with its own default action mode; "
                               f"give no --actions (or 'auto') with --policy {name_or_file}")
-        return load_switch(seed=seed) if name_or_file == SWITCH else load_combined(seed=seed)
+        load = load_switch if name_or_file == SWITCH else load_combined
+        return load(seed=seed, clip_distance=clip_distance)
     if name_or_file == HEAD_RAISING:
         if actions is not None:
             raise PolicyError("head-raising runs the anisotropic policy with its own action mode (mean); "
                               "give no --actions (or 'auto') with --policy head-raising")
-        return load_head_raising(seed=seed)
+        return load_head_raising(seed=seed, clip_distance=clip_distance)
     path = Path(name_or_file)
     if path.is_dir():
         if not (path / "model.zip").is_file():
@@ -339,7 +364,8 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
                               f"{list(shipped)} or baseline {list(BASELINES)}")
     model, meta = load_ppo(path, device=device)
     mode = actions or default_actions(meta)
-    return PPOController(model, str(name_or_file), meta, path=path, deterministic=mode == "mean", seed=seed)
+    return PPOController(model, str(name_or_file), meta, path=path, deterministic=mode == "mean", seed=seed,
+                         clip_distance=clip_distance)
 
 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_ppo",

@@ -96,6 +96,9 @@ class ReachConfig:
     warmup: int | None = field(default=None, metadata=_opt(
         "--policy switch: periods after the start run with the anisotropic policy whatever H1 says "
         "(default 8: H1 is valid from then on, docs/sensing.md)", metavar="K"))
+    clip_distance: bool = field(default=False, metadata=_opt(
+        "trained policies observe a target farther than any at the start of their training episodes at that "
+        "distance, in its own direction (the shipped flat policies: 5 L; for the +-5 L courts; docs/learning.md)"))
     head_raising: bool = field(default=True, metadata=_opt(
         "--policy combined: with head raising under the anisotropic policy (--no-head-raising: without)"))
     lift_amplification: bool = field(default=True, metadata=_opt(
@@ -142,6 +145,12 @@ class ReachConfig:
         switching = switch_parts(self.policy) is not None or self.policy == "combined"
         given = [n for n in ("hysteresis", "warmup") if getattr(self, n) is not None
                  and not (switching or (n == "warmup" and self.policy == "head-raising"))]
+        from .policies import BASELINES  # noqa: PLC0415
+
+        if not isinstance(self.clip_distance, bool):
+            raise ValueError(f"clip_distance must be true or false, got {self.clip_distance!r}")
+        if self.clip_distance and self.policy in BASELINES:
+            raise ValueError(f"--clip-distance applies to trained policies; the {self.policy!r} baseline observes none")
         if self.policy != "combined":
             off = [n for n in ("head_raising", "lift_amplification") if not getattr(self, n)]
             if off:
@@ -377,7 +386,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
                 raise PolicyError("the switch runs each sub-policy with its own default action mode "
                                   "(anisotropic: mean, isotropic: sampled); give no --actions with --policy switch")
             opts = {k: getattr(config, k) for k in ("hysteresis", "warmup") if getattr(config, k) is not None}
-            controller = load_switch(*parts, seed=config.seed, **opts)
+            controller = load_switch(*parts, seed=config.seed, clip_distance=config.clip_distance, **opts)
             digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
         elif config.policy in ("head-raising", "combined"):
             from .policies import load_combined, load_head_raising  # noqa: PLC0415
@@ -387,14 +396,15 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
             opts = {k: getattr(config, k) for k in ("hysteresis", "warmup") if getattr(config, k) is not None}
             if config.policy == "combined":
                 controller = load_combined(seed=config.seed, head_raising=config.head_raising,
-                                           lift_amplification=config.lift_amplification, **opts)
+                                           lift_amplification=config.lift_amplification,
+                                           clip_distance=config.clip_distance, **opts)
                 digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
             else:
-                controller = load_head_raising(seed=config.seed, **opts)
+                controller = load_head_raising(seed=config.seed, clip_distance=config.clip_distance, **opts)
                 digest = _file_digest(controller.path)
         else:
             controller = load_controller(config.policy, actions=None if config.actions == "auto" else config.actions,
-                                         seed=config.seed)
+                                         seed=config.seed, clip_distance=config.clip_distance)
             digest = _file_digest(getattr(controller, "path", config.policy))
     else:
         config = replace(config, policy=_controller_name(controller))

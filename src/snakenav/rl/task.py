@@ -184,6 +184,13 @@ class TaskSpec:
         h = self.target_half_width * length
         return (-h, h, -h, h)
 
+    def start_distance_range(self, length: float) -> float:
+        """The largest head-target distance [m] at the start of an episode of this task: from the
+        start pose's head to the farthest corner of the target square (snake length ``length`` [m])."""
+        head = np.asarray(self.tail) + length * np.array([math.cos(self.heading), math.sin(self.heading)])
+        x0, x1, y0, y1 = self.target_square(length)
+        return float(max(math.hypot(x - head[0], y - head[1]) for x in (x0, x1) for y in (y0, y1)))
+
     def check_pose(self, length: float) -> None:
         """Refuse a start pose or a target square that leaves the court (ValueError naming it)."""
         h = self.target_half_width * length
