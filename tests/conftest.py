@@ -13,7 +13,6 @@ if not HAS_GPU_DEVICE:
     os.environ.setdefault("NUMBA_ENABLE_CUDASIM", "1")
 
 
-
 def pytest_collection_modifyitems(config, items):
     """Under pytest-xdist (``make test`` runs ``pytest -n 2 --dist loadgroup``) each test file runs
     in one worker, so that its module fixtures are built once; both Ray files share one worker

@@ -61,6 +61,8 @@ def test_clip_distance_caps_only_the_distance_at_the_training_range():
     np.testing.assert_array_equal(seen[~far], obs[~far])
     np.testing.assert_array_equal(seen[:, 1:], obs[:, 1:])
     np.testing.assert_array_equal(load_controller("anisotropic").observe(obs), obs)  # off by default
+    one = flat.observe(obs[far][0])  # one observation keeps its shape, as act() returns one action for it
+    assert one.shape == (6,) and one[0] == np.float32(flat.distance_clip) and flat.act(obs[0]).shape == (2,)
     # a far target changes the clipped policy's action, a near one does not
     plain = load_controller("anisotropic")
     m_far = [c.mean_std(obs[far][:4])[0] for c in (plain, flat)]

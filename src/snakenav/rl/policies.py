@@ -107,13 +107,14 @@ class PPOController(BatchController):
             self.distance_clip = float(2.0 * task.start_distance_range(length) / (task.distance_max * length) - 1.0)
 
     def observe(self, obs: np.ndarray) -> np.ndarray:
-        """``obs`` as this policy sees it: with ``clip_distance``, the distance entry capped at the
-        training range's (every other entry unchanged)."""
-        obs = np.asarray(obs, dtype=np.float32).reshape(-1, len(OBS_LAYOUT))
+        """``obs`` (one observation or a batch, shape kept) as this policy sees it: with
+        ``clip_distance``, the distance entry capped at the training range's (every other entry
+        unchanged)."""
+        obs = np.asarray(obs, dtype=np.float32)
         if self.distance_clip is None:
             return obs
         out = obs.copy()
-        out[:, 0] = np.minimum(out[:, 0], np.float32(self.distance_clip))
+        out[..., 0] = np.minimum(out[..., 0], np.float32(self.distance_clip))
         return out
 
     @property
@@ -139,7 +140,7 @@ class PPOController(BatchController):
         (the network is tiny; B forward passes cost far less than one period of physics)."""
         import torch  # noqa: PLC0415
 
-        obs = self.observe(obs)
+        obs = self.observe(obs).reshape(-1, len(OBS_LAYOUT))
         mean = np.empty((obs.shape[0], len(ACTION_LAYOUT)))
         std = np.empty_like(mean)
         policy = self.model.policy
