@@ -282,6 +282,22 @@ def test_court_trace_tiny(tmp_path):
     assert (out / "trace.png").stat().st_size > 0
 
 
+def test_court_trace_clip_distance_changes_the_far_targets_first_action(tmp_path, capsys):
+    # the default target (-4, -1) m lies 4.9 m = 6.1 L from the start head (0.8, 0) m, beyond the
+    # shipped flat policies' 5 L: clipped, the anisotropic policy acts on another input from the start
+    first = []
+    for name, extra in (("plain", []), ("clip", ["--clip-distance"])):
+        out = tmp_path / name
+        assert main(["court-trace", "--time", "1", "--out", str(out), *extra]) == 0
+        first.append(np.load(out / "trace.npz")["actions"][0])
+        assert json.loads((out / "config.json").read_text())["config"]["clip_distance"] is bool(extra)
+    assert np.abs(first[0] - first[1]).max() > 1e-3, first
+    with pytest.raises(SystemExit) as exc:
+        main(["court-trace", "--policy", "steer", "--clip-distance", "--time", "1", "--out", str(tmp_path / "s")])
+    assert exc.value.code == 2
+    assert "applies to trained policies" in capsys.readouterr().err
+
+
 def test_court_compare_classifies_switch_fresh_and_mix_match(tmp_path, capsys):
     from snakenav.rl.train import TrainConfig, run_train
 

@@ -57,6 +57,9 @@ class CourtTraceConfig:
     heading: float = field(default=0.0, metadata=_opt("start heading [rad] from +x", metavar="RAD"))
     time: float = field(default=80.0, metadata=_opt("time limit [s] (whole periods)", metavar="S"))
     seed: int = field(default=0, metadata=_opt("episode seed (sensor noise, sampled actions)", metavar="S"))
+    clip_distance: bool = field(default=False, metadata=_opt(
+        "trained policies observe a target farther than any at the start of their training episodes at that "
+        "distance, in its own direction (as `snakenav reach --clip-distance`; docs/learning.md)"))
     out: str | None = field(default=None, metadata=_opt("run folder (default: runs/court-trace-<date>)",
                                                        metavar="DIR"))
     overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
@@ -73,6 +76,12 @@ class CourtTraceConfig:
                 raise ValueError(f"{name} needs 2 finite values X Y [m], got {v!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if not isinstance(self.clip_distance, bool):
+            raise ValueError(f"clip_distance must be true or false, got {self.clip_distance!r}")
+        from ..rl.policies import BASELINES  # noqa: PLC0415
+
+        if self.clip_distance and self.policy in BASELINES:
+            raise ValueError(f"--clip-distance applies to trained policies; the {self.policy!r} baseline observes none")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -89,14 +98,13 @@ def court_trace(config: CourtTraceConfig) -> Path:
     from datetime import datetime  # noqa: PLC0415
 
     from ..ground.courts import material_grid  # noqa: PLC0415
-    from ..rl.policies import PolicyError, load_controller, load_switch, policy_snake, policy_task  # noqa: PLC0415
+    from ..rl.policies import PolicyError, load_controller, policy_snake, policy_task  # noqa: PLC0415
     from ..rl.reach import sensed_of  # noqa: PLC0415
     from ..rl.task import NavigationCore  # noqa: PLC0415
     from ..runio import InputError, create_run_folder, finish_run, out_path, write_config  # noqa: PLC0415
 
     try:
-        ctrl = load_switch(seed=config.seed) if config.policy == "switch" else load_controller(config.policy,
-                                                                                                seed=config.seed)
+        ctrl = load_controller(config.policy, seed=config.seed, clip_distance=config.clip_distance)
         base = policy_task(ctrl.meta)
         terrain = {}
         if config.terrain is not None:
