@@ -452,7 +452,8 @@ def advance(model: RodModel, state: RodState, control: Control,
                        n_steps, sample_every, lanes or block_width(B))
     if first:
         took = time.perf_counter() - t_load
-        tqdm.write(f"snakenav: engine ready in {took:.1f} s" + (" (compiled and cached)" if took > 15 else
+        compiled = sum(engine.advance_cpu.stats.cache_misses.values()) > 0  # numba's own count: no guess by time
+        tqdm.write(f"snakenav: engine ready in {took:.1f} s" + (" (compiled and cached)" if compiled else
                                                                  " (from the cache)"), file=sys.stderr)
     return st, step_output(model, st, out, duration)
 
