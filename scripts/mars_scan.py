@@ -6,7 +6,10 @@ holes filled (``--surface top``, :mod:`snakenav.ground.scan`), picks ``--starts`
 start poses on observed ground and one target per start 2 L away, and runs the combined
 controller (the shipped policies, the policy switch, head raising and lift amplification) for
 ``--time`` seconds.  Writes ``mars.json`` (one row per start and a summary) into ``--out``
-and prints the summary.
+and prints the summary: starts refused before the first step (a body that cannot lie straight
+across a rock edge: a clear error, no run), run, flagged (a numerical failure of the engine),
+unflagged (ran the whole time, reached the target or walked off the crop: ``left_terrain``), and
+the unflagged share of the starts run and of all drawn.
 
 A start pose is drawn uniformly (tail position, heading) and kept when the whole body lies on
 observed scan (no hole under any node), at least 0.6 L from the patch's edge (an episode ends,
@@ -127,10 +130,13 @@ def main(argv=None) -> int:
     ran = [r for r in rows if "refused" not in r]
     summary = {"dt": snake.dt, "contact_stiffness": snake.contact_stiffness, "surface": args.surface, "surface_resolution": args.surface_resolution,
                "starts": args.starts, "time_limit": args.time,
-               "n_refused": len(rows) - len(ran), "n_flagged": sum(r["failed"] for r in ran),
+               "n_refused": len(rows) - len(ran), "n_run": len(ran), "n_flagged": sum(r["failed"] for r in ran),
                "n_unflagged": sum(not r["failed"] for r in ran), "n_reached": sum(r["success"] for r in ran),
                "n_left_terrain": sum(r["left_terrain"] for r in ran),
-               "unflagged_rate": sum(not r["failed"] for r in ran) / max(len(rows), 1),
+               # of the starts the engine accepted (a refused start is a clear error before any step)
+               "unflagged_of_run": sum(not r["failed"] for r in ran) / max(len(ran), 1),
+               # of all drawn starts, refused ones counted as not run
+               "unflagged_of_drawn": sum(not r["failed"] for r in ran) / max(len(rows), 1),
                "wall_s": round(time.time() - t_all, 1)}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
