@@ -66,6 +66,17 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
     commit = runio.git_commit()  # each stage records the commit and machine it ran on
     assert all(s["commit"] == commit and "cores" in s["machine"] for s in state["stages"].values()), state
     assert f"commit `{commit}`" in report and "other commits" not in report
+    # report.md shows each stage's figures; --publish on the finished run copies the report and
+    # those figures (the links resolve there) and none of the stages' raw data
+    links = [ln.split("](")[1].rstrip(")") for ln in report.splitlines() if ln.startswith("![")]
+    assert len(links) >= 5 and all((out / ln).is_file() for ln in links), links
+    pub = tmp_path / "published"
+    done = subprocess.run([*cmd, "--publish", str(pub)], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and "published" in done.stdout, done.stderr[-3000:]
+    assert (pub / "report.md").read_text() == (out / "report.md").read_text()
+    assert all((pub / ln).read_bytes() == (out / ln).read_bytes() for ln in links)
+    assert sorted(p.suffix for p in pub.rglob("*") if p.is_file()) == sorted([".md", ".html", ".json"]
+                                                                            + [".png"] * len(links))
     # another scale into the same folder is refused
     again = subprocess.run([*cmd[:-4], "--scale", "quick", "--out", str(out)], env=env, capture_output=True,
                            text=True, timeout=300)

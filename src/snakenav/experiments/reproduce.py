@@ -58,11 +58,16 @@ class ReproduceConfig:
     only: tuple[str, ...] = field(default=(), metadata=_opt(
         "run only these stages (names as in the report); the report still lists every stage", metavar="STAGE"))
     progress: bool = field(default=False, metadata=_opt("show each stage's own progress bar"))
+    publish: str | None = field(default=None, metadata=_opt(
+        "also copy the report (report.md, report.html, reproduce.json) and each stage's figures into this folder, "
+        "without the stages' raw data (as docs/report/ is made)", metavar="DIR"))
     ray: RaySpec = field(default_factory=RaySpec)
 
     def __post_init__(self) -> None:
         if self.scale not in SCALES:
             raise ValueError(f"scale must be one of {list(SCALES)}, got {self.scale!r}")
+        if self.publish is not None and Path(self.publish).resolve() == Path(self.out).resolve():
+            raise ValueError(f"--publish {self.publish!r} is the reproduction folder itself; give another folder")
         names = [s.name for s in stages(self.scale)]
         for s in self.only:
             if s not in names:
@@ -397,7 +402,32 @@ def _reproduce(config: ReproduceConfig, root: Path, cluster=None) -> Path:
         if batch is not None:
             batch.cancel()
     write_report(root, config.scale, todo, state)
+    if config.publish is not None:
+        publish_report(root, Path(config.publish), todo)
     return root
+
+
+FIGURES = ("sweep.png", "heatmap.png", "heatmap-min-distance.png", "trace.png")  # a stage's figures, if made
+
+
+def _figures(root: Path, todo: list[Stage]) -> list[tuple[Stage, str]]:
+    return [(stage, name) for stage in todo for name in FIGURES if (root / stage.name / name).is_file()]
+
+
+def publish_report(root: Path, dest: Path, todo: list[Stage]) -> Path:
+    """Copy ``root``'s report and the stages' figures (same relative paths, so report.md's image
+    links hold) into ``dest``; the stages' raw data stay in ``root``."""
+    import shutil  # noqa: PLC0415
+
+    if dest.resolve() == root.resolve():
+        raise ValueError(f"--publish {str(dest)!r} is the reproduction folder itself; give another folder")
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in ("report.md", "report.html", STATE):
+        shutil.copyfile(root / name, dest / name)
+    for stage, name in _figures(root, todo):
+        (dest / stage.name).mkdir(exist_ok=True)
+        shutil.copyfile(root / stage.name / name, dest / stage.name / name)
+    return dest
 
 
 # ---- the report ----------------------------------------------------------------------------------
@@ -494,7 +524,9 @@ def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any
              "`smoke` use the small grids in the protocol column.",
              "- Thresholds: the paper takes H_s as the mean of the two homogeneous H1 levels; ours are calibrated on "
              "the closed-loop H1 of the shipped policies (docs/sensing.md)."]
-    md = "\n".join(head + body + commands + notes) + "\n"
+    figures = ["", "## Figures", ""] + [f"![{stage.name} (Figure {stage.figure}): {name}]({stage.name}/{name})"
+                                         for stage, name in _figures(root, todo)]
+    md = "\n".join(head + body + commands + notes + figures) + "\n"
     atomic_write_text(root / "report.md", md)
     atomic_write_text(root / "report.html", _html(root, head, rows, body, commands + notes, todo))
     return root / "report.md"
@@ -514,13 +546,10 @@ def _html(root: Path, head, rows, body, tail, todo) -> str:
     out.append("</ul><table><tr>" + "".join(f"<th>{c}</th>" for c in cells(head[7])) + "</tr>")
     out += ["<tr>" + "".join(f"<td>{c}</td>" for c in cells(line)) + "</tr>" for line in body]
     out.append("</table><h2>Figures</h2>")
-    for stage in todo:
-        for name in ("sweep.png", "heatmap.png", "heatmap-min-distance.png", "trace.png"):
-            path = root / stage.name / name
-            if path.is_file():
-                data = base64.b64encode(path.read_bytes()).decode()
-                out.append(f"<figure><img alt='{stage.name}' src='data:image/png;base64,{data}'>"
-                           f"<figcaption>{html.escape(stage.name)} (Figure {stage.figure}): {name}</figcaption></figure>")
+    for stage, name in _figures(root, todo):
+        data = base64.b64encode((root / stage.name / name).read_bytes()).decode()
+        out.append(f"<figure><img alt='{stage.name}' src='data:image/png;base64,{data}'>"
+                   f"<figcaption>{html.escape(stage.name)} (Figure {stage.figure}): {name}</figcaption></figure>")
     out += [f"<p>{html.escape(x.lstrip('#- '))}</p>" for x in tail if x.strip()]
     out.append("</body></html>")
     return "\n".join(out) + "\n"
@@ -531,7 +560,8 @@ Config = ReproduceConfig
 
 def run(config: ReproduceConfig) -> None:
     root = reproduce(config)
-    print(f"snakenav reproduce: wrote {root / 'report.md'} and {root / 'report.html'}")
+    print(f"snakenav reproduce: wrote {root / 'report.md'} and {root / 'report.html'}"
+          + (f"; published them with the figures in {config.publish}" if config.publish else ""))
 
 
 HELP = "rerun the paper's experiments as resumable stages and write report.md / report.html beside the paper's numbers"
