@@ -22,10 +22,13 @@ driver (:mod:`snakenav.rod.cuda_engine`):
 
 The loop runs in parallel over blocks of at most ``LANES`` snakes (``prange``); inside a
 block every operator runs in an outer loop over nodes/elements and an inner loop over the
-block's snakes, contiguous in memory (batch axis last), so the inner loop vectorises.  The
-block's state and workspace are block-local arrays, allocated once per call (once per
-control interval): with views of shared arrays LLVM cannot rule out aliasing and does not
-vectorise.
+block's snakes, contiguous in memory (batch axis last), so the inner loop vectorises.  Each
+such sweep (``_sweep_*``, ``_drift``) is its own compiled function, called once per step:
+numba's compile passes grow faster than linearly with a function's size, and the driver with
+every sweep inlined took 2.6x the CPU time to compile (223 s against 87 s, docs/engine.md)
+for the same results bit for bit and a speed within the run-to-run spread.  The block's state and
+workspace are block-local arrays, allocated once per call (once per control interval): with
+views of shared arrays LLVM cannot rule out aliasing and does not vectorise.
 """
 
 from __future__ import annotations
@@ -66,7 +69,7 @@ def _mesh_query_block(x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, 
             offl[j] += query_mesh(i, j, i * W + j, xl, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu)
 
 
-@njit(inline="always")
+@njit
 def _copy_lanes(dst, d0, src, s0, W):
     """dst[c, i, d0 + j] = src[c, i, s0 + j] for W lanes: a block's state in or out."""
     for c in range(src.shape[0]):
@@ -75,7 +78,7 @@ def _copy_lanes(dst, d0, src, s0, W):
                 dst[c, i, d0 + j] = src[c, i, s0 + j]
 
 
-@njit(inline="always", fastmath=_fm, error_model="numpy")
+@njit(fastmath=_fm, error_model="numpy")
 def _drift(xl, vl, Ql, wl, h, n, W):
     """Kinematic step of length h for a block (operators drift_node, drift_element)."""
     for i in range(n + 1):
@@ -84,6 +87,122 @@ def _drift(xl, vl, Ql, wl, h, n, W):
     for i in range(n):
         for j in range(W):
             drift_element(i, j, Ql, wl, h)
+
+
+# ---- the block's operator sweeps, each its own compiled function (a real call, not inlined into
+# the driver: numba's compile passes grow faster than linearly with a function's size; docs/
+# engine.md, "Compile time"), each a loop over elements or nodes with an inner loop over the
+# block's snakes that LLVM vectorises
+@njit(fastmath=_fm, error_model="numpy")
+def _sweep_waves(wave, tl, half, ramp, omega, la, lp, va_, vp, W):
+    for j in range(W):
+        (wave[0, j], wave[1, j], wave[2, j], wave[3, j]) = muscle_waves(
+            tl[j] + half, ramp, omega, la[j], lp[j], va_[j], vp[j])
+
+
+@njit(fastmath=_fm, error_model="numpy")
+def _sweep_internal(xl, vl, Ql, wl, l0, S, J, e, tan, ff, tq, n, W):
+    for i in range(n):
+        for j in range(W):
+            element_internal(i, j, xl, vl, Ql, wl, l0, S, J, e, tan, ff, tq)
+
+
+@njit(fastmath=_fm, error_model="numpy")
+def _sweep_bend(Ql, kap, vrs, e, l0, D0, Bm, tq, maxrot, n, W):
+    # separate loops: each stays small enough for LLVM to vectorise it across snakes
+    for i in range(n - 1):
+        for j in range(W):
+            voronoi_curvature(i, j, Ql, kap, vrs)
+    for i in range(n - 1):
+        for j in range(W):
+            voronoi_bend_twist(i, j, kap, e, l0, D0, Bm, tq)
+    for i in range(n - 1):
+        for j in range(W):
+            maxrot[j] = max(maxrot[j], vrs[i, j])
+
+
+@njit(fastmath=_fm, error_model="numpy")
+def _sweep_muscles(wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque, raise_lateral,
+                   raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq, n, W):
+    for i in range(n - 1):
+        for j in range(W):
+            muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque,
+                          raise_lateral, raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq)
+
+
+@njit(fastmath=_fm, error_model="numpy")
+def _sweep_node_forces(ff, mass, gravity, node_force, F, n, W):
+    for i in range(n + 1):
+        for j in range(W):
+            node_forces(i, j, n, ff, mass, gravity, node_force, F)
+
+
+@njit(fastmath=_fm, error_model="numpy")
+def _sweep_uniform_plane(xl, height, radius, mf0, mb0, mt0, qn, qg, qmu, n, W):
+    for i in range(n):
+        for j in range(W):
+            query_uniform_plane(i, j, xl, height, radius, mf0, mb0, mt0, qn, qg, qmu)
+
+
+@njit(fastmath=_fm, error_model="numpy")
+def _sweep_plane_map(xl, height, class_mu, base, regions, radius, qn, qg, qmu, n, W):
+    for i in range(n):
+        for j in range(W):
+            query_plane_map(i, j, xl, height, class_mu, base, regions, radius, qn, qg, qmu)
+
+
+@njit(fastmath=_fm, error_model="numpy")
+def _sweep_contact(F, vl, Ql, wl, tan, qn, qg, qmu, mass, radius, k_c, nu_c, surf_tol, slip_tol, law,
+                   deep_tol, cF, tq, cll, cml, deep, n, W):
+    for i in range(n):
+        for j in range(W):
+            if element_contact(i, j, n, F, vl, Ql, wl, tan, qn, qg, qmu, mass, radius, k_c, nu_c,
+                               surf_tol, slip_tol, law, deep_tol, cF, tq, cll, cml) != 0:
+                deep[j] = 1
+
+
+@njit(fastmath=_fm, error_model="numpy")
+def _sweep_kick(cF, F, vl, wl, tq, mass, J, e, dt, damp_v, rot_rate, rot_decay, n, W):
+    for i in range(n + 1):
+        for j in range(W):
+            node_contact(i, j, n, cF, F)
+    for c in range(3):
+        for i in range(n + 1):
+            for j in range(W):
+                kick_node(c, i, j, vl, F, mass, dt, damp_v)
+        for i in range(n):
+            for j in range(W):
+                kick_element(c, i, j, wl, tq, J, e, dt, rot_rate, rot_decay)
+
+
+@njit(fastmath=_fm, error_model="numpy")
+def _sweep_sense(b0, ks, al, sacc, sense_every, hdt, sigma_w, eta, eta_tau, eta_min, fpf_theta, fpf_omega, fpf_r,
+                 fpf_hhat, fpf_seed, fpf_count, H_acc, sense_samples, W):
+    for j in range(W):
+        sense_update(j, b0 + j, ks, al[j], sacc, sense_every, hdt, sigma_w, eta, eta_tau, eta_min,
+                     fpf_theta, fpf_omega, fpf_r, fpf_hhat, fpf_seed, fpf_count, H_acc, sense_samples)
+
+
+@njit(fastmath=_fm, error_model="numpy")
+def _sweep_check(b0, sample, n, xl, vl, Ql, wl, e, maxrot, deep, dt, al, fcl, ftl, tl, snap_t, snap_x, snap_v,
+                 snap_Q, snap_w, mass, inv_total_mass, cll, i_mid0, i_mid1, com_samples, mid_samples, W):
+    for j in range(W):
+        if al[j] != 0:
+            code = failure_code(j, n, xl, vl, e, wl, maxrot[j], deep[j], dt)
+            if code != FAIL_NONE:
+                al[j] = 0
+                fcl[j] = code
+                ftl[j] = tl[j]
+        maxrot[j] = 0.0
+        deep[j] = 0
+        if al[j] != 0:
+            snap_t[j] = tl[j]
+            keep_snapshot(j, n, xl, vl, Ql, wl, snap_x, snap_v, snap_Q, snap_w)
+        else:
+            tl[j] = snap_t[j]
+            restore_snapshot(j, n, xl, vl, Ql, wl, snap_x, snap_Q)
+        record_sample(j, b0 + j, sample, n, xl, vl, mass, inv_total_mass, cll, i_mid0, i_mid1,
+                      com_samples, mid_samples)
 
 
 @njit(parallel=True, fastmath=_fm, error_model="numpy", cache=True)
@@ -265,69 +384,34 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
             # 1. kinematic half step (fused with the previous step's second half)
             if step % sample_every == 0:
                 _drift(xl, vl, Ql, wl, half, n, W)
-            for j in range(W):
-                (wave[0, j], wave[1, j], wave[2, j], wave[3, j]) = muscle_waves(
-                    tl[j] + half, ramp, omega, la[j], lp[j], va_[j], vp[j])
+            _sweep_waves(wave, tl, half, ramp, omega, la, lp, va_, vp, W)
             # 2. internal forces and the element couples
-            for i in range(n):
-                for j in range(W):
-                    element_internal(i, j, xl, vl, Ql, wl, l0, S, J, e, tan, ff, tq)
-            # 3. curvature, bend/twist couples, muscle torques (separate loops: each stays
-            # small enough for LLVM to vectorise it across snakes)
-            for i in range(n - 1):
-                for j in range(W):
-                    voronoi_curvature(i, j, Ql, kap, vrs)
-            for i in range(n - 1):
-                for j in range(W):
-                    voronoi_bend_twist(i, j, kap, e, l0, D0, Bm, tq)
-            for i in range(n - 1):
-                for j in range(W):
-                    maxrot[j] = max(maxrot[j], vrs[i, j])
-            for i in range(n - 1):
-                for j in range(W):
-                    muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque,
-                                  raise_lateral, raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq)
+            _sweep_internal(xl, vl, Ql, wl, l0, S, J, e, tan, ff, tq, n, W)
+            # 3. curvature, bend/twist couples, muscle torques
+            _sweep_bend(Ql, kap, vrs, e, l0, D0, Bm, tq, maxrot, n, W)
+            _sweep_muscles(wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque, raise_lateral,
+                           raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq, n, W)
             # 4. nodal forces, the ground under each element, contact and friction
-            for i in range(n + 1):
-                for j in range(W):
-                    node_forces(i, j, n, ff, mass, gravity, node_force, F)
+            _sweep_node_forces(ff, mass, gravity, node_force, F, n, W)
             if uniform_plane:
-                mf0 = class_mu[base, 0]
-                mb0 = class_mu[base, 1]
-                mt0 = class_mu[base, 2]
-                for i in range(n):
-                    for j in range(W):
-                        query_uniform_plane(i, j, xl, height, radius, mf0, mb0, mt0, qn, qg, qmu)
+                _sweep_uniform_plane(xl, height, radius, class_mu[base, 0], class_mu[base, 1], class_mu[base, 2],
+                                     qn, qg, qmu, n, W)
             elif kind == 1:
                 _mesh_query_block(m_x0, m_y0, m_inv_cell, m_nx, m_ny, m_cutoff, m_cell_count, m_cell_faces,
                                   m_face_data, m_face_class, m_class_mu, m_cell_bound, cache_f, cache_d,
                                   skin, xl, n, W, radius, qn, qg, qmu, offl)
             else:
-                for i in range(n):
-                    for j in range(W):
-                        query_plane_map(i, j, xl, height, class_mu, base, regions, radius, qn, qg, qmu)
-            for i in range(n):
-                for j in range(W):
-                    if element_contact(i, j, n, F, vl, Ql, wl, tan, qn, qg, qmu, mass, radius, k_c, nu_c,
-                                       surf_tol, slip_tol, law, deep_tol, cF, tq, cll, cml) != 0:
-                        deep[j] = 1
+                _sweep_plane_map(xl, height, class_mu, base, regions, radius, qn, qg, qmu, n, W)
+            _sweep_contact(F, vl, Ql, wl, tan, qn, qg, qmu, mass, radius, k_c, nu_c, surf_tol, slip_tol, law,
+                           deep_tol, cF, tq, cll, cml, deep, n, W)
             if fpf_on:
                 # dZ = int F dt: the mid-body forces are integrated over every sensing interval
                 for i in range(i_mid0, i_mid1):
                     for j in range(W):
                         sacc[0, j] += cll[0, i, j]
                         sacc[1, j] += cll[1, i, j]
-            for i in range(n + 1):
-                for j in range(W):
-                    node_contact(i, j, n, cF, F)
             # 5./6. dynamic step and dissipation
-            for c in range(3):
-                for i in range(n + 1):
-                    for j in range(W):
-                        kick_node(c, i, j, vl, F, mass, dt, damp_v)
-                for i in range(n):
-                    for j in range(W):
-                        kick_element(c, i, j, wl, tq, J, e, dt, rot_rate, rot_decay)
+            _sweep_kick(cF, F, vl, wl, tq, mass, J, e, dt, damp_v, rot_rate, rot_decay, n, W)
             if clamp_tail:
                 # tail clamped (node 0 fixed, element 0 keeps its frame), as PyElastica's OneEndFixedBC
                 for c in range(3):
@@ -344,28 +428,13 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
             # 8. sensing: the FPF on the mean mid-body contact forces of the interval
             if fpf_on and (step + 1) % sense_every == 0:
                 ks = (step + 1) // sense_every - 1
-                for j in range(W):
-                    sense_update(j, b0 + j, ks, al[j], sacc, sense_every, hdt, sigma_w, eta, eta_tau, eta_min,
-                                 fpf_theta, fpf_omega, fpf_r, fpf_hhat, fpf_seed, fpf_count, H_acc, sense_samples)
+                _sweep_sense(b0, ks, al, sacc, sense_every, hdt, sigma_w, eta, eta_tau, eta_min, fpf_theta,
+                             fpf_omega, fpf_r, fpf_hhat, fpf_seed, fpf_count, H_acc, sense_samples, W)
             # 9. blow-up check, snapshots and samples
             if (step + 1) % sample_every == 0:
-                for j in range(W):
-                    if al[j] != 0:
-                        code = failure_code(j, n, xl, vl, e, wl, maxrot[j], deep[j], dt)
-                        if code != FAIL_NONE:
-                            al[j] = 0
-                            fcl[j] = code
-                            ftl[j] = tl[j]
-                    maxrot[j] = 0.0
-                    deep[j] = 0
-                    if al[j] != 0:
-                        snap_t[j] = tl[j]
-                        keep_snapshot(j, n, xl, vl, Ql, wl, snap_x, snap_v, snap_Q, snap_w)
-                    else:
-                        tl[j] = snap_t[j]
-                        restore_snapshot(j, n, xl, vl, Ql, wl, snap_x, snap_Q)
-                    record_sample(j, b0 + j, sample, n, xl, vl, mass, inv_total_mass, cll, i_mid0, i_mid1,
-                                  com_samples, mid_samples)
+                _sweep_check(b0, sample, n, xl, vl, Ql, wl, e, maxrot, deep, dt, al, fcl, ftl, tl, snap_t, snap_x,
+                             snap_v, snap_Q, snap_w, mass, inv_total_mass, cll, i_mid0, i_mid1, com_samples,
+                             mid_samples, W)
                 sample += 1
         inv_steps = 1.0 / max(n_steps, 1)
         for j in range(W):

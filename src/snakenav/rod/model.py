@@ -446,7 +446,7 @@ def advance(model: RodModel, state: RodState, control: Control,
         from tqdm import tqdm  # noqa: PLC0415 -- writes above a running progress bar
 
         tqdm.write("snakenav: loading the compiled engine (the first run after an install or an update compiles "
-                   "it, about 2 minutes; later runs load it from the cache in seconds)", file=sys.stderr)
+                   "it, 1-2 minutes; later runs load it from the cache in seconds)", file=sys.stderr)
         t_load = time.perf_counter()
     engine.advance_cpu(model.bundle, model.ground_arrays, engine_state(st), ctrl, sensing, out,
                        n_steps, sample_every, lanes or block_width(B))
