@@ -374,11 +374,14 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
         _copy_lanes(vl, 0, v, b0, W)
         _copy_lanes(wl, 0, w, b0, W)
         _copy_lanes(Ql, 0, Q, b0, W)
-        snap_x[:] = xl
-        snap_v[:] = vl
-        snap_Q[:] = Ql
-        snap_w[:] = wl
-        snap_t[:] = tl
+        # copies by calls, not slice assignments: numba compiles each `a[:] = b` into an
+        # overlap check, a temporary and a broadcast loop (1 500-3 000 lines of LLVM IR apiece)
+        _copy_lanes(snap_x, 0, xl, 0, W)
+        _copy_lanes(snap_v, 0, vl, 0, W)
+        _copy_lanes(snap_Q, 0, Ql, 0, W)
+        _copy_lanes(snap_w, 0, wl, 0, W)
+        for j in range(W):
+            snap_t[j] = tl[j]
         sample = 0
         for step in range(n_steps):
             # 1. kinematic half step (fused with the previous step's second half)
