@@ -65,6 +65,11 @@ def _run(argv, out: Path, kill_after: float | None = None) -> tuple[int | None, 
 
 
 def _reference(tmp_path_factory, name):
+    # run twice: the first run may compile the engine (a cold numba cache makes its wall time
+    # many times a warm run's, and kills drawn over it would all land after the reruns finish);
+    # the second, timed run loads the engine from the cache as the killed runs do
+    warm = tmp_path_factory.mktemp(f"{name}-warm") / "run"
+    _run(COMMANDS[name], warm)
     out = tmp_path_factory.mktemp(f"{name}-ref") / "run"
     _, wall = _run(COMMANDS[name], out)
     return out, wall
