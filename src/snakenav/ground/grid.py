@@ -674,15 +674,6 @@ def cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data, cf, cd, idx,
     return _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta)
 
 
-# The cold path's three searches as real calls, not inlined into it: numba's compile passes take
-# far longer on one function that holds all their copies of the triangle distance than on three
-# small ones (docs/bench-engine.md, "Compile time"). Compiled, like cached_nearest_rebuild, without
-# fast-math flags, so their results are the same bit for bit.
-_cache_scan_call = njit(_cache_scan.py_func)
-_cache_nearest_call = njit(_cache_nearest.py_func)
-_mesh_nearest_call = njit(mesh_nearest.py_func)
-
-
 @njit
 def cached_nearest_rebuild(ground, cf, cd, idx, skin, px, py, pz):
     """The cold path of the cached `mesh_nearest` (a real call): search p's cell again, rebuild
@@ -694,13 +685,13 @@ def cached_nearest_rebuild(ground, cf, cd, idx, skin, px, py, pz):
     if cf[idx, 0] > 0:  # the previous nearest face bounds d_min from above: a tighter search
         seed = _face_distance(face_data, cf[idx, 1], px, py, pz)[0]
     cell = int((py - y0) * inv_cell) * nx + int((px - x0) * inv_cell)
-    _cache_scan_call(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound, cell,
-                     px, py, pz, skin, seed, cf, cd, idx)
-    ok, st, f, qx, qy, qz, d = _cache_nearest_call(cutoff, face_data, cf, cd, idx, px, py, pz, 0.0)
+    _cache_scan(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound, cell,
+                px, py, pz, skin, seed, cf, cd, idx)
+    ok, st, f, qx, qy, qz, d = _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, 0.0)
     if ok:
         return st, f, qx, qy, qz, d
     cf[idx, 0] = -1  # too many faces near p for the list: the plain search
-    return _mesh_nearest_call(ground, px, py, pz)
+    return mesh_nearest(ground, px, py, pz)
 
 
 @njit
