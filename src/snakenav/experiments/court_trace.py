@@ -76,12 +76,9 @@ class CourtTraceConfig:
                 raise ValueError(f"{name} needs 2 finite values X Y [m], got {v!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
-        if not isinstance(self.clip_distance, bool):
-            raise ValueError(f"clip_distance must be true or false, got {self.clip_distance!r}")
-        from ..rl.policies import BASELINES  # noqa: PLC0415
+        from ..rl.policies import check_clip_distance  # noqa: PLC0415
 
-        if self.clip_distance and self.policy in BASELINES:
-            raise ValueError(f"--clip-distance applies to trained policies; the {self.policy!r} baseline observes none")
+        check_clip_distance(self.policy, self.clip_distance)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -416,11 +416,10 @@ def _figures(root: Path, todo: list[Stage]) -> list[tuple[Stage, str]]:
 
 def publish_report(root: Path, dest: Path, todo: list[Stage]) -> Path:
     """Copy ``root``'s report and the stages' figures (same relative paths, so report.md's image
-    links hold) into ``dest``; the stages' raw data stay in ``root``."""
+    links hold) into ``dest`` (another folder: ReproduceConfig checks it); the stages' raw data
+    stay in ``root``."""
     import shutil  # noqa: PLC0415
 
-    if dest.resolve() == root.resolve():
-        raise ValueError(f"--publish {str(dest)!r} is the reproduction folder itself; give another folder")
     dest.mkdir(parents=True, exist_ok=True)
     for name in ("report.md", "report.html", STATE):
         shutil.copyfile(root / name, dest / name)

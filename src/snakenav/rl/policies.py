@@ -231,6 +231,15 @@ def check_actions(actions: str | None) -> str | None:
     return actions
 
 
+def check_clip_distance(policy: str, clip_distance) -> None:
+    """Refuse a ``clip_distance`` that is not a bool, or one asked of a baseline (which observes
+    no trained input): ValueError naming it (``reach`` and ``court-trace`` share this rule)."""
+    if not isinstance(clip_distance, bool):
+        raise ValueError(f"clip_distance must be true or false, got {clip_distance!r}")
+    if clip_distance and policy in BASELINES:
+        raise ValueError(f"--clip-distance applies to trained policies; the {policy!r} baseline observes none")
+
+
 def default_actions(meta: dict[str, Any] | None) -> str:
     """The action mode a policy records for itself (``"mean"`` when it records none)."""
     mode = (meta or {}).get("actions", "mean")
@@ -371,5 +380,5 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_ppo",
            "load_switch", "load_head_raising", "load_combined", "HEAD_RAISING", "COMBINED", "ADAPTED", "policy_task", "policy_snake", "SWITCH",
-           "ACTION_MODES", "check_actions", "default_actions",
+           "ACTION_MODES", "check_actions", "check_clip_distance", "default_actions",
            "shipped_policies", "shipped_policy_path", "policy_meta"]

@@ -142,12 +142,9 @@ class ReachConfig:
         if self.time is not None and (isinstance(self.time, bool) or not isinstance(self.time, (int, float))
                                       or not math.isfinite(self.time) or self.time <= 0):
             raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
-        from .policies import BASELINES  # noqa: PLC0415
+        from .policies import check_clip_distance  # noqa: PLC0415
 
-        if not isinstance(self.clip_distance, bool):
-            raise ValueError(f"clip_distance must be true or false, got {self.clip_distance!r}")
-        if self.clip_distance and self.policy in BASELINES:
-            raise ValueError(f"--clip-distance applies to trained policies; the {self.policy!r} baseline observes none")
+        check_clip_distance(self.policy, self.clip_distance)
         switching = switch_parts(self.policy) is not None or self.policy == "combined"
         given = [n for n in ("hysteresis", "warmup") if getattr(self, n) is not None
                  and not (switching or (n == "warmup" and self.policy == "head-raising"))]

@@ -26,10 +26,10 @@ block's snakes, contiguous in memory (batch axis last), so the inner loop vector
 such sweep (``_sweep_*``, ``_drift``) is its own compiled function, called once per step:
 numba's compile passes grow faster than linearly with a function's size, and the driver with
 every sweep inlined took about twice the CPU time to compile (223 s against 82-122 s,
-docs/engine.md)
-for the same results bit for bit and a speed within the run-to-run spread.  The block's state and
-workspace are block-local arrays, allocated once per call (once per control interval): with
-views of shared arrays LLVM cannot rule out aliasing and does not vectorise.
+docs/engine.md) for the same results bit for bit and a speed within the run-to-run spread.
+The block's state and workspace are block-local arrays, allocated once per call (once per
+control interval): with views of shared arrays LLVM cannot rule out aliasing and does not
+vectorise.
 """
 
 from __future__ import annotations
