@@ -168,3 +168,66 @@ def test_cuda_backend_without_a_gpu_is_one_clear_error(tmp_path):
     lines = [ln for ln in res.stderr.strip().splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("snakenav bench: error: the CUDA backend needs an NVIDIA GPU")
     assert "--backend cpu" in lines[0]
+
+
+def _navigate(backend, spec, steps=2, seed=0):
+    """Episodes of the navigation task on ``backend``: reset all, step, reset slot 0 alone, step on."""
+    from snakenav.calibration import load_calibration
+    from snakenav.rl.task import NavigationCore, TaskSpec
+    from snakenav.rod.model import set_backend
+
+    set_backend(backend)
+    try:
+        # the friction of the 1 s gait: the task's own would scale it to this short period by
+        # the Froude number (mu = L / (T^2 g Fr), 1 600x larger)
+        core = NavigationCore(3, TaskSpec(time_limit=steps * spec.period), snake=spec,
+                              sensing=FPFSpec(update_dt=0.005), calibration=load_calibration(),
+                              friction_map=FrictionMap.uniform("anisotropic"))
+    finally:
+        set_backend("cpu")
+    core.seed([seed, seed + 1, seed + 2])
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1.0, 1.0, (steps, 3, 2))
+    obs = [core.reset()]
+    x0 = core._state.x.copy()
+    rewards, host_mirror_moved = [], []
+    for k in range(steps):
+        o, r, term, trunc, infos = core.step(actions[k])
+        host_mirror_moved.append(not np.array_equal(core._state.x, x0))
+        obs.append(o)
+        rewards.append(r)
+        if k == 0:
+            obs.append(core.reset([0]))  # a partial reset: only slot 0's columns go to the device
+            x0 = core._state.x.copy()
+    return core, np.array(obs), np.array(rewards), host_mirror_moved
+
+
+def test_navigation_on_the_cuda_backend_keeps_the_batch_on_the_device():
+    """The training and reachability path (NavigationCore, under SnakeVecEnv and reach) on the CUDA
+    backend: the state stays on the device between steps (the host mirror does not move until it
+    is read), partial resets reach the device, and the episodes match the CPU core's."""
+    spec = SnakeSpec(n_elem=6, period=0.025)  # 100 steps a period: tiny, for the simulator
+    for seed in (0, 1):
+        cpu, obs_c, rew_c, moved_c = _navigate("cpu", spec, seed=seed)
+        gpu, obs_g, rew_g, moved_g = _navigate("cuda", spec, seed=seed)
+        assert gpu._dev is not None and cpu._dev is None
+        assert all(moved_c) and not any(moved_g)  # the CUDA core's host copy stood still
+        np.testing.assert_allclose(obs_g, obs_c, rtol=0, atol=1e-5)
+        np.testing.assert_allclose(rew_g, rew_c, rtol=0, atol=1e-6)
+        # read back on demand: the whole state, the sensors and the last period's outputs
+        s_c, s_g = cpu.state, gpu.state
+        assert np.all(s_g.alive == 1)
+        for name in ("x", "v", "w", "time"):
+            np.testing.assert_allclose(getattr(s_g, name), getattr(s_c, name), rtol=0, atol=1e-6, err_msg=name)
+        assert np.array_equal(s_g.sensors.count, s_c.sensors.count)
+        assert np.array_equal(s_g.sensors.seed, s_c.sensors.seed)
+        np.testing.assert_allclose(gpu.last_com_track, cpu.last_com_track, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(gpu.last_output.hhat, cpu.last_output.hhat, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(gpu.head, cpu.head, rtol=0, atol=1e-6)
+        # a shrinking batch (reach drops finished episodes) re-uploads the kept snakes
+        gpu.keep([2, 0])
+        cpu.keep([2, 0])
+        a = np.zeros((2, 2))
+        o_g, *_ = gpu.step(a)
+        o_c, *_ = cpu.step(a)
+        np.testing.assert_allclose(o_g, o_c, rtol=0, atol=1e-5)

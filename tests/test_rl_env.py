@@ -143,11 +143,11 @@ def test_observation_in_the_heading_frame_during_steps():
     core.reset(targets=np.array([[0.0], [2.0 * L]]))
     head = np.array([[0.0], [0.5 * L]])
     heading = np.array([np.pi / 2])  # pointing +y, target straight ahead
-    obs = core._observe(np.arange(1), np.array([[0.0], [0.2]]), np.array([[0.5], [0.25]]), heading=heading,
-                        head=head)
+    core._head, core._heading = head, heading  # as a step leaves them
+    obs = core._observe(np.arange(1), np.array([[0.0], [0.2]]), np.array([[0.5], [0.25]]))
     assert obs[0, 0] == pytest.approx(2 * 1.5 / 8.0 - 1.0, abs=1e-6)
     assert obs[0, 1] == pytest.approx(0.0, abs=1e-6)
     assert obs[0, 2] == pytest.approx(0.2 / 0.5) and obs[0, 3] == pytest.approx(0.0, abs=1e-7)
-    obs = core._observe(np.arange(1), np.array([[-0.1], [0.0]]), np.zeros((2, 1)), heading=heading, head=head)
+    obs = core._observe(np.arange(1), np.array([[-0.1], [0.0]]), np.zeros((2, 1)))
     assert obs[0, 3] == pytest.approx(0.1 / 0.5)  # moving -x while heading +y: to the left
     assert obs[0, 4] == pytest.approx(-1.0) and obs[0, 5] == pytest.approx(-1.0)

@@ -338,13 +338,19 @@ class NavigationCore:
     observations, rewards, terminated, truncated and per-slot info dicts (the caller resets
     finished slots).  ``set_targets`` fixes the targets of the episodes just reset (the
     reachability test).
+
+    On the CUDA backend (:func:`snakenav.rod.model.set_backend`, read when the core is built)
+    the batch's state stays on the GPU between steps (:class:`snakenav.rod.cuda_engine.ResidentBatch`):
+    a step sends the controls and brings back the head, tail, centre of mass, sensing integral
+    and failure flags only, a reset sends the columns of the snakes it resets.  ``state`` and
+    ``last_output`` bring the full state and outputs back when they are read.
     """
 
     def __init__(self, n_envs: int, task: TaskSpec | None = None, snake: SnakeSpec | None = None,
                  sensing: FPFSpec | None = None, calibration=None, lanes: int | None = None,
                  friction_map: FrictionMap | None = None):
         from ..calibration import load_calibration  # noqa: PLC0415
-        from ..rod.model import Ground, build_model, init_state  # noqa: PLC0415
+        from ..rod.model import Ground, build_model, get_backend, init_state  # noqa: PLC0415
 
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs must be a positive int, got {n_envs!r}")
@@ -371,7 +377,14 @@ class NavigationCore:
         self.task.check_pose(self.L)
         tail, heading = self.task.tail, self.task.heading
         self._template = init_state(self.model, 1, tail=tail, heading=heading, seeds=[0])
+        self.backend = get_backend()
+        self._dev = None  # the CUDA backend's device-resident batch
+        self._stale = False  # the host state lags the device batch
+        self._last_output = None
+        self._last_com_track = None
         self.state = init_state(self.model, self.n, tail=tail, heading=heading, seeds=np.zeros(self.n, np.int64))
+        self._head = self._state.x[:2, -1, :].copy()  # head (2, B) [m] and heading (B,) [rad] after the last step
+        self._heading = self._heading_of(self._state.x)
         self.rngs = [np.random.default_rng() for _ in range(self.n)]
         self.target = np.zeros((2, self.n))
         self.dist = np.zeros(self.n)
@@ -384,7 +397,6 @@ class NavigationCore:
         self.keys = np.zeros(self.n, dtype=np.int64)  # per-episode key (its sensor seed): seeds sampled actions
         self.H = np.zeros((2, self.n))  # H1, H2 of the last period [N] (0 before the first)
         self.vel = np.zeros((2, self.n))  # period-mean centre-of-mass velocity of the last period [m/s]
-        self.last_output = None
         # on a mesh, an episode ends (a miss, "left_terrain") once the centre of mass comes within
         # EDGE_MARGIN L of the edge of the terrain's indexed region: past it there is no ground
         mesh = self.model.ground.mesh
@@ -393,6 +405,51 @@ class NavigationCore:
             x0, x1, y0, y1 = mesh.region
             m = EDGE_MARGIN * self.L
             self.terrain_box = (x0 + m, x1 - m, y0 + m, y1 - m)
+
+    # -- the batch's state (on the host, or mirrored from the GPU) ------------------------------
+    @property
+    def state(self):
+        """The batch's :class:`snakenav.rod.model.RodState` (on the CUDA backend, copied from the
+        device when it has moved since the last read)."""
+        if self._dev is not None and self._stale:
+            self._dev.download(self._state)
+            self._stale = False
+        return self._state
+
+    @state.setter
+    def state(self, value) -> None:
+        self._state = value
+        self._stale = False
+        if self.backend == "cuda":
+            if self._dev is None:
+                from ..rod.cuda_engine import ResidentBatch  # noqa: PLC0415
+
+                self._dev = ResidentBatch(self.model, value)
+            else:
+                self._dev.upload(value)
+        self._last_output = None
+        self._last_com_track = None
+
+    @property
+    def last_output(self):
+        """The engine's full StepOutput of the last period (forces, hhat, tracks), or None before one."""
+        if self._last_output is None and self._dev is not None and self._dev.d_out is not None:
+            from ..rod.model import step_output  # noqa: PLC0415
+
+            self._last_output = step_output(self.model, self.state, self._dev.outputs(), self.T)
+        return self._last_output
+
+    @property
+    def last_com_track(self):
+        """(K, 2, B) centre-of-mass samples of the last period [m]."""
+        if self._last_com_track is None and self._dev is not None and self._dev.d_out is not None:
+            self._last_com_track = self._dev.d_out.com_samples.copy_to_host()[:, :2]
+        return self._last_com_track
+
+    @staticmethod
+    def _heading_of(x) -> np.ndarray:
+        d = x[:2, -1] - x[:2, 0]
+        return np.arctan2(d[1], d[0])
 
     # -- episodes ---------------------------------------------------------------------------
     def seed(self, seeds) -> None:
@@ -421,7 +478,7 @@ class NavigationCore:
         if targets is not None:
             targets = np.asarray(targets, dtype=np.float64).reshape(2, idx.size)
             self.check_targets(targets)
-        st, tpl = self.state, self._template
+        st, tpl = self._state, self._template  # only the slots idx are read or written (no download)
         for k, b in enumerate(idx):
             sensor_seed = int(self.rngs[b].integers(0, 2**31 - 1))
             g = self._draw_target(b) if targets is None else targets[:, k]
@@ -432,7 +489,11 @@ class NavigationCore:
                 getattr(st.sensors, name)[..., b] = getattr(sens, name)[..., 0]
             self.target[:, b] = g
             self.keys[b] = sensor_seed
+        if self._dev is not None:
+            self._dev.write_slots(st, idx)
         head = st.x[:2, -1, idx]
+        self._head[:, idx] = head
+        self._heading[idx] = self._heading_of(st.x[:, :, idx])
         self.dist[idx] = np.hypot(*(self.target[:, idx] - head))
         self.min_dist[idx] = self.dist[idx]
         self.steps[idx] = 0
@@ -494,23 +555,38 @@ class NavigationCore:
 
         Returns (obs (B, 6) float32, reward (B,), terminated (B,), truncated (B,), infos).
         """
-        from ..rod.model import Control, advance  # noqa: PLC0415
+        from ..rod.model import Control, advance, advance_resident  # noqa: PLC0415
+        from ..rod.engine import FAIL_NAMES  # noqa: PLC0415
 
         a = np.asarray(actions, dtype=np.float64).reshape(self.n, 2)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"actions must be finite, got {a[~np.isfinite(a).all(axis=1)][0]!r}")
         lift, phase = self.controls(a, regime)
         control = Control(lift=lift, phase=phase, head_raise=head_raise, lift_gain=lift_gain)
-        self.state, out = advance(self.model, self.state, control, lanes=self.lanes)
-        self.last_output = out  # the engine's full StepOutput of this period (forces, hhat, tracks)
+        if self._dev is None:
+            self.state, out = advance(self.model, self.state, control, lanes=self.lanes)
+            self._last_output = out
+            self._last_com_track = out.com_track[:, :2]
+            head, heading, com, H_raw = out.x[:2, -1, :], out.heading, out.com[:2], out.H
+            failed = ~out.finite
+            fail_reason = out.fail_reason
+        else:
+            summary = advance_resident(self.model, self._dev, self._state, control)
+            self._stale = True
+            self._last_output = self._last_com_track = None
+            head, com = summary.head[:2], summary.com[:2]
+            d = summary.head - summary.tail
+            heading = np.arctan2(d[1], d[0])
+            H_raw = summary.H_acc / self.T
+            failed = ~summary.alive.astype(bool)
+            fail_reason = [FAIL_NAMES[int(c)] for c in summary.fail_code]
+        self._head = np.array(head, copy=True)
+        self._heading = np.array(heading, copy=True)
         L = self.L
-        head = out.x[:2, -1, :]
         dist = np.hypot(*(self.target - head))
-        failed = ~out.finite
         dist = np.where(failed, self.dist, dist)  # a frozen snake keeps its last valid distance
         reward, self.zones, success = score_step(self.task, L, self.dist, dist, self.zones)
         reward = np.where(failed, 0.0, reward)
-        com = out.com[:2]
         vel = (com - self.com) / self.T
         self.vel = vel
         self.com = com.copy()
@@ -525,10 +601,9 @@ class NavigationCore:
         truncated = ~terminated & (self.steps >= self.max_steps)
         self.episode_return += reward
         idx = np.arange(self.n)
-        H = np.where(np.isfinite(out.H), out.H, 0.0)
+        H = np.where(np.isfinite(H_raw), H_raw, 0.0)
         self.H = H
-        self.last_com_track = out.com_track[:, :2]
-        self._obs = self._observe(idx, vel, H, heading=out.heading, head=head)
+        self._obs = self._observe(idx, vel, H)
         infos = []
         for b in range(self.n):
             info = {"distance": float(self.dist[b] / L), "success": bool(success[b]),
@@ -536,24 +611,18 @@ class NavigationCore:
                     "lift": float(lift[b]), "phase": float(phase[b]),
                     "H1": float(H[0, b]), "H2": float(H[1, b])}
             if failed[b]:
-                info["fail_reason"] = out.fail_reason[b]
+                info["fail_reason"] = fail_reason[b]
             if left[b]:
                 info["left_terrain"] = True
             infos.append(info)
         return self._obs.copy(), reward.astype(np.float64), terminated, truncated, infos
 
-    def _observe(self, idx, vel, H, heading=None, head=None) -> np.ndarray:
-        st = self.state
+    def _observe(self, idx, vel, H) -> np.ndarray:
+        """Observations (len(idx), 6) of the slots idx from their head and heading (``_head``,
+        ``_heading``), their velocity ``vel`` (2, len(idx)) and sensing ``H`` (2, len(idx))."""
         tp = self.task
-        if head is None:
-            head = st.x[:2, -1, :][:, idx]
-        else:
-            head = head[:, idx]
-        if heading is None:
-            d = st.x[:2, -1, idx] - st.x[:2, 0, idx]
-            heading = np.arctan2(d[1], d[0])
-        else:
-            heading = heading[idx]
+        head = self._head[:, idx]
+        heading = self._heading[idx]
         rel = self.target[:, idx] - head
         dist = np.hypot(rel[0], rel[1])
         bearing = wrap_angle(np.arctan2(rel[1], rel[0]) - heading)
@@ -576,7 +645,7 @@ class NavigationCore:
         idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
         for b in idx:
             self.target[:, b] = self._draw_target(int(b))
-        head = self.state.x[:2, -1, idx]
+        head = self._head[:, idx]
         self.dist[idx] = np.hypot(*(self.target[:, idx] - head))
         self.min_dist[idx] = self.dist[idx]
         self.zones[:, idx] = self.dist[idx][None, :] < np.asarray(self.task.zone_radii)[:, None] * self.L
@@ -589,16 +658,17 @@ class NavigationCore:
         idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
         self.state = self.state.select(idx)
         self.rngs = [self.rngs[i] for i in idx]
-        for name in ("target", "com", "zones", "H", "vel"):
+        for name in ("target", "com", "zones", "H", "vel", "_head"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[:, idx]))
-        for name in ("dist", "steps", "episode_return", "min_dist", "_obs", "keys"):
+        for name in ("dist", "steps", "episode_return", "min_dist", "_obs", "keys", "_heading"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
         self.n = int(idx.size)
 
     # -- introspection ----------------------------------------------------------------------
     @property
     def head(self) -> np.ndarray:
-        return self.state.x[:2, -1, :].copy()
+        """(2, B) head positions [m] now (after the last step or reset)."""
+        return self._head.copy()
 
 
 __all__ = ["TaskSpec", "NavigationCore", "score_step", "REGIMES", "OBS_LAYOUT", "OBS_VERSION", "ACTION_LAYOUT", "wrap_angle"]

@@ -35,6 +35,7 @@ from .operators import (FAIL_NONE, drift_element, drift_node, element_contact, e
                         keep_snapshot, kick_element, kick_node, muscle_torque, muscle_waves, node_contact,
                         node_forces, query_mesh, query_plane_map, query_uniform_plane, record_sample,
                         restore_snapshot, sense_update, voronoi_bend_twist, voronoi_curvature)
+from .bundles import EngineOutputs, EngineState
 
 THREADS_PER_BLOCK = 128
 
@@ -204,6 +205,32 @@ def _scatter_slots(dst, src, idx):
         dst[r, idx[k]] = src[r, k]
 
 
+def _summarize(x, mass, summary):
+    """summary[:, b] = head node (3), tail node (3) and centre of mass (3) of snake b [m]."""
+    b = cuda.grid(1)
+    B = x.shape[2]
+    if b >= B:
+        return
+    n1 = x.shape[1]
+    total = 0.0
+    for i in range(n1):
+        total += mass[i]
+    for c in range(3):
+        summary[c, b] = x[c, n1 - 1, b]
+        summary[3 + c, b] = x[c, 0, b]
+        acc = 0.0
+        for i in range(n1):
+            acc += mass[i] * x[c, i, b]
+        summary[6 + c, b] = acc / total
+
+
+def _zero(a):
+    """a[:] = 0 for a flat device array (one thread per entry)."""
+    t = cuda.grid(1)
+    if t < a.shape[0]:
+        a[t] = 0
+
+
 _compiled: dict = {}
 cuda = None  # numba.cuda, bound on first use (NUMBA_ENABLE_CUDASIM must be set before its import)
 
@@ -215,6 +242,8 @@ def _kernels():
         cuda = cuda_module()
         _compiled["advance"] = cuda_kernel(_advance_cuda)
         _compiled["scatter"] = cuda_kernel(_scatter_slots)
+        _compiled["summarize"] = cuda_kernel(_summarize)
+        _compiled["zero"] = cuda_kernel(_zero)
     return _compiled
 
 
@@ -244,7 +273,7 @@ class CudaEngine:
     """The CUDA backend for one model: the model and ground bundles on the device (copied once) and
     the workspace for the batch size last used (allocated once per size).  :meth:`advance` copies
     the state, sensing and outputs in and out per call; :meth:`launch` takes device bundles, for
-    callers that keep the state on the GPU (none does yet)."""
+    callers that keep the state on the GPU (:class:`ResidentBatch`)."""
 
     def __init__(self, model):
         self.cuda = cuda_module()
@@ -286,15 +315,135 @@ class CudaEngine:
                 if isinstance(h, np.ndarray):
                     d.copy_to_host(h)
 
+    def _grid(self, total: int) -> tuple[int, int]:
+        threads = min(THREADS_PER_BLOCK, max(total, 1))
+        if simulator_enabled():
+            threads = min(threads, 8)
+        return (total + threads - 1) // threads, threads
+
+    def zero(self, d_array) -> None:
+        """Set a (contiguous) device array to zero on the device."""
+        flat = d_array.reshape(d_array.size)
+        blocks, threads = self._grid(d_array.size)
+        self.kernels["zero"][blocks, threads](flat)
+
+    def summarize(self, d_x, d_summary) -> None:
+        """d_summary (9, B) = head, tail and centre of mass of each snake of d_x (3, n+1, B)."""
+        blocks, threads = self._grid(d_x.shape[2])
+        self.kernels["summarize"][blocks, threads](d_x, self.d_model.mass, d_summary)
+
     def scatter(self, d_array, host_columns: np.ndarray, idx) -> None:
         """Write host columns (..., K) into the device array's batch slots ``idx`` (K,)."""
         idx = np.ascontiguousarray(np.asarray(idx, dtype=np.int64))
-        R = int(np.prod(d_array.shape[:-1]))
+        shape = tuple(d_array.shape)  # (the simulator's shape takes no negative index)
+        R = int(np.prod(shape[:-1]))
         src = self.cuda.to_device(np.ascontiguousarray(host_columns.reshape(R, idx.size)))
-        dst = d_array.reshape(R, d_array.shape[-1])
-        total = R * idx.size
-        threads = min(THREADS_PER_BLOCK, max(total, 1))
-        self.kernels["scatter"][(total + threads - 1) // threads, threads](dst, src, self.cuda.to_device(idx))
+        dst = d_array.reshape(R, shape[-1])
+        blocks, threads = self._grid(R * idx.size)
+        self.kernels["scatter"][blocks, threads](dst, src, self.cuda.to_device(idx))
+
+
+STATE_FIELDS = ("x", "v", "Q", "w", "time", "alive", "fail_time", "fail_code")
+SENSOR_FIELDS = ("theta", "omega", "r", "hhat", "seed", "count")
+# what a control interval brings back to the host: the rest stays on the device until asked for
+IntervalSummary = namedtuple("IntervalSummary", [
+    "head",       # (3, B) head node [m]
+    "tail",       # (3, B) tail node [m]
+    "com",        # (3, B) centre of mass [m]
+    "H_acc",      # (2, B) integral of |hhat| dt over the interval [N s]
+    "alive",      # (B,) 1 until a blow-up froze the snake
+    "fail_time",  # (B,) [s]
+    "fail_code",  # (B,)
+])
+
+
+class ResidentBatch:
+    """B snakes' state kept on the GPU between control intervals (the CUDA backend's training
+    and reachability path).
+
+    :meth:`advance` copies only the interval's controls in (6 numbers per snake) and an
+    :class:`IntervalSummary` out (head, tail, centre of mass, the sensing integral and the
+    failure flags: 17 numbers per snake), instead of the whole state, sensor state and outputs
+    (about 1 000 numbers per snake of 50 elements) that :meth:`CudaEngine.advance` moves per
+    call.  :meth:`write_slots` sends the columns of reset snakes only; :meth:`download` and
+    :meth:`outputs` bring the full state and the last interval's outputs back when a caller
+    asks for them (a trace, a viewer, a batch that shrinks).
+    """
+
+    def __init__(self, model, state):
+        self.model = model
+        self.engine = engine_for(model)
+        self._outs: dict = {}
+        self.upload(state)
+
+    def upload(self, state) -> None:
+        """Replace the device batch by ``state`` (a :class:`snakenav.rod.model.RodState`)."""
+        cuda = self.engine.cuda
+        self.batch = state.batch
+        self.d_state = {k: cuda.to_device(np.ascontiguousarray(getattr(state, k))) for k in STATE_FIELDS}
+        ss = state.sensors
+        self.d_sensors = None if ss is None else {
+            k: cuda.to_device(np.ascontiguousarray(getattr(ss, k))) for k in SENSOR_FIELDS}
+        self.d_summary = cuda.device_array((9, self.batch), dtype=np.float64)
+        self.d_out = None
+        self._outs.clear()
+
+    def write_slots(self, state, idx) -> None:
+        """Copy the snakes ``idx`` of the host ``state`` (their columns only) to the device."""
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        if idx.size == 0:
+            return
+        for k, d in self.d_state.items():
+            self.engine.scatter(d, np.ascontiguousarray(getattr(state, k)[..., idx]), idx)
+        if self.d_sensors is not None:
+            for k, d in self.d_sensors.items():
+                self.engine.scatter(d, np.ascontiguousarray(getattr(state.sensors, k)[..., idx]), idx)
+
+    def _outputs(self, K: int, Ks: int):
+        key = (K, Ks)
+        if key not in self._outs:
+            cuda = self.engine.cuda
+            n, B = self.model.n_elem, self.batch
+            dev = lambda *shape, dtype=np.float64: cuda.device_array(shape, dtype=dtype)  # noqa: E731
+            self._outs[key] = EngineOutputs(dev(K, 6, B), dev(K, 2, B), dev(2, n, B), dev(2, n, B),
+                                            dev(B, dtype=np.int64), dev(Ks, 4, B), dev(2, B))
+        return self._outs[key]
+
+    def advance(self, control, sensing, K: int, Ks: int, n_steps: int, sample_every: int) -> IntervalSummary:
+        """One control interval of ``n_steps`` on the device.  ``control``: the host
+        :class:`EngineControl`; ``sensing``: the host :class:`EngineSensing` whose constants are
+        used (its state arrays are replaced by the device ones)."""
+        cuda = self.engine.cuda
+        d_state = EngineState(*(self.d_state[k] for k in STATE_FIELDS))
+        if self.d_sensors is not None and sensing.on:
+            sensing = sensing._replace(**self.d_sensors)
+        else:
+            sensing = _to_device(cuda, sensing)
+        d_out = self._outputs(K, Ks)
+        # the driver writes every sample, sensing sample, contact sum and off-ground count of the
+        # interval; only the sensing integral accumulates from zero
+        self.engine.zero(d_out.H_acc)
+        self.engine.launch(d_state, _to_device(cuda, control), sensing, d_out, n_steps, sample_every)
+        self.d_out = d_out
+        self.engine.summarize(d_state.x, self.d_summary)
+        s = self.d_summary.copy_to_host()
+        return IntervalSummary(s[0:3], s[3:6], s[6:9], d_out.H_acc.copy_to_host(),
+                               d_state.alive.copy_to_host(), d_state.fail_time.copy_to_host(),
+                               d_state.fail_code.copy_to_host())
+
+    def download(self, state) -> None:
+        """Copy the whole device batch into the host ``state``'s arrays (in place)."""
+        for k, d in self.d_state.items():
+            d.copy_to_host(getattr(state, k))
+        if self.d_sensors is not None:
+            for k, d in self.d_sensors.items():
+                d.copy_to_host(getattr(state.sensors, k))
+
+    def outputs(self) -> EngineOutputs:
+        """The last interval's outputs on the host."""
+        if self.d_out is None:
+            raise RuntimeError("no interval has run on this batch yet")
+        return EngineOutputs(*(a.copy_to_host() for a in self.d_out))
 
 
 def compile_ptx_for(ground: str = "plane", cc=(9, 0)) -> str:
@@ -345,4 +494,4 @@ def engine_for(model) -> CudaEngine:
     return eng
 
 
-__all__ = ["compile_ptx_for", "CudaEngine", "CudaWorkspace", "workspace_arrays", "engine_for", "THREADS_PER_BLOCK"]
+__all__ = ["compile_ptx_for", "CudaEngine", "ResidentBatch", "IntervalSummary", "CudaWorkspace", "workspace_arrays", "engine_for", "THREADS_PER_BLOCK"]

@@ -405,6 +405,39 @@ def block_width(batch: int, threads: int | None = None) -> int:
     return int(max(1, min(engine.LANES, math.ceil(batch / threads))))
 
 
+def interval_steps(model: RodModel, duration: float | None) -> tuple[float, int, int]:
+    """(duration [s], its time steps, steps per recorded sample) of a control interval of
+    ``duration`` (default one period), or a clear error where it is not a whole number of both."""
+    spec = model.spec
+    duration = spec.period if duration is None else float(duration)
+    n_steps = duration / spec.dt
+    if not math.isfinite(n_steps) or n_steps < 1 or abs(n_steps - round(n_steps)) > 1e-6 * max(n_steps, 1):
+        raise ValueError(f"duration {duration!r} s must be a positive whole number of steps dt = {spec.dt:g} s")
+    n_steps = int(round(n_steps))
+    sample_every = spec.steps_per_period // spec.samples_per_period
+    if n_steps % sample_every:
+        raise ValueError(f"duration {duration} s must be a whole number of sampling intervals "
+                         f"({sample_every * spec.dt:g} s)")
+    return duration, n_steps, sample_every
+
+
+def advance_resident(model: RodModel, batch, host_state: RodState, control: Control,
+                     duration: float | None = None):
+    """Advance a :class:`snakenav.rod.cuda_engine.ResidentBatch` (the batch's state on the GPU)
+    by ``duration`` (default one period); returns its :class:`~snakenav.rod.cuda_engine.IntervalSummary`.
+
+    ``host_state`` is the host mirror of the batch (only its shape and sensor presence are read
+    here).  The full state and outputs stay on the device (``batch.download``, ``batch.outputs``).
+    """
+    duration, n_steps, sample_every = interval_steps(model, duration)
+    B = batch.batch
+    if host_state.batch != B:
+        raise ValueError(f"host state has {host_state.batch} snakes, the device batch {B}")
+    sensing, Ks = _sensing_bundle(model, host_state, n_steps, B, duration)
+    ctrl = EngineControl(*control.arrays(B))
+    return batch.advance(ctrl, sensing, n_steps // sample_every, Ks, n_steps, sample_every)
+
+
 def advance(model: RodModel, state: RodState, control: Control,
             duration: float | None = None, lanes: int | None = None,
             backend: str | None = None) -> tuple[RodState, StepOutput]:
@@ -416,16 +449,7 @@ def advance(model: RodModel, state: RodState, control: Control,
     thread per snake); None: :func:`get_backend`.
     """
     backend = get_backend() if backend is None else check_backend(backend)
-    spec = model.spec
-    duration = spec.period if duration is None else float(duration)
-    n_steps = duration / spec.dt
-    if not math.isfinite(n_steps) or n_steps < 1 or abs(n_steps - round(n_steps)) > 1e-6 * max(n_steps, 1):
-        raise ValueError(f"duration {duration!r} s must be a positive whole number of steps dt = {spec.dt:g} s")
-    n_steps = int(round(n_steps))
-    sample_every = spec.steps_per_period // spec.samples_per_period
-    if n_steps % sample_every:
-        raise ValueError(f"duration {duration} s must be a whole number of sampling intervals "
-                         f"({sample_every * spec.dt:g} s)")
+    duration, n_steps, sample_every = interval_steps(model, duration)
     if state.x.shape[1] != model.n_elem + 1:
         raise ValueError(f"state has {state.x.shape[1] - 1} elements, model has {model.n_elem}")
     B = state.batch
@@ -502,4 +526,4 @@ def step_output(model: RodModel, st: RodState, out: EngineOutputs, duration: flo
 
 
 __all__ = ["set_backend", "get_backend", "BACKENDS", "Ground", "RodModel", "RodState", "SensorState", "Control", "StepOutput", "build_model", "init_state",
-           "advance", "bspline_envelope", "engine"]
+           "advance", "advance_resident", "interval_steps", "bspline_envelope", "engine"]
