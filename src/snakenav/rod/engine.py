@@ -20,13 +20,17 @@ driver (:mod:`snakenav.rod.cuda_engine`):
 9. checks and samples    ``failure_code``, ``keep_snapshot`` / ``restore_snapshot``,
                          ``record_sample`` every ``sample_every`` steps
 
-The loop runs in parallel over blocks of at most ``LANES`` snakes (``prange``); inside a
-block every operator runs in an outer loop over nodes/elements and an inner loop over the
-block's snakes, contiguous in memory (batch axis last), so the inner loop vectorises.  Each
-such sweep (``_sweep_*``, ``_drift``) is its own compiled function, called once per step:
-numba's compile passes grow faster than linearly with a function's size, and the driver with
-every sweep inlined took about twice the CPU time to compile (223 s against 82-122 s,
-docs/engine.md) for the same results bit for bit and a speed within the run-to-run spread.
+The batch runs in parallel over blocks of at most ``LANES`` snakes: :func:`advance_cpu` hands
+each block to a thread, and the block's whole control interval is one compiled call
+(:func:`advance_blocks`, which releases the GIL).  Inside a block every operator runs in an
+outer loop over nodes/elements and an inner loop over the block's snakes, contiguous in memory
+(batch axis last), so the inner loop vectorises.  Each such sweep (``_sweep_*``, ``_drift``) is
+its own compiled function, called once per step: numba's compile passes grow faster than
+linearly with a function's size, and the driver with every sweep inlined took about twice the
+CPU time to compile (223 s against 82-122 s) for the same results bit for bit and a speed
+within the run-to-run spread; numba's ``prange`` over the blocks cost a further ~40 s of
+compile (102 s against 63 s of CPU, docs/bench-engine.md), again for the same results bit for
+bit.
 The block's state and workspace are block-local arrays, allocated once per call (once per
 control interval): with views of shared arrays LLVM cannot rule out aliasing and does not
 vectorise.
@@ -34,8 +38,11 @@ vectorise.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
+import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..ground.grid import CACHE_SLOTS, MeshArrays
 from ..targets import FASTMATH
@@ -206,15 +213,16 @@ def _sweep_check(b0, sample, n, xl, vl, Ql, wl, e, maxrot, deep, dt, al, fcl, ft
                       com_samples, mid_samples)
 
 
-@njit(parallel=True, fastmath=_fm, error_model="numpy", cache=True)
-def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_every, lanes):
-    """Advance every snake by ``n_steps`` steps of ``model.dt`` (module docstring).
+@njit(nogil=True, fastmath=_fm, error_model="numpy", cache=True)
+def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_every, lanes, blk_first, blk_last):
+    """Advance the snakes of blocks ``blk_first`` .. ``blk_last - 1`` (``lanes`` snakes each) by
+    ``n_steps`` steps of ``model.dt`` (module docstring); without the GIL, so that threads run
+    blocks side by side (:func:`advance_cpu`).
 
     model, ground, state, control, sensing, out: the bundles of :mod:`snakenav.rod.bundles`;
-    state, sensing's filter state and out are updated in place.  ``sample_every``: steps
-    between samples (and blow-up checks); ``lanes``: snakes per parallel block.
+    state, sensing's filter state and out are updated in place (each block writes its own
+    snakes' columns only).  ``sample_every``: steps between samples (and blow-up checks).
     """
-    # the bundles' fields as locals: numba's parallel loop captures arrays and scalars
     l0 = model.l0
     D0 = model.D0
     mass = model.mass
@@ -309,9 +317,8 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
     B = x.shape[2]
     half = 0.5 * dt
     hdt = sense_every * dt
-    n_blocks = (B + lanes - 1) // lanes
     uniform_plane = kind == 0 and regions.shape[0] == 0
-    for blk in prange(n_blocks):
+    for blk in range(blk_first, blk_last):
         # a runtime block width keeps LLVM from unrolling the lane loops into scalar code
         b0 = blk * lanes
         W = min(B, b0 + lanes) - b0
@@ -459,7 +466,41 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
                     contact_mean[c, i, b0 + j] = cml[c, i, j] * inv_steps
 
 
-advance_kernel = advance_cpu  # the name of earlier releases
+_pools: dict = {}
 
-__all__ = ["advance_cpu", "advance_kernel", "LANES", "FAIL_NAMES", "FAIL_NONE", "FAIL_NONFINITE", "FAIL_VELOCITY",
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    pool = _pools.get(threads)
+    if pool is None:
+        pool = _pools[threads] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="snakenav-engine")
+    return pool
+
+
+def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_every, lanes):
+    """Advance every snake by ``n_steps`` steps of ``model.dt``: the batch's blocks of ``lanes``
+    snakes, each a whole control interval inside one compiled call (:func:`advance_blocks`), run
+    in parallel on ``numba.get_num_threads()`` threads.
+
+    The threads are Python's, the work is not: the compiled call releases the GIL, so a block
+    costs one call per control interval and nothing per step.  (numba's ``prange`` over the
+    blocks did the same inside one compiled function, but its parallel-loop lowering alone took
+    about 45 s of the engine's cold compile.)  A snake's result does not depend on the thread
+    that runs it or on the order of the blocks: each block reads and writes its own snakes only.
+    """
+    B = state.x.shape[2]
+    lanes = int(lanes)
+    n_blocks = (B + lanes - 1) // lanes
+    threads = min(numba.get_num_threads(), n_blocks)
+    args = (model, ground, state, control, sensing, out, int(n_steps), int(sample_every), lanes)
+    if threads <= 1:
+        advance_blocks(*args, 0, n_blocks)
+        return
+    futures = [_pool(threads).submit(advance_blocks, *args, blk, blk + 1) for blk in range(n_blocks)]
+    for f in futures:
+        f.result()  # re-raises an error of any block
+
+
+advance_kernel = advance_blocks  # the compiled function (its dispatcher: signatures, cache statistics)
+
+__all__ = ["advance_cpu", "advance_blocks", "advance_kernel", "LANES", "FAIL_NAMES", "FAIL_NONE", "FAIL_NONFINITE", "FAIL_VELOCITY",
            "FAIL_STRETCH", "FAIL_ROTATION", "FAIL_PENETRATION", "MAX_SPEED", "MAX_DIST"]

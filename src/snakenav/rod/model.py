@@ -465,18 +465,18 @@ def advance(model: RodModel, state: RodState, control: Control,
 
         engine_for(model).advance(engine_state(st), ctrl, sensing, out, n_steps, sample_every)
         return st, step_output(model, st, out, duration)
-    first = not engine.advance_cpu.signatures  # nothing loaded in this process yet: a cache load or a compile
+    first = not engine.advance_blocks.signatures  # nothing loaded in this process yet: a cache load or a compile
     if first:
         from tqdm import tqdm  # noqa: PLC0415 -- writes above a running progress bar
 
         tqdm.write("snakenav: loading the compiled engine (the first run after an install or an update compiles "
-                   "it, 1-2 minutes; later runs load it from the cache in seconds)", file=sys.stderr)
+                   "it, about 1 minute; later runs load it from the cache in seconds)", file=sys.stderr)
         t_load = time.perf_counter()
     engine.advance_cpu(model.bundle, model.ground_arrays, engine_state(st), ctrl, sensing, out,
                        n_steps, sample_every, lanes or block_width(B))
     if first:
         took = time.perf_counter() - t_load
-        compiled = sum(engine.advance_cpu.stats.cache_misses.values()) > 0  # numba's own count: no guess by time
+        compiled = sum(engine.advance_blocks.stats.cache_misses.values()) > 0  # numba's own count: no guess by time
         tqdm.write(f"snakenav: engine ready in {took:.1f} s" + (" (compiled and cached)" if compiled else
                                                                  " (from the cache)"), file=sys.stderr)
     return st, step_output(model, st, out, duration)
