@@ -38,6 +38,7 @@ vectorise.
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -467,6 +468,8 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
 
 
 _pools: dict = {}
+# a forked child inherits the pools but not their threads: it makes its own
+os.register_at_fork(after_in_child=_pools.clear)
 
 
 def _pool(threads: int) -> ThreadPoolExecutor:
