@@ -13,7 +13,7 @@ from snakenav.ground.loading import MeshLoad
 from snakenav.ground.mesh import MeshError, mesh_from_arrays
 from snakenav.ground.scan import harmonic_fill, top_surface
 from snakenav.ground.terrain import surface_heights
-from snakenav.rod.model import Ground, build_model, init_state
+from snakenav.rod.model import Control, Ground, advance, build_model, init_state
 
 MARS = Path(__file__).resolve().parents[1].parent / "shared" / "terrains" / "mars-spirit-navcam.obj"
 R = SnakeSpec().radius
@@ -114,15 +114,31 @@ def test_snakes_start_clear_of_rough_ground(heading):
     assert query_points(ground.mesh, np.ascontiguousarray(mid), R)["gap"].min() < -0.15 * R
 
 
-def test_a_start_across_a_step_higher_than_an_element_is_refused():
+@pytest.mark.parametrize("tail_x", [-0.3, -0.45])
+def test_a_start_across_a_step_higher_than_an_element_is_laid_over_it(tail_x):
+    """A 5 cm rock edge (5.6 R, three elements high) across the body: the start layout climbs it
+    (the horizontal step bisected where the fixed point cannot keep the rest length), each element
+    keeping its rest length and clear of the ground, and the snake then crawls unflagged; laid
+    along the edge it is straight as before."""
     n = 601
-    x = (np.arange(n) - 300) * 0.002
-    z = np.where(x[None, :] > 0.0, 0.05, 0.0) * np.ones((n, 1))  # a 5 cm rock edge at x = 0
-    ground = Ground(mesh=build_grid(heightfield_to_mesh(z, x0=x[0], y0=x[0], dx=0.002)))
+    xs = (np.arange(n) - 300) * 0.002
+    z = np.where(xs[None, :] > 0.0, 0.05, 0.0) * np.ones((n, 1))  # a 5 cm rock edge at x = 0
+    ground = Ground(mesh=build_grid(heightfield_to_mesh(z, x0=xs[0], y0=xs[0], dx=0.002)))
     model = build_model(SnakeSpec(), ground)
-    with pytest.raises(ValueError, match=r"snake 1 .*too rough to lay the body"):
-        init_state(model, 2, tail=np.array([[-0.3, -0.4], [-0.4, 0.0]]), heading=np.array([np.pi / 2, 0.0]))
-    init_state(model, 1, tail=np.array([[-0.3], [-0.4]]), heading=np.array([np.pi / 2]))  # along the edge: fine
+    st = init_state(model, 2, tail=np.array([[-0.3, tail_x], [-0.4, 0.0]]), heading=np.array([np.pi / 2, 0.0]))
+    x = st.x[:, :, 1]
+    lengths = np.linalg.norm(np.diff(x, axis=1), axis=0)
+    assert np.allclose(lengths, model.rest_lengths, rtol=0.02)
+    assert x[2, 0] == pytest.approx(R) and x[2, -1] == pytest.approx(0.05 + R)  # tail below, head on top
+    assert (np.diff(x[2]) > 0.5 * model.rest_lengths).sum() >= 2  # the elements that climb the wall
+    assert np.all(np.isfinite(st.Q)) and np.allclose(np.linalg.norm(st.Q[6:9], axis=0), 1.0)
+    pts = np.concatenate([x.T, (0.5 * (x[:, 1:] + x[:, :-1])).T])
+    q = query_points(ground.mesh, np.ascontiguousarray(pts), R)
+    assert np.all(q["status"] == 0) and q["gap"].min() > -0.1 * R
+    assert np.allclose(st.x[2, :, 0], R)  # along the edge: flat and straight
+    for _ in range(2):
+        st, out = advance(model, st, Control(np.zeros(2), np.zeros(2)))
+    assert np.all(out.finite), out.fail_reason
 
 
 def test_cli_terrain_info_and_simulate_on_the_top_surface(tmp_path, capsys):

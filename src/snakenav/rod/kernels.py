@@ -128,8 +128,13 @@ def relative_rotation_vector(a00, a01, a02, a10, a11, a12, a20, a21, a22,
 # friction (friction ~ N, N ~ penetration) into a growing oscillation between neighbouring elements
 # on differently sloped faces (measured: docs/terrains.md).  It is exactly zero above 0.5 R, so
 # ordinary contact (the test suite's plane, court, flat-mesh and PyElastica results) is unchanged.
+# The gain: an element (m = 4.1e-3 kg) arriving at v = 2 m/s stops v sqrt(m / ((1 + G) k)) past
+# the onset, 2.8 mm at G = 19 (0.81 R in all, 1.7 mm short of the flag at R) and 1.6 mm at G = 60
+# (0.68 R); the stiffest contact then has omega dt = sqrt((1 + G) k / m) dt = 0.31 at dt = 2.5e-4 s,
+# well inside position Verlet's bound of 2.  Measured on the Mars scan (docs/terrains.md): 4 of 185
+# starts flagged at G = 60 against 12 of 185 at G = 19 (the same 8 seeds).
 BACKSTOP_ONSET = 0.5
-BACKSTOP_GAIN = 19.0
+BACKSTOP_GAIN = 60.0
 
 
 @kernel

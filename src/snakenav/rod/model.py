@@ -253,15 +253,37 @@ def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0, seeds=
     # element keeps its rest length over uneven ground (fixed point, a few iterations); on a mesh
     # the element's centre is kept clear of the ground too (a rock between two nodes): the new
     # node rises to 2 rest(centre) - z_i where that is higher than its own resting height
+    def next_node(i, d, sel):
+        xn, yn = x[0, i, sel] + d * ch[sel], x[1, i, sel] + d * sh[sel]
+        zn = rest(xn, yn, R)
+        if mesh:
+            zn = np.maximum(zn, 2.0 * rest(0.5 * (x[0, i, sel] + xn), 0.5 * (x[1, i, sel] + yn), R) - x[2, i, sel])
+        return xn, yn, zn
+
+    every = np.arange(batch)
     for i in range(n):
         l0 = model.rest_lengths[i]
         d = np.full(batch, l0)
         for _ in range(6):
-            xn, yn = x[0, i] + d * ch, x[1, i] + d * sh
-            zn = rest(xn, yn, R)
-            if mesh:
-                zn = np.maximum(zn, 2.0 * rest(0.5 * (x[0, i] + xn), 0.5 * (x[1, i] + yn), R) - x[2, i])
+            xn, yn, zn = next_node(i, d, every)
             d = np.sqrt(np.maximum(l0**2 - (zn - x[2, i]) ** 2, (0.2 * l0) ** 2))
+        if mesh:
+            # where the fixed point failed (a step higher than the element's horizontal reach, e.g.
+            # a rock wall: it oscillates between the foot and the top), bisect for the horizontal
+            # step whose chord has the rest length: the element climbs the step, steeply if need be
+            chord = np.sqrt((xn - x[0, i]) ** 2 + (yn - x[1, i]) ** 2 + (zn - x[2, i]) ** 2)
+            bad = np.flatnonzero(np.abs(chord / l0 - 1.0) > MAX_START_STRAIN)
+            if bad.size:
+                lo, hi = np.zeros(bad.size), np.full(bad.size, l0)
+                for _ in range(30):
+                    mid = 0.5 * (lo + hi)
+                    _, _, zm = next_node(i, mid, bad)
+                    longer = np.hypot(mid, zm - x[2, i, bad]) >= l0
+                    hi = np.where(longer, mid, hi)
+                    lo = np.where(longer, lo, mid)
+                xb, yb, zb = next_node(i, hi, bad)
+                xn, yn, zn = xn.copy(), yn.copy(), zn.copy()
+                xn[bad], yn[bad], zn[bad] = xb, yb, zb
         x[0, i + 1], x[1, i + 1], x[2, i + 1] = xn, yn, zn
     if mesh:
         strain = np.linalg.norm(np.diff(x, axis=1), axis=0) / model.rest_lengths[:, None]  # (n, B)
@@ -278,6 +300,11 @@ def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0, seeds=
     up = np.zeros_like(t)
     up[2] = 1.0
     d1 = up - (t * up).sum(axis=0, keepdims=True) * t
+    steep = np.linalg.norm(d1, axis=0) < 0.1  # an element climbing a step almost vertically
+    if steep.any():  # its d1: the backward horizontal direction made normal to it
+        back = -np.stack([np.broadcast_to(ch, (n, batch)), np.broadcast_to(sh, (n, batch)), np.zeros((n, batch))])
+        d1b = back - (t * back).sum(axis=0, keepdims=True) * t
+        d1 = np.where(steep[None], d1b, d1)
     d1 /= np.linalg.norm(d1, axis=0, keepdims=True)
     d2 = np.cross(t, d1, axis=0)
     Q = np.concatenate([d1, d2, t], axis=0)  # rows d1, d2, d3 flattened row-major
@@ -296,9 +323,12 @@ def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0, seeds=
 MAX_LIFT_GAIN = 20.0
 
 
-# init_state on a mesh refuses a start pose whose straight layout over the ground strains an
-# element by more than this (the fixed point cannot keep the rest length across a step higher
-# than an element: the body would start with a spring-loaded kink and blow up within 0.05 s)
+# init_state on a mesh lays each element by a fixed point and, where that leaves its chord more
+# than this far from the rest length (a step higher than the element's horizontal reach, e.g. a
+# rock wall), by bisection of the horizontal step, so that the element climbs the step; a pose
+# that still strains an element by more than this is refused (a spring-loaded kink blew up within
+# 0.05 s).  Until 2026-12-17 the fixed point alone was used and 28 % of the start poses drawn on
+# the Mars scan were refused; laid over their rock edges they run like the others (docs/terrains.md)
 MAX_START_STRAIN = 0.1
 
 
