@@ -93,7 +93,7 @@ def test_on_the_top_surface_of_the_mars_scan_snakes_run_20_s_unflagged():
     filled, snakenav.ground.scan), with the contact's backstop (kernels.BACKSTOP_ONSET): from 12
     seeded starts (two seeds) on the densely observed part near the rover, in a 6 m crop, snakes
     steering in circles with the full lifted gait run 20 s under the default penetration limit
-    R.  Measured 11 of 12, the same compiled in the process and loaded from numba's cache and
+    R.  Measured 11 of 12 with the backstop gain of 19 k (60 k since), the same compiled in the process and loaded from numba's cache and
     with 1 or 2 threads (the motion on this ground is chaotic, docs/terrains.md); on the raw
     scan all four starts of the test above are flagged."""
     top = MeshLoad(up_axis="y", translate=(22.0, -42.5, 0.0), crop=(-3.0, 3.0, -3.0, 3.0), surface="top").load(MARS)
