@@ -350,7 +350,7 @@ class NavigationCore:
                  sensing: FPFSpec | None = None, calibration=None, lanes: int | None = None,
                  friction_map: FrictionMap | None = None):
         from ..calibration import load_calibration  # noqa: PLC0415
-        from ..rod.model import Ground, build_model, get_backend, init_state  # noqa: PLC0415
+        from ..rod.model import Ground, build_model, get_backend, heading_of, init_state  # noqa: PLC0415
 
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs must be a positive int, got {n_envs!r}")
@@ -384,7 +384,7 @@ class NavigationCore:
         self._last_com_track = None
         self.state = init_state(self.model, self.n, tail=tail, heading=heading, seeds=np.zeros(self.n, np.int64))
         self._head = self._state.x[:2, -1, :].copy()  # head (2, B) [m] and heading (B,) [rad] after the last step
-        self._heading = self._heading_of(self._state.x)
+        self._heading = heading_of(self._state.x[:, -1], self._state.x[:, 0])
         self.rngs = [np.random.default_rng() for _ in range(self.n)]
         self.target = np.zeros((2, self.n))
         self.dist = np.zeros(self.n)
@@ -446,11 +446,6 @@ class NavigationCore:
             self._last_com_track = self._dev.d_out.com_samples.copy_to_host()[:, :2]
         return self._last_com_track
 
-    @staticmethod
-    def _heading_of(x) -> np.ndarray:
-        d = x[:2, -1] - x[:2, 0]
-        return np.arctan2(d[1], d[0])
-
     # -- episodes ---------------------------------------------------------------------------
     def seed(self, seeds) -> None:
         seeds = np.broadcast_to(np.asarray(seeds, dtype=object), (self.n,))
@@ -472,7 +467,7 @@ class NavigationCore:
         ``targets`` (2, len(idx)) [m] fixes the targets instead of drawing them; the episode
         generator still draws the sensor seed, so the same seed gives the same episode.
         """
-        from ..rod.model import SensorState  # noqa: PLC0415
+        from ..rod.model import SensorState, heading_of  # noqa: PLC0415
 
         idx = np.arange(self.n) if idx is None else np.atleast_1d(np.asarray(idx, dtype=np.int64))
         if targets is not None:
@@ -493,7 +488,7 @@ class NavigationCore:
             self._dev.write_slots(st, idx)
         head = st.x[:2, -1, idx]
         self._head[:, idx] = head
-        self._heading[idx] = self._heading_of(st.x[:, :, idx])
+        self._heading[idx] = heading_of(st.x[:, -1, idx], st.x[:, 0, idx])
         self.dist[idx] = np.hypot(*(self.target[:, idx] - head))
         self.min_dist[idx] = self.dist[idx]
         self.steps[idx] = 0
@@ -555,7 +550,7 @@ class NavigationCore:
 
         Returns (obs (B, 6) float32, reward (B,), terminated (B,), truncated (B,), infos).
         """
-        from ..rod.model import Control, advance, advance_resident  # noqa: PLC0415
+        from ..rod.model import Control, advance, advance_resident, heading_of  # noqa: PLC0415
         from ..rod.engine import FAIL_NAMES  # noqa: PLC0415
 
         a = np.asarray(actions, dtype=np.float64).reshape(self.n, 2)
@@ -575,8 +570,7 @@ class NavigationCore:
             self._stale = True
             self._last_output = self._last_com_track = None
             head, com = summary.head[:2], summary.com[:2]
-            d = summary.head - summary.tail
-            heading = np.arctan2(d[1], d[0])
+            heading = heading_of(summary.head, summary.tail)
             H_raw = summary.H_acc / self.T
             failed = ~summary.alive.astype(bool)
             fail_reason = [FAIL_NAMES[int(c)] for c in summary.fail_code]

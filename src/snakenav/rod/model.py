@@ -533,6 +533,11 @@ def _sensing_bundle(model: RodModel, st: RodState, n_steps: int, B: int, duratio
                          ss.theta, ss.omega, ss.r, ss.hhat, ss.seed, ss.count), n_steps // sense_every
 
 
+def heading_of(head, tail) -> np.ndarray:
+    """Heading [rad] from +x of the tail-to-head chord, from head and tail positions (x, y, ...)."""
+    return np.arctan2(head[1] - tail[1], head[0] - tail[0])
+
+
 def step_output(model: RodModel, st: RodState, out: EngineOutputs, duration: float) -> StepOutput:
     """The :class:`StepOutput` of an interval from the state after it and the engine's outputs."""
     sens = model.sensing
@@ -541,9 +546,8 @@ def step_output(model: RodModel, st: RodState, out: EngineOutputs, duration: flo
     mass = model.mass
     com_now = np.einsum("i,cib->cb", mass, st.x) / mass.sum()
     vel_now = np.einsum("i,cib->cb", mass, st.v) / mass.sum()
-    d = st.x[:, -1, :] - st.x[:, 0, :]
     out = StepOutput(
-        x=st.x.copy(), com=com_now, com_velocity=vel_now, heading=np.arctan2(d[1], d[0]),
+        x=st.x.copy(), com=com_now, com_velocity=vel_now, heading=heading_of(st.x[:, -1, :], st.x[:, 0, :]),
         contact_lateral=c_mean[0], contact_vertical=c_mean[1],
         contact_lateral_last=c_last[0], contact_vertical_last=c_last[1],
         com_track=com[:, :3], com_velocity_track=com[:, 3:], mid_forces=mid,
@@ -556,4 +560,4 @@ def step_output(model: RodModel, st: RodState, out: EngineOutputs, duration: flo
 
 
 __all__ = ["set_backend", "get_backend", "BACKENDS", "Ground", "RodModel", "RodState", "SensorState", "Control", "StepOutput", "build_model", "init_state",
-           "advance", "advance_resident", "interval_steps", "bspline_envelope", "engine"]
+           "advance", "advance_resident", "interval_steps", "heading_of", "bspline_envelope", "engine"]
