@@ -208,6 +208,10 @@ def test_stale_calibration_is_refused_by_the_sensing_check(tmp_path, capsys):
     assert "stale" in capsys.readouterr().err
 
 
+def _worst(h1, h, warmup):
+    return min(min(v) for v in accuracies(h1, h, warmup).values())
+
+
 def test_thresholds_rule_on_known_distributions():
     rng = np.random.default_rng(0)
     h1 = {"anisotropic|anisotropic": rng.uniform(0.30, 0.50, (3, 20, 8)),
@@ -216,18 +220,27 @@ def test_thresholds_rule_on_known_distributions():
           "isotropic|isotropic": rng.uniform(0.05, 0.22, (3, 20, 8))}
     h1["isotropic|anisotropic"][:, :2] = 0.0  # a warm-up left out
     th = thresholds_from(h1, warmup=2)
-    assert th["worst_case_accuracy_at_H_s"] == 1.0
-    assert 0.22 <= th["H_s"] <= 0.26  # inside the gap between the grounds
+    # the max-min threshold: inside the gap between the grounds, every period right
+    assert th["worst_case_accuracy_at_H_s_max_min"] == 1.0
+    assert 0.22 <= th["H_s_max_min"] <= 0.26
+    assert all(a == 1.0 for v in accuracies(h1, th["H_s_max_min"], 2).values() for a in v)
+    # H_s: as high as the floor allows; the anisotropic ground's lowest H1 (0.26 N, uniform to 0.50)
+    # leaves 2.5 % of its periods below 0.266 N
+    assert th["accuracy_floor"] == 0.975
+    assert 0.262 <= th["H_s"] <= 0.2665
+    assert th["worst_case_accuracy_at_H_s"] == _worst(h1, th["H_s"], 2) >= 0.975
+    assert _worst(h1, th["H_s"] + 5e-4, 2) < 0.975  # the next grid point is below the floor
     assert th["H_i"] < th["H_s"] < th["H_r"]
-    acc = accuracies(h1, th["H_s"], 2)
-    assert all(a == 1.0 for v in acc.values() for a in v)
-    assert min(accuracies(h1, th["H_s"], 0)["isotropic|anisotropic"]) < 1.0  # the warm-up counts when included
-    # overlapping grounds: the rule maximises the worst case
+    assert min(accuracies(h1, th["H_s"], 0)["isotropic|anisotropic"]) < 0.9  # the warm-up counts when included
+    # a floor above the best worst case: H_s is the max-min threshold
+    assert thresholds_from(h1, warmup=2, floor=1.01)["H_s"] == th["H_s_max_min"]
+    # overlapping grounds: the max-min threshold maximises the worst case
     h1["isotropic|isotropic"][:, 5:] = rng.uniform(0.05, 0.28, (3, 15, 8))
     th2 = thresholds_from(h1, warmup=2)
-    worst = min(min(v) for v in accuracies(h1, th2["H_s"], 2).values())
-    for h in (th2["H_s"] - 0.01, th2["H_s"] + 0.01):
-        assert min(min(v) for v in accuracies(h1, h, 2).values()) <= worst + 1e-12
+    worst = _worst(h1, th2["H_s_max_min"], 2)
+    for h in (th2["H_s_max_min"] - 0.01, th2["H_s_max_min"] + 0.01):
+        assert _worst(h1, h, 2) <= worst + 1e-12
+    assert th2["H_s"] == th2["H_s_max_min"]  # nothing above it reaches the floor
 
 
 def test_calibrate_and_sensing_check_tiny(tmp_path, capsys):

@@ -16,9 +16,16 @@ starts from zero weights and needs them to settle (docs/sensing.md).
   rule for comparison.  The rule (ours; the paper's H_s is the mean of the two grounds' H1
   levels, which sits inside the long lower tail of our anisotropic H1):
 
-  - **H_s**: the threshold with the highest worst-case accuracy, max over h of the minimum over
-    (policy, ground, seed) of the fraction of periods on the correct side of h (the midpoint
-    of the best interval, searched on a 0.5 mN grid);
+  - **H_s**: the highest threshold, above the one with the best worst-case accuracy, whose
+    worst-case accuracy (the minimum over (policy, ground, seed) of the fraction of periods on
+    the correct side of h) stays at least ``ACCURACY_FLOOR`` = 0.975 all the way up from it
+    (searched on a 0.5 mN grid).  The two errors do not cost the same on a court: measured on
+    court III, the anisotropic policy stalls at the edge of the isotropic ground with part of
+    its body still on the anisotropic strip and H1 at 0.25-0.30 N, above the max-min threshold
+    (0.233 N), so it never switches; the isotropic policy keeps moving on anisotropic ground.
+    The threshold therefore sits as high as the accuracy allows (docs/sensing.md).  The max-min
+    threshold (the midpoint of the best interval; this rule until 2026-12-17) is kept in the
+    file as ``H_s_max_min``; where no threshold reaches the floor, H_s is it;
   - **H_r**: the lower bound of typical anisotropic H1, its 5th percentile (both policies, all
     seeds);
   - **H_i**: the upper bound of typical isotropic H1, its 95th percentile.
@@ -50,6 +57,7 @@ CALIBRATION_TARGETS = 1000  # episode seeds of the calibration's targets: 1000 +
 CHECK_TARGETS = 2000  # the check's: 2000 + k (other targets than the calibration's)
 PERCENTILE = 5.0  # H_r: 5th percentile of anisotropic H1; H_i: 95th of isotropic H1
 GRID_STEP = 5e-4  # N, the H_s search grid
+ACCURACY_FLOOR = 0.975  # H_s: the highest threshold whose worst-case accuracy stays above this
 
 
 def _opt(help: str, **kw) -> dict[str, Any]:
@@ -141,8 +149,9 @@ def accuracies(h1: dict[str, np.ndarray], threshold: float, warmup: int) -> dict
     return out
 
 
-def thresholds_from(h1: dict[str, np.ndarray], warmup: int) -> dict[str, Any]:
-    """H_s (max-min accuracy), H_r, H_i (percentiles) and the paper's rule, from closed-loop H1."""
+def thresholds_from(h1: dict[str, np.ndarray], warmup: int, floor: float = ACCURACY_FLOOR) -> dict[str, Any]:
+    """H_s (the highest threshold above the max-min one whose worst-case accuracy stays >= ``floor``),
+    H_r, H_i (percentiles), the max-min threshold and the paper's rule, from closed-loop H1."""
     pooled = {g: np.concatenate([h1[f"{p}|{g}"][:, warmup:].ravel() for p in POLICIES]) for g in GROUNDS}
     pooled = {g: v[np.isfinite(v)] for g, v in pooled.items()}
     lo = float(min(np.percentile(pooled["isotropic"], 50), np.percentile(pooled["anisotropic"], 1)))
@@ -155,12 +164,23 @@ def thresholds_from(h1: dict[str, np.ndarray], warmup: int) -> dict[str, Any]:
     run_end = top[0]
     while run_end + 1 in set(top.tolist()):
         run_end += 1
-    H_s = float(0.5 * (grid[top[0]] + grid[run_end]))
+    H_max_min = float(0.5 * (grid[top[0]] + grid[run_end]))
+    # upwards from the max-min threshold while the worst case stays at or above the floor
+    # (a late switch to the isotropic policy costs more on a court than an early one; module docstring)
+    H_s = H_max_min
+    k = run_end
+    while k + 1 < grid.size and worst[k + 1] >= floor:
+        k += 1
+    if worst[run_end] >= floor and k > run_end:
+        H_s = float(grid[k])
     levels = {g: float(pooled[g].mean()) for g in GROUNDS}
     return {
         "H_s": H_s, "H_r": float(np.percentile(pooled["anisotropic"], PERCENTILE)),
         "H_i": float(np.percentile(pooled["isotropic"], 100.0 - PERCENTILE)),
-        "worst_case_accuracy_at_H_s": best,
+        "worst_case_accuracy_at_H_s": float(min(min(a) for a in accuracies(h1, H_s, warmup).values())),
+        "accuracy_floor": float(floor),
+        "H_s_max_min": H_max_min,
+        "worst_case_accuracy_at_H_s_max_min": best,
         "H_s_paper_rule": float(0.5 * (levels["anisotropic"] + levels["isotropic"])),
         "levels_N": levels,
         "percentiles_N": {g: {str(q): float(np.percentile(pooled[g], q)) for q in (1, 5, 50, 95, 99)}
@@ -241,8 +261,10 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
     np.savez_compressed(folder / "h1.npz", **{k.replace("|", "__"): v for k, v in h1.items()})
     th = thresholds_from(h1, spec.warmup)
     block = {
-        "rule": ("closed loop: H_s maximises the worst-case (policy, ground, seed) accuracy; H_r = 5th percentile "
-                 "of anisotropic H1, H_i = 95th percentile of isotropic H1 (snakenav.experiments.sensing_check)"),
+        "rule": (f"closed loop: H_s = the highest threshold above the max-min one (the best worst-case (policy, "
+                 f"ground, seed) accuracy) whose worst-case accuracy stays >= {ACCURACY_FLOOR}; H_r = 5th "
+                 "percentile of anisotropic H1, H_i = 95th percentile of isotropic H1 "
+                 "(snakenav.experiments.sensing_check)"),
         "source": "snakenav calibrate", "policies": _policy_digests(), "measure": asdict(spec),
         "target_seeds": f"{CALIBRATION_TARGETS} + k", "sweep_thresholds": {"H_s": base.H_s, "H_r": base.H_r,
                                                                          "H_i": base.H_i},
