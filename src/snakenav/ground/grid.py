@@ -390,7 +390,7 @@ def _better_tie(align, f, best_align, best_f):
     return best_f < 0 or align > best_align or (align == best_align and f < best_f)
 
 
-@njit(inline="always")
+@njit
 def mesh_nearest(ground, px, py, pz):
     """(status, face, qx, qy, qz, d): nearest face within the search radius via the grid.
 
@@ -456,7 +456,7 @@ def mesh_nearest(ground, px, py, pz):
     return 0, best_f, qx, qy, qz, best_d
 
 
-@njit(inline="always")
+@njit
 def brute_force_nearest(ground, px, py, pz):
     """(status, face, qx, qy, qz, d) as defined in `mesh_nearest`, over all faces (no grid)."""
     (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
@@ -513,7 +513,7 @@ def contact_from_nearest(face_data, face_class, class_mu, status, f, qx, qy, qz,
     return nx, ny, nz, sd - radius, class_mu[c, 0], class_mu[c, 1], class_mu[c, 2], 0
 
 
-@njit(inline="always")
+@njit
 def mesh_query(ground, px, py, pz, radius):
     """(nx, ny, nz, gap, mu_f, mu_b, mu_t, status) of an element of `radius` [m] centred at p.
 
@@ -523,7 +523,7 @@ def mesh_query(ground, px, py, pz, radius):
     return _contact(ground, status, f, qx, qy, qz, d, px, py, pz, radius)
 
 
-@njit(inline="always")
+@njit
 def brute_force_query(ground, px, py, pz, radius):
     """`mesh_query` over all faces of `ground` (ignores the cell lists): the test oracle."""
     status, f, qx, qy, qz, d = brute_force_nearest(ground, px, py, pz)
@@ -537,6 +537,14 @@ def brute_force_query(ground, px, py, pz, radius):
 # itself, measured). The hot path `cached_nearest_hot` therefore takes the arrays one by one
 # and the cold path `cached_nearest_rebuild` is a real call taking the `ground` tuple: unpack
 # the tuple once outside the loop, as `_query_many_cached` and the engine do.
+#
+# Compile-time note: numba's inline="always" works on its own IR, and nested inlining grows
+# its cost faster than the code: with every search function inlined into the engine's mesh
+# query (four levels deep, each holding copies of `closest_point_on_triangle`) the mesh path
+# took about half of the engine's cold compile. The searches that loop over faces
+# (`mesh_nearest`, `brute_force_nearest`, `_cache_scan`, `_cache_nearest`) are therefore real
+# calls, one per element and step, with the per-face distance inlined inside their loops; only
+# the small glue (`cached_nearest_hot`, `contact_from_nearest`, `_face_distance`) is inlined.
 
 
 def new_cache(n_items: int) -> tuple[np.ndarray, np.ndarray]:
@@ -551,7 +559,7 @@ def new_cache(n_items: int) -> tuple[np.ndarray, np.ndarray]:
     return cf, np.zeros((n_items, CACHE_SLOTS + 4))
 
 
-@njit(inline="always")
+@njit
 def _cache_scan(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound, cell,
                 px, py, pz, skin, seed, cf, cd, idx):
     """Rebuild element idx's list at p: every face of p's cell with d <= L (+ SLACK), sorted by
@@ -604,7 +612,7 @@ def _cache_scan(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound,
     cd[idx, K + 3] = min(L + 0.5 * _SLACK, cutoff + 0.5e-6 / inv_cell, evicted)
 
 
-@njit(inline="always")
+@njit
 def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta):
     """(ok, status, face, qx, qy, qz, d) from element idx's list for a point p at most `delta`
     from the list's p0; ok False when the list cannot prove the answer (then no result)."""

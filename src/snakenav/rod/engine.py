@@ -391,7 +391,6 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
         _copy_lanes(snap_w, 0, wl, 0, W)
         for j in range(W):
             snap_t[j] = tl[j]
-        sample = 0
         for step in range(n_steps):
             # 1. kinematic half step (fused with the previous step's second half)
             if step % sample_every == 0:
@@ -444,10 +443,11 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
                              fpf_omega, fpf_r, fpf_hhat, fpf_seed, fpf_count, H_acc, sense_samples, W)
             # 9. blow-up check, snapshots and samples
             if (step + 1) % sample_every == 0:
-                _sweep_check(b0, sample, n, xl, vl, Ql, wl, e, maxrot, deep, dt, al, fcl, ftl, tl, snap_t, snap_x,
-                             snap_v, snap_Q, snap_w, mass, inv_total_mass, cll, i_mid0, i_mid1, com_samples,
-                             mid_samples, W)
-                sample += 1
+                # the sample's index from the loop variable (a counter starting at the literal 0
+                # made numba compile _sweep_check a second time, for that literal)
+                _sweep_check(b0, (step + 1) // sample_every - 1, n, xl, vl, Ql, wl, e, maxrot, deep, dt, al, fcl,
+                             ftl, tl, snap_t, snap_x, snap_v, snap_Q, snap_w, mass, inv_total_mass, cll, i_mid0,
+                             i_mid1, com_samples, mid_samples, W)
         inv_steps = 1.0 / max(n_steps, 1)
         for j in range(W):
             b = b0 + j

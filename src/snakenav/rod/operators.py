@@ -393,15 +393,16 @@ def sense_update(j, b, ks, alive, sacc, sense_every, hdt, sigma_w, eta, eta_tau,
     sq = sigma_w * math.sqrt(hdt)
     c = count[b]
     eta_c = learning_rate_at(eta, eta_tau, eta_min, c, hdt)
-    h1 = fpf_lane(theta, omega, r, hhat, 0, b, fl * hdt + sq * gaussian(seed[b], 0, c), hdt, sigma_w, eta_c)
-    h2 = fpf_lane(theta, omega, r, hhat, 1, b, fv * hdt + sq * gaussian(seed[b], 1, c), hdt, sigma_w, eta_c)
-    count[b] = c + 1
-    H_acc[0, b] += abs(h1) * hdt
-    H_acc[1, b] += abs(h2) * hdt
     sense_samples[ks, 0, b] = fl
     sense_samples[ks, 1, b] = fv
-    sense_samples[ks, 2, b] = h1
-    sense_samples[ks, 3, b] = h2
+    # one call site with the group g a loop variable: a literal group number (0, 1) at two call
+    # sites would make numba compile fpf_lane once for each
+    for g in range(2):
+        dZ = (fl if g == 0 else fv) * hdt + sq * gaussian(seed[b], g, c)
+        h = fpf_lane(theta, omega, r, hhat, g, b, dZ, hdt, sigma_w, eta_c)
+        H_acc[g, b] += abs(h) * hdt
+        sense_samples[ks, 2 + g, b] = h
+    count[b] = c + 1
 
 
 def _fpf_lane(theta, omega, r, hhat, g, b, dZ, dt, sigma_w, eta):
