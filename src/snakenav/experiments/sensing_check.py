@@ -240,6 +240,15 @@ def _check_budget(command: str, snake_periods: int) -> None:
                  element_steps=float(snake_periods) * s.period / s.dt * s.n_elem)
 
 
+def _sweep_thresholds(base) -> dict[str, float]:
+    """The open-loop (sweep) thresholds of the calibration ``base``: its own H values, or, where
+    ``base`` is itself a closed-loop calibration (the shipped one), the sweep's values it kept."""
+    block = getattr(base, "thresholds", None) or {}
+    if block.get("source") == "snakenav calibrate" and isinstance(block.get("sweep_thresholds"), dict):
+        return {k: float(block["sweep_thresholds"][k]) for k in ("H_s", "H_r", "H_i")}
+    return {"H_s": base.H_s, "H_r": base.H_r, "H_i": base.H_i}
+
+
 def calibrate_closed_loop(config: CalibrateConfig) -> Path:
     from datetime import datetime  # noqa: PLC0415
 
@@ -266,8 +275,7 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
                  "percentile of anisotropic H1, H_i = 95th percentile of isotropic H1 "
                  "(snakenav.experiments.sensing_check)"),
         "source": "snakenav calibrate", "policies": _policy_digests(), "measure": asdict(spec),
-        "target_seeds": f"{CALIBRATION_TARGETS} + k", "sweep_thresholds": {"H_s": base.H_s, "H_r": base.H_r,
-                                                                         "H_i": base.H_i},
+        "target_seeds": f"{CALIBRATION_TARGETS} + k", "sweep_thresholds": _sweep_thresholds(base),
         "wall_time_s": wall, "snakenav_version": package_version(), **th}
     cal = replace(base, H_s=th["H_s"], H_r=th["H_r"], H_i=th["H_i"], thresholds=block)
     cal.save(folder / "calibration.json")
