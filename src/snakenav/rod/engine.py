@@ -45,6 +45,7 @@ import numba
 import numpy as np
 from numba import njit
 
+from ..ground.contact import GROUND_MESH
 from ..ground.grid import CACHE_SLOTS, MeshArrays
 from ..targets import FASTMATH
 from .operators import (FAIL_NONE, FAIL_NONFINITE, FAIL_PENETRATION, FAIL_ROTATION, FAIL_STRETCH,
@@ -76,6 +77,19 @@ def _mesh_query_block(x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, 
     for i in range(n):
         for j in range(W):
             offl[j] += query_mesh(i, j, i * W + j, xl, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu)
+
+
+@njit(cache=True, error_model="numpy")
+def _mesh_query(mesh, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl):
+    """The mesh query of a block, or nothing where ``mesh`` is None (a plane: the CPU driver
+    passes the plane grounds' bundle with ``mesh=None``).  numba prunes the branch on the
+    argument's None type at compile time, so a plane run never compiles the mesh search (about
+    a third of the engine's cold compile) and a mesh run compiles its own specialization."""
+    if mesh is None:
+        return
+    _mesh_query_block(mesh.x0, mesh.y0, mesh.inv_cell, mesh.nx, mesh.ny, mesh.cutoff, mesh.cell_count,
+                      mesh.cell_faces, mesh.face_data, mesh.face_class, mesh.class_mu, mesh.cell_bound,
+                      cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl)
 
 
 @njit
@@ -267,19 +281,7 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
     base = ground.base
     regions = ground.regions
     law = ground.friction_law
-    mesh = ground.mesh
-    m_x0 = mesh.x0
-    m_y0 = mesh.y0
-    m_inv_cell = mesh.inv_cell
-    m_nx = mesh.nx
-    m_ny = mesh.ny
-    m_cutoff = mesh.cutoff
-    m_cell_count = mesh.cell_count
-    m_cell_faces = mesh.cell_faces
-    m_face_data = mesh.face_data
-    m_face_class = mesh.face_class
-    m_class_mu = mesh.class_mu
-    m_cell_bound = mesh.cell_bound
+    mesh = ground.mesh  # None on a plane (advance_cpu): the mesh query is then not compiled
     x = state.x
     v = state.v
     Q = state.Q
@@ -408,9 +410,7 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
                 _sweep_uniform_plane(xl, height, radius, class_mu[base, 0], class_mu[base, 1], class_mu[base, 2],
                                      qn, qg, qmu, n, W)
             elif kind == 1:
-                _mesh_query_block(m_x0, m_y0, m_inv_cell, m_nx, m_ny, m_cutoff, m_cell_count, m_cell_faces,
-                                  m_face_data, m_face_class, m_class_mu, m_cell_bound, cache_f, cache_d,
-                                  skin, xl, n, W, radius, qn, qg, qmu, offl)
+                _mesh_query(mesh, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl)
             else:
                 _sweep_plane_map(xl, height, class_mu, base, regions, radius, qn, qg, qmu, n, W)
             _sweep_contact(F, vl, Ql, wl, tan, qn, qg, qmu, mass, radius, k_c, nu_c, surf_tol, slip_tol, law,
@@ -484,6 +484,9 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
     snakes, each a whole control interval inside one compiled call (:func:`advance_blocks`), run
     in parallel on ``numba.get_num_threads()`` threads.
 
+    Plane grounds reach the compiled call with ``mesh=None``: numba compiles one specialization
+    for planes (without the mesh search) and one for meshes, each on first use and cached.
+
     The threads are Python's, the work is not: the compiled call releases the GIL, so a block
     costs one call per control interval and nothing per step.  (numba's ``prange`` over the
     blocks did the same inside one compiled function, but its parallel-loop lowering alone took
@@ -493,6 +496,8 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
     B = state.x.shape[2]
     lanes = int(lanes)
     n_blocks = (B + lanes - 1) // lanes
+    if ground.kind != GROUND_MESH:
+        ground = ground._replace(mesh=None)  # its own compiled specialization, without the mesh search
     threads = min(numba.get_num_threads(), n_blocks)
     args = (model, ground, state, control, sensing, out, int(n_steps), int(sample_every), lanes)
     if threads <= 1:

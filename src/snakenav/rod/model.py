@@ -468,6 +468,9 @@ def advance_resident(model: RodModel, batch, host_state: RodState, control: Cont
     return batch.advance(ctrl, sensing, n_steps // sample_every, Ks, n_steps, sample_every)
 
 
+_ENGINE_LOADED: set[str] = set()  # the CPU driver's specializations ("plane", "mesh") used in this process
+
+
 def advance(model: RodModel, state: RodState, control: Control,
             duration: float | None = None, lanes: int | None = None,
             backend: str | None = None) -> tuple[RodState, StepOutput]:
@@ -495,18 +498,23 @@ def advance(model: RodModel, state: RodState, control: Control,
 
         engine_for(model).advance(engine_state(st), ctrl, sensing, out, n_steps, sample_every)
         return st, step_output(model, st, out, duration)
-    first = not engine.advance_blocks.signatures  # nothing loaded in this process yet: a cache load or a compile
+    kind = "mesh" if model.ground.mesh is not None else "plane"  # one compiled specialization each
+    first = kind not in _ENGINE_LOADED  # not yet in this process: a cache load or a compile
     if first:
         from tqdm import tqdm  # noqa: PLC0415 -- writes above a running progress bar
 
-        tqdm.write("snakenav: loading the compiled engine (the first run after an install or an update compiles "
-                   "it, about 1 minute; later runs load it from the cache in seconds)", file=sys.stderr)
+        tqdm.write(f"snakenav: loading the compiled engine for {'meshes' if kind == 'mesh' else 'planes'} (the "
+                   "first run after an install or an update compiles it, about half a minute; later runs load it "
+                   "from the cache in seconds)", file=sys.stderr)
         t_load = time.perf_counter()
+        misses0 = sum(engine.advance_blocks.stats.cache_misses.values())
     engine.advance_cpu(model.bundle, model.ground_arrays, engine_state(st), ctrl, sensing, out,
                        n_steps, sample_every, lanes or block_width(B))
     if first:
+        _ENGINE_LOADED.add(kind)
         took = time.perf_counter() - t_load
-        compiled = sum(engine.advance_blocks.stats.cache_misses.values()) > 0  # numba's own count: no guess by time
+        # numba's own count: no guess by time
+        compiled = sum(engine.advance_blocks.stats.cache_misses.values()) > misses0
         tqdm.write(f"snakenav: engine ready in {took:.1f} s" + (" (compiled and cached)" if compiled else
                                                                  " (from the cache)"), file=sys.stderr)
     return st, step_output(model, st, out, duration)
