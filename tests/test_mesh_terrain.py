@@ -582,8 +582,47 @@ def test_cached_query_is_identical_to_the_grid_along_paths(seed, skin):
         slow = c["reused"][:1500]  # the slowest path: the cache answers most queries
         assert slow.mean() > 0.5 and not slow.all()
         assert not c["reused"][4500:].all()  # the fast path rebuilds its lists
-    else:
-        assert not c["reused"][c["status"] != 1].any()
+    else:  # no list serves a move; only the shortcut for points high above their cell answers without a search
+        high = _above_cell_top(ground, pts)
+        assert not c["reused"][(c["status"] != 1) & ~high].any()
+        assert c["reused"][high].all() and (c["status"][high] == 2).all()
+
+
+def _above_cell_top(ground, pts):
+    """Points inside the region more than the search radius above every face listed in their cell."""
+    x0, x1, y0, y1 = ground.region
+    inside = (pts[:, 0] >= x0) & (pts[:, 0] < x1) & (pts[:, 1] >= y0) & (pts[:, 1] < y1)
+    ix = np.clip(((pts[:, 0] - x0) / ground.cell_size).astype(int), 0, ground.nx - 1)
+    iy = np.clip(((pts[:, 1] - y0) / ground.cell_size).astype(int), 0, ground.ny - 1)
+    return inside & (pts[:, 2] - ground.cell_top[iy * ground.nx + ix] > ground.margin + 1e-9)
+
+
+def test_cell_top_bounds_the_listed_faces_and_answers_high_points_at_once():
+    """cell_top is the highest vertex of each cell's listed faces; a point more than the search
+    radius above it gets status 2 without a search, as the brute force says, and a point just
+    below that height is still searched (and gets the brute force's answer)."""
+    mesh = grid_mesh(seed=4, classes=True)
+    ground = build_grid(mesh, margin=1.5 * R)
+    for c in range(ground.nx * ground.ny):
+        faces = ground.cell_faces[c, :ground.cell_count[c]]
+        top = mesh.vertices[mesh.faces[faces]][..., 2].max() if faces.size else -np.inf
+        assert ground.cell_top[c] == top
+    rng = np.random.default_rng(5)
+    x0, x1, y0, y1 = ground.region
+    xy = rng.uniform([x0, y0], [x1, y1], (400, 2))
+    ix = ((xy[:, 0] - x0) / ground.cell_size).astype(int)
+    iy = ((xy[:, 1] - y0) / ground.cell_size).astype(int)
+    top = ground.cell_top[iy * ground.nx + ix]
+    keep = np.isfinite(top)
+    xy, top = xy[keep], top[keep]
+    for dz, shortcut in ((ground.margin * 1.001 + 1e-9, True), (ground.margin * 0.999, False)):
+        pts = np.column_stack([xy, top + dz])
+        c = query_points(ground, pts, R, "cached", skin=5e-4)
+        assert_identical(c, query_points(ground, pts, R, "brute"))
+        if shortcut:
+            assert (c["status"] == 2).all() and c["reused"].all()
+        else:
+            assert not c["reused"][0]  # the first query of the path has no list: it searched
 
 
 def test_cached_query_sees_a_face_that_was_not_in_the_list():

@@ -31,7 +31,7 @@ compiled by numba-cuda. Its semantics:
 Layout of the `ground` tuple returned by `MeshGround.arrays()`:
 
     (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class, class_mu,
-     cell_bound)
+     cell_bound, cell_top)
 
 x0, y0 float: lower-left corner of the indexed region [m]; inv_cell float: 1 / cell size [1/m];
 nx, ny int: cells along x and y; cutoff float: search radius = margin [m];
@@ -43,7 +43,9 @@ face_data (F, 18) float64: per face the vertices a, b, c (x, y, z each), the uni
 face_class (F,) int32 friction class per face; class_mu (C, 3) float64 (mu_f, mu_b, mu_t) per class;
 cell_bound (nx*ny, capacity) float64: per cell entry a lower bound of the distance from any point
 of the cell to the face (entries sorted by it, +inf padding): the query stops at the first bound
-above its search limit.
+above its search limit;
+cell_top (nx*ny,) float64: the highest z of the faces listed in each cell (-inf where none): a
+point more than `margin` above it has no face within `margin` (status 2 at once).
 
 Per-element candidate cache (`cached_nearest_hot` / `cached_nearest_rebuild`, used by the
 engine): an element moves far less than a triangle per time step, so each element keeps the
@@ -113,14 +115,15 @@ DEFAULT_SKIN = SKIN_PER_RADIUS * SNAKE_RADIUS  # the engine uses SKIN_PER_RADIUS
 
 #: The `ground` tuple of the mesh queries, field by field (layout in the module docstring).
 MeshArrays = namedtuple("MeshArrays", ["x0", "y0", "inv_cell", "nx", "ny", "cutoff", "cell_count",
-                                       "cell_faces", "face_data", "face_class", "class_mu", "cell_bound"])
+                                       "cell_faces", "face_data", "face_class", "class_mu", "cell_bound",
+                                       "cell_top"])
 
 
 def placeholder_mesh() -> MeshArrays:
     """Mesh arrays of the engine's types that index nothing (the ground is a plane)."""
     return MeshArrays(0.0, 0.0, 1.0, 1, 1, 0.0, np.zeros(1, np.int32), np.full((1, 1), -1, np.int32),
                       np.zeros((1, _FACE_DATA_WIDTH)), np.zeros(1, np.int32), np.zeros((1, 3)),
-                      np.full((1, 1), np.inf))
+                      np.full((1, 1), np.inf), np.full(1, -np.inf))
 _PAD = 1e-11  # [m] covers rounding in the cache's distance bounds (<< TIE)
 
 
@@ -160,6 +163,7 @@ class MeshGround:
     class_mu: np.ndarray
     class_names: tuple[str, ...]
     cell_bound: np.ndarray | None = None  # (nx*ny, capacity) lower bound of |p - face| in the cell
+    cell_top: np.ndarray | None = None  # (nx*ny,) highest z of the faces listed in each cell (-inf: none)
 
     @property
     def region(self) -> tuple[float, float, float, float]:
@@ -175,7 +179,7 @@ class MeshGround:
         """The `ground` tuple for `mesh_query` (layout in the module docstring)."""
         return MeshArrays(float(self.x0), float(self.y0), float(1.0 / self.cell_size), int(self.nx),
                 int(self.ny), float(self.margin), self.cell_count, self.cell_faces,
-                self.face_data, self.face_class, self.class_mu, self.cell_bound)
+                self.face_data, self.face_class, self.class_mu, self.cell_bound, self.cell_top)
 
 
 @dataclass(frozen=True)
@@ -299,11 +303,15 @@ def build_grid(
     cell_faces[cell, slot] = face
     cell_bound = np.full((nx * ny, capacity), np.inf)
     cell_bound[cell, slot] = bound
+    # the highest point of the faces listed in each cell: a point more than the search radius
+    # above it has no face within that radius (the queries' shortcut for lifted elements)
+    cell_top = np.full(nx * ny, -np.inf)
+    np.maximum.at(cell_top, cell, data[face, 17])
     return MeshGround(
         x0=x0, y0=y0, cell_size=cell_size, nx=nx, ny=ny, capacity=capacity, margin=float(margin),
         cell_count=counts.astype(np.int32), cell_faces=cell_faces, face_data=data,
         face_class=np.ascontiguousarray(mesh.face_class, dtype=np.int32), class_mu=class_mu,
-        class_names=tuple(mesh.class_names), cell_bound=cell_bound,
+        class_names=tuple(mesh.class_names), cell_bound=cell_bound, cell_top=cell_top,
     )
 
 
@@ -399,7 +407,7 @@ def mesh_nearest(ground, px, py, pz):
     d <= d_min + TIE the one most aligned with p - q wins, then the lowest face id.
     """
     (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
-     class_mu, cell_bound) = ground
+     class_mu, cell_bound, cell_top) = ground
     fx = (px - x0) * inv_cell
     fy = (py - y0) * inv_cell
     if not (fx >= 0.0 and fx < nx and fy >= 0.0 and fy < ny and math.isfinite(pz)):
@@ -460,7 +468,7 @@ def mesh_nearest(ground, px, py, pz):
 def brute_force_nearest(ground, px, py, pz):
     """(status, face, qx, qy, qz, d) as defined in `mesh_nearest`, over all faces (no grid)."""
     (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
-     class_mu, cell_bound) = ground
+     class_mu, cell_bound, cell_top) = ground
     fx = (px - x0) * inv_cell
     fy = (py - y0) * inv_cell
     if not (fx >= 0.0 and fx < nx and fy >= 0.0 and fy < ny and math.isfinite(pz)):
@@ -660,7 +668,7 @@ def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta):
 
 
 @njit(inline="always")
-def cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data, cf, cd, idx, px, py, pz):
+def cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data, cell_top, cf, cd, idx, px, py, pz):
     """The hot path of the cached `mesh_nearest`: (ok, status, face, qx, qy, qz, d).
 
     x0 .. cutoff and face_data are the entries 0-5 and 8 of the `ground` tuple; cf, cd from
@@ -672,6 +680,10 @@ def cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data, cf, cd, idx,
     fy = (py - y0) * inv_cell
     if not (fx >= 0.0 and fx < nx and fy >= 0.0 and fy < ny and math.isfinite(pz)):
         return True, 1, -1, px, py, pz, _INF
+    if pz - cell_top[int(fy) * nx + int(fx)] > cutoff + _SLACK:
+        # above every face of its cell by more than the search radius: no face within it (a
+        # lifted element; before this test it searched its cell at every step)
+        return True, 2, -1, px, py, pz, _INF
     if cf[idx, 0] < 0:
         return False, 2, -1, px, py, pz, _INF
     K = cf.shape[1] - 1
@@ -688,7 +700,7 @@ def cached_nearest_rebuild(ground, cf, cd, idx, skin, px, py, pz):
     element idx's list at p and answer from it, or by `mesh_nearest` when more than
     CACHE_SLOTS faces are near p. Returns (status, face, qx, qy, qz, d); p inside the region."""
     (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
-     class_mu, cell_bound) = ground
+     class_mu, cell_bound, cell_top) = ground
     seed = _INF
     if cf[idx, 0] > 0:  # the previous nearest face bounds d_min from above: a tighter search
         seed = _face_distance(face_data, cf[idx, 1], px, py, pz)[0]
@@ -721,14 +733,14 @@ def _query_many(ground, points, radius, brute, out, face, status):
 @njit
 def _query_many_cached(ground, points, radius, skin, out, face, status, reused):
     (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
-     class_mu, cell_bound) = ground
+     class_mu, cell_bound, cell_top) = ground
     cf = np.zeros((1, CACHE_SLOTS + 1), np.int32)
     cd = np.zeros((1, CACHE_SLOTS + 4))
     cf[0, 0] = -1
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         ok, st, f, qx, qy, qz, d = cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data,
-                                                      cf, cd, 0, px, py, pz)
+                                                      cell_top, cf, cd, 0, px, py, pz)
         reused[i] = ok and st != 1
         if not ok:
             st, f, qx, qy, qz, d = cached_nearest_rebuild(ground, cf, cd, 0, skin, px, py, pz)

@@ -67,13 +67,13 @@ LANES = 32  # most snakes per block: the inner loops over them run in SIMD regis
 
 @njit(cache=True, error_model="numpy")
 def _mesh_query_block(x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
-                      class_mu, cell_bound, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl):
+                      class_mu, cell_bound, cell_top, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl):
     """``query_mesh`` for every element of a block: one real call per step (not inlined: the
     grid search is scalar code and would only slow compiling).  The mesh arrives field by field
     (numba's parallel loops cannot capture a tuple of arrays) and is named again here.  Element
     (i, j) keeps its candidate cache in row i * W + j of cache_f / cache_d."""
     mesh = MeshArrays(x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
-                      class_mu, cell_bound)
+                      class_mu, cell_bound, cell_top)
     for i in range(n):
         for j in range(W):
             offl[j] += query_mesh(i, j, i * W + j, xl, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu)
@@ -89,7 +89,7 @@ def _mesh_query(mesh, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, off
         return
     _mesh_query_block(mesh.x0, mesh.y0, mesh.inv_cell, mesh.nx, mesh.ny, mesh.cutoff, mesh.cell_count,
                       mesh.cell_faces, mesh.face_data, mesh.face_class, mesh.class_mu, mesh.cell_bound,
-                      cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl)
+                      mesh.cell_top, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl)
 
 
 @njit

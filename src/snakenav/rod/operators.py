@@ -284,8 +284,8 @@ def query_mesh(i, j, row, x, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu):
     py = 0.5 * (x[1, i, j] + x[1, i + 1, j])
     pz = 0.5 * (x[2, i, j] + x[2, i + 1, j])
     ok, st, f, qx, qy, qz, d = cached_nearest_hot(mesh.x0, mesh.y0, mesh.inv_cell, mesh.nx, mesh.ny,
-                                                  mesh.cutoff, mesh.face_data, cache_f, cache_d, row,
-                                                  px, py, pz)
+                                                  mesh.cutoff, mesh.face_data, mesh.cell_top, cache_f, cache_d,
+                                                  row, px, py, pz)
     if not ok:
         st, f, qx, qy, qz, d = cached_nearest_rebuild(mesh, cache_f, cache_d, row, skin, px, py, pz)
     nx, ny, nz, gap, mf, mb, mt, status = contact_from_nearest(
