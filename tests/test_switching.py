@@ -226,10 +226,12 @@ def test_thresholds_rule_on_known_distributions():
     assert all(a == 1.0 for v in accuracies(h1, th["H_s_max_min"], 2).values() for a in v)
     # H_s: as high as the floor allows; the anisotropic ground's lowest H1 (0.26 N, uniform to 0.50)
     # leaves 2.5 % of its periods below 0.266 N
-    assert th["accuracy_floor"] == 0.975
-    assert 0.262 <= th["H_s"] <= 0.2665
-    assert th["worst_case_accuracy_at_H_s"] == _worst(h1, th["H_s"], 2) >= 0.975
-    assert _worst(h1, th["H_s"] + 5e-4, 2) < 0.975  # the next grid point is below the floor
+    assert th["accuracy_floor"] == 0.98
+    assert 0.26 <= th["H_s"] <= 0.2655
+    assert th["worst_case_accuracy_at_H_s"] == _worst(h1, th["H_s"], 2) >= 0.98
+    assert _worst(h1, th["H_s"] + 5e-4, 2) < 0.98  # the next grid point is below the floor
+    lower = thresholds_from(h1, warmup=2, floor=0.995)  # a higher floor: a lower H_s, still above the max-min one
+    assert th["H_s_max_min"] < lower["H_s"] < th["H_s"] and _worst(h1, lower["H_s"], 2) >= 0.995
     assert th["H_i"] < th["H_s"] < th["H_r"]
     assert min(accuracies(h1, th["H_s"], 0)["isotropic|anisotropic"]) < 0.9  # the warm-up counts when included
     # a floor above the best worst case: H_s is the max-min threshold
@@ -261,6 +263,22 @@ def test_calibrate_and_sensing_check_tiny(tmp_path, capsys):
     assert res["min_accuracy"] == min(min(v) for v in per.values())
     assert res["threshold_H_s_N"] == cal["H_s"] and res["warmup_periods"] == 2
     assert res["step_response"]["court"] == "court-I"
+    # the thresholds again from the measured H1, with another floor: no new measurement
+    again = tmp_path / "cal-again"
+    assert main(["calibrate", "--h1", str(cal_dir), "--accuracy-floor", "0.9", "--out", str(again),
+                 "--no-progress"]) == 0
+    cal2 = json.loads((again / "calibration.json").read_text())
+    with np.load(cal_dir / "h1.npz") as data:
+        h1 = {k.replace("__", "|"): data[k] for k in data.files}
+    expect = thresholds_from(h1, 2, floor=0.9)
+    assert cal2["H_s"] == expect["H_s"] and cal2["H_r"] == cal["H_r"] and cal2["H_i"] == cal["H_i"]
+    assert cal2["thresholds"]["measure"] == th["measure"] and ">= 0.9;" in cal2["thresholds"]["rule"]
+    assert cal2["thresholds"]["sweep_thresholds"] == th["sweep_thresholds"]
+    with pytest.raises(SystemExit) as exc:  # not a calibrate run folder
+        main(["calibrate", "--h1", str(tmp_path), "--out", str(tmp_path / "x"), "--no-progress"])
+    assert exc.value.code == 2
+    with pytest.raises(SystemExit):
+        main(["calibrate", "--accuracy-floor", "1.5", "--out", str(tmp_path / "y"), "--no-progress"])
 
 
 def test_train_on_a_court_with_start_pose_and_target_square(tmp_path):

@@ -18,14 +18,16 @@ starts from zero weights and needs them to settle (docs/sensing.md).
 
   - **H_s**: the highest threshold, above the one with the best worst-case accuracy, whose
     worst-case accuracy (the minimum over (policy, ground, seed) of the fraction of periods on
-    the correct side of h) stays at least ``ACCURACY_FLOOR`` = 0.975 all the way up from it
+    the correct side of h) stays at least ``ACCURACY_FLOOR`` = 0.98 all the way up from it
     (searched on a 0.5 mN grid).  The two errors do not cost the same on a court: measured on
     court III, the anisotropic policy stalls at the edge of the isotropic ground with part of
     its body still on the anisotropic strip and H1 at 0.25-0.30 N, above the max-min threshold
     (0.233 N), so it never switches; the isotropic policy keeps moving on anisotropic ground.
     The threshold therefore sits as high as the accuracy allows (docs/sensing.md).  The max-min
     threshold (the midpoint of the best interval; this rule until 2026-12-17) is kept in the
-    file as ``H_s_max_min``; where no threshold reaches the floor, H_s is it;
+    file as ``H_s_max_min``; where no threshold reaches the floor, H_s is it
+    (``--accuracy-floor``; ``--h1 DIR`` derives the thresholds again from the H1 an earlier
+    run measured, without measuring);
   - **H_r**: the lower bound of typical anisotropic H1, its 5th percentile (both policies, all
     seeds);
   - **H_i**: the upper bound of typical isotropic H1, its 95th percentile.
@@ -57,7 +59,7 @@ CALIBRATION_TARGETS = 1000  # episode seeds of the calibration's targets: 1000 +
 CHECK_TARGETS = 2000  # the check's: 2000 + k (other targets than the calibration's)
 PERCENTILE = 5.0  # H_r: 5th percentile of anisotropic H1; H_i: 95th of isotropic H1
 GRID_STEP = 5e-4  # N, the H_s search grid
-ACCURACY_FLOOR = 0.975  # H_s: the highest threshold whose worst-case accuracy stays above this
+ACCURACY_FLOOR = 0.98  # H_s: the highest threshold whose worst-case accuracy stays above this
 
 
 def _opt(help: str, **kw) -> dict[str, Any]:
@@ -171,7 +173,7 @@ def thresholds_from(h1: dict[str, np.ndarray], warmup: int, floor: float = ACCUR
     k = run_end
     while k + 1 < grid.size and worst[k + 1] >= floor:
         k += 1
-    if worst[run_end] >= floor and k > run_end:
+    if worst[run_end] >= floor:  # else no threshold above the max-min one reaches the floor
         H_s = float(grid[k])
     levels = {g: float(pooled[g].mean()) for g in GROUNDS}
     return {
@@ -224,10 +226,43 @@ class CalibrateConfig:
         "calibration.json of `snakenav sweep` whose remap is kept (default: the shipped calibration)", metavar="FILE"))
     overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
     progress: bool = field(default=True, metadata=_opt("show a progress bar"))
+    accuracy_floor: float = field(default=ACCURACY_FLOOR, metadata=_opt(
+        "H_s: the highest threshold above the max-min one whose worst-case accuracy stays at least this",
+        metavar="A"))
+    h1: str | None = field(default=None, metadata=_opt(
+        "folder of an earlier `snakenav calibrate` run: derive the thresholds from its measured H1 (h1.npz) "
+        "instead of measuring again (its measurement settings are used; its policies must be the shipped ones)",
+        metavar="DIR"))
     measure: ClosedLoopSpec = field(default_factory=ClosedLoopSpec)
+
+    def __post_init__(self) -> None:
+        a = self.accuracy_floor
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not (0.5 < a <= 1.0):
+            raise ValueError(f"accuracy_floor must be a number in (0.5, 1], got {a!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def _measured_h1(folder: str) -> tuple[dict[str, np.ndarray], ClosedLoopSpec, float]:
+    """(H1 per "policy|ground", the measurement's settings, its wall time) of an earlier
+    calibrate run folder; InputError where it is not one or was measured with other policies."""
+    from ..runio import InputError  # noqa: PLC0415
+
+    root = Path(folder)
+    h1_file, th_file = root / "h1.npz", root / "thresholds.json"
+    if not (h1_file.is_file() and th_file.is_file()):
+        raise InputError(f"--h1 {folder!r}: not a `snakenav calibrate` run folder (needs h1.npz and thresholds.json)")
+    block = json.loads(th_file.read_text())
+    if block.get("policies") != _policy_digests():
+        raise InputError(f"--h1 {folder!r}: its H1 was measured with other policies ({block.get('policies')}) than "
+                         f"the shipped ones ({_policy_digests()}); measure again without --h1")
+    with np.load(h1_file) as data:
+        h1 = {k.replace("__", "|"): data[k] for k in data.files}
+    expected = {f"{p}|{g}" for p in POLICIES for g in GROUNDS}
+    if set(h1) != expected:
+        raise InputError(f"--h1 {folder!r}: h1.npz holds {sorted(h1)}, expected {sorted(expected)}")
+    return h1, ClosedLoopSpec(**block["measure"]), float(block.get("wall_time_s", float("nan")))
 
 
 def _check_budget(command: str, snake_periods: int) -> None:
@@ -257,26 +292,33 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
     from ..runio import create_run_folder, finish_run, out_path, package_version, write_config  # noqa: PLC0415
 
     base = _load_checked_calibration(config.sweep_calibration)
-    spec = config.measure
-    _check_budget("calibrate", len(POLICIES) * len(GROUNDS) * spec.seeds * spec.targets * spec.periods)
+    measured = _measured_h1(config.h1) if config.h1 is not None else None
+    spec = config.measure if measured is None else measured[1]
+    if measured is None:
+        _check_budget("calibrate", len(POLICIES) * len(GROUNDS) * spec.seeds * spec.targets * spec.periods)
     out = out_path(config.out, "runs/calibrate-%Y%m%d-%H%M%S")
     folder = create_run_folder(out, overwrite=config.overwrite, command="calibrate")
     write_config(folder, "calibrate", config.to_dict())
-    t0 = _time.perf_counter()
-    total = len(POLICIES) * len(GROUNDS) * spec.seeds * spec.targets * spec.periods
-    with tqdm(total=total, unit="snake-s", disable=not config.progress, file=sys.stderr, desc="calibrate") as bar:
-        h1 = closed_loop_h1(spec, CALIBRATION_TARGETS, calibration=base, bar=bar)
-    wall = _time.perf_counter() - t0
+    if measured is None:
+        t0 = _time.perf_counter()
+        total = len(POLICIES) * len(GROUNDS) * spec.seeds * spec.targets * spec.periods
+        with tqdm(total=total, unit="snake-s", disable=not config.progress, file=sys.stderr, desc="calibrate") as bar:
+            h1 = closed_loop_h1(spec, CALIBRATION_TARGETS, calibration=base, bar=bar)
+        wall = _time.perf_counter() - t0
+    else:
+        h1, _, wall = measured  # the measurement's own wall time
     np.savez_compressed(folder / "h1.npz", **{k.replace("|", "__"): v for k, v in h1.items()})
-    th = thresholds_from(h1, spec.warmup)
+    floor = float(config.accuracy_floor)
+    th = thresholds_from(h1, spec.warmup, floor=floor)
     block = {
         "rule": (f"closed loop: H_s = the highest threshold above the max-min one (the best worst-case (policy, "
-                 f"ground, seed) accuracy) whose worst-case accuracy stays >= {ACCURACY_FLOOR}; H_r = 5th "
+                 f"ground, seed) accuracy) whose worst-case accuracy stays >= {floor:g}; H_r = 5th "
                  "percentile of anisotropic H1, H_i = 95th percentile of isotropic H1 "
                  "(snakenav.experiments.sensing_check)"),
         "source": "snakenav calibrate", "policies": _policy_digests(), "measure": asdict(spec),
         "target_seeds": f"{CALIBRATION_TARGETS} + k", "sweep_thresholds": _sweep_thresholds(base),
-        "wall_time_s": wall, "snakenav_version": package_version(), **th}
+        "wall_time_s": wall, "snakenav_version": package_version(),
+        **({"h1_from": str(Path(config.h1).resolve())} if config.h1 is not None else {}), **th}
     cal = replace(base, H_s=th["H_s"], H_r=th["H_r"], H_i=th["H_i"], thresholds=block)
     cal.save(folder / "calibration.json")
     (folder / "thresholds.json").write_text(json.dumps(block, indent=2) + "\n")
