@@ -23,6 +23,8 @@ from pathlib import Path
 
 from numba import njit
 from numba.core import caching
+from numba.core.compiler import CompilerBase, DefaultPassBuilder
+from numba.core.compiler_machinery import FunctionPass, register_pass
 from numba.core.registry import CPUDispatcher
 
 # fast-math without nnan/ninf: NaNs must survive so that a blow-up is seen and reported
@@ -32,6 +34,47 @@ FASTMATH = frozenset({"contract", "nsz"})
 def kernel(fn):
     """Compile a scalar physics function for the CPU, inlined into its callers."""
     return njit(inline="always", fastmath=set(FASTMATH), error_model="numpy")(fn)
+
+
+class _NoAliasArguments(FunctionPass):
+    """Compiler pass: mark the function's pointer arguments ``noalias`` (numba's own flag, which
+    it sets for the gufuncs of parallel loops whose arrays it proved distinct)."""
+
+    _name = "snakenav_noalias_arguments"
+
+    def __init__(self):
+        FunctionPass.__init__(self)
+
+    def run_pass(self, state):
+        state.flags.noalias = True
+        return False
+
+
+register_pass(mutates_CFG=False, analysis_only=True)(_NoAliasArguments)
+
+
+class NoAliasCompiler(CompilerBase):
+    """numba's nopython pipeline with :class:`_NoAliasArguments` before lowering."""
+
+    def define_pipelines(self):
+        pm = DefaultPassBuilder.define_nopython_pipeline(self.state)
+        pm.add_pass_after(_NoAliasArguments, pm.passes[0][0])
+        pm.finalize()
+        return [pm]
+
+
+def sweep(fn):
+    """Compile a driver's sweep over a block of snakes (loops over elements, then over snakes)
+    with its array arguments declared non-overlapping.
+
+    Without it LLVM must check at run time that no two of the sweep's 10-30 arrays overlap
+    before it may run the loop over snakes in SIMD registers; with that many arrays the checks
+    cost more than a block of 32 snakes saves, so it ran the scalar loop (measured on the bend /
+    stretch sweeps: about 5x slower per element).  The contract: an array the sweep writes
+    shares no memory with any other argument of the same call (read-only arrays may share).
+    The drivers' block workspaces are separate allocations, so every call site keeps it.
+    """
+    return njit(fastmath=set(FASTMATH), error_model="numpy", pipeline_class=NoAliasCompiler)(fn)
 
 
 def simulator_enabled() -> bool:

@@ -47,7 +47,8 @@ from numba import njit
 
 from ..ground.contact import GROUND_MESH
 from ..ground.grid import CACHE_SLOTS, MeshArrays
-from ..targets import FASTMATH
+from ..targets import FASTMATH, sweep
+from .kernels import fmax
 from .operators import (FAIL_NONE, FAIL_NONFINITE, FAIL_PENETRATION, FAIL_ROTATION, FAIL_STRETCH,
                         FAIL_VELOCITY, MAX_DIST, MAX_SPEED, drift_element, drift_node, element_contact,
                         element_internal, failure_code, keep_snapshot, kick_element, kick_node,
@@ -101,7 +102,7 @@ def _copy_lanes(dst, d0, src, s0, W):
                 dst[c, i, d0 + j] = src[c, i, s0 + j]
 
 
-@njit(fastmath=_fm, error_model="numpy")
+@sweep
 def _drift(xl, vl, Ql, wl, h, n, W):
     """Kinematic step of length h for a block (operators drift_node, drift_element)."""
     for i in range(n + 1):
@@ -116,21 +117,21 @@ def _drift(xl, vl, Ql, wl, h, n, W):
 # the driver: numba's compile passes grow faster than linearly with a function's size; docs/
 # engine.md, "Compile time"), each a loop over elements or nodes with an inner loop over the
 # block's snakes that LLVM vectorises
-@njit(fastmath=_fm, error_model="numpy")
+@sweep
 def _sweep_waves(wave, tl, half, ramp, omega, la, lp, va_, vp, W):
     for j in range(W):
         (wave[0, j], wave[1, j], wave[2, j], wave[3, j]) = muscle_waves(
             tl[j] + half, ramp, omega, la[j], lp[j], va_[j], vp[j])
 
 
-@njit(fastmath=_fm, error_model="numpy")
+@sweep
 def _sweep_internal(xl, vl, Ql, wl, l0, S, J, e, tan, ff, tq, n, W):
     for i in range(n):
         for j in range(W):
             element_internal(i, j, xl, vl, Ql, wl, l0, S, J, e, tan, ff, tq)
 
 
-@njit(fastmath=_fm, error_model="numpy")
+@sweep
 def _sweep_bend(Ql, kap, vrs, e, l0, D0, Bm, tq, maxrot, n, W):
     # separate loops: each stays small enough for LLVM to vectorise it across snakes
     for i in range(n - 1):
@@ -141,10 +142,10 @@ def _sweep_bend(Ql, kap, vrs, e, l0, D0, Bm, tq, maxrot, n, W):
             voronoi_bend_twist(i, j, kap, e, l0, D0, Bm, tq)
     for i in range(n - 1):
         for j in range(W):
-            maxrot[j] = max(maxrot[j], vrs[i, j])
+            maxrot[j] = fmax(maxrot[j], vrs[i, j])
 
 
-@njit(fastmath=_fm, error_model="numpy")
+@sweep
 def _sweep_muscles(wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque, raise_lateral,
                    raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq, n, W):
     for i in range(n - 1):
@@ -153,28 +154,28 @@ def _sweep_muscles(wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_
                           raise_lateral, raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq)
 
 
-@njit(fastmath=_fm, error_model="numpy")
+@sweep
 def _sweep_node_forces(ff, mass, gravity, node_force, F, n, W):
     for i in range(n + 1):
         for j in range(W):
             node_forces(i, j, n, ff, mass, gravity, node_force, F)
 
 
-@njit(fastmath=_fm, error_model="numpy")
+@sweep
 def _sweep_uniform_plane(xl, height, radius, mf0, mb0, mt0, qn, qg, qmu, n, W):
     for i in range(n):
         for j in range(W):
             query_uniform_plane(i, j, xl, height, radius, mf0, mb0, mt0, qn, qg, qmu)
 
 
-@njit(fastmath=_fm, error_model="numpy")
+@sweep
 def _sweep_plane_map(xl, height, class_mu, base, regions, radius, qn, qg, qmu, n, W):
     for i in range(n):
         for j in range(W):
             query_plane_map(i, j, xl, height, class_mu, base, regions, radius, qn, qg, qmu)
 
 
-@njit(fastmath=_fm, error_model="numpy")
+@sweep
 def _sweep_contact(F, vl, Ql, wl, tan, qn, qg, qmu, mass, radius, k_c, nu_c, surf_tol, slip_tol, law,
                    deep_tol, cF, tq, cll, cml, deep, n, W):
     for i in range(n):
@@ -184,7 +185,7 @@ def _sweep_contact(F, vl, Ql, wl, tan, qn, qg, qmu, mass, radius, k_c, nu_c, sur
                 deep[j] = 1
 
 
-@njit(fastmath=_fm, error_model="numpy")
+@sweep
 def _sweep_kick(cF, F, vl, wl, tq, mass, J, e, dt, damp_v, rot_rate, rot_decay, n, W):
     for i in range(n + 1):
         for j in range(W):

@@ -21,6 +21,22 @@ from ..targets import kernel  # noqa: F401 -- the decorator, re-exported for ear
 
 
 @kernel
+def fmin(a, b):
+    """min(a, b) exactly as numba computes the builtin (b if b < a else a, so the same NaN rule).
+
+    The builtin is lowered to a call of a helper function, and a call in a loop keeps LLVM from
+    vectorising it across snakes; this select compiles inline (measured: the muscle, bend and
+    contact sweeps went from scalar to SIMD code, docs/bench-engine.md)."""
+    return b if b < a else a
+
+
+@kernel
+def fmax(a, b):
+    """max(a, b) exactly as numba computes the builtin (b if b > a else a); see :func:`fmin`."""
+    return b if b > a else a
+
+
+@kernel
 def cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
@@ -57,7 +73,7 @@ def exp_neg(x):
 
     x is clamped to [-40, 0] (exp(-40) = 4e-18 is zero for our purposes); relative error < 1e-13.
     """
-    x = max(x, -40.0) * (1.0 / 1024.0)
+    x = fmax(x, -40.0) * (1.0 / 1024.0)
     y = 1.0 + x * (1.0 + x * (0.5 + x * (1.0 / 6.0 + x * (1.0 / 24.0 + x * (1.0 / 120.0 + x * (1.0 / 720.0))))))
     for _ in range(10):
         y = y * y
@@ -72,7 +88,7 @@ def theta_over_sin(vv, c):
     atan series converges fast:  theta/sin = (1 + t^2) * 2 atan(t2)/t2 / (1 + sqrt(1 + t^2)).
     Valid for 0 <= theta < pi (|t2| < 1); the engine flags |theta| > pi/2 between elements.
     """
-    one_c = max(1.0 + c, 1e-12)
+    one_c = fmax(1.0 + c, 1e-12)
     t2sq = 0.25 * vv / (one_c * one_c)  # tan^2(theta/2)
     r = math.sqrt(1.0 + t2sq)
     u = t2sq / ((1.0 + r) * (1.0 + r))  # tan^2(theta/4)
@@ -114,7 +130,7 @@ def relative_rotation_vector(a00, a01, a02, a10, a11, a12, a20, a21, a22,
     vz = (b10 * a00 + b11 * a01 + b12 * a02) - (b00 * a10 + b01 * a11 + b02 * a12)
     tr = ((b00 * a00 + b01 * a01 + b02 * a02) + (b10 * a10 + b11 * a11 + b12 * a12)
           + (b20 * a20 + b21 * a21 + b22 * a22))
-    c = min(max(0.5 * tr - 0.5, -1.0), 1.0)
+    c = fmin(fmax(0.5 * tr - 0.5, -1.0), 1.0)
     f = -0.5 * theta_over_sin(vx * vx + vy * vy + vz * vz, c)
     return f * vx, f * vy, f * vz, 1.0 - c
 
@@ -162,8 +178,8 @@ def contact_force(fx, fy, fz, vx, vy, vz, wx, wy, wz, tx, ty, tz,
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     fn = fx * nx + fy * ny + fz * nz
     vn = vx * nx + vy * ny + vz * nz
-    N = -min(fn, 0.0) + k * max(-gap, 0.0) - nu * vn
-    N = max(N, 0.0)
+    N = -fmin(fn, 0.0) + k * fmax(-gap, 0.0) - nu * vn
+    N = fmax(N, 0.0)
     # axial direction: tangent projected on the contact plane
     tn = tx * nx + ty * ny + tz * nz
     ax = tx - tn * nx
@@ -179,17 +195,17 @@ def contact_force(fx, fy, fz, vx, vy, vz, wx, wy, wz, tx, ty, tz,
     va = vx * ax + vy * ay + vz * az
     vr = (vx + cx) * rx + (vy + cy) * ry + (vz + cz) * rz
     inv_slip = 1.0 / slip_tol
-    wa = min(max(abs(va) * inv_slip - 1.0, 0.0), 1.0)
-    wr = min(max(abs(vr) * inv_slip - 1.0, 0.0), 1.0)
+    wa = fmin(fmax(abs(va) * inv_slip - 1.0, 0.0), 1.0)
+    wr = fmin(fmax(abs(vr) * inv_slip - 1.0, 0.0), 1.0)
     speed = math.sqrt(va * va + vr * vr) + 1e-14
     mu_a = mu_f if va > 0.0 else mu_b
-    Nf = N if law == 0 else -min(fn, 0.0)
+    Nf = N if law == 0 else -fmin(fn, 0.0)
     fa = -wa * mu_a * Nf * va / speed
     fr = -wr * mu_t * Nf * vr / speed
     # the backstop: beyond BACKSTOP_ONSET R of penetration a stiff, frictionless spring (exactly 0
     # above it, so ordinary contact is unchanged)
     if vn < 0.0:  # only against motion into the face: a body behind a one-sided wall is not pulled through
-        N += BACKSTOP_GAIN * k * max(-gap - BACKSTOP_ONSET * radius, 0.0)
+        N += BACKSTOP_GAIN * k * fmax(-gap - BACKSTOP_ONSET * radius, 0.0)
     Fx = N * nx + fa * ax + fr * rx
     Fy = N * ny + fa * ay + fr * ry
     Fz = N * nz + fa * az + fr * rz

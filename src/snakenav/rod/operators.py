@@ -25,7 +25,8 @@ from ..ground.grid import cached_nearest_hot, cached_nearest_rebuild, contact_fr
 from ..ground.plane import plane_query
 from ..sensing import fpf_update_lane, gaussian, learning_rate_at
 from ..targets import kernel
-from .kernels import contact_force, cross, exp_small, matTvec, matvec, relative_rotation_vector, rotate_frame
+from .kernels import (contact_force, cross, exp_small, fmax, fmin, matTvec, matvec, relative_rotation_vector,
+                      rotate_frame)
 
 # failure codes reported per snake
 FAIL_NONE = 0
@@ -69,7 +70,7 @@ def muscle_waves(t, ramp, omega, lat_amp, lat_phase, vert_amp, vert_phase):
     Lateral and vertical phase omega t - 2 pi Phi, amplitude A, both ramped up linearly over
     ``ramp`` seconds after a reset.  Returns (A_l sin, A_l cos, A_v sin, A_v cos).
     """
-    r = min(1.0, t / ramp) if ramp > 0.0 else 1.0
+    r = fmin(1.0, t / ramp) if ramp > 0.0 else 1.0
     pl = omega * t - 2.0 * math.pi * lat_phase
     pv = omega * t - 2.0 * math.pi * vert_phase
     return (r * lat_amp * math.sin(pl), r * lat_amp * math.cos(pl),
@@ -94,13 +95,13 @@ def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise
     vertical envelope beta_v + (zeta - 1) lift_extra, at most lift_cap.
     """
     h = hraise[j]
-    env = min(beta_v[i] + (gain[j] - 1.0) * lift_extra[i], lift_cap[i])
+    env = fmin(beta_v[i] + (gain[j] - 1.0) * lift_extra[i], lift_cap[i])
     m_l = beta_l[i] * (wave[0, j] * cks_l[i] - wave[1, j] * sks_l[i]) * (1.0 - h * raise_lateral[i])
     ax = tan[0, i, j] + tan[0, i + 1, j]
     ay = tan[1, i, j] + tan[1, i + 1, j]
     az = tan[2, i, j] + tan[2, i + 1, j]
     up = az / (math.sqrt(ax * ax + ay * ay + az * az) + 1e-12)  # sin(pitch) of the mean tangent
-    f = min(max(1.0 - up / raise_sin_pitch, 0.0), 1.0)
+    f = fmin(fmax(1.0 - up / raise_sin_pitch, 0.0), 1.0)
     m_v = (env * (1.0 - h * raise_vertical[i]) * (wave[2, j] * cks_v[i] - wave[3, j] * sks_v[i])
            - h * raise_torque[i] * f)
     hinv = m_v / (math.sqrt(ax * ax + ay * ay) + 1e-12)
