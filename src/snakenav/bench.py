@@ -213,7 +213,68 @@ def run(config: BenchConfig) -> dict:
     return result
 
 
+# ---- the CPU driver's operator sweeps one at a time (benchmarks/sweep_costs.py, tests/test_engine_simd.py)
+SWEEPS = ("_drift", "_sweep_internal", "_sweep_bend", "_sweep_muscles", "_sweep_node_forces", "_sweep_uniform_plane",
+          "_sweep_contact", "_sweep_kick")
+
+
+def sweep_block(W: int, seed: int = 0, sim_time: float = 0.5):
+    """(engine model bundle, ground arrays, n_elem, the block's arrays by name) for calling the
+    element sweeps of :mod:`snakenav.rod.engine` on one block of ``W`` snakes outside the driver:
+    the state after ``sim_time`` s of lifted crawling on anisotropic ground at random phases,
+    the workspaces random (contact normals up, gaps around the contact band)."""
+    import numpy as np  # noqa: PLC0415
+
+    from .config import FrictionMap  # noqa: PLC0415
+    from .rod.model import Control, Ground, advance, build_model, init_state  # noqa: PLC0415
+
+    model = build_model(SnakeSpec(), Ground(FrictionMap.uniform("anisotropic")))
+    rng = np.random.default_rng(seed)
+    st = init_state(model, W, heading=rng.uniform(0.0, 2.0 * math.pi, W))
+    st, _ = advance(model, st, Control(rng.uniform(0, 1, W), rng.uniform(0, 1, W)), sim_time)
+    n = model.n_elem
+    A = {"xl": st.x.copy(), "vl": st.v.copy(), "Ql": st.Q.copy(), "wl": st.w.copy()}
+    for name, shape in (("e", (n, W)), ("tan", (3, n, W)), ("ff", (3, n, W)), ("tq", (3, n, W)), ("F", (3, n + 1, W)),
+                        ("cF", (3, n, W)), ("qn", (3, n, W)), ("qg", (n, W)), ("qmu", (3, n, W)), ("kap", (3, n, W)),
+                        ("vrs", (n, W)), ("cll", (2, n, W)), ("cml", (2, n, W)), ("wave", (4, W)), ("maxrot", (W,))):
+        A[name] = rng.standard_normal(shape)
+    A["qn"][2] = np.abs(A["qn"][2]) + 0.5
+    A["qg"] *= 2.0 * model.spec.radius
+    A["deep"] = np.zeros(W, dtype=np.int64)
+    A["hrl"], A["gnl"] = rng.uniform(0, 1, W), rng.uniform(1, 3, W)
+    return model.bundle, model.ground_arrays, n, A
+
+
+def sweep_call(name: str, M, G, n: int, W: int):
+    """``call(fn, A)``: sweep ``name`` (one of :data:`SWEEPS`) as the driver calls it, on the
+    block arrays ``A`` of :func:`sweep_block`, with ``fn`` the compiled sweep (or another build
+    of its source)."""
+    cm, base, law = G.class_mu, G.base, G.friction_law
+    calls = {
+        "_drift": lambda f, A: f(A["xl"], A["vl"], A["Ql"], A["wl"], M.dt, n, W),
+        "_sweep_internal": lambda f, A: f(A["xl"], A["vl"], A["Ql"], A["wl"], M.l0, M.S, M.J, A["e"], A["tan"],
+                                          A["ff"], A["tq"], n, W),
+        "_sweep_bend": lambda f, A: f(A["Ql"], A["kap"], A["vrs"], A["e"], M.l0, M.D0, M.Bm, A["tq"], A["maxrot"],
+                                      n, W),
+        "_sweep_muscles": lambda f, A: f(A["wave"], M.beta_l, M.beta_v, M.sks_l, M.cks_l, M.sks_v, M.cks_v,
+                                         A["hrl"], M.raise_torque, M.raise_lateral, M.raise_vertical,
+                                         M.raise_sin_pitch, A["gnl"], M.lift_extra, M.lift_cap, A["tan"], A["Ql"],
+                                         A["tq"], n, W),
+        "_sweep_node_forces": lambda f, A: f(A["ff"], M.mass, M.gravity, M.node_force, A["F"], n, W),
+        "_sweep_uniform_plane": lambda f, A: f(A["xl"], G.height, M.radius, cm[base, 0], cm[base, 1], cm[base, 2],
+                                               A["qn"], A["qg"], A["qmu"], n, W),
+        "_sweep_contact": lambda f, A: f(A["F"], A["vl"], A["Ql"], A["wl"], A["tan"], A["qn"], A["qg"], A["qmu"],
+                                         M.mass, M.radius, M.k_c, M.nu_c, M.surf_tol, M.slip_tol, law, M.deep_tol,
+                                         A["cF"], A["tq"], A["cll"], A["cml"], A["deep"], n, W),
+        "_sweep_kick": lambda f, A: f(A["cF"], A["F"], A["vl"], A["wl"], A["tq"], M.mass, M.J, A["e"], M.dt,
+                                      M.damp_v, M.rot_rate, M.rot_decay, n, W),
+    }
+    if name not in calls:
+        raise ValueError(f"unknown sweep {name!r}; one of {', '.join(SWEEPS)}")
+    return calls[name]
+
+
 Config = BenchConfig
 HELP = "rod-steps per second of the compiled engine (optionally against PyElastica 1.0.0)"
 
-__all__ = ["BenchConfig", "run_bench", "bench_spec", "cpu_model", "format_table"]
+__all__ = ["BenchConfig", "run_bench", "bench_spec", "cpu_model", "format_table", "SWEEPS", "sweep_block", "sweep_call"]
