@@ -44,6 +44,27 @@ def test_switch_hysteresis_edges():
     assert got == want
 
 
+def test_switch_dwell_holds_a_chosen_policy_for_its_periods():
+    """dwell 3: a policy the switch chose acts for 3 periods whatever H1 says, then H1 decides
+    again each period; the warm-up's policy is not held; dwell 0 is the paper's flip."""
+    trace = [0.30, 0.10, 0.30, 0.30, 0.30, 0.10, 0.10, 0.30, 0.10, 0.30, 0.30]
+    runs = {}
+    for dwell in (0, 3):
+        sw = _switch(warmup=1, dwell=dwell)
+        sw.start(1)
+        runs[dwell] = [int(sw.decide(_sensed([h], 3)).active[0]) for h in trace]
+    assert runs[0] == [0, 1, 0, 0, 0, 1, 1, 0, 1, 0, 0]
+    # each choice holds for 3 periods, either way: isotropic at 1 (1-3), anisotropic at 4 (4-6,
+    # though H1 says isotropic at 5 and 6), isotropic at 8 (8-10, though H1 says anisotropic)
+    assert runs[3] == [0, 1, 1, 1, 0, 0, 0, 0, 1, 1, 1]
+    sw = _switch(warmup=4, dwell=5)
+    sw.start(1)
+    got = [int(sw.decide(_sensed([h], k)).active[0]) for k, h in enumerate([0.1, 0.1, 0.1, 0.1, 0.1, 0.3])]
+    assert got == [0, 0, 0, 0, 1, 1]  # the warm-up's policy is not held; the choice at 4 is
+    sw.restart([0])
+    assert int(sw.decide(_sensed([0.3], 4)).active[0]) == 0  # a new episode is free to choose
+
+
 def test_switch_warmup_and_initial_policy():
     sw = _switch(warmup=4, initial="anisotropic")
     sw.start(2)
@@ -62,6 +83,7 @@ def test_switch_warmup_and_initial_policy():
 @pytest.mark.parametrize("kw, message", [
     (dict(threshold=-1.0), "threshold H_s"), (dict(threshold=0.2, hysteresis=0.3), "hysteresis"),
     (dict(threshold=0.2, warmup=0), "warmup"), (dict(threshold=0.2, initial="sand"), "initial"),
+    (dict(threshold=0.2, dwell=-1), "dwell"), (dict(threshold=0.2, dwell=1.5), "dwell"),
 ])
 def test_switch_bad_values(kw, message):
     with pytest.raises(ValueError, match=message):

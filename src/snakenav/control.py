@@ -41,11 +41,12 @@ from .sensing import gaussian
 
 __all__ = ["Sensed", "Decision", "Controller", "ActController", "PolicySwitch", "HeadRaising",
            "LiftAmplification", "lift_amplification", "as_controller", "action_normals", "SWITCH_WARMUP",
-           "SWITCH_HYSTERESIS", "PAPER_ZETA"]
+           "SWITCH_HYSTERESIS", "SWITCH_DWELL", "PAPER_ZETA"]
 
 # The switch's defaults (docs/sensing.md, "The policy switch", gives the measurements behind them)
 SWITCH_WARMUP = 8  # periods run with the initial policy after a reset, while the filter settles
 SWITCH_HYSTERESIS = 0.0  # N: the paper's rule, one threshold
+SWITCH_DWELL = 0  # periods a newly chosen policy acts before the next switch: 0, the paper's rule
 
 
 @dataclass(frozen=True)
@@ -171,13 +172,16 @@ class PolicySwitch(Controller):
     choice in between (delta = 0: exactly the paper's rule, a flip at H_s); warmup: periods
     after a reset during which the ``initial`` policy acts whatever H1 says (H1 is 0 before the
     first period and the filter needs a few periods to settle); initial: ``"anisotropic"``
-    (the paper's snake starts with it) or ``"isotropic"``.
+    (the paper's snake starts with it) or ``"isotropic"``; dwell: periods a policy acts after the
+    switch chose it before H1 may switch again (0: the paper's rule, H1 decides every period;
+    ours, against the chatter at strip edges, docs/learning.md).
     """
 
     labels = ("anisotropic", "isotropic")
 
     def __init__(self, anisotropic, isotropic, threshold: float, hysteresis: float = SWITCH_HYSTERESIS,
-                 warmup: int = SWITCH_WARMUP, initial: str = "anisotropic", name: str = "switch"):
+                 warmup: int = SWITCH_WARMUP, initial: str = "anisotropic", name: str = "switch",
+                 dwell: int = SWITCH_DWELL):
         if not (isinstance(threshold, (int, float)) and math.isfinite(threshold) and threshold > 0):
             raise ValueError(f"threshold H_s must be a finite number > 0 N, got {threshold!r}")
         if not (isinstance(hysteresis, (int, float)) and math.isfinite(hysteresis) and 0 <= hysteresis < threshold):
@@ -186,6 +190,9 @@ class PolicySwitch(Controller):
             raise ValueError(f"warmup must be an integer >= 1 period (H1 is 0 before the first), got {warmup!r}")
         if initial not in self.labels:
             raise ValueError(f"initial must be one of {list(self.labels)}, got {initial!r}")
+        if isinstance(dwell, bool) or not isinstance(dwell, (int, np.integer)) or dwell < 0:
+            raise ValueError(f"dwell must be an integer >= 0 periods, got {dwell!r}")
+        self.dwell = int(dwell)
         self.subs = (as_controller(anisotropic), as_controller(isotropic))
         self.threshold = float(threshold)
         self.hysteresis = float(hysteresis)
@@ -194,25 +201,31 @@ class PolicySwitch(Controller):
         self.name = name
         self.meta = dict(getattr(self.subs[0], "meta", {}))
         self.active = np.zeros(0, dtype=np.int64)
+        self.held = np.zeros(0, dtype=np.int64)  # periods the active policy has acted since chosen (at most dwell)
 
     def describe(self) -> dict[str, Any]:
         return {"kind": "policy-switch", "threshold_N": self.threshold, "hysteresis_N": self.hysteresis,
-                "warmup_periods": self.warmup, "initial": self.labels[self.initial],
+                "warmup_periods": self.warmup, "dwell_periods": self.dwell, "initial": self.labels[self.initial],
                 "sub_policies": [s.name for s in self.subs],
                 "adaptations": [s.describe() if callable(getattr(s, "describe", None)) else None for s in self.subs]}
 
     def start(self, n: int) -> None:
         self.active = np.full(int(n), self.initial, dtype=np.int64)
+        self.held = np.full(int(n), self.dwell, dtype=np.int64)
         for s in self.subs:
             s.start(n)
 
     def restart(self, idx) -> None:
-        self.active[np.asarray(idx, dtype=np.int64)] = self.initial
+        idx = np.asarray(idx, dtype=np.int64)
+        self.active[idx] = self.initial
+        self.held[idx] = self.dwell
         for s in self.subs:
             s.restart(idx)
 
     def keep(self, idx) -> None:
-        self.active = np.ascontiguousarray(self.active[np.asarray(idx, dtype=np.int64)])
+        idx = np.asarray(idx, dtype=np.int64)
+        self.active = np.ascontiguousarray(self.active[idx])
+        self.held = np.ascontiguousarray(self.held[idx])
         for s in self.subs:
             s.keep(idx)
 
@@ -224,7 +237,14 @@ class PolicySwitch(Controller):
         act = self.active.copy()
         act[H1 < self.threshold - self.hysteresis] = 1
         act[H1 >= self.threshold + self.hysteresis] = 0
-        act[np.asarray(step) < self.warmup] = self.initial
+        warm = np.asarray(step) < self.warmup
+        act[warm] = self.initial
+        # a policy the switch chose acts for at least `dwell` periods (the warm-up's is not a choice:
+        # held starts at dwell, free to switch)
+        hold = ~warm & (self.held < self.dwell)
+        act[hold] = self.active[hold]
+        self.held = np.where(act != self.active, 1, np.minimum(self.held + 1, self.dwell))
+        self.held[warm] = self.dwell
         self.active = act
         return act
 

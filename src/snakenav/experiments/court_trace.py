@@ -60,6 +60,9 @@ class CourtTraceConfig:
     clip_distance: bool = field(default=False, metadata=_opt(
         "trained policies observe a target farther than any at the start of their training episodes at that "
         "distance, in its own direction (as `snakenav reach --clip-distance`; docs/learning.md)"))
+    dwell: int | None = field(default=None, metadata=_opt(
+        "--policy switch, combined: periods a policy the switch chose acts before H1 may switch again "
+        "(as `snakenav reach --dwell`; default 0)", metavar="K"))
     out: str | None = field(default=None, metadata=_opt("run folder (default: runs/court-trace-<date>)",
                                                        metavar="DIR"))
     overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
@@ -101,7 +104,7 @@ def court_trace(config: CourtTraceConfig) -> Path:
     from ..runio import InputError, create_run_folder, finish_run, out_path, write_config  # noqa: PLC0415
 
     try:
-        ctrl = load_controller(config.policy, seed=config.seed, clip_distance=config.clip_distance)
+        ctrl = load_controller(config.policy, seed=config.seed, clip_distance=config.clip_distance, dwell=config.dwell)
         base = policy_task(ctrl.meta)
         terrain = {}
         if config.terrain is not None:

@@ -336,15 +336,19 @@ def load_combined(anisotropic: str = "anisotropic", isotropic: str = "isotropic"
 
 
 def load_controller(name_or_file: str, device: str = "cpu", actions: str | None = None, seed: int = 0,
-                    clip_distance: bool = False):
+                    clip_distance: bool = False, dwell: int | None = None):
     """A controller from a shipped name, a policy file, a run folder, a baseline name or
     ``"switch"`` (the paper's policy switch over the shipped anisotropic and isotropic policies).
 
     ``actions``: ``"mean"`` or ``"sampled"`` for a PPO policy; None (default) uses the mode the
     policy records for itself (:func:`default_actions`); ``seed`` seeds sampled actions;
     ``clip_distance``: a PPO policy observes targets farther than any at the start of its
-    training episodes at that distance, in their own direction (:meth:`PPOController.observe`)."""
+    training episodes at that distance, in their own direction (:meth:`PPOController.observe`);
+    ``dwell``: the switch's dwell (:class:`snakenav.control.PolicySwitch`; switch and combined only)."""
     check_actions(actions)
+    if dwell is not None and name_or_file not in (SWITCH, COMBINED):
+        raise PolicyError(f"a dwell applies to the policy switch ('{SWITCH}', '{COMBINED}') only, not to "
+                          f"{name_or_file!r}")
     if name_or_file in BASELINES:
         return SteerController()
     if name_or_file in (SWITCH, COMBINED):
@@ -352,7 +356,7 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
             raise PolicyError("the switch runs each sub-policy with its own default action mode; "
                               f"give no --actions (or 'auto') with --policy {name_or_file}")
         load = load_switch if name_or_file == SWITCH else load_combined
-        return load(seed=seed, clip_distance=clip_distance)
+        return load(seed=seed, clip_distance=clip_distance, **({} if dwell is None else {"dwell": dwell}))
     if name_or_file == HEAD_RAISING:
         if actions is not None:
             raise PolicyError("head-raising runs the anisotropic policy with its own action mode (mean); "

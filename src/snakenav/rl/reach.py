@@ -93,6 +93,9 @@ class ReachConfig:
         "start heading [rad] from +x (default: the policy's, 0)", metavar="RAD"))
     hysteresis: float | None = field(default=None, metadata=_opt(
         "--policy switch: hysteresis delta [N] around H_s (default 0: the paper's single threshold)", metavar="N"))
+    dwell: int | None = field(default=None, metadata=_opt(
+        "--policy switch, combined: periods a policy the switch chose acts before H1 may switch again "
+        "(default 0: the paper's rule; ours, against chatter at court edges, docs/learning.md)", metavar="K"))
     warmup: int | None = field(default=None, metadata=_opt(
         "--policy switch: periods after the start run with the anisotropic policy whatever H1 says "
         "(default 8: H1 is valid from then on, docs/sensing.md)", metavar="K"))
@@ -146,7 +149,7 @@ class ReachConfig:
 
         check_clip_distance(self.policy, self.clip_distance)
         switching = switch_parts(self.policy) is not None or self.policy == "combined"
-        given = [n for n in ("hysteresis", "warmup") if getattr(self, n) is not None
+        given = [n for n in ("hysteresis", "dwell", "warmup") if getattr(self, n) is not None
                  and not (switching or (n == "warmup" and self.policy == "head-raising"))]
         if self.policy != "combined":
             off = [n for n in ("head_raising", "lift_amplification") if not getattr(self, n)]
@@ -382,7 +385,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
             if config.actions != "auto":
                 raise PolicyError("the switch runs each sub-policy with its own default action mode "
                                   "(anisotropic: mean, isotropic: sampled); give no --actions with --policy switch")
-            opts = {k: getattr(config, k) for k in ("hysteresis", "warmup") if getattr(config, k) is not None}
+            opts = {k: getattr(config, k) for k in ("hysteresis", "dwell", "warmup") if getattr(config, k) is not None}
             controller = load_switch(*parts, seed=config.seed, clip_distance=config.clip_distance, **opts)
             digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
         elif config.policy in ("head-raising", "combined"):
@@ -390,7 +393,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
             if config.actions != "auto":
                 raise PolicyError(f"--policy {config.policy} runs each policy with its own default action mode "
                                   "(anisotropic: mean, isotropic: sampled); give no --actions")
-            opts = {k: getattr(config, k) for k in ("hysteresis", "warmup") if getattr(config, k) is not None}
+            opts = {k: getattr(config, k) for k in ("hysteresis", "dwell", "warmup") if getattr(config, k) is not None}
             if config.policy == "combined":
                 controller = load_combined(seed=config.seed, head_raising=config.head_raising,
                                            lift_amplification=config.lift_amplification,
