@@ -207,6 +207,8 @@ def test_reach_switch_on_a_court_end_to_end(tmp_path, capsys):
     (["--policy", "switch", "--friction", "court-I", "--half-width", "5", "--tail", "3.9", "0"],
      "start pose off the court"),
     (["--policy", "steer", "--warmup", "3"], "--policy switch, combined or head-raising only"),
+    (["--policy", "head-raising", "--dwell", "3"], "--dwell applies to --policy switch, combined only"),
+    (["--policy", "switch", "--dwell", "-2"], "dwell"),
     (["--policy", "switch", "--actions", "mean"], "own default action mode"),
 ])
 def test_reach_bad_court_input(tmp_path, capsys, args, message):
