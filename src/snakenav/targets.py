@@ -21,6 +21,7 @@ import os
 import types
 from pathlib import Path
 
+import llvmlite.binding as _llvm_binding
 from numba import njit
 from numba.core import caching
 from numba.core.compiler import CompilerBase, DefaultPassBuilder
@@ -29,6 +30,14 @@ from numba.core.registry import CPUDispatcher
 
 # fast-math without nnan/ninf: NaNs must survive so that a blow-up is seen and reported
 FASTMATH = frozenset({"contract", "nsz"})
+
+# LLVM's loop vectoriser interleaves (unrolls) each SIMD loop up to 4 times by default. The
+# sweeps' loops over a block's 32 snakes are 4 AVX-512 vectors long, so interleaving buys nothing
+# at run time (measured: the same rod-steps/s) and costs a third of the cold compile (plane
+# grounds 35.9 -> 26.3 s on an idle 2-core AMD EPYC, results bit for bit the same;
+# docs/bench-engine.md). A process-wide LLVM option, as numba sets its own (-vector-library):
+# it only changes code compiled in this process, not what loads from the cache.
+_llvm_binding.set_option("snakenav", "-force-vector-interleave=1")
 
 
 def kernel(fn):
