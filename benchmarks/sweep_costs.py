@@ -18,9 +18,8 @@ import time
 
 from numba import njit
 
-from snakenav.bench import SWEEPS, cpu_model, sweep_block, sweep_call
+from snakenav.bench import SWEEPS, cpu_model, scalar_sweep, sweep_block, sweep_call
 from snakenav.rod import engine as E
-from snakenav.targets import FASTMATH
 
 
 @njit
@@ -42,8 +41,7 @@ def main() -> None:
     M, G, n, A = sweep_block(W)
     builds = {"simd": {name: getattr(E, name) for name in SWEEPS}}
     if args.scalar:
-        builds["scalar"] = {name: njit(fastmath=set(FASTMATH), error_model="numpy")(getattr(E, name).py_func)
-                            for name in SWEEPS}
+        builds["scalar"] = {name: scalar_sweep(name) for name in SWEEPS}
     print(f"{cpu_model()}, one thread, W = {W} snakes, n = {n} elements; ns per element-step")
     totals = {}
     for kind, fns in builds.items():
@@ -51,11 +49,13 @@ def main() -> None:
         for name in SWEEPS:
             call = sweep_call(name, M, G, n, W)
             B = {k: v.copy() for k, v in A.items()}
-            call(fns[name], B)  # compile
+            def repeat(k, fn=fns[name]):
+                return lambda *a: _repeat(k, fn, *a)
+            call(repeat(1), B)  # compiles the sweep and its timing loop
             times = []
             for _ in range(args.repeat):
                 t = time.perf_counter()
-                call(lambda *a, fn=fns[name]: _repeat(args.steps, fn, *a), B)
+                call(repeat(args.steps), B)
                 times.append((time.perf_counter() - t) / args.steps)
             ns = sorted(times)[len(times) // 2] / (n * W) * 1e9
             totals[kind] += ns * (2 if name == "_drift" else 1)

@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 from numba import njit
 
-from snakenav.bench import SWEEPS, sweep_block, sweep_call
+from snakenav.bench import SWEEPS, scalar_sweep, sweep_block, sweep_call
 from snakenav.rod import engine as E
 from snakenav.rod.kernels import fmax, fmin
-from snakenav.targets import FASTMATH
 
 SPECIAL = [math.nan, -math.inf, -1.5, -0.0, 0.0, 1e-300, 2.0, math.inf]
 
@@ -41,12 +40,6 @@ def test_fmin_fmax_follow_the_builtins_rule_with_nan_infinities_and_signed_zeros
     assert np.array_equal(np.signbit(ref), np.signbit(got))
 
 
-def _plain(dispatcher):
-    """The same Python source as ordinary numba code: no noalias promise, so LLVM keeps the
-    scalar loop wherever it cannot prove the arrays apart."""
-    return njit(fastmath=set(FASTMATH), error_model="numpy")(dispatcher.py_func)
-
-
 W = 13  # one 8-wide vector and a scalar remainder
 
 
@@ -62,7 +55,7 @@ def test_each_sweep_gives_what_its_scalar_build_gives(block, name):
     simd = {k: v.copy() for k, v in A.items()}
     scalar = {k: v.copy() for k, v in A.items()}
     call(getattr(E, name), simd)
-    call(_plain(getattr(E, name)), scalar)
+    call(scalar_sweep(name), scalar)
     changed = [k for k in A if not np.array_equal(A[k], simd[k], equal_nan=True)]
     assert changed, f"{name} wrote nothing: the test's inputs do not exercise it"
     differ = [k for k in A if not np.array_equal(simd[k], scalar[k], equal_nan=True)]

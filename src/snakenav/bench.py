@@ -245,6 +245,20 @@ def sweep_block(W: int, seed: int = 0, sim_time: float = 0.5):
     return model.bundle, model.ground_arrays, n, A
 
 
+def scalar_sweep(name: str):
+    """Sweep ``name`` (one of :data:`SWEEPS`) compiled from the same source as ordinary numba
+    code, without :func:`snakenav.targets.sweep`'s noalias promise: LLVM keeps scalar whatever
+    loop it cannot prove alias-free (the reference of the SIMD build)."""
+    from numba import njit as numba_njit  # noqa: PLC0415
+
+    from .rod import engine  # noqa: PLC0415
+    from .targets import FASTMATH  # noqa: PLC0415
+
+    if name not in SWEEPS:
+        raise ValueError(f"unknown sweep {name!r}; one of {', '.join(SWEEPS)}")
+    return numba_njit(fastmath=set(FASTMATH), error_model="numpy")(getattr(engine, name).py_func)
+
+
 def sweep_call(name: str, M, G, n: int, W: int):
     """``call(fn, A)``: sweep ``name`` (one of :data:`SWEEPS`) as the driver calls it, on the
     block arrays ``A`` of :func:`sweep_block`, with ``fn`` the compiled sweep (or another build
@@ -277,4 +291,5 @@ def sweep_call(name: str, M, G, n: int, W: int):
 Config = BenchConfig
 HELP = "rod-steps per second of the compiled engine (optionally against PyElastica 1.0.0)"
 
-__all__ = ["BenchConfig", "run_bench", "bench_spec", "cpu_model", "format_table", "SWEEPS", "sweep_block", "sweep_call"]
+__all__ = ["BenchConfig", "run_bench", "bench_spec", "cpu_model", "format_table", "SWEEPS", "sweep_block", "sweep_call",
+           "scalar_sweep"]

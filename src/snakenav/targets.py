@@ -34,7 +34,7 @@ FASTMATH = frozenset({"contract", "nsz"})
 # LLVM's loop vectoriser interleaves (unrolls) each SIMD loop up to 4 times by default. The
 # sweeps' loops over a block's 32 snakes are 4 AVX-512 vectors long, so interleaving buys nothing
 # at run time (measured: the same rod-steps/s) and costs a third of the cold compile (plane
-# grounds 35.9 -> 26.3 s on an idle 2-core AMD EPYC, results bit for bit the same;
+# grounds 35.9 -> 28.3 s on an idle 2-core AMD EPYC, results bit for bit the same;
 # docs/bench-engine.md). A process-wide LLVM option, as numba sets its own (-vector-library):
 # it only changes code compiled in this process, not what loads from the cache.
 _llvm_binding.set_option("snakenav", "-force-vector-interleave=1")
