@@ -45,6 +45,11 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
         proc.wait()
     first = {name: (out / name / runio.MARKER_NAME).read_text() for name in ("sweep", "calibrate")}
     assert not (out / "report.md").exists()
+    # the kill may land after calibrate's folder is complete but before reproduce.json records it
+    # (the CI run of 2026-12-21 hit that window): make that order certain, the resume must record it
+    saved = json.loads((out / "reproduce.json").read_text())
+    saved["stages"].pop("calibrate", None)
+    (out / "reproduce.json").write_text(json.dumps(saved))
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "[1/" in done.stderr and "sweep: done" in done.stderr and "calibrate: done" in done.stderr
@@ -65,6 +70,7 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
     assert state["scale"] == "smoke" and set(state["stages"]) == {s.name for s in stages("smoke")}
     commit = runio.git_commit()  # each stage records the commit and machine it ran on
     assert all(s["commit"] == commit and "cores" in s["machine"] for s in state["stages"].values()), state
+    assert state["stages"]["calibrate"]["wall_s"] > 0  # from the folder's own timestamps
     assert f"commit `{commit}`" in report and "other commits" not in report
     # report.md shows each stage's figures; --publish on the finished run copies the report and
     # those figures (the links resolve there) and none of the stages' raw data

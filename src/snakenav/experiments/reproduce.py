@@ -236,6 +236,27 @@ def _load_state(root: Path) -> dict[str, Any]:
         return {}
 
 
+def _folder_provenance(folder: Path) -> tuple[float, str | None]:
+    """A finished run folder's wall time (its config.json's creation to its completion marker, 0 if
+    unknown) and the commit it ran on: what a stage records when the process that ran it was stopped
+    after the stage finished but before it was recorded."""
+    from datetime import datetime  # noqa: PLC0415
+
+    from ..runio import CONFIG_NAME, read_marker  # noqa: PLC0415
+
+    try:
+        cfg = json.loads((folder / CONFIG_NAME).read_text())
+    except (OSError, ValueError):
+        return 0.0, None
+    commit = cfg.get("git_commit") if isinstance(cfg, dict) else None
+    try:
+        finished = (read_marker(folder) or {})["updated_utc"]
+        wall = (datetime.fromisoformat(finished) - datetime.fromisoformat(cfg["created_utc"])).total_seconds()
+    except (ValueError, KeyError, TypeError):
+        wall = 0.0
+    return max(wall, 0.0), commit if isinstance(commit, str) else None
+
+
 def _save_state(root: Path, state: dict[str, Any]) -> None:
     from ..runio import atomic_write_text  # noqa: PLC0415
 
@@ -359,13 +380,13 @@ def _reproduce(config: ReproduceConfig, root: Path, cluster=None) -> Path:
     todo = stages(config.scale)
     chosen = [s for s in todo if not config.only or s.name in config.only]
 
-    def record(stage: Stage, wall: float) -> None:
+    def record(stage: Stage, wall: float, commit: str | None = None) -> None:
         from ..runio import git_commit  # noqa: PLC0415
 
         prev = state["stages"].get(stage.name, {})
         state["stages"][stage.name] = {"command": "snakenav " + " ".join(_command(stage, root / stage.name, False)),
                                        "wall_s": prev.get("wall_s", 0.0) + wall, "figure": stage.figure,
-                                       "commit": git_commit(), "machine": _machine(),
+                                       "commit": commit or git_commit(), "machine": _machine(),
                                        "finished": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
         _save_state(root, state)
 
@@ -375,6 +396,8 @@ def _reproduce(config: ReproduceConfig, root: Path, cluster=None) -> Path:
         cmd = "snakenav " + " ".join(_command(stage, folder, False))
         if run_is_complete(folder):
             print(f"[{k}/{len(chosen)}] {stage.name}: done ({folder})", file=sys.stderr)
+            if stage.name not in state["stages"]:  # killed after the stage finished, before it was recorded
+                record(stage, *_folder_provenance(folder))
         elif cluster is not None and stage.argv[0] not in CHUNKED:
             print(f"[{k}/{len(chosen)}] {stage.name} (Figure {stage.figure}): {cmd}  (one Ray task)", file=sys.stderr)
             sent[stage.name] = stage
