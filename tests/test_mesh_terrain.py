@@ -582,10 +582,11 @@ def test_cached_query_is_identical_to_the_grid_along_paths(seed, skin):
         slow = c["reused"][:1500]  # the slowest path: the cache answers most queries
         assert slow.mean() > 0.5 and not slow.all()
         assert not c["reused"][4500:].all()  # the fast path rebuilds its lists
-    else:  # no list serves a move; only the shortcut for points high above their cell answers without a search
+    else:  # points high above their cell are answered at once; with no skin, a list still serves
+        # moves where the faces it left out are farther than the move (an empty list above the margin)
         high = _above_cell_top(ground, pts)
-        assert not c["reused"][(c["status"] != 1) & ~high].any()
         assert c["reused"][high].all() and (c["status"][high] == 2).all()
+        assert c["reused"][(c["status"] == 2) & ~high].any()
 
 
 def _above_cell_top(ground, pts):
@@ -642,6 +643,27 @@ def test_cached_query_sees_a_face_that_was_not_in_the_list():
     switch = np.flatnonzero(~on_floor)[0]
     assert c["reused"][switch - 20:switch].any()  # the steps just before were answered by lists
     assert c["reused"].mean() > 0.8
+
+
+def test_cached_query_keeps_an_empty_list_above_the_margin_and_hands_over_on_descent():
+    """An element 2.5 R above a floor, 2.8 R from a wall whose top is in its cell's list (so the
+    cell-top shortcut does not apply): no face within the margin, and its empty list keeps
+    answering while it glides (it searched its cell at every step before); then it descends
+    into the margin, where the floor must take over at exactly the brute force's step."""
+    mesh = _step_mesh(second_step=False)
+    ground = build_grid(mesh, cell_size=0.02, margin=2 * R)
+    t = np.linspace(0.0, 1.0, 2001)
+    glide = np.column_stack([np.full_like(t, 0.065), 0.03 + 0.14 * t, np.full_like(t, 2.5 * R)])
+    assert not _above_cell_top(ground, glide).any()
+    descend = np.column_stack([np.full_like(t, 0.065), np.full_like(t, 0.17), (2.5 - 2.0 * t) * R])
+    pts = np.concatenate([glide, descend])
+    c = query_points(ground, pts, R, "cached", skin=1e-3)
+    assert_identical(c, query_points(ground, pts, R, "brute"))
+    assert (c["status"][:2001] == 2).all() and c["reused"][1:2001].mean() > 0.9
+    on_floor = (c["status"] == 0) & (np.abs(c["normal"][:, 2] - 1) < 1e-9)
+    first = np.flatnonzero(on_floor)[0]
+    assert 2001 < first and on_floor[first:].all()
+    assert c["reused"][2001:first].mean() > 0.5  # the descent is answered by lists until the floor is near
 
 
 def test_cached_query_with_more_faces_near_a_point_than_list_slots():

@@ -87,6 +87,8 @@ __all__ = [
     "brute_force_query",
     "query_points",
     "CACHE_SLOTS",
+    "CACHE_F_WIDTH",
+    "CACHE_D_WIDTH",
     "DEFAULT_SKIN",
     "SKIN_PER_RADIUS",
     "MeshArrays",
@@ -107,9 +109,13 @@ _INF = math.inf
 _FACE_DATA_WIDTH = 18
 #: Faces kept per element by the candidate cache (`cached_nearest_hot`).
 CACHE_SLOTS = 16
+#: Columns of the cache arrays (`new_cache`): cf the count, the face ids and p0's cell; cd the
+#: distances at p0, p0, lb and the unit gradient of each listed face's distance at p0.
+CACHE_F_WIDTH = CACHE_SLOTS + 2
+CACHE_D_WIDTH = 4 * CACHE_SLOTS + 4
 #: Move [m] an element may make before its cached candidate list is rebuilt (the list holds the
 #: faces within d_min + 2 skin of where it was built). Exactness does not depend on it, speed does.
-SKIN_PER_RADIUS = 0.05
+SKIN_PER_RADIUS = 0.1
 DEFAULT_SKIN = SKIN_PER_RADIUS * SNAKE_RADIUS  # the engine uses SKIN_PER_RADIUS x the snake's radius
 
 
@@ -558,13 +564,16 @@ def brute_force_query(ground, px, py, pz, radius):
 def new_cache(n_items: int) -> tuple[np.ndarray, np.ndarray]:
     """Empty candidate caches for `n_items` elements: (cf, cd).
 
-    cf (n_items, CACHE_SLOTS + 1) int32: column 0 the number of listed faces (-1: no list),
-    then the face ids in order of distance; cd (n_items, CACHE_SLOTS + 4) float64: the listed
-    faces' distances to p0, then p0 (3) and lb (every face not listed is at least lb from p0).
+    cf (n_items, CACHE_F_WIDTH) int32: column 0 the number of listed faces (-1: no list),
+    then the K = CACHE_SLOTS face ids in order of distance, then the grid cell of p0;
+    cd (n_items, CACHE_D_WIDTH) float64: the listed faces' distances to p0, then p0 (3), lb
+    (every face of p0's cell that is not listed is at least lb from p0) and, for listed face k,
+    the unit gradient of its distance at p0 in columns K + 4 + 3k .. K + 6 + 3k (zero where p0
+    lies on the face).
     """
-    cf = np.zeros((n_items, CACHE_SLOTS + 1), dtype=np.int32)
+    cf = np.zeros((n_items, CACHE_F_WIDTH), dtype=np.int32)
     cf[:, 0] = -1
-    return cf, np.zeros((n_items, CACHE_SLOTS + 4))
+    return cf, np.zeros((n_items, CACHE_D_WIDTH))
 
 
 @njit
@@ -572,27 +581,34 @@ def _cache_scan(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound,
                 px, py, pz, skin, seed, cf, cd, idx):
     """Rebuild element idx's list at p: every face of p's cell with d <= L (+ SLACK), sorted by
     d, where L = min(d_min + 2 skin + TIE + 2 PAD, margin) (`seed`, an upper bound of d_min,
-    lowers L from the start). Stores p0 = p and lb (see the comment at its computation)."""
-    K = cf.shape[1] - 1
+    lowers L from the start). Stores p0 = p, its cell and lb (see the comment at its computation)."""
+    K = CACHE_SLOTS
     grow = 2.0 * skin + TIE + 2.0 * _PAD
+    reach = 2.0 * skin  # faces up to this much beyond L are ruled out one by one (for lb)
     L = cutoff
     if seed <= cutoff and seed + grow < L:
         L = seed + grow
     m = 0
-    evicted = _INF
+    evicted = _INF  # the smallest distance of a face dropped from a full list
+    rejected = _INF  # the smallest distance bound of the cell's faces left out below
+    box2 = _INF  # the smallest squared bounding-box distance of a face left out by its box
     n = cell_count[cell]
     for k in range(n):
         lim = L + _SLACK  # the same slack as `mesh_nearest`: rounding never hides a face
-        if cell_bound[cell, k] > lim:
+        if cell_bound[cell, k] > lim + reach:  # bounds reach beyond the list: lb serves moves
+            rejected = min(rejected, cell_bound[cell, k])  # this entry and all after it (sorted)
             break
         f = cell_faces[cell, k]
         ex = max(face_data[f, 12] - px, 0.0, px - face_data[f, 13])
         ey = max(face_data[f, 14] - py, 0.0, py - face_data[f, 15])
         ez = max(face_data[f, 16] - pz, 0.0, pz - face_data[f, 17])
-        if ex * ex + ey * ey + ez * ez > lim * lim:
+        e2 = ex * ex + ey * ey + ez * ez
+        if e2 > lim * lim:
+            box2 = min(box2, e2)
             continue
         d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
         if d > lim:
+            rejected = min(rejected, d)
             continue
         if m == K:  # full: keep the K nearest, remember the nearest one dropped
             if d >= cd[idx, K - 1]:
@@ -604,28 +620,56 @@ def _cache_scan(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound,
         while j > 0 and cd[idx, j - 1] > d:
             cd[idx, j] = cd[idx, j - 1]
             cf[idx, j + 1] = cf[idx, j]
+            for c in range(3):
+                cd[idx, K + 4 + 3 * j + c] = cd[idx, K + 1 + 3 * j + c]
             j -= 1
         cd[idx, j] = d
         cf[idx, j + 1] = f
+        # the distance to a triangle (a convex set) is a convex function of p, so
+        # d_f(p) >= d_f(p0) + g . (p - p0) with g = (p0 - q) / d_f(p0) (0 where p0 is on the face)
+        inv = 1.0 / d if d > TINY else 0.0
+        cd[idx, K + 4 + 3 * j] = (px - x) * inv
+        cd[idx, K + 5 + 3 * j] = (py - y) * inv
+        cd[idx, K + 6 + 3 * j] = (pz - z) * inv
         m += 1
         if d <= cutoff and d + grow < L:
             L = d + grow
-    # lb: faces of the cell not listed are farther than L_final + SLACK (less rounding, which
-    # SLACK / 2 covers); faces not in the cell are farther than margin + 1e-6 cell size (the
-    # grid's inflation in build_grid; half of it covers rounding); dropped faces: `evicted`.
+    # lb: every face of the cell that is not listed was left out by its distance, by its box's
+    # distance (<= its distance), by the cell bound (entries sorted) or dropped from a full list
+    # (`evicted`); rounding in these bounds is covered by PAD where lb is used. Faces not in the
+    # cell's list are farther than margin + 1e-6 cell size from every point of the cell (the
+    # grid's inflation in build_grid): `cached_nearest_hot` adds that bound, with no move
+    # subtracted while the element stays in the cell. An element high above the ground (no
+    # face within the margin) therefore keeps its empty list while it moves less than its
+    # height above the margin; before, lb was capped at the margin and it searched every step.
     cf[idx, 0] = m
+    cf[idx, K + 1] = cell
     cd[idx, K] = px
     cd[idx, K + 1] = py
     cd[idx, K + 2] = pz
-    cd[idx, K + 3] = min(L + 0.5 * _SLACK, cutoff + 0.5e-6 / inv_cell, evicted)
+    cd[idx, K + 3] = min(rejected, math.sqrt(box2), evicted)
 
 
-@njit
-def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta):
+@njit(inline="always")
+def _moved_bound(cd, idx, K, k, ddx, ddy, ddz):
+    """A lower bound (less the rounding pad) of listed face k's distance at p0 + (ddx, ddy, ddz):
+    d_g(p0) + g . (p - p0), the tangent of the convex distance function at p0. Tighter than
+    d_g(p0) - |p - p0| (the bound the list's order gives) when the element slides along the
+    surface, which is how elements move."""
+    c = K + 4 + 3 * k
+    return cd[idx, k] + cd[idx, c] * ddx + cd[idx, c + 1] * ddy + cd[idx, c + 2] * ddz - _PAD
+
+
+@njit(inline="always")  # inlined into the hot path: the call cost ~15 % of a query (asphalt, crawling)
+def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta, lb):
     """(ok, status, face, qx, qy, qz, d) from element idx's list for a point p at most `delta`
-    from the list's p0; ok False when the list cannot prove the answer (then no result)."""
-    K = cf.shape[1] - 1
+    from the list's p0, every face not listed being at least `lb` from p; ok False when the
+    list cannot prove the answer (then no result)."""
+    K = CACHE_SLOTS
     m = cf[idx, 0]
+    ddx = px - cd[idx, K]
+    ddy = py - cd[idx, K + 1]
+    ddz = pz - cd[idx, K + 2]
     d_min = _INF
     d_second = _INF
     best_f = -1
@@ -636,6 +680,8 @@ def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta):
         if cd[idx, k] - delta - _PAD > thr:
             n_eval = k  # this face and all after it: d_g(p) >= d_g(p0) - delta > thr
             break
+        if _moved_bound(cd, idx, K, k, ddx, ddy, ddz) > thr:
+            continue  # d_g(p) > thr by convexity: no need to evaluate it
         f = cf[idx, k + 1]
         d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
         if d <= cutoff:
@@ -646,7 +692,7 @@ def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta):
                 thr = min(d_min + TIE, cutoff)
             elif d < d_second:
                 d_second = d
-    if not (cd[idx, K + 3] - delta - _PAD > thr):
+    if not (lb - _PAD > thr):
         return False, 2, -1, px, py, pz, _INF  # an unlisted face might be within thr
     if d_min == _INF:
         return True, 2, -1, px, py, pz, _INF
@@ -660,6 +706,8 @@ def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta):
     for k in range(n_eval):
         if cd[idx, k] - delta - _PAD > thr:
             break
+        if _moved_bound(cd, idx, K, k, ddx, ddy, ddz) > thr:
+            continue
         f = cf[idx, k + 1]
         d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
         if d <= cutoff and d <= d_min + TIE and _better_tie(align, f, best_align, best_f):
@@ -680,18 +728,22 @@ def cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data, cell_top, cf
     fy = (py - y0) * inv_cell
     if not (fx >= 0.0 and fx < nx and fy >= 0.0 and fy < ny and math.isfinite(pz)):
         return True, 1, -1, px, py, pz, _INF
-    if pz - cell_top[int(fy) * nx + int(fx)] > cutoff + _SLACK:
+    cell = int(fy) * nx + int(fx)
+    if pz - cell_top[cell] > cutoff + _SLACK:
         # above every face of its cell by more than the search radius: no face within it (a
         # lifted element; before this test it searched its cell at every step)
         return True, 2, -1, px, py, pz, _INF
     if cf[idx, 0] < 0:
         return False, 2, -1, px, py, pz, _INF
-    K = cf.shape[1] - 1
+    K = CACHE_SLOTS
     ddx = px - cd[idx, K]
     ddy = py - cd[idx, K + 1]
     ddz = pz - cd[idx, K + 2]
     delta = math.sqrt(ddx * ddx + ddy * ddy + ddz * ddz) * (1.0 + 1e-12)  # rounded up
-    return _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta)
+    lb = cd[idx, K + 3] - delta  # the faces of p0's cell that are not listed
+    if cell != cf[idx, K + 1]:  # faces outside p0's cell's list: beyond the margin of p0
+        lb = min(lb, cutoff + 0.5e-6 / inv_cell - delta)
+    return _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta, lb)
 
 
 @njit
@@ -707,7 +759,8 @@ def cached_nearest_rebuild(ground, cf, cd, idx, skin, px, py, pz):
     cell = int((py - y0) * inv_cell) * nx + int((px - x0) * inv_cell)
     _cache_scan(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound, cell,
                 px, py, pz, skin, seed, cf, cd, idx)
-    ok, st, f, qx, qy, qz, d = _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, 0.0)
+    ok, st, f, qx, qy, qz, d = _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, 0.0,
+                                              cd[idx, CACHE_SLOTS + 3])
     if ok:
         return st, f, qx, qy, qz, d
     cf[idx, 0] = -1  # too many faces near p for the list: the plain search
@@ -734,8 +787,8 @@ def _query_many(ground, points, radius, brute, out, face, status):
 def _query_many_cached(ground, points, radius, skin, out, face, status, reused):
     (x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
      class_mu, cell_bound, cell_top) = ground
-    cf = np.zeros((1, CACHE_SLOTS + 1), np.int32)
-    cd = np.zeros((1, CACHE_SLOTS + 4))
+    cf = np.zeros((1, CACHE_F_WIDTH), np.int32)
+    cd = np.zeros((1, CACHE_D_WIDTH))
     cf[0, 0] = -1
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]

@@ -29,7 +29,7 @@ from collections import namedtuple
 
 import numpy as np
 
-from ..ground.grid import CACHE_SLOTS
+from ..ground.grid import CACHE_D_WIDTH, CACHE_F_WIDTH
 from ..targets import cuda_kernel, cuda_module, kernel, simulator_enabled
 from .operators import (FAIL_NONE, drift_element, drift_node, element_contact, element_internal, failure_code,
                         keep_snapshot, kick_element, kick_node, muscle_torque, muscle_waves, node_contact,
@@ -266,7 +266,7 @@ def workspace_arrays(n: int, B: int, mesh: bool, alloc) -> CudaWorkspace:
         qn=z(3, n, B), qg=z(n, B), qmu=z(3, n, B), wave=z(4, B), kap=z(3, n, B), vrs=z(n, B),
         cll=z(2, n, B), cml=z(2, n, B), snap_x=z(3, n + 1, B), snap_v=z(3, n + 1, B),
         snap_Q=z(9, n, B), snap_w=z(3, n, B), snap_t=z(B), sacc=z(2, B),
-        cache_f=z(n_cache, CACHE_SLOTS + 1, dtype=np.int32), cache_d=z(n_cache, CACHE_SLOTS + 4))
+        cache_f=z(n_cache, CACHE_F_WIDTH, dtype=np.int32), cache_d=z(n_cache, CACHE_D_WIDTH))
 
 
 class CudaEngine:

@@ -46,7 +46,7 @@ import numpy as np
 from numba import njit
 
 from ..ground.contact import GROUND_MESH
-from ..ground.grid import CACHE_SLOTS, MeshArrays
+from ..ground.grid import CACHE_D_WIDTH, CACHE_F_WIDTH, MeshArrays
 from ..targets import FASTMATH, sweep
 from .kernels import fmax
 from .operators import (FAIL_NONE, FAIL_NONFINITE, FAIL_PENETRATION, FAIL_ROTATION, FAIL_STRETCH,
@@ -366,8 +366,8 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
         cml = np.zeros((2, n, W))
         # mesh contact: per-element candidate caches (rows i * W + j), empty at the start
         n_cache = n * W if kind == 1 else 1
-        cache_f = np.zeros((n_cache, CACHE_SLOTS + 1), dtype=np.int32)
-        cache_d = np.zeros((n_cache, CACHE_SLOTS + 4))
+        cache_f = np.zeros((n_cache, CACHE_F_WIDTH), dtype=np.int32)
+        cache_d = np.zeros((n_cache, CACHE_D_WIDTH))
         for r in range(n_cache):
             cache_f[r, 0] = -1
         for j in range(W):
