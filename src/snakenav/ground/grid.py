@@ -670,9 +670,16 @@ def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta, lb):
     ddx = px - cd[idx, K]
     ddy = py - cd[idx, K + 1]
     ddz = pz - cd[idx, K + 2]
+    # Pass 1 evaluates the faces the move may have brought within the threshold and keeps the
+    # tie set {d <= d_min + TIE} as it goes (its winner by `_better_tie`, whose order does not
+    # depend on the faces' order, and its largest d): the answer of `mesh_nearest` without a
+    # second pass, unless a new minimum leaves part of the set behind (then pass 2, as there).
     d_min = _INF
-    d_second = _INF
     best_f = -1
+    best_d = _INF
+    best_align = 0.0
+    tie_hi = -_INF
+    redo = False
     qx, qy, qz = px, py, pz
     thr = cutoff  # a face can matter only if d_g(p) <= min(d_min + TIE, margin)
     n_eval = m
@@ -684,21 +691,29 @@ def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta, lb):
             continue  # d_g(p) > thr by convexity: no need to evaluate it
         f = cf[idx, k + 1]
         d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
-        if d <= cutoff:
-            if d < d_min:
-                d_second = d_min
-                d_min = d
-                best_f, qx, qy, qz = f, x, y, z
-                thr = min(d_min + TIE, cutoff)
-            elif d < d_second:
-                d_second = d
+        if d > cutoff:
+            continue
+        if d < d_min:
+            if not (tie_hi <= d + TIE):  # some of the set leaves it
+                if d_min > d + TIE:  # all of it: the new face alone
+                    best_f = -1
+                    tie_hi = -_INF
+                else:
+                    redo = True
+            d_min = d
+            thr = min(d_min + TIE, cutoff)
+        elif not (d <= d_min + TIE):
+            continue
+        tie_hi = max(tie_hi, d)
+        if _better_tie(align, f, best_align, best_f):
+            best_f, best_d, best_align, qx, qy, qz = f, d, align, x, y, z
     if not (lb - _PAD > thr):
         return False, 2, -1, px, py, pz, _INF  # an unlisted face might be within thr
     if d_min == _INF:
         return True, 2, -1, px, py, pz, _INF
-    if d_second > d_min + TIE:
-        return True, 0, best_f, qx, qy, qz, d_min
-    # faces tied with the minimum: the rule of `mesh_nearest`, pass 2
+    if not redo:
+        return True, 0, best_f, qx, qy, qz, best_d
+    # pass 2: the faces tied with the final minimum, the rule of `mesh_nearest`
     best_f = -1
     best_d = _INF
     best_align = 0.0
