@@ -666,6 +666,33 @@ def test_cached_query_keeps_an_empty_list_above_the_margin_and_hands_over_on_des
     assert c["reused"][2001:first].mean() > 0.5  # the descent is answered by lists until the floor is near
 
 
+def test_cached_query_drops_the_part_of_a_tie_set_a_new_minimum_leaves_behind():
+    """Three stacked horizontal faces under p at depths h + 1.5 TIE, h + 0.6 TIE and h, listed
+    in that order (as after a move that reordered them): the first two tie, the third is a new
+    minimum that ties with the second only. The answer is the tie rule over {second, third}
+    (the lower id, 1), as the grid query says; keeping the whole set would give face 0."""
+    from snakenav.ground.grid import TIE, cached_nearest_hot, mesh_nearest, new_cache
+
+    h = 0.005
+    tri = np.array([[-0.01, -0.01], [0.02, -0.01], [-0.01, 0.02]])
+    depths = [h + 1.5 * TIE, h + 0.6 * TIE, h]
+    v = np.vstack([np.column_stack([tri, np.full(3, -dep)]) for dep in depths])
+    mesh = mesh_from_arrays(v, np.arange(9).reshape(3, 3))
+    ground = build_grid(mesh, margin=2 * R)
+    g = ground.arrays()
+    p = (0.0, 0.0, 0.0)
+    st, f, *_ = mesh_nearest(g, *p)
+    assert (st, f) == (0, 1)
+    cf, cd = new_cache(1)
+    K = CACHE_SLOTS
+    cf[0, 0], cf[0, 1:4] = 3, [0, 1, 2]  # listed in that order; distance bounds 0 (valid, no skip)
+    cf[0, K + 1] = int((p[1] - g.y0) * g.inv_cell) * g.nx + int((p[0] - g.x0) * g.inv_cell)
+    cd[0, K:K + 3], cd[0, K + 3] = p, np.inf  # no other face anywhere
+    ok, st, f, qx, qy, qz, d = cached_nearest_hot(g.x0, g.y0, g.inv_cell, g.nx, g.ny, g.cutoff, g.face_data,
+                                                  g.cell_top, cf, cd, 0, *p)
+    assert ok and (st, f) == (0, 1) and d == mesh_nearest(g, *p)[5]
+
+
 def test_cached_query_with_more_faces_near_a_point_than_list_slots():
     """A fan of 40 thin triangles around one vertex: more faces tie near it than the cache
     holds (CACHE_SLOTS), so lists overflow; answers stay those of the grid and brute force."""
