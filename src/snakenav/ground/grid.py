@@ -713,7 +713,17 @@ def _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, delta, lb):
         return True, 2, -1, px, py, pz, _INF
     if not redo:
         return True, 0, best_f, qx, qy, qz, best_d
-    # pass 2: the faces tied with the final minimum, the rule of `mesh_nearest`
+    return _cache_ties(cutoff, face_data, cf, cd, idx, px, py, pz, delta, thr, d_min, n_eval)
+
+
+@njit
+def _cache_ties(cutoff, face_data, cf, cd, idx, px, py, pz, delta, thr, d_min, n_eval):
+    """Pass 2 of `_cache_nearest` (rare): the faces tied with the final minimum d_min, the rule
+    of `mesh_nearest`. A real call: inlined, its copy of the face distance slowed compiling."""
+    K = CACHE_SLOTS
+    ddx = px - cd[idx, K]
+    ddy = py - cd[idx, K + 1]
+    ddz = pz - cd[idx, K + 2]
     best_f = -1
     best_d = _INF
     best_align = 0.0
