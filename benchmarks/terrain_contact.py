@@ -14,9 +14,12 @@
 
 Every timing is the median of ``--repeat`` runs after a warm-up call (compilation excluded),
 the plane being timed again, interleaved with the mesh, for every row (the machine is shared,
-so its load drifts).
+so its load drifts).  Each run starts from the same state, reached by ``--settle`` seconds of
+the same gait from rest (default 2 s: past the 1 s torque ramp, so a lifted gait is timed
+lifted; ``--settle 0`` times the first seconds from rest, the protocol of the tables before
+2026-12-22, in which the whole timed second lay inside the ramp).
 
-    python benchmarks/terrain_contact.py [--snakes 16] [--sim-time 1] [--repeat 3]
+    python benchmarks/terrain_contact.py [--snakes 16] [--sim-time 1] [--repeat 3] [--settle 2]
 """
 
 from __future__ import annotations
@@ -45,14 +48,17 @@ def flat_mesh(n_triangles: int, edge: float):
 
 
 def _runner(ground: Ground, spec: SnakeSpec, snakes: int, sim_time: float, lift: float = 0.0, phase: float = 0.0,
-            lift_gain: float = 1.0):
-    """A function timing one run of ``sim_time`` s of ``snakes`` snakes crawling from the origin."""
+            lift_gain: float = 1.0, settle: float = 0.0):
+    """A function timing one run of ``sim_time`` s of ``snakes`` snakes around the origin, from
+    the state after ``settle`` s of the same gait from rest (not timed)."""
     model = build_model(spec, ground)
     heading = np.linspace(0.0, 2 * np.pi, snakes, endpoint=False)
     start = init_state(model, snakes, tail=(-0.4 * np.cos(heading), -0.4 * np.sin(heading)),
                        heading=heading)
     ctl = Control(np.full(snakes, lift), np.full(snakes, phase), lift_gain=np.full(snakes, lift_gain))
     advance(model, start, ctl, spec.period / spec.samples_per_period)  # warm-up (compilation)
+    if settle > 0:
+        start, _ = advance(model, start, ctl, settle)
 
     def run():
         t0 = time.perf_counter()
@@ -63,11 +69,11 @@ def _runner(ground: Ground, spec: SnakeSpec, snakes: int, sim_time: float, lift:
 
 
 def time_against_plane(ground: Ground, spec: SnakeSpec, snakes: int, sim_time: float,
-                       repeat: int, **gait) -> tuple[dict, float]:
+                       repeat: int, settle: float = 0.0, **gait) -> tuple[dict, float]:
     """(mesh result, plane wall [s]): medians of ``repeat`` interleaved runs of each (``gait``:
-    lift, phase, lift_gain of every snake)."""
-    mesh_run = _runner(ground, spec, snakes, sim_time, **gait)
-    plane_run = _runner(Ground(FrictionMap.uniform("anisotropic")), spec, snakes, sim_time, **gait)
+    lift, phase, lift_gain of every snake), each from its ground's state after ``settle`` s."""
+    mesh_run = _runner(ground, spec, snakes, sim_time, settle=settle, **gait)
+    plane_run = _runner(Ground(FrictionMap.uniform("anisotropic")), spec, snakes, sim_time, settle=settle, **gait)
     walls, plane_walls = [], []
     for _ in range(repeat):
         w, out = mesh_run()
@@ -82,6 +88,8 @@ def main(argv=None) -> int:
     parser.add_argument("--snakes", type=int, default=16)
     parser.add_argument("--sim-time", type=float, default=1.0)
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--settle", type=float, default=2.0,
+                        help="seconds of the gait from rest before the timed runs start (not timed)")
     parser.add_argument("--edge", type=float, default=0.07, help="triangle leg of the flat meshes [m]")
     parser.add_argument("--sizes", type=float, nargs="+", default=[1e3, 1e4, 1e5, 1e6])
     parser.add_argument("--json", metavar="FILE", help="also write the raw results here")
@@ -94,8 +102,8 @@ def main(argv=None) -> int:
     elem_steps = B * n * steps
     print(f"# terrain contact benchmark, {date.today()}, {cpu_model()}, {numba.get_num_threads()} threads")
     print(f"# B = {B} snakes, n_elem = {n}, dt = {spec.dt:g} s, {args.sim_time:g} s simulated "
-          f"({steps} steps), median of {args.repeat}\n")
-    results = {"snakes": B, "n_elem": n, "dt": spec.dt, "sim_time": args.sim_time,
+          f"({steps} steps) after {args.settle:g} s of settling, median of {args.repeat}\n")
+    results = {"snakes": B, "n_elem": n, "dt": spec.dt, "sim_time": args.sim_time, "settle": args.settle,
                "cpu": cpu_model(), "threads": numba.get_num_threads(), "date": str(date.today()),
                "flat": [], "asphalt": None}
 
@@ -119,7 +127,7 @@ def _flat_part(args, spec, B, elem_steps, results) -> None:
         t0 = time.perf_counter()
         grid = build_grid(mesh)
         t_build = time.perf_counter() - t0
-        res, t_plane = time_against_plane(Ground(mesh=grid), spec, B, args.sim_time, args.repeat)
+        res, t_plane = time_against_plane(Ground(mesh=grid), spec, B, args.sim_time, args.repeat, args.settle)
         per = 1e9 * (res["wall_s"] - t_plane) / elem_steps
         side = mesh.bounds[1, 0] - mesh.bounds[0, 0]
         st = grid_stats(grid)
@@ -148,7 +156,7 @@ def _asphalt_part(args, spec, B, steps, results) -> None:
         results["lifted"] = []
         for name, gait in (("A = 1, Phi = 0.25", dict(lift=1.0, phase=0.25)),
                            ("A = 1, Phi = 0.25, zeta = 9", dict(lift=1.0, phase=0.25, lift_gain=9.0))):
-            res, t_plane = time_against_plane(Ground(mesh=grid), spec, B, args.sim_time, args.repeat, **gait)
+            res, t_plane = time_against_plane(Ground(mesh=grid), spec, B, args.sim_time, args.repeat, args.settle, **gait)
             ratio = t_plane / res["wall_s"]
             results["lifted"].append({"gait": name, **res, "plane_wall_s": t_plane, "speed_ratio": ratio})
             print(f"| {name} | {res['wall_s']:.3f} | {t_plane:.3f} | {ratio:.2f} | {res['finite']}/{B} |")
@@ -156,7 +164,7 @@ def _asphalt_part(args, spec, B, steps, results) -> None:
     if "b" not in args.parts:
         return
     print("(b) generated asphalt terrain asphalt(seed=0) (defaults) vs the analytic plane\n")
-    res, t_plane = time_against_plane(Ground(mesh=grid), spec, B, args.sim_time, args.repeat)
+    res, t_plane = time_against_plane(Ground(mesh=grid), spec, B, args.sim_time, args.repeat, args.settle)
     ratio = t_plane / res["wall_s"]
     st = grid_stats(grid)
     results["asphalt"] = {"triangles": mesh.n_faces, "build_s": t_build, **res, "plane_wall_s": t_plane,
