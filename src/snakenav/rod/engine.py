@@ -46,15 +46,15 @@ import numpy as np
 from numba import njit
 
 from ..ground.contact import GROUND_MESH
-from ..ground.grid import CACHE_D_WIDTH, CACHE_F_WIDTH, MeshArrays
+from ..ground.grid import CACHE_D_WIDTH, CACHE_F_WIDTH, MeshArrays, cached_nearest_rebuild
 from ..targets import FASTMATH, sweep
 from .kernels import fmax
 from .operators import (FAIL_NONE, FAIL_NONFINITE, FAIL_PENETRATION, FAIL_ROTATION, FAIL_STRETCH,
                         FAIL_VELOCITY, MAX_DIST, MAX_SPEED, drift_element, drift_node, element_contact,
                         element_internal, failure_code, keep_snapshot, kick_element, kick_node,
-                        muscle_torque, muscle_waves, node_contact, node_forces, query_mesh, query_plane_map,
-                        query_uniform_plane, record_sample, restore_snapshot, sense_update,
-                        voronoi_bend_twist, voronoi_curvature)
+                        mesh_query_hot, mesh_query_store, muscle_torque, muscle_waves, node_contact,
+                        node_forces, query_plane_map, query_uniform_plane, record_sample, restore_snapshot,
+                        sense_update, voronoi_bend_twist, voronoi_curvature)
 
 _fm = set(FASTMATH)
 
@@ -69,15 +69,19 @@ LANES = 32  # most snakes per block: the inner loops over them run in SIMD regis
 @njit(cache=True, error_model="numpy")
 def _mesh_query_block(x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
                       class_mu, cell_bound, cell_top, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl):
-    """``query_mesh`` for every element of a block: one real call per step (not inlined: the
+    """``operators.query_mesh`` for every element of a block: one real call per step (not inlined: the
     grid search is scalar code and would only slow compiling).  The mesh arrives field by field
     (numba's parallel loops cannot capture a tuple of arrays) and is named again here.  Element
     (i, j) keeps its candidate cache in row i * W + j of cache_f / cache_d."""
     mesh = MeshArrays(x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
                       class_mu, cell_bound, cell_top)
-    for i in range(n):
+    for i in range(n):  # operators.query_mesh, with the rebuild's real call here (its docstring)
         for j in range(W):
-            offl[j] += query_mesh(i, j, i * W + j, xl, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu)
+            row = i * W + j
+            ok, st, f, qx, qy, qz, d, px, py, pz = mesh_query_hot(i, j, row, xl, mesh, cache_f, cache_d)
+            if not ok:
+                st, f, qx, qy, qz, d = cached_nearest_rebuild(mesh, cache_f, cache_d, row, skin, px, py, pz)
+            offl[j] += mesh_query_store(i, j, mesh, st, f, qx, qy, qz, d, px, py, pz, radius, qn, qg, qmu)
 
 
 @njit(cache=True, error_model="numpy")

@@ -277,22 +277,43 @@ def query_plane_map(i, j, x, height, class_mu, base, regions, radius, qn, qg, qm
 
 
 @kernel
-def query_mesh(i, j, row, x, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu):
-    """Element i over a grid-indexed triangle mesh (snakenav.ground.grid), through the element's
-    candidate cache in row ``row`` of cache_f / cache_d (the same answer as the plain grid
-    query).  Returns 1 when the element is outside the mesh's indexed region, else 0."""
+def mesh_query_hot(i, j, row, x, mesh, cache_f, cache_d):
+    """First part of :func:`query_mesh`: element i's centre p and the answer of its candidate
+    cache (row ``row``), (ok, status, face, qx, qy, qz, d, px, py, pz); ok False: the list cannot
+    prove the answer, call ``cached_nearest_rebuild``."""
     px = 0.5 * (x[0, i, j] + x[0, i + 1, j])
     py = 0.5 * (x[1, i, j] + x[1, i + 1, j])
     pz = 0.5 * (x[2, i, j] + x[2, i + 1, j])
     ok, st, f, qx, qy, qz, d = cached_nearest_hot(mesh.x0, mesh.y0, mesh.inv_cell, mesh.nx, mesh.ny,
                                                   mesh.cutoff, mesh.face_data, mesh.cell_top, cache_f, cache_d,
                                                   row, px, py, pz)
-    if not ok:
-        st, f, qx, qy, qz, d = cached_nearest_rebuild(mesh, cache_f, cache_d, row, skin, px, py, pz)
+    return ok, st, f, qx, qy, qz, d, px, py, pz
+
+
+@kernel
+def mesh_query_store(i, j, mesh, st, f, qx, qy, qz, d, px, py, pz, radius, qn, qg, qmu):
+    """Last part of :func:`query_mesh`: the contact normal, gap and friction of element i from
+    its nearest face.  Returns 1 when the element is outside the mesh's indexed region, else 0."""
     nx, ny, nz, gap, mf, mb, mt, status = contact_from_nearest(
         mesh.face_data, mesh.face_class, mesh.class_mu, st, f, qx, qy, qz, d, px, py, pz, radius)
     store_query(qn, qg, qmu, i, j, nx, ny, nz, gap, mf, mb, mt, status)
     return 1 if status == 1 else 0
+
+
+@kernel
+def query_mesh(i, j, row, x, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu):
+    """Element i over a grid-indexed triangle mesh (snakenav.ground.grid), through the element's
+    candidate cache in row ``row`` of cache_f / cache_d (the same answer as the plain grid
+    query).  Returns 1 when the element is outside the mesh's indexed region, else 0.
+
+    :func:`mesh_query_hot`, the cache rebuild where the list cannot answer, then
+    :func:`mesh_query_store`.  The CPU driver calls the three itself: numba inlines a kernel at
+    its own IR level, and inlined code holding a real call (the rebuild) made it count
+    references of every array passed in, ~60 ns per element-step, a quarter of the query."""
+    ok, st, f, qx, qy, qz, d, px, py, pz = mesh_query_hot(i, j, row, x, mesh, cache_f, cache_d)
+    if not ok:
+        st, f, qx, qy, qz, d = cached_nearest_rebuild(mesh, cache_f, cache_d, row, skin, px, py, pz)
+    return mesh_query_store(i, j, mesh, st, f, qx, qy, qz, d, px, py, pz, radius, qn, qg, qmu)
 
 
 @kernel
