@@ -49,15 +49,22 @@ point more than `margin` above it has no face within `margin` (status 2 at once)
 
 Per-element candidate cache (`cached_nearest_hot` / `cached_nearest_rebuild`, used by the
 engine): an element moves far less than a triangle per time step, so each element keeps the
-faces near its position p0 at its last full search, sorted by their distance d_g(p0), and lb, a
-value such that every face not in the list has d_g(p0) >= lb. After a move by delta = |p - p0|,
-d_g(p) >= d_g(p0) - delta (triangle inequality), so the list contains every face that can be the
-nearest or tie with it as long as lb - delta > min(d_min(p) + TIE, margin); the query then
-evaluates the listed faces (in order of d_g(p0), stopping at the first whose d_g(p0) - delta
-exceeds that threshold) and applies exactly the rules above. The condition is checked on every
-call; when it fails, the cell is searched again (the search limit seeded by the previous nearest
-face) and the list rebuilt with lb = d_min + 2 `skin`, so that it typically serves a move of up
-to 2 skin along the surface. The result is identical to `mesh_query`'s, not an approximation.
+faces near its position p0 at its last full search, sorted by their distance d_g(p0), the unit
+gradient of each of those distances at p0, and lb, a value such that every face of p0's cell
+that is not listed has d_g(p0) >= lb. After a move by delta = |p - p0|, d_g(p) >= d_g(p0) -
+delta (triangle inequality) for every face, and for a listed face d_g(p) >= d_g(p0) + g . (p -
+p0) (the distance to a triangle, a convex set, is a convex function of p). Faces not in the
+cell's list are farther than the margin from every point of the cell, so while p stays in p0's
+cell they never matter. The list therefore contains every face that can be the nearest or tie
+with it as long as lb - delta > min(d_min(p) + TIE, margin); the query then evaluates the
+listed faces whose bounds do not exceed that threshold (in order of d_g(p0), stopping at the
+first whose d_g(p0) - delta does), keeps the tie set as it goes, and applies exactly the rules
+above. The condition is checked on every call; when it fails, the cell is searched again (the
+search limit seeded by the previous nearest face), the list rebuilt with the faces within
+d_min + 2 `skin` and lb the smallest bound of the faces left out (those up to 2 skin beyond the
+list are ruled out one by one), so that it typically serves a move of up to 2 skin along the
+surface, and an element high above the ground (empty list) serves moves up to its height above
+the margin. The result is identical to `mesh_query`'s, not an approximation.
 """
 
 from __future__ import annotations
@@ -555,10 +562,13 @@ def brute_force_query(ground, px, py, pz, radius):
 # Compile-time note: numba's inline="always" works on its own IR, and nested inlining grows
 # its cost faster than the code: with every search function inlined into the engine's mesh
 # query (four levels deep, each holding copies of `closest_point_on_triangle`) the mesh path
-# took about half of the engine's cold compile. The searches that loop over faces
-# (`mesh_nearest`, `brute_force_nearest`, `_cache_scan`, `_cache_nearest`) are therefore real
-# calls, one per element and step, with the per-face distance inlined inside their loops; only
-# the small glue (`cached_nearest_hot`, `contact_from_nearest`, `_face_distance`) is inlined.
+# took about half of the engine's cold compile. The searches that scan a cell
+# (`mesh_nearest`, `brute_force_nearest`, `_cache_scan`) and the rare tie pass (`_cache_ties`)
+# are therefore real calls; the list check `_cache_nearest` is inlined with one copy of the
+# face distance (as a real call inside inlined code it made numba count references of the
+# arrays passed in, ~15 % of a query), which costs about 7 s of the mesh engine's cold compile
+# (32.5 s against 25.1 s, fresh processes back to back, 2026-12-22). The engine makes the
+# rebuild's real call from its own loop for the same reason (`operators.query_mesh`).
 
 
 def new_cache(n_items: int) -> tuple[np.ndarray, np.ndarray]:
