@@ -83,7 +83,7 @@ def sweep(fn):
     shares no memory with any other argument of the same call (read-only arrays may share).
     The drivers' block workspaces are separate allocations, so every call site keeps it.
     """
-    return njit(fastmath=set(FASTMATH), error_model="numpy", pipeline_class=NoAliasCompiler)(fn)
+    return njit(fastmath=set(FASTMATH), error_model="numpy", pipeline_class=NoAliasCompiler, cache=True)(fn)
 
 
 def simulator_enabled() -> bool:

@@ -750,6 +750,11 @@ def _cache_ties(cutoff, face_data, cf, cd, idx, px, py, pz, delta, thr, d_min, n
     return True, 0, best_f, qx, qy, qz, best_d
 
 
+#: `_cache_nearest` as a real call, for the rebuild (itself a real call, so no reference
+#: counting; rare): one inlined copy fewer of the triangle distance to compile.
+_cache_nearest_call = njit(_cache_nearest.py_func)
+
+
 @njit(inline="always")
 def cached_nearest_hot(x0, y0, inv_cell, nx, ny, cutoff, face_data, cell_top, cf, cd, idx, px, py, pz):
     """The hot path of the cached `mesh_nearest`: (ok, status, face, qx, qy, qz, d).
@@ -794,8 +799,8 @@ def cached_nearest_rebuild(ground, cf, cd, idx, skin, px, py, pz):
     cell = int((py - y0) * inv_cell) * nx + int((px - x0) * inv_cell)
     _cache_scan(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound, cell,
                 px, py, pz, skin, seed, cf, cd, idx)
-    ok, st, f, qx, qy, qz, d = _cache_nearest(cutoff, face_data, cf, cd, idx, px, py, pz, 0.0,
-                                              cd[idx, CACHE_SLOTS + 3])
+    ok, st, f, qx, qy, qz, d = _cache_nearest_call(cutoff, face_data, cf, cd, idx, px, py, pz, 0.0,
+                                                   cd[idx, CACHE_SLOTS + 3])
     if ok:
         return st, f, qx, qy, qz, d
     cf[idx, 0] = -1  # too many faces near p for the list: the plain search

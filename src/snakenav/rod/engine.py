@@ -97,7 +97,7 @@ def _mesh_query(mesh, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, off
                       mesh.cell_top, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl)
 
 
-@njit
+@njit(cache=True)
 def _copy_lanes(dst, d0, src, s0, W):
     """dst[c, i, d0 + j] = src[c, i, s0 + j] for W lanes: a block's state in or out."""
     for c in range(src.shape[0]):
@@ -203,7 +203,7 @@ def _sweep_kick(cF, F, vl, wl, tq, mass, J, e, dt, damp_v, rot_rate, rot_decay, 
                 kick_element(c, i, j, wl, tq, J, e, dt, rot_rate, rot_decay)
 
 
-@njit(fastmath=_fm, error_model="numpy")
+@njit(fastmath=_fm, error_model="numpy", cache=True)
 def _sweep_sense(b0, ks, al, sacc, sense_every, hdt, sigma_w, eta, eta_tau, eta_min, fpf_theta, fpf_omega, fpf_r,
                  fpf_hhat, fpf_seed, fpf_count, H_acc, sense_samples, W):
     for j in range(W):
@@ -211,7 +211,7 @@ def _sweep_sense(b0, ks, al, sacc, sense_every, hdt, sigma_w, eta, eta_tau, eta_
                      fpf_theta, fpf_omega, fpf_r, fpf_hhat, fpf_seed, fpf_count, H_acc, sense_samples)
 
 
-@njit(fastmath=_fm, error_model="numpy")
+@njit(fastmath=_fm, error_model="numpy", cache=True)
 def _sweep_check(b0, sample, n, xl, vl, Ql, wl, e, maxrot, deep, dt, al, fcl, ftl, tl, snap_t, snap_x, snap_v,
                  snap_Q, snap_w, mass, inv_total_mass, cll, i_mid0, i_mid1, com_samples, mid_samples, W):
     for j in range(W):
