@@ -30,7 +30,11 @@ acting on round-off-level differences (fast-math, polynomial rotations).
 
 Tolerances (measured value x ~1.7): PyElastica's own class, 2 mm at 1 s and 20 mm up to
 4 s on node positions, 0.5 mm on the COM at 1 s, 1 % on the steady speed (3-4 s); with the
-engine's law, 1 mm at 1 s and 4 mm up to 4 s.
+engine's law, 2 mm at 1 s and 6 mm up to 4 s. That last pair was 1 mm / 4 mm until
+2026-12-22, when a 2-core AMD EPYC without AVX-512 measured 1.18 / 2.82 / 4.07 / 3.73 mm
+(PyElastica's own class there: 0.90 / 1.55 / 3.68 / 3.46 mm) with this engine and with the
+previous release alike: the instruction set changes the round-off, and the stick-slip onset
+amplifies it.
 """
 
 from __future__ import annotations
@@ -172,8 +176,8 @@ def test_with_the_engines_contact_law_the_rest_agrees(engine_run, monkeypatch):
     _, theirs = reference.run_reference(SPEC, fc, SECONDS, samples=SECONDS)
     node, com = _compare(model, ours, theirs)
     print(f"engine law in PyElastica: max node distance [mm]: {np.round(node, 3)}; COM: {np.round(com, 3)}")
-    assert node[0] < 1.0
-    assert np.all(node < 4.0)
+    assert node[0] < 2.0
+    assert np.all(node < 6.0)
 
 
 LIFT_SECONDS = 4
@@ -195,7 +199,12 @@ def test_lifted_gait_agrees_with_pyelastica_under_the_same_friction_law(ground_n
     of 6 such nudged copies, and PyElastica's centre-of-mass displacement and turn must lie
     within 2 % of the ensemble mean, or within three standard errors of it where the spread is
     wider.  Measured: isotropic 0.3 % (displacement) and 0.1 % (turn) from the single
-    un-nudged run; anisotropic 0.7 % and 2.8 % from the mean (standard error 1.4 %).
+    un-nudged run; anisotropic 0.7 % and 2.8 % from the mean (standard error 1.4 %).  On a
+    2-core AMD EPYC without AVX-512 (2026-12-22), the same code and PyElastica give another
+    round-off and the anisotropic turn lies 4.3 % from the ensemble mean, 1.7 standard
+    deviations of its single runs (the engine's previous release alike): three standard errors
+    of the mean were the wrong scale for one more run, so the bound is now the ensemble's 95 %
+    prediction interval for a single run.
     """
     fmap = FrictionMap.uniform(ground_name)
     model = build_model(SPEC, Ground(friction=fmap, friction_law="cancellation"))
@@ -217,7 +226,13 @@ def test_lifted_gait_agrees_with_pyelastica_under_the_same_friction_law(ground_n
     print(f"{ground_name}: COM displacement ours {d_ours.mean(0)} (+- {d_ours.std(0)}), PyElastica {d_theirs} [m]; "
           f"turn ours {turn_ours.mean():.4f} (+- {turn_ours.std():.4f}), PyElastica {turn_theirs:.4f} rad")
     assert np.linalg.norm(d_theirs) > 0.05 and abs(turn_theirs) > 0.3  # the gait moves and turns the snake
-    se_d = np.linalg.norm(d_ours.std(0, ddof=1)) / np.sqrt(B)
-    se_t = turn_ours.std(ddof=1) / np.sqrt(B)
-    assert np.linalg.norm(d_ours.mean(0) - d_theirs) < max(0.02 * np.linalg.norm(d_theirs), 3 * se_d)
-    assert abs(turn_ours.mean() - turn_theirs) < max(0.02 * abs(turn_theirs), 3 * se_t)
+    # PyElastica's run is one more run of the same sensitive gait, so it is compared with the
+    # ensemble's 95 % prediction interval for a single run, t(0.975, B - 1) s sqrt(1 + 1 / B)
+    # (s: the spread of single runs), or 2 %, whichever is wider
+    from scipy.stats import t as student  # noqa: PLC0415
+
+    k = student.ppf(0.975, B - 1) * np.sqrt(1.0 + 1.0 / B)
+    sd_d = np.linalg.norm(d_ours.std(0, ddof=1))
+    sd_t = turn_ours.std(ddof=1)
+    assert np.linalg.norm(d_ours.mean(0) - d_theirs) < max(0.02 * np.linalg.norm(d_theirs), k * sd_d)
+    assert abs(turn_ours.mean() - turn_theirs) < max(0.02 * abs(turn_theirs), k * sd_t)

@@ -70,7 +70,8 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
     assert state["scale"] == "smoke" and set(state["stages"]) == {s.name for s in stages("smoke")}
     commit = runio.git_commit()  # each stage records the commit and machine it ran on
     assert all(s["commit"] == commit and "cores" in s["machine"] for s in state["stages"].values()), state
-    assert state["stages"]["calibrate"]["wall_s"] > 0  # from the folder's own timestamps
+    cal = json.loads((out / "calibrate" / "config.json").read_text())
+    assert state["stages"]["calibrate"]["commit"] == cal["git_commit"]  # recorded from its folder
     assert f"commit `{commit}`" in report and "other commits" not in report
     # report.md shows each stage's figures; --publish on the finished run copies the report and
     # those figures (the links resolve there) and none of the stages' raw data

@@ -405,6 +405,13 @@ def _face_distance(face_data, f, px, py, pz):
     return d, align, x, y, z
 
 
+#: `_face_distance` as a real call, for the searches that are real calls themselves (cell scans,
+#: the tie pass, the plain and brute-force queries): each inlined copy of the triangle distance
+#: costs about a second of cold compile, and a real call costs nothing where the caller is not
+#: inlined (no reference counting). Only the hot list check (`_cache_nearest`) inlines it.
+_face_distance_call = njit(_face_distance.py_func)
+
+
 @njit(inline="always")
 def _better_tie(align, f, best_align, best_f):
     """Among faces within TIE of the minimum distance: most aligned with p - q, then lowest id."""
@@ -443,7 +450,7 @@ def mesh_nearest(ground, px, py, pz):
         ez = max(face_data[f, 16] - pz, 0.0, pz - face_data[f, 17])
         if ex * ex + ey * ey + ez * ez > limit * limit:
             continue
-        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        d, align, x, y, z = _face_distance_call(face_data, f, px, py, pz)
         if d <= cutoff:
             if d < d_min:
                 d_second = d_min
@@ -471,7 +478,7 @@ def mesh_nearest(ground, px, py, pz):
         ez = max(face_data[f, 16] - pz, 0.0, pz - face_data[f, 17])
         if ex * ex + ey * ey + ez * ez > limit * limit:
             continue
-        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        d, align, x, y, z = _face_distance_call(face_data, f, px, py, pz)
         if d <= cutoff and d <= d_min + TIE and _better_tie(align, f, best_align, best_f):
             best_f, best_d, best_align, qx, qy, qz = f, d, align, x, y, z
     return 0, best_f, qx, qy, qz, best_d
@@ -488,7 +495,7 @@ def brute_force_nearest(ground, px, py, pz):
         return 1, -1, px, py, pz, _INF
     d_min = _INF
     for f in range(face_data.shape[0]):
-        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        d, align, x, y, z = _face_distance_call(face_data, f, px, py, pz)
         if d <= cutoff and d < d_min:
             d_min = d
     if d_min == _INF:
@@ -498,7 +505,7 @@ def brute_force_nearest(ground, px, py, pz):
     best_align = 0.0
     qx, qy, qz = px, py, pz
     for f in range(face_data.shape[0]):
-        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        d, align, x, y, z = _face_distance_call(face_data, f, px, py, pz)
         if d <= cutoff and d <= d_min + TIE and _better_tie(align, f, best_align, best_f):
             best_f, best_d, best_align, qx, qy, qz = f, d, align, x, y, z
     return 0, best_f, qx, qy, qz, best_d
@@ -566,9 +573,10 @@ def brute_force_query(ground, px, py, pz, radius):
 # (`mesh_nearest`, `brute_force_nearest`, `_cache_scan`) and the rare tie pass (`_cache_ties`)
 # are therefore real calls; the list check `_cache_nearest` is inlined with one copy of the
 # face distance (as a real call inside inlined code it made numba count references of the
-# arrays passed in, ~15 % of a query), which costs about 7 s of the mesh engine's cold compile
-# (32.5 s against 25.1 s, fresh processes back to back, 2026-12-22). The engine makes the
-# rebuild's real call from its own loop for the same reason (`operators.query_mesh`).
+# arrays passed in, ~15 % of a query); the searches that are real calls share one real-call
+# face distance (`_face_distance_call`), so the mesh engine's cold compile stays below 30 s
+# (docs/bench-engine.md). The engine makes the rebuild's real call from its own loop for the
+# same reason (`operators.query_mesh`).
 
 
 def new_cache(n_items: int) -> tuple[np.ndarray, np.ndarray]:
@@ -616,7 +624,7 @@ def _cache_scan(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound,
         if e2 > lim * lim:
             box2 = min(box2, e2)
             continue
-        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        d, align, x, y, z = _face_distance_call(face_data, f, px, py, pz)
         if d > lim:
             rejected = min(rejected, d)
             continue
@@ -744,7 +752,7 @@ def _cache_ties(cutoff, face_data, cf, cd, idx, px, py, pz, delta, thr, d_min, n
         if _moved_bound(cd, idx, K, k, ddx, ddy, ddz) > thr:
             continue
         f = cf[idx, k + 1]
-        d, align, x, y, z = _face_distance(face_data, f, px, py, pz)
+        d, align, x, y, z = _face_distance_call(face_data, f, px, py, pz)
         if d <= cutoff and d <= d_min + TIE and _better_tie(align, f, best_align, best_f):
             best_f, best_d, best_align, qx, qy, qz = f, d, align, x, y, z
     return True, 0, best_f, qx, qy, qz, best_d
@@ -795,7 +803,7 @@ def cached_nearest_rebuild(ground, cf, cd, idx, skin, px, py, pz):
      class_mu, cell_bound, cell_top) = ground
     seed = _INF
     if cf[idx, 0] > 0:  # the previous nearest face bounds d_min from above: a tighter search
-        seed = _face_distance(face_data, cf[idx, 1], px, py, pz)[0]
+        seed = _face_distance_call(face_data, cf[idx, 1], px, py, pz)[0]
     cell = int((py - y0) * inv_cell) * nx + int((px - x0) * inv_cell)
     _cache_scan(inv_cell, cutoff, cell_count, cell_faces, face_data, cell_bound, cell,
                 px, py, pz, skin, seed, cf, cd, idx)
