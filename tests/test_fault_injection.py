@@ -80,8 +80,16 @@ def references(tmp_path_factory):
     return {name: _reference(tmp_path_factory, name) for name in COMMANDS}
 
 
-def _no_leftovers(folder: Path) -> None:
-    tmp = [p for p in folder.rglob("*") if ".tmp" in p.name]
+def _no_leftovers(folder: Path, allowed: str | None = None) -> None:
+    """No temporary file or folder under ``folder`` (except top-level entries of its
+    checkpoints/ folder whose name starts with ``allowed``, and their contents)."""
+    def ok(p: Path) -> bool:
+        if allowed is None:
+            return False
+        rel = p.relative_to(folder).parts
+        return len(rel) >= 2 and rel[0] == "checkpoints" and rel[1].startswith(allowed)
+
+    tmp = [p for p in folder.rglob("*") if ".tmp" in p.name and not ok(p)]
     assert not tmp, tmp
 
 
@@ -133,7 +141,9 @@ def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone
             # marked complete only once model.zip is written (a kill during interpreter exit)
             assert not runio.run_is_complete(out) or (out / "model.zip").is_file()
         assert _steps_checkpointed(out) >= done_before  # nothing already saved is lost
-        _no_leftovers(out)
+        # a kill while a checkpoint is written leaves its temporary folder (the next checkpoint
+        # removes it, below); nothing else may be left half written
+        _no_leftovers(out, allowed=".tmp-step-" if rc is None else None)
         if (out / "model.zip").is_file():
             break
     assert killed >= 1

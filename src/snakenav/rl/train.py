@@ -186,13 +186,16 @@ def _set_rng_states(venv, states: dict[str, Any]) -> None:
 
 
 def save_checkpoint(folder: Path, model, vec, venv) -> Path:
-    """Write ``checkpoints/step-N/`` atomically (temporary folder, then rename)."""
+    """Write ``checkpoints/step-N/`` atomically (temporary folder, then rename).  A process killed
+    while writing leaves its temporary folder (never read: resuming looks for complete
+    checkpoints only); the next checkpoint of the run removes it."""
     root = folder / CHECKPOINTS
     root.mkdir(exist_ok=True)
     steps = int(model.num_timesteps)
     final = root / f"step-{steps:09d}"
     tmp = root / f".tmp-step-{steps:09d}"
-    shutil.rmtree(tmp, ignore_errors=True)
+    for partial in root.glob(".tmp-step-*"):  # this one, or one a killed process left half written
+        shutil.rmtree(partial, ignore_errors=True)
     tmp.mkdir()
     model.save(tmp / "model.zip")
     if vec is not None:
