@@ -179,3 +179,22 @@ def _steps_checkpointed(out: Path) -> int:
     done = [int(json.loads((p / "checkpoint.json").read_text())["num_timesteps"])
             for p in root.glob("step-*") if (p / "checkpoint.json").is_file()]
     return max(done, default=0)
+
+
+def test_taking_a_run_folders_lock_removes_temporary_files_a_killed_writer_left(tmp_path):
+    """A kill between `atomic_write_bytes` writing its temporary file and renaming it leaves
+    `.NAME.tmp-PID`; the next process to take the folder's lock (a resume) removes it, and
+    nothing else (a checkpoint's temporary folder is train's to remove, other files stay)."""
+    run = tmp_path / "run"
+    (run / "chunks").mkdir(parents=True)
+    stale = [run / ".summary.json.tmp-12345", run / "chunks" / ".chunk-0003.npz.tmp-7"]
+    keep = [run / "summary.json", run / "chunks" / "notes.tmp-12", run / "chunks" / ".tmp-step-000000064"]
+    for p in stale + keep[:2]:
+        p.write_text("x")
+    keep[2].mkdir()
+    runio.lock_run_folder(run)
+    try:
+        assert not any(p.exists() for p in stale)
+        assert all(p.exists() for p in keep)
+    finally:
+        runio.unlock_run_folder(run)

@@ -14,6 +14,7 @@ import json
 import math
 import os
 import platform
+import re
 import shutil
 import subprocess
 import time
@@ -167,6 +168,22 @@ def lock_run_folder(folder: str | Path) -> None:
     fh.write(str(os.getpid()))
     fh.flush()
     _LOCKS[key] = fh
+    _remove_stale_temporaries(folder)
+
+
+_TEMPORARY = re.compile(r"^\..+\.tmp-\d+$")  # atomic_write_bytes' temporary files: .NAME.tmp-PID
+
+
+def _remove_stale_temporaries(folder: Path) -> None:
+    """Delete the temporary files of `atomic_write_bytes` under ``folder`` (a process killed
+    between writing one and renaming it leaves it behind). Called with the folder's lock just
+    taken: no other snakenav process writes there, so every such file is stale."""
+    for p in folder.rglob(".*.tmp-*"):
+        if _TEMPORARY.match(p.name) and p.is_file():
+            try:
+                p.unlink()
+            except OSError:
+                pass
 
 
 def unlock_run_folder(folder: str | Path) -> None:
