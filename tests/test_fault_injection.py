@@ -141,9 +141,9 @@ def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone
             # marked complete only once model.zip is written (a kill during interpreter exit)
             assert not runio.run_is_complete(out) or (out / "model.zip").is_file()
         assert _steps_checkpointed(out) >= done_before  # nothing already saved is lost
-        # a kill while a checkpoint is written leaves its temporary folder (the next checkpoint
-        # removes it, below); nothing else may be left half written
-        _no_leftovers(out, allowed=".tmp-step-" if rc is None else None)
+        # a kill while a checkpoint is written leaves its temporary folder (the resume removes
+        # it, below); nothing else may be left half written
+        _no_leftovers(out, allowed=".step-" if rc is None else None)
         if (out / "model.zip").is_file():
             break
     assert killed >= 1
@@ -182,14 +182,18 @@ def _steps_checkpointed(out: Path) -> int:
 
 
 def test_taking_a_run_folders_lock_removes_temporary_files_a_killed_writer_left(tmp_path):
-    """A kill between `atomic_write_bytes` writing its temporary file and renaming it leaves
-    `.NAME.tmp-PID`; the next process to take the folder's lock (a resume) removes it, and
-    nothing else (a checkpoint's temporary folder is train's to remove, other files stay)."""
+    """A kill between writing a `runio.temporary_path` (`.NAME.tmp-PID`: atomic file writes,
+    train's checkpoint folders) and renaming it leaves it; the next process to take the folder's
+    lock (a resume) removes it, files and folders, and nothing else."""
     run = tmp_path / "run"
     (run / "chunks").mkdir(parents=True)
-    stale = [run / ".summary.json.tmp-12345", run / "chunks" / ".chunk-0003.npz.tmp-7"]
+    partial = runio.temporary_path(run / "checkpoints" / "step-000000064")
+    assert partial.name == f".step-000000064.tmp-{os.getpid()}"
+    partial.mkdir(parents=True)
+    (partial / "model.zip").write_text("x")
+    stale = [run / ".summary.json.tmp-12345", run / "chunks" / ".chunk-0003.npz.tmp-7", partial]
     keep = [run / "summary.json", run / "chunks" / "notes.tmp-12", run / "chunks" / ".tmp-step-000000064"]
-    for p in stale + keep[:2]:
+    for p in stale[:2] + keep[:2]:
         p.write_text("x")
     keep[2].mkdir()
     runio.lock_run_folder(run)

@@ -171,18 +171,29 @@ def lock_run_folder(folder: str | Path) -> None:
     _remove_stale_temporaries(folder)
 
 
-_TEMPORARY = re.compile(r"^\..+\.tmp-\d+$")  # atomic_write_bytes' temporary files: .NAME.tmp-PID
+_TEMPORARY = re.compile(r"^\..+\.tmp-\d+$")  # the names of `temporary_path`: .NAME.tmp-PID
+
+
+def temporary_path(path: str | Path) -> Path:
+    """Where to write ``path`` (a file or a folder) before renaming it into place: ``.NAME.tmp-PID``
+    beside it. A process killed before the rename leaves it; the next process to take the run
+    folder's lock removes it (:func:`lock_run_folder`)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
 
 
 def _remove_stale_temporaries(folder: Path) -> None:
-    """Delete the temporary files of `atomic_write_bytes` under ``folder`` (a process killed
-    between writing one and renaming it leaves it behind). Called with the folder's lock just
-    taken: no other snakenav process writes there, so every such file is stale."""
-    for p in folder.rglob(".*.tmp-*"):
-        if _TEMPORARY.match(p.name) and p.is_file():
+    """Delete every `temporary_path` under ``folder``. Called with the folder's lock just taken:
+    no other snakenav process writes there, so each one is what a killed writer left."""
+    for p in sorted(folder.rglob(".*.tmp-*")):
+        if not _TEMPORARY.match(p.name):
+            continue
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
             try:
                 p.unlink()
-            except OSError:
+            except OSError:  # gone already (inside a folder removed above)
                 pass
 
 
@@ -292,7 +303,7 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file and a rename."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = temporary_path(path)
     tmp.write_bytes(data)
     os.replace(tmp, path)
     return path
@@ -456,4 +467,5 @@ def _format_cell(value: Any) -> Any:
 __all__ = ["RunFolderExists", "RunFolderBusy", "InputError", "create_run_folder", "check_out_path", "out_path", "lock_run_folder",
            "run_started", "run_started_all", "finish_run", "release_all", "restore_replaced", "run_is_complete", "read_marker", "write_marker",
            "atomic_write_text", "atomic_write_bytes", "open_resumable", "check_budget", "allow_large", "TooLarge", "write_config", "read_config", "write_npz",
-           "write_csv", "read_csv", "git_commit", "package_version", "provenance"]
+           "write_csv", "read_csv", "git_commit", "package_version", "provenance",
+           "temporary_path"]

@@ -186,16 +186,17 @@ def _set_rng_states(venv, states: dict[str, Any]) -> None:
 
 
 def save_checkpoint(folder: Path, model, vec, venv) -> Path:
-    """Write ``checkpoints/step-N/`` atomically (temporary folder, then rename).  A process killed
-    while writing leaves its temporary folder (never read: resuming looks for complete
-    checkpoints only); the next checkpoint of the run removes it."""
+    """Write ``checkpoints/step-N/`` atomically (``runio.temporary_path``, then rename).  A process
+    killed while writing leaves the temporary folder (never read: resuming looks for complete
+    checkpoints only); the resume, taking the run folder's lock, removes it."""
+    from ..runio import temporary_path  # noqa: PLC0415
+
     root = folder / CHECKPOINTS
     root.mkdir(exist_ok=True)
     steps = int(model.num_timesteps)
     final = root / f"step-{steps:09d}"
-    tmp = root / f".tmp-step-{steps:09d}"
-    for partial in root.glob(".tmp-step-*"):  # this one, or one a killed process left half written
-        shutil.rmtree(partial, ignore_errors=True)
+    tmp = temporary_path(final)
+    shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     model.save(tmp / "model.zip")
     if vec is not None:
