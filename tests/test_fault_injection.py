@@ -37,6 +37,7 @@ COMMANDS = {
     "reach": ["reach", "--policy", "steer", "--grid", "4", "--time", "3", "--chunk", "3", "--no-progress"],
     "sweep": ["sweep", "--phases", "3", "--time", "2", "--window", "1", "--no-progress"],
 }
+FINAL = "model.zip"  # snakenav.rl.train.FINAL_MODEL
 RESULTS = {"reach": ["targets.csv", "summary.json", "reach.npz"], "sweep": ["sweep.csv", "calibration.json", "tracks.npz"]}
 
 
@@ -80,14 +81,12 @@ def references(tmp_path_factory):
     return {name: _reference(tmp_path_factory, name) for name in COMMANDS}
 
 
-def _no_leftovers(folder: Path, allowed: str | None = None) -> None:
-    """No temporary file or folder under ``folder`` (except top-level entries of its
-    checkpoints/ folder whose name starts with ``allowed``, and their contents)."""
+def _no_leftovers(folder: Path, allowed: tuple[str, ...] = ()) -> None:
+    """No temporary file or folder under ``folder`` except those whose path relative to it
+    starts with one of ``allowed`` (and their contents)."""
     def ok(p: Path) -> bool:
-        if allowed is None:
-            return False
-        rel = p.relative_to(folder).parts
-        return len(rel) >= 2 and rel[0] == "checkpoints" and rel[1].startswith(allowed)
+        rel = p.relative_to(folder).as_posix()
+        return any(rel.startswith(a) for a in allowed)
 
     tmp = [p for p in folder.rglob("*") if ".tmp" in p.name and not ok(p)]
     assert not tmp, tmp
@@ -141,9 +140,9 @@ def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone
             # marked complete only once model.zip is written (a kill during interpreter exit)
             assert not runio.run_is_complete(out) or (out / "model.zip").is_file()
         assert _steps_checkpointed(out) >= done_before  # nothing already saved is lost
-        # a kill while a checkpoint is written leaves its temporary folder (the resume removes
-        # it, below); nothing else may be left half written
-        _no_leftovers(out, allowed=".step-" if rc is None else None)
+        # a kill while a checkpoint or the final model is written leaves its temporary
+        # (`runio.temporary_path`; the resume removes it, below); nothing else may be left
+        _no_leftovers(out, allowed=("checkpoints/.step-", f".{FINAL}.tmp-") if rc is None else ())
         if (out / "model.zip").is_file():
             break
     assert killed >= 1
@@ -202,3 +201,24 @@ def test_taking_a_run_folders_lock_removes_temporary_files_a_killed_writer_left(
         assert all(p.exists() for p in keep)
     finally:
         runio.unlock_run_folder(run)
+
+
+def test_reach_chunks_are_written_under_temporary_path_names(tmp_path, monkeypatch):
+    """reach's chunk files are written to `runio.temporary_path` names (train's final model too)
+    (not numpy's / SB3's NAME.tmp.npz / .tmp.zip, which the lock's clean-up would not match)
+    and renamed into place."""
+    import snakenav.rl.reach as reach_mod
+
+    written = []
+    real_replace = Path.replace
+
+    def spy(self, target):
+        written.append((self.name, Path(target).name))
+        return real_replace(self, target)
+
+    monkeypatch.setattr(Path, "replace", spy)
+    cfg = reach_mod.ReachConfig(policy="steer", grid=2, time=1.0, chunk=2, out=str(tmp_path / "r"), progress=False)
+    reach_mod.run_reach(cfg)
+    chunks = [(a, b) for a, b in written if b.startswith("chunk-")]
+    assert chunks and all(a == f".{b}.tmp-{os.getpid()}" for a, b in chunks), chunks
+    assert not [p for p in (tmp_path / "r").rglob("*") if ".tmp" in p.name]
