@@ -4,7 +4,7 @@
     python scripts/head_raise_turning.py --terrain asphalt.obj
     python scripts/head_raise_turning.py --terrain asphalt.obj --lateral-min 1 --vertical-min 1
 
-One snake per (action, h) pair starts at the origin along +x and holds the action (a0, a1) of the
+One snake per (action, h) pair starts at ``--tail`` along ``--heading`` (default: the origin, +x) and holds the action (a0, a1) of the
 shipped anisotropic policy's action space (a0: the lift, a1: the remapped phase) for ``--periods``
 periods, with the head-raising input h = 0 or 1 from the fourth period on.  Prints, per pair, the
 mean heading change per period (rad; + is a left turn) and the centre of mass's path length per
@@ -27,6 +27,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--terrain", default=None, help="mesh terrain (default: the flat plane)")
     ap.add_argument("--periods", type=int, default=20)
+    ap.add_argument("--tail", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
+                    help="start position of the tail [m] (default: the origin)")
+    ap.add_argument("--heading", type=float, default=0.0, help="start heading [rad] from +x (default 0)")
     ap.add_argument("--segment", type=float, default=None)
     ap.add_argument("--gain", type=float, default=None)
     ap.add_argument("--lateral-min", type=float, default=None)
@@ -45,13 +48,16 @@ def main() -> None:
             if getattr(args, k) is not None}
     spec = HeadRaiseSpec(**opts)
     ctrl = load_controller("anisotropic")
-    task = replace(policy_task(ctrl.meta), terrain=args.terrain, time_limit=float(args.periods), target_half_width=3.0)
+    task = replace(policy_task(ctrl.meta), terrain=args.terrain, time_limit=float(args.periods), target_half_width=3.0,
+                   tail=tuple(args.tail), heading=float(args.heading))
     pairs = [(a0, a1, h) for h in (0.0, 1.0) for a0 in A0 for a1 in A1]
     n = len(pairs)
     core = NavigationCore(n, task, policy_snake(ctrl.meta), lanes=1)
     core.model = build_model(core.snake, core.model.ground, sensing=core.sensing, head_raise=spec)
     core.seed(np.arange(n))
-    core.reset(targets=np.tile(np.array([[2.0], [0.0]]), (1, n)))
+    ahead = np.array([[args.tail[0] + 2.0 * np.cos(args.heading)], [args.tail[1] + 2.0 * np.sin(args.heading)]])
+    lim = 0.95 * task.target_half_width * core.L  # the targets only enter the observations, not the fixed actions
+    core.reset(targets=np.tile(np.clip(ahead, -lim, lim), (1, n)))
     actions = np.array([[a0, a1] for a0, a1, _ in pairs])
     h = np.array([p[2] for p in pairs])
     heading, com = [], []
@@ -66,7 +72,7 @@ def main() -> None:
     rate = (heading[-1] - heading[k0]) / span
     path = np.linalg.norm(np.diff(com[k0:], axis=0), axis=1).sum(axis=0) / span
     alive = core.state.alive.astype(bool)
-    print(f"{spec}, terrain {args.terrain or 'plane'}: heading change [rad/period] and centre-of-mass path "
+    print(f"{spec}, terrain {args.terrain or 'plane'}, tail {tuple(args.tail)}, heading {args.heading:g}: heading change [rad/period] and centre-of-mass path "
           f"[m/period], periods {k0}-{args.periods - 1}")
     print("| h | a0 | " + " | ".join(f"a1 = {a1:+.1f}" for a1 in A1) + " |")
     print("|---|---|" + "---|" * len(A1))
