@@ -61,11 +61,16 @@ def main() -> None:
     actions = np.array([[a0, a1] for a0, a1, _ in pairs])
     h = np.array([p[2] for p in pairs])
     heading, com = [], []
+    left = np.zeros(n, dtype=bool)  # the centre of mass came within the task's edge margin of a mesh's edge
     for k in range(args.periods):
         core.step(actions, head_raise=h if k >= 3 else np.zeros(n))
         x = core.state.x
         heading.append(heading_of(x[:, -1], x[:, 0]).copy())
         com.append(x[:2].mean(axis=1).copy())
+        if core.terrain_box is not None:
+            x0, x1, y0, y1 = core.terrain_box
+            c = com[-1]
+            left |= (c[0] < x0) | (c[0] > x1) | (c[1] < y0) | (c[1] > y1)
     heading = np.unwrap(np.array(heading), axis=0)
     com = np.array(com)
     k0, span = 6, args.periods - 1 - 6
@@ -79,7 +84,7 @@ def main() -> None:
     for hv in (0.0, 1.0):
         for a0 in A0:
             idx = [i for i, p in enumerate(pairs) if p[0] == a0 and p[2] == hv]
-            cells = [f"{rate[i]:+.3f} / {path[i]:.3f}{'' if alive[i] else ' !'}" for i in idx]
+            cells = [f"{rate[i]:+.3f} / {path[i]:.3f}{'' if alive[i] else ' !'}{' e' if left[i] else ''}" for i in idx]
             print(f"| {hv:g} | {a0:+.1f} | " + " | ".join(cells) + " |")
 
 
