@@ -203,22 +203,38 @@ def test_taking_a_run_folders_lock_removes_temporary_files_a_killed_writer_left(
         runio.unlock_run_folder(run)
 
 
-def test_reach_chunks_are_written_under_temporary_path_names(tmp_path, monkeypatch):
-    """reach's chunk files are written to `runio.temporary_path` names (train's final model too)
+def test_reach_chunks_and_trains_final_model_are_written_under_temporary_path_names(tmp_path, monkeypatch):
+    """reach's chunk files and train's final model are written to `runio.temporary_path` names
     (not numpy's / SB3's NAME.tmp.npz / .tmp.zip, which the lock's clean-up would not match)
     and renamed into place."""
     import snakenav.rl.reach as reach_mod
 
     written = []
-    real_replace = Path.replace
+    real_path_replace, real_os_replace = Path.replace, os.replace
 
-    def spy(self, target):
+    def path_spy(self, target):
         written.append((self.name, Path(target).name))
-        return real_replace(self, target)
+        return real_path_replace(self, target)
 
-    monkeypatch.setattr(Path, "replace", spy)
+    def os_spy(src, dst, *a, **kw):
+        written.append((Path(src).name, Path(dst).name))
+        return real_os_replace(src, dst, *a, **kw)
+
+    monkeypatch.setattr(Path, "replace", path_spy)
     cfg = reach_mod.ReachConfig(policy="steer", grid=2, time=1.0, chunk=2, out=str(tmp_path / "r"), progress=False)
     reach_mod.run_reach(cfg)
     chunks = [(a, b) for a, b in written if b.startswith("chunk-")]
     assert chunks and all(a == f".{b}.tmp-{os.getpid()}" for a, b in chunks), chunks
     assert not [p for p in (tmp_path / "r").rglob("*") if ".tmp" in p.name]
+
+    pytest.importorskip("stable_baselines3")
+    from snakenav.rl.task import TaskSpec
+    from snakenav.rl.train import FINAL_MODEL, TrainConfig, run_train
+
+    assert FINAL == FINAL_MODEL
+    monkeypatch.setattr(os, "replace", os_spy)
+    run_train(TrainConfig(total_steps=16, out=str(tmp_path / "t"), task=TaskSpec(time_limit=4.0), n_envs=2, n_steps=8,
+                          batch_size=16, n_epochs=1, checkpoint_every=16, progress=False))
+    final = [(a, b) for a, b in written if b == FINAL]
+    assert final == [(f".{FINAL}.tmp-{os.getpid()}", FINAL)], final
+    assert not [p for p in (tmp_path / "t").rglob("*") if ".tmp" in p.name]
