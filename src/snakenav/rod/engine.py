@@ -61,7 +61,7 @@ _fm = set(FASTMATH)
 FAIL_NAMES = {FAIL_NONE: "", FAIL_NONFINITE: "non-finite state", FAIL_VELOCITY: "node speed above limit",
               FAIL_STRETCH: "element stretch outside [0.5, 2]", FAIL_ROTATION: "rotation above 1 rad per step or 120 deg between elements",
               FAIL_PENETRATION: "deep penetration: an element's centreline reached the ground surface (penetration above R), "
-                                "e.g. a body behind a one-sided wall or under an overlapping layer"}
+                                "e.g. a body behind a one-sided wall, under an overlapping layer or dropped over the terrain's edge"}
 
 LANES = 32  # most snakes per block: the inner loops over them run in SIMD registers
 
