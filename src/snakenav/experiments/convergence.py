@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import FrictionMap, SnakeSpec
-from ..rod.model import Control, Ground, advance, build_model, init_state
+from ..rod.model import Control, Ground, advance, build_model, heading_of, init_state
 
 N_ELEMS = (15, 20, 25, 30, 40, 50, 70)
 DTS = (5e-5, 1e-4, 2e-4, 2.5e-4, 4e-4)
@@ -165,8 +165,7 @@ def _run_batch(spec: SnakeSpec, ground_name: str, gaits, headings, periods: int,
     com = np.empty((periods + 1, 3, B))
     hd = np.empty((periods + 1, B))
     mids = []
-    d = state.x[:, -1, :] - state.x[:, 0, :]
-    hd[0] = np.arctan2(d[1], d[0])
+    hd[0] = heading_of(state.x[:, -1, :], state.x[:, 0, :])
     com[0] = np.einsum("i,cib->cb", model.mass, state.x) / model.mass.sum()
     finite = np.ones(B, dtype=bool)
     t0 = time.perf_counter()

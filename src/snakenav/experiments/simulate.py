@@ -205,7 +205,7 @@ def run_simulate(config: SimulateConfig) -> Path:
     from tqdm import tqdm  # noqa: PLC0415
 
     from .. import plots  # noqa: PLC0415
-    from ..rod.model import Control, build_model, init_state  # noqa: PLC0415
+    from ..rod.model import Control, build_model, heading_of, init_state  # noqa: PLC0415
     from ..runio import (InputError, create_run_folder, out_path, finish_run, run_started,  # noqa: PLC0415
                          write_config, write_csv, write_npz)
     from ..viewer.record import BodyRecorder, advance_recorded, size_note  # noqa: PLC0415
@@ -232,9 +232,8 @@ def run_simulate(config: SimulateConfig) -> Path:
 
     mass = model.mass
     com0 = np.einsum("i,cib->cb", mass, state.x) / mass.sum()
-    d0 = state.x[:, -1, :] - state.x[:, 0, :]
     times, coms = [np.zeros(1)], [com0[None]]
-    period_time, headings, nodes = [0.0], [np.arctan2(d0[1], d0[0])], [state.x.copy()]
+    period_time, headings, nodes = [0.0], [heading_of(state.x[:, -1, :], state.x[:, 0, :])], [state.x.copy()]
     c_lat, c_vert = [], []
     off_ground = np.zeros(B, dtype=np.int64)
     reported = np.zeros(B, dtype=bool)

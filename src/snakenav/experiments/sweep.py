@@ -135,7 +135,7 @@ def sweep_friction(config: SweepConfig, friction: str, bar=None, index: np.ndarr
     a Ray task's share; each snake's sensors are seeded by its phase's index, as in the whole
     batch, and ``bar`` advances by the share's fraction of each period."""
     from ..config import FrictionMap  # noqa: PLC0415
-    from ..rod.model import Control, Ground, build_model, init_state  # noqa: PLC0415
+    from ..rod.model import Control, Ground, build_model, heading_of, init_state  # noqa: PLC0415
     from ..viewer.record import BodyRecorder, advance_recorded  # noqa: PLC0415
 
     phase = config.phase_values() if index is None else config.phase_values()[np.asarray(index)]
@@ -148,8 +148,7 @@ def sweep_friction(config: SweepConfig, friction: str, bar=None, index: np.ndarr
     control = Control(lift=np.full(K, float(config.lift)), phase=phase)
     mass = model.mass
     com0 = np.einsum("i,cib->cb", mass, state.x) / mass.sum()
-    d0 = state.x[:, -1, :] - state.x[:, 0, :]
-    H, headings, tracks, ends = [], [np.arctan2(d0[1], d0[0])], [com0[None]], [com0]
+    H, headings, tracks, ends = [], [heading_of(state.x[:, -1, :], state.x[:, 0, :])], [com0[None]], [com0]
     bodies = BodyRecorder(config.record_bodies, state.x) if config.record_bodies else None
     for p in range(config.periods):
         state, out, frames, offsets = advance_recorded(model, state, control, hz=config.record_bodies)
