@@ -177,9 +177,25 @@ def test_a_wall_facing_away_is_flagged_as_deep_penetration_not_crossed(tmp_path,
     nodes = np.load(out / "trajectories.npz")["nodes"]
     if facing == "away":
         assert row["finite"] == "False" and "deep penetration" in row["fail_reason"], row
+        assert "the body had reached the terrain's edge" not in row["fail_reason"], row  # 1 m from any edge
     else:
         assert row["finite"] == "True", row
         assert nodes[:, 0].max() < x + 0.01  # held at the wall
+
+
+def test_a_body_that_walks_off_a_meshs_edge_is_flagged_with_the_edge_named(tmp_path):
+    """Past a mesh's edge there is no ground: a snake crawling over it drops, is flagged (deep
+    penetration) and frozen, and its failure names the terrain's edge (summary.csv, stderr)."""
+    v, f = _floor(x0=-0.6, x1=0.6, y=0.6)
+    mesh = _obj(tmp_path / "small.obj", v, f)
+    out = tmp_path / "run"
+    assert main(["simulate", "--terrain", str(mesh), "--tail", "-0.55", "0", "--lift", "0", "--phase", "0.25",
+                 "--time", "8", "--out", str(out), "--no-progress"]) == 0
+    row = _summary(out)
+    assert row["finite"] == "False", row
+    assert "deep penetration" in row["fail_reason"] and "the body had reached the terrain's edge" in row["fail_reason"], row
+    nodes = np.load(out / "trajectories.npz")["nodes"][-1]
+    assert np.abs(nodes[:2]).max() > 0.6 - 0.02  # at the edge (0.6 m), or past it
 
 
 def test_latin1_ascii_stl_loads(tmp_path, capsys):
