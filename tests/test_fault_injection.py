@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from snakenav import runio
+from snakenav.rl.train import FINAL_MODEL
 
 KILLS = int(os.environ.get("SNAKENAV_FAULTS", "2"))
 TALLY: dict[str, int] = {}
@@ -37,7 +38,6 @@ COMMANDS = {
     "reach": ["reach", "--policy", "steer", "--grid", "4", "--time", "3", "--chunk", "3", "--no-progress"],
     "sweep": ["sweep", "--phases", "3", "--time", "2", "--window", "1", "--no-progress"],
 }
-FINAL = "model.zip"  # snakenav.rl.train.FINAL_MODEL
 RESULTS = {"reach": ["targets.csv", "summary.json", "reach.npz"], "sweep": ["sweep.csv", "calibration.json", "tracks.npz"]}
 
 
@@ -142,7 +142,7 @@ def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone
         assert _steps_checkpointed(out) >= done_before  # nothing already saved is lost
         # a kill while a checkpoint or the final model is written leaves its temporary
         # (`runio.temporary_path`; the resume removes it, below); nothing else may be left
-        _no_leftovers(out, allowed=("checkpoints/.step-", f".{FINAL}.tmp-") if rc is None else ())
+        _no_leftovers(out, allowed=("checkpoints/.step-", f".{FINAL_MODEL}.tmp-") if rc is None else ())
         if (out / "model.zip").is_file():
             break
     assert killed >= 1
@@ -210,17 +210,13 @@ def test_reach_chunks_and_trains_final_model_are_written_under_temporary_path_na
     import snakenav.rl.reach as reach_mod
 
     written = []
-    real_path_replace, real_os_replace = Path.replace, os.replace
+    real_replace = os.replace
 
-    def path_spy(self, target):
-        written.append((self.name, Path(target).name))
-        return real_path_replace(self, target)
-
-    def os_spy(src, dst, *a, **kw):
+    def spy(src, dst, *a, **kw):
         written.append((Path(src).name, Path(dst).name))
-        return real_os_replace(src, dst, *a, **kw)
+        return real_replace(src, dst, *a, **kw)
 
-    monkeypatch.setattr(Path, "replace", path_spy)
+    monkeypatch.setattr(os, "replace", spy)
     cfg = reach_mod.ReachConfig(policy="steer", grid=2, time=1.0, chunk=2, out=str(tmp_path / "r"), progress=False)
     reach_mod.run_reach(cfg)
     chunks = [(a, b) for a, b in written if b.startswith("chunk-")]
@@ -229,12 +225,10 @@ def test_reach_chunks_and_trains_final_model_are_written_under_temporary_path_na
 
     pytest.importorskip("stable_baselines3")
     from snakenav.rl.task import TaskSpec
-    from snakenav.rl.train import FINAL_MODEL, TrainConfig, run_train
+    from snakenav.rl.train import TrainConfig, run_train
 
-    assert FINAL == FINAL_MODEL
-    monkeypatch.setattr(os, "replace", os_spy)
     run_train(TrainConfig(total_steps=16, out=str(tmp_path / "t"), task=TaskSpec(time_limit=4.0), n_envs=2, n_steps=8,
                           batch_size=16, n_epochs=1, checkpoint_every=16, progress=False))
-    final = [(a, b) for a, b in written if b == FINAL]
-    assert final == [(f".{FINAL}.tmp-{os.getpid()}", FINAL)], final
+    final = [(a, b) for a, b in written if b == FINAL_MODEL]
+    assert final == [(f".{FINAL_MODEL}.tmp-{os.getpid()}", FINAL_MODEL)], final
     assert not [p for p in (tmp_path / "t").rglob("*") if ".tmp" in p.name]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import fcntl
 import io
+import contextlib
 import json
 import math
 import os
@@ -300,13 +301,24 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
+@contextlib.contextmanager
+def atomic_file(path: str | Path):
+    """``with atomic_file(path) as fh:`` writes ``path`` atomically: ``fh`` is the binary file
+    of its :func:`temporary_path`, renamed onto ``path`` when the block ends without an error (a
+    file handle, so that writers which add a suffix to a name, numpy's savez or SB3's save,
+    write exactly there)."""
     path = Path(path)
     tmp = temporary_path(path)
-    tmp.write_bytes(data)
+    with tmp.open("wb") as fh:
+        yield fh
     os.replace(tmp, path)
-    return path
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    with atomic_file(path) as fh:
+        fh.write(data)
+    return Path(path)
 
 
 # ---- limits: refuse runaway jobs up front --------------------------------------------------
@@ -468,4 +480,4 @@ __all__ = ["RunFolderExists", "RunFolderBusy", "InputError", "create_run_folder"
            "run_started", "run_started_all", "finish_run", "release_all", "restore_replaced", "run_is_complete", "read_marker", "write_marker",
            "atomic_write_text", "atomic_write_bytes", "open_resumable", "check_budget", "allow_large", "TooLarge", "write_config", "read_config", "write_npz",
            "write_csv", "read_csv", "git_commit", "package_version", "provenance",
-           "temporary_path"]
+           "temporary_path", "atomic_file"]

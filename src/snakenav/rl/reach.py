@@ -468,7 +468,7 @@ def _run_chunks(folder: Path, config: ReachConfig, controller, task: TaskSpec, s
     each finished chunk is saved as it comes in."""
     from tqdm import tqdm  # noqa: PLC0415
 
-    from ..runio import run_started, temporary_path  # noqa: PLC0415
+    from ..runio import atomic_file, run_started  # noqa: PLC0415
 
     M = targets.shape[1]
     starts = list(range(0, M, config.chunk))
@@ -476,10 +476,8 @@ def _run_chunks(folder: Path, config: ReachConfig, controller, task: TaskSpec, s
 
     def save(c: int, part: dict[str, np.ndarray]) -> None:
         path = folder / CHUNKS / f"chunk-{c:04d}.npz"
-        tmp = temporary_path(path)  # a file handle: numpy would append .npz to the temporary name
-        with tmp.open("wb") as fh:
+        with atomic_file(path) as fh:
             np.savez_compressed(fh, **part)
-        tmp.replace(path)
         run_started(folder)
         parts[c] = part
 

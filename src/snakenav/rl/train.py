@@ -379,13 +379,10 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
         model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False, progress_bar=False)
         _log_segment(folder, start, int(model.num_timesteps), time.perf_counter() - t0, final=True)
     save_checkpoint(folder, model, vec, venv)
-    from ..runio import temporary_path  # noqa: PLC0415
+    from ..runio import atomic_file, finish_run  # noqa: PLC0415
 
-    tmp = temporary_path(folder / FINAL_MODEL)  # a file handle: SB3 would append .zip to the temporary name
-    with tmp.open("wb") as fh:
+    with atomic_file(folder / FINAL_MODEL) as fh:
         model.save(fh)
-    os.replace(tmp, folder / FINAL_MODEL)
-    from ..runio import finish_run  # noqa: PLC0415
 
     finish_run(folder, "train")
     return folder
