@@ -237,6 +237,8 @@ def run_simulate(config: SimulateConfig) -> Path:
     c_lat, c_vert = [], []
     off_ground = np.zeros(B, dtype=np.int64)
     reported = np.zeros(B, dtype=bool)
+    edge_box = face_box(model)
+    at_edge = np.zeros(B, dtype=bool)  # flagged with the body at the terrain's edge (EDGE_NOTE)
     t = 0.0
     hz = config.record_bodies
     bodies = BodyRecorder(hz, state.x) if hz else None
@@ -258,10 +260,12 @@ def run_simulate(config: SimulateConfig) -> Path:
             c_lat.append(step.contact_lateral)
             c_vert.append(step.contact_vertical)
             off_ground += step.off_ground
-            edge = at_terrain_edge(model, step.x, 2.0 * spec.radius)
-            for b in np.flatnonzero(~step.finite & ~reported):
+            failed = np.flatnonzero(~step.finite & ~reported)
+            if failed.size:
+                at_edge[failed] = terrain_edge_reached(edge_box, step.x[:, :, failed], 2.0 * spec.radius)
+            for b in failed:
                 _report_failure(int(b), lift[b], phase[b], float(step.fail_time[b]),
-                                step.fail_reason[b] + (EDGE_NOTE if edge[b] else ""))
+                                step.fail_reason[b] + (EDGE_NOTE if at_edge[b] else ""))
                 reported[b] = True
             bar.update(duration)
 
@@ -282,8 +286,7 @@ def run_simulate(config: SimulateConfig) -> Path:
     along = disp[0] * np.cos(heading0) + disp[1] * np.sin(heading0)
     across = -disp[0] * np.sin(heading0) + disp[1] * np.cos(heading0)
     dh = heading[-1] - heading[0]
-    edge = at_terrain_edge(model, state.x, 2.0 * spec.radius)
-    reasons = [_reason(c) + (EDGE_NOTE if edge[b] and c else "") for b, c in enumerate(state.fail_code)]
+    reasons = [_reason(c) + (EDGE_NOTE if at_edge[b] else "") for b, c in enumerate(state.fail_code)]
     rows = [{
         "snake": b, "friction": ground_name, "lift": float(lift[b]), "phase": float(phase[b]),
         "com_dx": float(disp[0, b]), "com_dy": float(disp[1, b]), "com_dz": float(disp[2, b]),
@@ -354,15 +357,22 @@ def _reason(code) -> str:
 EDGE_NOTE = " (the body had reached the terrain's edge, past which there is no ground)"
 
 
-def at_terrain_edge(model, x, margin: float) -> np.ndarray:
-    """(B,) True where a snake's nodes x (3, n+1, B) reach within ``margin`` [m] of the edge of
-    the box that its mesh's faces cover, or past it (always False on the analytic plane): a flag
-    there is the body dropping over the edge, not a failure of the contact."""
+def face_box(model) -> tuple[float, float, float, float] | None:
+    """(xmin, xmax, ymin, ymax) [m] of the faces of the model's mesh (None on the analytic plane)."""
     mesh = model.ground.mesh
     if mesh is None:
-        return np.zeros(x.shape[-1], dtype=bool)
+        return None
     fd = mesh.face_data  # columns 12..15: each face's x and y extent (snakenav.ground.grid)
-    x0, x1, y0, y1 = float(fd[:, 12].min()), float(fd[:, 13].max()), float(fd[:, 14].min()), float(fd[:, 15].max())
+    return float(fd[:, 12].min()), float(fd[:, 13].max()), float(fd[:, 14].min()), float(fd[:, 15].max())
+
+
+def terrain_edge_reached(box, x, margin: float) -> np.ndarray:
+    """(B,) True where a snake's nodes x (3, n+1, B) reach within ``margin`` [m] of the edge of
+    the faces' ``box`` (:func:`face_box`), or past it (always False without a box): a flag there
+    is the body dropping over the edge, not a failure of the contact."""
+    if box is None:
+        return np.zeros(x.shape[-1], dtype=bool)
+    x0, x1, y0, y1 = box
     out = (x[0] < x0 + margin) | (x[0] > x1 - margin) | (x[1] < y0 + margin) | (x[1] > y1 - margin)
     return out.any(axis=0)
 
