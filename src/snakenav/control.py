@@ -40,7 +40,7 @@ import numpy as np
 from .sensing import gaussian
 
 __all__ = ["Sensed", "Decision", "Controller", "ActController", "PolicySwitch", "HeadRaising",
-           "LiftAmplification", "lift_amplification", "as_controller", "action_normals", "SWITCH_WARMUP",
+           "LiftAmplification", "lift_amplification", "head_raise_rule", "as_controller", "action_normals", "SWITCH_WARMUP",
            "SWITCH_HYSTERESIS", "SWITCH_DWELL", "PAPER_ZETA"]
 
 # The switch's defaults (docs/sensing.md, "The policy switch", gives the measurements behind them)
@@ -318,8 +318,17 @@ class HeadRaising(_Adaptation):
 
     def decide(self, sensed: Sensed) -> Decision:
         d = self.inner.decide(sensed)
-        on = self._on(sensed) & (np.asarray(sensed.H[0], dtype=np.float64) < self.threshold)
-        return Decision(d.actions, d.regime, d.active, on.astype(np.float64), d.lift_gain)
+        return Decision(d.actions, d.regime, d.active, head_raise_rule(sensed.H[0], sensed.step, self.threshold,
+                                                                       self.warmup), d.lift_gain)
+
+
+def head_raise_rule(H1, step, threshold: float, warmup: int = SWITCH_WARMUP) -> np.ndarray:
+    """The head-raising input h per snake (B,): 1.0 where the snake has run ``warmup`` periods
+    or more since its reset (``step``) and its H1 from the period before is below
+    ``threshold`` H_r, else 0.0.  :class:`HeadRaising` applies it around a controller, and
+    ``snakenav train --head-raising`` inside the training env (the same rule in both)."""
+    H1 = np.asarray(H1, dtype=np.float64)
+    return ((np.asarray(step) >= warmup) & (H1 < threshold)).astype(np.float64)
 
 
 # The paper's amplification factor (Figure 5c): zeta = 1 + scale / (sigma sqrt(2 pi)) exp(-2 (H1 - centre)^2 / sigma^2)

@@ -96,9 +96,13 @@ class SnakeVecEnv(BatchVecEnv):
     """B snakes as one SB3 ``VecEnv``: one engine call per step for the whole batch."""
 
     def __init__(self, n_envs: int, task: TaskSpec | None = None, snake=None, sensing=None, calibration=None,
-                 lanes: int | None = None, seed: int | None = None, friction_map=None, **task_fields):
+                 lanes: int | None = None, seed: int | None = None, friction_map=None, head_raising: bool = False,
+                 **task_fields):
         self.core = NavigationCore(n_envs, _task(task, task_fields), snake, sensing, calibration, lanes=lanes,
                                    friction_map=friction_map)
+        # the head-raising reflex in the loop (``snakenav train --head-raising``): the rule of
+        # ``reach --policy head-raising`` (snakenav.control.head_raise_rule) sets h every period
+        self.head_raising = bool(head_raising)
         self.render_mode = None
         super().__init__(n_envs, observation_space(), action_space())
         self._actions = None
@@ -141,8 +145,21 @@ class SnakeVecEnv(BatchVecEnv):
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
 
+    @property
+    def head_raise_threshold(self) -> float | None:
+        """H_r [N] of the head-raising reflex in the loop (the calibration's), None when it is off."""
+        return float(self.core.calibration.H_r) if self.head_raising else None
+
     def step_wait(self):
-        obs, reward, terminated, truncated, infos = self.core.step(self._actions)
+        head_raise = None
+        if self.head_raising:
+            from ..control import head_raise_rule  # noqa: PLC0415
+
+            head_raise = head_raise_rule(self.core.H[0], self.core.steps, self.head_raise_threshold)
+        obs, reward, terminated, truncated, infos = self.core.step(self._actions, head_raise=head_raise)
+        if head_raise is not None:
+            for b, info in enumerate(infos):
+                info["head_raise"] = float(head_raise[b])
         done = terminated | truncated
         finished = np.flatnonzero(done)
         for b in finished:

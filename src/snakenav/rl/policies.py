@@ -37,6 +37,20 @@ SWITCH = "switch"
 HEAD_RAISING = "head-raising"      # the paper's Figure 4: the anisotropic policy + head raising while H1 < H_r
 COMBINED = "combined"              # Figure 5c: the switch over (anisotropic + head raising, isotropic + lift amp.)
 ADAPTED = (HEAD_RAISING, COMBINED)
+
+
+def head_raising_inner(policy: str) -> str | None:
+    """The policy inside ``--policy head-raising`` (the shipped anisotropic one) or
+    ``--policy head-raising:POLICY`` (any policy: a name, a .zip or a training run folder, e.g.
+    one trained with ``snakenav train --head-raising``); None for any other policy."""
+    if policy == HEAD_RAISING:
+        return "anisotropic"
+    if not policy.startswith(HEAD_RAISING + ":"):
+        return None
+    inner = policy[len(HEAD_RAISING) + 1:].strip()
+    if not inner:
+        raise PolicyError(f"--policy head-raising:POLICY needs a policy after the colon, got {policy!r}")
+    return inner
 ACTION_MODES = ("mean", "sampled")
 
 
@@ -335,6 +349,25 @@ def load_combined(anisotropic: str = "anisotropic", isotropic: str = "isotropic"
     return sw
 
 
+def resolve_policy_path(name_or_file: str) -> Path:
+    """The PPO zip behind a shipped policy name, a policy file or a training run folder (its
+    ``model.zip``); PolicyError names what is missing."""
+    path = Path(name_or_file)
+    if path.is_dir():
+        if not (path / "model.zip").is_file():
+            ckpts = sorted(path.glob("checkpoints/step-*/model.zip"))
+            hint = f"; its newest checkpoint is {str(ckpts[-1])!r}" if ckpts else ""
+            raise PolicyError(f"run folder {str(path)!r} has no model.zip yet (training unfinished?){hint}")
+        return path / "model.zip"
+    if not path.exists() and path.suffix != ".zip":
+        shipped = shipped_policies()
+        if name_or_file in shipped:
+            return shipped_policy_path(name_or_file)
+        raise PolicyError(f"no policy {name_or_file!r}: not a file, and not a shipped policy "
+                          f"{list(shipped)} or baseline {list(BASELINES)}")
+    return path
+
+
 def load_controller(name_or_file: str, device: str = "cpu", actions: str | None = None, seed: int = 0,
                     clip_distance: bool = False, dwell: int | None = None):
     """A controller from a shipped name, a policy file, a run folder, a baseline name or
@@ -357,25 +390,13 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
                               f"give no --actions (or 'auto') with --policy {name_or_file}")
         load = load_switch if name_or_file == SWITCH else load_combined
         return load(seed=seed, clip_distance=clip_distance, **({} if dwell is None else {"dwell": dwell}))
-    if name_or_file == HEAD_RAISING:
+    inner = head_raising_inner(name_or_file)
+    if inner is not None:
         if actions is not None:
-            raise PolicyError("head-raising runs the anisotropic policy with its own action mode (mean); "
-                              "give no --actions (or 'auto') with --policy head-raising")
-        return load_head_raising(seed=seed, clip_distance=clip_distance)
-    path = Path(name_or_file)
-    if path.is_dir():
-        if not (path / "model.zip").is_file():
-            ckpts = sorted(path.glob("checkpoints/step-*/model.zip"))
-            hint = f"; its newest checkpoint is {str(ckpts[-1])!r}" if ckpts else ""
-            raise PolicyError(f"run folder {str(path)!r} has no model.zip yet (training unfinished?){hint}")
-        path = path / "model.zip"
-    elif not path.exists() and path.suffix != ".zip":
-        shipped = shipped_policies()
-        if name_or_file in shipped:
-            path = shipped_policy_path(name_or_file)
-        else:
-            raise PolicyError(f"no policy {name_or_file!r}: not a file, and not a shipped policy "
-                              f"{list(shipped)} or baseline {list(BASELINES)}")
+            raise PolicyError("head-raising runs its policy with the policy's own action mode; "
+                              f"give no --actions (or 'auto') with --policy {name_or_file}")
+        return load_head_raising(inner, seed=seed, clip_distance=clip_distance)
+    path = resolve_policy_path(name_or_file)
     model, meta = load_ppo(path, device=device)
     mode = actions or default_actions(meta)
     return PPOController(model, str(name_or_file), meta, path=path, deterministic=mode == "mean", seed=seed,
@@ -383,6 +404,6 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
 
 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_ppo",
-           "load_switch", "load_head_raising", "load_combined", "HEAD_RAISING", "COMBINED", "ADAPTED", "policy_task", "policy_snake", "SWITCH",
+           "load_switch", "load_head_raising", "head_raising_inner", "resolve_policy_path", "load_combined", "HEAD_RAISING", "COMBINED", "ADAPTED", "policy_task", "policy_snake", "SWITCH",
            "ACTION_MODES", "check_actions", "check_clip_distance", "default_actions",
            "shipped_policies", "shipped_policy_path", "policy_meta"]

@@ -22,13 +22,13 @@ from .env import BatchVecEnv, action_space, observation_space
 class EnvShard:
     """The state of one rollout actor: ``n`` slots of the whole env, a :class:`SnakeVecEnv`."""
 
-    def __init__(self, n_envs: int, task, snake, cpus: int):
+    def __init__(self, n_envs: int, task, snake, cpus: int, head_raising: bool = False):
         import numba  # noqa: PLC0415
 
         from .env import SnakeVecEnv  # noqa: PLC0415
 
         numba.set_num_threads(max(1, min(int(cpus), numba.config.NUMBA_NUM_THREADS)))
-        self.env = SnakeVecEnv(n_envs, task=task, snake=snake)
+        self.env = SnakeVecEnv(n_envs, task=task, snake=snake, head_raising=head_raising)
 
     def seed(self, seeds) -> None:
         self.env.core.seed(seeds)
@@ -58,7 +58,8 @@ class EnvShard:
 class RayVecEnv(BatchVecEnv):
     """``n_envs`` snakes in ``workers`` Ray actors, as one SB3 ``VecEnv`` (see the module docstring)."""
 
-    def __init__(self, cluster, n_envs: int, workers: int, task=None, snake=None, seed: int | None = None):
+    def __init__(self, cluster, n_envs: int, workers: int, task=None, snake=None, seed: int | None = None,
+                 head_raising: bool = False):
         if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= n_envs:
             raise ValueError(f"workers must be an int in [1, n_envs = {n_envs}], got {workers!r}")
         from ..sensing import FPFSpec  # noqa: PLC0415
@@ -67,7 +68,7 @@ class RayVecEnv(BatchVecEnv):
         self.sizes = [len(p) for p in np.array_split(np.arange(n_envs), workers)]
         self.offsets = np.concatenate([[0], np.cumsum(self.sizes)])
         shard = ray.remote(EnvShard).options(num_cpus=cluster.spec.cpus, max_restarts=0)
-        self.actors = [shard.remote(n, task, snake, cluster.spec.cpus) for n in self.sizes]
+        self.actors = [shard.remote(n, task, snake, cluster.spec.cpus, head_raising) for n in self.sizes]
         self.render_mode = None
         super().__init__(n_envs, observation_space(), action_space())
         self._pending_seed = seed

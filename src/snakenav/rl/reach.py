@@ -67,7 +67,8 @@ class ReachConfig:
         "shipped policy name, policy .zip, training run folder, the baseline 'steer', 'switch' (the paper's "
         "policy switch over the shipped anisotropic and isotropic policies), 'switch:ANISO,ISO' (the switch "
         "over two other policies), 'head-raising' (the anisotropic policy with head raising while H1 < H_r, "
-        "Figure 4) or 'combined' (the switch with head raising and lift amplification, Figure 5c)",
+        "Figure 4), 'head-raising:POLICY' (another policy with it, e.g. one trained with train --head-raising) "
+        "or 'combined' (the switch with head raising and lift amplification, Figure 5c)",
         metavar="NAME_OR_FILE"))
     friction: str | None = field(default=None, metadata=_opt(
         "ground: friction preset or court (default: the policy's training ground)", metavar="PRESET"))
@@ -145,12 +146,12 @@ class ReachConfig:
         if self.time is not None and (isinstance(self.time, bool) or not isinstance(self.time, (int, float))
                                       or not math.isfinite(self.time) or self.time <= 0):
             raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
-        from .policies import check_clip_distance  # noqa: PLC0415
+        from .policies import check_clip_distance, head_raising_inner  # noqa: PLC0415
 
         check_clip_distance(self.policy, self.clip_distance)
         switching = switch_parts(self.policy) is not None or self.policy == "combined"
         given = [n for n in ("hysteresis", "dwell", "warmup") if getattr(self, n) is not None
-                 and not (switching or (n == "warmup" and self.policy == "head-raising"))]
+                 and not (switching or (n == "warmup" and head_raising_inner(self.policy) is not None))]
         if self.policy != "combined":
             off = [n for n in ("head_raising", "lift_amplification") if not getattr(self, n)]
             if off:
@@ -373,7 +374,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     """Run the test of ``config`` (or of the given ``controller`` object); returns the folder."""
     from ..cluster import cluster_session  # noqa: PLC0415
     from ..runio import check_budget, finish_run, open_resumable, out_path  # noqa: PLC0415
-    from .policies import PolicyError, load_controller  # noqa: PLC0415
+    from .policies import PolicyError, head_raising_inner, load_controller  # noqa: PLC0415
 
     from dataclasses import replace  # noqa: PLC0415
 
@@ -388,7 +389,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
             opts = {k: getattr(config, k) for k in ("hysteresis", "dwell", "warmup") if getattr(config, k) is not None}
             controller = load_switch(*parts, seed=config.seed, clip_distance=config.clip_distance, **opts)
             digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
-        elif config.policy in ("head-raising", "combined"):
+        elif config.policy == "combined" or head_raising_inner(config.policy) is not None:
             from .policies import load_combined, load_head_raising  # noqa: PLC0415
             if config.actions != "auto":
                 raise PolicyError(f"--policy {config.policy} runs each policy with its own default action mode "
@@ -400,7 +401,8 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
                                            clip_distance=config.clip_distance, **opts)
                 digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
             else:
-                controller = load_head_raising(seed=config.seed, clip_distance=config.clip_distance, **opts)
+                controller = load_head_raising(head_raising_inner(config.policy), seed=config.seed,
+                                               clip_distance=config.clip_distance, **opts)
                 digest = _file_digest(controller.path)
         else:
             controller = load_controller(config.policy, actions=None if config.actions == "auto" else config.actions,

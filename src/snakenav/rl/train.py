@@ -114,6 +114,14 @@ class TrainConfig:
     workers: int = field(default=1, metadata=_opt(
         "with --ray: Ray actors that step the n_envs snakes in shards (rollouts in parallel; the learner stays "
         "here)", metavar="K"))
+    head_raising: bool = field(default=False, metadata=_opt(
+        "train with the head-raising reflex in the loop: h = 1 (the engine's head-raising input) in every "
+        "period whose H1 from the period before is below the calibration's H_r, after the 8-period warm-up, the "
+        "rule of 'reach --policy head-raising' (Figure 4c)"))
+    init_policy: str | None = field(default=None, metadata=_opt(
+        "start from this PPO policy's weights instead of random ones (a fine-tuning): a shipped name, a policy "
+        ".zip or a training run folder; its --net-arch must match (its log std replaces --log-std-init)",
+        metavar="POLICY"))
     task: TaskSpec = field(default_factory=TaskSpec)
     snake: SnakeSpec = field(default_factory=SnakeSpec)
     ray: RaySpec = field(default_factory=RaySpec)
@@ -253,6 +261,7 @@ class _Progress:
                 self.folder, self.total, self.every, self.vec, self.venv = folder, total, every, vec, venv
                 self.show, self.bar, self.t0, self.s0 = show, None, 0.0, 0
                 self.next_ckpt = 0
+                self.raised = self.stepped = 0  # --head-raising: periods with the head raised, periods, per rollout
 
             def _on_training_start(self):
                 from tqdm import tqdm  # noqa: PLC0415
@@ -265,6 +274,9 @@ class _Progress:
 
             def _on_step(self):
                 n = self.model.num_timesteps
+                h = [info["head_raise"] for info in self.locals.get("infos") or () if "head_raise" in info]
+                self.stepped += len(h)
+                self.raised += sum(1 for v in h if v > 0.0)
                 if self.bar is not None:
                     self.bar.update(n - self.bar.n)
                     buf = self.model.ep_info_buffer
@@ -289,6 +301,9 @@ class _Progress:
                 buf = self.model.ep_info_buffer
                 if buf:
                     self.logger.record("rollout/success_rate", float(np.mean([e.get("success", 0) for e in buf])))
+                if self.stepped:  # --head-raising: the share of this rollout's periods with the head raised
+                    self.logger.record("rollout/head_raised_fraction", self.raised / self.stepped)
+                self.raised = self.stepped = 0
 
             def _on_training_end(self):
                 if self.bar is not None:
@@ -302,10 +317,12 @@ def _make_venv(config: TrainConfig, cluster=None):
     if cluster is None:
         from .env import SnakeVecEnv  # noqa: PLC0415
 
-        return SnakeVecEnv(config.n_envs, task=config.task, snake=config.snake, seed=config.seed)
+        return SnakeVecEnv(config.n_envs, task=config.task, snake=config.snake, seed=config.seed,
+                           head_raising=config.head_raising)
     from .ray_env import RayVecEnv  # noqa: PLC0415
 
-    return RayVecEnv(cluster, config.n_envs, config.workers, task=config.task, snake=config.snake, seed=config.seed)
+    return RayVecEnv(cluster, config.n_envs, config.workers, task=config.task, snake=config.snake, seed=config.seed,
+                     head_raising=config.head_raising)
 
 
 def _build(config: TrainConfig, folder: Path, cluster=None):
@@ -329,11 +346,46 @@ def _build(config: TrainConfig, folder: Path, cluster=None):
         vf_coef=config.vf_coef, max_grad_norm=config.max_grad_norm, target_kl=config.target_kl,
         policy_kwargs={"net_arch": list(config.net_arch), "log_std_init": config.log_std_init},
         seed=config.seed, device="cpu", verbose=0)
-    model.snakenav_meta = policy_meta(config.task.to_dict(), {"snake": config.snake.to_dict(),
-                                                              "sensing": asdict(venv.sensing),
-                                                              "trained_with": "snakenav train"})
+    extra = {"snake": config.snake.to_dict(), "sensing": asdict(venv.sensing), "trained_with": "snakenav train"}
+    if config.head_raising:
+        extra["head_raising"] = head_raising_meta(config)
+    if config.init_policy:
+        extra["init_policy"] = init_from(model, config)
+    model.snakenav_meta = policy_meta(config.task.to_dict(), extra)
     model.set_logger(_logger(folder, 0))
     return model, vec, venv
+
+
+def head_raising_meta(config: TrainConfig) -> dict[str, Any]:
+    """What the policy card records of the head-raising reflex trained with: H_r, the warm-up."""
+    from ..calibration import load_calibration  # noqa: PLC0415
+    from ..control import SWITCH_WARMUP  # noqa: PLC0415
+    from ..sensing import FPFSpec  # noqa: PLC0415
+
+    cal = load_calibration(snake=config.snake, sensing=FPFSpec())
+    return {"kind": "head-raising", "threshold_H_r_N": float(cal.H_r), "warmup_periods": SWITCH_WARMUP}
+
+
+def init_from(model, config: TrainConfig) -> dict[str, Any]:
+    """Copy the weights (and the log std) of ``config.init_policy`` into ``model``'s policy;
+    a :class:`~snakenav.rl.policies.PolicyError` names the first layer whose shape differs."""
+    import hashlib  # noqa: PLC0415
+
+    from .policies import PolicyError, load_ppo, resolve_policy_path  # noqa: PLC0415
+
+    path = resolve_policy_path(config.init_policy)
+    source, meta = load_ppo(path)
+    have, want = model.policy.state_dict(), source.policy.state_dict()
+    for key in [*want, *(k for k in have if k not in want)]:  # the network's order: the first layer that differs
+        if key not in have or key not in want or tuple(have[key].shape) != tuple(want[key].shape):
+            shape = lambda d: tuple(d[key].shape) if key in d else "absent"  # noqa: E731
+            raise PolicyError(f"--init-policy {config.init_policy!r} has another network: layer {key!r} is "
+                              f"{shape(want)} there and {shape(have)} with --net-arch "
+                              f"{' '.join(map(str, config.net_arch))}; give its --net-arch")
+    model.policy.load_state_dict(want)
+    return {"source": str(config.init_policy), "path": str(path),
+            "sha256_16": hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16],
+            "task": dict((meta or {}).get("task", {}))}
 
 
 def _logger(folder: Path, start: int):
