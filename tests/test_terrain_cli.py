@@ -40,7 +40,47 @@ def test_generate_writes_obj_with_material_groups(asphalt, tmp_path):
     again = tmp_path / "again.obj"
     cli.main(["terrain", "generate", "asphalt", "--seed", "3", "--size", "2", "--resolution", "0.02",
               "--out", str(again)])
-    assert again.read_bytes().splitlines()[2:] == asphalt.read_bytes().splitlines()[2:]
+    def body(path):  # all but the mtllib line, which names the file
+        return [line for line in path.read_bytes().splitlines() if not line.startswith(b"mtllib")]
+
+    assert body(again) == body(asphalt)
+
+
+def test_generator_parameters_from_the_command_line(tmp_path):
+    """--param sets the generator's own parameters, lengths in m or in R / L: no bumps, cracks or
+    texture leave the patch flat; one bump of 2 R (one sigma 3 R) on it rises 2 R."""
+    from snakenav.experiments.terrain import L, R, generator_params
+
+    base = ["terrain", "generate", "asphalt", "--seed", "2", "--size", "0.4", "--resolution", "0.01"]
+    flat, one = tmp_path / "flat.obj", tmp_path / "one.obj"
+    assert cli.main([*base, "--out", str(flat), "--param", "bump_density=0", "n_cracks=0", "roughness=0"]) == 0
+    assert np.all(load_mesh(flat).vertices[:, 2] == 0.0)
+    assert cli.main([*base, "--out", str(one), "--param", "bump_density=6.25", "n_cracks=0", "roughness=0",
+                     "bump_height=2R,2R", "bump_width=3R,3R"]) == 0  # 6.25 per m^2 on 0.16 m^2: one bump
+    z = load_mesh(one).vertices[:, 2]
+    assert 1.9 * R < z.max() <= 2 * R + 1e-12 and z.min() >= 0.0
+    assert ("# made by: snakenav terrain generate asphalt --seed 2 --size 0.4 --resolution 0.01 --param "
+            "bump_density=6.25 n_cracks=0") in one.read_text()[:400]  # the header records how it was made
+    assert generator_params("gravel-sand", ["basin_radius=2.5L"]) == {"basin_radius": pytest.approx(2.5 * L)}
+
+
+@pytest.mark.parametrize("param, message", [
+    ("bump_heigth=1R,2R", "has no parameter 'bump_heigth'; its parameters: bump_density, bump_height"),
+    ("bump_height=2R", "bump_height takes 2 values LO,HI"),
+    ("bump_height=3R,1R", "needs LO <= HI"),
+    ("n_cracks=2.5", "n_cracks is a count"),
+    ("crack_depth=deepR", "'deepR' is not a number"),
+    ("crack_depth=-1R", "crack_depth must be >= 0"),
+    ("crack_depth", "give NAME=VALUE"),
+])
+def test_bad_generator_parameters_are_named(tmp_path, capsys, param, message):
+    out = tmp_path / "never.obj"
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["terrain", "generate", "asphalt", "--size", "0.4", "--out", str(out), "--param", param])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err, err
+    assert not out.exists()
 
 
 def test_info_json_keys(asphalt, capsys):

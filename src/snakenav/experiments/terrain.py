@@ -65,11 +65,16 @@ class GenerateConfig:
     resolution: float | None = field(default=None, metadata=_opt(
         "grid spacing [m] (default: the generator's: asphalt R, gravel-sand and mars 1.5 R)",
         metavar="M"))
+    param: tuple[str, ...] = field(default=(), metadata=_opt(
+        "generator parameters NAME=VALUE (a pair: NAME=LO,HI), lengths in m or with the suffix R or L "
+        "(the snake's radius and length), e.g. asphalt bump_height=1R,3R crack_depth=1.5R n_cracks=20; "
+        "the names are the generator function's (snakenav.ground.generators)", metavar="NAME=VALUE"))
     overwrite: bool = field(default=False, metadata=_opt("replace an existing output file"))
 
     def __post_init__(self) -> None:
         if self.name not in GENERATOR_NAMES:
             raise ValueError(f"unknown terrain generator {self.name!r}; choose from {list(GENERATOR_NAMES)}")
+        generator_params(self.name, self.param)  # names the first bad one
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise ValueError(f"seed must be an int >= 0, got {self.seed!r}")
         for name in ("size", "resolution"):
@@ -83,13 +88,74 @@ class GenerateConfig:
         return Path(self.out or f"{self.name}-seed{self.seed}.obj")
 
 
-def generate_terrain(name: str, seed: int, size: float | None = None, resolution: float | None = None):
-    """The :class:`TriangleMesh` of generator ``name`` (generator defaults where None)."""
+def _generator(name: str):
     from ..ground import generators  # noqa: PLC0415
 
-    fn = {"asphalt": generators.asphalt, "gravel-sand": generators.gravel_sand,
-          "mars": generators.mars}[name]
+    return {"asphalt": generators.asphalt, "gravel-sand": generators.gravel_sand, "mars": generators.mars}[name]
+
+
+def _length(text: str, where: str) -> float:
+    """A number, or a number with the suffix R or L (times the snake's radius or length)."""
+    unit = {"R": R, "L": L}.get(text[-1:].upper(), 1.0) if text else 1.0
+    body = text[:-1] if unit != 1.0 else text
+    try:
+        value = float(body) * unit
+    except ValueError:
+        raise ValueError(f"{where}: {text!r} is not a number (optionally with the suffix R or L)") from None
+    if not np.isfinite(value):
+        raise ValueError(f"{where}: {text!r} is not finite")
+    return value
+
+
+def generator_params(name: str, params) -> dict[str, Any]:
+    """``--param NAME=VALUE`` items as keyword arguments of generator ``name``: the names are its
+    function's parameters (not seed, size, resolution: their own options), a value has the
+    default's form (one number, a LO,HI pair, an integer count). ValueError names the bad item."""
+    import inspect  # noqa: PLC0415
+
+    sig = inspect.signature(_generator(name)).parameters
+    known = [k for k in sig if k not in ("seed", "size", "resolution")]
+    out: dict[str, Any] = {}
+    for item in params:
+        key, eq, text = str(item).partition("=")
+        key = key.strip().replace("-", "_")
+        if not eq or not key or not text.strip():
+            raise ValueError(f"--param {item!r}: give NAME=VALUE (the {name} generator's names: {', '.join(known)})")
+        if key not in known:
+            raise ValueError(f"--param {item!r}: the {name} generator has no parameter {key!r}; "
+                             f"its parameters: {', '.join(known)}")
+        default = sig[key].default
+        parts = [t.strip() for t in text.split(",")]
+        if isinstance(default, bool) or not isinstance(default, (int, float, tuple)):
+            raise ValueError(f"--param {item!r}: {key} cannot be set from the command line")
+        if isinstance(default, tuple):
+            if len(parts) != len(default):
+                raise ValueError(f"--param {item!r}: {key} takes {len(default)} values LO,HI")
+            value = tuple(_length(t, f"--param {item!r}") for t in parts)
+            if value[0] > value[1]:
+                raise ValueError(f"--param {item!r}: {key} needs LO <= HI")
+        elif len(parts) != 1:
+            raise ValueError(f"--param {item!r}: {key} takes one value")
+        elif isinstance(default, int):
+            try:
+                value = int(parts[0])
+            except ValueError:
+                raise ValueError(f"--param {item!r}: {key} is a count, give an integer") from None
+        else:
+            value = _length(parts[0], f"--param {item!r}")
+        if (min(value) if isinstance(value, tuple) else value) < 0:
+            raise ValueError(f"--param {item!r}: {key} must be >= 0")
+        out[key] = value
+    return out
+
+
+def generate_terrain(name: str, seed: int, size: float | None = None, resolution: float | None = None,
+                     params: dict[str, Any] | None = None):
+    """The :class:`TriangleMesh` of generator ``name`` (generator defaults where None), with
+    ``params`` (keyword arguments of the generator, :func:`generator_params`) on top."""
+    fn = _generator(name)
     kw = {k: v for k, v in (("size", size), ("resolution", resolution)) if v is not None}
+    kw.update(params or {})
     if name == "gravel-sand" and size is not None:
         # the sandy basin and the hills scale with a small court so that it keeps its rim
         kw.setdefault("basin_radius", min(3 * L, 0.3 * size))
@@ -101,10 +167,7 @@ def generator_cells(name: str, size: float | None, resolution: float | None) -> 
     """Grid cells (size / resolution)^2 of a generator run, its defaults where None."""
     import inspect  # noqa: PLC0415
 
-    from ..ground import generators  # noqa: PLC0415
-
-    fn = {"asphalt": generators.asphalt, "gravel-sand": generators.gravel_sand, "mars": generators.mars}[name]
-    params = inspect.signature(fn).parameters
+    params = inspect.signature(_generator(name)).parameters
     size = size if size is not None else params["size"].default
     resolution = resolution if resolution is not None else params["resolution"].default
     return (float(size) / float(resolution) + 1.0) ** 2
@@ -123,11 +186,15 @@ def run_generate(config: GenerateConfig) -> Path:
     if path.exists() and not config.overwrite:
         raise InputError(f"{str(path)!r} exists; pass --overwrite to replace it")
     try:
-        mesh = generate_terrain(config.name, config.seed, config.size, config.resolution)
+        mesh = generate_terrain(config.name, config.seed, config.size, config.resolution,
+                                generator_params(config.name, config.param))
     except ValueError as exc:
         raise InputError(f"cannot generate {config.name}: {exc}") from None
     path.parent.mkdir(parents=True, exist_ok=True)
-    save_obj(mesh, path, mtllib=True)
+    made = [f"snakenav terrain generate {config.name} --seed {config.seed}"]
+    made += [f"--{k} {getattr(config, k):g}" for k in ("size", "resolution") if getattr(config, k) is not None]
+    made += ["--param " + " ".join(config.param)] if config.param else []
+    save_obj(mesh, path, mtllib=True, comment="made by: " + " ".join(made))
     lo, hi = mesh.bounds
     print(f"{path}: {config.name} seed {config.seed}, {mesh.n_faces} faces, "
           f"{(hi[0] - lo[0]) / L:.3g} L x {(hi[1] - lo[1]) / L:.3g} L, relief {(hi[2] - lo[2]) / R:.3g} R, "

@@ -574,14 +574,17 @@ def load_mesh(
     )
 
 
-def save_obj(mesh: TriangleMesh, path, mtllib: bool = False) -> None:
+def save_obj(mesh: TriangleMesh, path, mtllib: bool = False, comment: str | None = None) -> None:
     """Write `mesh` as OBJ, one `usemtl <class name>` each time the class changes (face order kept).
 
     Coordinates are written with 17 significant digits, so `load_mesh(path)` reads the same
-    vertices, faces and classes back. With mtllib=True a companion .mtl file is written.
+    vertices, faces and classes back. With mtllib=True a companion .mtl file is written;
+    `comment` (one line, e.g. the command that made the mesh) goes in the header.
     """
     path = os.fspath(path)
     lines = ["# snakenav terrain: Z up, metres; usemtl names are friction classes"]
+    if comment:
+        lines.append("# " + " ".join(str(comment).split()))
     if mtllib:
         mtl = os.path.splitext(path)[0] + ".mtl"
         lines.append(f"mtllib {os.path.basename(mtl)}")
