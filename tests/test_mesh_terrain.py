@@ -464,13 +464,14 @@ def test_generators_are_deterministic(gen, kw):
     assert np.all(a.face_normals()[:, 2] > 0)
 
 
-def test_asphalt_is_mostly_flat_with_bumps_and_cracks():
-    m = asphalt(3, size=2.0)
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_asphalt_is_mostly_flat_with_bumps_and_cracks(seed):
+    m = asphalt(seed, size=2.0, n_cracks=3)  # the default's crack density (30 on 64 m^2) on 4 m^2
     z, x, _ = heights_on_grid(m)
     med = np.median(z)
-    assert np.mean(np.abs(z - med) <= R) >= 0.9
-    assert z.max() > med + 0.6 * R  # bumps of order R
-    assert z.min() < med - 0.35 * R  # cracks about R/2 deep
+    assert np.mean(np.abs(z - med) <= R) >= 0.88
+    assert z.max() > med + 2.0 * R  # bumps of 1-3 R
+    assert med - 2.0 * R < z.min() < med - 1.2 * R  # cracks 1.5 R deep
     cracked = z < med - 0.25 * R
     assert 0.001 < cracked.mean() < 0.05  # narrow grooves
     assert m.class_names == ("anisotropic",)
@@ -721,13 +722,13 @@ def test_elevation_statistics_measure_the_generators_features():
         return build_grid(mesh)
 
     st = elevation_statistics(build_mesh_ground(asphalt(3, size=2.0, n_cracks=3)), R)
-    assert st["fraction_within_1R"] >= 0.9  # "predominantly flat"
-    assert 1.0 < st["height_range_R"] < 4.0
+    assert st["fraction_within_1R"] >= 0.88  # "predominantly flat"
+    assert 3.0 < st["height_range_R"] < 8.0
     b, c = st["bumps"], st["cracks"]
-    assert b["count"] >= 10 and 0.5 <= b["height_R"]["max"] <= 2.0  # bumps of 0.3..1.2 R (overlaps add up)
+    assert b["count"] >= 10 and 2.0 <= b["height_R"]["max"] <= 5.0  # bumps of 1..3 R (overlaps add up)
     assert 2.0 <= b["diameter_R"]["median"] <= 20.0
-    assert c["count"] >= 1 and 0.3 <= c["depth_R"]["max"] <= 0.8  # cracks R/2 deep
-    assert c["width_R"]["median"] < 3.0 and c["length_R"]["max"] > 30.0  # narrow and long (1-3 L = 89-267 R)
+    assert c["count"] >= 1 and 1.2 <= c["depth_R"]["max"] <= 2.0  # cracks 1.5 R deep
+    assert c["width_R"]["median"] < 4.0 and c["length_R"]["max"] > 30.0  # narrow and long (1-3 L = 89-267 R)
     assert "boundaries" not in st  # one material
     gs = elevation_statistics(build_mesh_ground(gravel_sand(11, size=5 * L, resolution=2 * R, basin_radius=1.5 * L)),
                               R)

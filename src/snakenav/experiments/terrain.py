@@ -52,7 +52,7 @@ class GenerateConfig:
     """``snakenav terrain generate NAME``: a seeded terrain written as OBJ with material groups."""
 
     name: str = field(default="asphalt", metadata=_opt(
-        "generator: asphalt (flat, anisotropic, bumps and cracks of the snake's radius), "
+        "generator: asphalt (mostly flat, anisotropic, bumps of 1-3 R and cracks 1.5 R deep), "
         "gravel-sand (gravel with a sandy basin and rim cliffs), mars (rough field with rocks)",
         choices=GENERATOR_NAMES, positional=True, metavar="NAME"))
     seed: int = field(default=0, metadata=_opt("random seed"))
