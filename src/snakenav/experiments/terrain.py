@@ -68,7 +68,8 @@ class GenerateConfig:
     param: tuple[str, ...] = field(default=(), metadata=_opt(
         "generator parameters NAME=VALUE (a pair: NAME=LO,HI), lengths in m or with the suffix R or L "
         "(the snake's radius and length), e.g. asphalt bump_height=1R,3R crack_depth=1.5R n_cracks=20; "
-        "the names are the generator function's (snakenav.ground.generators)", metavar="NAME=VALUE"))
+        "the names are the generator function's (snakenav.ground.generators) (default: none, the generator's "
+        "defaults)", metavar="NAME=VALUE"))
     overwrite: bool = field(default=False, metadata=_opt("replace an existing output file"))
 
     def __post_init__(self) -> None:
