@@ -305,6 +305,48 @@ def test_calibrate_and_sensing_check_tiny(tmp_path, capsys):
         main(["calibrate", "--accuracy-floor", "1.5", "--out", str(tmp_path / "y"), "--no-progress"])
 
 
+def test_closed_loop_start_modes_drive_the_warmup_as_the_switch_does():
+    """start="switch": the isotropic policy's snakes are driven by the anisotropic policy (the
+    switch's initial one) for the warm-up, so their H1 equals the anisotropic pair's bit for bit
+    there (same targets, sensors and episode seeds) and departs once the isotropic policy takes
+    over; start="own" drives them with the isotropic policy from the start."""
+    from snakenav.calibration import load_calibration
+    from snakenav.experiments.sensing_check import SWITCH_INITIAL, ClosedLoopSpec, navigate_h1
+
+    assert _switch().describe()["initial"] == SWITCH_INITIAL  # the switch's default initial policy
+    cal = load_calibration()
+    for sensor_seed in (0, 3):
+        kw = dict(ground="anisotropic", sensor_seed=sensor_seed, n=2, periods=5, target_seed0=2000, calibration=cal,
+                  warmup=3)
+        aniso = navigate_h1("anisotropic", start="switch", **kw)
+        assert np.array_equal(aniso, navigate_h1("anisotropic", start="own", **kw))  # its own initial policy
+        switched = navigate_h1("isotropic", start="switch", **kw)
+        own = navigate_h1("isotropic", start="own", **kw)
+        assert np.array_equal(switched[:3], aniso[:3])
+        assert not np.array_equal(switched[3:], aniso[3:])
+        assert not np.allclose(own[:3], aniso[:3])
+    with pytest.raises(ValueError, match="start must be one of"):
+        ClosedLoopSpec(start="cold")
+    with pytest.raises(ValueError, match="'cold'"):
+        navigate_h1("isotropic", "anisotropic", 0, 1, 2, 2000, cal, start="cold")
+
+
+def test_measured_h1_of_a_run_before_the_start_mode_reads_as_own_starts(tmp_path):
+    """A calibrate run folder written before ClosedLoopSpec.start existed measured own starts."""
+    from snakenav.experiments.sensing_check import GROUNDS, POLICIES, _measured_h1, _policy_digests
+
+    h1 = {f"{p}__{g}": np.full((1, 3, 1), 0.3) for p in POLICIES for g in GROUNDS}
+    np.savez_compressed(tmp_path / "h1.npz", **h1)
+    block = {"policies": _policy_digests(), "measure": {"seeds": 1, "targets": 1, "periods": 3, "warmup": 1},
+             "wall_time_s": 1.0}
+    (tmp_path / "thresholds.json").write_text(json.dumps(block))
+    _, spec, _ = _measured_h1(str(tmp_path))
+    assert spec.start == "own" and spec.warmup == 1
+    block["measure"]["start"] = "switch"
+    (tmp_path / "thresholds.json").write_text(json.dumps(block))
+    assert _measured_h1(str(tmp_path))[1].start == "switch"
+
+
 def test_train_on_a_court_with_start_pose_and_target_square(tmp_path):
     from snakenav.rl.policies import load_controller as load
     from snakenav.rl.train import TrainConfig, run_train

@@ -8,7 +8,11 @@ phase every period.  Both commands run, for every shipped policy (``anisotropic`
 towards random targets of the policy's training square (a snake that reaches its target gets
 a new one and goes on: rod and sensors are not reset), once per sensor seed (the FPFSpec seed
 0 .. ``--seeds`` - 1).  The first ``--warmup`` periods after the start are left out: the filter
-starts from zero weights and needs them to settle (docs/sensing.md).
+starts from zero weights and needs them to settle (docs/sensing.md).  With ``--start switch``
+(the default since 2026-12-22) those periods are driven as the policy switch drives them, by its
+initial policy (anisotropic), and the measured policy takes over after them; ``--start own``
+drives every period with the measured policy (a cold filter under the isotropic gait on
+anisotropic ground settles over ~15 periods, a case the switch never runs).
 
 * ``snakenav calibrate --out DIR`` derives the thresholds from these H1 values and writes
   ``DIR/calibration.json``: the remap of the given sweep calibration (default: the shipped one)
@@ -60,6 +64,8 @@ CHECK_TARGETS = 2000  # the check's: 2000 + k (other targets than the calibratio
 PERCENTILE = 5.0  # H_r: 5th percentile of anisotropic H1; H_i: 95th of isotropic H1
 GRID_STEP = 5e-4  # N, the H_s search grid
 ACCURACY_FLOOR = 0.98  # H_s: the highest threshold whose worst-case accuracy stays above this
+START_MODES = ("switch", "own")  # ClosedLoopSpec.start: who drives the warm-up periods
+SWITCH_INITIAL = "anisotropic"  # the policy the switch starts every snake with (control.PolicySwitch)
 
 
 def _opt(help: str, **kw) -> dict[str, Any]:
@@ -81,6 +87,10 @@ class ClosedLoopSpec:
     periods: int = field(default=40, metadata=_opt("periods each snake navigates", metavar="P"))
     warmup: int = field(default=8, metadata=_opt("first periods after the start left out (the filter settles)",
                                                  metavar="W"))
+    start: str = field(default="switch", metadata=_opt(
+        "who drives the warm-up: 'switch' (the switch's initial policy, anisotropic, as the switch starts every "
+        "snake) or 'own' (the policy measured, from a cold filter; the only mode until 2026-12-22)",
+        choices=START_MODES))
 
     def __post_init__(self) -> None:
         _int_at_least("seeds", self.seeds, 1)
@@ -89,19 +99,27 @@ class ClosedLoopSpec:
         _int_at_least("warmup", self.warmup, 0)
         if self.warmup >= self.periods:
             raise ValueError(f"warmup ({self.warmup}) must be shorter than periods ({self.periods})")
+        if self.start not in START_MODES:
+            raise ValueError(f"start must be one of {list(START_MODES)}, got {self.start!r}")
 
 
 def navigate_h1(policy: str, ground: str, sensor_seed: int, n: int, periods: int, target_seed0: int,
-                calibration=None) -> np.ndarray:
+                calibration=None, warmup: int = 0, start: str = "own") -> np.ndarray:
     """H1 per period (periods, n) [N] of ``n`` snakes driven by ``policy`` on the homogeneous
-    ``ground`` towards random targets (new ones on arrival), sensors seeded ``sensor_seed``;
-    NaN after a snake failed."""
+    ``ground`` towards random targets of ``policy``'s task (new ones on arrival), sensors seeded
+    ``sensor_seed``; NaN after a snake failed.  ``start="switch"``: the first ``warmup`` periods
+    are driven by the switch's initial policy (``SWITCH_INITIAL``, with its own remap and action
+    mode), as :class:`snakenav.control.PolicySwitch` starts every snake, and ``policy`` takes
+    over from the filter state that leaves; ``"own"``: ``policy`` drives from the start."""
+    if start not in START_MODES:
+        raise ValueError(f"start must be one of {list(START_MODES)}, got {start!r}")
     from ..rl.policies import load_controller, policy_snake, policy_task  # noqa: PLC0415
     from ..rl.reach import sensed_of  # noqa: PLC0415
     from ..rl.task import NavigationCore  # noqa: PLC0415
     from ..sensing import FPFSpec  # noqa: PLC0415
 
     ctrl = load_controller(policy, seed=sensor_seed)
+    warm = ctrl if start == "own" or policy == SWITCH_INITIAL else load_controller(SWITCH_INITIAL, seed=sensor_seed)
     task = replace(policy_task(ctrl.meta), friction=ground, remap=policy_task(ctrl.meta).remap_regime,
                    time_limit=float(periods))
     snake = policy_snake(ctrl.meta)
@@ -110,10 +128,12 @@ def navigate_h1(policy: str, ground: str, sensor_seed: int, n: int, periods: int
     core.seed(target_seed0 + np.arange(n))
     obs = core.reset()
     ctrl.start(n)
+    if warm is not ctrl:
+        warm.start(n)
     out = np.full((periods, n), np.nan)
     dead = np.zeros(n, bool)
     for k in range(periods):
-        dec = ctrl.decide(sensed_of(core, obs))
+        dec = (warm if k < warmup else ctrl).decide(sensed_of(core, obs))
         obs, _, term, _, infos = core.step(dec.actions, regime=dec.regime)
         dead |= np.array([i["failed"] for i in infos])
         out[k] = np.where(dead, np.nan, core.H[0])
@@ -131,7 +151,7 @@ def closed_loop_h1(spec: ClosedLoopSpec, target_seed0: int, calibration=None, ba
             per_seed = []
             for s in range(spec.seeds):
                 per_seed.append(navigate_h1(policy, ground, s, spec.targets, spec.periods, target_seed0,
-                                            calibration))
+                                            calibration, warmup=spec.warmup, start=spec.start))
                 if bar is not None:
                     bar.update(spec.targets * spec.periods)
             res[f"{policy}|{ground}"] = np.stack(per_seed)
@@ -262,7 +282,8 @@ def _measured_h1(folder: str) -> tuple[dict[str, np.ndarray], ClosedLoopSpec, fl
     expected = {f"{p}|{g}" for p in POLICIES for g in GROUNDS}
     if set(h1) != expected:
         raise InputError(f"--h1 {folder!r}: h1.npz holds {sorted(h1)}, expected {sorted(expected)}")
-    return h1, ClosedLoopSpec(**block["measure"]), float(block.get("wall_time_s", float("nan")))
+    measure = {"start": "own", **block["measure"]}  # measured before the start mode existed: own starts
+    return h1, ClosedLoopSpec(**measure), float(block.get("wall_time_s", float("nan")))
 
 
 def _check_budget(command: str, snake_periods: int) -> None:
@@ -436,7 +457,7 @@ def sensing_check(config: SensingCheckConfig) -> dict[str, Any]:
         "accuracy": {f"{k.split('|')[0]} policy on {k.split('|')[1]} ground": v for k, v in acc.items()},
         "threshold_H_s_N": cal.H_s, "H_i_N": cal.H_i, "H_r_N": cal.H_r,
         "calibration": config.calibration or "shipped", "calibration_rule": cal.thresholds.get("rule", "sweep"),
-        "warmup_periods": spec.warmup, "periods": spec.periods, "targets": spec.targets, "seeds": spec.seeds,
+        "warmup_periods": spec.warmup, "start": spec.start, "periods": spec.periods, "targets": spec.targets, "seeds": spec.seeds,
         "target_seeds": f"{CHECK_TARGETS} + k", "step_response": step,
         "wall_time_s": _time.perf_counter() - t0,
     }
@@ -455,7 +476,8 @@ def run_check(config: SensingCheckConfig) -> None:
     if config.json:
         print(json.dumps(res))
         return
-    print(f"snakenav sensing-check: H_s = {res['threshold_H_s_N']:.4f} N, warm-up {res['warmup_periods']} periods")
+    print(f"snakenav sensing-check: H_s = {res['threshold_H_s_N']:.4f} N, warm-up {res['warmup_periods']} periods "
+          f"driven by {'the switch' if res['start'] == 'switch' else 'each policy'}")
     for k, v in res["accuracy"].items():
         print(f"  {k:40s} " + " ".join(f"{a:.3f}" for a in v))
     print(f"  min_accuracy {res['min_accuracy']:.3f}")
