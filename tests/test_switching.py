@@ -311,7 +311,8 @@ def test_closed_loop_start_modes_drive_the_warmup_as_the_switch_does():
     there (same targets, sensors and episode seeds) and departs once the isotropic policy takes
     over; start="own" drives them with the isotropic policy from the start."""
     from snakenav.calibration import load_calibration
-    from snakenav.experiments.sensing_check import SWITCH_INITIAL, ClosedLoopSpec, navigate_h1
+    from snakenav.control import SWITCH_INITIAL
+    from snakenav.experiments.sensing_check import ClosedLoopSpec, navigate_h1
 
     assert _switch().describe()["initial"] == SWITCH_INITIAL  # the switch's default initial policy
     cal = load_calibration()

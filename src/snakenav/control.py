@@ -40,11 +40,12 @@ import numpy as np
 from .sensing import gaussian
 
 __all__ = ["Sensed", "Decision", "Controller", "ActController", "PolicySwitch", "HeadRaising",
-           "LiftAmplification", "lift_amplification", "head_raise_rule", "as_controller", "action_normals", "SWITCH_WARMUP",
+           "LiftAmplification", "lift_amplification", "head_raise_rule", "as_controller", "action_normals", "SWITCH_WARMUP", "SWITCH_INITIAL",
            "SWITCH_HYSTERESIS", "SWITCH_DWELL", "PAPER_ZETA"]
 
 # The switch's defaults (docs/sensing.md, "The policy switch", gives the measurements behind them)
 SWITCH_WARMUP = 8  # periods run with the initial policy after a reset, while the filter settles
+SWITCH_INITIAL = "anisotropic"  # the policy every snake starts with (the paper's snake starts with it)
 SWITCH_HYSTERESIS = 0.0  # N: the paper's rule, one threshold
 SWITCH_DWELL = 0  # periods a newly chosen policy acts before the next switch: 0, the paper's rule
 
@@ -180,7 +181,7 @@ class PolicySwitch(Controller):
     labels = ("anisotropic", "isotropic")
 
     def __init__(self, anisotropic, isotropic, threshold: float, hysteresis: float = SWITCH_HYSTERESIS,
-                 warmup: int = SWITCH_WARMUP, initial: str = "anisotropic", name: str = "switch",
+                 warmup: int = SWITCH_WARMUP, initial: str = SWITCH_INITIAL, name: str = "switch",
                  dwell: int = SWITCH_DWELL):
         if not (isinstance(threshold, (int, float)) and math.isfinite(threshold) and threshold > 0):
             raise ValueError(f"threshold H_s must be a finite number > 0 N, got {threshold!r}")

@@ -65,11 +65,15 @@ PERCENTILE = 5.0  # H_r: 5th percentile of anisotropic H1; H_i: 95th of isotropi
 GRID_STEP = 5e-4  # N, the H_s search grid
 ACCURACY_FLOOR = 0.98  # H_s: the highest threshold whose worst-case accuracy stays above this
 START_MODES = ("switch", "own")  # ClosedLoopSpec.start: who drives the warm-up periods
-SWITCH_INITIAL = "anisotropic"  # the policy the switch starts every snake with (control.PolicySwitch)
 
 
 def _opt(help: str, **kw) -> dict[str, Any]:
     return {"help": help, **kw}
+
+
+def _check_start(start: Any) -> None:
+    if start not in START_MODES:
+        raise ValueError(f"start must be one of {list(START_MODES)}, got {start!r}")
 
 
 def _int_at_least(name: str, value: Any, lo: int) -> None:
@@ -99,8 +103,7 @@ class ClosedLoopSpec:
         _int_at_least("warmup", self.warmup, 0)
         if self.warmup >= self.periods:
             raise ValueError(f"warmup ({self.warmup}) must be shorter than periods ({self.periods})")
-        if self.start not in START_MODES:
-            raise ValueError(f"start must be one of {list(START_MODES)}, got {self.start!r}")
+        _check_start(self.start)
 
 
 def navigate_h1(policy: str, ground: str, sensor_seed: int, n: int, periods: int, target_seed0: int,
@@ -108,11 +111,11 @@ def navigate_h1(policy: str, ground: str, sensor_seed: int, n: int, periods: int
     """H1 per period (periods, n) [N] of ``n`` snakes driven by ``policy`` on the homogeneous
     ``ground`` towards random targets of ``policy``'s task (new ones on arrival), sensors seeded
     ``sensor_seed``; NaN after a snake failed.  ``start="switch"``: the first ``warmup`` periods
-    are driven by the switch's initial policy (``SWITCH_INITIAL``, with its own remap and action
+    are driven by the switch's initial policy (``control.SWITCH_INITIAL``, with its own remap and action
     mode), as :class:`snakenav.control.PolicySwitch` starts every snake, and ``policy`` takes
     over from the filter state that leaves; ``"own"``: ``policy`` drives from the start."""
-    if start not in START_MODES:
-        raise ValueError(f"start must be one of {list(START_MODES)}, got {start!r}")
+    _check_start(start)
+    from ..control import SWITCH_INITIAL  # noqa: PLC0415
     from ..rl.policies import load_controller, policy_snake, policy_task  # noqa: PLC0415
     from ..rl.reach import sensed_of  # noqa: PLC0415
     from ..rl.task import NavigationCore  # noqa: PLC0415
