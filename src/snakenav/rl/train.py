@@ -425,11 +425,14 @@ def segment_totals(folder: str | Path) -> tuple[int, float, list[dict[str, Any]]
 def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
     start = int(model.num_timesteps)
     remaining = config.steps - start
-    if remaining > 0:
-        cb = _Progress(folder, config.steps, config.checkpoint_every, vec, venv, config.progress)
-        t0 = time.perf_counter()
-        model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False, progress_bar=False)
-        _log_segment(folder, start, int(model.num_timesteps), time.perf_counter() - t0, final=True)
+    try:
+        if remaining > 0:
+            cb = _Progress(folder, config.steps, config.checkpoint_every, vec, venv, config.progress)
+            t0 = time.perf_counter()
+            model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False, progress_bar=False)
+            _log_segment(folder, start, int(model.num_timesteps), time.perf_counter() - t0, final=True)
+    finally:  # SB3 never closes its logger: the TensorBoard writer's thread would outlive the run
+        model.logger.close()
     save_checkpoint(folder, model, vec, venv)
     from ..runio import atomic_file, finish_run  # noqa: PLC0415
 
