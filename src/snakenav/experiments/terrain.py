@@ -8,7 +8,11 @@
 * ``snakenav terrain info FILE [--json]``: counts, bounds, degenerate faces, grid occupancy.
 
 Mesh files are read with the load options ``--up-axis --scale --translate --crop``
-(:class:`MeshLoad`), as ``snakenav simulate --terrain`` reads them.
+(:class:`MeshLoad`), as ``snakenav simulate --terrain`` reads them. An elevation raster
+(GeoTIFF, :mod:`snakenav.ground.dem`) is read the same way; ``info`` reports the raster itself
+(extent, CRS, relief of its valid pixels) and, where the window gives a grid of at most
+:data:`INSPECT_SAMPLES` samples, the mesh too; ``show`` draws the mesh there, the raster read
+decimated otherwise.
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ ALL_COURTS = "courts"  # `terrain show courts`: the four courts in one figure
 
 # measured peak memory of generating a terrain per grid cell; used for the refusal estimate
 GENERATE_BYTES_PER_CELL = 600.0
+# `terrain info` / `show` on an elevation raster build its mesh only up to this many grid samples
+INSPECT_SAMPLES = 1_000_000
 
 
 def _read_tracks(run_folder):
@@ -210,8 +216,8 @@ class ShowConfig:
     """``snakenav terrain show TARGET``: a court's friction map or a mesh's elevation map (PNG)."""
 
     target: str = field(default="court-I", metadata=_opt(
-        f"a court ({', '.join(COURTS)}), 'courts' (all four in one figure) or a mesh file "
-        "(.obj, .ply, .stl)", positional=True,
+        f"a court ({', '.join(COURTS)}), 'courts' (all four in one figure), a mesh file "
+        "(.obj, .ply, .stl) or an elevation raster (.tif)", positional=True,
         metavar="TARGET"))
     out: str | None = field(default=None, metadata=_opt(
         "output PNG (default: the target's name with .png, in the current folder)", metavar="PNG"))
@@ -258,6 +264,12 @@ def run_show(config: ShowConfig) -> Path:
             xs, ys, cls = rasters.court_raster(fmap, (-half, half), (-half, half), config.pixels)
             panels.append((f"{fmap.name}: {COURTS[fmap.name].summary}", xs, ys, cls))
         plots.court_figure(panels, [m.name for m in fmap.materials], L, path, tracks=tracks)
+    elif _raster_too_large(config.target, config.load):
+        from ..ground.dem import decimated_view  # noqa: PLC0415
+
+        xs, ys, z, cls, names, k = decimated_view(config.target, config.load, pixels=config.pixels)
+        plots.elevation_figure(xs, ys, z, cls, names, L, R, path, tracks=tracks,
+                               title=f"{Path(config.target).name}: elevation raster (1 pixel in {k})")
     else:
         mesh = config.load.load(config.target)
         ground = index_terrain(mesh)
@@ -274,8 +286,8 @@ def run_show(config: ShowConfig) -> Path:
 class InfoConfig:
     """``snakenav terrain info FILE``: what loading, validating and indexing a mesh gives."""
 
-    file: str = field(default="", metadata=_opt("mesh file (.obj, .ply, .stl)", positional=True,
-                                                metavar="FILE"))
+    file: str = field(default="", metadata=_opt("mesh file (.obj, .ply, .stl) or elevation raster (.tif)",
+                                                positional=True, metavar="FILE"))
     json: bool = field(default=False, metadata=_opt("print one JSON object instead of a table"))
     load: MeshLoad = field(default_factory=MeshLoad)
 
@@ -303,15 +315,93 @@ def terrain_info(mesh, ground) -> dict[str, Any]:
     }
 
 
-def run_info(config: InfoConfig) -> dict[str, Any]:
-    mesh = config.load.load(config.file)
-    info = terrain_info(mesh, index_terrain(mesh))
-    if config.json:
-        print(json.dumps(info))
+def _raster_too_large(path, load) -> bool:
+    """Whether ``path`` is an elevation raster whose window (the crop's, or the whole raster)
+    gives more than INSPECT_SAMPLES grid samples, or none (a figure then reads it decimated)."""
+    from ..ground.dem import is_raster, open_raster, plan_load, raster_frame  # noqa: PLC0415
+
+    if not is_raster(path):
+        return False
+    with open_raster(path) as src:
+        frame = raster_frame(src, str(path))
+    try:
+        return plan_load(frame, load).n_samples > INSPECT_SAMPLES
+    except InputError:
+        if load.crop is not None:
+            raise
+        return True
+
+
+def _raster_info(config: InfoConfig) -> dict[str, Any]:
+    """``terrain info`` on an elevation raster: the raster (:func:`snakenav.ground.dem.raster_summary`)
+    and, where its window gives at most INSPECT_SAMPLES grid samples, the mesh's info as for a mesh file."""
+    from ..ground.dem import load_dem, raster_summary  # noqa: PLC0415
+
+    raster = raster_summary(config.file, config.load)
+    plan = raster["plan"]
+    if plan is not None and plan["n_samples"] <= INSPECT_SAMPLES:
+        mesh, report = load_dem(config.file, config.load)
+        info = terrain_info(mesh, index_terrain(mesh))
+        info["raster"], info["raster_load"], info["mesh_note"] = raster, report.as_dict(), None
         return info
+    why = raster["plan_error"] or (f"its window gives {plan['nx']} x {plan['ny']} grid samples, more than the "
+                                   f"{INSPECT_SAMPLES:,} that terrain info builds; give a smaller --crop XMIN XMAX "
+                                   f"YMIN YMAX (or a coarser --surface-resolution) to inspect one")
+    return {"source": config.file, "raster": raster, "raster_load": None, "mesh_note": f"no contact mesh built: {why}"}
+
+
+def _raster_rows(raster: dict[str, Any]) -> list[tuple[str, str]]:
+    el = raster["elevation"]
+    (bx0, by0), (bx1, by1) = raster["bounds_m"]
+
+    def relief(e):
+        if e["relief_m"] is None:
+            return "no valid pixel"
+        return (f"{e['min_m']:.6g} .. {e['max_m']:.6g} m, relief {e['relief_m']:.4g} m ({e['relief_m'] / R:.4g} R); "
+                f"{100 * e['valid_fraction']:.2f} % of the pixels valid; {e['method']}")
+
+    rows = [
+        ("raster", f"{raster['width_px']} x {raster['height_px']} pixels, {raster['bands']} band(s) "
+                   f"({raster['dtype']}, nodata {raster['nodata']}), {raster['driver']}"),
+        ("CRS", raster["crs"] or "none"),
+        ("frame (metres)", raster["frame_method"]),
+        ("pixel size", f"{raster['pixel_size_m'][0]:.6g} m x {raster['pixel_size_m'][1]:.6g} m"),
+        ("extent", f"{raster['extent_m'][0]:.6g} m x {raster['extent_m'][1]:.6g} m; x {bx0:.6g} .. {bx1:.6g}, "
+                   f"y {by0:.6g} .. {by1:.6g} m"),
+        ("elevation (whole raster)", relief(el)),
+    ]
+    if raster.get("window_elevation"):
+        rows.append(("elevation (crop's window)", relief(raster["window_elevation"])))
+    return rows
+
+
+def run_info(config: InfoConfig) -> dict[str, Any]:
+    from ..ground.dem import is_raster  # noqa: PLC0415
+
+    if is_raster(config.file):
+        info = _raster_info(config)
+        if config.json:
+            print(json.dumps(info))
+            return info
+        rows = _raster_rows(info["raster"])
+        if info["raster_load"] is None:
+            rows.append(("contact mesh", info["mesh_note"]))
+            width = max(len(k) for k, _ in rows)
+            print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))
+            return info
+    else:
+        rows = []
+        mesh = config.load.load(config.file)
+        info = terrain_info(mesh, index_terrain(mesh))
+        if config.json:
+            print(json.dumps(info))
+            return info
+    from ..ground.dem import DemReport  # noqa: PLC0415
+    from ..ground.scan import ScanSurfaceReport  # noqa: PLC0415
+
     rep, grid = info["report"], info["grid"]
     (x0, y0, z0), (x1, y1, z1) = info["bounds"]
-    rows = [
+    rows += [
         ("file", info["source"]),
         ("vertices / faces", f"{info['n_vertices']} / {info['n_faces']}"),
         ("bounds x, y, z [m]", f"[{x0:.4g}, {x1:.4g}] x [{y0:.4g}, {y1:.4g}] x [{z0:.4g}, {z1:.4g}]"),
@@ -329,8 +419,10 @@ def run_info(config: InfoConfig) -> dict[str, Any]:
         ("grid memory", f"{grid['memory_bytes'] / 2**20:.3g} MiB"),
     ]
     rows += _elevation_rows(info["elevation"])
-    if mesh.scan is not None:
-        rows.append(("scan surface (--surface top)", mesh.scan.describe()))
+    if info.get("scan_surface") is not None:
+        rows.append(("scan surface (--surface top)", ScanSurfaceReport(**info["scan_surface"]).describe()))
+    if info.get("raster_load") is not None:
+        rows.append(("raster read", DemReport(**info["raster_load"]).describe()))
     width = max(len(k) for k, _ in rows)
     print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))
     return info
@@ -371,7 +463,8 @@ SUBCOMMANDS = {
                        "draw a court's friction map or a mesh's elevation map (Z in units of R)",
                        ShowConfig.__doc__ or ""),
     "info": Subcommand(InfoConfig, run_info,
-                       "counts, bounds, degenerate faces and grid occupancy of a mesh (--json)",
+                       "counts, bounds, degenerate faces and grid occupancy of a mesh; an elevation raster's "
+                       "extent, CRS and relief (--json)",
                        InfoConfig.__doc__ or ""),
 }
 HELP = "terrains and friction courts: generate, show, info"

@@ -32,11 +32,15 @@ def _finite(name: str, value, lo: float | None = None) -> None:
 @dataclass(frozen=True)
 class MeshLoad:
     """How a mesh file is read into the engine frame: x = R(up_axis) (scale x_file) + translate,
-    then the faces whose centroid lies outside ``crop`` are dropped."""
+    then the faces whose centroid lies outside ``crop`` are dropped. An elevation raster
+    (``.tif`` and the other :data:`snakenav.ground.dem.RASTER_SUFFIXES`) is read by
+    :func:`snakenav.ground.dem.load_dem`: metres about its centre from its CRS, ``scale`` on
+    the elevations only, ``crop`` read as a window, resampled at ``surface_resolution``."""
 
     up_axis: str = field(default="z", metadata=_opt(
         "the file's up axis, turned to +z (Y-up files are common)", choices=UP_AXES))
-    scale: float = field(default=1.0, metadata=_opt("file units to metres", metavar="S"))
+    scale: float = field(default=1.0, metadata=_opt(
+        "file units to metres (an elevation raster: its elevations only; the CRS gives x and y)", metavar="S"))
     translate: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata=_opt(
         "translation after scaling and turning [m]", metavar="D"))
     crop: tuple[float, ...] | None = field(default=None, metadata=_opt(
@@ -45,9 +49,11 @@ class MeshLoad:
         "raw: the faces as read; top: for raw scans, the upper layer resampled on a grid, holes filled "
         "(snakenav.ground.scan)", choices=("raw", "top")))
     surface_resolution: float = field(default=0.01, metadata=_opt(
-        "--surface top: grid spacing of the resampled surface [m]", metavar="M"))
-    fill_holes: bool = field(default=True, metadata=_opt(
-        "--surface top: fill the scan's holes by harmonic interpolation (--no-fill-holes: leave them open)"))
+        "--surface top, and an elevation raster coarser than it: grid spacing of the resampled surface [m]",
+        metavar="M"))
+    fill_holes: bool | None = field(default=None, metadata=_opt(
+        "fill holes by harmonic interpolation: a scan's (--surface top) and an elevation raster's nodata pixels "
+        "(default: a scan's filled, a raster's left open; --fill-holes / --no-fill-holes)"))
 
     def __post_init__(self) -> None:
         if self.up_axis not in UP_AXES:
@@ -69,7 +75,7 @@ class MeshLoad:
         if self.surface not in SURFACES:
             raise ValueError(f"surface must be one of {SURFACES}, got {self.surface!r}")
         _finite("surface_resolution", self.surface_resolution, lo=0.0)
-        if not isinstance(self.fill_holes, bool):
+        if self.fill_holes is not None and not isinstance(self.fill_holes, bool):
             raise ValueError(f"fill_holes must be true or false, got {self.fill_holes!r}")
 
     def load(self, path, materials=None, default_class: str = "anisotropic"):
@@ -89,6 +95,17 @@ class MeshLoad:
             raise InputError(f"cannot read terrain file {str(path)!r}: {exc.strerror or exc}") from None
         if Path(path).is_dir():
             raise InputError(f"terrain file {str(path)!r} is a folder, not a mesh file")
+        from .dem import is_raster  # noqa: PLC0415
+
+        if is_raster(path):  # an elevation raster (snakenav.ground.dem): read through rasterio, windowed
+            from .dem import load_dem  # noqa: PLC0415
+
+            try:
+                return load_dem(path, self, materials=materials, default_class=default_class)[0]
+            except InputError:
+                raise
+            except MemoryError:
+                raise InputError(f"terrain file {str(path)!r} does not fit in memory; crop it (--crop)") from None
         peak = MESH_PEAK_BYTES_PER_FILE_BYTE * size
         check_budget(f"loading and indexing {str(path)!r} ({size / 2 ** 20:.3g} MiB)", memory_bytes=peak)
         if peak > 2 ** 30:
@@ -100,7 +117,7 @@ class MeshLoad:
             if self.surface == "top":
                 from .scan import top_surface  # noqa: PLC0415
 
-                mesh, report = top_surface(mesh, self.surface_resolution, fill_holes=self.fill_holes,
+                mesh, report = top_surface(mesh, self.surface_resolution, fill_holes=self.fill_holes is not False,
                                            default_class=default_class)
                 mesh = replace(mesh, scan=report)
             return mesh
