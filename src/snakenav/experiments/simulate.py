@@ -65,7 +65,8 @@ class SimulateConfig:
         "heterogeneous friction court (replaces --friction; on a terrain: assigns face classes)",
         choices=tuple(COURTS), metavar="COURT"))
     terrain: str | None = field(default=None, metadata=_opt(
-        "mesh terrain file (.obj, .ply, .stl) instead of the analytic plane", metavar="FILE"))
+        "mesh terrain file (.obj, .ply, .stl) or elevation raster (.tif) instead of the analytic plane",
+        metavar="FILE"))
     tail: tuple[float, ...] = field(default=(0.0, 0.0), metadata=_opt(
         "initial tail position X Y [m] (the snakes start straight along --heading, on the ground)",
         metavar="XY"))
