@@ -293,6 +293,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit:
         raise
     except BaseException as exc:  # noqa: BLE001 -- one error path for every failure
+        runio.discard_temporaries()
         restored = runio.restore_replaced()
         if debug:
             raise

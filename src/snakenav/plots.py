@@ -11,6 +11,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .runio import save_figure
+
 MAX_LEGEND = 12  # more snakes than this: the legend lists the first ones and says how many more
 
 
@@ -131,7 +133,7 @@ def court_figure(panels, names: Sequence[str], length: float, path: str | Path,
     if title:
         fig.suptitle(title)
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -157,7 +159,7 @@ def elevation_figure(xs, ys, z, classes, names: Sequence[str], length: float, ra
     ax.set_ylabel("y / L")
     ax.set_aspect("equal")
     path = Path(path)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -215,7 +217,7 @@ def top_view(com_track: np.ndarray, snapshots: np.ndarray, labels: Sequence[str]
         ax.add_artist(ax.get_legend())
         ax.legend(handles=extra, loc="lower right", fontsize="small", title="ground")
     path = Path(path)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -259,7 +261,7 @@ def side_view(snapshots: np.ndarray, labels: Sequence[str], length: float, path:
     ax.grid(True, alpha=0.3)
     _legend(ax, handles, labels, B, loc="upper right")
     path = Path(path)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -341,7 +343,7 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
     ax.set_title(title, fontsize="small")
     ax.legend(fontsize="x-small", loc="upper right")
     paths.append(folder / "heatmap.png")
-    fig.savefig(paths[-1], dpi=130)
+    save_figure(fig, paths[-1], dpi=130)
     plt.close(fig)
 
     d_min = np.asarray(res["min_distance"]).reshape(n, n)  # the paper's Figure 5e: the closest approach
@@ -361,7 +363,7 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
     ax.set_title(f"{config.policy}: {100 * within:.1f} % within 1 L, {100 * ok.mean():.1f} % reached "
                  f"({ok.size} targets, {config.time:g} s)", fontsize="small")
     paths.append(folder / "heatmap-min-distance.png")
-    fig.savefig(paths[-1], dpi=130)
+    save_figure(fig, paths[-1], dpi=130)
     plt.close(fig)
 
     acts = np.asarray(res["actions"])  # (M, steps, 2)
@@ -386,7 +388,7 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
     axes[0].legend(fontsize="x-small")
     fig.suptitle(f"actions of {config.policy} on {task.friction} ground", fontsize="small")
     paths.append(folder / "actions.png")
-    fig.savefig(paths[-1], dpi=130)
+    save_figure(fig, paths[-1], dpi=130)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(5.2, 5.0), constrained_layout=True)
@@ -434,7 +436,7 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
     ax.set_title(f"example {what}\n{config.policy}: * reached (filled circle), "
                  f"x missed ({n_miss} of {len(track_index)}; X: final head)", fontsize="small")
     paths.append(folder / "trajectories.png")
-    fig.savefig(paths[-1], dpi=130)
+    save_figure(fig, paths[-1], dpi=130)
     plt.close(fig)
     return paths
 
@@ -545,7 +547,7 @@ def plot_court_trace(path, task, L: float, data, labels, threshold: float, title
     a2.legend(fontsize="x-small", loc="upper right", title=shaded, title_fontsize="x-small", ncol=2)
     if title:
         fig.suptitle(title, fontsize="small")
-    fig.savefig(path, dpi=130)
+    save_figure(fig, path, dpi=130)
     plt.close(fig)
     return path
 
@@ -584,6 +586,6 @@ def plot_court_compare(path, rows) -> Path:
     ax.set_ylabel("targets reached [%]")
     ax.legend(fontsize="x-small", loc="upper center", ncol=3)
     ax.set_title("reachability per court (grid size at the bar's foot)", fontsize="small")
-    fig.savefig(path, dpi=130)
+    save_figure(fig, path, dpi=130)
     plt.close(fig)
     return path

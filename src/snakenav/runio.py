@@ -198,6 +198,33 @@ def _remove_stale_temporaries(folder: Path) -> None:
                 pass
 
 
+def held_folders() -> list[Path]:
+    """The run folders whose lock this process holds, in the order taken (relative to the
+    current folder when below it)."""
+    here = Path.cwd().resolve()
+    out = []
+    for key in _LOCKS:
+        p = Path(key)
+        out.append(p.relative_to(here) if p.is_relative_to(here) else p)
+    return out
+
+
+def discard_temporaries() -> None:
+    """Delete this process's own `temporary_path` files and folders in every run folder it holds
+    (the CLI does when a command fails: a write that failed on a full disk must not keep the
+    space; a half-written checkpoint folder goes too)."""
+    suffix = f".tmp-{os.getpid()}"
+    for key in list(_LOCKS):
+        for p in sorted(Path(key).rglob(f".*{suffix}")):
+            if not _TEMPORARY.match(p.name):
+                continue
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    p.unlink()
+
+
 def unlock_run_folder(folder: str | Path) -> None:
     fh = _LOCKS.pop(str(Path(folder).resolve()), None)
     if fh is not None:
@@ -222,8 +249,9 @@ def create_run_folder(path: str | Path, overwrite: bool = False, command: str | 
     path = check_out_path(path)
     if path.exists() and not path.is_dir():
         raise RunFolderExists(f"run folder {str(path)!r} exists and is not a folder")
-    # a folder holding only snakenav's marker and lock is a start killed before it wrote anything
-    if path.is_dir() and any(p.name not in (MARKER_NAME, LOCK_NAME) for p in path.iterdir()):
+    # a folder holding only snakenav's own debris (its marker, lock, or the marker's temporary) is
+    # a start killed or failed (a full disk) before it wrote anything: it is used as if empty
+    if path.is_dir() and not all(_is_debris(p) for p in path.iterdir()):
         if not overwrite:
             raise RunFolderExists(
                 f"run folder {str(path)!r} exists and is not empty; pass --overwrite to replace it "
@@ -242,14 +270,29 @@ def create_run_folder(path: str | Path, overwrite: bool = False, command: str | 
         aside = path.parent / f".{path.name}.replaced-{os.getpid()}-{int(time.time() * 1000)}"
         os.replace(path, aside)
         _REPLACED[str(path.resolve())] = aside
+    created = not path.is_dir()
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"cannot create run folder {str(path)!r}: {exc.strerror or exc}") from None
     lock_run_folder(path)
     if command is not None:
-        write_marker(path, command)
+        try:
+            write_marker(path, command)
+        except BaseException:
+            if created:  # nothing of the run exists yet: leave no folder behind
+                unlock_run_folder(path)
+                shutil.rmtree(path, ignore_errors=True)
+            raise
     return path
+
+
+def _is_debris(p: Path) -> bool:
+    """Whether ``p`` (an entry of a run folder) is one of the files a start that wrote nothing leaves:
+    the marker, the lock, or the marker's temporary."""
+    if p.name in (MARKER_NAME, LOCK_NAME):
+        return True
+    return bool(_TEMPORARY.match(p.name)) and p.name.startswith(f".{MARKER_NAME}.tmp-") and not p.is_dir()
 
 
 def run_started(folder: str | Path) -> None:
@@ -306,12 +349,22 @@ def atomic_file(path: str | Path):
     """``with atomic_file(path) as fh:`` writes ``path`` atomically: ``fh`` is the binary file
     of its :func:`temporary_path`, renamed onto ``path`` when the block ends without an error (a
     file handle, so that writers which add a suffix to a name, numpy's savez or SB3's save,
-    write exactly there)."""
+    write exactly there).  On any error the temporary is removed, and an OSError that names no
+    file (``No space left on device`` from a write) is raised again naming ``path``."""
     path = Path(path)
     tmp = temporary_path(path)
-    with tmp.open("wb") as fh:
-        yield fh
-    os.replace(tmp, path)
+    try:
+        with tmp.open("wb") as fh:
+            yield fh
+        os.replace(tmp, path)
+    except BaseException as exc:
+        # a failed write (a full disk, a kill by Ctrl-C) leaves neither the temporary nor a half file
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        if isinstance(exc, OSError) and not exc.filename and exc.errno is not None:
+            # write() and close() errors name no file: name the one being written
+            raise OSError(exc.errno, exc.strerror or os.strerror(exc.errno), str(path)) from exc
+        raise
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
@@ -319,6 +372,22 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     with atomic_file(path) as fh:
         fh.write(data)
     return Path(path)
+
+
+def atomic_copy(src: str | Path, dst: str | Path) -> Path:
+    """Copy the file ``src`` to ``dst`` through :func:`atomic_file`."""
+    with open(src, "rb") as fin, atomic_file(dst) as fh:
+        shutil.copyfileobj(fin, fh)
+    return Path(dst)
+
+
+def save_figure(fig, path: str | Path, **kwargs: Any) -> Path:
+    """``fig.savefig(path, **kwargs)`` through :func:`atomic_file` (the format from the suffix)."""
+    path = Path(path)
+    kwargs.setdefault("format", path.suffix.lstrip(".").lower() or "png")
+    with atomic_file(path) as fh:
+        fig.savefig(fh, **kwargs)
+    return path
 
 
 # ---- limits: refuse runaway jobs up front --------------------------------------------------
@@ -480,4 +549,5 @@ __all__ = ["RunFolderExists", "RunFolderBusy", "InputError", "create_run_folder"
            "run_started", "run_started_all", "finish_run", "release_all", "restore_replaced", "run_is_complete", "read_marker", "write_marker",
            "atomic_write_text", "atomic_write_bytes", "open_resumable", "check_budget", "allow_large", "TooLarge", "write_config", "read_config", "write_npz",
            "write_csv", "read_csv", "git_commit", "package_version", "provenance",
-           "temporary_path", "atomic_file"]
+           "temporary_path", "atomic_file", "discard_temporaries", "save_figure", "atomic_copy",
+           "held_folders"]

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
 import os
@@ -283,12 +284,15 @@ def load_rows(path) -> list[dict]:
 
 
 def write_csv(rows: list[dict], path: Path) -> Path:
+    from ..runio import atomic_write_text  # noqa: PLC0415
+
     keys = list(rows[0].keys())
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    f = io.StringIO(newline="")
+    w = csv.DictWriter(f, fieldnames=keys)
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    atomic_write_text(path, f.getvalue())
     return path
 
 
@@ -339,7 +343,9 @@ def plot(rows: list[dict], refs: dict, path: Path, tol: float = TOL) -> Path:
                  f"mean over the last {ref['window']:g} s of {ref['sim_time']:g} s)", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    from ..runio import save_figure  # noqa: PLC0415
+
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -404,7 +410,9 @@ def write_outputs(rows: list[dict], out_dir: Path) -> dict:
     res = analyse(rows)
     write_csv(rows, out_dir / "convergence.csv")
     plot(rows, res["refs"], out_dir / "convergence.png")
-    (out_dir / "tables.md").write_text(tables_md(rows, res))
+    from ..runio import atomic_write_text  # noqa: PLC0415
+
+    atomic_write_text(out_dir / "tables.md", tables_md(rows, res))
     return res
 
 
@@ -453,7 +461,9 @@ def run_convergence(n_elems=N_ELEMS, dts=DTS, sim_time: float = 15.0, out_dir="d
         "study_cpu_s": time.process_time() - cpu_start,
         "machine": machine(),
     }
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    from ..runio import atomic_write_text  # noqa: PLC0415
+
+    atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2))
     return {"rows": rows, **summary}
 
 

@@ -75,7 +75,9 @@ def court_compare(config: CourtCompareConfig) -> Path:
     if out.suffix.lower() != ".png":
         raise InputError(f"--out must name a .png file, got {config.out!r}")
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(rows, indent=2) + "\n")
+    from ..runio import atomic_write_text  # noqa: PLC0415
+
+    atomic_write_text(out.with_suffix(".json"), json.dumps(rows, indent=2) + "\n")
     plot_court_compare(out, rows)
     return out
 

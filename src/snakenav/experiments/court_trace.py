@@ -173,10 +173,12 @@ def court_trace(config: CourtTraceConfig) -> Path:
     t_filter = hdt * np.arange(1, F.size + 1)
     t_period = core.T * np.arange(1, H.shape[0] + 1)
     t_sample = core.T / core.snake.samples_per_period * np.arange(com.shape[0])
-    np.savez_compressed(folder / "trace.npz", t_filter=t_filter, force_lateral=F, measurement_lateral=noisy,
-                        hhat_lateral=hhat, t_period=t_period, H=H, active=active, actions=acts, t_sample=t_sample,
-                        com=com, ground=ground.astype("U16"), target=target[:, 0],
-                        head_raise=np.asarray(head_raise), lift_gain=np.asarray(lift_gain), head_z=np.asarray(head_z))
+    from ..runio import atomic_write_text, write_npz  # noqa: PLC0415
+
+    write_npz(folder, "trace.npz", t_filter=t_filter, force_lateral=F, measurement_lateral=noisy,
+              hhat_lateral=hhat, t_period=t_period, H=H, active=active, actions=acts, t_sample=t_sample,
+              com=com, ground=ground.astype("U16"), target=target[:, 0],
+              head_raise=np.asarray(head_raise), lift_gain=np.asarray(lift_gain), head_z=np.asarray(head_z))
     from ..control import PolicySwitch  # noqa: PLC0415
     # the switch's own H_s (it may differ from the calibration's); head raising's threshold is H_r, not H_s
     threshold = ctrl.threshold if isinstance(ctrl, PolicySwitch) else core.calibration.H_s
@@ -190,7 +192,7 @@ def court_trace(config: CourtTraceConfig) -> Path:
                "fraction_lift_amplified": float(np.mean(np.asarray(lift_gain) > 1)),
                "thresholds_N": {"H_s": core.calibration.H_s, "H_r": core.calibration.H_r, "H_i": core.calibration.H_i},
                "terrain": config.terrain, "left_terrain": bool(infos[0].get("left_terrain", False))}
-    (folder / "trace.json").write_text(json.dumps(summary, indent=2) + "\n")
+    atomic_write_text(folder / "trace.json", json.dumps(summary, indent=2) + "\n")
     from ..plots import plot_court_trace  # noqa: PLC0415
     where = Path(config.terrain).name if config.terrain else court
     plot_court_trace(folder / "trace.png", task, core.L, np.load(folder / "trace.npz"), labels, threshold,

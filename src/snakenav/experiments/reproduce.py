@@ -441,14 +441,14 @@ def publish_report(root: Path, dest: Path, todo: list[Stage]) -> Path:
     """Copy ``root``'s report and the stages' figures (same relative paths, so report.md's image
     links hold) into ``dest`` (another folder: ReproduceConfig checks it); the stages' raw data
     stay in ``root``."""
-    import shutil  # noqa: PLC0415
+    from ..runio import atomic_copy  # noqa: PLC0415
 
     dest.mkdir(parents=True, exist_ok=True)
     for name in ("report.md", "report.html", STATE):
-        shutil.copyfile(root / name, dest / name)
+        atomic_copy(root / name, dest / name)
     for stage, name in _figures(root, todo):
         (dest / stage.name).mkdir(exist_ok=True)
-        shutil.copyfile(root / stage.name / name, dest / stage.name / name)
+        atomic_copy(root / stage.name / name, dest / stage.name / name)
     return dest
 
 

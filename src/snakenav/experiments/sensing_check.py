@@ -331,7 +331,9 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
         wall = _time.perf_counter() - t0
     else:
         h1, _, wall = measured  # the measurement's own wall time
-    np.savez_compressed(folder / "h1.npz", **{k.replace("|", "__"): v for k, v in h1.items()})
+    from ..runio import atomic_write_text, write_npz  # noqa: PLC0415
+
+    write_npz(folder, "h1.npz", **{k.replace("|", "__"): v for k, v in h1.items()})
     floor = float(config.accuracy_floor)
     th = thresholds_from(h1, spec.warmup, floor=floor)
     block = {
@@ -345,7 +347,7 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
         **({"h1_from": str(Path(config.h1).resolve())} if config.h1 is not None else {}), **th}
     cal = replace(base, H_s=th["H_s"], H_r=th["H_r"], H_i=th["H_i"], thresholds=block)
     cal.save(folder / "calibration.json")
-    (folder / "thresholds.json").write_text(json.dumps(block, indent=2) + "\n")
+    atomic_write_text(folder / "thresholds.json", json.dumps(block, indent=2) + "\n")
     finish_run(folder, "calibrate")
     return folder
 
@@ -465,12 +467,12 @@ def sensing_check(config: SensingCheckConfig) -> dict[str, Any]:
         "wall_time_s": _time.perf_counter() - t0,
     }
     if config.out is not None:
-        from ..runio import check_out_path  # noqa: PLC0415
+        from ..runio import atomic_write_text, check_out_path, write_npz  # noqa: PLC0415
 
         out = check_out_path(config.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "check.json").write_text(json.dumps(result, indent=2) + "\n")
-        np.savez_compressed(out / "h1.npz", **{k.replace("|", "__"): v for k, v in h1.items()})
+        atomic_write_text(out / "check.json", json.dumps(result, indent=2) + "\n")
+        write_npz(out, "h1.npz", **{k.replace("|", "__"): v for k, v in h1.items()})
     return result
 
 

@@ -407,7 +407,9 @@ def plot_sweep(rows, results, path: Path, cal=None, title: str = "") -> Path:
     fig.colorbar(sm, cax=cax, orientation="horizontal")
     cax.tick_params(labelsize=7)
     cax.set_title("$\\Phi$: colour of the COM tracks below", fontsize=7)
-    fig.savefig(path, dpi=130)
+    from ..runio import save_figure  # noqa: PLC0415
+
+    save_figure(fig, path, dpi=130)
     plt.close(fig)
     return path
 

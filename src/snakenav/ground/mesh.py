@@ -28,6 +28,7 @@ Every loader goes through the same validation (`mesh_from_arrays`), whose outcom
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 from collections.abc import Callable, Mapping, Sequence
@@ -464,10 +465,15 @@ def _read_obj(path: str):
     trimesh splits an OBJ into one geometry per material, reorders faces and triangulates
     silently, so neither the per-face material in file order nor the number of polygons could be
     reported; the OBJ subset a terrain needs (v, f, usemtl) is read here instead.
+
+    A truncated file (one cut while being written) is refused: a last `v` or `f` line without its
+    newline (a number may have been cut), a face of fewer than 3 vertices, a face referring to a
+    vertex the file does not have.
     """
     verts, polys, mats = [], [], []
     names: list[str] = []
     current = -1
+    line, lineno = "", 0
     with open(path, encoding="utf-8", errors="replace") as fh:
         for lineno, line in enumerate(fh, 1):
             parts = line.split()
@@ -482,6 +488,10 @@ def _read_obj(path: str):
                     for tok in parts[1:]:
                         i = int(tok.split("/")[0])
                         idx.append(i - 1 if i > 0 else len(verts) + i)
+                    if len(idx) < 3:
+                        raise MeshError(f"{path}:{lineno}: face {line.strip()!r} has {len(idx)} "
+                                        f"{'vertex' if len(idx) == 1 else 'vertices'}, a face needs at least 3 "
+                                        f"(a truncated or damaged file?)")
                     polys.append(idx)
                     mats.append(current)
                 elif tag == "usemtl":
@@ -489,11 +499,38 @@ def _read_obj(path: str):
                     if name not in names:
                         names.append(name)
                     current = names.index(name)
+            except MeshError:
+                raise
             except (ValueError, IndexError) as exc:
                 raise MeshError(f"{path}:{lineno}: cannot parse {line.strip()!r} ({exc})") from None
+    if not line.endswith("\n") and line.split()[:1] in (["v"], ["f"]):
+        raise MeshError(f"{path}:{lineno}: the file ends inside the line {line.strip()!r}, without its newline: "
+                        f"it looks truncated (cut while being written); if it is complete, end it with a newline")
     if polys and all(len(q) == 3 for q in polys):
         polys = np.array(polys, dtype=np.int64)
+    n = len(verts)
+    if isinstance(polys, np.ndarray):
+        out = np.flatnonzero((polys < 0).any(axis=1) | (polys >= n).any(axis=1))
+        bad = int(out[0]) if out.size else None
+    else:
+        bad = next((k for k, q in enumerate(polys) if min(q) < 0 or max(q) >= n), None)
+    if bad is not None:
+        where, text = _nth_face_line(path, bad)
+        raise MeshError(f"{path}:{where}: face {text!r} refers to a vertex the file does not have (it has {n} "
+                        f"vertices): a truncated or damaged file")
     return np.array(verts, dtype=np.float64).reshape(-1, 3), polys, np.array(mats), names
+
+
+def _nth_face_line(path: str, k: int) -> tuple[int, str]:
+    """(line number, text) of the ``k``-th (0-based) face line of the OBJ file ``path``."""
+    seen = -1
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for lineno, line in enumerate(fh, 1):
+            if line.split()[:1] == ["f"]:
+                seen += 1
+                if seen == k:
+                    return lineno, line.strip()
+    return 0, ""
 
 
 def _read_trimesh(path: str):
@@ -579,20 +616,27 @@ def save_obj(mesh: TriangleMesh, path, mtllib: bool = False, comment: str | None
 
     Coordinates are written with 17 significant digits, so `load_mesh(path)` reads the same
     vertices, faces and classes back. With mtllib=True a companion .mtl file is written;
-    `comment` (one line, e.g. the command that made the mesh) goes in the header.
+    `comment` (one line, e.g. the command that made the mesh) goes in the header. Both files are
+    written atomically (a temporary file, then a rename): a failed write (a full disk) leaves no
+    partial file.
     """
+    from ..runio import atomic_write_text  # noqa: PLC0415
+
     path = os.fspath(path)
     lines = ["# snakenav terrain: Z up, metres; usemtl names are friction classes"]
     if comment:
         lines.append("# " + " ".join(str(comment).split()))
+    new_mtl = None
     if mtllib:
         mtl = os.path.splitext(path)[0] + ".mtl"
         lines.append(f"mtllib {os.path.basename(mtl)}")
         colours = [(0.35, 0.35, 0.38), (0.85, 0.75, 0.5), (0.5, 0.3, 0.2), (0.3, 0.5, 0.3)]
-        with open(mtl, "w", encoding="utf-8") as fh:
-            for i, name in enumerate(mesh.class_names):
-                r, g, b = colours[i % len(colours)]
-                fh.write(f"newmtl {name}\nKd {r} {g} {b}\n\n")
+        entries = []
+        for i, name in enumerate(mesh.class_names):
+            r, g, b = colours[i % len(colours)]
+            entries.append(f"newmtl {name}\nKd {r} {g} {b}\n\n")
+        new_mtl = None if os.path.exists(mtl) else mtl
+        atomic_write_text(mtl, "".join(entries))
     lines.extend(f"v {x:.17g} {y:.17g} {z:.17g}" for x, y, z in mesh.vertices.tolist())
     current = -1
     for (a, b, c), k in zip((mesh.faces + 1).tolist(), mesh.face_class.tolist()):
@@ -600,5 +644,10 @@ def save_obj(mesh: TriangleMesh, path, mtllib: bool = False, comment: str | None
             lines.append(f"usemtl {mesh.class_names[k]}")
             current = k
         lines.append(f"f {a} {b} {c}")
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write("\n".join(lines) + "\n")
+    try:
+        atomic_write_text(path, "\n".join(lines) + "\n")
+    except BaseException:
+        if new_mtl is not None:  # the .mtl written for an OBJ that could not be written
+            with contextlib.suppress(OSError):
+                os.remove(new_mtl)
+        raise

@@ -536,7 +536,7 @@ def _comparable(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, parts, wall, resumed) -> Path:
-    from ..runio import write_csv, write_npz  # noqa: PLC0415
+    from ..runio import atomic_write_text, write_csv, write_npz  # noqa: PLC0415
 
     L = config.snake.length
     cat = {k: np.concatenate([p[k] for p in parts]) for k in
@@ -589,7 +589,7 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
             summary[name] = float((np.nan_to_num(vals, nan=off) != off).mean())
     if int(cat["active"].max(initial=0)) > 0 or switch_parts(config.policy) is not None:
         summary["fraction_of_periods_isotropic_policy"] = float((cat["active"][ran] == 1).mean()) if ran.any() else None
-    (folder / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
+    atomic_write_text(folder / SUMMARY, json.dumps(summary, indent=2) + "\n")
     from ..plots import plot_reach  # noqa: PLC0415
     plot_reach(folder, config, task, targets, cat, tracks, track_index, head_tracks=head_tracks)
     return folder

@@ -17,7 +17,6 @@ import json
 import os
 import platform
 import shlex
-import shutil
 from pathlib import Path
 
 from ..bench import cpu_model
@@ -92,13 +91,16 @@ def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = No
     reach_dirs = [Path(d) for d in reach_dirs]
     card = model_card(run, name, reach_dirs, actions)
     target = folder / f"{name}.zip"
+    from ..runio import atomic_copy, atomic_file, atomic_write_text  # noqa: PLC0415
+
     if actions is None:
-        shutil.copyfile(run / "model.zip", target)
+        atomic_copy(run / "model.zip", target)
     else:
         model, meta = load_ppo(run / "model.zip")
         model.snakenav_meta = {**meta, "actions": actions}
-        model.save(target)
-    (folder / f"{name}.md").write_text(card)
+        with atomic_file(target) as fh:
+            model.save(fh)
+    atomic_write_text(folder / f"{name}.md", card)
     return target
 
 

@@ -231,5 +231,7 @@ def write_view(scene, out: str | Path, three: str | Path | None = None, view: st
     out = Path(out)
     text = render_html(scene, three, view)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text, encoding="utf-8")
+    from ..runio import atomic_write_text  # noqa: PLC0415
+
+    atomic_write_text(out, text)
     return out

@@ -15,7 +15,9 @@ run.  Frames are encoded to H.264 by the ffmpeg binary that the ``imageio-ffmpeg
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -212,11 +214,16 @@ def write_video(scene, out: str | Path, view: str = "top", fps: int = 20, speed:
     if scene.note:
         fig.text(0.07, 0.015, scene.note, fontsize=7, color="#8a4b00")
 
+    from ..runio import temporary_path  # noqa: PLC0415
+
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    writer = imageio_ffmpeg.write_frames(str(out), (W, H), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
-                                         macro_block_size=16, quality=7, ffmpeg_log_level="error")
+    tmp = temporary_path(out)  # ffmpeg writes there (format given: the name's suffix is not .mp4)
+    writer = imageio_ffmpeg.write_frames(str(tmp), (W, H), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
+                                         macro_block_size=16, quality=7, ffmpeg_log_level="error",
+                                         output_params=["-f", "mp4"])
     writer.send(None)
+    done = False
     try:
         for i, t in enumerate(times):
             for s in range(S):
@@ -243,8 +250,14 @@ def write_video(scene, out: str | Path, view: str = "top", fps: int = 20, speed:
             writer.send(np.ascontiguousarray(frame))
             if progress and i % 50 == 0:
                 print(f"snakenav video: frame {i + 1}/{len(times)}", file=sys.stderr)
-    finally:
         writer.close()
+        os.replace(tmp, out)
+        done = True
+    finally:
+        if not done:
+            with contextlib.suppress(Exception):  # the error that stopped the frames is the one to report
+                writer.close()
+            tmp.unlink(missing_ok=True)
         plt.close(fig)
     return out, len(times)
 
