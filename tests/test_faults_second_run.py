@@ -311,3 +311,50 @@ def test_the_obj_reader_refuses_a_truncated_file(tmp_path, capsys):
     (tmp_path / "no-newline.obj").write_bytes(data.rstrip(b"\n"))
     with pytest.raises(MeshError, match="end it with a newline"):
         load_mesh(tmp_path / "no-newline.obj")
+
+
+# ---- the hint of an interrupted run ------------------------------------------------------------
+@pytest.fixture
+def ctrl_c_once_started(monkeypatch):
+    """Ctrl-C (KeyboardInterrupt) right after the run has started cleanly (its first results written)."""
+    real = runio.run_started
+
+    def started(folder):
+        real(folder)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runio, "run_started", started)
+    return monkeypatch
+
+
+def test_an_interrupted_train_names_train_resume_with_its_folder_and_that_resumes(tmp_path, capsys, monkeypatch,
+                                                                                ctrl_c_once_started):
+    pytest.importorskip("stable_baselines3")
+    monkeypatch.chdir(tmp_path)
+    argv = ["train", "--total-steps", "16", "--n-envs", "2", "--n-steps", "8", "--batch-size", "16", "--n-epochs", "1",
+            "--checkpoint-every", "16", "--time-limit", "4", "--no-progress", "--out", "t"]
+    rc, _, err = cli(capsys, *argv)
+    assert rc == 130, err
+    line = err.strip().splitlines()[-1]
+    assert line == "snakenav train: interrupted; resume it with: snakenav train --resume t", line
+    ctrl_c_once_started.undo()
+    monkeypatch.chdir(tmp_path)
+    rc, _, err = cli(capsys, *line.split(": ", 2)[2].split()[1:])  # the hinted command, as printed
+    assert rc == 0, err
+    assert runio.run_is_complete(tmp_path / "t")
+    # the same command again would not have resumed it
+    assert "--overwrite" in refused(capsys, *argv)
+
+
+def test_an_interrupted_simulate_claims_no_resume_and_reach_does(tmp_path, capsys, ctrl_c_once_started):
+    rc, _, err = cli(capsys, "simulate", "--time", "0.1", "--no-progress", "--out", tmp_path / "s")
+    line = err.strip().splitlines()[-1]
+    assert rc == 130 and "nothing of it can be resumed" in line and "rerun" not in line, err
+    reach = ["reach", "--policy", "steer", "--grid", "2", "--time", "1", "--chunk", "2", "--no-progress",
+             "--out", tmp_path / "r"]
+    rc, _, err = cli(capsys, *reach)
+    line = err.strip().splitlines()[-1]
+    assert rc == 130 and "rerun the same command to resume" in line, err
+    ctrl_c_once_started.undo()
+    rc, _, err = cli(capsys, *reach)
+    assert rc == 0 and runio.run_is_complete(tmp_path / "r"), err

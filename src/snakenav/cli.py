@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
+import shlex
 import sys
 import types
 import typing
@@ -57,6 +58,16 @@ SUBCOMMANDS: dict[str, str] = {
 # the commands that run the rod engine: they take --backend
 ENGINE_COMMANDS = frozenset({"demo", "simulate", "bench", "sweep", "train", "reach", "calibrate", "sensing-check",
                              "court-trace", "reproduce"})
+
+
+# what an interrupted (Ctrl-C) run of each command can do next; {folder} is its run folder. A
+# command not listed keeps nothing that a rerun would pick up (``simulate`` starts again)
+RESUME_HINTS = {
+    "train": "resume it with: snakenav train --resume {folder}",
+    "reach": "rerun the same command to resume it from its last saved chunk",
+    "sweep": "rerun the same command to resume it from its last saved ground",
+    "reproduce": "rerun the same command to resume it from its last complete stage",
+}
 
 
 from .commands import Subcommand  # noqa: E402,F401 -- re-exported: the type lives in a neutral module
@@ -253,6 +264,18 @@ def _one_line(exc: BaseException) -> str:
     return _printable(str(exc)).strip() or type(exc).__name__
 
 
+def _interrupted(command: str, folders: list, restored: list) -> str:
+    """The line of a run interrupted by Ctrl-C: what its run folder holds and how to go on."""
+    if restored:
+        return (f"interrupted before it started; the replaced run folder "
+                f"{', '.join(repr(str(r)) for r in restored)} was put back")
+    hint = RESUME_HINTS.get(command)
+    if hint is None or not folders:
+        where = f" (its run folder {str(folders[-1])!r} is incomplete)" if folders else ""
+        return f"interrupted{where}; nothing of it can be resumed"
+    return "interrupted; " + hint.format(folder=shlex.quote(str(folders[-1])))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``snakenav COMMAND [options]``; returns 0, or raises SystemExit(2) on any error.
 
@@ -288,8 +311,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         module.run(config)
         runio.run_started_all()
     except KeyboardInterrupt:
-        runio.restore_replaced()
-        sub.exit(130, f"{sub.prog}: interrupted; rerun the same command to resume where it can\n")
+        folders = runio.held_folders()
+        runio.discard_temporaries()
+        restored = runio.restore_replaced()
+        sub.exit(130, f"{sub.prog}: {_interrupted(args.command, folders, restored)}\n")
     except SystemExit:
         raise
     except BaseException as exc:  # noqa: BLE001 -- one error path for every failure
