@@ -186,18 +186,20 @@ class RasterFrame:
         ys = self.row_y([0, self.height - 1])
         return float(xs.min()), float(xs.max()), float(ys.min()), float(ys.max())
 
-    def window(self, crop) -> tuple[int, int, int, int]:
+    def window(self, crop, offset=(0.0, 0.0)) -> tuple[int, int, int, int]:
         """(col_off, row_off, width, height) of the pixels needed over ``crop`` = (xmin, xmax,
         ymin, ymax) [m] in this frame: every pixel centre inside it and one more on each side,
-        clipped to the raster; the whole raster for None. InputError where the crop misses it."""
+        clipped to the raster; the whole raster for None. InputError where the crop misses it
+        (its message adds ``offset``, the translation, to the values it shows)."""
         if crop is None:
             return 0, 0, self.width, self.height
         x0, x1, y0, y1 = (float(v) for v in crop)
         hx, hy = 0.5 * self.extent[0], 0.5 * self.extent[1]
         if x1 <= -hx or x0 >= hx or y1 <= -hy or y0 >= hy:
-            raise InputError(f"crop {x0:g} {x1:g} {y0:g} {y1:g} m lies outside the raster {self.source!r}, which "
-                             f"spans x {-hx:.6g} .. {hx:.6g}, y {-hy:.6g} .. {hy:.6g} m in its frame (before "
-                             f"--translate)")
+            tx, ty = (float(v) for v in offset)
+            raise InputError(f"crop {x0 + tx:g} {x1 + tx:g} {y0 + ty:g} {y1 + ty:g} m lies outside the raster "
+                             f"{self.source!r}, which spans x {tx - hx:.6g} .. {tx + hx:.6g}, y {ty - hy:.6g} .. "
+                             f"{ty + hy:.6g} m")
         ca, cb = sorted(self.col_of([x0, x1]).tolist())
         ra, rb = sorted(self.row_of([y0, y1]).tolist())
         c0 = max(0, int(math.floor(ca + 1e-9)))
@@ -360,7 +362,7 @@ def plan_load(frame: RasterFrame, load) -> DemPlan:
     tx, ty = float(load.translate[0]), float(load.translate[1])
     crop = None if load.crop is None else (load.crop[0] - tx, load.crop[1] - tx, load.crop[2] - ty, load.crop[3] - ty)
     shown = "the whole raster" if load.crop is None else "crop " + " ".join(f"{v:g}" for v in load.crop) + " m"
-    window = frame.window(crop)
+    window = frame.window(crop, offset=(tx, ty))
     col_off, row_off, w, h = window
     h_res = float(load.surface_resolution)
     hx0, hx1, hy0, hy1 = frame.centre_hull()
@@ -477,18 +479,19 @@ def load_dem(path, load=None, materials=None, default_class: str = "anisotropic"
         frame = raster_frame(src, path)
         plan = plan_load(frame, load)
         col_off, row_off, w, h = plan.window
-        check_budget(f"loading the raster {path!r} ({plan.nx} x {plan.ny} samples)",
-                     memory_bytes=PEAK_BYTES_PER_SAMPLE * plan.n_samples + 40.0 * w * h)
-        if PEAK_BYTES_PER_SAMPLE * plan.n_samples > 2 ** 30:
-            print(f"snakenav: the raster {path!r} gives {plan.nx} x {plan.ny} grid samples "
-                  f"({2 * plan.n_samples:,} faces); loading and indexing them takes about "
-                  f"{PEAK_BYTES_PER_SAMPLE * plan.n_samples / 2 ** 30:.3g} GiB", file=sys.stderr)
+        check_budget(f"reading {w} x {h} pixels of the raster {path!r}", memory_bytes=40.0 * w * h)
         z = _read_window(src, frame, plan.window, float(load.scale))
     shown = "the whole raster" if load.crop is None else "the crop " + " ".join(f"{v:g}" for v in load.crop) + " m"
     nodata = ~np.isfinite(z)
     if nodata.all():
         raise InputError(f"{shown} of {path!r} holds only nodata pixels (window of {w} x {h} pixels at columns "
                          f"{col_off}.., rows {row_off}..): no elevation to build a terrain from")
+    check_budget(f"loading the raster {path!r} ({plan.nx} x {plan.ny} samples)",
+                 memory_bytes=PEAK_BYTES_PER_SAMPLE * plan.n_samples + 40.0 * w * h)
+    if PEAK_BYTES_PER_SAMPLE * plan.n_samples > 2 ** 30:
+        print(f"snakenav: the raster {path!r} gives {plan.nx} x {plan.ny} grid samples "
+              f"({2 * plan.n_samples:,} faces); loading and indexing them takes about "
+              f"{PEAK_BYTES_PER_SAMPLE * plan.n_samples / 2 ** 30:.3g} GiB", file=sys.stderr)
     n_holes = int(label(nodata)[1]) if nodata.any() else 0
     fill = bool(load.fill_holes)  # None (the default): a raster's holes stay open
     if fill and nodata.any():
