@@ -16,7 +16,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from snakenav.cli import main  # noqa: E402
-from snakenav.rl.policies import PolicyError, SteerController, load_controller  # noqa: E402
+from snakenav.rl.checkpoint_files import checkpoint_policy  # noqa: E402
+from snakenav.rl.policies import PolicyError, SteerController, load_controller, load_trained  # noqa: E402
 from snakenav.rl.reach import ReachConfig, run_reach, target_grid  # noqa: E402
 from snakenav.rl.train import CheckpointError, TrainConfig, latest_checkpoint, resume_train, run_train  # noqa: E402
 from snakenav.runio import RunFolderExists  # noqa: E402
@@ -24,8 +25,13 @@ from snakenav.runio import RunFolderExists  # noqa: E402
 SMALL = dict(n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False)
 
 
-def _params(model):
-    return {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
+def _params(pf):
+    """The weights of a PolicyFile (a policy or a checkpoint's)."""
+    return dict(pf.tensors)
+
+
+def _steps(path):
+    return load_trained(path)[0].num_timesteps
 
 
 @pytest.fixture(scope="module")
@@ -39,18 +45,19 @@ def smoke_run(tmp_path_factory):
 
 
 def test_ppo_smoke_run_writes_a_complete_run_folder(smoke_run):
-    from stable_baselines3 import PPO
-
-    assert (smoke_run / "model.zip").is_file() and (smoke_run / "config.json").is_file()
+    assert (smoke_run / "policy.zip").is_file() and (smoke_run / "config.json").is_file()
     steps = sorted(p.name for p in (smoke_run / "checkpoints").glob("step-*"))
     assert steps[0] == "step-000000000" and steps[-1] == "step-000000256" and len(steps) >= 5
     ckpt = latest_checkpoint(smoke_run)
-    assert {p.name for p in ckpt.iterdir()} == {"model.zip", "vecnormalize.pkl", "rng.pkl", "checkpoint.json"}
+    assert {p.name for p in ckpt.iterdir()} == {"policy.safetensors", "optimizer.pt", "vecnormalize.npz", "rng.json",
+                                                "state.json", "checkpoint.json"}
     assert list((smoke_run / "tb").glob("events.out.tfevents.*"))
     assert (smoke_run / "tb" / "progress-000000000.csv").is_file()
-    model = PPO.load(smoke_run / "model.zip")
+    model, meta = load_trained(smoke_run / "policy.zip")
     assert model.num_timesteps == 256
-    assert model.snakenav_meta["obs_layout"][0] == "distance"
+    assert meta["obs_layout"][0] == "distance"
+    # the final policy is the last checkpoint's network
+    assert all(np.array_equal(model.file.tensors[k], v) for k, v in checkpoint_policy(ckpt).tensors.items())
 
 
 def test_existing_run_folder_is_not_overwritten(smoke_run):
@@ -59,8 +66,6 @@ def test_existing_run_folder_is_not_overwritten(smoke_run):
 
 
 def test_kill_and_resume_continues_step_counter_and_model(tmp_path):
-    from stable_baselines3 import PPO
-
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "snakenav.cli", "train", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16",
            "--n-epochs", "2", "--checkpoint-every", "20", "--total-steps", "100000", "--time-limit", "8",
@@ -77,15 +82,14 @@ def test_kill_and_resume_continues_step_counter_and_model(tmp_path):
     ckpt = latest_checkpoint(out)
     saved = int(json.loads((ckpt / "checkpoint.json").read_text())["num_timesteps"])
     assert saved >= 64
-    before = _params(PPO.load(ckpt / "model.zip"))
+    before = _params(checkpoint_policy(ckpt))
     # resuming to the checkpoint's own count trains nothing: the model must be the checkpoint's
     resume_train(out, total_steps=saved, progress=False)
-    same = _params(PPO.load(out / "model.zip"))
-    assert all(np.array_equal(before[k].numpy(), same[k].numpy()) for k in before)
+    same = _params(load_trained(out / "policy.zip")[0].file)
+    assert all(np.array_equal(before[k], same[k]) for k in before)
     # resuming further continues the counter from the checkpoint
     resume_train(out, total_steps=saved + 32, progress=False)
-    model = PPO.load(out / "model.zip")
-    assert model.num_timesteps == saved + 32
+    assert _steps(out / "policy.zip") == saved + 32
     assert latest_checkpoint(out).name == f"step-{saved + 32:09d}"
     segments = [json.loads(x) for x in (out / "wall_time.jsonl").read_text().splitlines()]
     assert segments[-1]["steps_done"] == saved + 32 and segments[-1]["segment_steps"] == 32
@@ -94,18 +98,16 @@ def test_kill_and_resume_continues_step_counter_and_model(tmp_path):
 def test_corrupt_checkpoints_fall_back_to_an_intact_one_and_foreign_folders_are_refused(smoke_run, tmp_path, capsys):
     import shutil
 
-    from stable_baselines3 import PPO
-
     run = tmp_path / "copy"
     shutil.copytree(smoke_run, run)
     newest, previous = sorted((run / "checkpoints").glob("step-*"), reverse=True)[:2]
     steps = int(json.loads((previous / "checkpoint.json").read_text())["num_timesteps"])
-    (newest / "model.zip").write_bytes(b"not a zip")
-    (run / "model.zip").unlink()
+    (newest / "policy.safetensors").write_bytes(b"not safetensors")
+    (run / "policy.zip").unlink()
     # the damaged newest checkpoint is skipped with a warning; training goes on from the previous one
     resume_train(run, total_steps=steps + 32, progress=False)
-    assert "corrupt: model.zip" in capsys.readouterr().err
-    assert PPO.load(run / "model.zip").num_timesteps == steps + 32
+    assert "corrupt: policy.safetensors" in capsys.readouterr().err
+    assert _steps(run / "policy.zip") == steps + 32
     for ckpt in (run / "checkpoints").glob("step-*"):
         (ckpt / "checkpoint.json").write_text("{")
     with pytest.raises(CheckpointError, match="no intact checkpoint"):
@@ -132,8 +134,13 @@ def test_policy_for_another_observation_layout_is_refused(tmp_path):
 
     other = PPO("MlpPolicy", gym.make("Pendulum-v1"), n_steps=8, batch_size=8, device="cpu")
     other.save(tmp_path / "pendulum.zip")
-    with pytest.raises(PolicyError, match=r"observations of shape \(3,\)"):
+    # an SB3 zip is refused before anything in it is read, naming the import command
+    with pytest.raises(PolicyError, match=r"Stable-Baselines3 zip.*snakenav policy import .*--trust"):
         load_controller(str(tmp_path / "pendulum.zip"))
+    assert main(["policy", "import", str(tmp_path / "pendulum.zip"), "--trust", "--out",
+                 str(tmp_path / "pendulum-policy.zip")]) == 0
+    with pytest.raises(PolicyError, match=r"observations of shape \(3,\)"):
+        load_controller(str(tmp_path / "pendulum-policy.zip"))
     (tmp_path / "broken.zip").write_bytes(b"PK\x03\x04 garbage")
     with pytest.raises(PolicyError):
         load_controller(str(tmp_path / "broken.zip"))

@@ -46,6 +46,7 @@ SUBCOMMANDS: dict[str, str] = {
     "sweep": "snakenav.experiments.sweep",
     "train": "snakenav.rl.train",
     "reach": "snakenav.rl.reach",
+    "policy": "snakenav.rl.policy_command",
     "calibrate": "snakenav.experiments.calibrate",
     "sensing-check": "snakenav.experiments.sensing_check",
     "court-trace": "snakenav.experiments.court_trace",

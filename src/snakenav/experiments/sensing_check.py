@@ -230,11 +230,11 @@ def _load_checked_calibration(path):
 
 
 def _policy_digests() -> dict[str, str]:
-    import hashlib  # noqa: PLC0415
-
+    """The weights' digest of each shipped sub-policy (:meth:`snakenav.rl.policy_format.PolicyFile.digest`)."""
     from ..rl.policies import shipped_policy_path  # noqa: PLC0415
+    from ..rl.policy_format import read_policy  # noqa: PLC0415
 
-    return {p: hashlib.sha256(shipped_policy_path(p).read_bytes()).hexdigest()[:16] for p in POLICIES}
+    return {p: read_policy(shipped_policy_path(p)).digest() for p in POLICIES}
 
 
 # ---- snakenav calibrate ------------------------------------------------------------------------

@@ -1,21 +1,23 @@
-"""Controllers for the navigation task: trained PPO policies (by file or shipped name) and baselines.
+"""Controllers for the navigation task: trained policies (by file or shipped name) and baselines.
 
 A *controller* is any object with ``act(obs) -> actions``: ``obs`` (B, 6) float32 in the
 layout :data:`snakenav.rl.task.OBS_LAYOUT`, actions (B, 2) in [-1, 1]
 (:data:`snakenav.rl.task.ACTION_LAYOUT`).  ``snakenav reach`` accepts a shipped policy name
-(``anisotropic``, ``isotropic``), a policy ``.zip`` written by ``snakenav train``, the
+(``anisotropic``, ``isotropic``), a policy (``.zip`` or folder, snakenav's code-free format of
+:mod:`snakenav.rl.policy_format`) written by ``snakenav train``, a training run folder, the
 built-in baseline ``steer`` (no learning: full lift and Phi' proportional to the bearing), or
 ``switch``: the paper's policy switch between the shipped ``anisotropic`` and ``isotropic``
 policies on the sensed H1 (:class:`snakenav.control.PolicySwitch`).  Every controller here is
 a batched :class:`snakenav.control.Controller`.
 
-Every policy saved by snakenav records its observation layout (``snakenav_meta``); a file
-for another layout, or one that is not a readable SB3 policy, is refused with
-:class:`PolicyError`.
+Every policy saved by snakenav records its observation layout (its card's ``meta``); a file
+for another layout, or one that is not a readable snakenav policy, is refused with
+:class:`PolicyError`, and so is a Stable-Baselines3 zip (a pickle), with one line naming
+``snakenav policy import MODEL.zip --trust``.
 
 A PPO policy acts either with the mean of its Gaussian (``"mean"``) or with actions drawn from
 it as in training (``"sampled"``).  A policy may record which of the two it is meant to be run
-with (``snakenav_meta["actions"]``, set by ``python -m snakenav.rl.ship --actions``); without
+with (``meta["actions"]``, set by ``python -m snakenav.rl.ship --actions``); without
 a record the mean is used.
 """
 
@@ -28,6 +30,8 @@ import numpy as np
 
 from ..control import Controller as BatchController
 from ..control import Decision, Sensed, action_normals
+from . import checkpoint_files
+from .policy_format import LoadedPolicy, PolicyError, is_sb3_zip, read_policy
 from .task import ACTION_LAYOUT, OBS_LAYOUT, OBS_VERSION, REGIMES, TaskSpec
 
 POLICY_PACKAGE = "snakenav.data"
@@ -52,10 +56,6 @@ def head_raising_inner(policy: str) -> str | None:
         raise PolicyError(f"--policy head-raising:POLICY needs a policy after the colon, got {policy!r}")
     return inner
 ACTION_MODES = ("mean", "sampled")
-
-
-class PolicyError(ValueError):
-    """A policy cannot be loaded or was made for another observation/action layout."""
 
 
 class Controller(Protocol):
@@ -97,7 +97,10 @@ class SteerController(BatchController):
 
 
 class PPOController(BatchController):
-    """A trained Stable-Baselines3 PPO policy: the mean action, or sampled ones (``deterministic=False``).
+    """A trained policy (a Gaussian actor: PPO's): the mean action, or sampled ones (``deterministic=False``).
+
+    ``model`` is a :class:`~snakenav.rl.policy_format.LoadedPolicy` (or anything with its
+    ``predict`` and ``policy``).
 
     As a batched controller (:meth:`decide`) it acts with the remap regime of its own training
     task, and its sampled actions are mean + std * xi with xi a pure function of
@@ -125,11 +128,11 @@ class PPOController(BatchController):
         ``clip_distance``, the distance entry capped at the training range's (every other entry
         unchanged)."""
         obs = np.asarray(obs, dtype=np.float32)
-        if self.distance_clip is None:
-            return obs
-        out = obs.copy()
-        out[..., 0] = np.minimum(out[..., 0], np.float32(self.distance_clip))
-        return out
+        if self.distance_clip is not None:
+            obs = obs.copy()
+            obs[..., 0] = np.minimum(obs[..., 0], np.float32(self.distance_clip))
+        normalize = getattr(self.model, "normalize", None)
+        return obs if normalize is None else normalize(obs)
 
     @property
     def actions(self) -> str:
@@ -139,7 +142,7 @@ class PPOController(BatchController):
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The mean action (``deterministic``) or one drawn from the policy's Gaussian, as in
         training (PyTorch's generator: seed it with ``torch.manual_seed`` for repeatable runs)."""
-        action, _ = self.model.predict(self.observe(obs), deterministic=self.deterministic)
+        action, _ = self.model.policy.predict(self.observe(obs), deterministic=self.deterministic)
         return np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
 
     @property
@@ -197,31 +200,11 @@ def shipped_policies() -> tuple[str, ...]:
     return tuple(sorted(p.stem for p in folder.glob("*.zip"))) if folder.is_dir() else ()
 
 
-def load_ppo(path: str | Path, device: str = "cpu"):
-    """Load an SB3 PPO zip, refusing unreadable files and foreign layouts with PolicyError."""
-    import zipfile  # noqa: PLC0415
-
-    from stable_baselines3 import PPO  # noqa: PLC0415
-
-    path = Path(path)
-    if not path.is_file():
-        raise PolicyError(f"policy file {str(path)!r} does not exist")
-    if not zipfile.is_zipfile(path):
-        raise PolicyError(f"policy file {str(path)!r} is not a Stable-Baselines3 zip archive")
-    try:
-        with zipfile.ZipFile(path) as zf:
-            names = set(zf.namelist())
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise PolicyError(f"policy file {str(path)!r} is a damaged zip archive ({exc})") from None
-    lacking = [n for n in ("data", "policy.pth") if n not in names]
-    if lacking:
-        raise PolicyError(f"policy file {str(path)!r} is a zip archive but not a Stable-Baselines3 model "
-                          f"(it has no {' or '.join(repr(n) for n in lacking)} entry)")
-    try:
-        model = PPO.load(path, device=device)
-    except Exception as exc:  # noqa: BLE001 - any failure to unpickle is a corrupt/foreign file
-        raise PolicyError(f"policy file {str(path)!r} cannot be loaded: {type(exc).__name__}: {exc}") from exc
-    meta = getattr(model, "snakenav_meta", None)
+def load_trained(path: str | Path, device: str = "cpu") -> tuple[LoadedPolicy, dict[str, Any]]:
+    """(network, meta) of a snakenav policy zip or folder, refusing unreadable files, SB3 zips
+    and foreign layouts with PolicyError; nothing in the file is executed."""
+    model = LoadedPolicy(read_policy(path), device=device)
+    meta = model.meta
     obs_shape = tuple(model.observation_space.shape or ())
     act_shape = tuple(model.action_space.shape or ())
     if obs_shape != (len(OBS_LAYOUT),) or act_shape != (len(ACTION_LAYOUT),):
@@ -350,15 +333,25 @@ def load_combined(anisotropic: str = "anisotropic", isotropic: str = "isotropic"
 
 
 def resolve_policy_path(name_or_file: str) -> Path:
-    """The PPO zip behind a shipped policy name, a policy file or a training run folder (its
-    ``model.zip``); PolicyError names what is missing."""
+    """The policy behind a shipped policy name, a policy file or folder, or a training run
+    folder (its ``policy.zip``); PolicyError names what is missing."""
+    from .policy_format import CARD_NAME  # noqa: PLC0415
+    from .train import FINAL_MODEL, LEGACY_FINAL_MODEL  # noqa: PLC0415
+
     path = Path(name_or_file)
     if path.is_dir():
-        if not (path / "model.zip").is_file():
-            ckpts = sorted(path.glob("checkpoints/step-*/model.zip"))
-            hint = f"; its newest checkpoint is {str(ckpts[-1])!r}" if ckpts else ""
-            raise PolicyError(f"run folder {str(path)!r} has no model.zip yet (training unfinished?){hint}")
-        return path / "model.zip"
+        if (path / CARD_NAME).is_file():
+            return path
+        if not (path / FINAL_MODEL).is_file():
+            if (path / LEGACY_FINAL_MODEL).is_file() and is_sb3_zip(path / LEGACY_FINAL_MODEL):
+                raise PolicyError(f"run folder {str(path)!r} holds a Stable-Baselines3 {LEGACY_FINAL_MODEL} (a pickle "
+                                  f"of earlier snakenav versions): loading it can run code it carries; if you trust "
+                                  f"its source, convert the run once with `snakenav policy import {path} --trust`")
+            ckpts = sorted(path.glob(f"checkpoints/step-*/{checkpoint_files.POLICY}"))
+            hint = (f"; its newest checkpoint is {ckpts[-1].parent.name} (export it with `snakenav policy export "
+                    f"{ckpts[-1].parent} --out POLICY.zip`)") if ckpts else ""
+            raise PolicyError(f"run folder {str(path)!r} has no {FINAL_MODEL} yet (training unfinished?){hint}")
+        return path / FINAL_MODEL
     if not path.exists() and path.suffix != ".zip":
         shipped = shipped_policies()
         if name_or_file in shipped:
@@ -397,13 +390,13 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
                               f"give no --actions (or 'auto') with --policy {name_or_file}")
         return load_head_raising(inner, seed=seed, clip_distance=clip_distance)
     path = resolve_policy_path(name_or_file)
-    model, meta = load_ppo(path, device=device)
+    model, meta = load_trained(path, device=device)
     mode = actions or default_actions(meta)
     return PPOController(model, str(name_or_file), meta, path=path, deterministic=mode == "mean", seed=seed,
                          clip_distance=clip_distance)
 
 
-__all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_ppo",
+__all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_trained",
            "load_switch", "load_head_raising", "head_raising_inner", "resolve_policy_path", "load_combined", "HEAD_RAISING", "COMBINED", "ADAPTED", "policy_task", "policy_snake", "SWITCH",
            "ACTION_MODES", "check_actions", "check_clip_distance", "default_actions",
            "shipped_policies", "shipped_policy_path", "policy_meta"]

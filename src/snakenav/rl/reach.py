@@ -360,14 +360,16 @@ def _controller_name(controller) -> str:
 
 
 def _file_digest(path) -> str | None:
-    import hashlib  # noqa: PLC0415
+    """The weights' digest of the policy at ``path`` (a policy zip or folder, a run folder); None for none."""
+    from .policies import resolve_policy_path  # noqa: PLC0415
+    from .policy_format import PolicyError, read_policy  # noqa: PLC0415
 
-    p = Path(path)
-    if p.is_dir():
-        p = p / "model.zip"
-    if not p.is_file():
+    if path is None:
         return None
-    return hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+    try:
+        return read_policy(resolve_policy_path(str(path))).digest()
+    except PolicyError:
+        return None
 
 
 def run_reach(config: ReachConfig, controller=None) -> Path:

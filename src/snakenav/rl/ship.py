@@ -2,12 +2,12 @@
 
     python -m snakenav.rl.ship RUN NAME [--actions mean|sampled] [--reach REACH_DIR ...]
 
-copies ``RUN/model.zip`` to ``snakenav/data/policies/NAME.zip`` (loadable as
+copies ``RUN/policy.zip`` to ``snakenav/data/policies/NAME.zip`` (loadable as
 ``snakenav reach --policy NAME``) and writes ``NAME.md`` next to it: the exact training
 command, the configuration, the steps trained, the wall time of every training segment, the
 machine, and the results of the given ``snakenav reach`` runs.  ``--actions`` records in the
 policy how it is meant to be run (``snakenav reach --actions auto``, the default, follows it);
-the model is then re-saved with that record, its weights unchanged.
+the policy's card then carries that record, its weights unchanged.
 """
 
 from __future__ import annotations
@@ -18,10 +18,12 @@ import os
 import platform
 import shlex
 from pathlib import Path
+from typing import Any
 
 from ..bench import cpu_model
-from .policies import ACTION_MODES, check_actions, default_actions, load_ppo, policy_folder
-from .train import segment_totals
+from .policies import ACTION_MODES, check_actions, default_actions, load_trained, policy_folder
+from .policy_format import read_policy, write_policy
+from .train import FINAL_MODEL, segment_totals
 
 
 def _machine() -> str:
@@ -33,13 +35,13 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
     argv = cfg.get("argv") or []
     command = shlex.join(["snakenav", *argv]) if argv else "(not recorded)"
     _, wall, segments = segment_totals(run)
-    model, meta = load_ppo(run / "model.zip")
+    model, meta = load_trained(run / FINAL_MODEL)
     steps = int(model.num_timesteps)
     c = cfg["config"]
     lines = [
         f"# Policy `{name}`",
         "",
-        f"PPO (Stable-Baselines3) policy for the flat-ground navigation task on **{c['task']['friction']}** "
+        f"PPO (Stable-Baselines3) policy, in snakenav's code-free policy format, for the flat-ground navigation task on **{c['task']['friction']}** "
         f"ground, trained with `snakenav train`. Load it with `snakenav reach --policy {name}`.",
         "",
         "## Training",
@@ -91,22 +93,21 @@ def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = No
     reach_dirs = [Path(d) for d in reach_dirs]
     card = model_card(run, name, reach_dirs, actions)
     target = folder / f"{name}.zip"
-    from ..runio import atomic_copy, atomic_file, atomic_write_text  # noqa: PLC0415
+    from ..runio import atomic_copy, atomic_write_text  # noqa: PLC0415
 
     if actions is None:
-        atomic_copy(run / "model.zip", target)
+        atomic_copy(run / FINAL_MODEL, target)
     else:
-        model, meta = load_ppo(run / "model.zip")
-        model.snakenav_meta = {**meta, "actions": actions}
-        with atomic_file(target) as fh:
-            model.save(fh)
+        pf = read_policy(run / FINAL_MODEL)
+        recorded: dict[str, Any] = {**pf.card, "meta": {**pf.meta, "actions": actions}}
+        write_policy(target, recorded, pf.tensors)
     atomic_write_text(folder / f"{name}.md", card)
     return target
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m snakenav.rl.ship", description=__doc__.split("\n\n")[0])
-    p.add_argument("run", help="training run folder (with model.zip)")
+    p.add_argument("run", help=f"training run folder (with {FINAL_MODEL})")
     p.add_argument("name", help="policy name, e.g. anisotropic")
     p.add_argument("--reach", nargs="*", default=[], help="snakenav reach run folders to report")
     p.add_argument("--actions", choices=ACTION_MODES, default=None,

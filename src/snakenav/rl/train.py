@@ -10,12 +10,13 @@ steps), 10 M steps in total; every PPO hyper-parameter is an option.  The run fo
 * ``tb/``: TensorBoard logs and ``progress-<first step>.csv`` (SB3's logger, one file per
   training segment);
 * ``wall_time.jsonl``: steps and wall time of every training segment;
-* ``checkpoints/step-XXXXXXXXX/``: every ``--checkpoint-every`` steps the model with its
-  optimiser state (``model.zip``), the reward-normalisation statistics (``vecnormalize.pkl``),
-  the RNG states of Python, NumPy, PyTorch and every env slot (``rng.pkl``), and
+* ``checkpoints/step-XXXXXXXXX/``: every ``--checkpoint-every`` steps the weights, the
+  optimiser state, the reward-normalisation statistics, the RNG states of Python, NumPy,
+  PyTorch and every env slot, all without pickle (:mod:`snakenav.rl.checkpoint_files`), and
   ``checkpoint.json`` (the step counter; written last, so a checkpoint without it is
   incomplete and skipped); ``checkpoints/latest`` names the newest complete one;
-* ``model.zip``: the final policy (also loadable by ``snakenav reach --policy RUN``).
+* ``policy.zip``: the final policy in snakenav's policy format (:mod:`snakenav.rl.policy_format`;
+  also loadable by ``snakenav reach --policy RUN``).
 
 ``--resume RUN`` reloads the newest complete checkpoint and continues to the configured total:
 the step counter and the model continue from it, so at most one checkpoint interval of
@@ -32,7 +33,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import pickle
 import random
 import shutil
 import sys
@@ -45,17 +45,16 @@ import numpy as np
 
 from ..cluster import RaySpec
 from ..config import SnakeSpec
+from .checkpoint_files import (CKPT_JSON, CheckpointError, apply_checkpoint, is_legacy, legacy_refusal,
+                               read_checkpoint_files, write_checkpoint_files)
+from .policy_format import card_from_sb3, library_versions, write_policy
 from .task import TaskSpec
 
 CHECKPOINTS = "checkpoints"
 LATEST = "latest"
-FINAL_MODEL = "model.zip"
-CKPT_JSON = "checkpoint.json"
+FINAL_MODEL = "policy.zip"
+LEGACY_FINAL_MODEL = "model.zip"  # the SB3 zip of earlier versions (snakenav policy import converts it)
 PAPER_TOTAL_STEPS = 10_000_000
-
-
-class CheckpointError(ValueError):
-    """A checkpoint or run folder cannot be resumed; the message says why."""
 
 
 def _opt(help: str, **kw) -> dict[str, Any]:
@@ -206,12 +205,12 @@ def save_checkpoint(folder: Path, model, vec, venv) -> Path:
     tmp = temporary_path(final)
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
-    model.save(tmp / "model.zip")
-    if vec is not None:
-        vec.save(str(tmp / "vecnormalize.pkl"))
-    with (tmp / "rng.pkl").open("wb") as fh:
-        pickle.dump(_rng_states(venv), fh)
-    (tmp / CKPT_JSON).write_text(json.dumps({"num_timesteps": steps, "time_utc": time.time()}) + "\n")
+    try:
+        write_checkpoint_files(tmp, model, vec, _rng_states(venv), getattr(model, "snakenav_meta", {}) or {})
+        (tmp / CKPT_JSON).write_text(json.dumps({"num_timesteps": steps, "time_utc": time.time()}) + "\n")
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
     (root / LATEST).write_text(final.name + "\n")
@@ -234,18 +233,17 @@ def latest_checkpoint(folder: str | Path) -> Path:
     return checkpoints(folder)[0]
 
 
-def _read_checkpoint(ckpt: Path) -> dict[str, Any]:
+def _read_checkpoint(ckpt: Path, normalized: bool) -> dict[str, Any]:
     try:
         info = json.loads((ckpt / CKPT_JSON).read_text())
         steps = int(info["num_timesteps"])
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: {CKPT_JSON} unreadable ({exc})") from exc
-    try:
-        with (ckpt / "rng.pkl").open("rb") as fh:
-            rng = pickle.load(fh)
-    except Exception as exc:  # noqa: BLE001
-        raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: rng.pkl unreadable ({exc})") from exc
-    return {"num_timesteps": steps, "rng": rng}
+    saved = read_checkpoint_files(ckpt, normalized)
+    if saved["num_timesteps"] != steps:
+        raise CheckpointError(f"checkpoint {str(ckpt)!r} is inconsistent: its state is at step "
+                              f"{saved['num_timesteps']}, {CKPT_JSON} says {steps}")
+    return saved
 
 
 # ---- training --------------------------------------------------------------------------------
@@ -327,13 +325,27 @@ def _make_venv(config: TrainConfig, cluster=None):
 
 def _build(config: TrainConfig, folder: Path, cluster=None):
     import torch  # noqa: PLC0415
-    from stable_baselines3 import PPO  # noqa: PLC0415
-    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
 
     from .policies import policy_meta  # noqa: PLC0415
 
     torch.set_num_threads(config.torch_threads)
     venv = _make_venv(config, cluster)
+    model, vec = _model_for(config, venv)
+    extra = {"snake": config.snake.to_dict(), "sensing": asdict(venv.sensing), "trained_with": "snakenav train"}
+    if config.head_raising:
+        extra["head_raising"] = head_raising_meta(config)
+    if config.init_policy:
+        extra["init_policy"] = init_from(model, config)
+    model.snakenav_meta = policy_meta(config.task.to_dict(), extra)
+    model.set_logger(_logger(folder, 0))
+    return model, vec, venv
+
+
+def _model_for(config: TrainConfig, venv):
+    """A fresh PPO model (and its reward VecNormalize, or None) of ``config`` on ``venv``."""
+    from stable_baselines3 import PPO  # noqa: PLC0415
+    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
+
     env = venv
     vec = None
     if config.normalize_reward:
@@ -346,14 +358,7 @@ def _build(config: TrainConfig, folder: Path, cluster=None):
         vf_coef=config.vf_coef, max_grad_norm=config.max_grad_norm, target_kl=config.target_kl,
         policy_kwargs={"net_arch": list(config.net_arch), "log_std_init": config.log_std_init},
         seed=config.seed, device="cpu", verbose=0)
-    extra = {"snake": config.snake.to_dict(), "sensing": asdict(venv.sensing), "trained_with": "snakenav train"}
-    if config.head_raising:
-        extra["head_raising"] = head_raising_meta(config)
-    if config.init_policy:
-        extra["init_policy"] = init_from(model, config)
-    model.snakenav_meta = policy_meta(config.task.to_dict(), extra)
-    model.set_logger(_logger(folder, 0))
-    return model, vec, venv
+    return model, vec
 
 
 def head_raising_meta(config: TrainConfig) -> dict[str, Any]:
@@ -369,12 +374,10 @@ def head_raising_meta(config: TrainConfig) -> dict[str, Any]:
 def init_from(model, config: TrainConfig) -> dict[str, Any]:
     """Copy the weights (and the log std) of ``config.init_policy`` into ``model``'s policy;
     a :class:`~snakenav.rl.policies.PolicyError` names the first layer whose shape differs."""
-    import hashlib  # noqa: PLC0415
-
-    from .policies import PolicyError, load_ppo, resolve_policy_path  # noqa: PLC0415
+    from .policies import PolicyError, load_trained, resolve_policy_path  # noqa: PLC0415
 
     path = resolve_policy_path(config.init_policy)
-    source, meta = load_ppo(path)
+    source, meta = load_trained(path)
     have, want = model.policy.state_dict(), source.policy.state_dict()
     for key in [*want, *(k for k in have if k not in want)]:  # the network's order: the first layer that differs
         if key not in have or key not in want or tuple(have[key].shape) != tuple(want[key].shape):
@@ -384,7 +387,7 @@ def init_from(model, config: TrainConfig) -> dict[str, Any]:
                               f"{' '.join(map(str, config.net_arch))}; give its --net-arch")
     model.policy.load_state_dict(want)
     return {"source": str(config.init_policy), "path": str(path),
-            "sha256_16": hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16],
+            "weights_sha256_16": source.file.digest(),
             "task": dict((meta or {}).get("task", {}))}
 
 
@@ -434,13 +437,26 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
     finally:  # SB3 never closes its logger: the TensorBoard writer's thread would outlive the run
         model.logger.close()
     save_checkpoint(folder, model, vec, venv)
-    from ..runio import atomic_file, finish_run  # noqa: PLC0415
+    from ..runio import finish_run  # noqa: PLC0415
 
-    with atomic_file(folder / FINAL_MODEL) as fh:
-        model.save(fh)
-
+    save_final_policy(folder, model)
     finish_run(folder, "train")
     return folder
+
+
+def save_final_policy(folder: Path, model) -> Path:
+    """``folder/policy.zip``: the trained policy in snakenav's policy format, with its training
+    provenance (algorithm, steps, the run's config and command line, library versions)."""
+    from ..runio import read_config  # noqa: PLC0415
+
+    try:
+        recorded = read_config(folder)
+    except (OSError, ValueError):
+        recorded = {}
+    prov = {"algorithm": "ppo", **library_versions(),
+            "training": {k: recorded.get(k) for k in ("argv", "git_commit", "created_utc") if k in recorded}}
+    card, tensors = card_from_sb3(model, getattr(model, "snakenav_meta", {}) or {}, prov)
+    return write_policy(folder / FINAL_MODEL, card, tensors)
 
 
 def run_train(config: TrainConfig, argv=None) -> Path:
@@ -545,7 +561,12 @@ def _resume_from_checkpoints(folder: Path, config: TrainConfig, venv) -> Path:
     from ..runio import run_started  # noqa: PLC0415
 
     ckpt = model = vec = saved = None
-    for candidate in checkpoints(folder):
+    found = checkpoints(folder)
+    if is_legacy(found[0]):
+        raise CheckpointError(legacy_refusal(found[0], folder))
+    for candidate in found:
+        if is_legacy(candidate):
+            break
         try:
             model, vec, saved = _load_checkpoint(candidate, config, venv)
         except CheckpointError as exc:
@@ -563,8 +584,8 @@ def _resume_from_checkpoints(folder: Path, config: TrainConfig, venv) -> Path:
     preflight(config, done)
     _set_rng_states(venv, saved["rng"])
     run_started(folder)
-    # the restored slot generators continue: drop the seeds PPO.load handed the env, and make
-    # learn() start fresh episodes (the saved last observation belongs to the killed process)
+    # the restored slot generators continue: drop the seeds the model's construction handed the
+    # env, and make learn() start fresh episodes (the killed process's last observation is gone)
     venv._pending_seed = None
     venv._reset_seeds()
     model._last_obs = None
@@ -581,26 +602,12 @@ def _resume_from_checkpoints(folder: Path, config: TrainConfig, venv) -> Path:
 
 
 def _load_checkpoint(ckpt: Path, config: TrainConfig, venv):
-    """(model, VecNormalize or None, saved info) of one checkpoint (CheckpointError naming the damaged file)."""
-    from stable_baselines3 import PPO  # noqa: PLC0415
-    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
-
-    saved = _read_checkpoint(ckpt)
-    env, vec = venv, None
-    if config.normalize_reward:
-        try:
-            vec = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
-        except Exception as exc:  # noqa: BLE001
-            raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: vecnormalize.pkl unreadable ({exc})") from exc
-        env = vec
-    try:
-        model = PPO.load(ckpt / "model.zip", env=env, device="cpu")
-    except Exception as exc:  # noqa: BLE001
-        raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: model.zip unreadable "
-                              f"({type(exc).__name__}: {exc})") from exc
-    if int(model.num_timesteps) != saved["num_timesteps"]:
-        raise CheckpointError(f"checkpoint {str(ckpt)!r} is inconsistent: model at step {model.num_timesteps}, "
-                              f"{CKPT_JSON} says {saved['num_timesteps']}")
+    """(model, VecNormalize or None, saved info) of one checkpoint (CheckpointError naming the
+    damaged file): a model built from the run's config, with the checkpoint's state put in."""
+    saved = _read_checkpoint(ckpt, config.normalize_reward)
+    model, vec = _model_for(config, venv)
+    apply_checkpoint(model, vec, saved)
+    model.snakenav_meta = dict(saved["state"].get("meta") or {})
     return model, vec, saved
 
 
