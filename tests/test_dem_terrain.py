@@ -135,6 +135,9 @@ def test_projected_info_reports_extent_and_relief_of_valid_pixels(utm30, capsys)
     assert r["extent_m"] == [64 * 30.0, 48 * 30.0] and r["pixel_size_m"] == [30.0, 30.0]
     assert r["bounds_m"] == [[-960.0, -720.0], [960.0, 720.0]]
     assert "EPSG:32611" in r["frame_method"] and "metre" in r["frame_method"]
+    # UTM 11N, 960 m east of its central meridian (117 W) at 36 N: the grid's scale k0 (1 + (E / R)^2 / 2)
+    k = 0.9996 * (1 + (960.0 / 6.37e6) ** 2 / 2)
+    np.testing.assert_allclose(r["ground_scale"], [1 / k, 1 / k], rtol=2e-5)
     z = _plane(30.0, 64, 48)
     z[5:8, 6:10] = np.nan
     assert r["elevation"]["min_m"] == pytest.approx(np.nanmin(z), abs=1e-3)

@@ -129,6 +129,32 @@ def radii_of_curvature(lat: float, a: float, f: float) -> tuple[float, float]:
     return a * (1.0 - e2) / w ** 1.5, a / math.sqrt(w)
 
 
+def projection_scale(crs, x: float, y: float, factor: float) -> tuple[float, float] | None:
+    """(east, north) ground distance on the ellipsoid per metre of a projected CRS's grid at
+    (x, y) (CRS units; ``factor`` metres per unit), from its inverse projection through PROJ
+    (rasterio.warp): 0.9996 at a UTM zone's central meridian, 1/cos(lat) far off 1 for Web
+    Mercator. None where PROJ cannot say."""
+    import json  # noqa: PLC0415
+
+    from rasterio.crs import CRS  # noqa: PLC0415
+    from rasterio.warp import transform  # noqa: PLC0415
+
+    try:
+        base = CRS.from_user_input(json.dumps(crs.to_dict(projjson=True)["base_crs"]))
+        a, f, _ = _ellipsoid(base)
+        rad = base.units_factor[1] if base.units_factor else math.pi / 180.0
+        d = 1.0 / factor  # one metre of the grid, in CRS units
+        lon, lat = transform(crs, base, [x - d / 2, x + d / 2, x, x], [y, y, y - d / 2, y + d / 2])
+        out = []
+        for i, j in ((0, 1), (2, 3)):
+            M, N = radii_of_curvature(0.5 * (lat[i] + lat[j]) * rad, a, f)
+            out.append(math.hypot(N * math.cos(0.5 * (lat[i] + lat[j]) * rad) * (lon[j] - lon[i]) * rad,
+                                  M * (lat[j] - lat[i]) * rad))
+        return (out[0], out[1]) if all(math.isfinite(v) and v > 0 for v in out) else None
+    except Exception:  # noqa: BLE001 -- an engineering or odd CRS: no ellipsoid to measure on
+        return None
+
+
 @dataclass(frozen=True)
 class RasterFrame:
     """How a raster's pixels map to the local metric frame (before ``translate``).
@@ -150,6 +176,8 @@ class RasterFrame:
     py: float  # signed metres per row
     centre_crs: tuple[float, float]  # the raster's centre in CRS units (lon, lat for a geographic CRS)
     max_scale_error: float  # largest relative scale error of the frame over the raster (geographic)
+    # (east, north) metres on the ellipsoid per metre of the frame at the centre (projected CRS; not corrected)
+    ground_scale: tuple[float, float] | None
     nodata: float | None
     z_factor: float  # raster value -> metres before MeshLoad.scale (unit tag), with band_scale/offset
     z_unit: str  # the band's unit tag as read
@@ -228,7 +256,7 @@ def raster_frame(src, source: str | None = None) -> RasterFrame:
         raise InputError(f"raster {source!r} has a degenerate pixel size ({a:g}, {e:g}) in its geotransform")
     crs = src.crs
     cx, cy = c + a * W / 2.0, f + e * H / 2.0
-    scale_error = 0.0
+    scale_error, ground = 0.0, None
     if crs is None:
         if t.is_identity:
             raise InputError(f"raster {source!r} is not georeferenced (no CRS and no geotransform): its pixel "
@@ -273,8 +301,11 @@ def raster_frame(src, source: str | None = None) -> RasterFrame:
         if not (math.isfinite(factor) and factor > 0):
             raise InputError(f"raster {source!r}: its CRS {crs_name} has the linear unit {unit!r} of {factor!r} m")
         mx = my = float(factor)
+        ground = projection_scale(crs, cx, cy, mx)
+        at = ("" if ground is None else f"; at the centre one metre of the grid is {ground[0]:.6g} m (east), "
+              f"{ground[1]:.6g} m (north) on the ellipsoid")
         method = (f"projected CRS {crs_name}, linear unit {unit} ({factor:.12g} m): coordinates offset to the "
-                  f"raster's centre and scaled to metres (the projection's own scale factor is not corrected)")
+                  f"raster's centre and scaled to metres (the projection's own scale factor is not corrected{at})")
     z_unit = (src.units[0] or "") if src.units else ""
     z_factor = _UNITS.get(z_unit.strip().lower())
     if z_factor is None:
@@ -285,7 +316,7 @@ def raster_frame(src, source: str | None = None) -> RasterFrame:
     return RasterFrame(
         source=source, width=W, height=H, bands=int(src.count), dtype=str(src.dtypes[0]), crs=crs_name,
         crs_kind=kind, method=method, px=float(a * mx), py=float(e * my), centre_crs=(float(cx), float(cy)),
-        max_scale_error=float(scale_error), nodata=None if src.nodata is None else float(src.nodata),
+        max_scale_error=float(scale_error), ground_scale=ground, nodata=None if src.nodata is None else float(src.nodata),
         z_factor=float(z_factor), z_unit=z_unit, band_scale=band_scale, band_offset=band_offset)
 
 
@@ -547,6 +578,7 @@ def raster_summary(path, load=None) -> dict:
             "source": path, "driver": str(src.driver), "width_px": frame.width, "height_px": frame.height,
             "bands": frame.bands, "dtype": frame.dtype, "nodata": frame.nodata, "crs": frame.crs,
             "crs_kind": frame.crs_kind, "frame_method": frame.method, "max_scale_error": frame.max_scale_error,
+            "ground_scale": None if frame.ground_scale is None else list(frame.ground_scale),
             "centre_crs": list(frame.centre_crs), "pixel_size_m": list(frame.pixel_size), "extent_m": [ex, ey],
             "bounds_m": [[-ex / 2 + tx, -ey / 2 + ty], [ex / 2 + tx, ey / 2 + ty]],
             "elevation_unit": frame.z_unit, "elevation_factor": frame.z_factor * float(load.scale),
@@ -598,4 +630,4 @@ def decimated_view(path, load=None, pixels: int = 500, default_class: str = "ani
 
 __all__ = ["RASTER_SUFFIXES", "GEO_EXTRA", "MAX_SAMPLES", "RasterFrame", "DemPlan", "DemReport", "is_raster",
            "rasterio_module", "open_raster", "raster_frame", "plan_load", "bilinear", "load_dem", "raster_summary",
-           "decimated_view", "radii_of_curvature"]
+           "decimated_view", "radii_of_curvature", "projection_scale"]
