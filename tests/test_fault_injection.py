@@ -137,20 +137,20 @@ def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone
         rc, _ = _run(args, out, kill_after=float(moment))
         if rc is None:
             killed += 1
-            # marked complete only once model.zip is written (a kill during interpreter exit)
-            assert not runio.run_is_complete(out) or (out / "model.zip").is_file()
+            # marked complete only once policy.zip is written (a kill during interpreter exit)
+            assert not runio.run_is_complete(out) or (out / FINAL_MODEL).is_file()
         assert _steps_checkpointed(out) >= done_before  # nothing already saved is lost
         # a kill while a checkpoint or the final model is written leaves its temporary
         # (`runio.temporary_path`; the resume removes it, below); nothing else may be left
         _no_leftovers(out, allowed=("checkpoints/.step-", f".{FINAL_MODEL}.tmp-") if rc is None else ())
-        if (out / "model.zip").is_file():
+        if (out / FINAL_MODEL).is_file():
             break
     assert killed >= 1
-    if not (out / "model.zip").is_file():
+    if not (out / FINAL_MODEL).is_file():
         _run(["train", "--resume", str(out), "--no-progress"], out)
-    from stable_baselines3 import PPO
+    from snakenav.rl.policies import load_trained
 
-    assert PPO.load(out / "model.zip").num_timesteps == total
+    assert load_trained(out / FINAL_MODEL)[0].num_timesteps == total
     assert runio.run_is_complete(out)
     _count("train:killed", killed)
     # work redone: steps trained in all segments minus the total; each kill loses at most the
@@ -189,7 +189,7 @@ def test_taking_a_run_folders_lock_removes_temporary_files_a_killed_writer_left(
     partial = runio.temporary_path(run / "checkpoints" / "step-000000064")
     assert partial.name == f".step-000000064.tmp-{os.getpid()}"
     partial.mkdir(parents=True)
-    (partial / "model.zip").write_text("x")
+    (partial / "policy.safetensors").write_text("x")
     stale = [run / ".summary.json.tmp-12345", run / "chunks" / ".chunk-0003.npz.tmp-7", partial]
     keep = [run / "summary.json", run / "chunks" / "notes.tmp-12", run / "chunks" / ".tmp-step-000000064"]
     for p in stale[:2] + keep[:2]:

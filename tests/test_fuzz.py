@@ -314,7 +314,8 @@ def train_run(workdir):
 
 
 @fuzz(25)
-@given(victim=st.sampled_from(["model.zip", "rng.pkl", "vecnormalize.pkl", "checkpoint.json", "latest"]),
+@given(victim=st.sampled_from(["policy.safetensors", "optimizer.pt", "rng.json", "vecnormalize.npz", "state.json",
+                               "checkpoint.json", "latest"]),
        content=st.binary(max_size=200), which=st.sampled_from(["newest", "all"]))
 def test_random_checkpoint_files_resume_from_an_intact_one_or_are_refused(workdir, train_run, victim, content, which):
     import shutil
@@ -331,4 +332,4 @@ def test_random_checkpoint_files_resume_from_an_intact_one_or_are_refused(workdi
     check_clean(argv, rc, err, "checkpoint")
     if which == "newest" or victim == "latest":
         assert rc == 0, err  # an intact older checkpoint is left (or the pointer file is not used)
-        assert (run / "model.zip").is_file()
+        assert (run / "policy.zip").is_file()

@@ -5,7 +5,6 @@ from another policy's weights (`--init-policy`), and running such a policy with 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 
 import numpy as np
@@ -17,7 +16,8 @@ from snakenav.calibration import load_calibration  # noqa: E402
 from snakenav.cli import main  # noqa: E402
 from snakenav.control import SWITCH_WARMUP, head_raise_rule  # noqa: E402
 from snakenav.rl.env import SnakeVecEnv  # noqa: E402
-from snakenav.rl.policies import PolicyError, head_raising_inner, load_ppo, shipped_policy_path  # noqa: E402
+from snakenav.rl.policies import PolicyError, head_raising_inner, load_trained, shipped_policy_path  # noqa: E402
+from snakenav.rl.policy_format import read_policy  # noqa: E402
 from snakenav.rl.task import TaskSpec  # noqa: E402
 from snakenav.rl.train import TrainConfig, _build, _make_venv, run_train  # noqa: E402
 
@@ -25,7 +25,7 @@ SMALL = dict(n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32
 
 
 def _digest(path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    return read_policy(path).digest()
 
 
 @pytest.mark.parametrize("H_r", [None, 100.0])
@@ -66,12 +66,12 @@ def test_init_policy_copies_the_weights_and_refuses_another_network(tmp_path):
     config = TrainConfig(total_steps=16, init_policy="anisotropic", out=str(tmp_path / "a"), **SMALL)
     (tmp_path / "a").mkdir()
     model, _, venv = _build(config, tmp_path / "a")
-    source, _ = load_ppo(shipped_policy_path("anisotropic"))
+    source, _ = load_trained(shipped_policy_path("anisotropic"))
     want = source.policy.state_dict()
     got = model.policy.state_dict()
     assert set(got) == set(want) and all(np.array_equal(got[k].numpy(), want[k].numpy()) for k in want)
     meta = model.snakenav_meta["init_policy"]
-    assert meta["sha256_16"] == _digest(shipped_policy_path("anisotropic")) and meta["task"]["friction"] == "anisotropic"
+    assert meta["weights_sha256_16"] == _digest(shipped_policy_path("anisotropic")) and meta["task"]["friction"] == "anisotropic"
     fresh, _, _ = _build(dataclasses.replace(config, init_policy=None), tmp_path / "a")
     assert not np.array_equal(fresh.policy.state_dict()["mlp_extractor.policy_net.0.weight"].numpy(),
                               want["mlp_extractor.policy_net.0.weight"].numpy())
@@ -86,7 +86,7 @@ def test_fine_tuning_with_head_raising_end_to_end_and_reach_with_the_reflex(tmp_
     assert main(["train", "--friction", "anisotropic", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16",
                  "--n-epochs", "1", "--total-steps", "32", "--time-limit", "8", "--head-raising",
                  "--init-policy", "anisotropic", "--out", str(run), "--no-progress"]) == 0
-    meta = load_ppo(run / "model.zip")[1]
+    meta = load_trained(run / "policy.zip")[1]
     assert meta["head_raising"] == {"kind": "head-raising", "threshold_H_r_N": load_calibration().H_r,
                                     "warmup_periods": SWITCH_WARMUP}
     assert meta["init_policy"]["source"] == "anisotropic"
@@ -102,7 +102,7 @@ def test_fine_tuning_with_head_raising_end_to_end_and_reach_with_the_reflex(tmp_
                  "--warmup", "1", "--out", str(out), "--no-progress"]) == 0
     record = json.loads((out / "config.json").read_text())["config"]
     assert record["switch"]["kind"] == "head-raising" and record["switch"]["inner"] == str(run)
-    assert record["policy_sha256"] == _digest(run / "model.zip")
+    assert record["policy_sha256"] == _digest(run / "policy.zip")
     data = np.load(out / "reach.npz")
     got, prev = data["head_raise"][:, 1:], data["H1"][:, :-1]
     valid = np.isfinite(got)

@@ -96,4 +96,4 @@ def test_train_on_a_terrain_end_to_end(flat_obj, tmp_path):
                  "--out", str(out), "--no-progress"]) == 0
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["config"]["task"]["terrain"] == str(flat_obj)
-    assert (out / "model.zip").is_file()
+    assert (out / "policy.zip").is_file()

@@ -38,9 +38,9 @@ def two_nodes():
 
 
 def _params(folder):
-    from stable_baselines3 import PPO
+    from snakenav.rl.policies import load_trained
 
-    model = PPO.load(folder / "model.zip", device="cpu")
+    model, _ = load_trained(folder / "policy.zip")
     return model.num_timesteps, {k: v.clone() for k, v in model.policy.state_dict().items()}
 
 
@@ -78,7 +78,7 @@ def test_ppo_with_two_rollout_actors_trains_the_local_weights_and_resumes(two_no
         ["step-000000000", "step-000000032", "step-000000064"]
     # and a run started on the cluster resumes locally, from any checkpoint, as it resumes there
     shutil.rmtree(remote / "checkpoints" / "step-000000064")
-    (remote / "model.zip").unlink()
+    (remote / "policy.zip").unlink()
     resume_train(remote, total_steps=64, progress=False)
     assert _same_params(_params(remote), second)
 

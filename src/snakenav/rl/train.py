@@ -535,7 +535,7 @@ def _resume(folder: Path, config: TrainConfig, cluster=None) -> Path:
 
     lock_run_folder(folder)
     try:
-        checkpoints(folder)
+        newest = checkpoints(folder)[0]
     except CheckpointError:  # killed before its first checkpoint: start it again from its config
         print(f"snakenav train: {str(folder)!r} has no checkpoint yet; starting the run again from its config",
               file=sys.stderr)
@@ -547,6 +547,8 @@ def _resume(folder: Path, config: TrainConfig, cluster=None) -> Path:
             return _learn(config, folder, model, vec, venv)
         finally:
             venv.close()
+    if is_legacy(newest):  # before the env is built: refused in a moment
+        raise CheckpointError(legacy_refusal(newest, folder))
     import torch  # noqa: PLC0415
 
     torch.set_num_threads(config.torch_threads)
@@ -580,7 +582,7 @@ def _resume_from_checkpoints(folder: Path, config: TrainConfig, venv) -> Path:
     if config.steps < done or (config.steps == done and (folder / FINAL_MODEL).is_file()):
         raise CheckpointError(f"--resume {str(folder)!r} --total-steps {config.steps}: the run has already "
                               f"trained {done} steps; give --total-steps above {done} to continue it")
-    # config.steps == done without model.zip (killed after its last checkpoint): _learn writes model.zip
+    # config.steps == done without policy.zip (killed after its last checkpoint): _learn writes it
     preflight(config, done)
     _set_rng_states(venv, saved["rng"])
     run_started(folder)
