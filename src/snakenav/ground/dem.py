@@ -56,6 +56,9 @@ MAX_SAMPLES = 16_000_000
 #: larger ones a decimated read of at most STATS_PIXELS pixels (GDAL uses the file's overviews)
 EXACT_STATS_PIXELS = 2 ** 25
 STATS_PIXELS = 2 ** 22
+#: GDAL's block cache while reading [MB] (its default, 5 % of RAM, fills up during a decimated
+#: read of a large raster)
+GDAL_CACHE_MB = 128
 #: measured peak memory of loading and indexing a raster's mesh, per grid sample (the
 #: heightfield, its mesh, the validation and the contact grid): a 12 m crop at 1 cm, 1.44 M
 #: samples, peaked at 3.4 GB resident; used for the refusal estimate
@@ -87,18 +90,20 @@ def open_raster(path):
     path = os.fspath(path)
     if not os.path.exists(path):
         raise InputError(f"terrain file {path!r} not found")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # NotGeoreferencedWarning: handled by RasterFrame
-            src = rasterio.open(path)
-    except rasterio.errors.RasterioIOError as exc:
-        raise InputError(f"{path!r} is not an elevation raster GDAL can read: {' '.join(str(exc).split())}") from None
-    try:
-        if src.count < 1:
-            raise InputError(f"{path!r} has no raster band")
-        yield src
-    finally:
-        src.close()
+    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # NotGeoreferencedWarning: handled by RasterFrame
+                src = rasterio.open(path)
+        except rasterio.errors.RasterioIOError as exc:
+            raise InputError(f"{path!r} is not an elevation raster GDAL can read: "
+                             f"{' '.join(str(exc).split())}") from None
+        try:
+            if src.count < 1:
+                raise InputError(f"{path!r} has no raster band")
+            yield src
+        finally:
+            src.close()
 
 
 def _ellipsoid(crs) -> tuple[float, float, str]:
