@@ -321,7 +321,8 @@ def raster_frame(src, source: str | None = None) -> RasterFrame:
     return RasterFrame(
         source=source, width=W, height=H, bands=int(src.count), dtype=str(src.dtypes[0]), crs=crs_name,
         crs_kind=kind, method=method, px=float(a * mx), py=float(e * my), centre_crs=(float(cx), float(cy)),
-        max_scale_error=float(scale_error), ground_scale=ground, nodata=None if src.nodata is None else float(src.nodata),
+        max_scale_error=float(scale_error), ground_scale=ground,
+        nodata=None if src.nodata is None else float(src.nodata),
         z_factor=float(z_factor), z_unit=z_unit, band_scale=band_scale, band_offset=band_offset)
 
 
