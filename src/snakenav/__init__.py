@@ -13,7 +13,8 @@ Specs: :class:`SnakeSpec`, :class:`FPFSpec`, :class:`FrictionMap`, :func:`court`
 :class:`Ground`, :func:`build_model`, :func:`init_state`, :class:`Control`, :func:`advance`;
 terrain: :func:`load_mesh`, :func:`build_grid`; sensing: :func:`run_fpf`,
 :func:`load_calibration`; navigation: :class:`TaskSpec`, :class:`NavigationCore`,
-:func:`load_controller`, :func:`load_switch`, :func:`run_reach`, :func:`run_train`.  The command
+:func:`load_controller`, :func:`load_switch`, :func:`run_reach`, :func:`run_train`; policies as
+data: :func:`load_policy`, :func:`write_policy`.  The command
 line is ``snakenav`` (or ``python -m snakenav``); docs/ describes every part.
 """
 
@@ -28,7 +29,7 @@ __all__ = ["SnakeSpec", "FrictionMap", "FrictionClass", "Region", "FPFSpec", "co
            "RodState", "Control", "StepOutput", "build_model", "init_state", "advance", "load_mesh",
            "mesh_from_arrays", "build_grid", "run_fpf", "load_calibration", "Calibration", "TaskSpec",
            "NavigationCore", "load_controller", "load_switch", "run_reach", "run_train", "resume_train",
-           "InputError", "__version__"]
+           "load_policy", "write_policy", "InputError", "__version__"]
 
 _WHERE = {
     "SnakeSpec": "config", "FrictionMap": "config", "FrictionClass": "config", "Region": "config",
@@ -39,7 +40,7 @@ _WHERE = {
     "load_calibration": "calibration", "Calibration": "calibration",
     "TaskSpec": "rl.task", "NavigationCore": "rl.task", "load_controller": "rl.policies",
     "load_switch": "rl.policies", "run_reach": "rl.reach", "run_train": "rl.train", "resume_train": "rl.train",
-    "InputError": "runio",
+    "load_policy": "rl.policy_format", "write_policy": "rl.policy_format", "InputError": "runio",
 }
 
 
