@@ -358,3 +358,37 @@ def test_an_interrupted_simulate_claims_no_resume_and_reach_does(tmp_path, capsy
     ctrl_c_once_started.undo()
     rc, _, err = cli(capsys, *reach)
     assert rc == 0 and runio.run_is_complete(tmp_path / "r"), err
+
+
+# ---- extreme values and environments: one line, never a traceback or an internal error ----------
+@pytest.mark.parametrize("argv,match", [
+    (["simulate", "--time", "1e308"], "time = 1e+308 s is inf sampling intervals"),
+    (["simulate", "--period", "1e308"], "period / dt = 1e+308 s / 0.00025 s"),
+    (["simulate", "--dt", "5e-324"], "period / dt = 1 s / 4.94066e-324 s"),
+    (["bench", "--sim-time", "1e308"], "sim_time = 1e+308 s"),
+    (["bench", "--dt", "5e-324"], "period / dt = 1 s / 4.94066e-324 s"),
+    (["simulate", "--gravity", "0", "--time", "0.1"], "gravity must be > 0 m/s^2 on a ground with friction"),
+    (["train", "--clip-range", "1e308", "--total-steps", "16"], "clip_range must be <= 1, got 1e+308"),
+    (["train", "--target-kl", "1e308", "--total-steps", "16"], "target_kl must be <= 10, got 1e+308"),
+])
+def test_extreme_values_are_refused_in_one_line(tmp_path, capsys, monkeypatch, argv, match):
+    monkeypatch.chdir(tmp_path)
+    refused(capsys, *argv, match=match)
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+@pytest.mark.parametrize("env,match", [
+    ({"NUMBA_NUM_THREADS": "0"}, "NUMBA_NUM_THREADS must be a whole number >= 1 (the engine's threads), got '0'"),
+    ({"NUMBA_NUM_THREADS": "two"}, "got 'two'"),
+    ({"NUMBA_DISABLE_JIT": "1"}, "needs numba's JIT compiler; unset NUMBA_DISABLE_JIT"),
+])
+def test_unusable_numba_settings_are_refused_in_one_line(tmp_path, env, match):
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "snakenav", "simulate", "--time", "0.1", "--out", str(tmp_path / "r")],
+                         env={**os.environ, **env}, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stderr
+    line = one_line(res.stderr)
+    assert line.startswith("snakenav simulate: error: ") and match in line, line
+    assert not (tmp_path / "r").exists()

@@ -21,6 +21,8 @@ from typing import Any
 
 from .config import DEFAULT_DT, DEFAULT_N_ELEM, SnakeSpec
 
+MAX_STEPS = 1e15  # time steps of one benchmark at most (the compute limit refuses far fewer)
+
 COMPARE_CHOICES = ("pyelastica",)
 PYELASTICA_MAX_TIME = 0.5  # s of simulated time given to PyElastica (it runs ~2e4 rod-steps/s)
 
@@ -55,6 +57,9 @@ def bench_spec(n_elem: int, dt: float, sim_time: float) -> SnakeSpec:
     """The default snake at (n_elem, dt), sampled so that ``sim_time`` is a whole number of samples."""
     spec = SnakeSpec(n_elem=n_elem, dt=dt)
     n_steps = sim_time / dt
+    if not n_steps <= MAX_STEPS:
+        raise ValueError(f"sim_time = {sim_time:g} s is {n_steps:.3g} steps of dt = {dt:g} s, more than the "
+                         f"{MAX_STEPS:.0e} a benchmark can count")
     if abs(n_steps - round(n_steps)) > 1e-6 * max(n_steps, 1.0) or round(n_steps) < 1:
         raise ValueError(f"sim_time = {sim_time:g} s must be a whole number (>= 1) of steps dt = {dt:g} s")
     sample_every = spec.steps_per_period // spec.samples_per_period

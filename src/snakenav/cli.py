@@ -289,6 +289,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # build only the named subcommand's parser when it is known (faster start-up)
     named = next((a for a in argv if not a.startswith("-")), None)
+    from .targets import environment_problem  # noqa: PLC0415
+
+    problem = environment_problem()
+    if problem is not None:
+        prog = f"snakenav {named}" if named in SUBCOMMANDS else "snakenav"
+        sys.stderr.write(f"{prog}: error: {_printable(problem)}\n")
+        raise SystemExit(2)
     parser = build_parser([named] if named in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
     values = {k: v for k, v in vars(args).items() if k not in ("command", "subcommand") and not k.startswith("_")}
@@ -297,7 +304,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     runio.allow_large(bool(getattr(args, "_allow_large", False)))
     try:
         config = config_from_options(module.Config, values)
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, ArithmeticError) as exc:
         if debug:
             raise
         sub.error(_one_line(exc))

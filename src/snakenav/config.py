@@ -12,6 +12,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 GRAVITY = 9.81  # m/s^2
+# time steps in one period at most: past it a step count is no longer exact (and no run that long fits)
+MAX_STEPS_PER_PERIOD = 1e9
 
 # Default resolution, chosen by the convergence study (docs/convergence.md): the cheapest
 # (n_elem, dt) within 5 % of the converged forward speed, turning rate and contact forces.
@@ -171,6 +173,10 @@ class SnakeSpec(_Spec):
                 f"dt = {self.dt:g} s exceeds the stability bound {bound:.3g} s for n_elem = "
                 f"{self.n_elem}, E = {self.youngs_modulus:g} Pa (see SnakeSpec.stable_dt)")
         steps = self.period / self.dt
+        if not math.isfinite(steps) or steps > MAX_STEPS_PER_PERIOD:
+            raise ValueError(
+                f"period / dt = {self.period:g} s / {self.dt:g} s is {steps:.3g} time steps per period, more than "
+                f"the {MAX_STEPS_PER_PERIOD:.0e} a run can count; use a shorter period or a larger dt")
         if abs(steps - round(steps)) > 1e-6 * steps:
             raise ValueError(
                 f"dt = {self.dt:g} s must divide the period {self.period:g} s into a whole number of steps")
@@ -274,7 +280,15 @@ class LiftAmplificationSpec(_Spec):
 
 def froude_mu(length: float = 0.8, period: float = 1.0, froude: float = 0.1,
               gravity: float = GRAVITY) -> float:
-    """Forward kinetic friction coefficient from the Froude number, Fr = (L/T^2)/(g mu_f)."""
+    """Forward kinetic friction coefficient from the Froude number, Fr = (L/T^2)/(g mu_f).
+
+    A ground with friction needs gravity > 0 (the open bound: mu_f scales as 1/g).
+    """
+    if not gravity > 0:
+        raise ValueError(f"gravity must be > 0 m/s^2 on a ground with friction (its coefficients scale as "
+                         f"1/g: mu_f = L / (T^2 g Fr)), got {gravity!r}")
+    if not froude > 0:
+        raise ValueError(f"the Froude number must be > 0 (mu_f = L / (T^2 g Fr)), got {froude!r}")
     return length / (period**2 * gravity * froude)
 
 

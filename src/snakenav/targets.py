@@ -21,12 +21,53 @@ import os
 import types
 from pathlib import Path
 
-import llvmlite.binding as _llvm_binding
-from numba import njit
-from numba.core import caching
-from numba.core.compiler import CompilerBase, DefaultPassBuilder
-from numba.core.compiler_machinery import FunctionPass, register_pass
-from numba.core.registry import CPUDispatcher
+
+def _numba_threads_problem() -> str | None:
+    """Why ``$NUMBA_NUM_THREADS`` is unusable (not a whole number >= 1), or None.
+
+    numba raises at import on such a value; it is taken out of the environment before numba is
+    imported, so that ``snakenav`` can refuse it in one line (:func:`environment_problem`).
+    """
+    raw = os.environ.get("NUMBA_NUM_THREADS")
+    if raw is None or not raw.strip():
+        return None
+    try:
+        ok = int(raw.strip()) >= 1
+    except ValueError:
+        ok = False
+    if ok:
+        return None
+    del os.environ["NUMBA_NUM_THREADS"]
+    return f"NUMBA_NUM_THREADS must be a whole number >= 1 (the engine's threads), got {raw!r}"
+
+
+_THREADS_PROBLEM = _numba_threads_problem()
+
+import llvmlite.binding as _llvm_binding  # noqa: E402
+from numba import njit  # noqa: E402
+from numba.core import caching  # noqa: E402
+from numba.core.compiler import CompilerBase, DefaultPassBuilder  # noqa: E402
+from numba.core.compiler_machinery import FunctionPass, register_pass  # noqa: E402
+from numba.core.registry import CPUDispatcher  # noqa: E402
+
+if _THREADS_PROBLEM is not None:
+    import warnings
+
+    warnings.warn(f"{_THREADS_PROBLEM}; it was ignored (numba's default is used)", RuntimeWarning, stacklevel=2)
+
+
+def environment_problem() -> str | None:
+    """Why snakenav cannot run with this process's numba settings, or None: a ``NUMBA_NUM_THREADS``
+    that is not a whole number >= 1, or ``NUMBA_DISABLE_JIT`` (the engine needs numba's JIT: its
+    compiled functions are composed as compiled objects)."""
+    import numba  # noqa: PLC0415
+
+    if _THREADS_PROBLEM is not None:
+        return _THREADS_PROBLEM
+    if numba.config.DISABLE_JIT:
+        return (f"NUMBA_DISABLE_JIT={os.environ.get('NUMBA_DISABLE_JIT', '1')!s} is set, but snakenav's engine "
+                f"needs numba's JIT compiler; unset NUMBA_DISABLE_JIT")
+    return None
 
 # fast-math without nnan/ninf: NaNs must survive so that a blow-up is seen and reported
 FASTMATH = frozenset({"contract", "nsz"})

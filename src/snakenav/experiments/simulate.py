@@ -41,6 +41,7 @@ from ..ground.loading import MeshLoad
 
 TRAJECTORIES = "trajectories.npz"
 SUMMARY = "summary.csv"
+MAX_SAMPLES = 1e12  # sampling intervals of one run at most (the compute limit refuses far fewer)
 TOP_VIEW = "top_view.png"
 SIDE_VIEW = "side_view.png"
 
@@ -121,6 +122,9 @@ class SimulateConfig:
             raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
         interval = self.sample_interval
         k = self.time / interval
+        if not k <= MAX_SAMPLES:
+            raise ValueError(f"time = {self.time:g} s is {k:.3g} sampling intervals ({interval:g} s each), more "
+                             f"than the {MAX_SAMPLES:.0e} a run can hold")
         if abs(k - round(k)) > 1e-6 * max(k, 1.0) or round(k) < 1:
             raise ValueError(f"time = {self.time:g} s must be a whole number of sampling intervals "
                              f"({interval:g} s = period / samples_per_period)")

@@ -138,13 +138,15 @@ class TrainConfig:
         _finite("learning_rate", self.learning_rate, 0.0, lo_open=True)
         _finite("gamma", self.gamma, 0.0, 1.0)
         _finite("gae_lambda", self.gae_lambda, 0.0, 1.0)
-        _finite("clip_range", self.clip_range, 0.0, lo_open=True)
+        # PPO clips the probability ratio to [1 - c, 1 + c]: past 1 the lower bound is no bound
+        _finite("clip_range", self.clip_range, 0.0, 1.0, lo_open=True)
         _finite("ent_coef", self.ent_coef, 0.0)
         _finite("vf_coef", self.vf_coef, 0.0)
         _finite("max_grad_norm", self.max_grad_norm, 0.0, lo_open=True)
         _finite("log_std_init", self.log_std_init)
         if self.target_kl is not None:
-            _finite("target_kl", self.target_kl, 0.0, lo_open=True)
+            # nats; PPO's updates stay far below 1 (SB3 stops at 1.5 x this)
+            _finite("target_kl", self.target_kl, 0.0, 10.0, lo_open=True)
         if not self.net_arch or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.net_arch):
             raise ValueError(f"net_arch must be positive layer sizes, got {self.net_arch!r}")
         _int_at_least("workers", self.workers, 1)
