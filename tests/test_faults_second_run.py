@@ -392,3 +392,40 @@ def test_unusable_numba_settings_are_refused_in_one_line(tmp_path, env, match):
     line = one_line(res.stderr)
     assert line.startswith("snakenav simulate: error: ") and match in line, line
     assert not (tmp_path / "r").exists()
+
+
+# ---- silently different results: values past what they mean are refused -----------------------
+@pytest.mark.parametrize("param,match", [
+    ("bump_height=1e10,1e10", "bump_height must be <= 10 L (8 m), got 1e+10 m"),
+    ("crack_depth=1e10", "crack_depth must be <= 10 L (8 m)"),
+    ("crack_depth=1e308", "crack_depth must be <= 10 L (8 m), got 1e+308 m"),
+    ("bump_density=1e9", "bump_density must be <= 1 / R^2"),
+    ("n_cracks=100000000", "n_cracks must be <= 1e4"),
+])
+def test_generator_parameters_have_upper_bounds(tmp_path, capsys, param, match):
+    refused(capsys, "terrain", "generate", "asphalt", "--size", "0.3", "--param", param, "--out", tmp_path / "a.obj",
+            match=match)
+    assert not any(tmp_path.iterdir())
+
+
+def test_a_generated_terrain_at_the_bounds_keeps_every_face(tmp_path, capsys):
+    from snakenav.ground.mesh import load_mesh
+
+    faces = None
+    for param in ("n_cracks=0", "bump_height=10L,10L", "crack_depth=10L"):
+        out = tmp_path / f"{param.split('=')[0]}.obj"
+        rc, _, err = cli(capsys, "terrain", "generate", "asphalt", "--size", "0.3", "--param", param, "--out", out)
+        assert rc == 0, err
+        mesh = load_mesh(out)
+        faces = faces or mesh.n_faces
+        assert mesh.n_faces == faces == 2178 and mesh.report.n_degenerate == 0, param
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["train", "--half-width", "1e308", "--total-steps", "16"], "target_half_width must be <= distance_max = 8 L"),
+    (["reach", "--success-radius", "1e308", "--grid", "2", "--time", "1"], "success_radius must be <= distance_max"),
+])
+def test_task_sizes_are_bounded_in_L(tmp_path, capsys, monkeypatch, argv, match):
+    monkeypatch.chdir(tmp_path)
+    refused(capsys, *argv, match=match)
+    assert not any(tmp_path.iterdir())

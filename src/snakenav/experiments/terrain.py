@@ -36,6 +36,26 @@ ALL_COURTS = "courts"  # `terrain show courts`: the four courts in one figure
 
 # measured peak memory of generating a terrain per grid cell; used for the refusal estimate
 GENERATE_BYTES_PER_CELL = 600.0
+# upper bounds of the generators' --param values, in the snake's units: (bound, its text). Heights
+# past 10 L are cliffs no gait meets (and, far past, faces degenerate into holes); lengths past
+# 1000 L are larger than any terrain the limits let a run load; a density past one feature per
+# R^2 overlaps every feature; counts past 1e4 (cracks) cross every cell of the default terrains
+HEIGHT_PARAMS = frozenset({"bump_height", "crack_depth", "roughness", "cliff_height", "relief", "gravel_roughness",
+                           "sand_ripple", "rms_height"})
+DENSITY_PARAMS = frozenset({"bump_density", "rock_density"})
+PARAM_BOUNDS = {"height": (10 * L, "10 L"), "length": (1000 * L, "1000 L"), "density": (1 / R ** 2, "1 / R^2"),
+                "count": (10_000, "1e4"), "hurst": (1.0, "1")}
+
+
+def _param_bound(key: str, default) -> tuple[float, str, str]:
+    """(upper bound, its text, unit) of generator parameter ``key`` (default value ``default``)."""
+    if key == "hurst":
+        return (*PARAM_BOUNDS["hurst"], "")
+    if isinstance(default, int) and not isinstance(default, bool):
+        return (*PARAM_BOUNDS["count"], "")
+    if key in DENSITY_PARAMS:
+        return (*PARAM_BOUNDS["density"], " per m^2")
+    return (*PARAM_BOUNDS["height" if key in HEIGHT_PARAMS else "length"], " m")
 # `terrain info` / `show` on an elevation raster build its mesh only up to this many grid samples
 INSPECT_SAMPLES = 1_000_000
 
@@ -152,6 +172,10 @@ def generator_params(name: str, params) -> dict[str, Any]:
             value = _length(parts[0], f"--param {item!r}")
         if (min(value) if isinstance(value, tuple) else value) < 0:
             raise ValueError(f"--param {item!r}: {key} must be >= 0")
+        bound, text, unit = _param_bound(key, default)
+        if (max(value) if isinstance(value, tuple) else value) > bound:
+            raise ValueError(f"--param {item!r}: {key} must be <= {text} ({bound:g}{unit}), got "
+                             f"{max(value) if isinstance(value, tuple) else value:g}{unit}")
         out[key] = value
     return out
 
@@ -197,6 +221,10 @@ def run_generate(config: GenerateConfig) -> Path:
                                 generator_params(config.name, config.param))
     except ValueError as exc:
         raise InputError(f"cannot generate {config.name}: {exc}") from None
+    if mesh.report.n_degenerate:  # a height field so steep that cells collapsed: holes in the ground
+        raise InputError(f"cannot generate {config.name}: {mesh.report.n_degenerate} of its faces are degenerate "
+                         f"(steps far steeper than the grid resolves) and would leave holes; lower the heights "
+                         f"or refine --resolution")
     path.parent.mkdir(parents=True, exist_ok=True)
     made = [f"snakenav terrain generate {config.name} --seed {config.seed}"]
     made += [f"--{k} {getattr(config, k):g}" for k in ("size", "resolution") if getattr(config, k) is not None]

@@ -70,6 +70,10 @@ def _positive(name: str, value: Any) -> float:
     return float(value)
 
 
+# the largest distance_max [L] (1000 L = 800 m for the default snake, far past any court or terrain)
+MAX_DISTANCE_L = 1000.0
+
+
 @dataclass(frozen=True)
 class TaskSpec:
     """The navigation task: ground, targets, reward, limits and observation scales.
@@ -133,6 +137,14 @@ class TaskSpec:
         for name in ("time_limit", "target_half_width", "success_radius", "progress_weight", "distance_max",
                      "speed_max", "force_max"):
             _positive(name, getattr(self, name))
+        # in L: the observation scales distances by distance_max; a court or a success radius past it
+        # puts the targets out of what the policy sees (or every target reached at the start)
+        if self.distance_max > MAX_DISTANCE_L:
+            raise ValueError(f"distance_max must be <= {MAX_DISTANCE_L:g} L, got {self.distance_max!r}")
+        for name in ("target_half_width", "success_radius"):
+            if getattr(self, name) > self.distance_max:
+                raise ValueError(f"{name} must be <= distance_max = {self.distance_max:g} L (the distance the "
+                                 f"observation is scaled by), got {getattr(self, name)!r}")
         if len(self.zone_radii) != len(self.zone_bonuses):
             raise ValueError(f"zone_radii {self.zone_radii} and zone_bonuses {self.zone_bonuses} differ in length")
         for r in self.zone_radii:
