@@ -2,7 +2,8 @@
 random and garbled mesh files, random policy, calibration and checkpoint files.
 
 Each case must be refused cleanly (exit status 2, the last line ``snakenav CMD: error: ...``,
-no traceback) or run correctly (status 0), within a time limit (no hang).  Real runs are kept
+no traceback) or run correctly (status 0; status 3 with a last line ``snakenav CMD: failed: ...``
+when the engine flagged every snake), within a time limit (no hang).  Real runs are kept
 small by the base command line of each command and by a tight compute limit
 (``runio.LIMITS["max_hours"]``), so a random value that asks for a long job is refused by the
 limit check, which is itself under test.  ``SNAKENAV_FUZZ_EXAMPLES`` scales the example counts
@@ -16,6 +17,7 @@ import contextlib
 import io
 import json
 import os
+import shutil
 import signal
 import struct
 import tempfile
@@ -78,8 +80,12 @@ def run_cli(argv: list[str]) -> tuple[int, str]:
 def check_clean(argv: list[str], rc, err: str, kind: str) -> None:
     """A clean refusal or a correct run; tallies the outcome."""
     assert "Traceback" not in err, (argv, err)
-    assert rc in (0, 2), (argv, rc, err)
-    if rc == 2:
+    assert rc in (0, 2, 3), (argv, rc, err)
+    if rc == 3:  # a run whose every snake was flagged (an extreme value of a physical option): one line says so
+        lines = [x for x in err.replace("\r", "\n").splitlines() if x.strip()]
+        assert lines and lines[-1].startswith("snakenav") and ": failed: " in lines[-1], (argv, err)
+        TALLY[f"{kind}:ran"] += 1
+    elif rc == 2:
         lines = [x for x in err.replace("\r", "\n").splitlines() if x.strip()]
         assert lines and lines[-1].startswith("snakenav") and ": error: " in lines[-1], (argv, err)
         assert "internal error" not in lines[-1], (argv, lines[-1])
@@ -100,6 +106,7 @@ def workdir():
             assert main(["reach", "--policy", "steer", "--grid", "2", "--time", "2", "--out", "reach",
                          "--no-progress", "--record-bodies", "5"]) == 0
             assert main(["terrain", "generate", "asphalt", "--size", "0.3", "--out", "mesh.obj"]) == 0
+            shutil.copy(Path(__file__).parent / "data" / "sb3-policies" / "anisotropic.zip", root / "sb3.zip")
             yield root
         finally:
             runio.LIMITS.clear()
@@ -133,6 +140,9 @@ BASE = {
     "terrain generate": ["asphalt", "--size", "0.3", "--out", "out/t.obj"],
     "terrain show": ["court-I", "--pixels", "16", "--out", "out/show.png"],
     "terrain info": ["mesh.obj", "--json"],
+    "policy import": ["sb3.zip", "--out", "out/imported.zip"],
+    "policy export": ["anisotropic", "--out", "out/exported.zip"],
+    "policy info": ["anisotropic"],
 }
 
 

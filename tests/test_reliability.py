@@ -235,7 +235,7 @@ def test_ordinary_mistakes_get_one_line_and_write_nothing(tmp_path, capsys, monk
         "out-proc": (["simulate", "--time", "0.1", "--out", "/proc/snakenav-run"], "/proc/snakenav-run"),
         "out-under-file": (["simulate", "--time", "0.1", "--out", afile / "sub"], "which is a file"),
         "show-under-file": (["terrain", "show", "court-I", "--out", afile / "x.png"], "which is a file"),
-        "non-sb3-zip": (["reach", "--policy", _non_sb3_zip(tmp_path), "--out", out], "not a Stable-Baselines3 model"),
+        "non-sb3-zip": (["reach", "--policy", _non_sb3_zip(tmp_path), "--out", out], "not a snakenav policy"),
         "reach-snake-option": (["reach", "--policy", "steer", "--damping", "0.02", "--out", out],
                                "damping: calibrated 0.01, given 0.02"),
         "train-snake-option": (["train", "--damping", "0.02", "--total-steps", "64", "--out", out],

@@ -256,6 +256,9 @@ def read_policy(path: str | Path) -> PolicyFile:
             raise PolicyError(import_hint(path))
         try:
             with zipfile.ZipFile(path) as zf:
+                if CARD_NAME not in zf.namelist():
+                    raise PolicyError(f"policy file {where} is a zip archive but not a snakenav policy (it has no "
+                                      f"{CARD_NAME!r} entry)")
                 card_bytes = _read_entry(zf, CARD_NAME, MAX_CARD_BYTES, where)
                 weights = _read_entry(zf, WEIGHTS_NAME, MAX_WEIGHTS_BYTES, where)
         except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError) as exc:

@@ -116,8 +116,9 @@ class TaskSpec:
         "help": "raw: the terrain's faces as read; top: a raw scan's upper layer resampled, holes filled"})
     terrain_surface_resolution: float = field(default=0.01, metadata={
         "option": "surface-resolution", "metavar": "M", "help": "--surface top: grid spacing [m]"})
-    terrain_fill_holes: bool = field(default=True, metadata={
-        "option": "fill-holes", "help": "--surface top: fill the scan's holes"})
+    terrain_fill_holes: bool | None = field(default=None, metadata={
+        "option": "fill-holes", "help": "fill the terrain's holes: a scan's with --surface top (default), an "
+                                        "elevation raster's nodata (default: left open)"})
     success_radius: float = 0.3
     zone_radii: tuple[float, ...] = (1.5, 0.75, 0.3)
     zone_bonuses: tuple[float, ...] = (1.0, 5.0, 10.0)
