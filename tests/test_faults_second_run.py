@@ -429,3 +429,24 @@ def test_task_sizes_are_bounded_in_L(tmp_path, capsys, monkeypatch, argv, match)
     monkeypatch.chdir(tmp_path)
     refused(capsys, *argv, match=match)
     assert not any(tmp_path.iterdir())
+
+
+# ---- a run whose every snake is flagged ends with exit status 3 -------------------------------
+def test_a_run_whose_every_snake_is_flagged_exits_3_and_its_marker_says_so(tmp_path, capsys):
+    out = tmp_path / "run"
+    # a penetration limit far below the contact's own resting depth flags every snake within a period
+    rc, _, err = cli(capsys, "simulate", "--time", "0.5", "--lift", "0", "0.5", "--penetration-limit", "1e-12",
+                     "--no-progress", "--out", out)
+    assert rc == runio.EXIT_FAILED == 3, err
+    line = err.strip().splitlines()[-1]
+    assert line.startswith("snakenav simulate: failed: every snake (2) was flagged") and str(out) in line, line
+    assert "deep penetration" in line
+    marker = runio.read_marker(out)
+    assert marker["status"] == "complete" and "every snake (2)" in marker["failed"]
+    assert runio.run_failed(out) == marker["failed"]
+    rows = runio.read_csv(out / "summary.csv")
+    assert [r["finite"] for r in rows] == ["False", "False"]
+    # one snake that runs to the end: exit 0, no failure in the marker
+    rc, _, err = cli(capsys, "simulate", "--time", "0.5", "--no-progress", "--out", tmp_path / "ok")
+    assert rc == 0 and runio.run_failed(tmp_path / "ok") is None, err
+    assert "failed" not in runio.read_marker(tmp_path / "ok")

@@ -316,8 +316,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .rod.model import set_backend  # noqa: PLC0415
 
             set_backend(backend)
+        runio.take_failed_runs()
         module.run(config)
         runio.run_started_all()
+        failed = runio.take_failed_runs()
+        if failed:
+            folder, why = failed[-1]
+            sys.stderr.write(f"{sub.prog}: failed: {_printable(why)}; the results are in {str(folder)!r} "
+                             f"(exit status {runio.EXIT_FAILED})\n")
+            return runio.EXIT_FAILED
     except KeyboardInterrupt:
         folders = runio.held_folders()
         runio.discard_temporaries()

@@ -134,11 +134,13 @@ def read_marker(folder: str | Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) and isinstance(data.get("command"), str) else None
 
 
-def write_marker(folder: str | Path, command: str, status: str = "running") -> None:
-    """Mark ``folder`` as a snakenav run of ``command``; ``status`` is 'running' or 'complete'."""
+def write_marker(folder: str | Path, command: str, status: str = "running", failed: str | None = None) -> None:
+    """Mark ``folder`` as a snakenav run of ``command``; ``status`` is 'running' or 'complete';
+    ``failed`` (a complete run whose every snake the engine flagged) is recorded as ``"failed": why``."""
     atomic_write_text(Path(folder) / MARKER_NAME, json.dumps(
         {"command": command, "status": status, "pid": os.getpid(), "snakenav_version": package_version(),
-         "updated_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}) + "\n")
+         "updated_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+         **({"failed": str(failed)} if failed else {})}) + "\n")
 
 
 _LOCKS: dict[str, Any] = {}
@@ -302,11 +304,37 @@ def run_started(folder: str | Path) -> None:
         shutil.rmtree(aside, ignore_errors=True)
 
 
-def finish_run(folder: str | Path, command: str) -> None:
-    """Mark the run in ``folder`` complete (its marker's status; written last) and drop what it replaced."""
+# the exit status of a command whose run completed but failed: every snake flagged by the engine's
+# guards (numerical blow-up, deep penetration), so that its results are all failures
+EXIT_FAILED = 3
+_FAILED: list[tuple[Path, str]] = []
+
+
+def finish_run(folder: str | Path, command: str, failed: str | None = None) -> None:
+    """Mark the run in ``folder`` complete (its marker's status; written last) and drop what it replaced.
+
+    ``failed``: why the run failed although every result was written (every snake flagged). The
+    marker stays ``complete`` (a rerun would compute the same) and says ``"failed": failed``; the
+    CLI then ends with :data:`EXIT_FAILED` and one line (:func:`take_failed_runs`).
+    """
     run_started(folder)
-    write_marker(folder, command, status="complete")
+    write_marker(folder, command, status="complete", failed=failed)
+    if failed:
+        _FAILED.append((Path(folder), str(failed)))
     unlock_run_folder(folder)
+
+
+def run_failed(folder: str | Path) -> str | None:
+    """Why the complete run in ``folder`` failed (its marker's ``failed``), None if it did not."""
+    marker = read_marker(folder) or {}
+    return marker.get("failed") if marker.get("status") == "complete" else None
+
+
+def take_failed_runs() -> list[tuple[Path, str]]:
+    """(folder, why) of every run this process finished as failed since the last call."""
+    out = list(_FAILED)
+    _FAILED.clear()
+    return out
 
 
 def run_started_all() -> None:
@@ -550,4 +578,4 @@ __all__ = ["RunFolderExists", "RunFolderBusy", "InputError", "create_run_folder"
            "atomic_write_text", "atomic_write_bytes", "open_resumable", "check_budget", "allow_large", "TooLarge", "write_config", "read_config", "write_npz",
            "write_csv", "read_csv", "git_commit", "package_version", "provenance",
            "temporary_path", "atomic_file", "discard_temporaries", "save_figure", "atomic_copy",
-           "held_folders"]
+           "held_folders", "EXIT_FAILED", "run_failed", "take_failed_runs"]

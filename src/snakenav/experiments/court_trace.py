@@ -198,7 +198,8 @@ def court_trace(config: CourtTraceConfig) -> Path:
     plot_court_trace(folder / "trace.png", task, core.L, np.load(folder / "trace.npz"), labels, threshold,
                      title=f"{config.policy} on {where}: " + ("reached" if success else "missed") +
                      f" in {t_period[-1]:g} s", mesh=mesh, thresholds=summary["thresholds_N"])
-    finish_run(folder, "court-trace")
+    finish_run(folder, "court-trace", failed=(f"the snake was flagged by the engine's guards "
+                                              f"({infos[0].get('fail_reason') or 'flagged'})" if failed else None))
     return folder
 
 

@@ -321,8 +321,21 @@ def run_simulate(config: SimulateConfig) -> Path:
         under = surface_heights(ground.mesh, nodes[picks][:, 0], nodes[picks][:, 1])
     plots.side_view(nodes[picks], labels, spec.length, folder / SIDE_VIEW, under,
                     spec.radius, snap_times, title=f"Side view: {title}")
-    finish_run(folder, "simulate")
+    finish_run(folder, "simulate", failed=all_flagged(reasons, finite))
     return folder
+
+
+def all_flagged(reasons, finite) -> str | None:
+    """The failure of a run whose every snake was flagged (``finite`` all False), with the count of
+    each reason; None when a snake ran to the end."""
+    finite = np.asarray(finite, dtype=bool)
+    if finite.size == 0 or finite.any():
+        return None
+    from collections import Counter  # noqa: PLC0415
+
+    counts = Counter(str(r).split(" (")[0] or "flagged" for r in reasons)
+    return (f"every snake ({finite.size}) was flagged by the engine's guards and frozen "
+            f"({', '.join(f'{why}: {n}' for why, n in counts.most_common())})")
 
 
 def make_ground(config: SimulateConfig):

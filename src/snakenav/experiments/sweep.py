@@ -345,7 +345,9 @@ def _run_sweep(config: SweepConfig, cluster=None) -> Path:
     plot_sweep(rows, results, folder / SWEEP_PNG, cal, title=f"A = {config.lift:g}, {config.time:g} s, "
                f"statistics over the last {config.window:g} s")
     write_config(folder, "sweep", config.to_dict(), extra={"wall_time_s": round(wall, 2), "resumed": resumed})
-    finish_run(folder, "sweep")
+    flagged = rows and not any(r["finite"] for r in rows)  # every snake flagged: no row holds a value
+    finish_run(folder, "sweep", failed=(f"every snake ({len(rows)}: every phase on every ground) became non-finite"
+                                        if flagged else None))
     return folder
 
 

@@ -451,7 +451,15 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
         from ..viewer.record import record_reach_bodies  # noqa: PLC0415
 
         record_reach_bodies(folder, config, task, targets, examples)
-    finish_run(folder, "reach")
+    failed = np.concatenate([np.asarray(p["failed"], bool) for p in parts]) if parts else np.zeros(0, bool)
+    codes = np.concatenate([np.asarray(p["fail_code"]) if "fail_code" in p else np.full(len(p["failed"]), -1)
+                            for p in parts]) if parts else np.zeros(0)
+    why = None
+    if failed.size and failed.all():  # every snake flagged by the engine's guards: the map is all failures
+        tags = {FAIL_TAGS.get(int(c), "unrecorded") or "flagged": int((codes == c).sum()) for c in np.unique(codes)}
+        why = (f"every snake ({failed.size} targets) was flagged by the engine's guards "
+               f"({', '.join(f'{k}: {n}' for k, n in tags.items())})")
+    finish_run(folder, "reach", failed=why)
     return folder
 
 
