@@ -23,7 +23,10 @@ same ``Config``/``run``/``HELP`` triple.
 Defaults live only in the dataclasses: options that are not given are not passed, so the
 config's own defaults apply.  Every failure (an invalid value, an unusable input file raised
 by ``run`` as :class:`snakenav.runio.InputError`, any other error) is one line on stderr with
-exit status 2; ``--debug`` shows the traceback.  Adding a subcommand is one line in
+exit status 2; ``--debug`` shows the traceback.  A run that completes but whose every snake the
+engine flagged (numerical blow-up, deep penetration) ends with exit status 3
+(:data:`snakenav.runio.EXIT_FAILED`) and one line ``snakenav CMD: failed: ...``; its marker says
+``"failed"``.  Ctrl-C ends with status 130 and a line saying how to go on (:data:`RESUME_HINTS`).  Adding a subcommand is one line in
 :data:`SUBCOMMANDS`.
 """
 
