@@ -74,9 +74,6 @@ WRITERS = {"write_text", "write_bytes", "savefig", "save", "savez", "savez_compr
 ALLOWED = {
     ("runio.py", "lock_run_folder", "open('a+')"): "the lock file: holds only the pid, never read as a result",
     ("rl/train.py", "_log_segment", ".open('a')"): "append-only log of training segments, one line per write",
-    ("rl/train.py", "save_checkpoint", ".write_text()"): (
-        "checkpoints/latest: a name written after the checkpoint's rename, never read (checkpoints() lists "
-        "the folder); owned by the checkpoint format's code"),
     ("rl/checkpoint_files.py", "write_checkpoint_files", ".save()"): (
         "files of one checkpoint inside the temporary folder that save_checkpoint renames into place"),
     ("rl/checkpoint_files.py", "write_checkpoint_files", ".savez()"): "the same temporary checkpoint folder",

@@ -245,3 +245,16 @@ def test_shipped_action_mode_is_the_reach_default(smoke_run, tmp_path):
         ReachConfig(actions="noisy")
     with pytest.raises(ValueError, match="'random'"):
         load_controller(str(path), actions="random")
+
+
+def test_segment_totals_skip_a_line_cut_by_a_kill(smoke_run, tmp_path):
+    import shutil
+
+    from snakenav.rl.train import segment_totals
+
+    run = tmp_path / "cut"
+    shutil.copytree(smoke_run, run)
+    whole = segment_totals(run)
+    with (run / "wall_time.jsonl").open("a") as fh:
+        fh.write('{"segment_start": 256, "steps_do')  # a kill while the line was appended
+    assert segment_totals(run) == whole and whole[0] == 256

@@ -198,7 +198,7 @@ def save_checkpoint(folder: Path, model, vec, venv) -> Path:
     """Write ``checkpoints/step-N/`` atomically (``runio.temporary_path``, then rename).  A process
     killed while writing leaves the temporary folder (never read: resuming looks for complete
     checkpoints only); the resume, taking the run folder's lock, removes it."""
-    from ..runio import temporary_path  # noqa: PLC0415
+    from ..runio import atomic_write_text, temporary_path  # noqa: PLC0415
 
     root = folder / CHECKPOINTS
     root.mkdir(exist_ok=True)
@@ -215,7 +215,7 @@ def save_checkpoint(folder: Path, model, vec, venv) -> Path:
         raise
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
-    (root / LATEST).write_text(final.name + "\n")
+    atomic_write_text(root / LATEST, final.name + "\n")
     return final
 
 
@@ -420,9 +420,11 @@ def segment_totals(folder: str | Path) -> tuple[int, float, list[dict[str, Any]]
         return 0, 0.0, []
     last: dict[int, dict[str, Any]] = {}
     for line in path.read_text().splitlines():
-        if line.strip():
+        try:
             d = json.loads(line)
             last[int(d.get("segment_start", d["steps_done"] - d["segment_steps"]))] = d
+        except (ValueError, KeyError, TypeError):  # blank, or the line a kill cut while it was appended
+            continue
     segs = [last[k] for k in sorted(last)]
     return (segs[-1]["steps_done"] if segs else 0), float(sum(d["wall_s"] for d in segs)), segs
 
