@@ -133,9 +133,13 @@ def test_one_progress_bar_adds_up_every_task(cluster):
 
 
 def test_unreachable_cluster_is_one_line_and_writes_nothing(tmp_path):
+    import time
+
     out = tmp_path / "never"
+    t0 = time.monotonic()
     done = subprocess.run([sys.executable, "-m", "snakenav", *ARGS, "--ray", "127.0.0.1:9", "--out", str(out)],
                           capture_output=True, text=True, timeout=120)
+    assert time.monotonic() - t0 < 30.0  # nothing listens there: the refusal is prompt, not a long retry
     assert done.returncode == 2
     lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
     assert lines[-1].startswith("snakenav reach: error: cannot reach the Ray cluster at '127.0.0.1:9'"), done.stderr
