@@ -168,9 +168,11 @@ def test_nonfinite_snakes_are_reported_and_the_run_goes_on(tmp_path, capsys):
     out = tmp_path / "blowup"
     # a thousand-fold lateral torque tears the coarse rod apart within a second
     coeffs = [str(1000 * c) for c in SnakeSpec().lateral_coeffs]
+    # both snakes flagged: every result is written, and the exit status (3) says that all failed
     assert cli.main(["simulate", "--phase", "0", "0.5", *TINY, "--out", str(out),
-                     "--lateral-coeffs", *coeffs]) == 0
+                     "--lateral-coeffs", *coeffs]) == 3
     err = capsys.readouterr().err
+    assert "failed: every snake (2) was flagged" in err
     rows = read_csv(out / "summary.csv")
     failed = [r for r in rows if r["finite"] == "False"]
     assert failed, "expected the overdriven snakes to blow up"

@@ -172,7 +172,9 @@ def test_a_wall_facing_away_is_flagged_as_deep_penetration_not_crossed(tmp_path,
     wall = [(5, 6, 7), (5, 7, 8)] if facing == "away" else [(5, 7, 6), (5, 8, 7)]
     mesh = _obj(tmp_path / "wall.obj", v, f + wall)
     out = tmp_path / "run"
-    assert main(["simulate", "--terrain", str(mesh), "--time", "4", "--out", str(out), "--no-progress"]) == 0
+    # its one snake flagged: the run's exit status says so (3)
+    assert main(["simulate", "--terrain", str(mesh), "--time", "4", "--out", str(out),
+                 "--no-progress"]) == (3 if facing == "away" else 0)
     row = _summary(out)
     nodes = np.load(out / "trajectories.npz")["nodes"]
     if facing == "away":
@@ -190,7 +192,7 @@ def test_a_body_that_walks_off_a_meshs_edge_is_flagged_with_the_edge_named(tmp_p
     mesh = _obj(tmp_path / "small.obj", v, f)
     out = tmp_path / "run"
     assert main(["simulate", "--terrain", str(mesh), "--tail", "-0.55", "0", "--lift", "0", "--phase", "0.25",
-                 "--time", "8", "--out", str(out), "--no-progress"]) == 0
+                 "--time", "8", "--out", str(out), "--no-progress"]) == 3  # its one snake flagged
     row = _summary(out)
     assert row["finite"] == "False", row
     assert "deep penetration" in row["fail_reason"] and "the body had reached the terrain's edge" in row["fail_reason"], row
