@@ -84,6 +84,11 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
     assert all((pub / ln).read_bytes() == (out / ln).read_bytes() for ln in links)
     assert sorted(p.suffix for p in pub.rglob("*") if p.is_file()) == sorted([".md", ".html", ".json"]
                                                                             + [".png"] * len(links))
+    # the report and the stages' record name paths relative to the reproduction folder, so they
+    # hold where the folder is published or moved: no absolute path of this machine's folder
+    for text in (report, html, (pub / "reproduce.json").read_text()):
+        assert str(tmp_path) not in text
+    assert "--out ." in report and "--out sweep " in report and "--terrain terrains/asphalt-seed1" in report
     # another scale into the same folder is refused
     again = subprocess.run([*cmd[:-4], "--scale", "quick", "--out", str(out)], env=env, capture_output=True,
                            text=True, timeout=300)

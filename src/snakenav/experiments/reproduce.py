@@ -384,7 +384,8 @@ def _reproduce(config: ReproduceConfig, root: Path, cluster=None) -> Path:
         from ..runio import git_commit  # noqa: PLC0415
 
         prev = state["stages"].get(stage.name, {})
-        state["stages"][stage.name] = {"command": "snakenav " + " ".join(_command(stage, root / stage.name, False)),
+        # the command as run inside the reproduction folder: its paths are relative to it
+        state["stages"][stage.name] = {"command": "snakenav " + " ".join(_command(stage, Path(stage.name), False)),
                                        "wall_s": prev.get("wall_s", 0.0) + wall, "figure": stage.figure,
                                        "commit": commit or git_commit(), "machine": _machine(),
                                        "finished": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
@@ -505,6 +506,16 @@ def _machine() -> str:
 
     from ..bench import cpu_model  # noqa: PLC0415
 
+def relative_to_folder(text: str, root: Path) -> str:
+    """``text`` with ``root``'s absolute path written relative to ``root`` (``ROOT/x`` -> ``x``,
+    ``ROOT`` -> ``.``): what a report states stays true when the folder is moved or published.
+    Commands recorded by an older snakenav held absolute paths."""
+    for prefix in sorted({str(root), str(root.resolve()), str(root.absolute())}, key=len, reverse=True):
+        text = text.replace(prefix + "/", "")
+        text = " ".join("." if word == prefix else word for word in text.split(" "))
+    return text
+
+
     return f"{cpu_model()}, {os.cpu_count()} cores"
 
 
@@ -523,7 +534,8 @@ def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any
             f"- calibration: the shipped one (H_i {cal.H_i:.4f} N, H_s {cal.H_s:.4f} N, H_r {cal.H_r:.4f} N; "
             f"rule: {cal.thresholds.get('rule', 'open-loop sweep')})",
             f"- paper numbers: `snakenav/data/paper.json` ({paper_numbers()['source']})",
-            f"- rerun: `snakenav reproduce --scale {scale} --out {root}` (finished stages are not redone)", "",
+            f"- rerun, inside this folder: `snakenav reproduce --scale {scale} --out .` (finished stages are not "
+            "redone; the commands below are relative to this folder too)", "",
             "| figure | result | paper | ours | difference | protocol (ours) | paper's protocol | stage | wall time |",
             "|---|---|---|---|---|---|---|---|---|"]
     body = []
@@ -535,7 +547,7 @@ def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any
         body.append(f"| {r['figure']} | {r['key']} | {r['paper']} | {ours} | {diff} | {r['protocol']} | "
                     f"{r['paper_protocol'] if 'paper_protocol' in r else ''} | {r['stage']} | {wall} |")
     commands = ["", "## Commands", ""] + [
-        f"- {name}: `{s['command']}` ({s['wall_s'] / 60:.1f} min"
+        f"- {name}: `{relative_to_folder(s['command'], root)}` ({s['wall_s'] / 60:.1f} min"
         + (f"; commit `{s['commit'][:12]}`, {s.get('machine', 'machine not recorded')}, {s.get('finished', '')}"
            if "commit" in s else "; commit and machine not recorded") + ")"
         for name, s in state.get("stages", {}).items()]

@@ -9,7 +9,7 @@ towards random targets of the policy's training square (a snake that reaches its
 a new one and goes on: rod and sensors are not reset), once per sensor seed (the FPFSpec seed
 0 .. ``--seeds`` - 1).  The first ``--warmup`` periods after the start are left out: the filter
 starts from zero weights and needs them to settle (docs/sensing.md).  With ``--start switch``
-(the default since 2026-12-22) those periods are driven as the policy switch drives them, by its
+(the default) those periods are driven as the policy switch drives them, by its
 initial policy (anisotropic), and the measured policy takes over after them; ``--start own``
 drives every period with the measured policy (a cold filter under the isotropic gait on
 anisotropic ground settles over ~15 periods, a case the switch never runs).
@@ -28,7 +28,7 @@ anisotropic ground settles over ~15 periods, a case the switch never runs).
     its body still on the anisotropic strip and H1 at 0.25-0.30 N, above the max-min threshold
     (0.233 N), so it never switches; the isotropic policy keeps moving on anisotropic ground.
     The threshold therefore sits as high as the accuracy allows (docs/sensing.md).  The max-min
-    threshold (the midpoint of the best interval; this rule until 2026-12-17) is kept in the
+    threshold (the midpoint of the best interval) is kept in the
     file as ``H_s_max_min``; where no threshold reaches the floor, H_s is it
     (``--accuracy-floor``; ``--h1 DIR`` derives the thresholds again from the H1 an earlier
     run measured, without measuring);
@@ -93,7 +93,7 @@ class ClosedLoopSpec:
                                                  metavar="W"))
     start: str = field(default="switch", metadata=_opt(
         "who drives the warm-up: 'switch' (the switch's initial policy, anisotropic, as the switch starts every "
-        "snake) or 'own' (the policy measured, from a cold filter; the only mode until 2026-12-22)",
+        "snake) or 'own' (the policy measured, from a cold filter)",
         choices=START_MODES))
 
     def __post_init__(self) -> None:

@@ -138,13 +138,13 @@ def asphalt(
     [m] (default R). bump_density: Gaussian bumps per m^2, heights uniform in bump_height, 1-sigma
     widths uniform in bump_width [m]. n_cracks grooves along smooth random paths of length in
     crack_length, depth crack_depth and full width crack_width (cos^2 profile) [m]. roughness: rms
-    of a fine random texture [m]. All faces are class "anisotropic". With the defaults (since
-    2026-12-22) about 90 % of the area lies within +-R of the median height, bumps rise 1-3 R and
-    cracks are 1.5 R deep: on it the shipped anisotropic policy reaches 21.8 % of the paper's
-    Figure 4 targets (the paper's asphalt: 20.8 %). The milder asphalt used before (bumps
-    0.3-1.2 R, 6 cracks R/2 deep and 1.5 R wide, 99 % within +-R), on which that policy reached
-    75 %, is ``bump_height=(0.3 R, 1.2 R), n_cracks=6, crack_depth=R/2, crack_width=1.5 R``
-    (docs/adaptations.md).
+    of a fine random texture [m]. All faces are class "anisotropic". With the defaults about
+    90 % of the area lies within +-R of the median height, bumps rise 1-3 R and cracks are
+    1.5 R deep: on it the shipped anisotropic policy reaches 21.8 % of the paper's Figure 4
+    targets (the paper's asphalt: 20.8 %). A milder asphalt (bumps 0.3-1.2 R, 6 cracks R/2 deep
+    and 1.5 R wide, 99 % within +-R; the one of docs/report/report.md), on which that policy
+    reaches 75 %, is ``bump_height=(0.3 R, 1.2 R), n_cracks=6, crack_depth=R/2,
+    crack_width=1.5 R`` (docs/adaptations.md).
     """
     rng = np.random.default_rng(seed)
     x, n = _grid(size, resolution)

@@ -327,8 +327,8 @@ MAX_LIFT_GAIN = 20.0
 # than this far from the rest length (a step higher than the element's horizontal reach, e.g. a
 # rock wall), by bisection of the horizontal step, so that the element climbs the step; a pose
 # that still strains an element by more than this is refused (a spring-loaded kink blew up within
-# 0.05 s).  Until 2026-12-17 the fixed point alone was used and 28 % of the start poses drawn on
-# the Mars scan were refused; laid over their rock edges they run like the others (docs/terrains.md)
+# 0.05 s).  The fixed point alone would refuse 28 % of the start poses drawn on the Mars scan;
+# laid over their rock edges they run like the others (docs/terrains.md)
 MAX_START_STRAIN = 0.1
 
 
