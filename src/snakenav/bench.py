@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .config import DEFAULT_DT, DEFAULT_N_ELEM, SnakeSpec
+from .validation import opt
 
 MAX_STEPS = 1e15  # time steps of one benchmark at most (the compute limit refuses far fewer)
 
@@ -27,21 +28,17 @@ COMPARE_CHOICES = ("pyelastica",)
 PYELASTICA_MAX_TIME = 0.5  # s of simulated time given to PyElastica (it runs ~2e4 rod-steps/s)
 
 
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
-
-
 @dataclass(frozen=True)
 class BenchConfig:
     """One ``snakenav bench`` run."""
 
-    snakes: int = field(default=64, metadata=_opt("batch size B", metavar="B"))
-    n_elem: int = field(default=DEFAULT_N_ELEM, metadata=_opt("elements per snake", metavar="N"))
-    dt: float = field(default=DEFAULT_DT, metadata=_opt("time step [s]", metavar="DT"))
-    sim_time: float = field(default=1.0, metadata=_opt("simulated time of the timed run [s]", metavar="S"))
-    compare: str | None = field(default=None, metadata=_opt(
+    snakes: int = field(default=64, metadata=opt("batch size B", metavar="B"))
+    n_elem: int = field(default=DEFAULT_N_ELEM, metadata=opt("elements per snake", metavar="N"))
+    dt: float = field(default=DEFAULT_DT, metadata=opt("time step [s]", metavar="DT"))
+    sim_time: float = field(default=1.0, metadata=opt("simulated time of the timed run [s]", metavar="S"))
+    compare: str | None = field(default=None, metadata=opt(
         "also time one snake of the same parameters in this reference", choices=COMPARE_CHOICES))
-    json: bool = field(default=False, metadata=_opt("print one JSON object instead of a table"))
+    json: bool = field(default=False, metadata=opt("print one JSON object instead of a table"))
 
     def __post_init__(self) -> None:
         if not isinstance(self.snakes, int) or isinstance(self.snakes, bool) or self.snakes < 1:

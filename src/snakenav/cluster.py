@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Iterable, Iterator
 
 from .runio import InputError
+from .validation import opt
 
 RAY_INSTALL = "pip install -e '.[ray]'"
 _HOST_PORT = re.compile(r"^(?:ray://)?(?P<host>[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?|\[[0-9A-Fa-f:.]+\]):(?P<port>\d{1,5})$")
@@ -32,10 +33,6 @@ _HOST_PORT = re.compile(r"^(?:ray://)?(?P<host>[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z
 
 class ClusterError(InputError):
     """Ray is missing, the cluster cannot be reached, or it lost a task for good; the message says which."""
-
-
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
 
 
 def check_address(address: str | None) -> None:
@@ -52,15 +49,15 @@ def check_address(address: str | None) -> None:
 class RaySpec:
     """Where and how a command's tasks run on Ray (``address`` None: locally, without Ray)."""
 
-    address: str | None = field(default=None, metadata=_opt(
+    address: str | None = field(default=None, metadata=opt(
         "run the work as Ray tasks: 'local' (start Ray on this machine; the default when --ray has no value), "
         "'auto' (the cluster that `ray start` joined this machine to), HOST:PORT of a head node, or "
         "ray://HOST:PORT (Ray client); needs pip install -e '.[ray]' (default: no Ray, one process)",
         option="ray", nargs="?", const="local", metavar="ADDRESS"))
-    cpus: int = field(default=1, metadata=_opt(
+    cpus: int = field(default=1, metadata=opt(
         "CPUs (numba threads) per Ray task; a cluster of C CPUs runs C / N tasks at once", option="ray-cpus",
         metavar="N"))
-    retries: int = field(default=3, metadata=_opt(
+    retries: int = field(default=3, metadata=opt(
         "times Ray reruns a task whose worker process or node died", option="ray-retries", metavar="N"))
 
     def __post_init__(self) -> None:

@@ -11,6 +11,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from .validation import check_range, check_real
+
 GRAVITY = 9.81  # m/s^2
 # time steps in one period at most: past it a step count is no longer exact (and no run that long fits)
 MAX_STEPS_PER_PERIOD = 1e9
@@ -25,24 +27,6 @@ LATERAL_COEFFS = tuple(20.0 * c for c in (3.4e-3, 3.3e-3, 5.7e-3, 2.8e-3, 3.0e-3
 # Vertical (lifting) wave envelope (head -> tail), N m, at activation ratio A = 1: the
 # co-author's head-weighted lift (a uniform lift of the same size flips the snake over).
 VERTICAL_COEFFS = tuple(20.0 * c for c in (2.0e-3, 1.5e-3, 1.0e-3, 0.0, 0.0, 0.0))
-
-
-def _check_finite(name: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool):
-        raise TypeError(f"{name} must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-
-
-def _check_range(name: str, value: float, lo: float | None = None, hi: float | None = None,
-                 lo_open: bool = True, hi_open: bool = False) -> None:
-    _check_finite(name, value)
-    if lo is not None and (value <= lo if lo_open else value < lo):
-        op = ">" if lo_open else ">="
-        raise ValueError(f"{name} must be {op} {lo:g}, got {value!r}")
-    if hi is not None and (value >= hi if hi_open else value > hi):
-        op = "<" if hi_open else "<="
-        raise ValueError(f"{name} must be {op} {hi:g}, got {value!r}")
 
 
 class _Spec:
@@ -143,15 +127,15 @@ class SnakeSpec(_Spec):
     # -- validation ---------------------------------------------------------------------
     def validate(self) -> None:
         for name in ("length", "radius", "mass", "youngs_modulus", "period", "dt"):
-            _check_range(name, getattr(self, name), lo=0.0)
+            check_range(name, getattr(self, name), lo=0.0, lo_open=True)
         if self.shear_modulus is not None:
-            _check_range("shear_modulus", self.shear_modulus, lo=0.0)
+            check_range("shear_modulus", self.shear_modulus, lo=0.0, lo_open=True)
         if self.rotational_damping is not None:
-            _check_range("rotational_damping", self.rotational_damping, lo=0.0, lo_open=False)
+            check_range("rotational_damping", self.rotational_damping, lo=0.0)
         for name in ("damping", "gravity", "contact_stiffness", "contact_damping",
                      "surface_tol", "ramp_time"):
-            _check_range(name, getattr(self, name), lo=0.0, lo_open=False)
-        _check_range("slip_velocity_tol", self.slip_velocity_tol, lo=0.0)
+            check_range(name, getattr(self, name), lo=0.0)
+        check_range("slip_velocity_tol", self.slip_velocity_tol, lo=0.0, lo_open=True)
         if not isinstance(self.n_elem, int) or isinstance(self.n_elem, bool):
             raise TypeError(f"n_elem must be an int, got {self.n_elem!r}")
         if not 4 <= self.n_elem <= 1000:
@@ -164,9 +148,9 @@ class SnakeSpec(_Spec):
             if len(coeffs) < 4:
                 raise ValueError(f"{name} needs at least 4 cubic B-spline coefficients, got {len(coeffs)}")
             for c in coeffs:
-                _check_finite(name, c)
-        _check_range("lateral_wavelength", self.lateral_wavelength, lo=0.0)
-        _check_range("vertical_wavelength", self.vertical_wavelength, lo=0.0)
+                check_real(name, c)
+        check_range("lateral_wavelength", self.lateral_wavelength, lo=0.0, lo_open=True)
+        check_range("vertical_wavelength", self.vertical_wavelength, lo=0.0, lo_open=True)
         bound = self.stable_dt()
         if self.dt > bound:
             raise ValueError(
@@ -226,11 +210,11 @@ class HeadRaiseSpec(_Spec):
     max_pitch: float = 30.0   # deg: the raising couple fades out as a node's pitch approaches this
 
     def __post_init__(self) -> None:
-        _check_range("segment", self.segment, lo=0.0, hi=0.5)
-        _check_range("max_pitch", self.max_pitch, lo=0.0, hi=90.0)
-        _check_range("gain", self.gain, lo=0.0, lo_open=False, hi=10.0)
-        _check_range("lateral_min", self.lateral_min, lo=0.0, lo_open=False, hi=1.0)
-        _check_range("vertical_min", self.vertical_min, lo=0.0, lo_open=False, hi=1.0)
+        check_range("segment", self.segment, lo=0.0, hi=0.5, lo_open=True)
+        check_range("max_pitch", self.max_pitch, lo=0.0, hi=90.0, lo_open=True)
+        check_range("gain", self.gain, lo=0.0, hi=10.0)
+        check_range("lateral_min", self.lateral_min, lo=0.0, hi=1.0)
+        check_range("vertical_min", self.vertical_min, lo=0.0, hi=1.0)
 
     def profiles(self, s_head, length: float, weight_per_length: float):
         """(raise_torque [N m], raise_lateral = 1 - alpha, raise_vertical = 1 - the vertical wave's
@@ -266,8 +250,8 @@ class LiftAmplificationSpec(_Spec):
     cap: float = 0.04    # most vertical envelope per node [N m] that the gain may reach
 
     def __post_init__(self) -> None:
-        _check_range("floor", self.floor, lo=0.0, lo_open=False, hi=10.0)
-        _check_range("cap", self.cap, lo=0.0, lo_open=False, hi=1.0)
+        check_range("floor", self.floor, lo=0.0, hi=10.0)
+        check_range("cap", self.cap, lo=0.0, hi=1.0)
 
     def profiles(self, beta_v):
         """(extra envelope per unit zeta - 1, per-node cap) [N m] for the interior nodes."""
@@ -303,7 +287,7 @@ class FrictionClass(_Spec):
 
     def __post_init__(self) -> None:
         for n in ("mu_f", "mu_b", "mu_t"):
-            _check_range(f"{self.name}.{n}", getattr(self, n), lo=0.0, lo_open=False)
+            check_range(f"{self.name}.{n}", getattr(self, n), lo=0.0)
 
     @classmethod
     def preset(cls, name: str, froude: float = 0.1, length: float = 0.8, period: float = 1.0,
@@ -312,7 +296,7 @@ class FrictionClass(_Spec):
         ``length`` and gait ``period`` under ``gravity`` (mu_f from the Froude number)."""
         if name not in FRICTION_PRESETS:
             raise ValueError(f"unknown friction preset {name!r}; choose from {sorted(FRICTION_PRESETS)}")
-        _check_range("froude", froude, lo=0.0)
+        check_range("froude", froude, lo=0.0, lo_open=True)
         mu_f = froude_mu(length, period, froude, gravity)
         return cls(name, mu_f, backward_ratio * mu_f, FRICTION_PRESETS[name] * mu_f)
 
@@ -342,7 +326,7 @@ class Region(_Spec):
             raise ValueError(f"region {self.kind!r} needs {self._NPARAMS[self.kind]} parameters, "
                              f"got {len(self.params)}: {self.params}")
         for p in self.params:
-            _check_finite(f"{self.kind} parameter", p)
+            check_real(f"{self.kind} parameter", p)
         if self.kind == "disc" and self.params[2] <= 0:
             raise ValueError(f"disc radius must be > 0, got {self.params[2]}")
 

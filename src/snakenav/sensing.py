@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .validation import check_real
+
 __all__ = [
     "BASIS_HARMONICS",
     "BASIS_IS_COSINE",
@@ -69,16 +71,6 @@ GAIN_RIDGE = 1e-9
 _TWO_PI = 2.0 * math.pi
 
 
-def _check_finite(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
-
-
 @dataclass(frozen=True)
 class FPFSpec:
     """Parameters of one coupled-oscillator FPF (shared by all groups and snakes).
@@ -113,18 +105,18 @@ class FPFSpec:
             raise ValueError(f"n_oscillators must be an integer, got {n!r}")
         if n < 1:
             raise ValueError(f"n_oscillators must be >= 1, got {n!r}")
-        spread = _check_finite("omega_spread", self.omega_spread)
+        spread = check_real("omega_spread", self.omega_spread)
         if spread < 0.0 or spread >= 1.0:
             raise ValueError(f"omega_spread must be in [0, 1), got {self.omega_spread!r}")
         for name in ("period", "sigma_w", "update_dt"):
             value = getattr(self, name)
-            if _check_finite(name, value) <= 0.0:
+            if check_real(name, value) <= 0.0:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
-        if _check_finite("learning_rate", self.learning_rate) < 0.0:
+        if check_real("learning_rate", self.learning_rate) < 0.0:
             raise ValueError(f"learning_rate must be >= 0, got {self.learning_rate!r}")
-        if self.learning_time is not None and _check_finite("learning_time", self.learning_time) <= 0.0:
+        if self.learning_time is not None and check_real("learning_time", self.learning_time) <= 0.0:
             raise ValueError(f"learning_time must be > 0 or None, got {self.learning_time!r}")
-        if _check_finite("learning_rate_min", self.learning_rate_min) < 0.0:
+        if check_real("learning_rate_min", self.learning_rate_min) < 0.0:
             raise ValueError(f"learning_rate_min must be >= 0, got {self.learning_rate_min!r}")
         s = self.seed
         if isinstance(s, bool) or not isinstance(s, (int, np.integer)):
@@ -424,7 +416,7 @@ def run_fpf(spec: FPFSpec, signal, dt: float | None = None, *, noise: bool = Tru
         raise ValueError(f"signal must have shape (T_steps, G, B), got {signal.shape}")
     if not np.all(np.isfinite(signal)):
         raise ValueError("signal must be finite")
-    dt = spec.update_dt if dt is None else _check_finite("dt", dt)
+    dt = spec.update_dt if dt is None else check_real("dt", dt)
     if dt <= 0.0:
         raise ValueError(f"dt must be > 0, got {dt!r}")
     n_steps, n_groups, batch = signal.shape
@@ -458,8 +450,8 @@ def cycle_average(hhat_history, dt: float, period: float) -> np.ndarray:
     steps (to 1e-9 relative). Returns (...) [units of hhat].
     """
     h = np.asarray(hhat_history, dtype=np.float64)
-    dt = _check_finite("dt", dt)
-    period = _check_finite("period", period)
+    dt = check_real("dt", dt)
+    period = check_real("period", period)
     if dt <= 0.0 or period <= 0.0:
         raise ValueError(f"dt and period must be > 0, got dt={dt!r}, period={period!r}")
     n = int(round(period / dt))

@@ -17,18 +17,16 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
+from ..validation import opt
 
 
 @dataclass(frozen=True)
 class CourtCompareConfig:
     """Success per court of the reach runs given."""
 
-    runs: tuple[str, ...] = field(default=(), metadata=_opt("reach run folders", positional=True, nargs="+",
+    runs: tuple[str, ...] = field(default=(), metadata=opt("reach run folders", positional=True, nargs="+",
                                                             metavar="RUN"))
-    out: str = field(default="court-compare.png", metadata=_opt("figure path (.png); the table goes beside it "
+    out: str = field(default="court-compare.png", metadata=opt("figure path (.png); the table goes beside it "
                                                                 "as .json", metavar="FILE"))
 
     def to_dict(self) -> dict[str, Any]:

@@ -32,41 +32,38 @@ from typing import Any
 import numpy as np
 
 from ..ground.loading import MeshLoad
-
-
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
+from ..validation import opt
 
 
 @dataclass(frozen=True)
 class CourtTraceConfig:
     """One snake on a court, with its sensing trace."""
 
-    policy: str = field(default="switch", metadata=_opt(
+    policy: str = field(default="switch", metadata=opt(
         "'switch' (the paper's policy switch), 'head-raising' or 'combined' (the adaptations of Figures 4-5), "
         "a shipped policy name, a policy .zip or run folder", metavar="NAME"))
-    court: str | None = field(default=None, metadata=_opt(
+    court: str | None = field(default=None, metadata=opt(
         "friction court or preset (default: court-I; on a --terrain the faces' own materials, and this names the "
         "friction of faces without one: a court given here is painted over the terrain by position)",
         metavar="COURT"))
-    half_width: float = field(default=5.0, metadata=_opt("court half-width [L]", metavar="H"))
-    target: tuple[float, ...] = field(default=(-4.0, -1.0), metadata=_opt(
+    half_width: float = field(default=5.0, metadata=opt("court half-width [L]", metavar="H"))
+    target: tuple[float, ...] = field(default=(-4.0, -1.0), metadata=opt(
         "target X Y [m] (default: the paper's (-5 L, -1.25 L) for L = 0.8 m)", metavar="M"))
-    tail: tuple[float, ...] = field(default=(0.0, 0.0), metadata=_opt("start position of the tail X Y [m]",
+    tail: tuple[float, ...] = field(default=(0.0, 0.0), metadata=opt("start position of the tail X Y [m]",
                                                                       metavar="M"))
-    heading: float = field(default=0.0, metadata=_opt("start heading [rad] from +x", metavar="RAD"))
-    time: float = field(default=80.0, metadata=_opt("time limit [s] (whole periods)", metavar="S"))
-    seed: int = field(default=0, metadata=_opt("episode seed (sensor noise, sampled actions)", metavar="S"))
-    clip_distance: bool = field(default=False, metadata=_opt(
+    heading: float = field(default=0.0, metadata=opt("start heading [rad] from +x", metavar="RAD"))
+    time: float = field(default=80.0, metadata=opt("time limit [s] (whole periods)", metavar="S"))
+    seed: int = field(default=0, metadata=opt("episode seed (sensor noise, sampled actions)", metavar="S"))
+    clip_distance: bool = field(default=False, metadata=opt(
         "trained policies observe a target farther than any at the start of their training episodes at that "
         "distance, in its own direction (as `snakenav reach --clip-distance`; docs/learning.md)"))
-    dwell: int | None = field(default=None, metadata=_opt(
+    dwell: int | None = field(default=None, metadata=opt(
         "--policy switch, combined: periods a policy the switch chose acts before H1 may switch again "
         "(as `snakenav reach --dwell`; default 0)", metavar="K"))
-    out: str | None = field(default=None, metadata=_opt("run folder (default: runs/court-trace-<date>)",
+    out: str | None = field(default=None, metadata=opt("run folder (default: runs/court-trace-<date>)",
                                                        metavar="DIR"))
-    overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
-    terrain: str | None = field(default=None, metadata=_opt(
+    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder"))
+    terrain: str | None = field(default=None, metadata=opt(
         "mesh terrain to run on (OBJ/PLY/STL, read with --up-axis --scale --translate --crop as `snakenav simulate "
         "--terrain` reads it; the court then only names the friction of faces without a material)", metavar="FILE"))
     load: MeshLoad = field(default_factory=MeshLoad)
@@ -95,7 +92,6 @@ def _noise(seeds: int, counter0: int, n: int) -> np.ndarray:
 
 
 def court_trace(config: CourtTraceConfig) -> Path:
-    from datetime import datetime  # noqa: PLC0415
 
     from ..ground.courts import material_grid  # noqa: PLC0415
     from ..rl.policies import PolicyError, load_controller, policy_snake, policy_task  # noqa: PLC0415

@@ -33,32 +33,29 @@ import base64
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 from ..cluster import RaySpec
+from ..validation import opt
 
 SCALES = ("quick", "full", "smoke")
 STATE = "reproduce.json"
-
-
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
 
 
 @dataclass(frozen=True)
 class ReproduceConfig:
     """``snakenav reproduce``: the paper's experiments as resumable stages, and a report."""
 
-    out: str = field(default="reproduce", metadata=_opt("folder of the stages and the report", metavar="DIR"))
-    scale: str = field(default="quick", metadata=_opt(
+    out: str = field(default="reproduce", metadata=opt("folder of the stages and the report", metavar="DIR"))
+    scale: str = field(default="quick", metadata=opt(
         "quick (about 15 min on 2 cores), full (the paper's protocol where it fits) or smoke (tests)",
         choices=SCALES))
-    only: tuple[str, ...] = field(default=(), metadata=_opt(
+    only: tuple[str, ...] = field(default=(), metadata=opt(
         "run only these stages (names as in the report); the report still lists every stage", metavar="STAGE"))
-    progress: bool = field(default=False, metadata=_opt("show each stage's own progress bar"))
-    publish: str | None = field(default=None, metadata=_opt(
+    progress: bool = field(default=False, metadata=opt("show each stage's own progress bar"))
+    publish: str | None = field(default=None, metadata=opt(
         "also copy the report (report.md, report.html, reproduce.json) and each stage's figures into this folder, "
         "without the stages' raw data (as docs/report/ is made)", metavar="DIR"))
     ray: RaySpec = field(default_factory=RaySpec)
@@ -506,6 +503,9 @@ def _machine() -> str:
 
     from ..bench import cpu_model  # noqa: PLC0415
 
+    return f"{cpu_model()}, {os.cpu_count()} cores"
+
+
 def relative_to_folder(text: str, root: Path) -> str:
     """``text`` with ``root``'s absolute path written relative to ``root`` (``ROOT/x`` -> ``x``,
     ``ROOT`` -> ``.``): what a report states stays true when the folder is moved or published.
@@ -514,9 +514,6 @@ def relative_to_folder(text: str, root: Path) -> str:
         text = text.replace(prefix + "/", "")
         text = " ".join("." if word == prefix else word for word in text.split(" "))
     return text
-
-
-    return f"{cpu_model()}, {os.cpu_count()} cores"
 
 
 def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any]) -> Path:

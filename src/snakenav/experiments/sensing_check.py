@@ -57,6 +57,8 @@ from typing import Any
 
 import numpy as np
 
+from ..validation import check_int, opt
+
 GROUNDS = ("anisotropic", "isotropic")
 POLICIES = ("anisotropic", "isotropic")
 CALIBRATION_TARGETS = 1000  # episode seeds of the calibration's targets: 1000 + k
@@ -67,40 +69,31 @@ ACCURACY_FLOOR = 0.98  # H_s: the highest threshold whose worst-case accuracy st
 START_MODES = ("switch", "own")  # ClosedLoopSpec.start: who drives the warm-up periods
 
 
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
-
-
 def _check_start(start: Any) -> None:
     if start not in START_MODES:
         raise ValueError(f"start must be one of {list(START_MODES)}, got {start!r}")
-
-
-def _int_at_least(name: str, value: Any, lo: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
 
 
 @dataclass(frozen=True)
 class ClosedLoopSpec:
     """What the closed-loop H1 measurement runs."""
 
-    seeds: int = field(default=5, metadata=_opt("sensor seeds 0 .. S-1 (the FPFSpec seed)", metavar="S"))
-    targets: int = field(default=16, metadata=_opt("snakes (random targets) per policy, ground and seed",
+    seeds: int = field(default=5, metadata=opt("sensor seeds 0 .. S-1 (the FPFSpec seed)", metavar="S"))
+    targets: int = field(default=16, metadata=opt("snakes (random targets) per policy, ground and seed",
                                                    metavar="N"))
-    periods: int = field(default=40, metadata=_opt("periods each snake navigates", metavar="P"))
-    warmup: int = field(default=8, metadata=_opt("first periods after the start left out (the filter settles)",
+    periods: int = field(default=40, metadata=opt("periods each snake navigates", metavar="P"))
+    warmup: int = field(default=8, metadata=opt("first periods after the start left out (the filter settles)",
                                                  metavar="W"))
-    start: str = field(default="switch", metadata=_opt(
+    start: str = field(default="switch", metadata=opt(
         "who drives the warm-up: 'switch' (the switch's initial policy, anisotropic, as the switch starts every "
         "snake) or 'own' (the policy measured, from a cold filter)",
         choices=START_MODES))
 
     def __post_init__(self) -> None:
-        _int_at_least("seeds", self.seeds, 1)
-        _int_at_least("targets", self.targets, 1)
-        _int_at_least("periods", self.periods, 2)
-        _int_at_least("warmup", self.warmup, 0)
+        check_int("seeds", self.seeds, 1)
+        check_int("targets", self.targets, 1)
+        check_int("periods", self.periods, 2)
+        check_int("warmup", self.warmup, 0)
         if self.warmup >= self.periods:
             raise ValueError(f"warmup ({self.warmup}) must be shorter than periods ({self.periods})")
         _check_start(self.start)
@@ -243,16 +236,16 @@ def _policy_digests() -> dict[str, str]:
 class CalibrateConfig:
     """Closed-loop H1 thresholds of the shipped policies, written into a calibration file."""
 
-    out: str | None = field(default=None, metadata=_opt("run folder (default: runs/calibrate-<date>)",
+    out: str | None = field(default=None, metadata=opt("run folder (default: runs/calibrate-<date>)",
                                                        metavar="DIR"))
-    sweep_calibration: str | None = field(default=None, metadata=_opt(
+    sweep_calibration: str | None = field(default=None, metadata=opt(
         "calibration.json of `snakenav sweep` whose remap is kept (default: the shipped calibration)", metavar="FILE"))
-    overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
-    progress: bool = field(default=True, metadata=_opt("show a progress bar"))
-    accuracy_floor: float = field(default=ACCURACY_FLOOR, metadata=_opt(
+    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder"))
+    progress: bool = field(default=True, metadata=opt("show a progress bar"))
+    accuracy_floor: float = field(default=ACCURACY_FLOOR, metadata=opt(
         "H_s: the highest threshold above the max-min one whose worst-case accuracy stays at least this",
         metavar="A"))
-    h1: str | None = field(default=None, metadata=_opt(
+    h1: str | None = field(default=None, metadata=opt(
         "folder of an earlier `snakenav calibrate` run: derive the thresholds from its measured H1 (h1.npz) "
         "instead of measuring again (its measurement settings are used; its policies must be the shipped ones)",
         metavar="DIR"))
@@ -309,7 +302,6 @@ def _sweep_thresholds(base) -> dict[str, float]:
 
 
 def calibrate_closed_loop(config: CalibrateConfig) -> Path:
-    from datetime import datetime  # noqa: PLC0415
 
     from tqdm import tqdm  # noqa: PLC0415
 
@@ -365,20 +357,20 @@ def run_calibrate(config: CalibrateConfig) -> None:
 class SensingCheckConfig:
     """Accuracy of the ground recognition while navigating, and the H1 step response on court I."""
 
-    calibration: str | None = field(default=None, metadata=_opt(
+    calibration: str | None = field(default=None, metadata=opt(
         "calibration.json whose H_s is checked (default: the shipped calibration)", metavar="FILE"))
-    step_targets: int = field(default=16, metadata=_opt(
+    step_targets: int = field(default=16, metadata=opt(
         "court I step response: snakes driven by the switch to targets outside the disc (0: skip)", metavar="N"))
-    step_periods: int = field(default=60, metadata=_opt("court I step response: periods per snake", metavar="P"))
-    json: bool = field(default=False, metadata=_opt("print one JSON object instead of a table"))
-    out: str | None = field(default=None, metadata=_opt("also write check.json and the H1 arrays here",
+    step_periods: int = field(default=60, metadata=opt("court I step response: periods per snake", metavar="P"))
+    json: bool = field(default=False, metadata=opt("print one JSON object instead of a table"))
+    out: str | None = field(default=None, metadata=opt("also write check.json and the H1 arrays here",
                                                        metavar="DIR"))
-    progress: bool = field(default=True, metadata=_opt("show a progress bar"))
+    progress: bool = field(default=True, metadata=opt("show a progress bar"))
     measure: ClosedLoopSpec = field(default_factory=ClosedLoopSpec)
 
     def __post_init__(self) -> None:
-        _int_at_least("step_targets", self.step_targets, 0)
-        _int_at_least("step_periods", self.step_periods, 2)
+        check_int("step_targets", self.step_targets, 0)
+        check_int("step_periods", self.step_periods, 2)
 
 
 def court_step_response(n: int, periods: int, calibration=None, seed: int = 0) -> dict[str, Any]:

@@ -29,7 +29,6 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import asdict, dataclass, field, fields
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +37,7 @@ import numpy as np
 from ..config import FRICTION_PRESETS, SnakeSpec
 from ..ground.courts import COURTS
 from ..ground.loading import MeshLoad
+from ..validation import opt
 
 TRAJECTORIES = "trajectories.npz"
 SUMMARY = "summary.csv"
@@ -50,54 +50,49 @@ SUMMARY_COLUMNS = ["snake", "friction", "lift", "phase", "com_dx", "com_dy", "co
                    "finite", "fail_time_s", "fail_reason", "off_ground_element_steps"]
 
 
-def _opt(help: str, **kw) -> dict[str, Any]:
-    """CLI metadata of a config field (read by :mod:`snakenav.cli`)."""
-    return {"help": help, **kw}
-
-
 @dataclass(frozen=True)
 class SimulateConfig:
     """One ``snakenav simulate`` run.  The batch is the grid ``lift x phase``."""
 
-    friction: str = field(default="anisotropic", metadata=_opt(
+    friction: str = field(default="anisotropic", metadata=opt(
         "ground friction preset (uniform ground; on a terrain: faces without a material)",
         choices=tuple(sorted(FRICTION_PRESETS))))
-    court: str | None = field(default=None, metadata=_opt(
+    court: str | None = field(default=None, metadata=opt(
         "heterogeneous friction court (replaces --friction; on a terrain: assigns face classes)",
         choices=tuple(COURTS), metavar="COURT"))
-    terrain: str | None = field(default=None, metadata=_opt(
+    terrain: str | None = field(default=None, metadata=opt(
         "mesh terrain file (.obj, .ply, .stl) or elevation raster (.tif) instead of the analytic plane",
         metavar="FILE"))
-    tail: tuple[float, ...] = field(default=(0.0, 0.0), metadata=_opt(
+    tail: tuple[float, ...] = field(default=(0.0, 0.0), metadata=opt(
         "initial tail position X Y [m] (the snakes start straight along --heading, on the ground)",
         metavar="XY"))
-    heading: float = field(default=0.0, metadata=_opt(
+    heading: float = field(default=0.0, metadata=opt(
         "initial heading of the body, tail to head [rad] (0: along +x); --heading-spread adds random "
         "deviations around it", metavar="RAD"))
-    lift: tuple[float, ...] = field(default=(0.0,), metadata=_opt(
+    lift: tuple[float, ...] = field(default=(0.0,), metadata=opt(
         "vertical-wave activation ratio(s) A in [0, 1]", metavar="A"))
-    phase: tuple[float, ...] = field(default=(0.0,), metadata=_opt(
+    phase: tuple[float, ...] = field(default=(0.0,), metadata=opt(
         "vertical-wave phase offset(s) Phi in [0, 1]", metavar="P"))
-    time: float = field(default=10.0, metadata=_opt("simulated time [s]", metavar="S"))
-    out: str | None = field(default=None, metadata=_opt(
+    time: float = field(default=10.0, metadata=opt("simulated time [s]", metavar="S"))
+    out: str | None = field(default=None, metadata=opt(
         "run folder (default: runs/simulate-<date>-<time>)", metavar="DIR"))
-    overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
-    seed: int = field(default=0, metadata=_opt("seed of the random initial headings"))
-    heading_spread: float = field(default=0.0, metadata=_opt(
+    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder"))
+    seed: int = field(default=0, metadata=opt("seed of the random initial headings"))
+    heading_spread: float = field(default=0.0, metadata=opt(
         "standard deviation of random initial headings around --heading [rad] (0: all along --heading)"))
-    snapshots: int = field(default=5, metadata=_opt("body snapshots drawn in the figures"))
-    penetration_limit: float | None = field(default=None, metadata=_opt(
+    snapshots: int = field(default=5, metadata=opt("body snapshots drawn in the figures"))
+    penetration_limit: float | None = field(default=None, metadata=opt(
         "penetration [m] past which a snake is flagged 'deep penetration' and frozen instead of pushed out "
         "(default: the radius R, i.e. an element's centreline reached the surface; inf: never flag)", metavar="M"))
-    friction_law: str = field(default="total", metadata=_opt(
+    friction_law: str = field(default="total", metadata=opt(
         "how kinetic friction scales with the contact: 'total' (with the whole normal force, the default and "
         "the law of every shipped result) or 'cancellation' (with its part that cancels the body's push into "
         "the ground only: PyElastica 1.0's law)", choices=("total", "cancellation")))
-    record_bodies: float = field(default=0.0, metadata=_opt(
+    record_bodies: float = field(default=0.0, metadata=opt(
         "record every snake's whole body at this many frames per second for `snakenav view` / "
         "`snakenav video` (bodies.npz; 0: off, the viewer then shows the bodies at the period ends)",
         metavar="HZ"))
-    progress: bool = field(default=True, metadata=_opt("show a progress bar of simulated time"))
+    progress: bool = field(default=True, metadata=opt("show a progress bar of simulated time"))
     snake: SnakeSpec = field(default_factory=SnakeSpec)
     load: MeshLoad = field(default_factory=MeshLoad)
 

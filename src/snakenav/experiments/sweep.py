@@ -32,7 +32,6 @@ import math
 import sys
 import time as _time
 from dataclasses import asdict, dataclass, field
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +40,7 @@ import numpy as np
 from ..cluster import RaySpec
 from ..config import FRICTION_PRESETS, SnakeSpec
 from ..sensing import FPFSpec
+from ..validation import opt
 
 SWEEP_CSV = "sweep.csv"
 SWEEP_PNG = "sweep.png"
@@ -49,28 +49,24 @@ COLUMNS = ["friction", "phase", "lift", "H1_mean", "H1_std", "H2_mean", "H2_std"
            "finite"]
 
 
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
-
-
 @dataclass(frozen=True)
 class SweepConfig:
     """One ``snakenav sweep`` run: Phi over [0, 1] at A = ``lift``, one batch per friction."""
 
-    phases: int = field(default=21, metadata=_opt("number K of phase offsets Phi, evenly spaced on [0, 1]",
+    phases: int = field(default=21, metadata=opt("number K of phase offsets Phi, evenly spaced on [0, 1]",
                                                   metavar="K"))
-    time: float = field(default=30.0, metadata=_opt("simulated time per friction [s] (whole periods)",
+    time: float = field(default=30.0, metadata=opt("simulated time per friction [s] (whole periods)",
                                                     metavar="S"))
-    window: float = field(default=20.0, metadata=_opt(
+    window: float = field(default=20.0, metadata=opt(
         "averaging window: the last S seconds of the run (whole periods)", metavar="S"))
-    lift: float = field(default=1.0, metadata=_opt("vertical-wave activation ratio A in [0, 1]", metavar="A"))
-    frictions: tuple[str, ...] = field(default=("anisotropic", "isotropic"), metadata=_opt(
+    lift: float = field(default=1.0, metadata=opt("vertical-wave activation ratio A in [0, 1]", metavar="A"))
+    frictions: tuple[str, ...] = field(default=("anisotropic", "isotropic"), metadata=opt(
         "ground friction presets to sweep", metavar="F"))
-    out: str | None = field(default=None, metadata=_opt(
+    out: str | None = field(default=None, metadata=opt(
         "run folder (default: runs/sweep-<date>-<time>)", metavar="DIR"))
-    overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
-    progress: bool = field(default=True, metadata=_opt("show a progress bar of simulated time"))
-    record_bodies: float = field(default=0.0, metadata=_opt(
+    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder"))
+    progress: bool = field(default=True, metadata=opt("show a progress bar of simulated time"))
+    record_bodies: float = field(default=0.0, metadata=opt(
         "record whole bodies at this many frames per second for `snakenav view` (bodies.npz; 0: off)",
         metavar="HZ"))
     snake: SnakeSpec = field(default_factory=SnakeSpec)

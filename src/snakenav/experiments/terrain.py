@@ -26,7 +26,8 @@ import numpy as np
 
 from ..commands import Subcommand
 from ..ground.courts import COURTS, court_names
-from ..ground.loading import MeshLoad, _finite, _opt, index_terrain  # noqa: F401 -- MeshLoad, index_terrain: re-exported
+from ..ground.loading import MeshLoad, index_terrain  # noqa: F401 -- MeshLoad, index_terrain: re-exported
+from ..validation import check_positive, opt
 from ..runio import InputError
 
 R = 0.009  # snake radius [m]: the unit of elevation maps
@@ -77,26 +78,26 @@ def _read_tracks(run_folder):
 class GenerateConfig:
     """``snakenav terrain generate NAME``: a seeded terrain written as OBJ with material groups."""
 
-    name: str = field(default="asphalt", metadata=_opt(
+    name: str = field(default="asphalt", metadata=opt(
         "generator: asphalt (mostly flat, anisotropic, bumps of 1-3 R and cracks 1.5 R deep), "
         "gravel-sand (gravel with a sandy basin and rim cliffs), mars (rough field with rocks)",
         choices=GENERATOR_NAMES, positional=True, metavar="NAME"))
-    seed: int = field(default=0, metadata=_opt("random seed"))
-    out: str | None = field(default=None, metadata=_opt(
+    seed: int = field(default=0, metadata=opt("random seed"))
+    out: str | None = field(default=None, metadata=opt(
         "output OBJ file (default: NAME-seedS.obj); a .mtl with colours is written next to it",
         metavar="FILE"))
-    size: float | None = field(default=None, metadata=_opt(
+    size: float | None = field(default=None, metadata=opt(
         "side of the square terrain centred on the origin [m] (default: the generator's: "
         "asphalt 10 L, gravel-sand 14 L, mars 8 L)", metavar="M"))
-    resolution: float | None = field(default=None, metadata=_opt(
+    resolution: float | None = field(default=None, metadata=opt(
         "grid spacing [m] (default: the generator's: asphalt R, gravel-sand and mars 1.5 R)",
         metavar="M"))
-    param: tuple[str, ...] = field(default=(), metadata=_opt(
+    param: tuple[str, ...] = field(default=(), metadata=opt(
         "generator parameters NAME=VALUE (a pair: NAME=LO,HI), lengths in m or with the suffix R or L "
         "(the snake's radius and length), e.g. asphalt bump_height=1R,3R crack_depth=1.5R n_cracks=20; "
         "the names are the generator function's (snakenav.ground.generators) (default: none, the generator's "
         "defaults)", metavar="NAME=VALUE"))
-    overwrite: bool = field(default=False, metadata=_opt("replace an existing output file"))
+    overwrite: bool = field(default=False, metadata=opt("replace an existing output file"))
 
     def __post_init__(self) -> None:
         if self.name not in GENERATOR_NAMES:
@@ -106,7 +107,7 @@ class GenerateConfig:
             raise ValueError(f"seed must be an int >= 0, got {self.seed!r}")
         for name in ("size", "resolution"):
             if getattr(self, name) is not None:
-                _finite(name, getattr(self, name), lo=0.0)
+                check_positive(name, getattr(self, name))
         if self.size is not None and self.resolution is not None and self.size < 2 * self.resolution:
             raise ValueError(f"size {self.size:g} m must be at least 2 x resolution {self.resolution:g} m")
 
@@ -243,21 +244,21 @@ def run_generate(config: GenerateConfig) -> Path:
 class ShowConfig:
     """``snakenav terrain show TARGET``: a court's friction map or a mesh's elevation map (PNG)."""
 
-    target: str = field(default="court-I", metadata=_opt(
+    target: str = field(default="court-I", metadata=opt(
         f"a court ({', '.join(COURTS)}), 'courts' (all four in one figure), a mesh file "
         "(.obj, .ply, .stl) or an elevation raster (.tif)", positional=True,
         metavar="TARGET"))
-    out: str | None = field(default=None, metadata=_opt(
+    out: str | None = field(default=None, metadata=opt(
         "output PNG (default: the target's name with .png, in the current folder)", metavar="PNG"))
-    extent: float = field(default=6.0, metadata=_opt(
+    extent: float = field(default=6.0, metadata=opt(
         "half-width of the court view [L]", metavar="L"))
-    track: str | None = field(default=None, metadata=_opt(
+    track: str | None = field(default=None, metadata=opt(
         "draw the centre-of-mass tracks of this snakenav simulate run folder", metavar="DIR"))
-    pixels: int = field(default=500, metadata=_opt("raster size along the longer side", metavar="N"))
+    pixels: int = field(default=500, metadata=opt("raster size along the longer side", metavar="N"))
     load: MeshLoad = field(default_factory=MeshLoad)
 
     def __post_init__(self) -> None:
-        _finite("extent", self.extent, lo=0.0)
+        check_positive("extent", self.extent)
         if not isinstance(self.pixels, int) or not 16 <= self.pixels <= 4000:
             raise ValueError(f"pixels must be an int in [16, 4000], got {self.pixels!r}")
 
@@ -314,9 +315,9 @@ def run_show(config: ShowConfig) -> Path:
 class InfoConfig:
     """``snakenav terrain info FILE``: what loading, validating and indexing a mesh gives."""
 
-    file: str = field(default="", metadata=_opt("mesh file (.obj, .ply, .stl) or elevation raster (.tif)",
+    file: str = field(default="", metadata=opt("mesh file (.obj, .ply, .stl) or elevation raster (.tif)",
                                                 positional=True, metavar="FILE"))
-    json: bool = field(default=False, metadata=_opt("print one JSON object instead of a table"))
+    json: bool = field(default=False, metadata=opt("print one JSON object instead of a table"))
     load: MeshLoad = field(default_factory=MeshLoad)
 
 

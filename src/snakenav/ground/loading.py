@@ -4,29 +4,17 @@ options every command shares (:func:`make_ground`: plane, court or mesh)."""
 
 from __future__ import annotations
 
-import math
 import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
 from ..runio import InputError
+from ..validation import check_positive, check_real, opt
 
 UP_AXES = ("z", "y", "x", "-z", "-y", "-x")
 # measured peak memory of loading and indexing a mesh, per byte of its file (8 M triangles,
 # OBJ: 8.5 GB peak); used for the refusal estimate
 MESH_PEAK_BYTES_PER_FILE_BYTE = 30.0
-
-
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
-
-
-def _finite(name: str, value, lo: float | None = None) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    if lo is not None and value <= lo:
-        raise ValueError(f"{name} must be > {lo:g}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -37,44 +25,44 @@ class MeshLoad:
     :func:`snakenav.ground.dem.load_dem`: metres about its centre from its CRS, ``scale`` on
     the elevations only, ``crop`` read as a window, resampled at ``surface_resolution``."""
 
-    up_axis: str = field(default="z", metadata=_opt(
+    up_axis: str = field(default="z", metadata=opt(
         "the file's up axis, turned to +z (Y-up files are common)", choices=UP_AXES))
-    scale: float = field(default=1.0, metadata=_opt(
+    scale: float = field(default=1.0, metadata=opt(
         "file units to metres (an elevation raster: its elevations only; the CRS gives x and y)", metavar="S"))
-    translate: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata=_opt(
+    translate: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata=opt(
         "translation after scaling and turning [m]", metavar="D"))
-    crop: tuple[float, ...] | None = field(default=None, metadata=_opt(
+    crop: tuple[float, ...] | None = field(default=None, metadata=opt(
         "keep faces with centroid in XMIN XMAX YMIN YMAX [m] (final frame)", metavar="C"))
-    surface: str = field(default="raw", metadata=_opt(
+    surface: str = field(default="raw", metadata=opt(
         "raw: the faces as read; top: for raw scans, the upper layer resampled on a grid, holes filled "
         "(snakenav.ground.scan)", choices=("raw", "top")))
-    surface_resolution: float = field(default=0.01, metadata=_opt(
+    surface_resolution: float = field(default=0.01, metadata=opt(
         "--surface top, and an elevation raster coarser than it: grid spacing of the resampled surface [m]",
         metavar="M"))
-    fill_holes: bool | None = field(default=None, metadata=_opt(
+    fill_holes: bool | None = field(default=None, metadata=opt(
         "fill holes by harmonic interpolation: a scan's (--surface top) and an elevation raster's nodata pixels "
         "(default: a scan's filled, a raster's left open; --fill-holes / --no-fill-holes)"))
 
     def __post_init__(self) -> None:
         if self.up_axis not in UP_AXES:
             raise ValueError(f"up_axis must be one of {UP_AXES}, got {self.up_axis!r}")
-        _finite("scale", self.scale, lo=0.0)
+        check_positive("scale", self.scale)
         if not isinstance(self.translate, tuple) or len(self.translate) != 3:
             raise ValueError(f"translate needs 3 values (dx dy dz) [m], got {self.translate!r}")
         for v in self.translate:
-            _finite("translate", v)
+            check_real("translate", v)
         if self.crop is not None:
             if not isinstance(self.crop, tuple) or len(self.crop) != 4:
                 raise ValueError(f"crop needs 4 values (xmin xmax ymin ymax) [m], got {self.crop!r}")
             for v in self.crop:
-                _finite("crop", v)
+                check_real("crop", v)
             if not (self.crop[0] < self.crop[1] and self.crop[2] < self.crop[3]):
                 raise ValueError(f"crop must have xmin < xmax and ymin < ymax, got {self.crop}")
         from .scan import SURFACES  # noqa: PLC0415
 
         if self.surface not in SURFACES:
             raise ValueError(f"surface must be one of {SURFACES}, got {self.surface!r}")
-        _finite("surface_resolution", self.surface_resolution, lo=0.0)
+        check_positive("surface_resolution", self.surface_resolution)
         if self.fill_holes is not None and not isinstance(self.fill_holes, bool):
             raise ValueError(f"fill_holes must be true or false, got {self.fill_holes!r}")
 

@@ -21,24 +21,21 @@ from typing import Any
 from ..commands import Subcommand
 from ..runio import InputError
 from .policy_format import PolicyError, PolicyFile, card_text, read_policy, spaces, state_dict, write_policy
-
-
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
+from ..validation import opt
 
 
 @dataclass(frozen=True)
 class ImportConfig:
     """``snakenav policy import SOURCE --trust``: an SB3 zip to a policy, or a run folder in place."""
 
-    source: str = field(default="", metadata=_opt(
+    source: str = field(default="", metadata=opt(
         "a Stable-Baselines3 PPO zip, or a training run folder of the pickle format (converted in place)",
         positional=True, metavar="SOURCE"))
-    trust: bool = field(default=False, metadata=_opt(
+    trust: bool = field(default=False, metadata=opt(
         "confirm that you trust SOURCE: loading an SB3 zip or a pickle can run code it carries"))
-    out: str | None = field(default=None, metadata=_opt(
+    out: str | None = field(default=None, metadata=opt(
         "where to write the policy (a .zip, or a folder); for an SB3 zip only", metavar="PATH"))
-    overwrite: bool = field(default=False, metadata=_opt("replace an existing --out"))
+    overwrite: bool = field(default=False, metadata=opt("replace an existing --out"))
 
     def __post_init__(self) -> None:
         if not self.source:
@@ -49,14 +46,14 @@ class ImportConfig:
 class ExportConfig:
     """``snakenav policy export POLICY --out PATH``: write a policy in snakenav's format or as an SB3 zip."""
 
-    policy: str = field(default="", metadata=_opt(
+    policy: str = field(default="", metadata=opt(
         "a shipped policy name, a policy .zip or folder, a training run folder or one of its checkpoint folders",
         positional=True, metavar="POLICY"))
-    out: str = field(default="", metadata=_opt("where to write it: a .zip, or a folder", metavar="PATH"))
-    sb3: bool = field(default=False, metadata=_opt(
+    out: str = field(default="", metadata=opt("where to write it: a .zip, or a folder", metavar="PATH"))
+    sb3: bool = field(default=False, metadata=opt(
         "write a Stable-Baselines3 PPO zip instead (PPO.load reads it; snakenav itself reads it only through "
         "policy import --trust)"))
-    overwrite: bool = field(default=False, metadata=_opt("replace an existing --out"))
+    overwrite: bool = field(default=False, metadata=opt("replace an existing --out"))
 
     def __post_init__(self) -> None:
         if not self.policy:
@@ -71,9 +68,9 @@ class ExportConfig:
 class InfoConfig:
     """``snakenav policy info POLICY``: what a policy's card says."""
 
-    policy: str = field(default="", metadata=_opt("a shipped policy name, a policy .zip or folder, a run folder",
+    policy: str = field(default="", metadata=opt("a shipped policy name, a policy .zip or folder, a run folder",
                                                   positional=True, metavar="POLICY"))
-    json: bool = field(default=False, metadata=_opt("print the whole card as JSON"))
+    json: bool = field(default=False, metadata=opt("print the whole card as JSON"))
 
     def __post_init__(self) -> None:
         if not self.policy:

@@ -43,6 +43,7 @@ from ..cluster import RaySpec
 from ..config import FRICTION_PRESETS, SnakeSpec
 from ..ground.loading import MeshLoad
 from .task import NavigationCore, TaskSpec
+from ..validation import opt
 
 TARGETS_CSV = "targets.csv"
 SUMMARY = "summary.json"
@@ -55,70 +56,66 @@ CSV_COLUMNS = ["index", "x", "y", "x_L", "y_L", "final_distance_L", "min_distanc
 FAIL_TAGS = {0: "", 1: "non-finite", 2: "speed", 3: "stretch", 4: "rotation", 5: "penetration"}
 
 
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
-
-
 @dataclass(frozen=True)
 class ReachConfig:
     """One reachability test: a controller, a ground and a grid of targets."""
 
-    policy: str = field(default="anisotropic", metadata=_opt(
+    policy: str = field(default="anisotropic", metadata=opt(
         "shipped policy name, policy .zip, training run folder, the baseline 'steer', 'switch' (the paper's "
         "policy switch over the shipped anisotropic and isotropic policies), 'switch:ANISO,ISO' (the switch "
         "over two other policies), 'head-raising' (the anisotropic policy with head raising while H1 < H_r, "
         "Figure 4), 'head-raising:POLICY' (another policy with it, e.g. one trained with train --head-raising) "
         "or 'combined' (the switch with head raising and lift amplification, Figure 5c)",
         metavar="NAME_OR_FILE"))
-    friction: str | None = field(default=None, metadata=_opt(
+    friction: str | None = field(default=None, metadata=opt(
         "ground: friction preset or court (default: the policy's training ground)", metavar="PRESET"))
-    grid: int = field(default=49, metadata=_opt("targets per side of the N x N grid", metavar="N"))
-    time: float | None = field(default=None, metadata=_opt(
+    grid: int = field(default=49, metadata=opt("targets per side of the N x N grid", metavar="N"))
+    time: float | None = field(default=None, metadata=opt(
         "time limit per target [s] (whole periods; default: the policy's training time limit, 40 s for the shipped "
         "flat policies, 80 s for the switch as on the paper's courts)", metavar="S"))
-    success_radius: float = field(default=0.3, metadata=_opt("success: final head-target distance below this [L]",
+    success_radius: float = field(default=0.3, metadata=opt("success: final head-target distance below this [L]",
                                                              metavar="D"))
-    actions: str = field(default="auto", metadata=_opt(
+    actions: str = field(default="auto", metadata=opt(
         "a PPO policy's actions: 'mean' of its Gaussian, 'sampled' from it as in training (seeded by --seed), "
         "or 'auto': the mode the policy records for itself (the shipped isotropic policy: sampled)",
         choices=("auto", "mean", "sampled")))
-    seed: int = field(default=0, metadata=_opt("seed of the sampled actions (with --actions sampled)", metavar="S"))
-    half_width: float | None = field(default=None, metadata=_opt(
+    seed: int = field(default=0, metadata=opt("seed of the sampled actions (with --actions sampled)", metavar="S"))
+    half_width: float | None = field(default=None, metadata=opt(
         "court half-width [L]: targets fill the square |x|, |y| <= H L (default: the policy's training court, "
         "3 L for the shipped policies; the paper's courts I-IV: 5)", metavar="H"))
-    targets: tuple[float, ...] | None = field(default=None, metadata=_opt(
+    targets: tuple[float, ...] | None = field(default=None, metadata=opt(
         "target square XMIN XMAX YMIN YMAX [m] covered by the grid (default: the whole court)", metavar="M"))
-    tail: tuple[float, ...] | None = field(default=None, metadata=_opt(
+    tail: tuple[float, ...] | None = field(default=None, metadata=opt(
         "start position of the tail X Y [m] (default: the policy's, the origin)", metavar="X"))
-    heading: float | None = field(default=None, metadata=_opt(
+    heading: float | None = field(default=None, metadata=opt(
         "start heading [rad] from +x (default: the policy's, 0)", metavar="RAD"))
-    hysteresis: float | None = field(default=None, metadata=_opt(
+    hysteresis: float | None = field(default=None, metadata=opt(
         "--policy switch: hysteresis delta [N] around H_s (default 0: the paper's single threshold)", metavar="N"))
-    dwell: int | None = field(default=None, metadata=_opt(
+    dwell: int | None = field(default=None, metadata=opt(
         "--policy switch, combined: periods a policy the switch chose acts before H1 may switch again "
         "(default 0: the paper's rule; ours, against chatter at court edges, docs/learning.md)", metavar="K"))
-    warmup: int | None = field(default=None, metadata=_opt(
+    warmup: int | None = field(default=None, metadata=opt(
         "--policy switch: periods after the start run with the anisotropic policy whatever H1 says "
         "(default 8: H1 is valid from then on, docs/sensing.md)", metavar="K"))
-    clip_distance: bool = field(default=False, metadata=_opt(
+    clip_distance: bool = field(default=False, metadata=opt(
         "trained policies observe a target farther than any at the start of their training episodes at that "
         "distance, in its own direction (the shipped flat policies: 5 L; for the +-5 L courts; docs/learning.md)"))
-    head_raising: bool = field(default=True, metadata=_opt(
+    head_raising: bool = field(default=True, metadata=opt(
         "--policy combined: with head raising under the anisotropic policy (--no-head-raising: without)"))
-    lift_amplification: bool = field(default=True, metadata=_opt(
+    lift_amplification: bool = field(default=True, metadata=opt(
         "--policy combined: with lift amplification under the isotropic policy (--no-lift-amplification: without)"))
-    chunk: int = field(default=1024, metadata=_opt("most snakes per engine batch", metavar="B"))
-    out: str | None = field(default=None, metadata=_opt("run folder (default: runs/reach-<policy>-<date>)",
+    chunk: int = field(default=1024, metadata=opt("most snakes per engine batch", metavar="B"))
+    out: str | None = field(default=None, metadata=opt("run folder (default: runs/reach-<policy>-<date>)",
                                                        metavar="DIR"))
-    overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder instead of resuming"))
-    progress: bool = field(default=True, metadata=_opt("show a progress bar"))
-    record_bodies: float = field(default=0.0, metadata=_opt(
+    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder instead of resuming"))
+    progress: bool = field(default=True, metadata=opt("show a progress bar"))
+    record_bodies: float = field(default=0.0, metadata=opt(
         "record whole bodies of the example targets at this many frames per second for `snakenav view` "
         "(bodies.npz; 0: off)", metavar="HZ"))
-    record_targets: tuple[int, ...] = field(default=(), metadata=_opt(
+    record_targets: tuple[int, ...] = field(default=(), metadata=opt(
         "target indices (rows of targets.csv) whose bodies --record-bodies records (default: the example "
         "targets drawn in trajectories.png)", metavar="I"))
-    terrain: str | None = field(default=None, metadata=_opt(
+    terrain: str | None = field(default=None, metadata=opt(
         "mesh terrain to run on (OBJ/PLY/STL, read with --up-axis --scale --translate --crop as `snakenav simulate "
         "--terrain` reads it; faces without a material get --friction); default: the analytic plane",
         metavar="FILE"))

@@ -53,6 +53,7 @@ import numpy as np
 
 from ..config import FRICTION_PRESETS, FrictionMap, SnakeSpec
 from ..sensing import FPFSpec
+from ..validation import check_positive
 
 REGIMES = ("anisotropic", "isotropic")  # remap regimes, indexed by ``step(..., regime=)``
 OBS_LAYOUT = ("distance", "bearing", "v_forward", "v_lateral", "H1", "H2")
@@ -62,12 +63,6 @@ ACTION_LAYOUT = ("lift", "phase_prime")
 
 def _is_real(v: Any) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v)
-
-
-def _positive(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return float(value)
 
 
 # the largest distance_max [L] (1000 L = 800 m for the default snake, far past any court or terrain)
@@ -137,7 +132,7 @@ class TaskSpec:
             raise ValueError(f"remap must be one of {sorted(FRICTION_PRESETS)}, got {self.remap!r}")
         for name in ("time_limit", "target_half_width", "success_radius", "progress_weight", "distance_max",
                      "speed_max", "force_max"):
-            _positive(name, getattr(self, name))
+            check_positive(name, getattr(self, name))
         # in L: the observation scales distances by distance_max; a court or a success radius past it
         # puts the targets out of what the policy sees (or every target reached at the start)
         if self.distance_max > MAX_DISTANCE_L:
@@ -149,7 +144,7 @@ class TaskSpec:
         if len(self.zone_radii) != len(self.zone_bonuses):
             raise ValueError(f"zone_radii {self.zone_radii} and zone_bonuses {self.zone_bonuses} differ in length")
         for r in self.zone_radii:
-            _positive("zone radius", r)
+            check_positive("zone radius", r)
         tail = tuple(self.tail) if isinstance(self.tail, (tuple, list)) else self.tail
         if not isinstance(tail, tuple) or len(tail) != 2 or not all(_is_real(v) for v in tail):
             raise ValueError(f"tail needs 2 finite values X Y [m], got {self.tail!r}")

@@ -31,7 +31,6 @@ with any ``--ray`` / ``--workers`` (those of the resuming command; none: locally
 from __future__ import annotations
 
 import json
-import math
 import os
 import random
 import shutil
@@ -45,6 +44,7 @@ import numpy as np
 
 from ..cluster import RaySpec
 from ..config import SnakeSpec
+from ..validation import check_int, check_range, opt
 from .checkpoint_files import (CKPT_JSON, CheckpointError, apply_checkpoint, is_legacy, legacy_refusal,
                                read_checkpoint_files, write_checkpoint_files)
 from .policy_format import card_from_sb3, library_versions, write_policy
@@ -57,67 +57,49 @@ LEGACY_FINAL_MODEL = "model.zip"  # the SB3 zip of earlier versions (snakenav po
 PAPER_TOTAL_STEPS = 10_000_000
 
 
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
-
-
-def _int_at_least(name: str, value: Any, lo: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
-
-
-def _finite(name: str, value: Any, lo: float | None = None, hi: float | None = None, lo_open=False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    if lo is not None and (value <= lo if lo_open else value < lo):
-        raise ValueError(f"{name} must be {'>' if lo_open else '>='} {lo:g}, got {value!r}")
-    if hi is not None and value > hi:
-        raise ValueError(f"{name} must be <= {hi:g}, got {value!r}")
-
-
 @dataclass(frozen=True)
 class TrainConfig:
     """One PPO training run on the navigation task."""
 
-    total_steps: int | None = field(default=None, metadata=_opt(
+    total_steps: int | None = field(default=None, metadata=opt(
         "total environment steps (periods); default 10 M (the paper), or the resumed run's own total", metavar="N"))
-    n_envs: int = field(default=64, metadata=_opt("parallel snakes (one engine batch)", metavar="B"))
-    n_steps: int = field(default=256, metadata=_opt("steps per env per rollout; rollout batch = n_envs x n_steps",
+    n_envs: int = field(default=64, metadata=opt("parallel snakes (one engine batch)", metavar="B"))
+    n_steps: int = field(default=256, metadata=opt("steps per env per rollout; rollout batch = n_envs x n_steps",
                                                     metavar="K"))
-    batch_size: int = field(default=4096, metadata=_opt("PPO minibatch size", metavar="M"))
-    n_epochs: int = field(default=10, metadata=_opt("PPO epochs per rollout", metavar="E"))
-    learning_rate: float = field(default=3e-4, metadata=_opt("Adam learning rate", metavar="LR"))
-    gamma: float = field(default=0.99, metadata=_opt("discount factor", metavar="G"))
-    gae_lambda: float = field(default=0.95, metadata=_opt("GAE lambda", metavar="L"))
-    clip_range: float = field(default=0.2, metadata=_opt("PPO clip range", metavar="C"))
-    ent_coef: float = field(default=0.0, metadata=_opt("entropy bonus coefficient", metavar="C"))
-    vf_coef: float = field(default=0.5, metadata=_opt("value-loss coefficient", metavar="C"))
-    max_grad_norm: float = field(default=0.5, metadata=_opt("gradient clipping norm", metavar="N"))
-    target_kl: float | None = field(default=None, metadata=_opt("stop an update's epochs above this KL",
+    batch_size: int = field(default=4096, metadata=opt("PPO minibatch size", metavar="M"))
+    n_epochs: int = field(default=10, metadata=opt("PPO epochs per rollout", metavar="E"))
+    learning_rate: float = field(default=3e-4, metadata=opt("Adam learning rate", metavar="LR"))
+    gamma: float = field(default=0.99, metadata=opt("discount factor", metavar="G"))
+    gae_lambda: float = field(default=0.95, metadata=opt("GAE lambda", metavar="L"))
+    clip_range: float = field(default=0.2, metadata=opt("PPO clip range", metavar="C"))
+    ent_coef: float = field(default=0.0, metadata=opt("entropy bonus coefficient", metavar="C"))
+    vf_coef: float = field(default=0.5, metadata=opt("value-loss coefficient", metavar="C"))
+    max_grad_norm: float = field(default=0.5, metadata=opt("gradient clipping norm", metavar="N"))
+    target_kl: float | None = field(default=None, metadata=opt("stop an update's epochs above this KL",
                                                                 metavar="KL"))
-    net_arch: tuple[int, ...] = field(default=(64, 64), metadata=_opt("hidden layer sizes of policy and value "
+    net_arch: tuple[int, ...] = field(default=(64, 64), metadata=opt("hidden layer sizes of policy and value "
                                                                       "networks", metavar="H"))
-    log_std_init: float = field(default=-0.5, metadata=_opt("initial log std of the Gaussian policy", metavar="S"))
-    normalize_reward: bool = field(default=True, metadata=_opt("scale rewards by a running return std "
+    log_std_init: float = field(default=-0.5, metadata=opt("initial log std of the Gaussian policy", metavar="S"))
+    normalize_reward: bool = field(default=True, metadata=opt("scale rewards by a running return std "
                                                                "(SB3 VecNormalize, observations untouched)"))
-    seed: int = field(default=0, metadata=_opt("seed of the env slots, the policy and PPO", metavar="S"))
-    checkpoint_every: int = field(default=200_000, metadata=_opt("steps between checkpoints", metavar="N"))
-    torch_threads: int = field(default=1, metadata=_opt("PyTorch threads (the engine uses numba's)", metavar="N"))
-    out: str | None = field(default=None, metadata=_opt("run folder (default: runs/train-<friction>-<date>)",
+    seed: int = field(default=0, metadata=opt("seed of the env slots, the policy and PPO", metavar="S"))
+    checkpoint_every: int = field(default=200_000, metadata=opt("steps between checkpoints", metavar="N"))
+    torch_threads: int = field(default=1, metadata=opt("PyTorch threads (the engine uses numba's)", metavar="N"))
+    out: str | None = field(default=None, metadata=opt("run folder (default: runs/train-<friction>-<date>)",
                                                        metavar="DIR"))
-    overwrite: bool = field(default=False, metadata=_opt("replace an existing run folder"))
-    resume: str | None = field(default=None, metadata=_opt(
+    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder"))
+    resume: str | None = field(default=None, metadata=opt(
         "continue the run in this folder from its newest complete checkpoint (other options are ignored "
         "except --total-steps, which may extend it)", metavar="RUN"))
-    progress: bool = field(default=True, metadata=_opt("show a progress bar (steps/s, mean episode return)"))
-    workers: int = field(default=1, metadata=_opt(
+    progress: bool = field(default=True, metadata=opt("show a progress bar (steps/s, mean episode return)"))
+    workers: int = field(default=1, metadata=opt(
         "with --ray: Ray actors that step the n_envs snakes in shards (rollouts in parallel; the learner stays "
         "here)", metavar="K"))
-    head_raising: bool = field(default=False, metadata=_opt(
+    head_raising: bool = field(default=False, metadata=opt(
         "train with the head-raising reflex in the loop: h = 1 (the engine's head-raising input) in every "
         "period whose H1 from the period before is below the calibration's H_r, after the 8-period warm-up, the "
         "rule of 'reach --policy head-raising' (Figure 4c)"))
-    init_policy: str | None = field(default=None, metadata=_opt(
+    init_policy: str | None = field(default=None, metadata=opt(
         "start from this PPO policy's weights instead of random ones (a fine-tuning): a shipped name, a policy "
         ".zip or a training run folder; its --net-arch must match (its log std replaces --log-std-init)",
         metavar="POLICY"))
@@ -127,29 +109,29 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         if self.total_steps is not None:
-            _int_at_least("total_steps", self.total_steps, 1)
-        _int_at_least("n_envs", self.n_envs, 1)
-        _int_at_least("n_steps", self.n_steps, 2)
-        _int_at_least("batch_size", self.batch_size, 2)
-        _int_at_least("n_epochs", self.n_epochs, 1)
-        _int_at_least("checkpoint_every", self.checkpoint_every, 1)
-        _int_at_least("torch_threads", self.torch_threads, 1)
-        _int_at_least("seed", self.seed, 0)
-        _finite("learning_rate", self.learning_rate, 0.0, lo_open=True)
-        _finite("gamma", self.gamma, 0.0, 1.0)
-        _finite("gae_lambda", self.gae_lambda, 0.0, 1.0)
+            check_int("total_steps", self.total_steps, 1)
+        check_int("n_envs", self.n_envs, 1)
+        check_int("n_steps", self.n_steps, 2)
+        check_int("batch_size", self.batch_size, 2)
+        check_int("n_epochs", self.n_epochs, 1)
+        check_int("checkpoint_every", self.checkpoint_every, 1)
+        check_int("torch_threads", self.torch_threads, 1)
+        check_int("seed", self.seed, 0)
+        check_range("learning_rate", self.learning_rate, 0.0, lo_open=True)
+        check_range("gamma", self.gamma, 0.0, 1.0)
+        check_range("gae_lambda", self.gae_lambda, 0.0, 1.0)
         # PPO clips the probability ratio to [1 - c, 1 + c]: past 1 the lower bound is no bound
-        _finite("clip_range", self.clip_range, 0.0, 1.0, lo_open=True)
-        _finite("ent_coef", self.ent_coef, 0.0)
-        _finite("vf_coef", self.vf_coef, 0.0)
-        _finite("max_grad_norm", self.max_grad_norm, 0.0, lo_open=True)
-        _finite("log_std_init", self.log_std_init)
+        check_range("clip_range", self.clip_range, 0.0, 1.0, lo_open=True)
+        check_range("ent_coef", self.ent_coef, 0.0)
+        check_range("vf_coef", self.vf_coef, 0.0)
+        check_range("max_grad_norm", self.max_grad_norm, 0.0, lo_open=True)
+        check_range("log_std_init", self.log_std_init)
         if self.target_kl is not None:
             # nats; PPO's updates stay far below 1 (SB3 stops at 1.5 x this)
-            _finite("target_kl", self.target_kl, 0.0, 10.0, lo_open=True)
+            check_range("target_kl", self.target_kl, 0.0, 10.0, lo_open=True)
         if not self.net_arch or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.net_arch):
             raise ValueError(f"net_arch must be positive layer sizes, got {self.net_arch!r}")
-        _int_at_least("workers", self.workers, 1)
+        check_int("workers", self.workers, 1)
         if self.workers > 1 and not self.ray.enabled:
             raise ValueError(f"--workers {self.workers} needs --ray ADDRESS (the workers are Ray actors)")
         if self.workers > self.n_envs:
@@ -465,7 +447,6 @@ def save_final_policy(folder: Path, model) -> Path:
 
 def run_train(config: TrainConfig, argv=None) -> Path:
     """Train (or resume) and return the run folder; ``argv`` (the command line) is recorded."""
-    from datetime import datetime  # noqa: PLC0415
 
     from ..runio import create_run_folder, out_path, run_started, write_config  # noqa: PLC0415
 

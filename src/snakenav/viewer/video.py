@@ -21,11 +21,11 @@ import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from ..runio import InputError
+from ..validation import opt
 
 __all__ = ["VideoConfig", "run_video", "write_video", "frame_times", "ground_rgb", "status_text"]
 
@@ -33,27 +33,23 @@ LOW = np.array([0x2F, 0x3A, 0x4A]) / 255.0  # the viewer's elevation shade (view
 NONE = np.array([0xCC, 0xCC, 0xCC]) / 255.0
 
 
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
-
-
 @dataclass(frozen=True)
 class VideoConfig:
     """One ``snakenav video`` call."""
 
-    run_folder: str = field(default="", metadata=_opt("run folder of simulate, reach or sweep", positional=True,
+    run_folder: str = field(default="", metadata=opt("run folder of simulate, reach or sweep", positional=True,
                                                       metavar="RUN_FOLDER"))
-    out: str | None = field(default=None, metadata=_opt("MP4 file to write (default: RUN_FOLDER/run.mp4)",
+    out: str | None = field(default=None, metadata=opt("MP4 file to write (default: RUN_FOLDER/run.mp4)",
                                                        metavar="FILE"))
-    view: str = field(default="top", metadata=_opt("camera: top (x-y), side (x-z) or 3d",
+    view: str = field(default="top", metadata=opt("camera: top (x-y), side (x-z) or 3d",
                                                    choices=("top", "side", "3d")))
-    fps: int = field(default=20, metadata=_opt("frames per second of the video", metavar="N"))
-    speed: float = field(default=1.0, metadata=_opt("simulated seconds per second of video", metavar="X"))
-    size: tuple[int, ...] = field(default=(960, 720), metadata=_opt(
+    fps: int = field(default=20, metadata=opt("frames per second of the video", metavar="N"))
+    speed: float = field(default=1.0, metadata=opt("simulated seconds per second of video", metavar="X"))
+    size: tuple[int, ...] = field(default=(960, 720), metadata=opt(
         "width and height in pixels (multiples of 16)", metavar="PX"))
-    thick: float = field(default=1.0, metadata=_opt("draw the bodies this many times their real radius",
+    thick: float = field(default=1.0, metadata=opt("draw the bodies this many times their real radius",
                                                     metavar="X"))
-    overwrite: bool = field(default=False, metadata=_opt("replace an existing video file"))
+    overwrite: bool = field(default=False, metadata=opt("replace an existing video file"))
 
     def __post_init__(self) -> None:
         if not isinstance(self.run_folder, str) or not self.run_folder:

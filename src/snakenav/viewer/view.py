@@ -18,26 +18,23 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
-
-def _opt(help: str, **kw) -> dict[str, Any]:
-    return {"help": help, **kw}
+from ..validation import opt
 
 
 @dataclass(frozen=True)
 class ViewConfig:
     """One ``snakenav view`` call."""
 
-    run_folder: str = field(default="", metadata=_opt("run folder of simulate, reach or sweep", positional=True,
+    run_folder: str = field(default="", metadata=opt("run folder of simulate, reach or sweep", positional=True,
                                                       metavar="RUN_FOLDER"))
-    out: str | None = field(default=None, metadata=_opt("HTML file to write (default: RUN_FOLDER/view.html)",
+    out: str | None = field(default=None, metadata=opt("HTML file to write (default: RUN_FOLDER/view.html)",
                                                        metavar="FILE"))
-    three: str | None = field(default=None, metadata=_opt(
+    three: str | None = field(default=None, metadata=opt(
         "three.js package folder (default: $SNAKENAV_THREE, .viewer-deps/ of the checkout, ~/.cache/snakenav)",
         metavar="DIR"))
-    pixels: int = field(default=256, metadata=_opt("ground raster size along its longer side", metavar="N"))
-    view: str = field(default="3d", metadata=_opt("initial camera", choices=("3d", "top")))
+    pixels: int = field(default=256, metadata=opt("ground raster size along its longer side", metavar="N"))
+    view: str = field(default="3d", metadata=opt("initial camera", choices=("3d", "top")))
 
     def __post_init__(self) -> None:
         if not isinstance(self.run_folder, str) or not self.run_folder:
