@@ -11,7 +11,7 @@ import pytest
 from snakenav import cli
 from snakenav.config import SnakeSpec
 from snakenav.experiments.simulate import SUMMARY_COLUMNS, SimulateConfig
-from snakenav.runio import read_config, read_csv
+from snakenav.run_folders import read_config, read_csv
 
 # 16 elements at dt = 2.5e-4 s: the stability bound is 3.5e-4 s (set by the shear mode of the
 # cross-section, so a coarser dt is refused whatever n_elem); with 10 elements the lifted

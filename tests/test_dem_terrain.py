@@ -19,7 +19,7 @@ from snakenav.ground import dem  # noqa: E402
 from snakenav.ground.grid import build_grid  # noqa: E402
 from snakenav.ground.loading import MeshLoad  # noqa: E402
 from snakenav.ground.terrain import surface_heights  # noqa: E402
-from snakenav.runio import InputError, read_csv  # noqa: E402
+from snakenav.run_folders import InputError, read_csv  # noqa: E402
 
 TINY = ["--n-elem", "16", "--dt", "2.5e-4", "--no-progress"]
 PNG = b"\x89PNG\r\n\x1a\n"

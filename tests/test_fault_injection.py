@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from snakenav import runio
+from snakenav import run_folders
 from snakenav.rl.train import FINAL_MODEL
 
 KILLS = int(os.environ.get("SNAKENAV_FAULTS", "2"))
@@ -102,10 +102,10 @@ def test_kill_then_rerun_equals_the_uninterrupted_run(tmp_path, references, name
         out = tmp_path / f"run{k}"
         rc, _ = _run(COMMANDS[name], out, kill_after=float(moment))
         killed += rc is None
-        if rc is None and runio.run_is_complete(out):  # killed after it finished (interpreter exit)
+        if rc is None and run_folders.run_is_complete(out):  # killed after it finished (interpreter exit)
             assert all((out / r).is_file() for r in RESULTS[name])
         _run(COMMANDS[name], out)  # the same command again resumes (or starts, if nothing was written)
-        assert runio.run_is_complete(out)
+        assert run_folders.run_is_complete(out)
         for result in RESULTS[name]:
             a, b = (ref / result).read_bytes(), (out / result).read_bytes()
             if result.endswith(".json"):  # wall times and the resumed flag differ; the numbers may not
@@ -138,10 +138,10 @@ def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone
         if rc is None:
             killed += 1
             # marked complete only once policy.zip is written (a kill during interpreter exit)
-            assert not runio.run_is_complete(out) or (out / FINAL_MODEL).is_file()
+            assert not run_folders.run_is_complete(out) or (out / FINAL_MODEL).is_file()
         assert _steps_checkpointed(out) >= done_before  # nothing already saved is lost
         # a kill while a checkpoint or the final model is written leaves its temporary
-        # (`runio.temporary_path`; the resume removes it, below); nothing else may be left
+        # (`run_folders.temporary_path`; the resume removes it, below); nothing else may be left
         _no_leftovers(out, allowed=("checkpoints/.step-", f".{FINAL_MODEL}.tmp-") if rc is None else ())
         if (out / FINAL_MODEL).is_file():
             break
@@ -151,7 +151,7 @@ def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone
     from snakenav.rl.policies import load_trained
 
     assert load_trained(out / FINAL_MODEL)[0].num_timesteps == total
-    assert runio.run_is_complete(out)
+    assert run_folders.run_is_complete(out)
     _count("train:killed", killed)
     # work redone: steps trained in all segments minus the total; each kill loses at most the
     # steps since its last checkpoint (< one interval, plus the rollout in flight)
@@ -181,12 +181,12 @@ def _steps_checkpointed(out: Path) -> int:
 
 
 def test_taking_a_run_folders_lock_removes_temporary_files_a_killed_writer_left(tmp_path):
-    """A kill between writing a `runio.temporary_path` (`.NAME.tmp-PID`: atomic file writes,
+    """A kill between writing a `run_folders.temporary_path` (`.NAME.tmp-PID`: atomic file writes,
     train's checkpoint folders) and renaming it leaves it; the next process to take the folder's
     lock (a resume) removes it, files and folders, and nothing else."""
     run = tmp_path / "run"
     (run / "chunks").mkdir(parents=True)
-    partial = runio.temporary_path(run / "checkpoints" / "step-000000064")
+    partial = run_folders.temporary_path(run / "checkpoints" / "step-000000064")
     assert partial.name == f".step-000000064.tmp-{os.getpid()}"
     partial.mkdir(parents=True)
     (partial / "policy.safetensors").write_text("x")
@@ -195,16 +195,16 @@ def test_taking_a_run_folders_lock_removes_temporary_files_a_killed_writer_left(
     for p in stale[:2] + keep[:2]:
         p.write_text("x")
     keep[2].mkdir()
-    runio.lock_run_folder(run)
+    run_folders.lock_run_folder(run)
     try:
         assert not any(p.exists() for p in stale)
         assert all(p.exists() for p in keep)
     finally:
-        runio.unlock_run_folder(run)
+        run_folders.unlock_run_folder(run)
 
 
 def test_reach_chunks_and_trains_final_model_are_written_under_temporary_path_names(tmp_path, monkeypatch):
-    """reach's chunk files and train's final model are written to `runio.temporary_path` names
+    """reach's chunk files and train's final model are written to `run_folders.temporary_path` names
     (not numpy's / SB3's NAME.tmp.npz / .tmp.zip, which the lock's clean-up would not match)
     and renamed into place."""
     import snakenav.rl.reach as reach_mod

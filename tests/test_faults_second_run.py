@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from snakenav import runio
+from snakenav import run_folders
 from snakenav.cli import main
 
-SRC = Path(runio.__file__).resolve().parent
+SRC = Path(run_folders.__file__).resolve().parent
 
 
 def cli(capsys, *argv) -> tuple[int, str, str]:
@@ -59,20 +59,20 @@ def debris(root: Path) -> list[Path]:
 
 @pytest.fixture(autouse=True)
 def _limits():
-    saved = dict(runio.LIMITS)
+    saved = dict(run_folders.LIMITS)
     yield
-    runio.LIMITS.clear()
-    runio.LIMITS.update(saved)
-    runio.release_all()
+    run_folders.LIMITS.clear()
+    run_folders.LIMITS.update(saved)
+    run_folders.release_all()
 
 
 # ---- every file goes through the atomic path ---------------------------------------------------
 # calls that write a file; numpy's array .copy() and the like are not in the list
 WRITERS = {"write_text", "write_bytes", "savefig", "save", "savez", "savez_compressed", "tofile", "dump",
            "copyfile", "copy2", "copyfileobj", "move", "write_frames", "export", "to_csv", "imwrite"}
-# (file, function, call): why it may write outside runio's atomic helpers
+# (file, function, call): why it may write outside run_folders's atomic helpers
 ALLOWED = {
-    ("runio.py", "lock_run_folder", "open('a+')"): "the lock file: holds only the pid, never read as a result",
+    ("run_folders.py", "lock_run_folder", "open('a+')"): "the lock file: holds only the pid, never read as a result",
     ("rl/train.py", "_log_segment", ".open('a')"): "append-only log of training segments, one line per write",
     ("rl/checkpoint_files.py", "write_checkpoint_files", ".save()"): (
         "files of one checkpoint inside the temporary folder that save_checkpoint renames into place"),
@@ -80,8 +80,8 @@ ALLOWED = {
     ("rl/checkpoint_files.py", "write_checkpoint_files", ".write_text()"): "the same temporary checkpoint folder",
     ("experiments/sensing_check.py", "calibrate_closed_loop", ".save()"): "Calibration.save: atomic_write_text",
     ("experiments/sweep.py", "_run_sweep", ".save()"): "Calibration.save: atomic_write_text",
-    ("experiments/simulate.py", "run_simulate", ".save()"): "BodyRecorder.save: runio.write_npz",
-    ("viewer/record.py", "record_reach_bodies", ".save()"): "BodyRecorder.save: runio.write_npz",
+    ("experiments/simulate.py", "run_simulate", ".save()"): "BodyRecorder.save: run_folders.write_npz",
+    ("viewer/record.py", "record_reach_bodies", ".save()"): "BodyRecorder.save: run_folders.write_npz",
 }
 
 
@@ -92,7 +92,7 @@ def _mode(call: ast.Call, pos: int) -> str | None:
 
 class _Writes(ast.NodeVisitor):
     """The calls of a module that write a file, with their function, except those into a handle of
-    ``atomic_file``, an in-memory buffer (``io.BytesIO``) or a ``runio.temporary_path`` (a temporary
+    ``atomic_file``, an in-memory buffer (``io.BytesIO``) or a ``run_folders.temporary_path`` (a temporary
     file or folder renamed into place; the lock and the CLI's failure path remove it)."""
 
     def __init__(self, rel: str):
@@ -151,7 +151,7 @@ def non_atomic_writes() -> list[tuple[str, str, str, int]]:
 def test_every_file_snakenav_writes_goes_through_the_atomic_path():
     found = non_atomic_writes()
     new = [f"{rel}:{line} in {fn}: {call}" for rel, fn, call, line in found if (rel, fn, call) not in ALLOWED]
-    assert not new, "writes outside runio's atomic helpers (use atomic_file / atomic_write_bytes / write_npz / " \
+    assert not new, "writes outside run_folders's atomic helpers (use atomic_file / atomic_write_bytes / write_npz / " \
                     "save_figure, or allow-list them with a reason):\n" + "\n".join(new)
     # an allow-list entry whose file still exists must still be needed
     seen = {(rel, fn, call) for rel, fn, call, _ in found}
@@ -244,11 +244,11 @@ def test_a_full_disk_leaves_no_temporary_and_the_error_names_the_file(tmp_path, 
     name = re.match(r"\^\\\.(.+)\\\.tmp", failing).group(1).replace("\\", "")
     assert str(out) in line and name in line, line
     assert debris(tmp_path) == []
-    assert runio.read_marker(out)["status"] == "running"
+    assert run_folders.read_marker(out)["status"] == "running"
     monkeypatch.undo()
     rc, _, err = cli(capsys, *command, "--out", out, *(["--overwrite"] if command[0] == "simulate" else []))
     assert rc == 0, err
-    assert runio.run_is_complete(out) and debris(tmp_path) == []
+    assert run_folders.run_is_complete(out) and debris(tmp_path) == []
 
 
 def test_a_marker_that_cannot_be_written_leaves_a_reusable_folder(tmp_path, capsys, full_disk, monkeypatch):
@@ -256,7 +256,7 @@ def test_a_marker_that_cannot_be_written_leaves_a_reusable_folder(tmp_path, caps
     argv = ["simulate", "--time", "0.1", "--no-progress", "--out", out]
     full_disk(0)
     line = refused(capsys, *argv, match="No space left on device")
-    assert runio.MARKER_NAME in line, line
+    assert run_folders.MARKER_NAME in line, line
     assert debris(tmp_path) == []
     monkeypatch.undo()
     assert cli(capsys, *argv)[0] == 0
@@ -264,19 +264,19 @@ def test_a_marker_that_cannot_be_written_leaves_a_reusable_folder(tmp_path, caps
     for name in ("again", "replace"):
         d = tmp_path / name
         d.mkdir()
-        (d / runio.LOCK_NAME).write_text("123")
-        (d / f".{runio.MARKER_NAME}.tmp-123").write_text('{"comm')
+        (d / run_folders.LOCK_NAME).write_text("123")
+        (d / f".{run_folders.MARKER_NAME}.tmp-123").write_text('{"comm')
         rc, _, err = cli(capsys, "simulate", "--time", "0.1", "--no-progress", "--out", d,
                          *(["--overwrite"] if name == "replace" else []))
         assert rc == 0, err
-        assert runio.run_is_complete(d) and debris(d) == []
+        assert run_folders.run_is_complete(d) and debris(d) == []
 
 
 def test_atomic_file_removes_its_temporary_on_any_error(tmp_path):
     target = tmp_path / "x.bin"
     target.write_bytes(b"old")
     with pytest.raises(KeyboardInterrupt):
-        with runio.atomic_file(target) as fh:
+        with run_folders.atomic_file(target) as fh:
             fh.write(b"half")
             raise KeyboardInterrupt
     assert target.read_bytes() == b"old" and debris(tmp_path) == []
@@ -314,13 +314,13 @@ def test_the_obj_reader_refuses_a_truncated_file(tmp_path, capsys):
 @pytest.fixture
 def ctrl_c_once_started(monkeypatch):
     """Ctrl-C (KeyboardInterrupt) right after the run has started cleanly (its first results written)."""
-    real = runio.run_started
+    real = run_folders.run_started
 
     def started(folder):
         real(folder)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(runio, "run_started", started)
+    monkeypatch.setattr(run_folders, "run_started", started)
     return monkeypatch
 
 
@@ -338,7 +338,7 @@ def test_an_interrupted_train_names_train_resume_with_its_folder_and_that_resume
     monkeypatch.chdir(tmp_path)
     rc, _, err = cli(capsys, *line.split(": ", 2)[2].split()[1:])  # the hinted command, as printed
     assert rc == 0, err
-    assert runio.run_is_complete(tmp_path / "t")
+    assert run_folders.run_is_complete(tmp_path / "t")
     # the same command again would not have resumed it
     assert "--overwrite" in refused(capsys, *argv)
 
@@ -354,7 +354,7 @@ def test_an_interrupted_simulate_claims_no_resume_and_reach_does(tmp_path, capsy
     assert rc == 130 and "rerun the same command to resume" in line, err
     ctrl_c_once_started.undo()
     rc, _, err = cli(capsys, *reach)
-    assert rc == 0 and runio.run_is_complete(tmp_path / "r"), err
+    assert rc == 0 and run_folders.run_is_complete(tmp_path / "r"), err
 
 
 # ---- extreme values and environments: one line, never a traceback or an internal error ----------
@@ -434,16 +434,16 @@ def test_a_run_whose_every_snake_is_flagged_exits_3_and_its_marker_says_so(tmp_p
     # a penetration limit far below the contact's own resting depth flags every snake within a period
     rc, _, err = cli(capsys, "simulate", "--time", "0.5", "--lift", "0", "0.5", "--penetration-limit", "1e-12",
                      "--no-progress", "--out", out)
-    assert rc == runio.EXIT_FAILED == 3, err
+    assert rc == run_folders.EXIT_FAILED == 3, err
     line = err.strip().splitlines()[-1]
     assert line.startswith("snakenav simulate: failed: every snake (2) was flagged") and str(out) in line, line
     assert "deep penetration" in line
-    marker = runio.read_marker(out)
+    marker = run_folders.read_marker(out)
     assert marker["status"] == "complete" and "every snake (2)" in marker["failed"]
-    assert runio.run_failed(out) == marker["failed"]
-    rows = runio.read_csv(out / "summary.csv")
+    assert run_folders.run_failed(out) == marker["failed"]
+    rows = run_folders.read_csv(out / "summary.csv")
     assert [r["finite"] for r in rows] == ["False", "False"]
     # one snake that runs to the end: exit 0, no failure in the marker
     rc, _, err = cli(capsys, "simulate", "--time", "0.5", "--no-progress", "--out", tmp_path / "ok")
-    assert rc == 0 and runio.run_failed(tmp_path / "ok") is None, err
-    assert "failed" not in runio.read_marker(tmp_path / "ok")
+    assert rc == 0 and run_folders.run_failed(tmp_path / "ok") is None, err
+    assert "failed" not in run_folders.read_marker(tmp_path / "ok")

@@ -5,7 +5,7 @@ Each case must be refused cleanly (exit status 2, the last line ``snakenav CMD: 
 no traceback) or run correctly (status 0; status 3 with a last line ``snakenav CMD: failed: ...``
 when the engine flagged every snake), within a time limit (no hang).  Real runs are kept
 small by the base command line of each command and by a tight compute limit
-(``runio.LIMITS["max_hours"]``), so a random value that asks for a long job is refused by the
+(``run_folders.LIMITS["max_hours"]``), so a random value that asks for a long job is refused by the
 limit check, which is itself under test.  ``SNAKENAV_FUZZ_EXAMPLES`` scales the example counts
 (the `slow` campaign in docs/reliability.md used 10x); ``SNAKENAV_FUZZ_REPORT=FILE`` appends
 the tallies as JSON lines.
@@ -32,7 +32,7 @@ import hypothesis  # noqa: E402,F401 -- a test dependency (pyproject [test]): a 
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from snakenav import runio  # noqa: E402
+from snakenav import run_folders  # noqa: E402
 from snakenav.cli import SUBCOMMANDS, build_parser, main  # noqa: E402
 
 SCALE = float(os.environ.get("SNAKENAV_FUZZ_EXAMPLES", "1"))
@@ -101,7 +101,7 @@ def workdir():
         root = Path(d)
         old = os.getcwd()
         os.chdir(root)
-        saved = dict(runio.LIMITS)
+        saved = dict(run_folders.LIMITS)
         try:
             assert main(["reach", "--policy", "steer", "--grid", "2", "--time", "2", "--out", "reach",
                          "--no-progress", "--record-bodies", "5"]) == 0
@@ -109,8 +109,8 @@ def workdir():
             shutil.copy(Path(__file__).parent / "data" / "sb3-policies" / "anisotropic.zip", root / "sb3.zip")
             yield root
         finally:
-            runio.LIMITS.clear()
-            runio.LIMITS.update(saved)
+            run_folders.LIMITS.clear()
+            run_folders.LIMITS.update(saved)
             os.chdir(old)
             if os.environ.get("SNAKENAV_FUZZ_REPORT"):
                 with open(os.environ["SNAKENAV_FUZZ_REPORT"], "a") as fh:
@@ -183,7 +183,7 @@ def test_every_command_and_option_is_covered():
 @given(pick=st.sampled_from(OPTIONS), values=st.lists(VALUES, min_size=1, max_size=3))
 def test_random_option_values_are_refused_cleanly_or_run(workdir, pick, values):
     cmd, option, takes = pick
-    runio.LIMITS["max_hours"] = 2e-4  # about 8e6 element-steps on 2 cores: seconds at most
+    run_folders.LIMITS["max_hours"] = 2e-4  # about 8e6 element-steps on 2 cores: seconds at most
     argv = cmd.split() + BASE[cmd] + ([option] + (values if takes else []))
     rc, err = run_cli(argv)
     check_clean(argv, rc, err, "option")
@@ -309,7 +309,7 @@ def _calibration_variants():
 def test_random_calibration_files_are_refused_cleanly_or_used(workdir, text):
     path = workdir / "calibration.json"
     path.write_text(text)
-    runio.LIMITS["max_hours"] = 2e-4
+    run_folders.LIMITS["max_hours"] = 2e-4
     argv = ["sensing-check", "--calibration", str(path)] + BASE["sensing-check"]
     rc, err = run_cli(argv)
     check_clean(argv, rc, err, "calibration")

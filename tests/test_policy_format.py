@@ -390,7 +390,7 @@ def test_a_pickle_format_run_converted_by_import_resumes_with_the_same_state(tmp
 
     from snakenav.rl.checkpoint_files import read_checkpoint_files
     from snakenav.rl.train import TrainConfig, _build, _rng_states
-    from snakenav.runio import create_run_folder, finish_run, write_config
+    from snakenav.run_folders import create_run_folder, finish_run, write_config
 
     config = TrainConfig(total_steps=16, n_envs=2, n_steps=4, batch_size=8, n_epochs=1, checkpoint_every=8,
                          progress=False, out=str(tmp_path / "old"))

@@ -178,7 +178,7 @@ def test_reproduce_on_ray_writes_the_stage_folders_of_a_local_run(cluster, tmp_p
         assert sorted(a.files) == sorted(b.files) and all(np.array_equal(a[k], b[k]) for k in a.files)
     config = json.loads((remote / "court-I-trace" / "config.json").read_text())
     assert config["config"]["out"] == str(remote / "court-I-trace")  # not the worker's scratch folder
-    from snakenav.runio import run_is_complete
+    from snakenav.run_folders import run_is_complete
 
     assert run_is_complete(remote / "court-I-trace") and (remote / "report.md").is_file()
     assert main([*only, "--ray", "--out", str(remote)]) == 0  # finished stages are not redone

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from snakenav import runio
+from snakenav import run_folders
 from snakenav.cli import main
 
 def cli(capsys, *argv) -> tuple[int, str]:
@@ -47,10 +47,10 @@ def snapshot(folder: Path) -> dict[str, bytes]:
 
 @pytest.fixture(autouse=True)
 def _limits():
-    saved = dict(runio.LIMITS)
+    saved = dict(run_folders.LIMITS)
     yield
-    runio.LIMITS.clear()
-    runio.LIMITS.update(saved)
+    run_folders.LIMITS.clear()
+    run_folders.LIMITS.update(saved)
 
 
 # ---- data loss -------------------------------------------------------------------------------
@@ -69,7 +69,7 @@ def test_overwrite_refuses_a_folder_that_is_not_a_snakenav_run(tmp_path, capsys)
 def test_overwrite_refuses_a_run_of_another_command(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["simulate", "--time", "0.1", "--out", str(out), "--no-progress"]) == 0
-    assert runio.read_marker(out) == {**runio.read_marker(out), "command": "simulate", "status": "complete"}
+    assert run_folders.read_marker(out) == {**run_folders.read_marker(out), "command": "simulate", "status": "complete"}
     before = snapshot(out)
     refused(capsys, "sweep", "--phases", "2", "--time", "2", "--window", "1", "--out", out, "--overwrite",
             "--no-progress", match="holds a `snakenav simulate` run")
@@ -123,7 +123,7 @@ def test_a_large_mesh_gets_a_memory_estimate_and_allow_large_lifts_the_limit(tmp
     mesh = tmp_path / "t.obj"
     assert main(["terrain", "generate", "asphalt", "--size", "0.5", "--out", str(mesh)]) == 0
     capsys.readouterr()
-    runio.LIMITS["memory_fraction"] = 1e-9  # as if the mesh were far larger than the machine
+    run_folders.LIMITS["memory_fraction"] = 1e-9  # as if the mesh were far larger than the machine
     refused(capsys, "terrain", "info", mesh, match=f"loading and indexing {str(mesh)!r}")
     rc, err = cli(capsys, "terrain", "info", mesh, "--allow-large")
     assert rc == 0, err
@@ -141,7 +141,7 @@ def _floor(x0=-2.0, x1=3.0, y=2.0):
 
 
 def _summary(folder: Path) -> dict[str, str]:
-    return runio.read_csv(folder / "summary.csv")[0]
+    return run_folders.read_csv(folder / "summary.csv")[0]
 
 
 def test_a_mesh_20_km_from_the_origin_runs_like_one_at_the_origin(tmp_path):
@@ -283,7 +283,7 @@ def test_a_second_run_into_a_locked_folder_is_refused(tmp_path, capsys):
     assert main([str(a) for a in argv]) == 0
     holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
         import sys, time
-        from snakenav.runio import lock_run_folder
+        from snakenav.run_folders import lock_run_folder
         lock_run_folder({str(out)!r})
         print("locked", flush=True)
         time.sleep(60)
@@ -299,15 +299,15 @@ def test_a_second_run_into_a_locked_folder_is_refused(tmp_path, capsys):
 
 def test_run_marker_says_running_until_the_run_is_complete(tmp_path):
     out = tmp_path / "sweep"
-    runio.create_run_folder(out, command="sweep")
-    assert runio.read_marker(out)["status"] == "running" and not runio.run_is_complete(out)
-    runio.finish_run(out, "sweep")
-    assert runio.run_is_complete(out)
+    run_folders.create_run_folder(out, command="sweep")
+    assert run_folders.read_marker(out)["status"] == "running" and not run_folders.run_is_complete(out)
+    run_folders.finish_run(out, "sweep")
+    assert run_folders.run_is_complete(out)
 
 
 def test_atomic_writes_leave_no_temporary_files(tmp_path):
-    runio.write_csv(tmp_path, "a.csv", [{"x": 1.0}])
-    runio.write_npz(tmp_path, "a.npz", x=np.arange(3))
-    runio.write_config(tmp_path, "simulate", {"time": 1.0})
+    run_folders.write_csv(tmp_path, "a.csv", [{"x": 1.0}])
+    run_folders.write_npz(tmp_path, "a.npz", x=np.arange(3))
+    run_folders.write_config(tmp_path, "simulate", {"time": 1.0})
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "a.npz", "config.json"]
     assert np.array_equal(np.load(tmp_path / "a.npz")["x"], np.arange(3))

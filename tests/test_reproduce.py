@@ -14,7 +14,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from snakenav import runio  # noqa: E402
+from snakenav import run_folders  # noqa: E402
 from snakenav.experiments.reproduce import paper_numbers, stages  # noqa: E402
 
 ROWS = ["flat-anisotropic", "flat-isotropic", "court-I-switch", "court-I-fresh", "court-II-switch", "court-III-switch",
@@ -36,14 +36,14 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
         deadline = time.time() + 900
-        while time.time() < deadline and not runio.run_is_complete(out / "calibrate"):
+        while time.time() < deadline and not run_folders.run_is_complete(out / "calibrate"):
             assert proc.poll() is None, proc.stderr.read().decode()[-3000:]
             time.sleep(0.2)
-        assert runio.run_is_complete(out / "sweep")
+        assert run_folders.run_is_complete(out / "sweep")
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    first = {name: (out / name / runio.MARKER_NAME).read_text() for name in ("sweep", "calibrate")}
+    first = {name: (out / name / run_folders.MARKER_NAME).read_text() for name in ("sweep", "calibrate")}
     assert not (out / "report.md").exists()
     # the kill may land after calibrate's folder is complete but before reproduce.json records it
     # (the CI run of 2026-12-21 hit that window): make that order certain, the resume must record it
@@ -54,9 +54,9 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
     assert done.returncode == 0, done.stderr[-3000:]
     assert "[1/" in done.stderr and "sweep: done" in done.stderr and "calibrate: done" in done.stderr
     for name, marker in first.items():  # finished stages were not redone
-        assert (out / name / runio.MARKER_NAME).read_text() == marker
+        assert (out / name / run_folders.MARKER_NAME).read_text() == marker
     for stage in stages("smoke"):
-        assert runio.run_is_complete(out / stage.name), stage.name
+        assert run_folders.run_is_complete(out / stage.name), stage.name
     report = (out / "report.md").read_text()
     for row in ROWS:
         assert row in report, row
@@ -68,7 +68,7 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
     assert html.count("data:image/png;base64,") >= 5 and "http" not in html.split("<body>")[1].split("Figures")[0]
     state = json.loads((out / "reproduce.json").read_text())
     assert state["scale"] == "smoke" and set(state["stages"]) == {s.name for s in stages("smoke")}
-    commit = runio.git_commit()  # each stage records the commit and machine it ran on
+    commit = run_folders.git_commit()  # each stage records the commit and machine it ran on
     assert all(s["commit"] == commit and "cores" in s["machine"] for s in state["stages"].values()), state
     cal = json.loads((out / "calibrate" / "config.json").read_text())
     assert state["stages"]["calibrate"]["commit"] == cal["git_commit"]  # recorded from its folder

@@ -20,7 +20,7 @@ from snakenav.rl.checkpoint_files import checkpoint_policy  # noqa: E402
 from snakenav.rl.policies import PolicyError, SteerController, load_controller, load_trained  # noqa: E402
 from snakenav.rl.reach import ReachConfig, run_reach, target_grid  # noqa: E402
 from snakenav.rl.train import CheckpointError, TrainConfig, latest_checkpoint, resume_train, run_train  # noqa: E402
-from snakenav.runio import RunFolderExists  # noqa: E402
+from snakenav.run_folders import RunFolderExists  # noqa: E402
 
 SMALL = dict(n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False)
 

@@ -12,7 +12,7 @@ from snakenav import cli
 from snakenav.calibration import (Calibration, CalibrationError, calibrate, load_calibration,
                                   phase_remap)
 from snakenav.config import SnakeSpec
-from snakenav.runio import read_config, read_csv
+from snakenav.run_folders import read_config, read_csv
 from snakenav.sensing import FPFSpec
 
 # 9 phases (Phi = k/8) with the paper's 30 s run and last-20 s window: ~18 s.  Phi and Phi + 1/2 are

@@ -9,7 +9,7 @@ import pytest
 
 from snakenav import cli
 from snakenav.ground.mesh import load_mesh
-from snakenav.runio import read_csv
+from snakenav.run_folders import read_csv
 
 # 16 elements at dt = 2.5e-4 s (the stability bound at n_elem = 16 is 3.5e-4 s since the
 # convergence commit, so the 4e-4 s of the older tiny runs is refused)

@@ -23,7 +23,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from . import targets as _targets  # noqa: F401 -- first: its cache locator must see every compiled function
+from . import jit as _jit  # noqa: F401 -- first: its cache locator must see every compiled function
 
 __all__ = ["SnakeSpec", "FrictionMap", "FrictionClass", "Region", "FPFSpec", "court", "Ground", "RodModel",
            "RodState", "Control", "StepOutput", "build_model", "init_state", "advance", "load_mesh",
@@ -40,13 +40,13 @@ _WHERE = {
     "load_calibration": "calibration", "Calibration": "calibration",
     "TaskSpec": "rl.task", "NavigationCore": "rl.task", "load_controller": "rl.policies",
     "load_switch": "rl.policies", "run_reach": "rl.reach", "run_train": "rl.train", "resume_train": "rl.train",
-    "load_policy": "rl.policy_format", "write_policy": "rl.policy_format", "InputError": "runio",
+    "load_policy": "rl.policy_format", "write_policy": "rl.policy_format", "InputError": "run_folders",
 }
 
 
 def __getattr__(name: str) -> Any:
     if name == "__version__":
-        from .runio import package_version
+        from .run_folders import package_version
 
         return package_version()
     where = _WHERE.get(name)

@@ -150,7 +150,7 @@ def run_bench(snakes: int, n_elem: int, dt: float, sim_time: float, compare: str
     rod_steps = snakes * n_steps / wall
     backend = get_backend()
     if backend == "cuda":
-        from .targets import cuda_module, simulator_enabled  # noqa: PLC0415
+        from .jit import cuda_module, simulator_enabled  # noqa: PLC0415
 
         cuda = cuda_module()
         device = "numba CUDA simulator" if simulator_enabled() else cuda.get_current_device().name
@@ -201,7 +201,7 @@ def format_table(result: dict) -> str:
 
 def run(config: BenchConfig) -> dict:
     """CLI runner: prints the result (one JSON object with ``--json``) and returns it."""
-    from .runio import check_budget  # noqa: PLC0415
+    from .run_folders import check_budget  # noqa: PLC0415
 
     work = config.snakes * config.sim_time / config.dt * config.n_elem
     check_budget(f"bench of {config.snakes} snakes x {config.n_elem} elements for {config.sim_time:g} s",
@@ -249,12 +249,12 @@ def sweep_block(W: int, seed: int = 0, sim_time: float = 0.5):
 
 def scalar_sweep(name: str):
     """Sweep ``name`` (one of :data:`SWEEPS`) compiled from the same source as ordinary numba
-    code, without :func:`snakenav.targets.sweep`'s noalias promise: LLVM keeps scalar whatever
+    code, without :func:`snakenav.jit.sweep`'s noalias promise: LLVM keeps scalar whatever
     loop it cannot prove alias-free (the reference of the SIMD build)."""
     from numba import njit as numba_njit  # noqa: PLC0415
 
     from .rod import engine  # noqa: PLC0415
-    from .targets import FASTMATH  # noqa: PLC0415
+    from .jit import FASTMATH  # noqa: PLC0415
 
     if name not in SWEEPS:
         raise ValueError(f"unknown sweep {name!r}; one of {', '.join(SWEEPS)}")

@@ -186,7 +186,7 @@ class Calibration:
                    thresholds=dict(parts["thresholds"] or {}), **H)
 
     def save(self, path: str | Path) -> Path:
-        from .runio import atomic_write_text  # noqa: PLC0415
+        from .run_folders import atomic_write_text  # noqa: PLC0415
 
         return atomic_write_text(Path(path), json.dumps(self.to_dict(), indent=2) + "\n")
 

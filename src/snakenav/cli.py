@@ -22,10 +22,10 @@ same ``Config``/``run``/``HELP`` triple.
 
 Defaults live only in the dataclasses: options that are not given are not passed, so the
 config's own defaults apply.  Every failure (an invalid value, an unusable input file raised
-by ``run`` as :class:`snakenav.runio.InputError`, any other error) is one line on stderr with
+by ``run`` as :class:`snakenav.run_folders.InputError`, any other error) is one line on stderr with
 exit status 2; ``--debug`` shows the traceback.  A run that completes but whose every snake the
 engine flagged (numerical blow-up, deep penetration) ends with exit status 3
-(:data:`snakenav.runio.EXIT_FAILED`) and one line ``snakenav CMD: failed: ...``; its marker says
+(:data:`snakenav.run_folders.EXIT_FAILED`) and one line ``snakenav CMD: failed: ...``; its marker says
 ``"failed"``.  Ctrl-C ends with status 130 and a line saying how to go on (:data:`RESUME_HINTS`).  Adding a subcommand is one line in
 :data:`SUBCOMMANDS`.
 """
@@ -231,7 +231,7 @@ def _add_common(p, engine: bool = False) -> None:
 
 
 def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentParser:
-    from .runio import package_version  # noqa: PLC0415
+    from .run_folders import package_version  # noqa: PLC0415
 
     parser = _Parser(
         prog="snakenav", description="Batched Cosserat-rod snakes: simulate, benchmark, train, evaluate.")
@@ -287,12 +287,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ``--debug`` shows the traceback instead.  A run folder replaced with ``--overwrite`` whose
     new run fails before it started cleanly is put back.
     """
-    from . import runio  # noqa: PLC0415
+    from . import run_folders  # noqa: PLC0415
 
     argv = list(sys.argv[1:] if argv is None else argv)
     # build only the named subcommand's parser when it is known (faster start-up)
     named = next((a for a in argv if not a.startswith("-")), None)
-    from .targets import environment_problem  # noqa: PLC0415
+    from .jit import environment_problem  # noqa: PLC0415
 
     problem = environment_problem()
     if problem is not None:
@@ -304,14 +304,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     values = {k: v for k, v in vars(args).items() if k not in ("command", "subcommand") and not k.startswith("_")}
     module, sub = args._module, args._parser
     debug = bool(getattr(args, "_debug", False))
-    runio.allow_large(bool(getattr(args, "_allow_large", False)))
+    run_folders.allow_large(bool(getattr(args, "_allow_large", False)))
     try:
         config = config_from_options(module.Config, values)
     except (ValueError, TypeError, ArithmeticError) as exc:
         if debug:
             raise
         sub.error(_one_line(exc))
-    from .targets import CudaUnavailableError  # noqa: PLC0415
+    from .jit import CudaUnavailableError  # noqa: PLC0415
 
     try:
         backend = getattr(args, "_backend", None)
@@ -319,28 +319,28 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .rod.model import set_backend  # noqa: PLC0415
 
             set_backend(backend)
-        runio.take_failed_runs()
+        run_folders.take_failed_runs()
         module.run(config)
-        runio.run_started_all()
-        failed = runio.take_failed_runs()
+        run_folders.run_started_all()
+        failed = run_folders.take_failed_runs()
         if failed:
             folder, why = failed[-1]
             sys.stderr.write(f"{sub.prog}: failed: {_printable(why)}; the results are in {str(folder)!r} "
-                             f"(exit status {runio.EXIT_FAILED})\n")
-            return runio.EXIT_FAILED
+                             f"(exit status {run_folders.EXIT_FAILED})\n")
+            return run_folders.EXIT_FAILED
     except KeyboardInterrupt:
-        folders = runio.held_folders()
-        runio.discard_temporaries()
-        restored = runio.restore_replaced()
+        folders = run_folders.held_folders()
+        run_folders.discard_temporaries()
+        restored = run_folders.restore_replaced()
         sub.exit(130, f"{sub.prog}: {_interrupted(args.command, folders, restored)}\n")
     except SystemExit:
         raise
     except BaseException as exc:  # noqa: BLE001 -- one error path for every failure
-        runio.discard_temporaries()
-        restored = runio.restore_replaced()
+        run_folders.discard_temporaries()
+        restored = run_folders.restore_replaced()
         if debug:
             raise
-        known = isinstance(exc, (runio.RunFolderExists, runio.InputError, ValueError, OSError, MemoryError,
+        known = isinstance(exc, (run_folders.RunFolderExists, run_folders.InputError, ValueError, OSError, MemoryError,
                                  CudaUnavailableError))
         msg = _one_line(exc) if known else (f"internal error ({type(exc).__name__}: {_one_line(exc)}); "
                                             f"run again with --debug for the traceback and please report it")
@@ -348,7 +348,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             msg += f" (the replaced run folder {', '.join(repr(str(r)) for r in restored)} was put back)"
         sub.exit(2, f"{sub.prog}: error: {_printable(msg)}\n")
     finally:
-        runio.release_all()
+        run_folders.release_all()
     return 0
 
 

@@ -24,7 +24,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Iterable, Iterator
 
-from .runio import InputError
+from .run_folders import InputError
 from .validation import opt
 
 RAY_INSTALL = "pip install -e '.[ray]'"

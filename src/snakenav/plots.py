@@ -11,7 +11,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .runio import save_figure
+from .run_folders import save_figure
 
 MAX_LEGEND = 12  # more snakes than this: the legend lists the first ones and says how many more
 

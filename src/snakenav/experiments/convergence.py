@@ -284,7 +284,7 @@ def load_rows(path) -> list[dict]:
 
 
 def write_csv(rows: list[dict], path: Path) -> Path:
-    from ..runio import atomic_write_text  # noqa: PLC0415
+    from ..run_folders import atomic_write_text  # noqa: PLC0415
 
     keys = list(rows[0].keys())
     f = io.StringIO(newline="")
@@ -343,7 +343,7 @@ def plot(rows: list[dict], refs: dict, path: Path, tol: float = TOL) -> Path:
                  f"mean over the last {ref['window']:g} s of {ref['sim_time']:g} s)", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    from ..runio import save_figure  # noqa: PLC0415
+    from ..run_folders import save_figure  # noqa: PLC0415
 
     save_figure(fig, path, dpi=110)
     plt.close(fig)
@@ -410,7 +410,7 @@ def write_outputs(rows: list[dict], out_dir: Path) -> dict:
     res = analyse(rows)
     write_csv(rows, out_dir / "convergence.csv")
     plot(rows, res["refs"], out_dir / "convergence.png")
-    from ..runio import atomic_write_text  # noqa: PLC0415
+    from ..run_folders import atomic_write_text  # noqa: PLC0415
 
     atomic_write_text(out_dir / "tables.md", tables_md(rows, res))
     return res
@@ -461,7 +461,7 @@ def run_convergence(n_elems=N_ELEMS, dts=DTS, sim_time: float = 15.0, out_dir="d
         "study_cpu_s": time.process_time() - cpu_start,
         "machine": machine(),
     }
-    from ..runio import atomic_write_text  # noqa: PLC0415
+    from ..run_folders import atomic_write_text  # noqa: PLC0415
 
     atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2))
     return {"rows": rows, **summary}

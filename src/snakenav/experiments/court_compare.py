@@ -35,7 +35,7 @@ class CourtCompareConfig:
 
 def classify(folder: Path) -> dict[str, Any]:
     """One reach run: its court, its controller's kind (switch, fresh, mix-match, other), success."""
-    from ..runio import InputError  # noqa: PLC0415
+    from ..run_folders import InputError  # noqa: PLC0415
 
     try:
         summary = json.loads((folder / "summary.json").read_text())
@@ -64,7 +64,7 @@ def classify(folder: Path) -> dict[str, Any]:
 
 def court_compare(config: CourtCompareConfig) -> Path:
     from ..plots import plot_court_compare  # noqa: PLC0415
-    from ..runio import InputError, check_out_path  # noqa: PLC0415
+    from ..run_folders import InputError, check_out_path  # noqa: PLC0415
 
     if not config.runs:
         raise InputError("give at least one reach run folder")
@@ -73,7 +73,7 @@ def court_compare(config: CourtCompareConfig) -> Path:
     if out.suffix.lower() != ".png":
         raise InputError(f"--out must name a .png file, got {config.out!r}")
     out.parent.mkdir(parents=True, exist_ok=True)
-    from ..runio import atomic_write_text  # noqa: PLC0415
+    from ..run_folders import atomic_write_text  # noqa: PLC0415
 
     atomic_write_text(out.with_suffix(".json"), json.dumps(rows, indent=2) + "\n")
     plot_court_compare(out, rows)

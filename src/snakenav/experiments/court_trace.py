@@ -97,7 +97,7 @@ def court_trace(config: CourtTraceConfig) -> Path:
     from ..rl.policies import PolicyError, load_controller, policy_snake, policy_task  # noqa: PLC0415
     from ..rl.reach import sensed_of  # noqa: PLC0415
     from ..rl.task import NavigationCore  # noqa: PLC0415
-    from ..runio import InputError, create_run_folder, finish_run, out_path, write_config  # noqa: PLC0415
+    from ..run_folders import InputError, create_run_folder, finish_run, out_path, write_config  # noqa: PLC0415
 
     try:
         ctrl = load_controller(config.policy, seed=config.seed, clip_distance=config.clip_distance, dwell=config.dwell)
@@ -112,7 +112,7 @@ def court_trace(config: CourtTraceConfig) -> Path:
                        tail=config.tail, heading=config.heading, time_limit=float(config.time), **terrain)
         snake = policy_snake(ctrl.meta)
         task.preflight(snake, command="court-trace")
-        from ..runio import check_budget  # noqa: PLC0415
+        from ..run_folders import check_budget  # noqa: PLC0415
 
         check_budget(f"court-trace of {task.time_limit:g} s", memory_bytes=4.0e4 * task.time_limit / snake.period,
                      element_steps=task.time_limit / snake.dt * snake.n_elem, cores=1)
@@ -169,7 +169,7 @@ def court_trace(config: CourtTraceConfig) -> Path:
     t_filter = hdt * np.arange(1, F.size + 1)
     t_period = core.T * np.arange(1, H.shape[0] + 1)
     t_sample = core.T / core.snake.samples_per_period * np.arange(com.shape[0])
-    from ..runio import atomic_write_text, write_npz  # noqa: PLC0415
+    from ..run_folders import atomic_write_text, write_npz  # noqa: PLC0415
 
     write_npz(folder, "trace.npz", t_filter=t_filter, force_lateral=F, measurement_lateral=noisy,
               hhat_lateral=hhat, t_period=t_period, H=H, active=active, actions=acts, t_sample=t_sample,

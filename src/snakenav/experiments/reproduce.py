@@ -239,7 +239,7 @@ def _folder_provenance(folder: Path) -> tuple[float, str | None]:
     after the stage finished but before it was recorded."""
     from datetime import datetime  # noqa: PLC0415
 
-    from ..runio import CONFIG_NAME, read_marker  # noqa: PLC0415
+    from ..run_folders import CONFIG_NAME, read_marker  # noqa: PLC0415
 
     try:
         cfg = json.loads((folder / CONFIG_NAME).read_text())
@@ -255,7 +255,7 @@ def _folder_provenance(folder: Path) -> tuple[float, str | None]:
 
 
 def _save_state(root: Path, state: dict[str, Any]) -> None:
-    from ..runio import atomic_write_text  # noqa: PLC0415
+    from ..run_folders import atomic_write_text  # noqa: PLC0415
 
     atomic_write_text(root / STATE, json.dumps(state, indent=2) + "\n")
 
@@ -282,7 +282,7 @@ def run_stage(stage: Stage, root: Path, progress: bool, ray: RaySpec | None = No
     """Run (or resume) one stage with its own command (with ``ray``: its chunks on the cluster
     it is connected to); returns its wall time [s]."""
     from ..cli import main  # noqa: PLC0415
-    from ..runio import CONFIG_NAME, InputError, read_marker  # noqa: PLC0415
+    from ..run_folders import CONFIG_NAME, InputError, read_marker  # noqa: PLC0415
 
     folder = root / stage.name
     if stage.terrain is not None:
@@ -316,7 +316,7 @@ def stage_files(argv: list[str], bar=None) -> dict[str, Any]:
     import tempfile  # noqa: PLC0415
 
     from ..cli import main  # noqa: PLC0415
-    from ..runio import LOCK_NAME, InputError  # noqa: PLC0415
+    from ..run_folders import LOCK_NAME, InputError  # noqa: PLC0415
 
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="snakenav-stage-") as tmp:
@@ -337,7 +337,7 @@ def _write_stage_folder(folder: Path, files: dict[str, bytes]) -> None:
     here (its config's ``out`` says this folder, not the worker's scratch one)."""
     import shutil  # noqa: PLC0415
 
-    from ..runio import CONFIG_NAME, MARKER_NAME, atomic_write_bytes  # noqa: PLC0415
+    from ..run_folders import CONFIG_NAME, MARKER_NAME, atomic_write_bytes  # noqa: PLC0415
 
     shutil.rmtree(folder, ignore_errors=True)  # an interrupted earlier try (these commands do not resume)
     for rel, data in files.items():
@@ -355,7 +355,7 @@ def _write_stage_folder(folder: Path, files: dict[str, bytes]) -> None:
 
 def reproduce(config: ReproduceConfig) -> Path:
     from ..cluster import cluster_session  # noqa: PLC0415
-    from ..runio import check_out_path  # noqa: PLC0415
+    from ..run_folders import check_out_path  # noqa: PLC0415
 
     root = check_out_path(config.out)
     with cluster_session(config.ray, "reproduce") as cluster:  # before any file: an unreachable cluster writes nothing
@@ -363,12 +363,12 @@ def reproduce(config: ReproduceConfig) -> Path:
 
 
 def _reproduce(config: ReproduceConfig, root: Path, cluster=None) -> Path:
-    from ..runio import run_is_complete  # noqa: PLC0415
+    from ..run_folders import run_is_complete  # noqa: PLC0415
 
     root.mkdir(parents=True, exist_ok=True)
     state = _load_state(root)
     if state.get("scale") not in (None, config.scale):
-        from ..runio import RunFolderExists  # noqa: PLC0415
+        from ..run_folders import RunFolderExists  # noqa: PLC0415
 
         raise RunFolderExists(f"{str(root)!r} holds a reproduction at scale {state['scale']!r}, not "
                               f"{config.scale!r}; choose another --out")
@@ -378,7 +378,7 @@ def _reproduce(config: ReproduceConfig, root: Path, cluster=None) -> Path:
     chosen = [s for s in todo if not config.only or s.name in config.only]
 
     def record(stage: Stage, wall: float, commit: str | None = None) -> None:
-        from ..runio import git_commit  # noqa: PLC0415
+        from ..run_folders import git_commit  # noqa: PLC0415
 
         prev = state["stages"].get(stage.name, {})
         # the command as run inside the reproduction folder: its paths are relative to it
@@ -439,7 +439,7 @@ def publish_report(root: Path, dest: Path, todo: list[Stage]) -> Path:
     """Copy ``root``'s report and the stages' figures (same relative paths, so report.md's image
     links hold) into ``dest`` (another folder: ReproduceConfig checks it); the stages' raw data
     stay in ``root``."""
-    from ..runio import atomic_copy  # noqa: PLC0415
+    from ..run_folders import atomic_copy  # noqa: PLC0415
 
     dest.mkdir(parents=True, exist_ok=True)
     for name in ("report.md", "report.html", STATE):
@@ -465,7 +465,7 @@ def _fmt(v, unit):
 
 def collect(root: Path, todo: list[Stage], state: dict[str, Any]) -> list[dict[str, Any]]:
     """One row per headline number: paper, ours, protocol, difference, stage, wall time."""
-    from ..runio import run_is_complete  # noqa: PLC0415
+    from ..run_folders import run_is_complete  # noqa: PLC0415
 
     paper = paper_numbers()["results"]
     rows: list[dict[str, Any]] = []
@@ -518,7 +518,7 @@ def relative_to_folder(text: str, root: Path) -> str:
 
 def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any]) -> Path:
     from ..calibration import load_calibration  # noqa: PLC0415
-    from ..runio import atomic_write_text, git_commit, package_version  # noqa: PLC0415
+    from ..run_folders import atomic_write_text, git_commit, package_version  # noqa: PLC0415
 
     rows = collect(root, todo, state)
     cal = load_calibration()

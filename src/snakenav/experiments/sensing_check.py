@@ -212,7 +212,7 @@ def _load_checked_calibration(path):
     shipped policies' snake and today's sensing."""
     from ..calibration import CalibrationError, load_calibration  # noqa: PLC0415
     from ..rl.policies import load_controller, policy_snake  # noqa: PLC0415
-    from ..runio import InputError  # noqa: PLC0415
+    from ..run_folders import InputError  # noqa: PLC0415
     from ..sensing import FPFSpec  # noqa: PLC0415
 
     snake = policy_snake(load_controller(POLICIES[0]).meta)
@@ -263,7 +263,7 @@ class CalibrateConfig:
 def _measured_h1(folder: str) -> tuple[dict[str, np.ndarray], ClosedLoopSpec, float]:
     """(H1 per "policy|ground", the measurement's settings, its wall time) of an earlier
     calibrate run folder; InputError where it is not one or was measured with other policies."""
-    from ..runio import InputError  # noqa: PLC0415
+    from ..run_folders import InputError  # noqa: PLC0415
 
     root = Path(folder)
     h1_file, th_file = root / "h1.npz", root / "thresholds.json"
@@ -283,9 +283,9 @@ def _measured_h1(folder: str) -> tuple[dict[str, np.ndarray], ClosedLoopSpec, fl
 
 
 def _check_budget(command: str, snake_periods: int) -> None:
-    """Refuse (runio.TooLarge) a measurement of ``snake_periods`` snake-periods past the limits."""
+    """Refuse (run_folders.TooLarge) a measurement of ``snake_periods`` snake-periods past the limits."""
     from ..config import SnakeSpec  # noqa: PLC0415
-    from ..runio import check_budget  # noqa: PLC0415
+    from ..run_folders import check_budget  # noqa: PLC0415
 
     s = SnakeSpec()
     check_budget(f"{command} of {snake_periods} snake-periods", memory_bytes=200.0 * snake_periods,
@@ -305,7 +305,7 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
 
     from tqdm import tqdm  # noqa: PLC0415
 
-    from ..runio import create_run_folder, finish_run, out_path, package_version, write_config  # noqa: PLC0415
+    from ..run_folders import create_run_folder, finish_run, out_path, package_version, write_config  # noqa: PLC0415
 
     base = _load_checked_calibration(config.sweep_calibration)
     measured = _measured_h1(config.h1) if config.h1 is not None else None
@@ -323,7 +323,7 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
         wall = _time.perf_counter() - t0
     else:
         h1, _, wall = measured  # the measurement's own wall time
-    from ..runio import atomic_write_text, write_npz  # noqa: PLC0415
+    from ..run_folders import atomic_write_text, write_npz  # noqa: PLC0415
 
     write_npz(folder, "h1.npz", **{k.replace("|", "__"): v for k, v in h1.items()})
     floor = float(config.accuracy_floor)
@@ -459,7 +459,7 @@ def sensing_check(config: SensingCheckConfig) -> dict[str, Any]:
         "wall_time_s": _time.perf_counter() - t0,
     }
     if config.out is not None:
-        from ..runio import atomic_write_text, check_out_path, write_npz  # noqa: PLC0415
+        from ..run_folders import atomic_write_text, check_out_path, write_npz  # noqa: PLC0415
 
         out = check_out_path(config.out)
         out.mkdir(parents=True, exist_ok=True)

@@ -161,8 +161,8 @@ class SimulateConfig:
         return out
 
     def check_budget(self) -> None:
-        """Refuse (runio.TooLarge) a run whose recorded arrays or compute are past the limits."""
-        from ..runio import check_budget  # noqa: PLC0415
+        """Refuse (run_folders.TooLarge) a run whose recorded arrays or compute are past the limits."""
+        from ..run_folders import check_budget  # noqa: PLC0415
 
         spec, B = self.snake, self.batch
         periods = math.ceil(self.time / spec.period)
@@ -206,7 +206,7 @@ def run_simulate(config: SimulateConfig) -> Path:
 
     from .. import plots  # noqa: PLC0415
     from ..rod.model import Control, build_model, heading_of, init_state  # noqa: PLC0415
-    from ..runio import (InputError, create_run_folder, out_path, finish_run, run_started,  # noqa: PLC0415
+    from ..run_folders import (InputError, create_run_folder, out_path, finish_run, run_started,  # noqa: PLC0415
                          write_config, write_csv, write_npz)
     from ..viewer.record import BodyRecorder, advance_recorded, size_note  # noqa: PLC0415
 

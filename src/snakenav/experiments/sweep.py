@@ -189,7 +189,7 @@ _NOT_COMPARED = ("overwrite", "progress", "out", "ray")  # --ray: where it runs,
 
 def _open_sweep_folder(config: SweepConfig) -> tuple[Path, bool]:
     """(run folder, resumed): a new folder, or the folder of an interrupted run of the same sweep."""
-    from ..runio import open_resumable, out_path  # noqa: PLC0415
+    from ..run_folders import open_resumable, out_path  # noqa: PLC0415
 
     out = out_path(config.out, "runs/sweep-%Y%m%d-%H%M%S")
     return open_resumable(out, "sweep", config.to_dict(), overwrite=config.overwrite,
@@ -197,7 +197,7 @@ def _open_sweep_folder(config: SweepConfig) -> tuple[Path, bool]:
 
 
 def _save_piece(path: Path, res: dict[str, Any]) -> None:
-    from ..runio import atomic_write_bytes  # noqa: PLC0415
+    from ..run_folders import atomic_write_bytes  # noqa: PLC0415
 
     arrays = {k: v for k, v in res.items() if k != "bodies"}
     if res.get("bodies") is not None:
@@ -256,7 +256,7 @@ def _sweep_on_ray(config: SweepConfig, folder: Path, cluster, bar) -> dict[str, 
             res = {k: np.concatenate([p[k] for p in parts], axis=a) for k, a in last.items()}
             res["bodies"] = parts[0]["bodies"]
             _save_piece(folder / PIECES / f"{f}.npz", res)
-            from ..runio import run_started  # noqa: PLC0415
+            from ..run_folders import run_started  # noqa: PLC0415
 
             run_started(folder)
             done[f] = res
@@ -281,7 +281,7 @@ def _run_sweep(config: SweepConfig, cluster=None) -> Path:
     from tqdm import tqdm  # noqa: PLC0415
 
     from ..calibration import CALIBRATION_NAME, calibrate  # noqa: PLC0415
-    from ..runio import check_budget, finish_run, package_version, run_started, write_config, write_csv, write_npz  # noqa: PLC0415
+    from ..run_folders import check_budget, finish_run, package_version, run_started, write_config, write_csv, write_npz  # noqa: PLC0415
 
     K, G = config.phases, len(config.frictions)
     check_budget(f"sweep of {K} phases x {G} grounds for {config.time:g} s",
@@ -405,7 +405,7 @@ def plot_sweep(rows, results, path: Path, cal=None, title: str = "") -> Path:
     fig.colorbar(sm, cax=cax, orientation="horizontal")
     cax.tick_params(labelsize=7)
     cax.set_title("$\\Phi$: colour of the COM tracks below", fontsize=7)
-    from ..runio import save_figure  # noqa: PLC0415
+    from ..run_folders import save_figure  # noqa: PLC0415
 
     save_figure(fig, path, dpi=130)
     plt.close(fig)

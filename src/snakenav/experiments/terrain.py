@@ -28,7 +28,7 @@ from ..commands import Subcommand
 from ..ground.courts import COURTS, court_names
 from ..ground.loading import MeshLoad, index_terrain  # noqa: F401 -- MeshLoad, index_terrain: re-exported
 from ..validation import check_positive, opt
-from ..runio import InputError
+from ..run_folders import InputError
 
 R = 0.009  # snake radius [m]: the unit of elevation maps
 L = 0.8  # snake length [m]: the unit of horizontal axes
@@ -208,7 +208,7 @@ def generator_cells(name: str, size: float | None, resolution: float | None) -> 
 def run_generate(config: GenerateConfig) -> Path:
     from ..ground.mesh import save_obj  # noqa: PLC0415
 
-    from ..runio import check_budget, check_out_path  # noqa: PLC0415
+    from ..run_folders import check_budget, check_out_path  # noqa: PLC0415
 
     path = check_out_path(config.path)
     if path.suffix.lower() != ".obj":
@@ -278,7 +278,7 @@ def run_show(config: ShowConfig) -> Path:
     from ..ground import rasters  # noqa: PLC0415
     from ..ground.courts import court  # noqa: PLC0415
 
-    from ..runio import check_budget, check_out_path  # noqa: PLC0415
+    from ..run_folders import check_budget, check_out_path  # noqa: PLC0415
 
     tracks = _read_tracks(config.track) if config.track else None
     path = check_out_path(config.path)

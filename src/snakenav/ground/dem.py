@@ -43,7 +43,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..runio import InputError
+from ..run_folders import InputError
 
 #: file suffixes read as elevation rasters (through GDAL) rather than as meshes
 RASTER_SUFFIXES = (".tif", ".tiff", ".vrt", ".img", ".hgt", ".asc")
@@ -501,7 +501,7 @@ def load_dem(path, load=None, materials=None, default_class: str = "anisotropic"
     line) for a raster, crop or window that gives no terrain."""
     from scipy.ndimage import label  # noqa: PLC0415
 
-    from ..runio import check_budget  # noqa: PLC0415
+    from ..run_folders import check_budget  # noqa: PLC0415
     from .generators import heightfield_to_mesh  # noqa: PLC0415
     from .loading import MeshLoad  # noqa: PLC0415
     from .mesh import MeshError  # noqa: PLC0415

@@ -8,7 +8,7 @@ import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from ..runio import InputError
+from ..run_folders import InputError
 from ..validation import check_positive, check_real, opt
 
 UP_AXES = ("z", "y", "x", "-z", "-y", "-x")
@@ -69,11 +69,11 @@ class MeshLoad:
     def load(self, path, materials=None, default_class: str = "anisotropic"):
         """The validated :class:`~snakenav.ground.mesh.TriangleMesh` of ``path``.
 
-        Raises :class:`~snakenav.runio.InputError` (one clear line) for a missing, unreadable
+        Raises :class:`~snakenav.run_folders.InputError` (one clear line) for a missing, unreadable
         or unusable file.
         """
         from .mesh import load_mesh  # noqa: PLC0415
-        from ..runio import check_budget  # noqa: PLC0415
+        from ..run_folders import check_budget  # noqa: PLC0415
 
         try:
             size = Path(path).stat().st_size

@@ -620,7 +620,7 @@ def save_obj(mesh: TriangleMesh, path, mtllib: bool = False, comment: str | None
     written atomically (a temporary file, then a rename): a failed write (a full disk) leaves no
     partial file.
     """
-    from ..runio import atomic_write_text  # noqa: PLC0415
+    from ..run_folders import atomic_write_text  # noqa: PLC0415
 
     path = os.fspath(path)
     lines = ["# snakenav terrain: Z up, metres; usemtl names are friction classes"]

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import FrictionMap
-from ..targets import kernel
+from ..jit import kernel
 
 REGION_CODES = {"disc": 0, "strip_x": 1, "strip_y": 2, "rect": 3}
 

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ..commands import Subcommand
-from ..runio import InputError
+from ..run_folders import InputError
 from .policy_format import PolicyError, PolicyFile, card_text, read_policy, spaces, state_dict, write_policy
 from ..validation import opt
 
@@ -148,7 +148,7 @@ def run_import(config: ImportConfig) -> Path:
 
 
 def run_export(config: ExportConfig) -> Path:
-    from ..runio import atomic_file  # noqa: PLC0415
+    from ..run_folders import atomic_file  # noqa: PLC0415
 
     pf = policy_file(config.policy)
     out = Path(config.out)

@@ -199,7 +199,7 @@ def encode(card: Mapping[str, Any], tensors: Mapping[str, np.ndarray]) -> tuple[
 def write_policy(path: str | Path, card: Mapping[str, Any], tensors: Mapping[str, np.ndarray]) -> Path:
     """Write the policy at ``path``: a zip archive if it ends in ``.zip``, else a folder; atomically
     (a temporary beside it, then a rename), replacing what is there."""
-    from ..runio import atomic_file, temporary_path  # noqa: PLC0415
+    from ..run_folders import atomic_file, temporary_path  # noqa: PLC0415
 
     path = Path(path)
     card_bytes, weights = encode(card, tensors)
@@ -406,7 +406,7 @@ def card_from_sb3(model, meta: Mapping[str, Any], provenance: Mapping[str, Any] 
 
 
 def library_versions() -> dict[str, str]:
-    from ..runio import package_version  # noqa: PLC0415
+    from ..run_folders import package_version  # noqa: PLC0415
 
     return {name: package_version(name) for name in ("snakenav", "stable-baselines3", "torch")}
 

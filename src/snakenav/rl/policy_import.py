@@ -80,7 +80,7 @@ def _legacy_checkpoint_state(ckpt: Path) -> dict[str, Any]:
 def convert_checkpoint(ckpt: Path) -> None:
     """Rewrite one pickle-format checkpoint folder in snakenav's checkpoint format, in place
     (a temporary folder, then a swap: a kill leaves the old or the new one)."""
-    from ..runio import temporary_path  # noqa: PLC0415
+    from ..run_folders import temporary_path  # noqa: PLC0415
 
     state = _legacy_checkpoint_state(ckpt)
     tmp = temporary_path(ckpt)
@@ -98,7 +98,7 @@ def convert_checkpoint(ckpt: Path) -> None:
 
 def import_run(folder: str | Path, trust: bool = False) -> list[str]:
     """Convert a training run folder of the pickle format in place; returns what was converted."""
-    from ..runio import lock_run_folder, unlock_run_folder  # noqa: PLC0415
+    from ..run_folders import lock_run_folder, unlock_run_folder  # noqa: PLC0415
     from .train import CHECKPOINTS, FINAL_MODEL, LEGACY_FINAL_MODEL  # noqa: PLC0415
 
     folder = Path(folder)

@@ -372,7 +372,7 @@ def _file_digest(path) -> str | None:
 def run_reach(config: ReachConfig, controller=None) -> Path:
     """Run the test of ``config`` (or of the given ``controller`` object); returns the folder."""
     from ..cluster import cluster_session  # noqa: PLC0415
-    from ..runio import check_budget, finish_run, open_resumable, out_path  # noqa: PLC0415
+    from ..run_folders import check_budget, finish_run, open_resumable, out_path  # noqa: PLC0415
     from .policies import PolicyError, head_raising_inner, load_controller  # noqa: PLC0415
 
     from dataclasses import replace  # noqa: PLC0415
@@ -477,7 +477,7 @@ def _run_chunks(folder: Path, config: ReachConfig, controller, task: TaskSpec, s
     each finished chunk is saved as it comes in."""
     from tqdm import tqdm  # noqa: PLC0415
 
-    from ..runio import atomic_file, run_started  # noqa: PLC0415
+    from ..run_folders import atomic_file, run_started  # noqa: PLC0415
 
     M = targets.shape[1]
     starts = list(range(0, M, config.chunk))
@@ -543,7 +543,7 @@ def _comparable(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, parts, wall, resumed) -> Path:
-    from ..runio import atomic_write_text, write_csv, write_npz  # noqa: PLC0415
+    from ..run_folders import atomic_write_text, write_csv, write_npz  # noqa: PLC0415
 
     L = config.snake.length
     cat = {k: np.concatenate([p[k] for p in parts]) for k in
@@ -606,7 +606,7 @@ Config = ReachConfig
 
 
 def run(config: ReachConfig) -> None:
-    from ..runio import InputError  # noqa: PLC0415
+    from ..run_folders import InputError  # noqa: PLC0415
     from .policies import PolicyError  # noqa: PLC0415
 
     try:

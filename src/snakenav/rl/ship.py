@@ -93,7 +93,7 @@ def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = No
     reach_dirs = [Path(d) for d in reach_dirs]
     card = model_card(run, name, reach_dirs, actions)
     target = folder / f"{name}.zip"
-    from ..runio import atomic_copy, atomic_write_text  # noqa: PLC0415
+    from ..run_folders import atomic_copy, atomic_write_text  # noqa: PLC0415
 
     if actions is None:
         atomic_copy(run / FINAL_MODEL, target)

@@ -177,10 +177,10 @@ def _set_rng_states(venv, states: dict[str, Any]) -> None:
 
 
 def save_checkpoint(folder: Path, model, vec, venv) -> Path:
-    """Write ``checkpoints/step-N/`` atomically (``runio.temporary_path``, then rename).  A process
+    """Write ``checkpoints/step-N/`` atomically (``run_folders.temporary_path``, then rename).  A process
     killed while writing leaves the temporary folder (never read: resuming looks for complete
     checkpoints only); the resume, taking the run folder's lock, removes it."""
-    from ..runio import atomic_write_text, temporary_path  # noqa: PLC0415
+    from ..run_folders import atomic_write_text, temporary_path  # noqa: PLC0415
 
     root = folder / CHECKPOINTS
     root.mkdir(exist_ok=True)
@@ -423,7 +423,7 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
     finally:  # SB3 never closes its logger: the TensorBoard writer's thread would outlive the run
         model.logger.close()
     save_checkpoint(folder, model, vec, venv)
-    from ..runio import finish_run  # noqa: PLC0415
+    from ..run_folders import finish_run  # noqa: PLC0415
 
     save_final_policy(folder, model)
     finish_run(folder, "train")
@@ -433,7 +433,7 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
 def save_final_policy(folder: Path, model) -> Path:
     """``folder/policy.zip``: the trained policy in snakenav's policy format, with its training
     provenance (algorithm, steps, the run's config and command line, library versions)."""
-    from ..runio import read_config  # noqa: PLC0415
+    from ..run_folders import read_config  # noqa: PLC0415
 
     try:
         recorded = read_config(folder)
@@ -448,7 +448,7 @@ def save_final_policy(folder: Path, model) -> Path:
 def run_train(config: TrainConfig, argv=None) -> Path:
     """Train (or resume) and return the run folder; ``argv`` (the command line) is recorded."""
 
-    from ..runio import create_run_folder, out_path, run_started, write_config  # noqa: PLC0415
+    from ..run_folders import create_run_folder, out_path, run_started, write_config  # noqa: PLC0415
 
     from ..cluster import cluster_session  # noqa: PLC0415
 
@@ -471,7 +471,7 @@ def run_train(config: TrainConfig, argv=None) -> Path:
 
 def preflight(config: TrainConfig, done: int = 0) -> None:
     """Refuse (ValueError) a training the task cannot run or past the limits, before any file is written."""
-    from ..runio import check_budget  # noqa: PLC0415
+    from ..run_folders import check_budget  # noqa: PLC0415
     from ..sensing import FPFSpec  # noqa: PLC0415
 
     config.task.preflight(config.snake, FPFSpec(), command="train")
@@ -489,7 +489,7 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
     ``ray``, ``workers``: where this segment collects its rollouts (default: here, in one
     process), whatever the run used before; the rollouts do not depend on it."""
     from ..cluster import cluster_session  # noqa: PLC0415
-    from ..runio import CONFIG_NAME, read_config  # noqa: PLC0415
+    from ..run_folders import CONFIG_NAME, read_config  # noqa: PLC0415
 
     folder = Path(run)
     if not folder.is_dir():
@@ -516,7 +516,7 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
 
 
 def _resume(folder: Path, config: TrainConfig, cluster=None) -> Path:
-    from ..runio import lock_run_folder, run_started  # noqa: PLC0415
+    from ..run_folders import lock_run_folder, run_started  # noqa: PLC0415
 
     lock_run_folder(folder)
     try:
@@ -545,7 +545,7 @@ def _resume(folder: Path, config: TrainConfig, cluster=None) -> Path:
 
 
 def _resume_from_checkpoints(folder: Path, config: TrainConfig, venv) -> Path:
-    from ..runio import run_started  # noqa: PLC0415
+    from ..run_folders import run_started  # noqa: PLC0415
 
     ckpt = model = vec = saved = None
     found = checkpoints(folder)
@@ -602,7 +602,7 @@ Config = TrainConfig  # the CLI's config class
 
 
 def run(config: TrainConfig) -> None:
-    from ..runio import InputError  # noqa: PLC0415
+    from ..run_folders import InputError  # noqa: PLC0415
 
     try:
         folder = run_train(config, argv=sys.argv[1:])

@@ -30,7 +30,7 @@ from collections import namedtuple
 import numpy as np
 
 from ..ground.grid import CACHE_D_WIDTH, CACHE_F_WIDTH
-from ..targets import cuda_kernel, cuda_module, kernel, simulator_enabled
+from ..jit import cuda_kernel, cuda_module, kernel, simulator_enabled
 from .operators import (FAIL_NONE, drift_element, drift_node, element_contact, element_internal, failure_code,
                         keep_snapshot, kick_element, kick_node, muscle_torque, muscle_waves, node_contact,
                         node_forces, query_mesh, query_plane_map, query_uniform_plane, record_sample,
@@ -456,7 +456,7 @@ def compile_ptx_for(ground: str = "plane", cc=(9, 0)) -> str:
     from ..ground.generators import heightfield_to_mesh  # noqa: PLC0415
     from ..ground.grid import build_grid  # noqa: PLC0415
     from ..sensing import FPFSpec  # noqa: PLC0415
-    from ..targets import rebuild, to_cuda  # noqa: PLC0415
+    from ..jit import rebuild, to_cuda  # noqa: PLC0415
     from .bundles import EngineControl, engine_outputs, engine_state  # noqa: PLC0415
     from .model import Control, Ground, _sensing_bundle, build_model, init_state  # noqa: PLC0415
 

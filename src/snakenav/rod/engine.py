@@ -47,7 +47,7 @@ from numba import njit
 
 from ..ground.contact import GROUND_MESH
 from ..ground.grid import CACHE_D_WIDTH, CACHE_F_WIDTH, MeshArrays, cached_nearest_rebuild
-from ..targets import FASTMATH, sweep
+from ..jit import FASTMATH, sweep
 from .kernels import fmax
 from .operators import (FAIL_NONE, FAIL_NONFINITE, FAIL_PENETRATION, FAIL_ROTATION, FAIL_STRETCH,
                         FAIL_VELOCITY, MAX_DIST, MAX_SPEED, drift_element, drift_node, element_contact,

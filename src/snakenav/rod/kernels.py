@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from ..targets import kernel  # noqa: F401 -- the decorator, re-exported for earlier imports
+from ..jit import kernel  # noqa: F401 -- the decorator, re-exported for earlier imports
 
 
 @kernel

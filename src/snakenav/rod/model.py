@@ -417,7 +417,7 @@ def set_backend(name: str) -> None:
     """Choose the engine backend of this process: "cpu" or "cuda" (checked to be usable now)."""
     check_backend(name)
     if name == "cuda":
-        from ..targets import cuda_module  # noqa: PLC0415
+        from ..jit import cuda_module  # noqa: PLC0415
 
         cuda_module()  # a clear error where CUDA cannot run
     _backend[0] = name

@@ -1,9 +1,9 @@
 """The operators of one time step, each a small function of one element, node or snake.
 
-Written once, compiled twice: every function here is a :func:`snakenav.targets.kernel`
+Written once, compiled twice: every function here is a :func:`snakenav.jit.kernel`
 (numba, inlined into the CPU driver's loops over a block of snakes, where the innermost loop
 over the snakes ``j`` vectorises) and becomes a numba-cuda device function through
-:func:`snakenav.targets.to_cuda` for the CUDA driver (one thread per snake, ``j`` = the
+:func:`snakenav.jit.to_cuda` for the CUDA driver (one thread per snake, ``j`` = the
 snake's index in the batch).  Arrays are indexed [component, element or node, snake] (the
 batch axis last, contiguous); an operator reads and writes entry ``j`` of its arrays only,
 so the two drivers differ only in which arrays they pass: block-local copies of ``W`` snakes
@@ -24,7 +24,7 @@ from numba import njit
 from ..ground.grid import cached_nearest_hot, cached_nearest_rebuild, contact_from_nearest
 from ..ground.plane import plane_query
 from ..sensing import fpf_update_lane, gaussian, learning_rate_at
-from ..targets import kernel
+from ..jit import kernel
 from .kernels import (contact_force, cross, exp_small, fmax, fmin, matTvec, matvec, relative_rotation_vector,
                       rotate_frame)
 

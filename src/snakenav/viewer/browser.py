@@ -183,7 +183,7 @@ class HeadlessChromium:
         """PNG of the page (written to ``path`` when given)."""
         data = base64.b64decode(self.send("Page.captureScreenshot", format="png")["data"])
         if path is not None:
-            from ..runio import atomic_write_bytes  # noqa: PLC0415
+            from ..run_folders import atomic_write_bytes  # noqa: PLC0415
 
             atomic_write_bytes(path, data)
         return data

@@ -162,7 +162,7 @@ class BodyRecorder:
                 "hz": np.float64(self.hz), "radius": np.float64(radius), "length": np.float64(length), **extra}
 
     def save(self, folder, **kw):
-        from ..runio import write_npz  # noqa: PLC0415
+        from ..run_folders import write_npz  # noqa: PLC0415
 
         return write_npz(folder, BODIES, **self.arrays(**kw))
 
@@ -268,7 +268,7 @@ def record_reach_bodies(folder, config, task, targets: np.ndarray, examples: np.
 def save_sweep_bodies(folder, config, recorders):
     """``snakenav sweep --record-bodies``: one ``bodies.npz``, snakes in ``sweep.csv``'s row order
     (friction outer, phase inner); returns its path."""
-    from ..runio import write_npz  # noqa: PLC0415
+    from ..run_folders import write_npz  # noqa: PLC0415
 
     first = recorders[0]
     x = np.concatenate([np.stack(r.frames) for r in recorders], axis=-1)

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..runio import CONFIG_NAME, InputError, read_config
+from ..run_folders import CONFIG_NAME, InputError, read_config
 from .record import BODIES
 
 __all__ = ["Scene", "GroundRaster", "load_scene", "snake_hex_colours", "material_hex_colours", "RUN_KINDS"]
@@ -101,7 +101,7 @@ def material_hex_colours(names) -> list[str]:
 def load_scene(folder: str | Path, pixels: int = 256) -> Scene:
     """The :class:`Scene` of a ``simulate``, ``reach`` or ``sweep`` run folder.
 
-    Raises :class:`~snakenav.runio.InputError` (naming the folder and what is missing) for
+    Raises :class:`~snakenav.run_folders.InputError` (naming the folder and what is missing) for
     anything else.
     """
     folder = Path(folder)
@@ -243,7 +243,7 @@ def _reach_scene(folder: Path, config: dict, pixels: int) -> Scene:
 
 def _sweep_scene(folder: Path, config: dict, pixels: int) -> Scene:
     from ..config import SnakeSpec  # noqa: PLC0415
-    from ..runio import read_csv  # noqa: PLC0415
+    from ..run_folders import read_csv  # noqa: PLC0415
 
     bodies = _bodies(folder, "sweep", required=True)
     snake = SnakeSpec.from_dict(config["snake"])

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runio import InputError
+from ..run_folders import InputError
 from ..validation import opt
 
 __all__ = ["VideoConfig", "run_video", "write_video", "frame_times", "ground_rgb", "status_text"]
@@ -210,7 +210,7 @@ def write_video(scene, out: str | Path, view: str = "top", fps: int = 20, speed:
     if scene.note:
         fig.text(0.07, 0.015, scene.note, fontsize=7, color="#8a4b00")
 
-    from ..runio import temporary_path  # noqa: PLC0415
+    from ..run_folders import temporary_path  # noqa: PLC0415
 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -261,7 +261,7 @@ def write_video(scene, out: str | Path, view: str = "top", fps: int = 20, speed:
 def run_video(config: VideoConfig) -> Path:
     from .scene import load_scene  # noqa: PLC0415
 
-    from ..runio import check_budget  # noqa: PLC0415
+    from ..run_folders import check_budget  # noqa: PLC0415
 
     scene = load_scene(config.run_folder, pixels=200)
     frames = float(scene.time[-1]) / config.speed * config.fps + 1
@@ -269,7 +269,7 @@ def run_video(config: VideoConfig) -> Path:
     # frames are encoded one at a time; the compute estimate counts one draw as 1e5 element-steps
     check_budget(f"video of {frames:.3g} frames at {w} x {h}", memory_bytes=40.0 * w * h + 1e8,
                  element_steps=1e5 * frames * max(1.0, w * h / 7e5), cores=1)
-    from ..runio import check_out_path  # noqa: PLC0415
+    from ..run_folders import check_out_path  # noqa: PLC0415
 
     out = check_out_path(config.out) if config.out is not None else Path(config.run_folder) / "run.mp4"
     if out.exists() and not config.overwrite:

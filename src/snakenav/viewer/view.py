@@ -50,11 +50,11 @@ def run_view(config: ViewConfig) -> Path:
     from .scene import load_scene  # noqa: PLC0415
 
     find_three(config.three)  # before any work: a missing three.js is one clear line
-    from ..runio import check_budget  # noqa: PLC0415
+    from ..run_folders import check_budget  # noqa: PLC0415
 
     check_budget(f"view with a {config.pixels} px ground raster", memory_bytes=200.0 * float(config.pixels) ** 2)
     scene = load_scene(config.run_folder, pixels=config.pixels)
-    from ..runio import check_out_path  # noqa: PLC0415
+    from ..run_folders import check_out_path  # noqa: PLC0415
 
     out = check_out_path(config.out) if config.out is not None else Path(config.run_folder) / "view.html"
     write_view(scene, out, config.three, config.view)
