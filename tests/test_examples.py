@@ -19,14 +19,14 @@ EXAMPLES = ROOT / "examples"
 TESTED = ("simulate_and_plot", "heightmap_terrain", "train_sb3", "evaluate_reach", "write_viewer")
 
 
-def run_example(name: str, out: Path, *args: str, tiny_flag: bool = True) -> str:
+def run_example(name: str, out: Path, tiny_flag: bool = True) -> str:
     """Run examples/NAME.py into ``out`` from a temporary working folder; its stdout (exit 0 asserted)."""
     env = {**os.environ, "MPLBACKEND": "Agg"}
     env.pop("SNAKENAV_EXAMPLE_TINY", None)
     if not tiny_flag:
         env["SNAKENAV_EXAMPLE_TINY"] = "1"
-    argv = [sys.executable, str(EXAMPLES / f"{name}.py"), "--out", str(out), *args] + (["--tiny"] if tiny_flag else [])
-    proc = subprocess.run(argv, cwd=out.parent, env=env, capture_output=True, text=True, timeout=300)
+    argv = [sys.executable, str(EXAMPLES / f"{name}.py"), "--out", str(out)] + (["--tiny"] if tiny_flag else [])
+    proc = subprocess.run(argv, check=False, cwd=out.parent, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, f"{name} exited {proc.returncode}:\n{proc.stdout}\n{proc.stderr[-3000:]}"
     return proc.stdout
 
@@ -50,7 +50,7 @@ def test_every_example_is_tested_and_listed():
         assert f"({name}.py)" in readme, name
         text = (EXAMPLES / f"{name}.py").read_text()
         assert text.startswith('"""') and "--tiny" in text and "def main(argv=None)" in text, name
-        assert 30 <= len(text.splitlines()) <= 100, (name, len(text.splitlines()))
+        assert 30 <= len(text.splitlines()) <= 90, (name, len(text.splitlines()))
 
 
 def test_simulate_and_plot(tmp_path):
