@@ -11,7 +11,6 @@ that ``--compare pyelastica`` also gives PyElastica 1.0.0.
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import sys
@@ -199,22 +198,6 @@ def format_table(result: dict) -> str:
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
-def run(config: BenchConfig) -> dict:
-    """CLI runner: prints the result (one JSON object with ``--json``) and returns it."""
-    from .run_folders import check_budget  # noqa: PLC0415
-
-    work = config.snakes * config.sim_time / config.dt * config.n_elem
-    check_budget(f"bench of {config.snakes} snakes x {config.n_elem} elements for {config.sim_time:g} s",
-                 memory_bytes=800.0 * config.snakes * (config.n_elem + 1) + 1e6,
-                 element_steps=work * (2.0 if config.compare is None else 60.0))  # PyElastica: ~30x slower
-    result = run_bench(config.snakes, config.n_elem, config.dt, config.sim_time, config.compare)
-    if config.json:
-        print(json.dumps(result))
-    else:
-        print(format_table(result))
-    return result
-
-
 # ---- the CPU driver's operator sweeps one at a time (benchmarks/sweep_costs.py, tests/test_engine_simd.py)
 SWEEPS = ("_drift", "_sweep_internal", "_sweep_bend", "_sweep_muscles", "_sweep_node_forces", "_sweep_uniform_plane",
           "_sweep_contact", "_sweep_kick")
@@ -289,9 +272,6 @@ def sweep_call(name: str, M, G, n: int, W: int):
         raise ValueError(f"unknown sweep {name!r}; one of {', '.join(SWEEPS)}")
     return calls[name]
 
-
-Config = BenchConfig
-HELP = "rod-steps per second of the compiled engine (optionally against PyElastica 1.0.0)"
 
 __all__ = ["BenchConfig", "run_bench", "bench_spec", "cpu_model", "format_table", "SWEEPS", "sweep_block", "sweep_call",
            "scalar_sweep"]

@@ -42,21 +42,21 @@ import typing
 from typing import Any, Sequence
 
 SUBCOMMANDS: dict[str, str] = {
-    "demo": "snakenav.experiments.demo",
-    "simulate": "snakenav.experiments.simulate",
-    "bench": "snakenav.bench",
-    "terrain": "snakenav.experiments.terrain",
-    "sweep": "snakenav.experiments.sweep",
-    "train": "snakenav.rl.train",
-    "reach": "snakenav.rl.reach",
-    "policy": "snakenav.rl.policy_command",
-    "calibrate": "snakenav.experiments.calibrate",
-    "sensing-check": "snakenav.experiments.sensing_check",
-    "court-trace": "snakenav.experiments.court_trace",
-    "court-compare": "snakenav.experiments.court_compare",
-    "reproduce": "snakenav.experiments.reproduce",
-    "view": "snakenav.viewer.view",
-    "video": "snakenav.viewer.video",
+    "demo": "snakenav.commands.demo",
+    "simulate": "snakenav.commands.simulate",
+    "bench": "snakenav.commands.bench",
+    "terrain": "snakenav.commands.terrain",
+    "sweep": "snakenav.commands.sweep",
+    "train": "snakenav.commands.train",
+    "reach": "snakenav.commands.reach",
+    "policy": "snakenav.commands.policy",
+    "calibrate": "snakenav.commands.calibrate",
+    "sensing-check": "snakenav.commands.sensing_check",
+    "court-trace": "snakenav.commands.court_trace",
+    "court-compare": "snakenav.commands.court_compare",
+    "reproduce": "snakenav.commands.reproduce",
+    "view": "snakenav.commands.view",
+    "video": "snakenav.commands.video",
 }
 
 # the commands that run the rod engine: they take --backend
@@ -74,7 +74,7 @@ RESUME_HINTS = {
 }
 
 
-from .commands import Subcommand  # noqa: E402,F401 -- re-exported: the type lives in a neutral module
+from .commands import Subcommand  # noqa: E402,F401 -- re-exported: the type lives with the commands
 
 
 def _none_or(kind):

@@ -80,17 +80,4 @@ def court_compare(config: CourtCompareConfig) -> Path:
     return out
 
 
-Config = CourtCompareConfig
-
-
-def run(config: CourtCompareConfig) -> None:
-    out = court_compare(config)
-    for r in json.loads(out.with_suffix(".json").read_text()):
-        print(f"  {r['court']:10s} {r['kind']:9s} {r['policy']:28s} {100 * r['success_rate']:5.1f} % "
-              f"({r['grid']} x {r['grid']}, {r['time_limit_s']:g} s)")
-    print(f"snakenav court-compare: wrote {out}")
-
-
-HELP = "success per court of reach runs: switch vs fresh policies with mix-match bounds (Figure 3e)"
-
 __all__ = ["CourtCompareConfig", "court_compare", "classify"]

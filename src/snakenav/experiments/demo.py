@@ -118,7 +118,3 @@ def _demo_reach(config: DemoConfig, root: Path, views: bool = False) -> None:
 
 
 FLAT_POLICIES = ("anisotropic", "isotropic")  # the demo's reach tests: the shipped flat-ground policies
-
-Config = DemoConfig
-run = run_demo
-HELP = "the main job on built-in defaults: slithering, steering and sidewinding, with figures"

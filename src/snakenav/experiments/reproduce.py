@@ -586,15 +586,4 @@ def _html(root: Path, head, rows, body, tail, todo) -> str:
     return "\n".join(out) + "\n"
 
 
-Config = ReproduceConfig
-
-
-def run(config: ReproduceConfig) -> None:
-    root = reproduce(config)
-    print(f"snakenav reproduce: wrote {root / 'report.md'} and {root / 'report.html'}"
-          + (f"; published them with the figures in {config.publish}" if config.publish else ""))
-
-
-HELP = "rerun the paper's experiments as resumable stages and write report.md / report.html beside the paper's numbers"
-
 __all__ = ["ReproduceConfig", "reproduce", "stages", "collect", "write_report", "paper_numbers"]

@@ -484,10 +484,5 @@ def run_check(config: SensingCheckConfig) -> None:
               f"{st['n_crossings']} crossings ({st['censored']} censored)")
 
 
-Config = SensingCheckConfig
-run = run_check
-HELP = "accuracy of ground recognition (H1 vs H_s) while navigating, and the court I H1 step response"
-
-
 __all__ = ["ClosedLoopSpec", "CalibrateConfig", "SensingCheckConfig", "navigate_h1", "closed_loop_h1",
            "accuracies", "thresholds_from", "court_step_response", "sensing_check", "calibrate_closed_loop"]

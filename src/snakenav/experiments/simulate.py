@@ -390,8 +390,4 @@ def terrain_edge_reached(box, x, margin: float) -> np.ndarray:
     return out.any(axis=0)
 
 
-Config = SimulateConfig
-run = run_simulate
-HELP = "run open-loop gaits (a grid of lifts x phases as one batch) and write a run folder"
-
 __all__ = ["SimulateConfig", "run_simulate", "make_ground", "SUMMARY_COLUMNS"]

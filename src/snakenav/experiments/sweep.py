@@ -416,8 +416,4 @@ def plot_sweep(rows, results, path: Path, cal=None, title: str = "") -> Path:
 # SnakeSpec and FPFSpec both have a field ``period``: on the command line the gait's is
 # ``--period`` and the filter's ``--fpf-period`` (snakenav.cli prefixes clashing nested options).
 
-Config = SweepConfig
-run = run_sweep
-HELP = "pre-training sensing sweep over the phase Phi (H1, H2, turning; Figure 2a) and calibration"
-
 __all__ = ["SweepConfig", "run_sweep", "sweep_friction", "summarize", "plot_sweep", "COLUMNS"]

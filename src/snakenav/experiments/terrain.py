@@ -24,7 +24,6 @@ from typing import Any
 
 import numpy as np
 
-from ..commands import Subcommand
 from ..ground.courts import COURTS, court_names
 from ..ground.loading import MeshLoad, index_terrain  # noqa: F401 -- MeshLoad, index_terrain: re-exported
 from ..validation import check_positive, opt
@@ -483,20 +482,6 @@ def _elevation_rows(el: dict[str, Any]) -> list[tuple[str, str]]:
                                          f"median {d['rise_median_R']:.3g} R, 10th percentile {d['rise_p10_R']:.3g} R"))
     return rows
 
-
-SUBCOMMANDS = {
-    "generate": Subcommand(GenerateConfig, run_generate,
-                           "write a seeded generated terrain (asphalt, gravel-sand, mars) as OBJ",
-                           GenerateConfig.__doc__ or ""),
-    "show": Subcommand(ShowConfig, run_show,
-                       "draw a court's friction map or a mesh's elevation map (Z in units of R)",
-                       ShowConfig.__doc__ or ""),
-    "info": Subcommand(InfoConfig, run_info,
-                       "counts, bounds, degenerate faces and grid occupancy of a mesh; an elevation raster's "
-                       "extent, CRS and relief (--json)",
-                       InfoConfig.__doc__ or ""),
-}
-HELP = "terrains and friction courts: generate, show, info"
 
 __all__ = ["MeshLoad", "GenerateConfig", "ShowConfig", "InfoConfig", "generate_terrain",
            "index_terrain", "terrain_info", "run_generate",

@@ -361,6 +361,15 @@ def resolve_policy_path(name_or_file: str) -> Path:
     return path
 
 
+def policy_file(name_or_path: str):
+    """The :class:`~snakenav.rl.policy_format.PolicyFile` behind a shipped name, a policy zip or
+    folder, a training run folder or one of its checkpoint folders (its card and weights, checked)."""
+    path = Path(name_or_path)
+    if path.is_dir() and (path / checkpoint_files.STATE).is_file():
+        return checkpoint_files.checkpoint_policy(path)
+    return read_policy(resolve_policy_path(name_or_path))
+
+
 def load_controller(name_or_file: str, device: str = "cpu", actions: str | None = None, seed: int = 0,
                     clip_distance: bool = False, dwell: int | None = None):
     """A controller from a shipped name, a policy file, a run folder, a baseline name or
@@ -399,4 +408,4 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_trained",
            "load_switch", "load_head_raising", "head_raising_inner", "resolve_policy_path", "load_combined", "HEAD_RAISING", "COMBINED", "ADAPTED", "policy_task", "policy_snake", "SWITCH",
            "ACTION_MODES", "check_actions", "check_clip_distance", "default_actions",
-           "shipped_policies", "shipped_policy_path", "policy_meta"]
+           "shipped_policies", "shipped_policy_path", "policy_meta", "policy_file"]

@@ -37,7 +37,7 @@ FORMAT_VERSION = 1
 CARD_NAME = "policy.json"
 WEIGHTS_NAME = "weights.safetensors"
 ARCHITECTURES = ("actor-critic-mlp",)
-ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")  # names -> torch.nn classes in _activation
+ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")  # names -> torch.nn classes in activation_class
 DISTRIBUTIONS = ("diag-gaussian",)
 # refuse before reading: a card is a few kB, the weights of the MLPs used here well under 1 MB
 MAX_CARD_BYTES = 16 * 2**20
@@ -289,7 +289,8 @@ def decode(card_bytes: bytes, weights: bytes, where: str) -> PolicyFile:
 
 
 # ---- the network ------------------------------------------------------------------------------
-def _activation(name: str):
+def activation_class(name: str):
+    """The torch activation class of a card's activation name."""
     from torch import nn  # noqa: PLC0415
 
     return {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}[name]
@@ -298,7 +299,7 @@ def _activation(name: str):
 def activation_name(cls) -> str:
     """The card's name of a torch activation class (PolicyError for one outside the closed list)."""
     for name in ACTIVATIONS:
-        if _activation(name) is cls:
+        if activation_class(name) is cls:
             return name
     raise PolicyError(f"activation {getattr(cls, '__name__', cls)!r} is not one snakenav's policy format "
                       f"knows ({list(ACTIVATIONS)})")
@@ -321,7 +322,7 @@ def build_network(card: Mapping[str, Any]):
     obs_space, act_space = spaces(card)
     return ActorCriticPolicy(obs_space, act_space, lambda _: 0.0,
                              net_arch={"pi": list(arch["pi"]), "vf": list(arch["vf"])},
-                             activation_fn=_activation(arch["activation"]), ortho_init=False)
+                             activation_fn=activation_class(arch["activation"]), ortho_init=False)
 
 
 def state_dict(tensors: Mapping[str, np.ndarray]) -> dict[str, Any]:

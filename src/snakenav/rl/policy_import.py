@@ -22,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from .checkpoint_files import CKPT_JSON, LEGACY_FILES, is_legacy, write_checkpoint_files
-from .policy_format import PolicyError, card_from_sb3, is_sb3_zip, library_versions, weights_digest, write_policy
+from .policy_format import (PolicyError, activation_class, card_from_sb3, is_sb3_zip, library_versions, spaces,
+                            state_dict, weights_digest, write_policy)
 
 TRUST_WARNING = ("snakenav policy import: loading a Stable-Baselines3 zip (a pickle) can run code it carries; "
                  "continuing because --trust was given")
@@ -126,5 +127,31 @@ def import_run(folder: str | Path, trust: bool = False) -> list[str]:
     return done
 
 
+def sb3_model(pf):
+    """A Stable-Baselines3 PPO model holding the policy of the
+    :class:`~snakenav.rl.policy_format.PolicyFile` ``pf`` (its ``snakenav_meta`` the card's meta),
+    for ``snakenav policy export --sb3``."""
+    import gymnasium as gym  # noqa: PLC0415
+    from stable_baselines3 import PPO  # noqa: PLC0415
+    from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: PLC0415
+
+    obs_space, act_space = spaces(pf.card)
+
+    class Spaces(gym.Env):
+        """Only the spaces: PPO needs an env to be built; nothing steps it."""
+
+        def __init__(self):
+            self.observation_space, self.action_space = obs_space, act_space
+
+    arch = pf.card["architecture"]
+    model = PPO("MlpPolicy", DummyVecEnv([Spaces]), n_steps=2, batch_size=2, device="cpu",
+                policy_kwargs={"net_arch": {"pi": list(arch["pi"]), "vf": list(arch["vf"])},
+                               "activation_fn": activation_class(arch["activation"])})
+    model.policy.load_state_dict(state_dict(pf.tensors), strict=True)
+    model.num_timesteps = int(pf.card.get("provenance", {}).get("num_timesteps", 0) or 0)
+    model.snakenav_meta = dict(pf.meta)
+    return model
+
+
 __all__ = ["import_zip", "import_run", "load_sb3_trusted", "convert_sb3_model", "convert_checkpoint",
-           "TRUST_WARNING"]
+           "TRUST_WARNING", "sb3_model"]

@@ -602,22 +602,4 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
     return folder
 
 
-Config = ReachConfig
-
-
-def run(config: ReachConfig) -> None:
-    from ..run_folders import InputError  # noqa: PLC0415
-    from .policies import PolicyError  # noqa: PLC0415
-
-    try:
-        folder = run_reach(config)
-    except (PolicyError, ValueError) as exc:
-        raise InputError(str(exc)) from exc
-    summary = json.loads((folder / SUMMARY).read_text())
-    print(f"snakenav reach: {summary['n_success']}/{summary['n_targets']} targets reached "
-          f"({100 * summary['success_rate']:.1f} %) within {summary['time_limit']:g} s; wrote {folder}")
-
-
-HELP = "reachability test of a policy over a grid of targets (heatmap, actions, trajectories)"
-
 __all__ = ["ReachConfig", "run_reach", "run_targets", "run_chunk", "target_grid", "example_indices"]

@@ -598,19 +598,4 @@ def _load_checkpoint(ckpt: Path, config: TrainConfig, venv):
     return model, vec, saved
 
 
-Config = TrainConfig  # the CLI's config class
-
-
-def run(config: TrainConfig) -> None:
-    from ..run_folders import InputError  # noqa: PLC0415
-
-    try:
-        folder = run_train(config, argv=sys.argv[1:])
-    except CheckpointError as exc:
-        raise InputError(str(exc)) from exc
-    print(f"snakenav train: wrote {folder}")
-
-
-HELP = "train a target-reaching PPO policy on the batched navigation env (resumable)"
-
 __all__ = ["TrainConfig", "run_train", "resume_train", "save_checkpoint", "latest_checkpoint", "CheckpointError"]

@@ -282,7 +282,3 @@ def run_video(config: VideoConfig) -> Path:
         print(f"snakenav video: {scene.note}", file=sys.stderr)
     return path
 
-
-Config = VideoConfig
-run = run_video
-HELP = "write an MP4 video (top, side or 3D view) of a simulate, reach or sweep run folder"

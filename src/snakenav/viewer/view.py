@@ -66,8 +66,4 @@ def run_view(config: ViewConfig) -> Path:
     return out
 
 
-Config = ViewConfig
-run = run_view
-HELP = "write a self-contained 3D viewer (HTML) of a simulate, reach or sweep run folder"
-
 __all__ = ["ViewConfig", "run_view"]

@@ -9,7 +9,13 @@ and docs/sensing.md.  The folder holds ``calibration.json`` (pass it to ``--cali
 it over ``src/snakenav/data/calibration.json`` to ship it), ``thresholds.json`` and ``h1.npz``.
 """
 
-from .sensing_check import CalibrateConfig as Config  # noqa: F401
-from .sensing_check import run_calibrate as run  # noqa: F401
+from __future__ import annotations
 
+from ..experiments.sensing_check import CalibrateConfig, run_calibrate
+
+Config = CalibrateConfig
 HELP = "closed-loop H1 thresholds H_s, H_r, H_i of the shipped policies, written into a calibration file"
+
+
+def run(config: CalibrateConfig) -> None:
+    run_calibrate(config)

@@ -18,10 +18,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..commands import Subcommand
-from ..run_folders import InputError
-from .policy_format import PolicyError, PolicyFile, card_text, read_policy, spaces, state_dict, write_policy
+from ..rl.policies import policy_file
+from ..rl.policy_format import PolicyError, card_text, write_policy
+from ..rl.policy_import import import_run, import_zip, sb3_model
+from ..run_folders import InputError, atomic_file
 from ..validation import opt
+from . import Subcommand
 
 
 @dataclass(frozen=True)
@@ -84,47 +86,7 @@ def _free(out: Path, overwrite: bool) -> None:
         raise InputError(f"--out {str(out)!r} is a folder that is not a snakenav policy; it is left as it is")
 
 
-def policy_file(name_or_path: str) -> PolicyFile:
-    """The :class:`PolicyFile` behind a shipped name, a policy zip or folder, a run folder or a
-    checkpoint folder."""
-    from .checkpoint_files import STATE, checkpoint_policy  # noqa: PLC0415
-    from .policies import resolve_policy_path  # noqa: PLC0415
-
-    path = Path(name_or_path)
-    if path.is_dir() and (path / STATE).is_file():
-        return checkpoint_policy(path)
-    return read_policy(resolve_policy_path(name_or_path))
-
-
-def sb3_model(pf: PolicyFile):
-    """A Stable-Baselines3 PPO model holding the policy (its ``snakenav_meta`` the card's meta)."""
-    import gymnasium as gym  # noqa: PLC0415
-    from stable_baselines3 import PPO  # noqa: PLC0415
-    from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: PLC0415
-
-    from .policy_format import _activation  # noqa: PLC0415
-
-    obs_space, act_space = spaces(pf.card)
-
-    class Spaces(gym.Env):
-        """Only the spaces: PPO needs an env to be built; nothing steps it."""
-
-        def __init__(self):
-            self.observation_space, self.action_space = obs_space, act_space
-
-    arch = pf.card["architecture"]
-    model = PPO("MlpPolicy", DummyVecEnv([Spaces]), n_steps=2, batch_size=2, device="cpu",
-                policy_kwargs={"net_arch": {"pi": list(arch["pi"]), "vf": list(arch["vf"])},
-                               "activation_fn": _activation(arch["activation"])})
-    model.policy.load_state_dict(state_dict(pf.tensors), strict=True)
-    model.num_timesteps = int(pf.card.get("provenance", {}).get("num_timesteps", 0) or 0)
-    model.snakenav_meta = dict(pf.meta)
-    return model
-
-
 def run_import(config: ImportConfig) -> Path:
-    from .policy_import import import_run, import_zip  # noqa: PLC0415
-
     source = Path(config.source)
     if not source.exists():
         raise InputError(f"policy import: {config.source!r} does not exist")
@@ -148,8 +110,6 @@ def run_import(config: ImportConfig) -> Path:
 
 
 def run_export(config: ExportConfig) -> Path:
-    from ..run_folders import atomic_file  # noqa: PLC0415
-
     pf = policy_file(config.policy)
     out = Path(config.out)
     _free(out, config.overwrite)
@@ -182,5 +142,4 @@ SUBCOMMANDS = {
 }
 HELP = "policies: import an SB3 zip (--trust), export, info"
 
-__all__ = ["ImportConfig", "ExportConfig", "InfoConfig", "run_import", "run_export", "run_info", "policy_file",
-           "sb3_model", "SUBCOMMANDS"]
+__all__ = ["ImportConfig", "ExportConfig", "InfoConfig", "run_import", "run_export", "run_info", "SUBCOMMANDS"]
