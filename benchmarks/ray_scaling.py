@@ -74,7 +74,7 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=3)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    from snakenav.bench import cpu_model
+    from snakenav.run_folders import cpu_model
 
     res: dict = {"machine": f"{cpu_model()}, {os.cpu_count()} cores"}
     with tempfile.TemporaryDirectory() as tmp:

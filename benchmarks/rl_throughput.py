@@ -65,7 +65,7 @@ def main() -> None:
     for B in a.batches:
         rows.append({"batch": B, "threads": numba.get_num_threads(), "vecenv_env_steps_per_s": vecenv_rate(B, a.steps),
                      "ppo_env_steps_per_s": ppo_rate(B, a.rollouts)})
-    from snakenav.bench import cpu_model
+    from snakenav.run_folders import cpu_model
 
     info = {"machine": cpu_model(), "cores": os.cpu_count(), "rows": rows}
     if a.json:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .config import DEFAULT_DT, DEFAULT_N_ELEM, SnakeSpec
+from .run_folders import cpu_model
 from .validation import opt
 
 MAX_STEPS = 1e15  # time steps of one benchmark at most (the compute limit refuses far fewer)
@@ -63,19 +64,6 @@ def bench_spec(n_elem: int, dt: float, sim_time: float) -> SnakeSpec:
         g = math.gcd(spec.steps_per_period, int(round(n_steps)))
         spec = spec.replace(samples_per_period=spec.steps_per_period // g)
     return spec
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    import platform  # noqa: PLC0415
-
-    return platform.processor() or platform.machine() or "unknown CPU"
 
 
 def _time_pyelastica(spec: SnakeSpec, friction, sim_time: float) -> dict[str, Any]:

@@ -64,6 +64,18 @@ def git_commit(where: str | Path | None = None) -> str:
     return head + ("+dirty" if dirty else "") if head else "unknown"
 
 
+def cpu_model() -> str:
+    """This machine's CPU model (``/proc/cpuinfo``, else what ``platform`` says)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
 def provenance() -> dict[str, Any]:
     """Version, commit, time and library versions recorded with every run."""
     return {

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Callable
 
 from ..config import SnakeSpec
 from .simulate import SimulateConfig, run_simulate
@@ -54,41 +55,25 @@ class DemoConfig:
 VIEW_HZ = 10.0
 
 
-def _views_possible(config: DemoConfig) -> bool:
-    if not config.views:
-        return False
-    from ..viewer.html import ThreeMissing, find_three  # noqa: PLC0415
-
-    try:
-        find_three()
-    except ThreeMissing as exc:
-        print(f"views skipped: {exc}")
-        return False
-    return True
-
-
-def _view(folder: Path) -> None:
-    from ..viewer.view import ViewConfig, run_view  # noqa: PLC0415
-
-    run_view(ViewConfig(run_folder=str(folder)))
-
-
-def run_demo(config: DemoConfig) -> Path:
+def run_demo(config: DemoConfig, write_view: Callable[[Path], Any] | None = None) -> Path:
+    """The demo's runs under ``config.out``; ``write_view(folder)`` (the viewer's page writer, or
+    None: no pages) is called on each run folder, which then records the bodies for it."""
     root = Path(config.out)
-    views = _views_possible(config)
+    views = write_view is not None
     for name, kw in SETS.items():
         folder = run_simulate(SimulateConfig(out=str(root / name), time=config.time, overwrite=config.overwrite,
                                              progress=config.progress, snake=config.snake,
                                              record_bodies=VIEW_HZ if views else 0.0, **kw))
         print(f"{name}: {folder}/top_view.png, {folder}/side_view.png, {folder}/summary.csv")
-        if views:
-            _view(folder)
+        if write_view is not None:
+            write_view(folder)
     if config.reach_grid:
-        _demo_reach(config, root, views)
+        _demo_reach(config, root, write_view)
     return root
 
 
-def _demo_reach(config: DemoConfig, root: Path, views: bool = False) -> None:
+def _demo_reach(config: DemoConfig, root: Path, write_view: Callable[[Path], Any] | None = None) -> None:
+    views = write_view is not None
     try:
         from ..rl.policies import shipped_policies  # noqa: PLC0415
         from ..rl.reach import ReachConfig, SUMMARY, run_reach  # noqa: PLC0415
@@ -106,8 +91,8 @@ def _demo_reach(config: DemoConfig, root: Path, views: bool = False) -> None:
         print(f"reach-{name}: {s['n_success']}/{s['n_targets']} targets reached on {s['friction']} ground "
               f"({s['actions']} actions); "
               f"{folder}/heatmap.png, {folder}/trajectories.png")
-        if views:
-            _view(folder)
+        if write_view is not None:
+            write_view(folder)
     from .court_trace import CourtTraceConfig, court_trace  # noqa: PLC0415
 
     folder = court_trace(CourtTraceConfig(out=str(root / "switch-court-I"), overwrite=config.overwrite))

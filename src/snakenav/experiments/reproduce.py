@@ -278,10 +278,11 @@ def _ray_options(ray: RaySpec) -> list[str]:
     return ["--ray", ray.address, "--ray-cpus", str(ray.cpus), "--ray-retries", str(ray.retries)]
 
 
-def run_stage(stage: Stage, root: Path, progress: bool, ray: RaySpec | None = None) -> float:
-    """Run (or resume) one stage with its own command (with ``ray``: its chunks on the cluster
-    it is connected to); returns its wall time [s]."""
-    from ..cli import main  # noqa: PLC0415
+def run_stage(stage: Stage, root: Path, progress: bool, run_command: Callable[[list[str]], Any],
+              ray: RaySpec | None = None) -> float:
+    """Run (or resume) one stage with its own command, through ``run_command`` (the CLI's
+    ``main``: the command as a user types it; with ``ray``: its chunks on the cluster it is
+    connected to); returns its wall time [s]."""
     from ..run_folders import CONFIG_NAME, InputError, read_marker  # noqa: PLC0415
 
     folder = root / stage.name
@@ -295,7 +296,7 @@ def run_stage(stage: Stage, root: Path, progress: bool, ray: RaySpec | None = No
         argv.append("--overwrite")  # these commands do not resume: a partial run starts again
     t0 = time.perf_counter()
     try:
-        main(argv)
+        run_command(argv)
     except SystemExit as exc:
         if exc.code:
             raise InputError(f"stage {stage.name} failed: `snakenav {' '.join(argv)}` exited with status "
@@ -310,19 +311,18 @@ def _remote_argv(stage: Stage) -> list[str]:
     return argv[:i] + argv[i + 2:]
 
 
-def stage_files(argv: list[str], bar=None) -> dict[str, Any]:
-    """Run ``snakenav ARGV --out SCRATCH`` (a Ray task's work: one whole stage) and return the
-    run folder's files (relative path -> bytes) with the wall time [s]."""
+def stage_files(argv: list[str], run_command: Callable[[list[str]], Any], bar=None) -> dict[str, Any]:
+    """Run ``snakenav ARGV --out SCRATCH`` through ``run_command`` (a Ray task's work: one whole
+    stage) and return the run folder's files (relative path -> bytes) with the wall time [s]."""
     import tempfile  # noqa: PLC0415
 
-    from ..cli import main  # noqa: PLC0415
     from ..run_folders import LOCK_NAME, InputError  # noqa: PLC0415
 
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="snakenav-stage-") as tmp:
         out = Path(tmp) / "run"
         try:
-            main([*argv, "--out", str(out)])
+            run_command([*argv, "--out", str(out)])
         except SystemExit as exc:
             if exc.code:
                 raise InputError(f"`snakenav {' '.join(argv)}` exited with status {exc.code} on a Ray worker "
@@ -353,16 +353,18 @@ def _write_stage_folder(folder: Path, files: dict[str, bytes]) -> None:
         atomic_write_bytes(folder / MARKER_NAME, files[MARKER_NAME])
 
 
-def reproduce(config: ReproduceConfig) -> Path:
+def reproduce(config: ReproduceConfig, run_command: Callable[[list[str]], Any]) -> Path:
+    """Run (or resume) the stages of ``config`` into its ``--out`` folder, each through
+    ``run_command`` (the CLI's ``main``), and write the report; returns the folder."""
     from ..cluster import cluster_session  # noqa: PLC0415
     from ..run_folders import check_out_path  # noqa: PLC0415
 
     root = check_out_path(config.out)
     with cluster_session(config.ray, "reproduce") as cluster:  # before any file: an unreachable cluster writes nothing
-        return _reproduce(config, root, cluster)
+        return _reproduce(config, root, run_command, cluster)
 
 
-def _reproduce(config: ReproduceConfig, root: Path, cluster=None) -> Path:
+def _reproduce(config: ReproduceConfig, root: Path, run_command: Callable[[list[str]], Any], cluster=None) -> Path:
     from ..run_folders import run_is_complete  # noqa: PLC0415
 
     root.mkdir(parents=True, exist_ok=True)
@@ -401,7 +403,7 @@ def _reproduce(config: ReproduceConfig, root: Path, cluster=None) -> Path:
             sent[stage.name] = stage
     try:
         if sent:  # the whole stages go out first and run beside the chunked stages below
-            batch = cluster.submit(stage_files, {}, [(name, {"argv": _remote_argv(s)}, 0.0) for name, s in sent.items()],
+            batch = cluster.submit(stage_files, {}, [(name, {"argv": _remote_argv(s), "run_command": run_command}, 0.0) for name, s in sent.items()],
                                    what="stage")
         for k, stage in enumerate(chosen, 1):
             folder = root / stage.name
@@ -411,7 +413,7 @@ def _reproduce(config: ReproduceConfig, root: Path, cluster=None) -> Path:
             print(f"[{k}/{len(chosen)}] {stage.name} (Figure {stage.figure}): {cmd}  (about "
                   f"{max(stage.estimate_s / 60, 0.1):.1f} min on 2 cores{', chunks on Ray' if cluster else ''})",
                   file=sys.stderr, flush=True)
-            record(stage, run_stage(stage, root, config.progress, config.ray))
+            record(stage, run_stage(stage, root, config.progress, run_command, config.ray))
         if batch is not None:
             def done(name: str, res: dict[str, Any]) -> None:
                 _write_stage_folder(root / name, res["files"])
@@ -501,7 +503,7 @@ def collect(root: Path, todo: list[Stage], state: dict[str, Any]) -> list[dict[s
 def _machine() -> str:
     import os  # noqa: PLC0415
 
-    from ..bench import cpu_model  # noqa: PLC0415
+    from ..run_folders import cpu_model  # noqa: PLC0415
 
     return f"{cpu_model()}, {os.cpu_count()} cores"
 

@@ -17,7 +17,7 @@ run folder holds:
   ``contact_lateral`` / ``contact_vertical`` (P, n, B) [N] interval means; per snake
   ``lift``, ``phase``, ``finite``, ``fail_time``;
 * ``bodies.npz`` with ``--record-bodies HZ``: every snake's nodes at HZ frames per second
-  (:mod:`snakenav.viewer.record`), for ``snakenav view`` and ``snakenav video``;
+  (:mod:`snakenav.rl.recording`), for ``snakenav view`` and ``snakenav video``;
 * ``summary.csv``: one row per snake (displacement of the centre of mass, heading change,
   finite flag, failure);
 * ``top_view.png`` (over the court's regions or the terrain's elevation when given) and
@@ -133,7 +133,7 @@ class SimulateConfig:
             raise ValueError(f"penetration_limit must be > 0 m (inf: never flag), got {self.penetration_limit!r}")
         if not isinstance(self.snapshots, int) or self.snapshots < 1:
             raise ValueError(f"snapshots must be an int >= 1, got {self.snapshots!r}")
-        from ..viewer.record import check_record_rate  # noqa: PLC0415
+        from ..rl.recording import check_record_rate  # noqa: PLC0415
 
         check_record_rate(self.record_bodies, self.snake)
 
@@ -208,7 +208,7 @@ def run_simulate(config: SimulateConfig) -> Path:
     from ..rod.model import Control, build_model, heading_of, init_state  # noqa: PLC0415
     from ..run_folders import (InputError, create_run_folder, out_path, finish_run, run_started,  # noqa: PLC0415
                          write_config, write_csv, write_npz)
-    from ..viewer.record import BodyRecorder, advance_recorded, size_note  # noqa: PLC0415
+    from ..rl.recording import BodyRecorder, advance_recorded, size_note  # noqa: PLC0415
 
     spec = config.snake
     B = config.batch

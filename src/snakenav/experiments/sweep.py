@@ -18,7 +18,7 @@ with error bars for both frictions, and a row of COM-track insets per friction c
 Phi) and ``calibration.json`` (:mod:`snakenav.calibration`: H_s, H_r, H_i, phase remaps),
 written when both the anisotropic and the isotropic ground were swept.  ``--record-bodies HZ``
 adds ``bodies.npz`` (every snake's nodes at HZ frames per second, in the rows' order, for
-``snakenav view``; :mod:`snakenav.viewer.record`).
+``snakenav view``; :mod:`snakenav.rl.recording`).
 
 With ``--ray [ADDRESS]`` each ground's phases run as Ray tasks (split into as many parts as
 the cluster runs at once, one part per ground with ``--record-bodies``; :mod:`snakenav.cluster`):
@@ -99,7 +99,7 @@ class SweepConfig:
             # the filter's oscillators run at 2 pi / its period; the sweep's signals repeat with T
             raise ValueError(f"the FPF period {self.sensing.period:g} s differs from the gait period "
                              f"T = {T:g} s: give both --period and --fpf-period")
-        from ..viewer.record import check_record_rate  # noqa: PLC0415
+        from ..rl.recording import check_record_rate  # noqa: PLC0415
 
         check_record_rate(self.record_bodies, self.snake)
 
@@ -132,7 +132,7 @@ def sweep_friction(config: SweepConfig, friction: str, bar=None, index: np.ndarr
     batch, and ``bar`` advances by the share's fraction of each period."""
     from ..config import FrictionMap  # noqa: PLC0415
     from ..rod.model import Control, Ground, build_model, heading_of, init_state  # noqa: PLC0415
-    from ..viewer.record import BodyRecorder, advance_recorded  # noqa: PLC0415
+    from ..rl.recording import BodyRecorder, advance_recorded  # noqa: PLC0415
 
     phase = config.phase_values() if index is None else config.phase_values()[np.asarray(index)]
     K = phase.size
@@ -291,7 +291,7 @@ def _run_sweep(config: SweepConfig, cluster=None) -> Path:
     (folder / PIECES).mkdir(exist_ok=True)
     t0 = _time.perf_counter()
     if config.record_bodies:
-        from ..viewer.record import size_note  # noqa: PLC0415
+        from ..rl.recording import size_note  # noqa: PLC0415
 
         print(size_note("sweep", config.record_bodies, config.time, config.snake.n_elem + 1,
                         config.phases * len(config.frictions)), file=sys.stderr)
@@ -324,7 +324,7 @@ def _run_sweep(config: SweepConfig, cluster=None) -> Path:
     write_npz(folder, TRACKS, phase=config.phase_values(), frictions=np.array(config.frictions),
               **{f"{f}_{k}": results[f][k] for f in results for k in ("H", "heading", "com", "finite")})
     if config.record_bodies:
-        from ..viewer.record import save_sweep_bodies  # noqa: PLC0415
+        from ..rl.recording import save_sweep_bodies  # noqa: PLC0415
 
         save_sweep_bodies(folder, config, [results[f]["bodies"] for f in config.frictions])
     cal = None

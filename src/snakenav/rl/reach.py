@@ -19,7 +19,7 @@ including every run's actions); ``heatmap.png`` (d_e over the grid, like Figure 
 run, like Figure 2d) and ``trajectories.png`` (example head tracks, like Figure 2e).  With
 ``--record-bodies HZ`` it also holds ``bodies.npz``, the whole bodies of the example targets
 (or ``--record-targets``) at HZ frames per second for ``snakenav view`` and ``snakenav video``
-(:mod:`snakenav.viewer.record`: replayed from the recorded actions after the run; adding it to
+(:mod:`snakenav.rl.recording`: replayed from the recorded actions after the run; adding it to
 a finished run folder only replays).
 
 With ``--ray [ADDRESS]`` the chunks run as Ray tasks on a cluster (:mod:`snakenav.cluster`,
@@ -124,7 +124,7 @@ class ReachConfig:
     ray: RaySpec = field(default_factory=RaySpec)
 
     def __post_init__(self) -> None:
-        from ..viewer.record import check_record_rate  # noqa: PLC0415
+        from .recording import check_record_rate  # noqa: PLC0415
 
         check_record_rate(self.record_bodies, self.snake)
         if not isinstance(self.record_targets, tuple) or not all(
@@ -445,7 +445,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     wall = float(sum(float(p["wall_s"]) for p in parts))  # compute time of every chunk, resumed or not
     folder = _write_results(folder, config, task, targets, parts, wall, resume)
     if config.record_bodies:
-        from ..viewer.record import record_reach_bodies  # noqa: PLC0415
+        from .recording import record_reach_bodies  # noqa: PLC0415
 
         record_reach_bodies(folder, config, task, targets, examples)
     failed = np.concatenate([np.asarray(p["failed"], bool) for p in parts]) if parts else np.zeros(0, bool)

@@ -20,7 +20,7 @@ import shlex
 from pathlib import Path
 from typing import Any
 
-from ..bench import cpu_model
+from ..run_folders import cpu_model
 from .policies import ACTION_MODES, check_actions, default_actions, load_trained, policy_folder
 from .policy_format import read_policy, write_policy
 from .train import FINAL_MODEL, segment_totals

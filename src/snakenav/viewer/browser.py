@@ -2,7 +2,7 @@
 viewer's state back, collect the page's errors, take screenshots.
 
 Used by the browser tests (``tests/test_viewer_browser.py``) and by
-``python -m snakenav.viewer.screenshots`` (the README's pictures), so that what the docs show is
+``python scripts/viewer_screenshots.py`` (the README's pictures), so that what the docs show is
 what the test checked.  Needs a Chromium binary (:func:`find_chromium`: ``$SNAKENAV_CHROMIUM``
 or ``chromium``/``chromium-browser``/``google-chrome`` on the PATH) and the ``websocket-client``
 package.  WebGL runs on SwiftShader (software), so no GPU is needed.

@@ -1,6 +1,6 @@
 """What the viewer and the videos show, read from a run folder: one :class:`Scene`.
 
-A scene is the recorded bodies over time (``bodies.npz``, :mod:`snakenav.viewer.record`), the
+A scene is the recorded bodies over time (``bodies.npz``, :mod:`snakenav.rl.recording`), the
 ground under them as a raster (the friction map's materials, or a mesh terrain's elevation and
 materials, from the same compiled lookups the engine uses), the targets and the success radius
 of a reachability test, and per snake a label, a colour and how its run ended.
@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..run_folders import CONFIG_NAME, InputError, read_config
-from .record import BODIES
+from ..rl.recording import BODIES
 
 __all__ = ["Scene", "GroundRaster", "load_scene", "snake_hex_colours", "material_hex_colours", "RUN_KINDS"]
 

@@ -179,7 +179,7 @@ def replay_reach(task, snake, targets: np.ndarray, seeds: np.ndarray, actions: n
     records them (actions NaN after an episode ended).
     Returns (recorder, end_time (S,) [s], com_track (S, steps*K+1, 2) [m]).
     """
-    from ..rl.task import REGIMES, NavigationCore  # noqa: PLC0415
+    from .task import REGIMES, NavigationCore  # noqa: PLC0415
     from ..rod.model import Control  # noqa: PLC0415
 
     S = targets.shape[1]

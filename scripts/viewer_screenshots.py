@@ -1,6 +1,6 @@
 """The README's viewer pictures and the page budget, made by the browser test's code path.
 
-    python -m snakenav.viewer.screenshots --out docs/img
+    python scripts/viewer_screenshots.py --out docs/img
 
 runs two small simulations into a temporary folder (or ``--runs DIR``), writes their
 ``view.html`` with ``snakenav view`` and opens each in headless Chromium through
@@ -26,7 +26,7 @@ from pathlib import Path
 
 
 def make_runs(root: Path) -> dict[str, Path]:
-    from ..cli import main  # noqa: PLC0415
+    from snakenav.cli import main  # noqa: PLC0415
 
     court = root / "court-I"
     main(["simulate", "--court", "court-I", "--tail", "1.5", "-0.6", "--lift", "1", "--phase", "0.2", "0.45", "0.7",
@@ -42,9 +42,9 @@ def make_runs(root: Path) -> dict[str, Path]:
 
 
 def main(argv=None) -> int:
-    from .browser import HeadlessChromium, inspect_view  # noqa: PLC0415
+    from snakenav.viewer.browser import HeadlessChromium, inspect_view  # noqa: PLC0415
 
-    ap = argparse.ArgumentParser(prog="python -m snakenav.viewer.screenshots", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python scripts/viewer_screenshots.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="docs/img", help="folder of the PNGs (default: docs/img)")
     ap.add_argument("--runs", default=None, help="folder of the runs (default: a temporary one)")
     ap.add_argument("--width", type=int, default=1200)
