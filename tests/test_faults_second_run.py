@@ -81,7 +81,7 @@ ALLOWED = {
     ("experiments/sensing_check.py", "calibrate_closed_loop", ".save()"): "Calibration.save: atomic_write_text",
     ("experiments/sweep.py", "_run_sweep", ".save()"): "Calibration.save: atomic_write_text",
     ("experiments/simulate.py", "run_simulate", ".save()"): "BodyRecorder.save: run_folders.write_npz",
-    ("viewer/record.py", "record_reach_bodies", ".save()"): "BodyRecorder.save: run_folders.write_npz",
+    ("rl/recording.py", "record_reach_bodies", ".save()"): "BodyRecorder.save: run_folders.write_npz",
 }
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from snakenav.cli import main
-from snakenav.viewer.record import BODIES
+from snakenav.rl.recording import BODIES
 
 ARGS = ["reach", "--policy", "steer", "--grid", "3", "--time", "4", "--no-progress"]
 

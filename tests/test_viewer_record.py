@@ -8,7 +8,7 @@ import pytest
 
 from snakenav import cli
 from snakenav.config import SnakeSpec
-from snakenav.viewer.record import BODIES, check_record_rate, estimate_bytes, frames_per_interval
+from snakenav.rl.recording import BODIES, check_record_rate, estimate_bytes, frames_per_interval
 
 TINY = ["--n-elem", "16", "--dt", "2.5e-4", "--no-progress"]
 
