@@ -13,8 +13,6 @@ the heat map and example tracks) that ``snakenav view`` can show.
 Writes the run folder --out (default example-out/reach) and prints the success rate.
 """
 
-from __future__ import annotations
-
 import argparse
 import csv
 import json

@@ -3,10 +3,11 @@
 Random bumps 2 cm (about 2 R) high, on anisotropic ground with a sandy (isotropic) strip, are
 triangulated (two triangles and one friction class per grid cell) and indexed in the contact
 grid the engine queries; two snakes (lift A = 0 and 1) crawl over them.  The mesh is also written
-as an OBJ, which ``snakenav simulate --terrain terrain.obj`` and ``sn.load_mesh`` read.
+as an OBJ, which ``snakenav simulate --terrain terrain.obj`` and ``sn.load_mesh`` read.  A snake
+that crawls off the mesh is flagged (finite False): give a longer --time a larger --size.
 
-    python examples/heightmap_terrain.py              # 3 m x 3 m at 1 cm, 15 s
-    python examples/heightmap_terrain.py --tiny       # 1.6 m x 1.6 m, 3 s (or SNAKENAV_EXAMPLE_TINY=1)
+    python examples/heightmap_terrain.py              # 5 m x 5 m at 1 cm, 10 s
+    python examples/heightmap_terrain.py --tiny       # 2 m x 2 m, 3 s (or SNAKENAV_EXAMPLE_TINY=1)
 
 Writes into --out (default example-out/terrain): ``terrain.obj`` (+ ``.mtl``), ``terrain.png``
 (elevation, the strip's edges, tracks and final bodies) and ``tracks.npz`` (``com`` (K, 3, 2) [m]).
@@ -29,14 +30,14 @@ STRIP = (0.15, 0.45)  # x range [m] of the sandy strip
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--size", type=float, default=3.0, help="side of the square terrain [m]")
-    ap.add_argument("--time", type=int, default=15, help="simulated time [s] (whole periods)")
+    ap.add_argument("--size", type=float, default=5.0, help="side of the square terrain [m]")
+    ap.add_argument("--time", type=int, default=10, help="simulated time [s] (whole periods)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the bumps")
     ap.add_argument("--out", default="example-out/terrain", help="output folder")
     ap.add_argument("--tiny", action="store_true", default=os.environ.get("SNAKENAV_EXAMPLE_TINY") == "1",
-                    help="a few seconds' run: a 1.6 m terrain, 3 s")
+                    help="a few seconds' run: a 2 m terrain, 3 s")
     args = ap.parse_args(argv)
-    size, periods = (1.6, 3) if args.tiny else (args.size, args.time)
+    size, periods = (2.0, 3) if args.tiny else (args.size, args.time)
     (out := Path(args.out)).mkdir(parents=True, exist_ok=True)
 
     xs = -size / 2 + DX * np.arange(round(size / DX) + 1)
@@ -55,7 +56,7 @@ def main(argv=None) -> int:
     print(f"terrain: {mesh.n_faces} triangles, classes {mesh.class_names}, {grid.nx} x {grid.ny} cells")
 
     lift = np.array([0.0, 1.0])
-    state = sn.init_state(model, batch=2, tail=(-0.7, 0.0))  # straight along +x, resting on the surface
+    state = sn.init_state(model, batch=2, tail=(-0.6, 0.0))  # straight along +x, resting on the surface
     com, off = [], 0
     for _ in range(periods):
         state, step = sn.advance(model, state, sn.Control(lift=lift, phase=np.full(2, 0.3)))

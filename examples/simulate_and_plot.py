@@ -52,7 +52,8 @@ def plot(com, bodies, phases, spec, path: Path) -> None:
             alpha = 0.25 + 0.75 * (k + 1) / len(bodies)
             ax.plot(bodies[k, 0, :, b] / L, bodies[k, 1, :, b] / L, color=line.get_color(), lw=3, alpha=alpha)
         ax.plot(bodies[-1, 0, -1, b] / L, bodies[-1, 1, -1, b] / L, "o", color=line.get_color())  # the head
-    ax.set(xlabel="x [L]", ylabel="y [L]", aspect="equal",
+    ax.set_aspect("equal", adjustable="datalim")  # lengths true to scale, the axes box kept
+    ax.set(xlabel="x [L]", ylabel="y [L]",
            title=f"{len(phases)} snakes, A = 1, {len(bodies) * spec.period:g} s: bodies and centre-of-mass tracks")
     ax.legend()
     fig.savefig(path, dpi=120, bbox_inches="tight")

@@ -4,17 +4,16 @@ snakenav's policy format and load it back as a controller.
 ``SnakeVecEnv`` is a native SB3 ``VecEnv``: its N snakes advance in one engine call per step
 (one step = one gait period), each reaching for a random target.  The trained model is saved
 with its metadata (the training task, the snake and its sensing) as a code-free policy zip, the
-file ``snakenav reach --policy FILE`` and ``load_controller`` take.
+file ``snakenav reach --policy FILE`` and ``load_controller`` take.  16 384 steps only start the
+learning; the shipped policies had 196 608 with ``snakenav train``'s settings (docs/learning.md).
 
-    python examples/train_sb3.py                         # 16 snakes, 16 384 steps (minutes)
-    python examples/train_sb3.py --friction isotropic --steps 65536
+    python examples/train_sb3.py                         # 16 snakes, 16 384 steps: about 3 min
+    python examples/train_sb3.py --envs 64 --n-steps 64 --steps 196608   # the shipped policies' budget
     python examples/train_sb3.py --tiny                  # 4 snakes, 64 steps (or SNAKENAV_EXAMPLE_TINY=1)
 
 Writes into --out (default example-out/train): ``policy.zip`` (snakenav's policy format) and
 ``train.json`` (steps; the last episodes' mean return and success share).
 """
-
-from __future__ import annotations
 
 import argparse
 import json

@@ -14,8 +14,6 @@ Writes the run folder --out (default example-out/viewer) with ``view.html`` insi
 status 2 (one line saying how to install it) when three.js is missing.
 """
 
-from __future__ import annotations
-
 import argparse
 import os
 import sys

@@ -71,7 +71,7 @@ def test_heightmap_terrain(tmp_path):
     assert_picture(out / "terrain.png")
     n_faces = int(re.search(r"terrain: (\d+) triangles", stdout).group(1))
     mesh = sn.load_mesh(out / "terrain.obj")  # what `snakenav simulate --terrain` reads
-    assert mesh.n_faces == n_faces == 2 * 160 * 160
+    assert mesh.n_faces == n_faces == 2 * 200 * 200  # 2 m at 1 cm
     assert set(mesh.class_names) == {"anisotropic", "isotropic"}
     assert np.ptp(mesh.vertices[:, 2]) > 0.01  # the bumps are there
     com = np.load(out / "tracks.npz")["com"]
@@ -128,3 +128,14 @@ def test_write_viewer(tmp_path):
     assert payload["snakes"] == 2 and payload["frames"] == 3 * 10 + 1  # 2 snakes, 3 s at 10 frames/s
     bodies = np.load(out / "bodies.npz")
     assert bodies["x"].shape[0] == payload["frames"] and np.all(np.isfinite(bodies["x"]))
+    from snakenav.viewer.browser import find_chromium
+
+    if find_chromium() is None:  # where Chromium is installed, the page draws both snakes without an error
+        return
+    pytest.importorskip("websocket")
+    from snakenav.viewer.browser import HeadlessChromium, inspect_view
+
+    with HeadlessChromium() as browser:
+        seen = inspect_view(browser, page)
+    assert seen["errors"] == [] and seen["n_snakes"] == seen["drawn"] == 2 and seen["frames"] == 31
+    assert seen["time_text"].startswith("t = 3.00 s")
