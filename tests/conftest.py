@@ -13,12 +13,21 @@ if not HAS_GPU_DEVICE:
     os.environ.setdefault("NUMBA_ENABLE_CUDASIM", "1")
 
 
+TESTS = Path(__file__).resolve().parent
+
+
 def pytest_collection_modifyitems(config, items):
     """Under pytest-xdist (``make test`` runs ``pytest -n 2 --dist loadgroup``) each test file runs
-    in one worker, so that its module fixtures are built once; both Ray files share one worker
-    (one Ray instance at a time on this machine)."""
+    in one worker, so that its module fixtures are built once; the files of ``tests/cluster/`` (Ray)
+    share one worker (one Ray instance at a time on this machine).  A file's group is its path
+    under ``tests/`` (``rl/test_rl_env.py``), so files of the same name in two folders never share
+    a group."""
     import pytest  # noqa: PLC0415
 
     for item in items:
-        name = Path(str(item.fspath)).name
-        item.add_marker(pytest.mark.xdist_group("ray" if name.startswith("test_ray_") else name))
+        path = Path(item.path).resolve()
+        try:
+            rel = path.relative_to(TESTS).as_posix()
+        except ValueError:  # a test file outside tests/ (pytest given a path elsewhere)
+            rel = path.as_posix()
+        item.add_marker(pytest.mark.xdist_group("ray" if rel.startswith("cluster/") else rel))

@@ -14,7 +14,7 @@ import pytest
 from snakenav.viewer import html as vhtml
 from _viewer_data import synthetic_scene
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_pinned_three_version_is_the_makefiles():

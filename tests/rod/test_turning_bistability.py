@@ -1,6 +1,6 @@
 """The jump of the anisotropic turning curve near Phi = 0.755 is a bistable gait (docs/sensing.md).
 
-Slow (about a minute): ``pytest -m slow tests/test_turning_bistability.py``.
+Slow (about a minute): ``pytest -m slow tests/rod/test_turning_bistability.py``.
 """
 
 from __future__ import annotations

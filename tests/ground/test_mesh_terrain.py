@@ -27,7 +27,7 @@ from snakenav.ground.mesh import (
 
 R = 0.009
 L = 0.8
-MARS = Path(__file__).resolve().parents[1].parent / "shared" / "terrains" / "mars-spirit-navcam.obj"
+MARS = Path(__file__).resolve().parents[3] / "shared" / "terrains" / "mars-spirit-navcam.obj"
 
 
 def grid_mesh(n=12, h=0.02, seed=0, amp=0.01, jitter=0.3, classes=False):

@@ -19,7 +19,7 @@ import pytest
 try:
     from snakenav import sensing
 except ImportError:  # package not installed: run from the source tree
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "src"))
     from snakenav import sensing
 
 from snakenav.sensing import (

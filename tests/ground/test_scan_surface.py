@@ -15,7 +15,7 @@ from snakenav.ground.scan import harmonic_fill, top_surface
 from snakenav.ground.terrain import surface_heights
 from snakenav.rod.model import Control, Ground, advance, build_model, init_state
 
-MARS = Path(__file__).resolve().parents[1].parent / "shared" / "terrains" / "mars-spirit-navcam.obj"
+MARS = Path(__file__).resolve().parents[3] / "shared" / "terrains" / "mars-spirit-navcam.obj"
 R = SnakeSpec().radius
 
 

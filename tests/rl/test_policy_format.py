@@ -25,8 +25,8 @@ from snakenav.rl.policies import PolicyError, load_controller, load_trained, shi
 from snakenav.rl.policy_format import (CARD_NAME, WEIGHTS_NAME, check_card, read_policy,  # noqa: E402
                                        write_policy)
 
-ROOT = Path(__file__).resolve().parent.parent
-SB3_ZIPS = Path(__file__).resolve().parent / "data" / "sb3-policies"
+ROOT = Path(__file__).resolve().parents[2]
+SB3_ZIPS = Path(__file__).resolve().parents[1] / "data" / "sb3-policies"
 SHIPPED = ("anisotropic", "isotropic", "court-I", "court-II", "court-III", "court-IV")
 
 
