@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 # three.js for `snakenav view`, from the npm registry into a git-ignored folder (never committed);
-# the same version as snakenav.viewer.html.THREE_VERSION (tests/test_viewer_html.py checks it)
+# the same version as snakenav.viewer.html.THREE_VERSION (tests/viewer/test_viewer_html.py checks it)
 THREE_VERSION := 0.183.2
 THREE := .viewer-deps/node_modules/three/package.json
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # GPU checks of the CUDA backend, in one go (under 5 minutes on one H100):
-#   1. the CUDA driver against the CPU driver on the GPU (tests/test_cuda_driver.py, no simulator);
+#   1. the CUDA driver against the CPU driver on the GPU (tests/rod/test_cuda_driver.py, no simulator);
 #   2. rod-steps/s of `snakenav bench --backend cuda` at B = 1 024, 4 096 and 16 384, and of the
 #      CPU driver at B = 64 in the same run (the ratio is the figure to quote);
 #   3. PPO env-steps/s on the CUDA backend (benchmarks/rl_throughput.py) at B = 1 024 and 4 096.
@@ -16,7 +16,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader ||
 "$PY" -c "from numba import cuda; assert cuda.is_available(), 'no CUDA device'; print(cuda.get_current_device().name)"
 
 echo "== 1. agreement tests on the GPU"
-"$PY" -m pytest tests/test_cuda_driver.py -q -p no:cacheprovider 2>&1 | tail -n 3
+"$PY" -m pytest tests/rod/test_cuda_driver.py -q -p no:cacheprovider 2>&1 | tail -n 3
 
 echo "== 2. engine throughput"
 : > "$OUT/gpu-bench.jsonl"

@@ -4,7 +4,7 @@
 
 runs two small simulations into a temporary folder (or ``--runs DIR``), writes their
 ``view.html`` with ``snakenav view`` and opens each in headless Chromium through
-:func:`snakenav.viewer.browser.inspect_view` (the helper ``tests/test_viewer_browser.py``
+:func:`snakenav.viewer.browser.inspect_view` (the helper ``tests/viewer/test_viewer_browser.py``
 checks pages with), scrubbed to the last frame:
 
 * ``viewer-court-I.png``: 3 snakes (A = 1, Phi = 0.2, 0.45, 0.7), 20 s at 20 frames/s, on

@@ -186,7 +186,7 @@ def format_table(result: dict) -> str:
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
-# ---- the CPU driver's operator sweeps one at a time (benchmarks/sweep_costs.py, tests/test_engine_simd.py)
+# ---- the CPU driver's operator sweeps one at a time (benchmarks/sweep_costs.py, tests/rod/test_engine_simd.py)
 SWEEPS = ("_drift", "_sweep_internal", "_sweep_bend", "_sweep_muscles", "_sweep_node_forces", "_sweep_uniform_plane",
           "_sweep_contact", "_sweep_kick")
 

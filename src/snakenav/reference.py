@@ -27,7 +27,7 @@ the engine clamps the whole normal force at N >= 0 and scales friction by that N
 default ``friction_law="total"``), or, with ``Ground(friction_law="cancellation")`` (``simulate
 --friction-law cancellation``), by the force-cancellation part as PyElastica does.  The two
 laws agree whenever the penalty and damping terms are small against the weight, which is the
-regime of a snake lying on flat ground (see tests/test_pyelastica_reference.py).
+regime of a snake lying on flat ground (see tests/reference/test_pyelastica_reference.py).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ The engine samples only the centre of mass inside a control interval.  To record
 at ``hz`` frames per second, :func:`advance_recorded` splits one interval into sub-intervals of
 1/hz and calls :func:`snakenav.rod.model.advance` once per sub-interval: the state (positions,
 velocities, directors, time, sensors) is carried over exactly, so the motion is bit for bit the
-one of a single call (``tests/test_viewer_record.py`` checks it); the interval outputs
+one of a single call (``tests/rl/test_recording.py`` checks it); the interval outputs
 (centre-of-mass track, contact means, H) are merged back into one
 :class:`~snakenav.rod.model.StepOutput`.
 

@@ -1,7 +1,7 @@
 """Headless Chromium driven over the Chrome DevTools protocol: open a ``view.html``, read the
 viewer's state back, collect the page's errors, take screenshots.
 
-Used by the browser tests (``tests/test_viewer_browser.py``) and by
+Used by the browser tests (``tests/viewer/test_viewer_browser.py``) and by
 ``python scripts/viewer_screenshots.py`` (the README's pictures), so that what the docs show is
 what the test checked.  Needs a Chromium binary (:func:`find_chromium`: ``$SNAKENAV_CHROMIUM``
 or ``chromium``/``chromium-browser``/``google-chrome`` on the PATH) and the ``websocket-client``

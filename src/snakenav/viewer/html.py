@@ -13,7 +13,7 @@ control, ``examples/jsm/controls/OrbitControls.js``, imports ``three``).  Each m
 inlined in a ``<script type="text/plain">`` with its import specifiers replaced by placeholders;
 a small classic script turns them into blob URLs in dependency order and imports the viewer's
 own module (:file:`viewer.js`).  This works from ``file://`` pages (no import map, no server)
-and is checked in a real browser by ``tests/test_viewer_browser.py``.
+and is checked in a real browser by ``tests/viewer/test_viewer_browser.py``.
 """
 
 from __future__ import annotations
