@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from snakenav import run_folders
-from snakenav.rl.train import FINAL_MODEL
+from snakenav.rl.checkpoint_files import FINAL_MODEL
 
 KILLS = int(os.environ.get("SNAKENAV_FAULTS", "2"))
 TALLY: dict[str, int] = {}

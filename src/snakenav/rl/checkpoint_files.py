@@ -31,6 +31,11 @@ import numpy as np
 
 from .policy_format import card_from_sb3, library_versions
 
+# a training run folder's files (snakenav.rl.train)
+CHECKPOINTS = "checkpoints"  # checkpoints/step-N/, one folder per checkpoint
+LATEST = "latest"  # checkpoints/latest: the newest complete one's name
+FINAL_MODEL = "policy.zip"  # the trained policy, in snakenav's policy format
+LEGACY_FINAL_MODEL = "model.zip"  # the SB3 zip of earlier versions (snakenav policy import converts it)
 FORMAT = "snakenav-checkpoint"
 FORMAT_VERSION = 1
 POLICY = "policy.safetensors"

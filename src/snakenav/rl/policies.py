@@ -31,6 +31,7 @@ import numpy as np
 from ..control import Controller as BatchController
 from ..control import Decision, Sensed, action_normals
 from . import checkpoint_files
+from .checkpoint_files import FINAL_MODEL, LEGACY_FINAL_MODEL
 from .policy_format import LoadedPolicy, PolicyError, is_sb3_zip, read_policy
 from .task import ACTION_LAYOUT, OBS_LAYOUT, OBS_VERSION, REGIMES, TaskSpec
 
@@ -336,7 +337,6 @@ def resolve_policy_path(name_or_file: str) -> Path:
     """The policy behind a shipped policy name, a policy file or folder, or a training run
     folder (its ``policy.zip``); PolicyError names what is missing."""
     from .policy_format import CARD_NAME  # noqa: PLC0415
-    from .train import FINAL_MODEL, LEGACY_FINAL_MODEL  # noqa: PLC0415
 
     path = Path(name_or_file)
     if path.is_dir():

@@ -21,9 +21,26 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .checkpoint_files import CKPT_JSON, LEGACY_FILES, is_legacy, write_checkpoint_files
-from .policy_format import (PolicyError, activation_class, card_from_sb3, is_sb3_zip, library_versions, spaces,
-                            state_dict, weights_digest, write_policy)
+from .checkpoint_files import (
+    CHECKPOINTS,
+    CKPT_JSON,
+    FINAL_MODEL,
+    LEGACY_FILES,
+    LEGACY_FINAL_MODEL,
+    is_legacy,
+    write_checkpoint_files,
+)
+from .policy_format import (
+    PolicyError,
+    activation_class,
+    card_from_sb3,
+    is_sb3_zip,
+    library_versions,
+    spaces,
+    state_dict,
+    weights_digest,
+    write_policy,
+)
 
 TRUST_WARNING = ("snakenav policy import: loading a Stable-Baselines3 zip (a pickle) can run code it carries; "
                  "continuing because --trust was given")
@@ -100,7 +117,6 @@ def convert_checkpoint(ckpt: Path) -> None:
 def import_run(folder: str | Path, trust: bool = False) -> list[str]:
     """Convert a training run folder of the pickle format in place; returns what was converted."""
     from ..run_folders import lock_run_folder, unlock_run_folder  # noqa: PLC0415
-    from .train import CHECKPOINTS, FINAL_MODEL, LEGACY_FINAL_MODEL  # noqa: PLC0415
 
     folder = Path(folder)
     _need_trust(trust, f"run folder {str(folder)!r}")

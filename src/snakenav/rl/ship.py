@@ -21,9 +21,10 @@ from pathlib import Path
 from typing import Any
 
 from ..run_folders import cpu_model
+from .checkpoint_files import FINAL_MODEL
 from .policies import ACTION_MODES, check_actions, default_actions, load_trained, policy_folder
 from .policy_format import read_policy, write_policy
-from .train import FINAL_MODEL, segment_totals
+from .train import segment_totals
 
 
 def _machine() -> str:

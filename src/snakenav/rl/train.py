@@ -45,15 +45,21 @@ import numpy as np
 from ..cluster import RaySpec
 from ..config import SnakeSpec
 from ..validation import check_int, check_range, opt
-from .checkpoint_files import (CKPT_JSON, CheckpointError, apply_checkpoint, is_legacy, legacy_refusal,
-                               read_checkpoint_files, write_checkpoint_files)
+from .checkpoint_files import (
+    CHECKPOINTS,
+    CKPT_JSON,
+    FINAL_MODEL,
+    LATEST,
+    CheckpointError,
+    apply_checkpoint,
+    is_legacy,
+    legacy_refusal,
+    read_checkpoint_files,
+    write_checkpoint_files,
+)
 from .policy_format import card_from_sb3, library_versions, write_policy
 from .task import TaskSpec
 
-CHECKPOINTS = "checkpoints"
-LATEST = "latest"
-FINAL_MODEL = "policy.zip"
-LEGACY_FINAL_MODEL = "model.zip"  # the SB3 zip of earlier versions (snakenav policy import converts it)
 PAPER_TOTAL_STEPS = 10_000_000
 
 
@@ -448,9 +454,8 @@ def save_final_policy(folder: Path, model) -> Path:
 def run_train(config: TrainConfig, argv=None) -> Path:
     """Train (or resume) and return the run folder; ``argv`` (the command line) is recorded."""
 
-    from ..run_folders import create_run_folder, out_path, run_started, write_config  # noqa: PLC0415
-
     from ..cluster import cluster_session  # noqa: PLC0415
+    from ..run_folders import create_run_folder, out_path, run_started, write_config  # noqa: PLC0415
 
     if config.resume:
         return resume_train(config.resume, total_steps=config.total_steps, progress=config.progress,
