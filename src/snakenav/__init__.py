@@ -24,6 +24,7 @@ import importlib
 from typing import Any
 
 from . import jit as _jit  # noqa: F401 -- first: its cache locator must see every compiled function
+from .run_folders import package_version
 
 __all__ = ["SnakeSpec", "FrictionMap", "FrictionClass", "Region", "FPFSpec", "court", "Ground", "RodModel",
            "RodState", "Control", "StepOutput", "build_model", "init_state", "advance", "load_mesh",
@@ -46,8 +47,6 @@ _WHERE = {
 
 def __getattr__(name: str) -> Any:
     if name == "__version__":
-        from .run_folders import package_version
-
         return package_version()
     where = _WHERE.get(name)
     if where is None:

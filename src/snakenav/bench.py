@@ -18,7 +18,16 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from .config import DEFAULT_DT, DEFAULT_N_ELEM, SnakeSpec
+import numba
+import numpy as np
+from numba import njit as numba_njit
+
+from .config import DEFAULT_DT, DEFAULT_N_ELEM, FrictionMap, SnakeSpec
+from .extras import require
+from .jit import FASTMATH, cuda_module, simulator_enabled
+from .reference import build_reference, pyelastica_version
+from .rod import engine
+from .rod.model import Control, Ground, advance, build_model, get_backend, init_state
 from .run_folders import cpu_model
 from .validation import opt
 
@@ -68,10 +77,7 @@ def bench_spec(n_elem: int, dt: float, sim_time: float) -> SnakeSpec:
 
 def _time_pyelastica(spec: SnakeSpec, friction, sim_time: float) -> dict[str, Any]:
     """Rod-steps/s of one PyElastica snake, after a warm-up that compiles its kernels."""
-    import numpy as np  # noqa: PLC0415
-    from elastica.timestepper.symplectic_steppers import PositionVerlet  # noqa: PLC0415
-
-    from .reference import build_reference, pyelastica_version  # noqa: PLC0415
+    PositionVerlet = require("elastica.timestepper.symplectic_steppers", "PositionVerlet")
 
     dt = np.float64(spec.dt)
     t0 = time.perf_counter()
@@ -104,13 +110,6 @@ def run_bench(snakes: int, n_elem: int, dt: float, sim_time: float, compare: str
     ``finite`` (snakes still finite); with ``compare="pyelastica"`` also
     ``pyelastica_rod_steps_per_s`` and ``ratio`` (ours / PyElastica's).
     """
-    import numba  # noqa: PLC0415
-    import numpy as np  # noqa: PLC0415
-
-    from .config import FrictionMap  # noqa: PLC0415
-    from .rod import engine  # noqa: PLC0415
-    from .rod.model import Control, Ground, advance, build_model, get_backend, init_state  # noqa: PLC0415
-
     BenchConfig(snakes=snakes, n_elem=n_elem, dt=dt, sim_time=sim_time, compare=compare)
     spec = bench_spec(n_elem, dt, sim_time)
     friction = FrictionMap.uniform("anisotropic")
@@ -137,8 +136,6 @@ def run_bench(snakes: int, n_elem: int, dt: float, sim_time: float, compare: str
     rod_steps = snakes * n_steps / wall
     backend = get_backend()
     if backend == "cuda":
-        from .jit import cuda_module, simulator_enabled  # noqa: PLC0415
-
         cuda = cuda_module()
         device = "numba CUDA simulator" if simulator_enabled() else cuda.get_current_device().name
         device = device.decode() if isinstance(device, bytes) else str(device)
@@ -196,11 +193,6 @@ def sweep_block(W: int, seed: int = 0, sim_time: float = 0.5):
     element sweeps of :mod:`snakenav.rod.engine` on one block of ``W`` snakes outside the driver:
     the state after ``sim_time`` s of lifted crawling on anisotropic ground at random phases,
     the workspaces random (contact normals up, gaps around the contact band)."""
-    import numpy as np  # noqa: PLC0415
-
-    from .config import FrictionMap  # noqa: PLC0415
-    from .rod.model import Control, Ground, advance, build_model, init_state  # noqa: PLC0415
-
     model = build_model(SnakeSpec(), Ground(FrictionMap.uniform("anisotropic")))
     rng = np.random.default_rng(seed)
     st = init_state(model, W, heading=rng.uniform(0.0, 2.0 * math.pi, W))
@@ -222,11 +214,6 @@ def scalar_sweep(name: str):
     """Sweep ``name`` (one of :data:`SWEEPS`) compiled from the same source as ordinary numba
     code, without :func:`snakenav.jit.sweep`'s noalias promise: LLVM keeps scalar whatever
     loop it cannot prove alias-free (the reference of the SIMD build)."""
-    from numba import njit as numba_njit  # noqa: PLC0415
-
-    from .rod import engine  # noqa: PLC0415
-    from .jit import FASTMATH  # noqa: PLC0415
-
     if name not in SWEEPS:
         raise ValueError(f"unknown sweep {name!r}; one of {', '.join(SWEEPS)}")
     return numba_njit(fastmath=set(FASTMATH), error_model="numpy")(getattr(engine, name).py_func)

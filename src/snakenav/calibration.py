@@ -32,10 +32,13 @@ import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass, field, is_dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+
+from .run_folders import atomic_write_text
 
 CALIBRATION_NAME = "calibration.json"
 FORMAT = "snakenav-calibration"
@@ -186,8 +189,6 @@ class Calibration:
                    thresholds=dict(parts["thresholds"] or {}), **H)
 
     def save(self, path: str | Path) -> Path:
-        from .run_folders import atomic_write_text  # noqa: PLC0415
-
         return atomic_write_text(Path(path), json.dumps(self.to_dict(), indent=2) + "\n")
 
     def check(self, snake: Any = None, sensing: Any = None, source: str = "calibration") -> None:
@@ -214,8 +215,6 @@ def load_calibration(path: str | Path | None = None, snake: Any = None, sensing:
     been made for them, else :class:`CalibrationError` says which spec differs.
     """
     if path is None:
-        from importlib.resources import files  # noqa: PLC0415
-
         res = files("snakenav").joinpath("data").joinpath(CALIBRATION_NAME)
         source = f"the shipped default calibration ({res})"
         try:

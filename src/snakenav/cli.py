@@ -5,8 +5,16 @@ from __future__ import annotations
 
 import sys
 
-from .commands import (ENGINE_COMMANDS, RESUME_HINTS, SUBCOMMANDS, Subcommand, add_config_options, build_parser,
-                       config_from_options, main)
+from .commands import (
+    ENGINE_COMMANDS,
+    RESUME_HINTS,
+    SUBCOMMANDS,
+    Subcommand,
+    add_config_options,
+    build_parser,
+    config_from_options,
+    main,
+)
 
 __all__ = ["main", "build_parser", "config_from_options", "add_config_options", "SUBCOMMANDS", "ENGINE_COMMANDS",
            "RESUME_HINTS", "Subcommand"]

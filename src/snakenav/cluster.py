@@ -16,6 +16,7 @@ optional extra ``pip install -e '.[ray]'``.  docs/cluster.md shows how to start 
 
 from __future__ import annotations
 
+import logging
 import re
 import socket
 import sys
@@ -24,6 +25,9 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Iterable, Iterator
 
+import numba
+
+from .extras import require
 from .run_folders import InputError
 from .validation import opt
 
@@ -78,7 +82,7 @@ class RaySpec:
 def import_ray():
     """The ``ray`` module, or ClusterError naming the install command when it is missing."""
     try:
-        import ray  # noqa: PLC0415
+        ray = require("ray")
     except ImportError as exc:
         raise ClusterError(f"--ray needs Ray, which is not installed ({exc}); install it with {RAY_INSTALL}") from None
     return ray
@@ -233,8 +237,6 @@ class _TaskBar:
 
 def _task_body(fn, shared: dict[str, Any], kwargs: dict[str, Any], board, key, cpus: int, units: float):
     """What one Ray task runs: ``fn`` with the engine on ``cpus`` threads; (result, done, lowered)."""
-    import numba  # noqa: PLC0415
-
     numba.set_num_threads(max(1, min(int(cpus), numba.config.NUMBA_NUM_THREADS)))
     bar = _TaskBar(board, key, units)
     result = fn(**shared, **kwargs, bar=bar)
@@ -259,8 +261,6 @@ def cluster_session(spec: RaySpec | None, command: str) -> Iterator[Cluster | No
     address = spec.address
     if address not in ("local", "auto"):
         _probe(address)
-    import logging  # noqa: PLC0415
-
     try:
         ray.init(address=address, include_dashboard=False, logging_level=logging.WARNING,
                  configure_logging=True)

@@ -11,6 +11,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+import numpy as np
+
 from .validation import check_range, check_real
 
 GRAVITY = 9.81  # m/s^2
@@ -220,8 +222,6 @@ class HeadRaiseSpec(_Spec):
         """(raise_torque [N m], raise_lateral = 1 - alpha, raise_vertical = 1 - the vertical wave's
         factor) at full activation, per interior node at arc lengths ``s_head`` (fractions of L
         from the head)."""
-        import numpy as np  # noqa: PLC0415
-
         s = np.asarray(s_head, dtype=np.float64)
         a = self.segment
         base = weight_per_length * (a * length) ** 2 / 2.0
@@ -255,8 +255,6 @@ class LiftAmplificationSpec(_Spec):
 
     def profiles(self, beta_v):
         """(extra envelope per unit zeta - 1, per-node cap) [N m] for the interior nodes."""
-        import numpy as np  # noqa: PLC0415
-
         b = np.asarray(beta_v, dtype=np.float64)
         extra = np.maximum(b, self.floor * b.mean())
         return extra, np.maximum(b, self.cap)

@@ -21,6 +21,8 @@ import os
 import types
 from pathlib import Path
 
+import numba
+
 
 def _numba_threads_problem() -> str | None:
     """Why ``$NUMBA_NUM_THREADS`` is unusable (not a whole number >= 1), or None.
@@ -60,8 +62,6 @@ def environment_problem() -> str | None:
     """Why snakenav cannot run with this process's numba settings, or None: a ``NUMBA_NUM_THREADS``
     that is not a whole number >= 1, or ``NUMBA_DISABLE_JIT`` (the engine needs numba's JIT: its
     compiled functions are composed as compiled objects)."""
-    import numba  # noqa: PLC0415
-
     if _THREADS_PROBLEM is not None:
         return _THREADS_PROBLEM
     if numba.config.DISABLE_JIT:

@@ -11,16 +11,20 @@ from typing import Sequence
 
 import numpy as np
 
+from .extras import require
+from .ground.courts import court_names, material_grid
+from .ground.mesh import SNAKE_RADIUS
+from .ground.rasters import classes_at, elevation_raster
 from .run_folders import save_figure
 
 MAX_LEGEND = 12  # more snakes than this: the legend lists the first ones and says how many more
 
 
 def _pyplot():
-    import matplotlib  # noqa: PLC0415  (lazy: importing snakenav must not touch matplotlib)
+    matplotlib = require("matplotlib")
 
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = require("matplotlib.pyplot")
 
     return plt
 
@@ -60,8 +64,8 @@ def draw_materials(ax, xs, ys, classes, names: Sequence[str], length: float, alp
 
     Returns legend handles (one patch per material present).
     """
-    from matplotlib.colors import ListedColormap  # noqa: PLC0415
-    from matplotlib.patches import Patch  # noqa: PLC0415
+    ListedColormap = require("matplotlib.colors", "ListedColormap")
+    Patch = require("matplotlib.patches", "Patch")
 
     colours = _material_colours(names)
     ext = (*np.divide(_edges(xs), length), *np.divide(_edges(ys), length))
@@ -274,7 +278,6 @@ def _draw_court_boundary(ax, task, L: float, extent) -> None:
     """The boundary between the court's (or the terrain's) materials (white dashed line) over
     ``extent`` [L], if any."""
     if getattr(task, "terrain", None) is not None:
-        from .ground.rasters import classes_at  # noqa: PLC0415
         try:
             mesh = task.ground().mesh
         except (OSError, ValueError):
@@ -293,8 +296,6 @@ def _draw_court_boundary(ax, task, L: float, extent) -> None:
         return
     if not getattr(fmap, "regions", None):
         return
-    from .ground.courts import material_grid  # noqa: PLC0415
-
     x = np.linspace(extent[0], extent[1], 400)
     y = np.linspace(extent[2], extent[3], 400)
     X, Y = np.meshgrid(x, y)
@@ -463,8 +464,6 @@ def plot_court_trace(path, task, L: float, data, labels, threshold: float, title
     hr = np.asarray(data["head_raise"]) if "head_raise" in files else np.zeros(active.size)
     gain = np.asarray(data["lift_gain"]) if "lift_gain" in files else np.ones(active.size)
     if mesh is not None:
-        from .ground.rasters import elevation_raster  # noqa: PLC0415
-        from .ground.mesh import SNAKE_RADIUS  # noqa: PLC0415
         pts = np.concatenate([com, tgt[:, None].T])
         lo = np.nanmin(pts, axis=0) - 1.0
         hi = np.nanmax(pts, axis=0) + 1.0
@@ -479,7 +478,6 @@ def plot_court_trace(path, task, L: float, data, labels, threshold: float, title
     try:
         if mesh is not None:
             raise ValueError("a terrain: no friction map")
-        from .ground.courts import material_grid  # noqa: PLC0415
         fmap = task.friction_map()
         x = np.linspace(-hw, hw, 300)
         X, Y = np.meshgrid(x, x)
@@ -557,8 +555,6 @@ def plot_court_compare(path, rows) -> Path:
     mix-match runs' range shaded."""
     plt = _pyplot()
     path = Path(path)
-    from .ground.courts import court_names  # noqa: PLC0415
-
     order = list(court_names())
     courts = sorted({r["court"] for r in rows}, key=lambda c: (order.index(c) if c in order else len(order), c))
     kinds = [k for k in ("switch", "fresh", "other") if any(r["kind"] == k for r in rows)]

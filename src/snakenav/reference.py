@@ -33,15 +33,18 @@ regime of a snake lying on flat ground (see tests/reference/test_pyelastica_refe
 from __future__ import annotations
 
 import math
+from importlib.metadata import PackageNotFoundError, version
 
 import numpy as np
 
 from .config import FrictionClass, SnakeSpec
+from .extras import require
+from .rod.model import bspline_envelope
 
 
 def _elastica():
     try:
-        import elastica  # noqa: PLC0415  (lazy on purpose)
+        elastica = require("elastica")
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError("the PyElastica reference needs pyelastica==1.0.0 "
                           "(pip install 'snakenav[test]')") from exc
@@ -52,8 +55,6 @@ def vertical_muscle_torques(spec: SnakeSpec, lift: float, lift_phase: float):
     """The PyElastica forcing of the engine's vertical wave (see the module docstring), for a
     rod of ``spec`` with activation {A, Phi} = {lift, lift_phase}."""
     ea = _elastica()
-    from .rod.model import bspline_envelope  # noqa: PLC0415
-
     n = spec.n_elem
     s_head = 1.0 - np.arange(1, n) / n
     beta = lift * bspline_envelope(spec.vertical_coeffs, s_head)
@@ -130,7 +131,7 @@ def run_reference(spec: SnakeSpec, friction: FrictionClass, duration: float, lat
     the node positions after each of ``samples`` equal sub-intervals, (samples, 3, n+1).
     """
     _elastica()
-    from elastica.timestepper.symplectic_steppers import PositionVerlet  # noqa: PLC0415
+    PositionVerlet = require("elastica.timestepper.symplectic_steppers", "PositionVerlet")
 
     sim, rod = build_reference(spec, friction, lateral, lateral_phase, lift, lift_phase)
     stepper = PositionVerlet()
@@ -150,7 +151,6 @@ def run_reference(spec: SnakeSpec, friction: FrictionClass, duration: float, lat
 
 
 def pyelastica_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version  # noqa: PLC0415
     try:
         return version("pyelastica")
     except PackageNotFoundError:  # pragma: no cover

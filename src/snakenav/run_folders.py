@@ -7,10 +7,10 @@ tables, figures).  Folders are never silently overwritten.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import fcntl
 import io
-import contextlib
 import json
 import math
 import os

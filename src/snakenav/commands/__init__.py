@@ -43,6 +43,12 @@ import types
 import typing
 from typing import Any, Sequence
 
+from .. import run_folders
+from ..jit import CudaUnavailableError, environment_problem
+from ..rod.model import set_backend
+from ..run_folders import package_version
+
+
 @dataclasses.dataclass(frozen=True)
 class Subcommand:
     """One entry of a command module's ``SUBCOMMANDS``: its config class, runner, help and description."""
@@ -240,8 +246,6 @@ def _add_common(p, engine: bool = False) -> None:
 
 
 def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentParser:
-    from ..run_folders import package_version  # noqa: PLC0415
-
     parser = _Parser(
         prog="snakenav", description="Batched Cosserat-rod snakes: simulate, benchmark, train, evaluate.")
     parser.add_argument("--version", action="version", version=f"snakenav {package_version()}")
@@ -296,13 +300,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ``--debug`` shows the traceback instead.  A run folder replaced with ``--overwrite`` whose
     new run fails before it started cleanly is put back.
     """
-    from .. import run_folders  # noqa: PLC0415
-
     argv = list(sys.argv[1:] if argv is None else argv)
     # build only the named subcommand's parser when it is known (faster start-up)
     named = next((a for a in argv if not a.startswith("-")), None)
-    from ..jit import environment_problem  # noqa: PLC0415
-
     problem = environment_problem()
     if problem is not None:
         prog = f"snakenav {named}" if named in SUBCOMMANDS else "snakenav"
@@ -320,13 +320,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if debug:
             raise
         sub.error(_one_line(exc))
-    from ..jit import CudaUnavailableError  # noqa: PLC0415
-
     try:
         backend = getattr(args, "_backend", None)
         if backend is not None:
-            from ..rod.model import set_backend  # noqa: PLC0415
-
             set_backend(backend)
         run_folders.take_failed_runs()
         module.run(config)

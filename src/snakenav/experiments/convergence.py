@@ -46,10 +46,13 @@ import subprocess
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from ..config import FrictionMap, SnakeSpec
+from ..extras import require
 from ..rod.model import Control, Ground, advance, build_model, heading_of, init_state
+from ..run_folders import atomic_write_text, save_figure
 
 N_ELEMS = (15, 20, 25, 30, 40, 50, 70)
 DTS = (5e-5, 1e-4, 2e-4, 2.5e-4, 4e-4)
@@ -284,8 +287,6 @@ def load_rows(path) -> list[dict]:
 
 
 def write_csv(rows: list[dict], path: Path) -> Path:
-    from ..run_folders import atomic_write_text  # noqa: PLC0415
-
     keys = list(rows[0].keys())
     f = io.StringIO(newline="")
     w = csv.DictWriter(f, fieldnames=keys)
@@ -297,10 +298,10 @@ def write_csv(rows: list[dict], path: Path) -> Path:
 
 
 def plot(rows: list[dict], refs: dict, path: Path, tol: float = TOL) -> Path:
-    import matplotlib  # noqa: PLC0415
+    matplotlib = require("matplotlib")
 
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = require("matplotlib.pyplot")
 
     panels = list(METRICS) + ["cost_s_per_sim_s_per_snake"]
     ncol = 4
@@ -343,8 +344,6 @@ def plot(rows: list[dict], refs: dict, path: Path, tol: float = TOL) -> Path:
                  f"mean over the last {ref['window']:g} s of {ref['sim_time']:g} s)", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    from ..run_folders import save_figure  # noqa: PLC0415
-
     save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
@@ -410,8 +409,6 @@ def write_outputs(rows: list[dict], out_dir: Path) -> dict:
     res = analyse(rows)
     write_csv(rows, out_dir / "convergence.csv")
     plot(rows, res["refs"], out_dir / "convergence.png")
-    from ..run_folders import atomic_write_text  # noqa: PLC0415
-
     atomic_write_text(out_dir / "tables.md", tables_md(rows, res))
     return res
 
@@ -425,8 +422,6 @@ def machine() -> dict:
                 model = line.split(":", 1)[1].strip()
     except (OSError, subprocess.SubprocessError):
         pass
-    import numba  # noqa: PLC0415
-
     return {"cpu": model, "cores": os.cpu_count(), "numba_threads": numba.get_num_threads()}
 
 
@@ -461,8 +456,6 @@ def run_convergence(n_elems=N_ELEMS, dts=DTS, sim_time: float = 15.0, out_dir="d
         "study_cpu_s": time.process_time() - cpu_start,
         "machine": machine(),
     }
-    from ..run_folders import atomic_write_text  # noqa: PLC0415
-
     atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2))
     return {"rows": rows, **summary}
 

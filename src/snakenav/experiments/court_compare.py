@@ -17,6 +17,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..plots import plot_court_compare
+from ..rl.policies import PolicyError, load_controller
+from ..run_folders import InputError, atomic_write_text, check_out_path
 from ..validation import opt
 
 
@@ -35,8 +38,6 @@ class CourtCompareConfig:
 
 def classify(folder: Path) -> dict[str, Any]:
     """One reach run: its court, its controller's kind (switch, fresh, mix-match, other), success."""
-    from ..run_folders import InputError  # noqa: PLC0415
-
     try:
         summary = json.loads((folder / "summary.json").read_text())
         cfg = json.loads((folder / "config.json").read_text())
@@ -50,7 +51,6 @@ def classify(folder: Path) -> dict[str, Any]:
     if policy == "switch" or policy.startswith("switch:"):
         kind = "switch"
     else:
-        from ..rl.policies import PolicyError, load_controller  # noqa: PLC0415
         try:
             trained_on = load_controller(policy).meta.get("task", {}).get("friction")
         except (PolicyError, ValueError):
@@ -63,9 +63,6 @@ def classify(folder: Path) -> dict[str, Any]:
 
 
 def court_compare(config: CourtCompareConfig) -> Path:
-    from ..plots import plot_court_compare  # noqa: PLC0415
-    from ..run_folders import InputError, check_out_path  # noqa: PLC0415
-
     if not config.runs:
         raise InputError("give at least one reach run folder")
     rows = [classify(Path(r)) for r in config.runs]
@@ -73,8 +70,6 @@ def court_compare(config: CourtCompareConfig) -> Path:
     if out.suffix.lower() != ".png":
         raise InputError(f"--out must name a .png file, got {config.out!r}")
     out.parent.mkdir(parents=True, exist_ok=True)
-    from ..run_folders import atomic_write_text  # noqa: PLC0415
-
     atomic_write_text(out.with_suffix(".json"), json.dumps(rows, indent=2) + "\n")
     plot_court_compare(out, rows)
     return out

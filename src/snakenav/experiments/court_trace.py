@@ -31,7 +31,25 @@ from typing import Any
 
 import numpy as np
 
+from ..control import PolicySwitch
+from ..ground.courts import material_grid
 from ..ground.loading import MeshLoad
+from ..ground.rasters import classes_at
+from ..plots import plot_court_trace
+from ..rl.policies import PolicyError, check_clip_distance, load_controller, policy_snake, policy_task
+from ..rl.reach import sensed_of
+from ..rl.task import NavigationCore, terrain_options
+from ..run_folders import (
+    InputError,
+    atomic_write_text,
+    check_budget,
+    create_run_folder,
+    finish_run,
+    out_path,
+    write_config,
+    write_npz,
+)
+from ..sensing import gaussian
 from ..validation import opt
 
 
@@ -76,8 +94,6 @@ class CourtTraceConfig:
                 raise ValueError(f"{name} needs 2 finite values X Y [m], got {v!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
-        from ..rl.policies import check_clip_distance  # noqa: PLC0415
-
         check_clip_distance(self.policy, self.clip_distance)
 
     def to_dict(self) -> dict[str, Any]:
@@ -86,34 +102,22 @@ class CourtTraceConfig:
 
 def _noise(seeds: int, counter0: int, n: int) -> np.ndarray:
     """The engine's measurement noise xi of the lateral group for one snake: n values from counter0."""
-    from ..sensing import gaussian  # noqa: PLC0415
-
     return np.array([gaussian(np.int64(seeds), np.int64(0), np.int64(counter0 + k)) for k in range(n)])
 
 
 def court_trace(config: CourtTraceConfig) -> Path:
-
-    from ..ground.courts import material_grid  # noqa: PLC0415
-    from ..rl.policies import PolicyError, load_controller, policy_snake, policy_task  # noqa: PLC0415
-    from ..rl.reach import sensed_of  # noqa: PLC0415
-    from ..rl.task import NavigationCore  # noqa: PLC0415
-    from ..run_folders import InputError, create_run_folder, finish_run, out_path, write_config  # noqa: PLC0415
 
     try:
         ctrl = load_controller(config.policy, seed=config.seed, clip_distance=config.clip_distance, dwell=config.dwell)
         base = policy_task(ctrl.meta)
         terrain = {}
         if config.terrain is not None:
-            from ..rl.task import terrain_options  # noqa: PLC0415
-
             terrain = terrain_options(config.terrain, config.load)
         court = config.court or ("anisotropic" if config.terrain is not None else "court-I")
         task = replace(base, friction=court, remap=base.remap_regime, target_half_width=config.half_width,
                        tail=config.tail, heading=config.heading, time_limit=float(config.time), **terrain)
         snake = policy_snake(ctrl.meta)
         task.preflight(snake, command="court-trace")
-        from ..run_folders import check_budget  # noqa: PLC0415
-
         check_budget(f"court-trace of {task.time_limit:g} s", memory_bytes=4.0e4 * task.time_limit / snake.period,
                      element_steps=task.time_limit / snake.dt * snake.n_elem, cores=1)
         core = NavigationCore(1, task, snake, lanes=1)
@@ -162,20 +166,16 @@ def court_trace(config: CourtTraceConfig) -> Path:
         names = np.array([m.name for m in fmap.materials])
         ground = names[material_grid(fmap, com[:, 0], com[:, 1])]
     else:
-        from ..ground.rasters import classes_at  # noqa: PLC0415
         cls = classes_at(mesh, com[:, 0], com[:, 1])
         names = np.array(list(mesh.class_names) + ["none"])
         ground = names[np.where(cls >= 0, cls, len(names) - 1)]
     t_filter = hdt * np.arange(1, F.size + 1)
     t_period = core.T * np.arange(1, H.shape[0] + 1)
     t_sample = core.T / core.snake.samples_per_period * np.arange(com.shape[0])
-    from ..run_folders import atomic_write_text, write_npz  # noqa: PLC0415
-
     write_npz(folder, "trace.npz", t_filter=t_filter, force_lateral=F, measurement_lateral=noisy,
               hhat_lateral=hhat, t_period=t_period, H=H, active=active, actions=acts, t_sample=t_sample,
               com=com, ground=ground.astype("U16"), target=target[:, 0],
               head_raise=np.asarray(head_raise), lift_gain=np.asarray(lift_gain), head_z=np.asarray(head_z))
-    from ..control import PolicySwitch  # noqa: PLC0415
     # the switch's own H_s (it may differ from the calibration's); head raising's threshold is H_r, not H_s
     threshold = ctrl.threshold if isinstance(ctrl, PolicySwitch) else core.calibration.H_s
     # the decision of period k is taken at its start, k T
@@ -189,7 +189,6 @@ def court_trace(config: CourtTraceConfig) -> Path:
                "thresholds_N": {"H_s": core.calibration.H_s, "H_r": core.calibration.H_r, "H_i": core.calibration.H_i},
                "terrain": config.terrain, "left_terrain": bool(infos[0].get("left_terrain", False))}
     atomic_write_text(folder / "trace.json", json.dumps(summary, indent=2) + "\n")
-    from ..plots import plot_court_trace  # noqa: PLC0415
     where = Path(config.terrain).name if config.terrain else court
     plot_court_trace(folder / "trace.png", task, core.L, np.load(folder / "trace.npz"), labels, threshold,
                      title=f"{config.policy} on {where}: " + ("reached" if success else "missed") +

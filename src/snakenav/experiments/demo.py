@@ -16,11 +16,13 @@ policy switch crosses court I to the paper's Figure 3 target (``snakenav court-t
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 from ..config import SnakeSpec
+from .court_trace import CourtTraceConfig, court_trace
 from .simulate import SimulateConfig, run_simulate
 
 SETS = {
@@ -76,12 +78,10 @@ def _demo_reach(config: DemoConfig, root: Path, write_view: Callable[[Path], Any
     views = write_view is not None
     try:
         from ..rl.policies import shipped_policies  # noqa: PLC0415
-        from ..rl.reach import ReachConfig, SUMMARY, run_reach  # noqa: PLC0415
+        from ..rl.reach import SUMMARY, ReachConfig, run_reach  # noqa: PLC0415
     except ImportError as exc:  # the rl extra is not installed
         print(f"reachability demo skipped: {exc} (install the 'rl' extra)")
         return
-    import json  # noqa: PLC0415
-
     for name in [p for p in shipped_policies() if p in FLAT_POLICIES]:
         folder = run_reach(ReachConfig(policy=name, grid=config.reach_grid, time=40.0,
                                        out=str(root / f"reach-{name}"), overwrite=config.overwrite,
@@ -93,8 +93,6 @@ def _demo_reach(config: DemoConfig, root: Path, write_view: Callable[[Path], Any
               f"{folder}/heatmap.png, {folder}/trajectories.png")
         if write_view is not None:
             write_view(folder)
-    from .court_trace import CourtTraceConfig, court_trace  # noqa: PLC0415
-
     folder = court_trace(CourtTraceConfig(out=str(root / "switch-court-I"), overwrite=config.overwrite))
     s = json.loads((folder / "trace.json").read_text())
     print(f"switch-court-I: the policy switch on court I, target (-5 L, -1.25 L): "

@@ -30,15 +30,41 @@ with ``--ray``, their chunks spread over the cluster.  The stage folders are tho
 from __future__ import annotations
 
 import base64
+import html
 import json
+import os
+import shutil
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
+from datetime import datetime
+from importlib.resources import files
 from pathlib import Path
 from typing import Any, Callable
 
-from ..cluster import RaySpec
+from ..calibration import load_calibration
+from ..cluster import RaySpec, cluster_session
+from ..ground.mesh import save_obj
+from ..rl.policies import shipped_policies
+from ..run_folders import (
+    CONFIG_NAME,
+    LOCK_NAME,
+    MARKER_NAME,
+    InputError,
+    RunFolderExists,
+    atomic_copy,
+    atomic_write_bytes,
+    atomic_write_text,
+    check_out_path,
+    cpu_model,
+    git_commit,
+    package_version,
+    read_marker,
+    run_is_complete,
+)
 from ..validation import opt
+from .terrain import generate_terrain
 
 SCALES = ("quick", "full", "smoke")
 STATE = "reproduce.json"
@@ -90,8 +116,6 @@ GRIDS = {  # scale -> (flat grid, flat time, court I grid, courts II-IV grid, co
 
 
 def _shipped() -> tuple[str, ...]:
-    from ..rl.policies import shipped_policies  # noqa: PLC0415
-
     return shipped_policies()
 
 
@@ -164,16 +188,9 @@ def terrain_path(root: Path, stage: Stage) -> Path:
 
 def terrain_file(root: Path, stage: Stage) -> Path:
     """The stage's terrain in ``root/terrains/``, generated (seed 1) if it is not there yet."""
-    from .terrain import generate_terrain  # noqa: PLC0415
-
     name, size = stage.terrain
     path = terrain_path(root, stage)
     if not path.is_file():
-        import os  # noqa: PLC0415
-        import tempfile  # noqa: PLC0415
-
-        from ..ground.mesh import save_obj  # noqa: PLC0415
-
         path.parent.mkdir(parents=True, exist_ok=True)
         print(f"{stage.name}: generating the terrain {path} (snakenav terrain generate {name} --seed 1"
               + ("" if size is None else f" --size {size:g}") + ")", file=sys.stderr, flush=True)
@@ -237,10 +254,6 @@ def _folder_provenance(folder: Path) -> tuple[float, str | None]:
     """A finished run folder's wall time (its config.json's creation to its completion marker, 0 if
     unknown) and the commit it ran on: what a stage records when the process that ran it was stopped
     after the stage finished but before it was recorded."""
-    from datetime import datetime  # noqa: PLC0415
-
-    from ..run_folders import CONFIG_NAME, read_marker  # noqa: PLC0415
-
     try:
         cfg = json.loads((folder / CONFIG_NAME).read_text())
     except (OSError, ValueError):
@@ -255,8 +268,6 @@ def _folder_provenance(folder: Path) -> tuple[float, str | None]:
 
 
 def _save_state(root: Path, state: dict[str, Any]) -> None:
-    from ..run_folders import atomic_write_text  # noqa: PLC0415
-
     atomic_write_text(root / STATE, json.dumps(state, indent=2) + "\n")
 
 
@@ -283,8 +294,6 @@ def run_stage(stage: Stage, root: Path, progress: bool, run_command: Callable[[l
     """Run (or resume) one stage with its own command, through ``run_command`` (the CLI's
     ``main``: the command as a user types it; with ``ray``: its chunks on the cluster it is
     connected to); returns its wall time [s]."""
-    from ..run_folders import CONFIG_NAME, InputError, read_marker  # noqa: PLC0415
-
     folder = root / stage.name
     if stage.terrain is not None:
         terrain_file(root, stage)
@@ -314,10 +323,6 @@ def _remote_argv(stage: Stage) -> list[str]:
 def stage_files(argv: list[str], run_command: Callable[[list[str]], Any], bar=None) -> dict[str, Any]:
     """Run ``snakenav ARGV --out SCRATCH`` through ``run_command`` (a Ray task's work: one whole
     stage) and return the run folder's files (relative path -> bytes) with the wall time [s]."""
-    import tempfile  # noqa: PLC0415
-
-    from ..run_folders import LOCK_NAME, InputError  # noqa: PLC0415
-
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="snakenav-stage-") as tmp:
         out = Path(tmp) / "run"
@@ -335,10 +340,6 @@ def stage_files(argv: list[str], run_command: Callable[[list[str]], Any], bar=No
 def _write_stage_folder(folder: Path, files: dict[str, bytes]) -> None:
     """A stage's files from a Ray worker, written as the folder its command would have written
     here (its config's ``out`` says this folder, not the worker's scratch one)."""
-    import shutil  # noqa: PLC0415
-
-    from ..run_folders import CONFIG_NAME, MARKER_NAME, atomic_write_bytes  # noqa: PLC0415
-
     shutil.rmtree(folder, ignore_errors=True)  # an interrupted earlier try (these commands do not resume)
     for rel, data in files.items():
         if rel == MARKER_NAME:
@@ -356,22 +357,15 @@ def _write_stage_folder(folder: Path, files: dict[str, bytes]) -> None:
 def reproduce(config: ReproduceConfig, run_command: Callable[[list[str]], Any]) -> Path:
     """Run (or resume) the stages of ``config`` into its ``--out`` folder, each through
     ``run_command`` (the CLI's ``main``), and write the report; returns the folder."""
-    from ..cluster import cluster_session  # noqa: PLC0415
-    from ..run_folders import check_out_path  # noqa: PLC0415
-
     root = check_out_path(config.out)
     with cluster_session(config.ray, "reproduce") as cluster:  # before any file: an unreachable cluster writes nothing
         return _reproduce(config, root, run_command, cluster)
 
 
 def _reproduce(config: ReproduceConfig, root: Path, run_command: Callable[[list[str]], Any], cluster=None) -> Path:
-    from ..run_folders import run_is_complete  # noqa: PLC0415
-
     root.mkdir(parents=True, exist_ok=True)
     state = _load_state(root)
     if state.get("scale") not in (None, config.scale):
-        from ..run_folders import RunFolderExists  # noqa: PLC0415
-
         raise RunFolderExists(f"{str(root)!r} holds a reproduction at scale {state['scale']!r}, not "
                               f"{config.scale!r}; choose another --out")
     state.setdefault("scale", config.scale)
@@ -380,8 +374,6 @@ def _reproduce(config: ReproduceConfig, root: Path, run_command: Callable[[list[
     chosen = [s for s in todo if not config.only or s.name in config.only]
 
     def record(stage: Stage, wall: float, commit: str | None = None) -> None:
-        from ..run_folders import git_commit  # noqa: PLC0415
-
         prev = state["stages"].get(stage.name, {})
         # the command as run inside the reproduction folder: its paths are relative to it
         state["stages"][stage.name] = {"command": "snakenav " + " ".join(_command(stage, Path(stage.name), False)),
@@ -441,8 +433,6 @@ def publish_report(root: Path, dest: Path, todo: list[Stage]) -> Path:
     """Copy ``root``'s report and the stages' figures (same relative paths, so report.md's image
     links hold) into ``dest`` (another folder: ReproduceConfig checks it); the stages' raw data
     stay in ``root``."""
-    from ..run_folders import atomic_copy  # noqa: PLC0415
-
     dest.mkdir(parents=True, exist_ok=True)
     for name in ("report.md", "report.html", STATE):
         atomic_copy(root / name, dest / name)
@@ -454,8 +444,6 @@ def publish_report(root: Path, dest: Path, todo: list[Stage]) -> Path:
 
 # ---- the report ----------------------------------------------------------------------------------
 def paper_numbers() -> dict[str, Any]:
-    from importlib.resources import files  # noqa: PLC0415
-
     return json.loads(files("snakenav").joinpath("data").joinpath("paper.json").read_text())
 
 
@@ -467,8 +455,6 @@ def _fmt(v, unit):
 
 def collect(root: Path, todo: list[Stage], state: dict[str, Any]) -> list[dict[str, Any]]:
     """One row per headline number: paper, ours, protocol, difference, stage, wall time."""
-    from ..run_folders import run_is_complete  # noqa: PLC0415
-
     paper = paper_numbers()["results"]
     rows: list[dict[str, Any]] = []
     seen = set()
@@ -501,10 +487,6 @@ def collect(root: Path, todo: list[Stage], state: dict[str, Any]) -> list[dict[s
 
 
 def _machine() -> str:
-    import os  # noqa: PLC0415
-
-    from ..run_folders import cpu_model  # noqa: PLC0415
-
     return f"{cpu_model()}, {os.cpu_count()} cores"
 
 
@@ -519,9 +501,6 @@ def relative_to_folder(text: str, root: Path) -> str:
 
 
 def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any]) -> Path:
-    from ..calibration import load_calibration  # noqa: PLC0415
-    from ..run_folders import atomic_write_text, git_commit, package_version  # noqa: PLC0415
-
     rows = collect(root, todo, state)
     cal = load_calibration()
     commit = git_commit()
@@ -566,8 +545,6 @@ def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any
 
 
 def _html(root: Path, head, rows, body, tail, todo) -> str:
-    import html  # noqa: PLC0415
-
     def cells(line):
         return [html.escape(c.strip()).replace("`", "") for c in line.strip().strip("|").split("|")]
 

@@ -57,6 +57,28 @@ from typing import Any
 
 import numpy as np
 
+from ..calibration import CalibrationError, load_calibration
+from ..config import SnakeSpec
+from ..control import SWITCH_INITIAL
+from ..extras import require
+from ..ground.courts import material_grid
+from ..rl.policies import load_controller, load_switch, policy_snake, policy_task, shipped_policy_path
+from ..rl.policy_format import read_policy
+from ..rl.reach import sensed_of
+from ..rl.task import NavigationCore
+from ..run_folders import (
+    InputError,
+    atomic_write_text,
+    check_budget,
+    check_out_path,
+    create_run_folder,
+    finish_run,
+    out_path,
+    package_version,
+    write_config,
+    write_npz,
+)
+from ..sensing import FPFSpec
 from ..validation import check_int, opt
 
 GROUNDS = ("anisotropic", "isotropic")
@@ -108,12 +130,6 @@ def navigate_h1(policy: str, ground: str, sensor_seed: int, n: int, periods: int
     mode), as :class:`snakenav.control.PolicySwitch` starts every snake, and ``policy`` takes
     over from the filter state that leaves; ``"own"``: ``policy`` drives from the start."""
     _check_start(start)
-    from ..control import SWITCH_INITIAL  # noqa: PLC0415
-    from ..rl.policies import load_controller, policy_snake, policy_task  # noqa: PLC0415
-    from ..rl.reach import sensed_of  # noqa: PLC0415
-    from ..rl.task import NavigationCore  # noqa: PLC0415
-    from ..sensing import FPFSpec  # noqa: PLC0415
-
     ctrl = load_controller(policy, seed=sensor_seed)
     warm = ctrl if start == "own" or policy == SWITCH_INITIAL else load_controller(SWITCH_INITIAL, seed=sensor_seed)
     task = replace(policy_task(ctrl.meta), friction=ground, remap=policy_task(ctrl.meta).remap_regime,
@@ -210,11 +226,6 @@ def thresholds_from(h1: dict[str, np.ndarray], warmup: int, floor: float = ACCUR
 def _load_checked_calibration(path):
     """The calibration ``path`` (None: shipped), refused (InputError) unless it was made for the
     shipped policies' snake and today's sensing."""
-    from ..calibration import CalibrationError, load_calibration  # noqa: PLC0415
-    from ..rl.policies import load_controller, policy_snake  # noqa: PLC0415
-    from ..run_folders import InputError  # noqa: PLC0415
-    from ..sensing import FPFSpec  # noqa: PLC0415
-
     snake = policy_snake(load_controller(POLICIES[0]).meta)
     try:
         return load_calibration(path, snake=snake, sensing=FPFSpec())
@@ -224,9 +235,6 @@ def _load_checked_calibration(path):
 
 def _policy_digests() -> dict[str, str]:
     """The weights' digest of each shipped sub-policy (:meth:`snakenav.rl.policy_format.PolicyFile.digest`)."""
-    from ..rl.policies import shipped_policy_path  # noqa: PLC0415
-    from ..rl.policy_format import read_policy  # noqa: PLC0415
-
     return {p: read_policy(shipped_policy_path(p)).digest() for p in POLICIES}
 
 
@@ -263,8 +271,6 @@ class CalibrateConfig:
 def _measured_h1(folder: str) -> tuple[dict[str, np.ndarray], ClosedLoopSpec, float]:
     """(H1 per "policy|ground", the measurement's settings, its wall time) of an earlier
     calibrate run folder; InputError where it is not one or was measured with other policies."""
-    from ..run_folders import InputError  # noqa: PLC0415
-
     root = Path(folder)
     h1_file, th_file = root / "h1.npz", root / "thresholds.json"
     if not (h1_file.is_file() and th_file.is_file()):
@@ -284,9 +290,6 @@ def _measured_h1(folder: str) -> tuple[dict[str, np.ndarray], ClosedLoopSpec, fl
 
 def _check_budget(command: str, snake_periods: int) -> None:
     """Refuse (run_folders.TooLarge) a measurement of ``snake_periods`` snake-periods past the limits."""
-    from ..config import SnakeSpec  # noqa: PLC0415
-    from ..run_folders import check_budget  # noqa: PLC0415
-
     s = SnakeSpec()
     check_budget(f"{command} of {snake_periods} snake-periods", memory_bytes=200.0 * snake_periods,
                  element_steps=float(snake_periods) * s.period / s.dt * s.n_elem)
@@ -303,9 +306,7 @@ def _sweep_thresholds(base) -> dict[str, float]:
 
 def calibrate_closed_loop(config: CalibrateConfig) -> Path:
 
-    from tqdm import tqdm  # noqa: PLC0415
-
-    from ..run_folders import create_run_folder, finish_run, out_path, package_version, write_config  # noqa: PLC0415
+    tqdm = require("tqdm", "tqdm")
 
     base = _load_checked_calibration(config.sweep_calibration)
     measured = _measured_h1(config.h1) if config.h1 is not None else None
@@ -323,8 +324,6 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
         wall = _time.perf_counter() - t0
     else:
         h1, _, wall = measured  # the measurement's own wall time
-    from ..run_folders import atomic_write_text, write_npz  # noqa: PLC0415
-
     write_npz(folder, "h1.npz", **{k.replace("|", "__"): v for k, v in h1.items()})
     floor = float(config.accuracy_floor)
     th = thresholds_from(h1, spec.warmup, floor=floor)
@@ -376,11 +375,6 @@ class SensingCheckConfig:
 def court_step_response(n: int, periods: int, calibration=None, seed: int = 0) -> dict[str, Any]:
     """Seconds from each crossing of court I's disc edge (centre of mass) to the first period
     whose H1 is on the correct side of H_s for the new ground, with the switch driving."""
-    from ..ground.courts import material_grid  # noqa: PLC0415
-    from ..rl.policies import load_switch, policy_task  # noqa: PLC0415
-    from ..rl.reach import sensed_of  # noqa: PLC0415
-    from ..rl.task import NavigationCore  # noqa: PLC0415
-
     sw = load_switch(seed=seed, calibration=calibration)
     task = replace(policy_task(sw.meta), friction="court-I", target_half_width=5.0, time_limit=float(periods))
     core = NavigationCore(n, task, calibration=calibration, lanes=8)
@@ -434,7 +428,7 @@ def court_step_response(n: int, periods: int, calibration=None, seed: int = 0) -
 
 
 def sensing_check(config: SensingCheckConfig) -> dict[str, Any]:
-    from tqdm import tqdm  # noqa: PLC0415
+    tqdm = require("tqdm", "tqdm")
 
     cal = _load_checked_calibration(config.calibration)
     spec = config.measure
@@ -459,8 +453,6 @@ def sensing_check(config: SensingCheckConfig) -> dict[str, Any]:
         "wall_time_s": _time.perf_counter() - t0,
     }
     if config.out is not None:
-        from ..run_folders import atomic_write_text, check_out_path, write_npz  # noqa: PLC0415
-
         out = check_out_path(config.out)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "check.json", json.dumps(result, indent=2) + "\n")

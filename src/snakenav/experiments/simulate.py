@@ -28,15 +28,35 @@ from __future__ import annotations
 
 import math
 import sys
+from collections import Counter
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .. import plots
 from ..config import FRICTION_PRESETS, SnakeSpec
+from ..extras import require
+from ..ground import rasters
 from ..ground.courts import COURTS
 from ..ground.loading import MeshLoad
+from ..ground.loading import make_ground as ground_of
+from ..ground.terrain import surface_heights
+from ..rl.recording import BodyRecorder, advance_recorded, check_record_rate, size_note
+from ..rod.engine import FAIL_NAMES
+from ..rod.model import Control, build_model, heading_of, init_state
+from ..run_folders import (
+    InputError,
+    check_budget,
+    create_run_folder,
+    finish_run,
+    out_path,
+    run_started,
+    write_config,
+    write_csv,
+    write_npz,
+)
 from ..validation import opt
 
 TRAJECTORIES = "trajectories.npz"
@@ -133,8 +153,6 @@ class SimulateConfig:
             raise ValueError(f"penetration_limit must be > 0 m (inf: never flag), got {self.penetration_limit!r}")
         if not isinstance(self.snapshots, int) or self.snapshots < 1:
             raise ValueError(f"snapshots must be an int >= 1, got {self.snapshots!r}")
-        from ..rl.recording import check_record_rate  # noqa: PLC0415
-
         check_record_rate(self.record_bodies, self.snake)
 
     @property
@@ -162,8 +180,6 @@ class SimulateConfig:
 
     def check_budget(self) -> None:
         """Refuse (run_folders.TooLarge) a run whose recorded arrays or compute are past the limits."""
-        from ..run_folders import check_budget  # noqa: PLC0415
-
         spec, B = self.snake, self.batch
         periods = math.ceil(self.time / spec.period)
         # per period: the node snapshot, the COM track, contact samples (x2 while gathered and stacked)
@@ -193,7 +209,7 @@ class SimulateConfig:
 
 
 def _report_failure(b: int, lift: float, phase: float, t: float, reason: str) -> None:
-    from tqdm import tqdm  # noqa: PLC0415
+    tqdm = require("tqdm", "tqdm")
 
     tqdm.write(f"snakenav simulate: snake {b} (lift {lift:g}, phase {phase:g}) became non-finite "
                f"at t = {t:.4g} s: {reason}; it is frozen and the rest of the batch goes on",
@@ -202,13 +218,7 @@ def _report_failure(b: int, lift: float, phase: float, t: float, reason: str) ->
 
 def run_simulate(config: SimulateConfig) -> Path:
     """Run the batch of ``config`` and write its run folder; returns the folder."""
-    from tqdm import tqdm  # noqa: PLC0415
-
-    from .. import plots  # noqa: PLC0415
-    from ..rod.model import Control, build_model, heading_of, init_state  # noqa: PLC0415
-    from ..run_folders import (InputError, create_run_folder, out_path, finish_run, run_started,  # noqa: PLC0415
-                         write_config, write_csv, write_npz)
-    from ..rl.recording import BodyRecorder, advance_recorded, size_note  # noqa: PLC0415
+    tqdm = require("tqdm", "tqdm")
 
     spec = config.snake
     B = config.batch
@@ -311,8 +321,6 @@ def run_simulate(config: SimulateConfig) -> Path:
                    **_underlay(ground, config, com, nodes, spec.length))
     under = ground.height
     if ground.mesh is not None:
-        from ..ground.terrain import surface_heights  # noqa: PLC0415
-
         under = surface_heights(ground.mesh, nodes[picks][:, 0], nodes[picks][:, 1])
     plots.side_view(nodes[picks], labels, spec.length, folder / SIDE_VIEW, under,
                     spec.radius, snap_times, title=f"Side view: {title}")
@@ -326,8 +334,6 @@ def all_flagged(reasons, finite) -> str | None:
     finite = np.asarray(finite, dtype=bool)
     if finite.size == 0 or finite.any():
         return None
-    from collections import Counter  # noqa: PLC0415
-
     counts = Counter(str(r).split(" (")[0] or "flagged" for r in reasons)
     return (f"every snake ({finite.size}) was flagged by the engine's guards and frozen "
             f"({', '.join(f'{why}: {n}' for why, n in counts.most_common())})")
@@ -336,16 +342,12 @@ def all_flagged(reasons, finite) -> str | None:
 def make_ground(config: SimulateConfig):
     """The :class:`~snakenav.ground.contact.Ground` of ``config``: plane, court or mesh terrain
     (:func:`snakenav.ground.loading.make_ground`)."""
-    from ..ground.loading import make_ground as ground_of  # noqa: PLC0415
-
     return ground_of(config.friction, config.court, config.terrain, config.load, config.snake,
                      config.penetration_limit, config.friction_law)
 
 
 def _underlay(ground, config: SimulateConfig, com, nodes, length: float) -> dict[str, Any]:
     """Court regions or terrain elevation under the tracks (a box 1 L around them)."""
-    from ..ground import rasters  # noqa: PLC0415
-
     if config.court is None and config.terrain is None:
         return {}
     xy = np.concatenate([com[:, :2].transpose(1, 0, 2).reshape(2, -1),
@@ -362,8 +364,6 @@ def _underlay(ground, config: SimulateConfig, com, nodes, length: float) -> dict
 
 
 def _reason(code) -> str:
-    from ..rod.engine import FAIL_NAMES  # noqa: PLC0415
-
     return FAIL_NAMES.get(int(code), f"failure code {int(code)}")
 
 

@@ -33,12 +33,30 @@ import sys
 import time as _time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
-from ..cluster import RaySpec
-from ..config import FRICTION_PRESETS, SnakeSpec
+from ..calibration import CALIBRATION_NAME, calibrate
+from ..cluster import RaySpec, cluster_session
+from ..config import FRICTION_PRESETS, FrictionMap, SnakeSpec, friction_scale
+from ..extras import require
+from ..rl.recording import BodyRecorder, advance_recorded, check_record_rate, save_sweep_bodies, size_note
+from ..rod.model import Control, Ground, build_model, heading_of, init_state
+from ..run_folders import (
+    atomic_write_bytes,
+    check_budget,
+    finish_run,
+    open_resumable,
+    out_path,
+    package_version,
+    run_started,
+    save_figure,
+    write_config,
+    write_csv,
+    write_npz,
+)
 from ..sensing import FPFSpec
 from ..validation import opt
 
@@ -99,8 +117,6 @@ class SweepConfig:
             # the filter's oscillators run at 2 pi / its period; the sweep's signals repeat with T
             raise ValueError(f"the FPF period {self.sensing.period:g} s differs from the gait period "
                              f"T = {T:g} s: give both --period and --fpf-period")
-        from ..rl.recording import check_record_rate  # noqa: PLC0415
-
         check_record_rate(self.record_bodies, self.snake)
 
     @property
@@ -130,14 +146,8 @@ def sweep_friction(config: SweepConfig, friction: str, bar=None, index: np.ndarr
     ``index``: the phases (indices into ``config.phase_values()``) to run instead of all of them,
     a Ray task's share; each snake's sensors are seeded by its phase's index, as in the whole
     batch, and ``bar`` advances by the share's fraction of each period."""
-    from ..config import FrictionMap  # noqa: PLC0415
-    from ..rod.model import Control, Ground, build_model, heading_of, init_state  # noqa: PLC0415
-    from ..rl.recording import BodyRecorder, advance_recorded  # noqa: PLC0415
-
     phase = config.phase_values() if index is None else config.phase_values()[np.asarray(index)]
     K = phase.size
-    from ..config import friction_scale  # noqa: PLC0415
-
     model = build_model(config.snake, Ground(friction=FrictionMap.uniform(friction, **friction_scale(config.snake))),
                         sensing=config.sensing)
     state = init_state(model, K, seeds=index)
@@ -189,16 +199,12 @@ _NOT_COMPARED = ("overwrite", "progress", "out", "ray")  # --ray: where it runs,
 
 def _open_sweep_folder(config: SweepConfig) -> tuple[Path, bool]:
     """(run folder, resumed): a new folder, or the folder of an interrupted run of the same sweep."""
-    from ..run_folders import open_resumable, out_path  # noqa: PLC0415
-
     out = out_path(config.out, "runs/sweep-%Y%m%d-%H%M%S")
     return open_resumable(out, "sweep", config.to_dict(), overwrite=config.overwrite,
                           comparable=lambda d: {k: v for k, v in d.items() if k not in _NOT_COMPARED})
 
 
 def _save_piece(path: Path, res: dict[str, Any]) -> None:
-    from ..run_folders import atomic_write_bytes  # noqa: PLC0415
-
     arrays = {k: v for k, v in res.items() if k != "bodies"}
     if res.get("bodies") is not None:
         arrays["bodies_time"] = np.asarray(res["bodies"].time)
@@ -211,8 +217,6 @@ def _save_piece(path: Path, res: dict[str, Any]) -> None:
 
 def _load_piece(path: Path, config: SweepConfig) -> dict[str, Any] | None:
     """A saved ground of an interrupted sweep; None (with a warning) if it is unreadable or does not fit."""
-    from types import SimpleNamespace  # noqa: PLC0415
-
     try:
         with np.load(path) as data:
             res = {k: data[k] for k in data.files}
@@ -256,8 +260,6 @@ def _sweep_on_ray(config: SweepConfig, folder: Path, cluster, bar) -> dict[str, 
             res = {k: np.concatenate([p[k] for p in parts], axis=a) for k, a in last.items()}
             res["bodies"] = parts[0]["bodies"]
             _save_piece(folder / PIECES / f"{f}.npz", res)
-            from ..run_folders import run_started  # noqa: PLC0415
-
             run_started(folder)
             done[f] = res
 
@@ -271,17 +273,12 @@ def run_sweep(config: SweepConfig) -> Path:
     Each ground's batch (every phase of it in one engine call) is saved in ``pieces/`` as soon
     as it is done; rerunning the same command on the same ``--out`` resumes from them.
     """
-    from ..cluster import cluster_session  # noqa: PLC0415
-
     with cluster_session(config.ray, "sweep") as cluster:  # before any file: an unreachable cluster writes nothing
         return _run_sweep(config, cluster)
 
 
 def _run_sweep(config: SweepConfig, cluster=None) -> Path:
-    from tqdm import tqdm  # noqa: PLC0415
-
-    from ..calibration import CALIBRATION_NAME, calibrate  # noqa: PLC0415
-    from ..run_folders import check_budget, finish_run, package_version, run_started, write_config, write_csv, write_npz  # noqa: PLC0415
+    tqdm = require("tqdm", "tqdm")
 
     K, G = config.phases, len(config.frictions)
     check_budget(f"sweep of {K} phases x {G} grounds for {config.time:g} s",
@@ -291,8 +288,6 @@ def _run_sweep(config: SweepConfig, cluster=None) -> Path:
     (folder / PIECES).mkdir(exist_ok=True)
     t0 = _time.perf_counter()
     if config.record_bodies:
-        from ..rl.recording import size_note  # noqa: PLC0415
-
         print(size_note("sweep", config.record_bodies, config.time, config.snake.n_elem + 1,
                         config.phases * len(config.frictions)), file=sys.stderr)
     results, rows = {}, []
@@ -324,8 +319,6 @@ def _run_sweep(config: SweepConfig, cluster=None) -> Path:
     write_npz(folder, TRACKS, phase=config.phase_values(), frictions=np.array(config.frictions),
               **{f"{f}_{k}": results[f][k] for f in results for k in ("H", "heading", "com", "finite")})
     if config.record_bodies:
-        from ..rl.recording import save_sweep_bodies  # noqa: PLC0415
-
         save_sweep_bodies(folder, config, [results[f]["bodies"] for f in config.frictions])
     cal = None
     if {"anisotropic", "isotropic"} <= set(config.frictions):
@@ -349,11 +342,11 @@ def _run_sweep(config: SweepConfig, cluster=None) -> Path:
 
 def plot_sweep(rows, results, path: Path, cal=None, title: str = "") -> Path:
     """H1, H2 against Phi with error bars per friction; COM-track insets coloured by Phi."""
-    import matplotlib  # noqa: PLC0415
+    matplotlib = require("matplotlib")
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-    from matplotlib import cm  # noqa: PLC0415
+    plt = require("matplotlib.pyplot")
+    cm = require("matplotlib", "cm")
 
     frictions = list(results)
     K = len(next(iter(results.values()))["phase"])
@@ -405,8 +398,6 @@ def plot_sweep(rows, results, path: Path, cal=None, title: str = "") -> Path:
     fig.colorbar(sm, cax=cax, orientation="horizontal")
     cax.tick_params(labelsize=7)
     cax.set_title("$\\Phi$: colour of the COM tracks below", fontsize=7)
-    from ..run_folders import save_figure  # noqa: PLC0415
-
     save_figure(fig, path, dpi=130)
     plt.close(fig)
     return path

@@ -17,6 +17,7 @@ decimated otherwise.
 
 from __future__ import annotations
 
+import inspect
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,10 +25,27 @@ from typing import Any
 
 import numpy as np
 
-from ..ground.courts import COURTS, court_names
+from .. import plots
+from ..ground import generators, rasters
+from ..ground.courts import COURTS, court, court_names
+from ..ground.dem import (
+    DemReport,
+    decimated_view,
+    is_raster,
+    load_dem,
+    open_raster,
+    plan_load,
+    raster_frame,
+    raster_summary,
+)
+from ..ground.grid import grid_stats
 from ..ground.loading import MeshLoad, index_terrain  # noqa: F401 -- MeshLoad, index_terrain: re-exported
+from ..ground.mesh import save_obj
+from ..ground.scan import ScanSurfaceReport
+from ..ground.statistics import elevation_statistics
+from ..run_folders import InputError, check_budget, check_out_path
 from ..validation import check_positive, opt
-from ..run_folders import InputError
+from .simulate import TRAJECTORIES
 
 R = 0.009  # snake radius [m]: the unit of elevation maps
 L = 0.8  # snake length [m]: the unit of horizontal axes
@@ -62,8 +80,6 @@ INSPECT_SAMPLES = 1_000_000
 
 def _read_tracks(run_folder):
     """Centre-of-mass tracks (K, 3, B) [m] of a ``snakenav simulate`` run folder."""
-    from .simulate import TRAJECTORIES  # noqa: PLC0415
-
     path = Path(run_folder) / TRAJECTORIES
     if not path.is_file():
         raise InputError(f"{str(run_folder)!r} is not a simulate run folder (no {TRAJECTORIES})")
@@ -116,8 +132,6 @@ class GenerateConfig:
 
 
 def _generator(name: str):
-    from ..ground import generators  # noqa: PLC0415
-
     return {"asphalt": generators.asphalt, "gravel-sand": generators.gravel_sand, "mars": generators.mars}[name]
 
 
@@ -138,8 +152,6 @@ def generator_params(name: str, params) -> dict[str, Any]:
     """``--param NAME=VALUE`` items as keyword arguments of generator ``name``: the names are its
     function's parameters (not seed, size, resolution: their own options), a value has the
     default's form (one number, a LO,HI pair, an integer count). ValueError names the bad item."""
-    import inspect  # noqa: PLC0415
-
     sig = inspect.signature(_generator(name)).parameters
     known = [k for k in sig if k not in ("seed", "size", "resolution")]
     out: dict[str, Any] = {}
@@ -196,8 +208,6 @@ def generate_terrain(name: str, seed: int, size: float | None = None, resolution
 
 def generator_cells(name: str, size: float | None, resolution: float | None) -> float:
     """Grid cells (size / resolution)^2 of a generator run, its defaults where None."""
-    import inspect  # noqa: PLC0415
-
     params = inspect.signature(_generator(name)).parameters
     size = size if size is not None else params["size"].default
     resolution = resolution if resolution is not None else params["resolution"].default
@@ -205,10 +215,6 @@ def generator_cells(name: str, size: float | None, resolution: float | None) -> 
 
 
 def run_generate(config: GenerateConfig) -> Path:
-    from ..ground.mesh import save_obj  # noqa: PLC0415
-
-    from ..run_folders import check_budget, check_out_path  # noqa: PLC0415
-
     path = check_out_path(config.path)
     if path.suffix.lower() != ".obj":
         raise InputError(f"--out must end in .obj, got {str(path)!r}")
@@ -273,12 +279,6 @@ class ShowConfig:
 
 
 def run_show(config: ShowConfig) -> Path:
-    from .. import plots  # noqa: PLC0415
-    from ..ground import rasters  # noqa: PLC0415
-    from ..ground.courts import court  # noqa: PLC0415
-
-    from ..run_folders import check_budget, check_out_path  # noqa: PLC0415
-
     tracks = _read_tracks(config.track) if config.track else None
     path = check_out_path(config.path)
     panels = len(COURTS) if config.is_court and config.target.lower() == ALL_COURTS else 1
@@ -293,8 +293,6 @@ def run_show(config: ShowConfig) -> Path:
             panels.append((f"{fmap.name}: {COURTS[fmap.name].summary}", xs, ys, cls))
         plots.court_figure(panels, [m.name for m in fmap.materials], L, path, tracks=tracks)
     elif _raster_too_large(config.target, config.load):
-        from ..ground.dem import decimated_view  # noqa: PLC0415
-
         xs, ys, z, cls, names, k = decimated_view(config.target, config.load, pixels=config.pixels)
         plots.elevation_figure(xs, ys, z, cls, names, L, R, path, tracks=tracks,
                                title=f"{Path(config.target).name}: elevation raster (1 pixel in {k})")
@@ -322,9 +320,6 @@ class InfoConfig:
 
 def terrain_info(mesh, ground) -> dict[str, Any]:
     """Counts, bounds [m], relief [R], validation report and grid occupancy of a terrain."""
-    from ..ground.grid import grid_stats  # noqa: PLC0415
-    from ..ground.statistics import elevation_statistics  # noqa: PLC0415
-
     lo, hi = mesh.bounds
     counts = np.bincount(mesh.face_class, minlength=len(mesh.class_names))
     return {
@@ -346,8 +341,6 @@ def terrain_info(mesh, ground) -> dict[str, Any]:
 def _raster_too_large(path, load) -> bool:
     """Whether ``path`` is an elevation raster whose window (the crop's, or the whole raster)
     gives more than INSPECT_SAMPLES grid samples, or none (a figure then reads it decimated)."""
-    from ..ground.dem import is_raster, open_raster, plan_load, raster_frame  # noqa: PLC0415
-
     if not is_raster(path):
         return False
     with open_raster(path) as src:
@@ -363,8 +356,6 @@ def _raster_too_large(path, load) -> bool:
 def _raster_info(config: InfoConfig) -> dict[str, Any]:
     """``terrain info`` on an elevation raster: the raster (:func:`snakenav.ground.dem.raster_summary`)
     and, where its window gives at most INSPECT_SAMPLES grid samples, the mesh's info as for a mesh file."""
-    from ..ground.dem import load_dem, raster_summary  # noqa: PLC0415
-
     raster = raster_summary(config.file, config.load)
     plan = raster["plan"]
     if plan is not None and plan["n_samples"] <= INSPECT_SAMPLES:
@@ -404,8 +395,6 @@ def _raster_rows(raster: dict[str, Any]) -> list[tuple[str, str]]:
 
 
 def run_info(config: InfoConfig) -> dict[str, Any]:
-    from ..ground.dem import is_raster  # noqa: PLC0415
-
     if is_raster(config.file):
         info = _raster_info(config)
         if config.json:
@@ -424,9 +413,6 @@ def run_info(config: InfoConfig) -> dict[str, Any]:
         if config.json:
             print(json.dumps(info))
             return info
-    from ..ground.dem import DemReport  # noqa: PLC0415
-    from ..ground.scan import ScanSurfaceReport  # noqa: PLC0415
-
     rep, grid = info["report"], info["grid"]
     (x0, y0, z0), (x1, y1, z1) = info["bounds"]
     rows += [

@@ -17,6 +17,7 @@ import numpy as np
 from ..config import FrictionMap
 from .grid import placeholder_mesh
 from .plane import friction_map_arrays
+from .terrain import surface_heights
 
 GROUND_PLANE = 0
 GROUND_MESH = 1
@@ -76,7 +77,6 @@ class Ground:
     def surface_height(self, x, y):
         if self.mesh is None:
             return np.full(np.broadcast(x, y).shape, self.height)
-        from .terrain import surface_heights
         z = surface_heights(self.mesh, x, y)
         if not np.all(np.isfinite(z)):
             bad = np.flatnonzero(~np.isfinite(np.ravel(z)))[0]
@@ -96,8 +96,6 @@ class Ground:
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         z = self.surface_height(x, y) + radius
-        from .terrain import surface_heights  # noqa: PLC0415
-
         # the 36 ring samples of every point in one query: offsets (36,), heights (36, *shape)
         ang = np.tile(2.0 * np.pi * np.arange(12) / 12.0, 3)
         r = np.repeat([f * radius for f in (1.0 / 3.0, 2.0 / 3.0, 1.0)], 12)

@@ -34,6 +34,7 @@ a contact grid. rasterio is the ``geo`` extra: ``pip install 'snakenav[geo]'``.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -43,7 +44,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..run_folders import InputError
+from ..extras import require
+from ..run_folders import InputError, check_budget
+from .generators import heightfield_to_mesh
+from .loading import MeshLoad
+from .mesh import MeshError
+from .scan import harmonic_fill
 
 #: file suffixes read as elevation rasters (through GDAL) rather than as meshes
 RASTER_SUFFIXES = (".tif", ".tiff", ".vrt", ".img", ".hgt", ".asc")
@@ -77,7 +83,7 @@ def is_raster(path) -> bool:
 def rasterio_module():
     """The rasterio module, or an InputError naming the extra that installs it."""
     try:
-        import rasterio  # noqa: PLC0415
+        rasterio = require("rasterio")
     except ImportError:
         raise InputError(f"elevation rasters need rasterio, which is not installed: {GEO_EXTRA}") from None
     return rasterio
@@ -139,10 +145,8 @@ def projection_scale(crs, x: float, y: float, factor: float) -> tuple[float, flo
     (x, y) (CRS units; ``factor`` metres per unit), from its inverse projection through PROJ
     (rasterio.warp): 0.9996 at a UTM zone's central meridian, 1/cos(lat) far off 1 for Web
     Mercator. None where PROJ cannot say."""
-    import json  # noqa: PLC0415
-
-    from rasterio.crs import CRS  # noqa: PLC0415
-    from rasterio.warp import transform  # noqa: PLC0415
+    CRS = require("rasterio.crs", "CRS")
+    transform = require("rasterio.warp", "transform")
 
     try:
         base = CRS.from_user_input(json.dumps(crs.to_dict(projjson=True)["base_crs"]))
@@ -329,7 +333,7 @@ def raster_frame(src, source: str | None = None) -> RasterFrame:
 def _read_window(src, frame: RasterFrame, window, scale: float = 1.0, out_shape=None) -> np.ndarray:
     """Elevations [m] (times ``scale``) of band 1 over ``window`` = (col_off, row_off, width,
     height), NaN where there is no valid value; ``out_shape``: a decimated read."""
-    from rasterio.windows import Window  # noqa: PLC0415
+    Window = require("rasterio.windows", "Window")
 
     col_off, row_off, w, h = window
     kw = {} if out_shape is None else {"out_shape": out_shape}
@@ -499,13 +503,7 @@ def load_dem(path, load=None, materials=None, default_class: str = "anisotropic"
     :class:`DemReport`). ``materials``: a callable f(x, y) -> class names evaluated at the grid
     cells' centres (a court); otherwise every face gets ``default_class``. InputError (one
     line) for a raster, crop or window that gives no terrain."""
-    from scipy.ndimage import label  # noqa: PLC0415
-
-    from ..run_folders import check_budget  # noqa: PLC0415
-    from .generators import heightfield_to_mesh  # noqa: PLC0415
-    from .loading import MeshLoad  # noqa: PLC0415
-    from .mesh import MeshError  # noqa: PLC0415
-    from .scan import harmonic_fill  # noqa: PLC0415
+    label = require("scipy.ndimage", "label")
 
     load = load or MeshLoad()
     path = os.fspath(path)
@@ -572,8 +570,6 @@ def raster_summary(path, load=None) -> dict:
     and extent [m], bounds in the final frame, CRS and the frame's method, the elevation range of
     the valid pixels (nodata excluded) of the whole raster and, with a crop, of its window; and
     the grid a load would build (``plan``: None where it cannot, with ``plan_error``)."""
-    from .loading import MeshLoad  # noqa: PLC0415
-
     load = load or MeshLoad()
     path = os.fspath(path)
     with open_raster(path) as src:
@@ -611,8 +607,6 @@ def decimated_view(path, load=None, pixels: int = 500, default_class: str = "ani
     """(xs (nx,), ys (ny,), z (ny, nx) [m] (NaN: nodata), classes (ny, nx), names) of the raster
     (its crop's window) read decimated to at most ``pixels`` along its longer side, in the final
     frame with x and y increasing, for a figure of a raster too large to build as a mesh."""
-    from .loading import MeshLoad  # noqa: PLC0415
-
     load = load or MeshLoad()
     with open_raster(path) as src:
         frame = raster_frame(src, os.fspath(path))

@@ -13,6 +13,7 @@ import os
 
 import numpy as np
 
+from ..extras import require
 from .mesh import SNAKE_LENGTH as L
 from .mesh import SNAKE_RADIUS as R
 from .mesh import MeshError, TriangleMesh, mesh_from_arrays
@@ -312,7 +313,7 @@ def heightmap_to_mesh(
     ext = os.path.splitext(path)[1].lower()
     dy = None
     if ext == ".png":
-        from PIL import Image
+        Image = require("PIL", "Image")
 
         with Image.open(path) as img:
             raw = np.array(img)

@@ -8,8 +8,15 @@ import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from ..run_folders import InputError
+from ..config import FRICTION_PRESETS, FrictionClass, FrictionMap, SnakeSpec, friction_scale
+from ..run_folders import InputError, check_budget
 from ..validation import check_positive, check_real, opt
+from .contact import Ground
+from .courts import court as make_court
+from .courts import material_names_at
+from .grid import GridOverflowError, build_grid
+from .mesh import MeshError, friction_table, load_mesh
+from .scan import SURFACES, top_surface
 
 UP_AXES = ("z", "y", "x", "-z", "-y", "-x")
 # measured peak memory of loading and indexing a mesh, per byte of its file (8 M triangles,
@@ -58,8 +65,6 @@ class MeshLoad:
                 check_real("crop", v)
             if not (self.crop[0] < self.crop[1] and self.crop[2] < self.crop[3]):
                 raise ValueError(f"crop must have xmin < xmax and ymin < ymax, got {self.crop}")
-        from .scan import SURFACES  # noqa: PLC0415
-
         if self.surface not in SURFACES:
             raise ValueError(f"surface must be one of {SURFACES}, got {self.surface!r}")
         check_positive("surface_resolution", self.surface_resolution)
@@ -72,9 +77,6 @@ class MeshLoad:
         Raises :class:`~snakenav.run_folders.InputError` (one clear line) for a missing, unreadable
         or unusable file.
         """
-        from .mesh import load_mesh  # noqa: PLC0415
-        from ..run_folders import check_budget  # noqa: PLC0415
-
         try:
             size = Path(path).stat().st_size
         except FileNotFoundError:
@@ -103,8 +105,6 @@ class MeshLoad:
             mesh = load_mesh(path, scale=self.scale, up_axis=self.up_axis, translate=self.translate,
                              crop=self.crop, materials=materials, default_class=default_class)
             if self.surface == "top":
-                from .scan import top_surface  # noqa: PLC0415
-
                 mesh, report = top_surface(mesh, self.surface_resolution, fill_holes=self.fill_holes is not False,
                                            default_class=default_class)
                 mesh = replace(mesh, scan=report)
@@ -126,10 +126,6 @@ def index_terrain(mesh, radius: float | None = None, snake=None):
     (mu_f = L / (T^2 g Fr), as on uniform maps and courts); ``radius`` [m] overrides the margin's.
     Default: the default snake.
     """
-    from ..config import FRICTION_PRESETS, FrictionClass, SnakeSpec, friction_scale  # noqa: PLC0415
-    from .grid import GridOverflowError, build_grid  # noqa: PLC0415
-    from .mesh import MeshError, friction_table  # noqa: PLC0415
-
     spec = snake if snake is not None else SnakeSpec()
     r = spec.radius if radius is None else float(radius)
     scale = friction_scale(spec)
@@ -152,11 +148,6 @@ def make_ground(friction: str = "anisotropic", court: str | None = None, terrain
     (faces without a material of their own get ``friction``; on a court, the court's materials);
     friction scaled for ``snake`` (:func:`snakenav.config.friction_scale`); ``friction_law``: how
     kinetic friction scales with the contact (:data:`snakenav.ground.contact.FRICTION_LAWS`)."""
-    from ..config import FrictionMap, SnakeSpec, friction_scale  # noqa: PLC0415
-    from .contact import Ground  # noqa: PLC0415
-    from .courts import court as make_court  # noqa: PLC0415
-    from .courts import material_names_at  # noqa: PLC0415
-
     spec = snake if snake is not None else SnakeSpec()
     scale = friction_scale(spec)
     fmap = make_court(court, **scale) if court else None

@@ -37,6 +37,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from numba import njit
 
+from ..extras import require
+from ..run_folders import atomic_write_text
+
 __all__ = [
     "SNAKE_LENGTH",
     "SNAKE_RADIUS",
@@ -535,7 +538,7 @@ def _nth_face_line(path: str, k: int) -> tuple[int, str]:
 
 def _read_trimesh(path: str):
     """PLY/STL through trimesh without processing; PLY polygons are taken from the raw data."""
-    import trimesh
+    trimesh = require("trimesh")
 
     ext = os.path.splitext(path)[1].lower().lstrip(".")
     with open(path, "rb") as fh:
@@ -620,8 +623,6 @@ def save_obj(mesh: TriangleMesh, path, mtllib: bool = False, comment: str | None
     written atomically (a temporary file, then a rename): a failed write (a full disk) leaves no
     partial file.
     """
-    from ..run_folders import atomic_write_text  # noqa: PLC0415
-
     path = os.fspath(path)
     lines = ["# snakenav terrain: Z up, metres; usemtl names are friction classes"]
     if comment:

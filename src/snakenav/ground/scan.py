@@ -31,6 +31,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numba import njit
 
+from ..extras import require
+from .generators import heightfield_to_mesh
 from .mesh import MeshError, TriangleMesh
 
 SURFACES = ("raw", "top")
@@ -118,8 +120,8 @@ def harmonic_fill(z: np.ndarray) -> np.ndarray:
     """``z`` (ny, nx) with its NaN samples replaced by the harmonic interpolation of the others:
     each filled sample is the mean of its 4-neighbours (fewer at the border: zero normal slope
     there), the finite samples fixed. Raises MeshError when no sample is finite."""
-    from scipy.sparse import coo_matrix  # noqa: PLC0415
-    from scipy.sparse.linalg import spsolve  # noqa: PLC0415
+    coo_matrix = require("scipy.sparse", "coo_matrix")
+    spsolve = require("scipy.sparse.linalg", "spsolve")
 
     z = np.array(z, dtype=np.float64)
     unknown = ~np.isfinite(z)
@@ -157,7 +159,7 @@ def harmonic_fill(z: np.ndarray) -> np.ndarray:
 
 def _hole_regions(unknown: np.ndarray) -> tuple[int, int]:
     """(number of 4-connected regions of ``unknown``, samples in the largest)."""
-    from scipy.ndimage import label  # noqa: PLC0415
+    label = require("scipy.ndimage", "label")
 
     lab, n = label(unknown)
     if n == 0:
@@ -174,8 +176,6 @@ def top_surface(mesh: TriangleMesh, resolution: float = 0.01, fill_holes: bool =
     layers in the report (a vertical wall's rim is not one: walls give no height).
     Returns the surface and a :class:`ScanSurfaceReport`.
     """
-    from .generators import heightfield_to_mesh  # noqa: PLC0415
-
     h = _check_resolution(resolution)
     lo, hi = mesh.bounds
     nx = int(math.floor((hi[0] - lo[0]) / h + 1e-9)) + 1

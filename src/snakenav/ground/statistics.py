@@ -28,9 +28,12 @@ from typing import Any
 
 import numpy as np
 
+from ..extras import require
+from .rasters import elevation_raster
+
 
 def _regions(mask: np.ndarray, min_pixels: int):
-    from scipy import ndimage  # noqa: PLC0415
+    ndimage = require("scipy", "ndimage")
 
     labels, n = ndimage.label(mask)
     if n == 0:
@@ -64,8 +67,6 @@ def elevation_statistics(ground, radius: float, pixels: int | None = None, bump_
     min_feature: smallest feature kept, as the side of a square [R]; cliff_reach: how far
     on either side of a class boundary the step is measured [R] (default 8: a cliff 16 R wide).  Sizes are in R, areas in m^2.
     """
-    from .rasters import elevation_raster  # noqa: PLC0415
-
     if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius > 0):
         raise ValueError(f"radius must be a finite number > 0 m, got {radius!r}")
     fd = ground.face_data
@@ -115,7 +116,7 @@ def elevation_statistics(ground, radius: float, pixels: int | None = None, bump_
     names = ground.class_names  # the raster's class indices index these
     present = [int(c) for c in np.unique(cls[cls >= 0])]
     if len(present) > 1:
-        from scipy import ndimage  # noqa: PLC0415
+        ndimage = require("scipy", "ndimage")
 
         per_class = {}
         for c in present:

@@ -29,7 +29,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .policy_format import card_from_sb3, library_versions
+from ..extras import require
+from .policy_format import card_from_sb3, decode, library_versions
 
 # a training run folder's files (snakenav.rl.train)
 CHECKPOINTS = "checkpoints"  # checkpoints/step-N/, one folder per checkpoint
@@ -89,7 +90,7 @@ def rng_to_json(states: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def rng_from_json(data: Mapping[str, Any]) -> dict[str, Any]:
-    import torch  # noqa: PLC0415
+    torch = require("torch")
 
     version, internal, gauss = data["python"]
     py = (int(version), tuple(int(v) for v in internal), None if gauss is None else float(gauss))
@@ -108,8 +109,8 @@ def rng_from_json(data: Mapping[str, Any]) -> dict[str, Any]:
 def write_checkpoint_files(folder: Path, model, vec, rng: Mapping[str, Any], meta: Mapping[str, Any]) -> None:
     """Write the files of one checkpoint of the SB3 PPO ``model`` (with its VecNormalize ``vec``
     or None, and the generator states ``rng``) into ``folder`` (the caller renames it into place)."""
-    import torch  # noqa: PLC0415
-    from safetensors.numpy import save_file  # noqa: PLC0415
+    torch = require("torch")
+    save_file = require("safetensors.numpy", "save_file")
 
     folder = Path(folder)
     tensors = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in model.policy.state_dict().items()}
@@ -147,9 +148,9 @@ def _corrupt(ckpt: Path, name: str, exc: BaseException | str) -> CheckpointError
 def read_checkpoint_files(ckpt: Path, normalized: bool) -> dict[str, Any]:
     """The data of one checkpoint folder, checked; CheckpointError naming the damaged file.
     ``normalized``: the run scales rewards (VecNormalize), so its statistics must be there."""
-    import torch  # noqa: PLC0415
-    from safetensors import SafetensorError  # noqa: PLC0415
-    from safetensors.numpy import load_file  # noqa: PLC0415
+    torch = require("torch")
+    SafetensorError = require("safetensors", "SafetensorError")
+    load_file = require("safetensors.numpy", "load_file")
 
     ckpt = Path(ckpt)
     try:
@@ -194,7 +195,7 @@ def read_checkpoint_files(ckpt: Path, normalized: bool) -> dict[str, Any]:
 def apply_checkpoint(model, vec, saved: Mapping[str, Any]) -> None:
     """Put a checkpoint's weights, optimiser state, counters and statistics into a freshly built
     ``model`` (and its VecNormalize ``vec``); CheckpointError if the network does not fit."""
-    import torch  # noqa: PLC0415
+    torch = require("torch")
 
     have = model.policy.state_dict()
     tensors = saved["tensors"]
@@ -235,8 +236,6 @@ def apply_checkpoint(model, vec, saved: Mapping[str, Any]) -> None:
 def checkpoint_policy(ckpt: Path):
     """The policy of a checkpoint folder as a :class:`~snakenav.rl.policy_format.PolicyFile`
     (its card from ``state.json``, its weights from ``policy.safetensors``), checked."""
-    from .policy_format import decode  # noqa: PLC0415
-
     ckpt = Path(ckpt)
     if is_legacy(ckpt):
         raise CheckpointError(legacy_refusal(ckpt, ckpt.parent.parent))

@@ -19,6 +19,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from ..control import head_raise_rule
 from .task import OBS_LAYOUT, NavigationCore, TaskSpec
 
 ENV_ID = "snakenav/Flat-v0"
@@ -153,8 +154,6 @@ class SnakeVecEnv(BatchVecEnv):
     def step_wait(self):
         head_raise = None
         if self.head_raising:
-            from ..control import head_raise_rule  # noqa: PLC0415
-
             head_raise = head_raise_rule(self.core.H[0], self.core.steps, self.head_raise_threshold)
         obs, reward, terminated, truncated, infos = self.core.step(self._actions, head_raise=head_raise)
         if head_raise is not None:

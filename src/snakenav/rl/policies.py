@@ -23,16 +23,30 @@ a record the mean is used.
 
 from __future__ import annotations
 
+from dataclasses import fields
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
+from ..calibration import load_calibration
+from ..config import SnakeSpec
+from ..control import (
+    SWITCH_WARMUP,
+    Decision,
+    HeadRaising,
+    LiftAmplification,
+    PolicySwitch,
+    Sensed,
+    action_normals,
+    check_same,
+)
 from ..control import Controller as BatchController
-from ..control import Decision, Sensed, action_normals
+from ..extras import require
+from ..sensing import FPFSpec
 from . import checkpoint_files
 from .checkpoint_files import FINAL_MODEL, LEGACY_FINAL_MODEL
-from .policy_format import LoadedPolicy, PolicyError, is_sb3_zip, read_policy
+from .policy_format import CARD_NAME, LoadedPolicy, PolicyError, is_sb3_zip, read_policy
 from .task import ACTION_LAYOUT, OBS_LAYOUT, OBS_VERSION, REGIMES, TaskSpec
 
 POLICY_PACKAGE = "snakenav.data"
@@ -156,7 +170,7 @@ class PPOController(BatchController):
         Evaluated one snake at a time: a batched float32 matrix product rounds differently with
         the batch size, and the snake's chaotic dynamics would amplify that into different runs
         (the network is tiny; B forward passes cost far less than one period of physics)."""
-        import torch  # noqa: PLC0415
+        torch = require("torch")
 
         obs = self.observe(obs).reshape(-1, len(OBS_LAYOUT))
         mean = np.empty((obs.shape[0], len(ACTION_LAYOUT)))
@@ -180,8 +194,6 @@ class PPOController(BatchController):
 
 def policy_task(meta: dict[str, Any] | None) -> TaskSpec:
     """The TaskSpec a policy was trained with (from its metadata; defaults for missing fields)."""
-    from dataclasses import fields  # noqa: PLC0415
-
     names = {f.name for f in fields(TaskSpec)}
     task = dict((meta or {}).get("task", {}) or {})
     return TaskSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in task.items() if k in names})
@@ -248,8 +260,6 @@ def default_actions(meta: dict[str, Any] | None) -> str:
 
 def policy_snake(meta: dict[str, Any] | None):
     """The SnakeSpec a policy was trained with (from its metadata; the default snake if none)."""
-    from ..config import SnakeSpec  # noqa: PLC0415
-
     snake = (meta or {}).get("snake")
     return SnakeSpec.from_dict(snake) if snake else SnakeSpec()
 
@@ -266,8 +276,6 @@ def load_switch(anisotropic: str = "anisotropic", isotropic: str = "isotropic", 
 def _make_switch(subs, calibration, name: str, **switch_options):
     """The switch at H_s of ``calibration`` over two controllers (checked: one snake, one sensing,
     the anisotropic and isotropic remaps, one observation scale)."""
-    from ..control import PolicySwitch, check_same  # noqa: PLC0415
-
     check_same(subs, ("snake", "sensing"))
     for sub, want in zip(subs, REGIMES):
         if REGIMES[sub.regime] != want:
@@ -287,9 +295,6 @@ def _make_switch(subs, calibration, name: str, **switch_options):
 
 
 def _calibration_for(sub, calibration):
-    from ..calibration import load_calibration  # noqa: PLC0415
-    from ..sensing import FPFSpec  # noqa: PLC0415
-
     if calibration is not None:
         return calibration
     return load_calibration(snake=policy_snake(sub.meta), sensing=FPFSpec())
@@ -300,8 +305,6 @@ def load_head_raising(policy: str = "anisotropic", calibration=None, seed: int =
     """The paper's head-raising controller (Figure 4c): ``policy`` (default the shipped
     anisotropic one) plus the head-raising input while H1 < H_r of ``calibration`` (default:
     the shipped one)."""
-    from ..control import SWITCH_WARMUP, HeadRaising  # noqa: PLC0415
-
     sub = load_controller(policy, seed=seed, clip_distance=clip_distance)
     cal = _calibration_for(sub, calibration)
     ctrl = HeadRaising(sub, threshold=cal.H_r, warmup=SWITCH_WARMUP if warmup is None else warmup, name=HEAD_RAISING)
@@ -319,8 +322,6 @@ def load_combined(anisotropic: str = "anisotropic", isotropic: str = "isotropic"
     amplification (H_i < H1 < H_s), thresholds from ``calibration`` (default: the shipped one).
     ``head_raising`` / ``lift_amplification`` False leave that reflex out (the ablations of
     Figure 5e)."""
-    from ..control import SWITCH_WARMUP, HeadRaising, LiftAmplification  # noqa: PLC0415
-
     warmup = switch_options.get("warmup") or SWITCH_WARMUP
     subs = [load_controller(p, seed=seed, clip_distance=clip_distance) for p in (anisotropic, isotropic)]
     cal = _calibration_for(subs[0], calibration)
@@ -336,8 +337,6 @@ def load_combined(anisotropic: str = "anisotropic", isotropic: str = "isotropic"
 def resolve_policy_path(name_or_file: str) -> Path:
     """The policy behind a shipped policy name, a policy file or folder, or a training run
     folder (its ``policy.zip``); PolicyError names what is missing."""
-    from .policy_format import CARD_NAME  # noqa: PLC0415
-
     path = Path(name_or_file)
     if path.is_dir():
         if (path / CARD_NAME).is_file():

@@ -32,6 +32,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..extras import require
+from ..run_folders import atomic_file, package_version, temporary_path
+
 FORMAT = "snakenav-policy"
 FORMAT_VERSION = 1
 CARD_NAME = "policy.json"
@@ -188,7 +191,7 @@ def weights_digest(tensors: Mapping[str, np.ndarray]) -> str:
 
 def encode(card: Mapping[str, Any], tensors: Mapping[str, np.ndarray]) -> tuple[bytes, bytes]:
     """The two files' bytes (card JSON, safetensors), after checking both."""
-    from safetensors.numpy import save  # noqa: PLC0415 -- the rl extra
+    save = require("safetensors.numpy", "save")
 
     card = check_card(json.loads(json.dumps(dict(card))), "to write")
     arrays = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in tensors.items()}
@@ -199,8 +202,6 @@ def encode(card: Mapping[str, Any], tensors: Mapping[str, np.ndarray]) -> tuple[
 def write_policy(path: str | Path, card: Mapping[str, Any], tensors: Mapping[str, np.ndarray]) -> Path:
     """Write the policy at ``path``: a zip archive if it ends in ``.zip``, else a folder; atomically
     (a temporary beside it, then a rename), replacing what is there."""
-    from ..run_folders import atomic_file, temporary_path  # noqa: PLC0415
-
     path = Path(path)
     card_bytes, weights = encode(card, tensors)
     if path.suffix == ".zip":
@@ -272,8 +273,8 @@ def read_policy(path: str | Path) -> PolicyFile:
 
 def decode(card_bytes: bytes, weights: bytes, where: str) -> PolicyFile:
     """A :class:`PolicyFile` from the two files' bytes, checked."""
-    from safetensors import SafetensorError  # noqa: PLC0415
-    from safetensors.numpy import load  # noqa: PLC0415
+    SafetensorError = require("safetensors", "SafetensorError")
+    load = require("safetensors.numpy", "load")
 
     try:
         card = json.loads(card_bytes.decode("utf-8"))
@@ -291,7 +292,7 @@ def decode(card_bytes: bytes, weights: bytes, where: str) -> PolicyFile:
 # ---- the network ------------------------------------------------------------------------------
 def activation_class(name: str):
     """The torch activation class of a card's activation name."""
-    from torch import nn  # noqa: PLC0415
+    nn = require("torch", "nn")
 
     return {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}[name]
 
@@ -307,7 +308,7 @@ def activation_name(cls) -> str:
 
 def spaces(card: Mapping[str, Any]):
     """(observation space, action space) of the card, as gymnasium boxes."""
-    from gymnasium import spaces as gs  # noqa: PLC0415
+    gs = require("gymnasium", "spaces")
 
     arch, obs = card["architecture"], card["observation"]
     return (gs.Box(np.asarray(obs["low"], np.float32), np.asarray(obs["high"], np.float32), dtype=np.float32),
@@ -316,7 +317,7 @@ def spaces(card: Mapping[str, Any]):
 
 def build_network(card: Mapping[str, Any]):
     """A fresh Stable-Baselines3 ``ActorCriticPolicy`` of the card's architecture (random weights)."""
-    from stable_baselines3.common.policies import ActorCriticPolicy  # noqa: PLC0415
+    ActorCriticPolicy = require("stable_baselines3.common.policies", "ActorCriticPolicy")
 
     arch = card["architecture"]
     obs_space, act_space = spaces(card)
@@ -326,7 +327,7 @@ def build_network(card: Mapping[str, Any]):
 
 
 def state_dict(tensors: Mapping[str, np.ndarray]) -> dict[str, Any]:
-    import torch  # noqa: PLC0415
+    torch = require("torch")
 
     return {k: torch.from_numpy(np.array(v, dtype=np.float32)) for k, v in tensors.items()}
 
@@ -374,9 +375,9 @@ def card_from_sb3(model, meta: Mapping[str, Any], provenance: Mapping[str, Any] 
                   normalization: Mapping[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """(card, tensors) of a Stable-Baselines3 on-policy model whose policy this format can hold
     (an MLP actor-critic with a state-independent diagonal Gaussian); PolicyError otherwise."""
-    from stable_baselines3.common.distributions import DiagGaussianDistribution  # noqa: PLC0415
-    from stable_baselines3.common.policies import ActorCriticPolicy  # noqa: PLC0415
-    from stable_baselines3.common.torch_layers import FlattenExtractor  # noqa: PLC0415
+    DiagGaussianDistribution = require("stable_baselines3.common.distributions", "DiagGaussianDistribution")
+    ActorCriticPolicy = require("stable_baselines3.common.policies", "ActorCriticPolicy")
+    FlattenExtractor = require("stable_baselines3.common.torch_layers", "FlattenExtractor")
 
     policy = model.policy
     what = type(policy).__name__
@@ -407,8 +408,6 @@ def card_from_sb3(model, meta: Mapping[str, Any], provenance: Mapping[str, Any] 
 
 
 def library_versions() -> dict[str, str]:
-    from ..run_folders import package_version  # noqa: PLC0415
-
     return {name: package_version(name) for name in ("snakenav", "stable-baselines3", "torch")}
 
 

@@ -21,6 +21,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..extras import require
+from ..run_folders import lock_run_folder, temporary_path, unlock_run_folder
 from .checkpoint_files import (
     CHECKPOINTS,
     CKPT_JSON,
@@ -54,7 +56,7 @@ def _need_trust(trust: bool, what: str) -> None:
 
 def load_sb3_trusted(path: str | Path):
     """``PPO.load`` of an SB3 zip (the unpickling this module exists for); PolicyError if it is none."""
-    from stable_baselines3 import PPO  # noqa: PLC0415
+    PPO = require("stable_baselines3", "PPO")
 
     path = Path(path)
     if not path.is_file() or not is_sb3_zip(path):
@@ -98,8 +100,6 @@ def _legacy_checkpoint_state(ckpt: Path) -> dict[str, Any]:
 def convert_checkpoint(ckpt: Path) -> None:
     """Rewrite one pickle-format checkpoint folder in snakenav's checkpoint format, in place
     (a temporary folder, then a swap: a kill leaves the old or the new one)."""
-    from ..run_folders import temporary_path  # noqa: PLC0415
-
     state = _legacy_checkpoint_state(ckpt)
     tmp = temporary_path(ckpt)
     shutil.rmtree(tmp, ignore_errors=True)
@@ -116,8 +116,6 @@ def convert_checkpoint(ckpt: Path) -> None:
 
 def import_run(folder: str | Path, trust: bool = False) -> list[str]:
     """Convert a training run folder of the pickle format in place; returns what was converted."""
-    from ..run_folders import lock_run_folder, unlock_run_folder  # noqa: PLC0415
-
     folder = Path(folder)
     _need_trust(trust, f"run folder {str(folder)!r}")
     done: list[str] = []
@@ -147,9 +145,9 @@ def sb3_model(pf):
     """A Stable-Baselines3 PPO model holding the policy of the
     :class:`~snakenav.rl.policy_format.PolicyFile` ``pf`` (its ``snakenav_meta`` the card's meta),
     for ``snakenav policy export --sb3``."""
-    import gymnasium as gym  # noqa: PLC0415
-    from stable_baselines3 import PPO  # noqa: PLC0415
-    from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: PLC0415
+    gym = require("gymnasium")
+    PPO = require("stable_baselines3", "PPO")
+    DummyVecEnv = require("stable_baselines3.common.vec_env", "DummyVecEnv")
 
     obs_space, act_space = spaces(pf.card)
 

@@ -15,18 +15,18 @@ from __future__ import annotations
 from dataclasses import asdict
 from typing import Any
 
+import numba
 import numpy as np
-from .env import BatchVecEnv, action_space, observation_space
+
+from ..cluster import ClusterError
+from ..sensing import FPFSpec
+from .env import BatchVecEnv, SnakeVecEnv, action_space, observation_space
 
 
 class EnvShard:
     """The state of one rollout actor: ``n`` slots of the whole env, a :class:`SnakeVecEnv`."""
 
     def __init__(self, n_envs: int, task, snake, cpus: int, head_raising: bool = False):
-        import numba  # noqa: PLC0415
-
-        from .env import SnakeVecEnv  # noqa: PLC0415
-
         numba.set_num_threads(max(1, min(int(cpus), numba.config.NUMBA_NUM_THREADS)))
         self.env = SnakeVecEnv(n_envs, task=task, snake=snake, head_raising=head_raising)
 
@@ -62,8 +62,6 @@ class RayVecEnv(BatchVecEnv):
                  head_raising: bool = False):
         if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= n_envs:
             raise ValueError(f"workers must be an int in [1, n_envs = {n_envs}], got {workers!r}")
-        from ..sensing import FPFSpec  # noqa: PLC0415
-
         ray = self._ray = cluster.ray
         self.sizes = [len(p) for p in np.array_split(np.arange(n_envs), workers)]
         self.offsets = np.concatenate([[0], np.cumsum(self.sizes)])
@@ -81,8 +79,6 @@ class RayVecEnv(BatchVecEnv):
         return [list(values[a:b]) for a, b in zip(self.offsets[:-1], self.offsets[1:])]
 
     def _get(self, refs):
-        from ..cluster import ClusterError  # noqa: PLC0415
-
         try:
             return self._ray.get(refs)
         except self._ray.exceptions.RayActorError as exc:

@@ -33,17 +33,43 @@ import json
 import math
 import sys
 import time as _time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..cluster import RaySpec
+from ..cluster import RaySpec, cluster_session
 from ..config import FRICTION_PRESETS, SnakeSpec
+from ..control import Sensed, as_controller
+from ..extras import require
 from ..ground.loading import MeshLoad
-from .task import NavigationCore, TaskSpec
+from ..plots import plot_reach
+from ..rod.engine import FAIL_NAMES
+from ..run_folders import (
+    atomic_file,
+    atomic_write_text,
+    check_budget,
+    finish_run,
+    open_resumable,
+    out_path,
+    run_started,
+    write_csv,
+    write_npz,
+)
 from ..validation import opt
+from .policies import (
+    check_clip_distance,
+    head_raising_inner,
+    load_combined,
+    load_head_raising,
+    load_switch,
+    policy_task,
+    resolve_policy_path,
+)
+from .policy_format import PolicyError, read_policy
+from .recording import check_record_rate, record_reach_bodies
+from .task import NavigationCore, TaskSpec, terrain_options
 
 TARGETS_CSV = "targets.csv"
 SUMMARY = "summary.json"
@@ -124,8 +150,6 @@ class ReachConfig:
     ray: RaySpec = field(default_factory=RaySpec)
 
     def __post_init__(self) -> None:
-        from .recording import check_record_rate  # noqa: PLC0415
-
         check_record_rate(self.record_bodies, self.snake)
         if not isinstance(self.record_targets, tuple) or not all(
                 isinstance(i, int) and not isinstance(i, bool) and 0 <= i < self.grid ** 2 for i in self.record_targets):
@@ -143,8 +167,6 @@ class ReachConfig:
         if self.time is not None and (isinstance(self.time, bool) or not isinstance(self.time, (int, float))
                                       or not math.isfinite(self.time) or self.time <= 0):
             raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
-        from .policies import check_clip_distance, head_raising_inner  # noqa: PLC0415
-
         check_clip_distance(self.policy, self.clip_distance)
         switching = switch_parts(self.policy) is not None or self.policy == "combined"
         given = [n for n in ("hysteresis", "dwell", "warmup") if getattr(self, n) is not None
@@ -190,8 +212,6 @@ def example_indices(targets: np.ndarray, L: float, k: int = N_EXAMPLES) -> np.nd
 
 def sensed_of(core: NavigationCore, obs: np.ndarray):
     """The :class:`snakenav.control.Sensed` record of a NavigationCore's batch."""
-    from ..control import Sensed  # noqa: PLC0415
-
     return Sensed(obs=obs, H=core.H, time=core.steps * core.T, step=core.steps.copy(), keys=core.keys.copy())
 
 
@@ -212,8 +232,6 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     and, for the indices ``track``, the centre-of-mass and head tracks
     (len(track), steps * samples + 1, 2) [m].
     """
-    from ..control import as_controller  # noqa: PLC0415
-
     ctrl = as_controller(controller)
     M = targets.shape[1]
     seeds = np.arange(M) if seeds is None else np.asarray(seeds)
@@ -299,8 +317,6 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
 
 
 def _fail_codes() -> dict[str, int]:
-    from ..rod.engine import FAIL_NAMES  # noqa: PLC0415
-
     return {name: int(code) for code, name in FAIL_NAMES.items()}
 
 
@@ -321,18 +337,12 @@ def switch_parts(policy: str):
 def _policy_task(controller, config: ReachConfig) -> TaskSpec:
     """The policy's own training task (observation scales, remap regime, court) on the
     requested ground, court, start pose and targets and with the requested time limit."""
-    from dataclasses import replace  # noqa: PLC0415
-
-    from .policies import policy_task  # noqa: PLC0415
-
     base = policy_task(getattr(controller, "meta", None))
     given = {k: getattr(config, k) for k in ("tail", "heading", "targets") if getattr(config, k) is not None}
     if config.half_width is not None:
         given["target_half_width"] = float(config.half_width)
     time_limit = base.time_limit if config.time is None else float(config.time)
     if config.terrain is not None:
-        from .task import terrain_options  # noqa: PLC0415
-
         given.update(terrain_options(config.terrain, config.load))
     friction = config.friction or base.friction
     if config.terrain is not None and config.friction is None and friction not in FRICTION_PRESETS:
@@ -358,9 +368,6 @@ def _controller_name(controller) -> str:
 
 def _file_digest(path) -> str | None:
     """The weights' digest of the policy at ``path`` (a policy zip or folder, a run folder); None for none."""
-    from .policies import resolve_policy_path  # noqa: PLC0415
-    from .policy_format import PolicyError, read_policy  # noqa: PLC0415
-
     if path is None:
         return None
     try:
@@ -371,17 +378,12 @@ def _file_digest(path) -> str | None:
 
 def run_reach(config: ReachConfig, controller=None) -> Path:
     """Run the test of ``config`` (or of the given ``controller`` object); returns the folder."""
-    from ..cluster import cluster_session  # noqa: PLC0415
-    from ..run_folders import check_budget, finish_run, open_resumable, out_path  # noqa: PLC0415
     from .policies import PolicyError, head_raising_inner, load_controller  # noqa: PLC0415
-
-    from dataclasses import replace  # noqa: PLC0415
 
     digest = None
     if controller is None:
         parts = switch_parts(config.policy)
         if parts is not None:
-            from .policies import load_switch  # noqa: PLC0415
             if config.actions != "auto":
                 raise PolicyError("the switch runs each sub-policy with its own default action mode "
                                   "(anisotropic: mean, isotropic: sampled); give no --actions with --policy switch")
@@ -389,7 +391,6 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
             controller = load_switch(*parts, seed=config.seed, clip_distance=config.clip_distance, **opts)
             digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
         elif config.policy == "combined" or head_raising_inner(config.policy) is not None:
-            from .policies import load_combined, load_head_raising  # noqa: PLC0415
             if config.actions != "auto":
                 raise PolicyError(f"--policy {config.policy} runs each policy with its own default action mode "
                                   "(anisotropic: mean, isotropic: sampled); give no --actions")
@@ -414,7 +415,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     mode = getattr(controller, "actions", None)
     config = replace(config, actions=mode if mode in ("mean", "sampled") else "auto")
     if config.actions == "sampled":  # objects that sample through PyTorch's generator (act(obs))
-        import torch  # noqa: PLC0415
+        torch = require("torch")
         torch.manual_seed(int(config.seed))
     task = _policy_task(controller, config)
     snake = _policy_snake(controller, config)
@@ -445,8 +446,6 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     wall = float(sum(float(p["wall_s"]) for p in parts))  # compute time of every chunk, resumed or not
     folder = _write_results(folder, config, task, targets, parts, wall, resume)
     if config.record_bodies:
-        from .recording import record_reach_bodies  # noqa: PLC0415
-
         record_reach_bodies(folder, config, task, targets, examples)
     failed = np.concatenate([np.asarray(p["failed"], bool) for p in parts]) if parts else np.zeros(0, bool)
     codes = np.concatenate([np.asarray(p["fail_code"]) if "fail_code" in p else np.full(len(p["failed"]), -1)
@@ -475,9 +474,7 @@ def _run_chunks(folder: Path, config: ReachConfig, controller, task: TaskSpec, s
     """Every chunk's results, in target order: the saved ones loaded, the others run here in
     order or, with a ``cluster`` (:class:`snakenav.cluster.Cluster`), as one Ray task each;
     each finished chunk is saved as it comes in."""
-    from tqdm import tqdm  # noqa: PLC0415
-
-    from ..run_folders import atomic_file, run_started  # noqa: PLC0415
+    tqdm = require("tqdm", "tqdm")
 
     M = targets.shape[1]
     starts = list(range(0, M, config.chunk))
@@ -543,8 +540,6 @@ def _comparable(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, parts, wall, resumed) -> Path:
-    from ..run_folders import atomic_write_text, write_csv, write_npz  # noqa: PLC0415
-
     L = config.snake.length
     cat = {k: np.concatenate([p[k] for p in parts]) for k in
            ("final_distance", "min_distance", "time", "success", "failed", "actions", "index", "active", "H1")}
@@ -597,7 +592,6 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
     if int(cat["active"].max(initial=0)) > 0 or switch_parts(config.policy) is not None:
         summary["fraction_of_periods_isotropic_policy"] = float((cat["active"][ran] == 1).mean()) if ran.any() else None
     atomic_write_text(folder / SUMMARY, json.dumps(summary, indent=2) + "\n")
-    from ..plots import plot_reach  # noqa: PLC0415
     plot_reach(folder, config, task, targets, cat, tracks, track_index, head_tracks=head_tracks)
     return folder
 

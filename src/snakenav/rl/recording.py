@@ -29,9 +29,15 @@ track is compared with the run's and the largest difference is stored
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
+
+from ..rod.model import Control, advance
+from ..run_folders import write_npz
+from .task import REGIMES, NavigationCore
 
 BODIES = "bodies.npz"
 
@@ -100,8 +106,6 @@ def advance_recorded(model, state, control, duration: float | None = None, hz: f
     call would return it, frames (k, 3, n+1, B) [m] at the end of every sub-interval and their
     times (k,) [s] from the interval's start (k = 0 when hz = 0).
     """
-    from ..rod.model import advance  # noqa: PLC0415
-
     spec = model.spec
     duration = spec.period if duration is None else float(duration)
     if not hz:
@@ -162,8 +166,6 @@ class BodyRecorder:
                 "hz": np.float64(self.hz), "radius": np.float64(radius), "length": np.float64(length), **extra}
 
     def save(self, folder, **kw):
-        from ..run_folders import write_npz  # noqa: PLC0415
-
         return write_npz(folder, BODIES, **self.arrays(**kw))
 
 
@@ -179,9 +181,6 @@ def replay_reach(task, snake, targets: np.ndarray, seeds: np.ndarray, actions: n
     records them (actions NaN after an episode ended).
     Returns (recorder, end_time (S,) [s], com_track (S, steps*K+1, 2) [m]).
     """
-    from .task import REGIMES, NavigationCore  # noqa: PLC0415
-    from ..rod.model import Control  # noqa: PLC0415
-
     S = targets.shape[1]
     W = int(lanes)
     pad = -S % W
@@ -231,9 +230,6 @@ def record_reach_bodies(folder, config, task, targets: np.ndarray, examples: np.
     The targets are ``config.record_targets`` or else ``examples``; their actions come from
     the folder's ``reach.npz``.  Returns the written path.
     """
-    import sys  # noqa: PLC0415
-    from pathlib import Path  # noqa: PLC0415
-
     folder = Path(folder)
     with np.load(folder / "reach.npz") as data:
         actions, success, failed = data["actions"], data["success"], data["failed"]
@@ -268,8 +264,6 @@ def record_reach_bodies(folder, config, task, targets: np.ndarray, examples: np.
 def save_sweep_bodies(folder, config, recorders):
     """``snakenav sweep --record-bodies``: one ``bodies.npz``, snakes in ``sweep.csv``'s row order
     (friction outer, phase inner); returns its path."""
-    from ..run_folders import write_npz  # noqa: PLC0415
-
     first = recorders[0]
     x = np.concatenate([np.stack(r.frames) for r in recorders], axis=-1)
     S = x.shape[-1]

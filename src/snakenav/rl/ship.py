@@ -20,7 +20,7 @@ import shlex
 from pathlib import Path
 from typing import Any
 
-from ..run_folders import cpu_model
+from ..run_folders import atomic_copy, atomic_write_text, cpu_model
 from .checkpoint_files import FINAL_MODEL
 from .policies import ACTION_MODES, check_actions, default_actions, load_trained, policy_folder
 from .policy_format import read_policy, write_policy
@@ -94,8 +94,6 @@ def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = No
     reach_dirs = [Path(d) for d in reach_dirs]
     card = model_card(run, name, reach_dirs, actions)
     target = folder / f"{name}.zip"
-    from ..run_folders import atomic_copy, atomic_write_text  # noqa: PLC0415
-
     if actions is None:
         atomic_copy(run / FINAL_MODEL, target)
     else:

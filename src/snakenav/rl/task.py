@@ -47,11 +47,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..config import FRICTION_PRESETS, FrictionMap, SnakeSpec
+from ..calibration import StaleCalibration, load_calibration
+from ..config import FRICTION_PRESETS, FrictionMap, SnakeSpec, friction_scale
+from ..ground.courts import court, court_names
+from ..ground.loading import MeshLoad, make_ground
+from ..rod.engine import FAIL_NAMES
+from ..rod.model import (
+    Control,
+    Ground,
+    SensorState,
+    advance,
+    advance_resident,
+    build_model,
+    get_backend,
+    heading_of,
+    init_state,
+    step_output,
+)
 from ..sensing import FPFSpec
 from ..validation import check_positive
 
@@ -123,8 +140,6 @@ class TaskSpec:
     force_max: float = 1.0
 
     def __post_init__(self) -> None:
-        from ..ground.courts import court_names  # noqa: PLC0415
-
         if self.friction not in FRICTION_PRESETS and self.friction not in court_names():
             raise ValueError(f"friction must be a preset {sorted(FRICTION_PRESETS)} or a court "
                              f"{list(court_names())}, got {self.friction!r}")
@@ -169,8 +184,6 @@ class TaskSpec:
 
     def mesh_load(self):
         """The :class:`~snakenav.ground.loading.MeshLoad` of the terrain-* options."""
-        from ..ground.loading import MeshLoad  # noqa: PLC0415
-
         return MeshLoad(up_axis=self.terrain_up_axis, scale=self.terrain_scale, translate=self.terrain_translate,
                         crop=self.terrain_crop, surface=self.terrain_surface,
                         surface_resolution=self.terrain_surface_resolution, fill_holes=self.terrain_fill_holes)
@@ -178,8 +191,6 @@ class TaskSpec:
     def ground(self, snake: SnakeSpec | None = None):
         """The task's :class:`~snakenav.ground.contact.Ground` for ``snake``: the friction map's plane,
         or the terrain mesh (loaded and indexed once per process for the same file, options and snake)."""
-        from ..rod.model import Ground  # noqa: PLC0415
-
         snake = snake or SnakeSpec()
         if self.terrain is None:
             return Ground(friction=self.friction_map(snake))
@@ -227,19 +238,14 @@ class TaskSpec:
     def friction_map(self, snake: SnakeSpec | None = None) -> FrictionMap:
         """The task's ground for ``snake`` (default: the default snake): court sizes in its L, friction
         from its Froude number (snakenav.config.friction_scale), as in ``snakenav simulate``."""
-        from ..config import friction_scale  # noqa: PLC0415
-
         scale = friction_scale(snake)
         if self.friction in FRICTION_PRESETS:
             return FrictionMap.uniform(self.friction, **scale)
-        from ..ground.courts import court  # noqa: PLC0415
         return court(self.friction, **scale)
 
     def preflight(self, snake: SnakeSpec, sensing: FPFSpec | None = None, command: str = "reach") -> None:
         """Refuse (ValueError naming the value) what a NavigationCore of this task and ``snake``
         cannot run (time limit, start pose, target square, calibration), before any file is written."""
-        from ..calibration import StaleCalibration, load_calibration  # noqa: PLC0415
-
         self.max_steps(snake.period)
         self.check_pose(snake.length)
         if self.terrain is not None:
@@ -294,10 +300,6 @@ def terrain_options(terrain: str, load) -> dict:
 
 
 def _terrain_ground(task: TaskSpec, snake: SnakeSpec):
-    from pathlib import Path  # noqa: PLC0415
-
-    from ..ground.loading import make_ground  # noqa: PLC0415
-
     path = Path(task.terrain).expanduser()
     try:
         st = path.resolve().stat()
@@ -357,9 +359,6 @@ class NavigationCore:
     def __init__(self, n_envs: int, task: TaskSpec | None = None, snake: SnakeSpec | None = None,
                  sensing: FPFSpec | None = None, calibration=None, lanes: int | None = None,
                  friction_map: FrictionMap | None = None):
-        from ..calibration import load_calibration  # noqa: PLC0415
-        from ..rod.model import Ground, build_model, get_backend, heading_of, init_state  # noqa: PLC0415
-
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs must be a positive int, got {n_envs!r}")
         self.n = int(n_envs)
@@ -442,8 +441,6 @@ class NavigationCore:
     def last_output(self):
         """The engine's full StepOutput of the last period (forces, hhat, tracks), or None before one."""
         if self._last_output is None and self._dev is not None and self._dev.d_out is not None:
-            from ..rod.model import step_output  # noqa: PLC0415
-
             self._last_output = step_output(self.model, self.state, self._dev.outputs(), self.T)
         return self._last_output
 
@@ -475,8 +472,6 @@ class NavigationCore:
         ``targets`` (2, len(idx)) [m] fixes the targets instead of drawing them; the episode
         generator still draws the sensor seed, so the same seed gives the same episode.
         """
-        from ..rod.model import SensorState, heading_of  # noqa: PLC0415
-
         idx = np.arange(self.n) if idx is None else np.atleast_1d(np.asarray(idx, dtype=np.int64))
         if targets is not None:
             targets = np.asarray(targets, dtype=np.float64).reshape(2, idx.size)
@@ -558,9 +553,6 @@ class NavigationCore:
 
         Returns (obs (B, 6) float32, reward (B,), terminated (B,), truncated (B,), infos).
         """
-        from ..rod.model import Control, advance, advance_resident, heading_of  # noqa: PLC0415
-        from ..rod.engine import FAIL_NAMES  # noqa: PLC0415
-
         a = np.asarray(actions, dtype=np.float64).reshape(self.n, 2)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"actions must be finite, got {a[~np.isfinite(a).all(axis=1)][0]!r}")

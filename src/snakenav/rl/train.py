@@ -42,8 +42,25 @@ from typing import Any
 
 import numpy as np
 
-from ..cluster import RaySpec
+from ..calibration import load_calibration
+from ..cluster import RaySpec, cluster_session
 from ..config import SnakeSpec
+from ..control import SWITCH_WARMUP
+from ..extras import require
+from ..run_folders import (
+    CONFIG_NAME,
+    atomic_write_text,
+    check_budget,
+    create_run_folder,
+    finish_run,
+    lock_run_folder,
+    out_path,
+    read_config,
+    run_started,
+    temporary_path,
+    write_config,
+)
+from ..sensing import FPFSpec
 from ..validation import check_int, check_range, opt
 from .checkpoint_files import (
     CHECKPOINTS,
@@ -57,6 +74,7 @@ from .checkpoint_files import (
     read_checkpoint_files,
     write_checkpoint_files,
 )
+from .policies import PolicyError, load_trained, policy_meta, resolve_policy_path
 from .policy_format import card_from_sb3, library_versions, write_policy
 from .task import TaskSpec
 
@@ -165,14 +183,14 @@ class TrainConfig:
 
 # ---- checkpoints -----------------------------------------------------------------------------
 def _rng_states(venv) -> dict[str, Any]:
-    import torch  # noqa: PLC0415
+    torch = require("torch")
 
     return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
             "slots": venv.slot_rng_states()}
 
 
 def _set_rng_states(venv, states: dict[str, Any]) -> None:
-    import torch  # noqa: PLC0415
+    torch = require("torch")
 
     random.setstate(states["python"])
     np.random.set_state(states["numpy"])
@@ -186,8 +204,6 @@ def save_checkpoint(folder: Path, model, vec, venv) -> Path:
     """Write ``checkpoints/step-N/`` atomically (``run_folders.temporary_path``, then rename).  A process
     killed while writing leaves the temporary folder (never read: resuming looks for complete
     checkpoints only); the resume, taking the run folder's lock, removes it."""
-    from ..run_folders import atomic_write_text, temporary_path  # noqa: PLC0415
-
     root = folder / CHECKPOINTS
     root.mkdir(exist_ok=True)
     steps = int(model.num_timesteps)
@@ -241,7 +257,7 @@ class _Progress:
     """SB3 callback: tqdm bar with steps/s and mean episode return; checkpoints on schedule."""
 
     def __new__(cls, *args, **kwargs):
-        from stable_baselines3.common.callbacks import BaseCallback  # noqa: PLC0415
+        BaseCallback = require("stable_baselines3.common.callbacks", "BaseCallback")
 
         class Callback(BaseCallback):
             def __init__(self, folder, total, every, vec, venv, show):
@@ -252,7 +268,7 @@ class _Progress:
                 self.raised = self.stepped = 0  # --head-raising: periods with the head raised, periods, per rollout
 
             def _on_training_start(self):
-                from tqdm import tqdm  # noqa: PLC0415
+                tqdm = require("tqdm", "tqdm")
 
                 n = self.model.num_timesteps
                 self.t0, self.s0 = time.perf_counter(), n
@@ -314,9 +330,7 @@ def _make_venv(config: TrainConfig, cluster=None):
 
 
 def _build(config: TrainConfig, folder: Path, cluster=None):
-    import torch  # noqa: PLC0415
-
-    from .policies import policy_meta  # noqa: PLC0415
+    torch = require("torch")
 
     torch.set_num_threads(config.torch_threads)
     venv = _make_venv(config, cluster)
@@ -333,8 +347,8 @@ def _build(config: TrainConfig, folder: Path, cluster=None):
 
 def _model_for(config: TrainConfig, venv):
     """A fresh PPO model (and its reward VecNormalize, or None) of ``config`` on ``venv``."""
-    from stable_baselines3 import PPO  # noqa: PLC0415
-    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
+    PPO = require("stable_baselines3", "PPO")
+    VecNormalize = require("stable_baselines3.common.vec_env", "VecNormalize")
 
     env = venv
     vec = None
@@ -353,10 +367,6 @@ def _model_for(config: TrainConfig, venv):
 
 def head_raising_meta(config: TrainConfig) -> dict[str, Any]:
     """What the policy card records of the head-raising reflex trained with: H_r, the warm-up."""
-    from ..calibration import load_calibration  # noqa: PLC0415
-    from ..control import SWITCH_WARMUP  # noqa: PLC0415
-    from ..sensing import FPFSpec  # noqa: PLC0415
-
     cal = load_calibration(snake=config.snake, sensing=FPFSpec())
     return {"kind": "head-raising", "threshold_H_r_N": float(cal.H_r), "warmup_periods": SWITCH_WARMUP}
 
@@ -364,8 +374,6 @@ def head_raising_meta(config: TrainConfig) -> dict[str, Any]:
 def init_from(model, config: TrainConfig) -> dict[str, Any]:
     """Copy the weights (and the log std) of ``config.init_policy`` into ``model``'s policy;
     a :class:`~snakenav.rl.policies.PolicyError` names the first layer whose shape differs."""
-    from .policies import PolicyError, load_trained, resolve_policy_path  # noqa: PLC0415
-
     path = resolve_policy_path(config.init_policy)
     source, meta = load_trained(path)
     have, want = model.policy.state_dict(), source.policy.state_dict()
@@ -383,7 +391,8 @@ def init_from(model, config: TrainConfig) -> dict[str, Any]:
 
 def _logger(folder: Path, start: int):
     """SB3 logger: TensorBoard events in tb/ and one progress CSV per (resumed) segment."""
-    from stable_baselines3.common.logger import Logger, make_output_format  # noqa: PLC0415
+    Logger = require("stable_baselines3.common.logger", "Logger")
+    make_output_format = require("stable_baselines3.common.logger", "make_output_format")
 
     tb = str(folder / "tb")
     return Logger(tb, [make_output_format("tensorboard", tb), make_output_format("csv", tb, f"-{start:09d}")])
@@ -429,8 +438,6 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
     finally:  # SB3 never closes its logger: the TensorBoard writer's thread would outlive the run
         model.logger.close()
     save_checkpoint(folder, model, vec, venv)
-    from ..run_folders import finish_run  # noqa: PLC0415
-
     save_final_policy(folder, model)
     finish_run(folder, "train")
     return folder
@@ -439,8 +446,6 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
 def save_final_policy(folder: Path, model) -> Path:
     """``folder/policy.zip``: the trained policy in snakenav's policy format, with its training
     provenance (algorithm, steps, the run's config and command line, library versions)."""
-    from ..run_folders import read_config  # noqa: PLC0415
-
     try:
         recorded = read_config(folder)
     except (OSError, ValueError):
@@ -453,9 +458,6 @@ def save_final_policy(folder: Path, model) -> Path:
 
 def run_train(config: TrainConfig, argv=None) -> Path:
     """Train (or resume) and return the run folder; ``argv`` (the command line) is recorded."""
-
-    from ..cluster import cluster_session  # noqa: PLC0415
-    from ..run_folders import create_run_folder, out_path, run_started, write_config  # noqa: PLC0415
 
     if config.resume:
         return resume_train(config.resume, total_steps=config.total_steps, progress=config.progress,
@@ -476,9 +478,6 @@ def run_train(config: TrainConfig, argv=None) -> Path:
 
 def preflight(config: TrainConfig, done: int = 0) -> None:
     """Refuse (ValueError) a training the task cannot run or past the limits, before any file is written."""
-    from ..run_folders import check_budget  # noqa: PLC0415
-    from ..sensing import FPFSpec  # noqa: PLC0415
-
     config.task.preflight(config.snake, FPFSpec(), command="train")
     spec = config.snake
     remaining = max(config.steps - done, 0)
@@ -493,9 +492,6 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
 
     ``ray``, ``workers``: where this segment collects its rollouts (default: here, in one
     process), whatever the run used before; the rollouts do not depend on it."""
-    from ..cluster import cluster_session  # noqa: PLC0415
-    from ..run_folders import CONFIG_NAME, read_config  # noqa: PLC0415
-
     folder = Path(run)
     if not folder.is_dir():
         raise CheckpointError(f"--resume {str(folder)!r}: not a training run folder "
@@ -521,8 +517,6 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
 
 
 def _resume(folder: Path, config: TrainConfig, cluster=None) -> Path:
-    from ..run_folders import lock_run_folder, run_started  # noqa: PLC0415
-
     lock_run_folder(folder)
     try:
         newest = checkpoints(folder)[0]
@@ -539,7 +533,7 @@ def _resume(folder: Path, config: TrainConfig, cluster=None) -> Path:
             venv.close()
     if is_legacy(newest):  # before the env is built: refused in a moment
         raise CheckpointError(legacy_refusal(newest, folder))
-    import torch  # noqa: PLC0415
+    torch = require("torch")
 
     torch.set_num_threads(config.torch_threads)
     venv = _make_venv(config, cluster)
@@ -550,8 +544,6 @@ def _resume(folder: Path, config: TrainConfig, cluster=None) -> Path:
 
 
 def _resume_from_checkpoints(folder: Path, config: TrainConfig, venv) -> Path:
-    from ..run_folders import run_started  # noqa: PLC0415
-
     ckpt = model = vec = saved = None
     found = checkpoints(folder)
     if is_legacy(found[0]):

@@ -27,15 +27,39 @@ from __future__ import annotations
 
 from collections import namedtuple
 
+import numba
 import numpy as np
 
-from ..ground.grid import CACHE_D_WIDTH, CACHE_F_WIDTH
-from ..jit import cuda_kernel, cuda_module, kernel, simulator_enabled
-from .operators import (FAIL_NONE, drift_element, drift_node, element_contact, element_internal, failure_code,
-                        keep_snapshot, kick_element, kick_node, muscle_torque, muscle_waves, node_contact,
-                        node_forces, query_mesh, query_plane_map, query_uniform_plane, record_sample,
-                        restore_snapshot, sense_update, voronoi_bend_twist, voronoi_curvature)
-from .bundles import EngineOutputs, EngineState
+from ..config import SnakeSpec
+from ..ground.generators import heightfield_to_mesh
+from ..ground.grid import CACHE_D_WIDTH, CACHE_F_WIDTH, build_grid
+from ..jit import cuda_kernel, cuda_module, kernel, rebuild, simulator_enabled, to_cuda
+from ..sensing import FPFSpec
+from .bundles import EngineControl, EngineOutputs, EngineState, engine_outputs, engine_state
+from .model import Control, Ground, _sensing_bundle, build_model, init_state
+from .operators import (
+    FAIL_NONE,
+    drift_element,
+    drift_node,
+    element_contact,
+    element_internal,
+    failure_code,
+    keep_snapshot,
+    kick_element,
+    kick_node,
+    muscle_torque,
+    muscle_waves,
+    node_contact,
+    node_forces,
+    query_mesh,
+    query_plane_map,
+    query_uniform_plane,
+    record_sample,
+    restore_snapshot,
+    sense_update,
+    voronoi_bend_twist,
+    voronoi_curvature,
+)
 
 THREADS_PER_BLOCK = 128
 
@@ -450,16 +474,6 @@ def compile_ptx_for(ground: str = "plane", cc=(9, 0)) -> str:
     """PTX of the advance kernel for the argument types of a small model on a ``ground`` of
     "plane" or "mesh" (a check that the whole call tree compiles for the CUDA target; needs
     numba-cuda's NVVM, not a GPU)."""
-    import numba  # noqa: PLC0415
-
-    from ..config import SnakeSpec  # noqa: PLC0415
-    from ..ground.generators import heightfield_to_mesh  # noqa: PLC0415
-    from ..ground.grid import build_grid  # noqa: PLC0415
-    from ..sensing import FPFSpec  # noqa: PLC0415
-    from ..jit import rebuild, to_cuda  # noqa: PLC0415
-    from .bundles import EngineControl, engine_outputs, engine_state  # noqa: PLC0415
-    from .model import Control, Ground, _sensing_bundle, build_model, init_state  # noqa: PLC0415
-
     global cuda
     cuda = cuda_module(require_device=False)
     if ground == "mesh":

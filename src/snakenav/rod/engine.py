@@ -49,12 +49,37 @@ from ..ground.contact import GROUND_MESH
 from ..ground.grid import CACHE_D_WIDTH, CACHE_F_WIDTH, MeshArrays, cached_nearest_rebuild
 from ..jit import FASTMATH, sweep
 from .kernels import fmax
-from .operators import (FAIL_NONE, FAIL_NONFINITE, FAIL_PENETRATION, FAIL_ROTATION, FAIL_STRETCH,
-                        FAIL_VELOCITY, MAX_DIST, MAX_SPEED, drift_element, drift_node, element_contact,
-                        element_internal, failure_code, keep_snapshot, kick_element, kick_node,
-                        mesh_query_hot, mesh_query_store, muscle_torque, muscle_waves, node_contact,
-                        node_forces, query_plane_map, query_uniform_plane, record_sample, restore_snapshot,
-                        sense_update, voronoi_bend_twist, voronoi_curvature)
+from .operators import (
+    FAIL_NONE,
+    FAIL_NONFINITE,
+    FAIL_PENETRATION,
+    FAIL_ROTATION,
+    FAIL_STRETCH,
+    FAIL_VELOCITY,
+    MAX_DIST,
+    MAX_SPEED,
+    drift_element,
+    drift_node,
+    element_contact,
+    element_internal,
+    failure_code,
+    keep_snapshot,
+    kick_element,
+    kick_node,
+    mesh_query_hot,
+    mesh_query_store,
+    muscle_torque,
+    muscle_waves,
+    node_contact,
+    node_forces,
+    query_plane_map,
+    query_uniform_plane,
+    record_sample,
+    restore_snapshot,
+    sense_update,
+    voronoi_bend_twist,
+    voronoi_curvature,
+)
 
 _fm = set(FASTMATH)
 

@@ -16,14 +16,22 @@ from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
-from scipy.interpolate import BSpline
 
 from ..config import HeadRaiseSpec, LiftAmplificationSpec, SnakeSpec
-from ..sensing import N_BASIS, FPFSpec, fpf_init, sensor_key
+from ..extras import require
 from ..ground.contact import GROUND_MESH, GROUND_PLANE, EngineGround, Ground  # noqa: F401 -- re-exported
+from ..jit import cuda_module
+from ..sensing import N_BASIS, FPFSpec, fpf_init, sensor_key
 from . import engine
-from .bundles import (EngineControl, EngineModel, EngineOutputs, EngineSensing, engine_model, engine_outputs,
-                      engine_state)
+from .bundles import (
+    EngineControl,
+    EngineModel,
+    EngineOutputs,
+    EngineSensing,
+    engine_model,
+    engine_outputs,
+    engine_state,
+)
 from .engine import FAIL_NAMES
 
 SHEAR_COEFFICIENT = 27.0 / 28.0  # Timoshenko shear correction for a circular section (Kaneko 1975)
@@ -40,6 +48,7 @@ def bspline_envelope(coeffs, s):
     deg = 3
     pts = np.linspace(0.0, 1.0, c.shape[0] - 2)
     knots = np.concatenate([np.full(deg, pts[0]), pts, np.full(deg, pts[-1])])
+    BSpline = require("scipy.interpolate", "BSpline")  # scipy: slow to import, needed only here
     return BSpline(knots, c, deg, extrapolate=False)(np.asarray(s, dtype=np.float64))
 
 
@@ -417,8 +426,6 @@ def set_backend(name: str) -> None:
     """Choose the engine backend of this process: "cpu" or "cuda" (checked to be usable now)."""
     check_backend(name)
     if name == "cuda":
-        from ..jit import cuda_module  # noqa: PLC0415
-
         cuda_module()  # a clear error where CUDA cannot run
     _backend[0] = name
     os.environ["SNAKENAV_BACKEND"] = name  # worker processes inherit it
@@ -501,7 +508,7 @@ def advance(model: RodModel, state: RodState, control: Control,
     kind = "mesh" if model.ground.mesh is not None else "plane"  # one compiled specialization each
     first = kind not in _ENGINE_LOADED  # not yet in this process: a cache load or a compile
     if first:
-        from tqdm import tqdm  # noqa: PLC0415 -- writes above a running progress bar
+        tqdm = require("tqdm", "tqdm")
 
         tqdm.write(f"snakenav: loading the compiled engine for {'meshes' if kind == 'mesh' else 'planes'} (the "
                    "first run after an install or an update compiles it, about half a minute; later runs load it "

@@ -23,10 +23,19 @@ from numba import njit
 
 from ..ground.grid import cached_nearest_hot, cached_nearest_rebuild, contact_from_nearest
 from ..ground.plane import plane_query
-from ..sensing import fpf_update_lane, gaussian, learning_rate_at
 from ..jit import kernel
-from .kernels import (contact_force, cross, exp_small, fmax, fmin, matTvec, matvec, relative_rotation_vector,
-                      rotate_frame)
+from ..sensing import fpf_update_lane, gaussian, learning_rate_at
+from .kernels import (
+    contact_force,
+    cross,
+    exp_small,
+    fmax,
+    fmin,
+    matTvec,
+    matvec,
+    relative_rotation_vector,
+    rotate_frame,
+)
 
 # failure codes reported per snake
 FAIL_NONE = 0

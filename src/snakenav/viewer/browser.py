@@ -21,6 +21,9 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
+from ..extras import require
+from ..run_folders import atomic_write_bytes
+
 __all__ = ["find_chromium", "HeadlessChromium", "BrowserError", "inspect_view", "set_all_snakes"]
 
 
@@ -61,7 +64,7 @@ class HeadlessChromium:
 
     # -- life cycle -------------------------------------------------------------------------
     def __enter__(self) -> "HeadlessChromium":
-        import websocket  # noqa: PLC0415  (websocket-client, a test dependency)
+        websocket = require("websocket")
 
         self._profile = tempfile.TemporaryDirectory(prefix="snakenav-chromium-", ignore_cleanup_errors=True)
         args = [self.binary, "--headless=new", "--remote-debugging-port=0", f"--user-data-dir={self._profile.name}",
@@ -183,8 +186,6 @@ class HeadlessChromium:
         """PNG of the page (written to ``path`` when given)."""
         data = base64.b64decode(self.send("Page.captureScreenshot", format="png")["data"])
         if path is not None:
-            from ..run_folders import atomic_write_bytes  # noqa: PLC0415
-
             atomic_write_bytes(path, data)
         return data
 

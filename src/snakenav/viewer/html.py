@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..run_folders import InputError
+from ..run_folders import InputError, atomic_write_text
 
 __all__ = ["THREE_VERSION", "find_three", "three_modules", "scene_payload", "render_html", "write_view",
            "ThreeMissing", "install_hint"]
@@ -231,7 +231,5 @@ def write_view(scene, out: str | Path, three: str | Path | None = None, view: st
     out = Path(out)
     text = render_html(scene, three, view)
     out.parent.mkdir(parents=True, exist_ok=True)
-    from ..run_folders import atomic_write_text  # noqa: PLC0415
-
     atomic_write_text(out, text)
     return out

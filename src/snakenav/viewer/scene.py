@@ -14,14 +14,20 @@ of a reachability test, and per snake a label, a colour and how its run ended.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..run_folders import CONFIG_NAME, InputError, read_config
+from ..config import SnakeSpec
+from ..experiments.simulate import SimulateConfig, make_ground
+from ..ground import rasters
+from ..ground.rasters import pixel_axes
+from ..plots import _material_colours, snake_colours
 from ..rl.recording import BODIES
+from ..rl.task import TaskSpec
+from ..run_folders import CONFIG_NAME, InputError, read_config, read_csv
 
 __all__ = ["Scene", "GroundRaster", "load_scene", "snake_hex_colours", "material_hex_colours", "RUN_KINDS"]
 
@@ -87,14 +93,10 @@ def _hex(c) -> str:
 
 def snake_hex_colours(n: int) -> list[str]:
     """The figures' snake colours (:func:`snakenav.plots.snake_colours`) as hex strings."""
-    from ..plots import snake_colours  # noqa: PLC0415
-
     return [_hex(c) for c in snake_colours(max(n, 1))][:n]
 
 
 def material_hex_colours(names) -> list[str]:
-    from ..plots import _material_colours  # noqa: PLC0415
-
     return list(_material_colours(list(names)))
 
 
@@ -150,8 +152,6 @@ def _box(x: np.ndarray, margin: float, extra=None):
 
 
 def _plane_raster(fmap, xlim, ylim, pixels, height=0.0) -> GroundRaster:
-    from ..ground import rasters  # noqa: PLC0415
-
     xs, ys, cls = rasters.court_raster(fmap, xlim, ylim, pixels)
     names = [m.name for m in fmap.materials]
     return GroundRaster("plane", xs, ys, np.asarray(cls, np.int16), names, material_hex_colours(names),
@@ -159,8 +159,6 @@ def _plane_raster(fmap, xlim, ylim, pixels, height=0.0) -> GroundRaster:
 
 
 def _simulate_scene(folder: Path, config: dict, pixels: int) -> Scene:
-    from ..experiments.simulate import SimulateConfig, make_ground  # noqa: PLC0415
-
     try:
         sim = SimulateConfig.from_dict(config)
     except (ValueError, TypeError) as exc:
@@ -194,8 +192,6 @@ def _simulate_scene(folder: Path, config: dict, pixels: int) -> Scene:
         raster = _plane_raster(ground.friction, xlim, ylim, pixels, ground.height)
         raster.source = name
     else:
-        from ..ground import rasters  # noqa: PLC0415
-
         x0, x1, y0, y1 = ground.mesh.region
         xlim = (max(xlim[0], x0), min(xlim[1], x1))
         ylim = (max(ylim[0], y0), min(ylim[1], y1))
@@ -210,11 +206,6 @@ def _simulate_scene(folder: Path, config: dict, pixels: int) -> Scene:
 
 
 def _reach_scene(folder: Path, config: dict, pixels: int) -> Scene:
-    from dataclasses import fields  # noqa: PLC0415
-
-    from ..config import SnakeSpec  # noqa: PLC0415
-    from ..rl.task import TaskSpec  # noqa: PLC0415
-
     bodies = _bodies(folder, "reach", required=True)
     names = {f.name for f in fields(TaskSpec)}
     try:
@@ -242,9 +233,6 @@ def _reach_scene(folder: Path, config: dict, pixels: int) -> Scene:
 
 
 def _sweep_scene(folder: Path, config: dict, pixels: int) -> Scene:
-    from ..config import SnakeSpec  # noqa: PLC0415
-    from ..run_folders import read_csv  # noqa: PLC0415
-
     bodies = _bodies(folder, "sweep", required=True)
     snake = SnakeSpec.from_dict(config["snake"])
     frictions = list(config["frictions"])
@@ -277,8 +265,6 @@ def _sweep_scene(folder: Path, config: dict, pixels: int) -> Scene:
 
 def _sweep_raster(frictions, xlim, ylim, pixels, step) -> GroundRaster:
     """One material strip per friction row (rows centred at y = -i * step)."""
-    from ..ground.rasters import pixel_axes  # noqa: PLC0415
-
     xs, ys = pixel_axes(xlim, ylim, pixels)
     row = np.clip(np.round(-ys / step).astype(int), 0, len(frictions) - 1)
     names = list(dict.fromkeys(frictions))

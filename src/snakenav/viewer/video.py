@@ -24,8 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..run_folders import InputError
+from ..extras import require
+from ..plots import _pyplot
+from ..run_folders import InputError, check_budget, check_out_path, temporary_path
 from ..validation import opt
+from .scene import load_scene
 
 __all__ = ["VideoConfig", "run_video", "write_video", "frame_times", "ground_rgb", "status_text"]
 
@@ -122,14 +125,13 @@ def write_video(scene, out: str | Path, view: str = "top", fps: int = 20, speed:
                 size=(960, 720), thick: float = 1.0, progress: bool = False) -> tuple[Path, int]:
     """Render ``scene`` to an MP4; returns (path, number of frames)."""
     try:
-        import imageio_ffmpeg  # noqa: PLC0415
+        imageio_ffmpeg = require("imageio_ffmpeg")
     except ImportError:
         raise InputError("snakenav video needs imageio-ffmpeg: pip install -e '.[viz]' (or pip install "
                          "imageio-ffmpeg)") from None
-    from ..plots import _pyplot  # noqa: PLC0415
-
     plt = _pyplot()
-    from matplotlib.patches import Circle, Polygon  # noqa: PLC0415
+    Circle = require("matplotlib.patches", "Circle")
+    Polygon = require("matplotlib.patches", "Polygon")
 
     W, H = size
     dpi = 100
@@ -210,8 +212,6 @@ def write_video(scene, out: str | Path, view: str = "top", fps: int = 20, speed:
     if scene.note:
         fig.text(0.07, 0.015, scene.note, fontsize=7, color="#8a4b00")
 
-    from ..run_folders import temporary_path  # noqa: PLC0415
-
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = temporary_path(out)  # ffmpeg writes there (format given: the name's suffix is not .mp4)
@@ -259,18 +259,12 @@ def write_video(scene, out: str | Path, view: str = "top", fps: int = 20, speed:
 
 
 def run_video(config: VideoConfig) -> Path:
-    from .scene import load_scene  # noqa: PLC0415
-
-    from ..run_folders import check_budget  # noqa: PLC0415
-
     scene = load_scene(config.run_folder, pixels=200)
     frames = float(scene.time[-1]) / config.speed * config.fps + 1
     w, h = config.size
     # frames are encoded one at a time; the compute estimate counts one draw as 1e5 element-steps
     check_budget(f"video of {frames:.3g} frames at {w} x {h}", memory_bytes=40.0 * w * h + 1e8,
                  element_steps=1e5 * frames * max(1.0, w * h / 7e5), cores=1)
-    from ..run_folders import check_out_path  # noqa: PLC0415
-
     out = check_out_path(config.out) if config.out is not None else Path(config.run_folder) / "run.mp4"
     if out.exists() and not config.overwrite:
         raise InputError(f"{str(out)!r} exists; pass --overwrite to replace it or choose another --out")

@@ -19,7 +19,10 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..run_folders import check_budget, check_out_path
 from ..validation import opt
+from .html import find_three, write_view
+from .scene import load_scene
 
 
 @dataclass(frozen=True)
@@ -46,16 +49,9 @@ class ViewConfig:
 
 
 def run_view(config: ViewConfig) -> Path:
-    from .html import find_three, write_view  # noqa: PLC0415
-    from .scene import load_scene  # noqa: PLC0415
-
     find_three(config.three)  # before any work: a missing three.js is one clear line
-    from ..run_folders import check_budget  # noqa: PLC0415
-
     check_budget(f"view with a {config.pixels} px ground raster", memory_bytes=200.0 * float(config.pixels) ** 2)
     scene = load_scene(config.run_folder, pixels=config.pixels)
-    from ..run_folders import check_out_path  # noqa: PLC0415
-
     out = check_out_path(config.out) if config.out is not None else Path(config.run_folder) / "view.html"
     write_view(scene, out, config.three, config.view)
     size = out.stat().st_size / 1e6
