@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from dataclasses import fields
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +33,7 @@ from ..calibration import load_calibration
 from ..config import SnakeSpec
 from ..control import (
     SWITCH_WARMUP,
+    Controller,
     Decision,
     HeadRaising,
     LiftAmplification,
@@ -41,7 +42,6 @@ from ..control import (
     action_normals,
     check_same,
 )
-from ..control import Controller as BatchController
 from ..extras import require
 from ..sensing import FPFSpec
 from . import checkpoint_files
@@ -73,10 +73,6 @@ def head_raising_inner(policy: str) -> str | None:
 ACTION_MODES = ("mean", "sampled")
 
 
-class Controller(Protocol):
-    def act(self, obs: np.ndarray) -> np.ndarray: ...  # pragma: no cover
-
-
 def policy_meta(task_dict: dict[str, Any], extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """The metadata stored with a trained policy."""
     meta = {"obs_version": OBS_VERSION, "obs_layout": list(OBS_LAYOUT), "action_layout": list(ACTION_LAYOUT),
@@ -86,7 +82,7 @@ def policy_meta(task_dict: dict[str, Any], extra: dict[str, Any] | None = None) 
     return meta
 
 
-class SteerController(BatchController):
+class SteerController(Controller):
     """Baseline without learning: A = ``lift``, Phi' = 1/2 + ``gain`` * bearing / pi, clipped.
 
     With the calibration's remap Phi' = 0 is the strongest right turn and Phi' = 1 the
@@ -111,7 +107,7 @@ class SteerController(BatchController):
         return Decision(self.act(sensed.obs), None, np.zeros(sensed.n, dtype=np.int64))
 
 
-class PPOController(BatchController):
+class PPOController(Controller):
     """A trained policy (a Gaussian actor: PPO's): the mean action, or sampled ones (``deterministic=False``).
 
     ``model`` is a :class:`~snakenav.rl.policy_format.LoadedPolicy` (or anything with its

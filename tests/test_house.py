@@ -1,0 +1,66 @@
+"""House rules of src/ that no single module's test sees: imports at the top of the modules
+(optional and slow packages through snakenav.extras.require), no import alias that renames a
+class, and one definition of each validation and option helper."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+from snakenav import extras
+
+SRC = Path(__file__).resolve().parent.parent / "src" / "snakenav"
+MAX_LOCAL_IMPORTS = 30
+HELPERS = ("opt", "check_real", "check_range", "check_positive", "check_int", "check_choice")
+OLD_HELPERS = ("_opt", "_finite", "_check_finite", "_check_range", "_int_at_least", "_positive")
+
+
+def _modules():
+    for path in sorted(SRC.rglob("*.py")):
+        yield path.relative_to(SRC).as_posix(), ast.parse(path.read_text())
+
+
+def function_local_imports(tree: ast.AST) -> list[int]:
+    return [n.lineno for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+            for n in ast.walk(f) if isinstance(n, (ast.Import, ast.ImportFrom))]
+
+
+def class_renaming_aliases(tree: ast.AST) -> list[str]:
+    return [f"{a.name} as {a.asname}" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names
+            if a.asname and a.asname != a.name and a.name[:1].isupper() and not a.name.isupper()]
+
+
+def test_imports_sit_at_the_top_of_the_modules():
+    local = {name: lines for name, tree in _modules() if (lines := function_local_imports(tree))}
+    total = sum(len(v) for v in local.values())
+    assert total <= MAX_LOCAL_IMPORTS, local
+    assert function_local_imports(ast.parse("def f():\n    import os\n    from . import x\n")) == [2, 3]
+
+
+def test_no_import_alias_renames_a_class():
+    found = {name: a for name, tree in _modules() if (a := class_renaming_aliases(tree))}
+    assert not found, found
+    assert class_renaming_aliases(ast.parse("from .control import Controller as BatchController"))
+
+
+def test_each_validation_and_option_helper_is_defined_once():
+    defined: dict[str, list[str]] = {}
+    for name, tree in _modules():
+        for node in ast.walk(tree):
+            if isinstance(node, ast.FunctionDef) and (node.name in HELPERS or node.name in OLD_HELPERS):
+                defined.setdefault(node.name, []).append(name)
+    assert {k: v for k, v in defined.items() if k in OLD_HELPERS} == {}
+    assert all(v == ["validation.py"] for v in defined.values()), defined
+    assert set(defined) == set(HELPERS)
+
+
+def test_a_missing_optional_package_names_its_extra(monkeypatch):
+    monkeypatch.setitem(extras.EXTRAS, "snakenav_no_such_package", "geo")
+    with pytest.raises(extras.MissingExtra, match=r"pip install 'snakenav\[geo\]'"):
+        extras.require("snakenav_no_such_package.sub", "thing")
+    with pytest.raises(ValueError, match="not an optional dependency"):
+        extras.require("json")
+    assert extras.require("scipy.interpolate", "BSpline").__name__ == "BSpline"
+    assert extras.require("matplotlib", "colors").__name__ == "matplotlib.colors"  # a submodule by name
