@@ -40,8 +40,8 @@ def main() -> None:
         raise SystemExit(f"--periods must be >= 8 (the rates are measured from period 6), got {args.periods}")
 
     from snakenav.config import HeadRaiseSpec
+    from snakenav.rl.navigation import NavigationCore
     from snakenav.rl.policies import load_controller, policy_snake, policy_task
-    from snakenav.rl.task import NavigationCore
     from snakenav.rod.model import build_model, heading_of
 
     opts = {k: getattr(args, k) for k in ("segment", "gain", "lateral_min", "vertical_min", "max_pitch")

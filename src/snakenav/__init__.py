@@ -39,7 +39,7 @@ _WHERE = {
     "StepOutput": "rod.model", "build_model": "rod.model", "init_state": "rod.model", "advance": "rod.model",
     "load_mesh": "ground.mesh", "mesh_from_arrays": "ground.mesh", "build_grid": "ground.grid",
     "load_calibration": "calibration", "Calibration": "calibration",
-    "TaskSpec": "rl.task", "NavigationCore": "rl.task", "load_controller": "rl.policies",
+    "TaskSpec": "rl.task", "NavigationCore": "rl.navigation", "load_controller": "rl.policies",
     "load_switch": "rl.policies", "run_reach": "rl.reach", "run_train": "rl.train", "resume_train": "rl.train",
     "load_policy": "rl.policy_format", "write_policy": "rl.policy_format", "InputError": "run_folders",
 }

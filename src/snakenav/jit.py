@@ -21,8 +21,6 @@ import os
 import types
 from pathlib import Path
 
-import numba
-
 
 def _numba_threads_problem() -> str | None:
     """Why ``$NUMBA_NUM_THREADS`` is unusable (not a whole number >= 1), or None.
@@ -46,6 +44,7 @@ def _numba_threads_problem() -> str | None:
 _THREADS_PROBLEM = _numba_threads_problem()
 
 import llvmlite.binding as _llvm_binding  # noqa: E402
+import numba  # noqa: E402
 from numba import njit  # noqa: E402
 from numba.core import caching  # noqa: E402
 from numba.core.compiler import CompilerBase, DefaultPassBuilder  # noqa: E402

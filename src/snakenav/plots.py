@@ -274,14 +274,14 @@ __all__ = ["top_view", "side_view", "snake_colours", "court_figure", "elevation_
            "draw_materials", "draw_elevation", "MATERIAL_COLOURS"]
 
 
-def _draw_court_boundary(ax, task, L: float, extent) -> None:
-    """The boundary between the court's (or the terrain's) materials (white dashed line) over
-    ``extent`` [L], if any."""
-    if getattr(task, "terrain", None) is not None:
-        try:
-            mesh = task.ground().mesh
-        except (OSError, ValueError):
-            return
+def _draw_court_boundary(ax, ground, L: float, extent) -> None:
+    """The boundary between the materials (white dashed line) of ``ground`` (a
+    :class:`~snakenav.ground.contact.Ground`: a court's plane or a terrain mesh; None: nothing)
+    over ``extent`` [L], if any."""
+    if ground is None:
+        return
+    if ground.mesh is not None:
+        mesh = ground.mesh
         x = np.linspace(extent[0], extent[1], 300)
         y = np.linspace(extent[2], extent[3], 300)
         X, Y = np.meshgrid(x, y)
@@ -290,10 +290,7 @@ def _draw_court_boundary(ax, task, L: float, extent) -> None:
         if np.nanmax(c) > np.nanmin(c):
             ax.contour(x, y, c, levels=[0.5], colors="w", linewidths=1.2, linestyles="--")
         return
-    try:
-        fmap = task.friction_map()
-    except (AttributeError, ValueError):
-        return
+    fmap = ground.friction
     if not getattr(fmap, "regions", None):
         return
     x = np.linspace(extent[0], extent[1], 400)
@@ -304,7 +301,7 @@ def _draw_court_boundary(ax, task, L: float, extent) -> None:
         ax.contour(x, y, m, levels=[0.5], colors="w", linewidths=1.2, linestyles="--")
 
 
-def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tracks=None) -> list[Path]:
+def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tracks=None, ground=None) -> list[Path]:
     """The reachability figures of ``snakenav reach``: heatmap, action distributions, tracks.
 
     ``trajectories.png`` draws each example's head track (head_tracks (k, steps+1, 2) [m]: the
@@ -335,7 +332,7 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
     fig.colorbar(im, ax=ax, label="final distance $d_e$ [L]")
     if n > 1:
         ax.contour(axis, axis_y, d_e, levels=[task.success_radius], colors="c", linewidths=0.8)
-    _draw_court_boundary(ax, task, L, (lo, hi, lo_y, hi_y))
+    _draw_court_boundary(ax, ground, L, (lo, hi, lo_y, hi_y))
     ax.plot([tail[0], head[0]], [tail[1], head[1]], "-", color="limegreen", lw=3, solid_capstyle="round",
             label="snake at start")
     ax.plot([tail[0]], [tail[1]], "o", color="limegreen", ms=4)
@@ -357,7 +354,7 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
         levels = {float(task.success_radius): "c", 1.0: "w"}  # reached, within 1 L (one line if they coincide)
         ax.contour(axis, axis_y, d_min, levels=sorted(levels), colors=[levels[k] for k in sorted(levels)],
                    linewidths=0.8)
-    _draw_court_boundary(ax, task, L, (lo, hi, lo_y, hi_y))
+    _draw_court_boundary(ax, ground, L, (lo, hi, lo_y, hi_y))
     within = float(np.mean(d_min < 1.0))
     ax.set_xlabel("target x [L]")
     ax.set_ylabel("target y [L]")
@@ -443,11 +440,11 @@ def plot_reach(folder, config, task, targets, res, tracks, track_index, head_tra
 
 
 def plot_court_trace(path, task, L: float, data, labels, threshold: float, title: str = "", mesh=None,
-                     thresholds: dict | None = None) -> Path:
+                     thresholds: dict | None = None, friction=None) -> Path:
     """Figure 3a-b: the track on the court coloured by the active policy, and over time the
     noisy lateral force (dots), h_hat_1 (line), H1 per period (squares) against H_s and the
-    active policy (shaded where the isotropic policy acts).  On a terrain (``mesh``) the map
-    is its elevation in R; where the trace holds the adaptations (Figures 4c, 5d), the periods
+    active policy (shaded where the isotropic policy acts).  The map is the court's materials
+    (``friction``, a FrictionMap) or, on a terrain (``mesh``), its elevation in R; where the trace holds the adaptations (Figures 4c, 5d), the periods
     with head raising and with lift amplification are marked and H_r, H_i drawn
     (``thresholds``: {"H_s", "H_r", "H_i"} [N])."""
     plt = _pyplot()
@@ -476,9 +473,9 @@ def plot_court_trace(path, task, L: float, data, labels, threshold: float, title
         fig.colorbar(im, ax=ax, shrink=0.6, label="Z / R")
         ext = (xs[0] / L, xs[-1] / L, ys[0] / L, ys[-1] / L)
     try:
-        if mesh is not None:
-            raise ValueError("a terrain: no friction map")
-        fmap = task.friction_map()
+        if mesh is not None or friction is None:
+            raise ValueError("a terrain, or no friction map given")
+        fmap = friction
         x = np.linspace(-hw, hw, 300)
         X, Y = np.meshgrid(x, x)
         m = material_grid(fmap, X * L, Y * L)

@@ -15,6 +15,7 @@ import errno
 import json
 import os
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -320,7 +321,17 @@ def ctrl_c_once_started(monkeypatch):
         real(folder)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(run_folders, "run_started", started)
+    # every module that imported the function holds its own reference: import them all (every
+    # command's), then patch it there too
+    import importlib
+
+    from snakenav.commands import SUBCOMMANDS
+
+    for path in SUBCOMMANDS.values():
+        importlib.import_module(path)
+    for name, module in list(sys.modules.items()):
+        if (name == "snakenav" or name.startswith("snakenav.")) and getattr(module, "run_started", None) is real:
+            monkeypatch.setattr(module, "run_started", started)
     return monkeypatch
 
 

@@ -108,13 +108,14 @@ def test_one_friction_scaling_for_uniform_maps_courts_and_mesh_faces(tmp_path):
     from snakenav.ground.courts import court
     from snakenav.ground.mesh import load_mesh
     from snakenav.rl.task import TaskSpec
+    from snakenav.rl.worlds import friction_map_of
 
     spec = SnakeSpec(length=0.6)
     expected = FrictionClass.preset("anisotropic", length=0.6)
     assert abs(expected.mu_f - 0.6 / (9.81 * 0.1)) < 1e-12
     uniform = FrictionMap.uniform("anisotropic", **friction_scale(spec)).materials[0]
     courted = next(m for m in court("court-III", **friction_scale(spec)).materials if m.name == "anisotropic")
-    task = next(m for m in TaskSpec(friction="court-III").friction_map(spec).materials if m.name == "anisotropic")
+    task = next(m for m in friction_map_of(TaskSpec(friction="court-III"), spec).materials if m.name == "anisotropic")
     mesh = tmp_path / "floor.obj"
     mesh.write_text("v -3 -3 0\nv 3 -3 0\nv 3 3 0\nv -3 3 0\nf 1 2 3\nf 1 3 4\n")
     faces = index_terrain(load_mesh(mesh), snake=spec).class_mu[0]

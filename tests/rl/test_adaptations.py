@@ -14,9 +14,11 @@ pytest.importorskip("stable_baselines3")
 
 from _controllers import Fixed as _Fixed  # noqa: E402
 from _controllers import sensed as _sensed  # noqa: E402
+
 from snakenav.cli import main  # noqa: E402
 from snakenav.control import PAPER_ZETA, HeadRaising, LiftAmplification, PolicySwitch, lift_amplification  # noqa: E402
-from snakenav.rl.task import NavigationCore, TaskSpec  # noqa: E402
+from snakenav.rl.navigation import NavigationCore
+from snakenav.rl.task import TaskSpec  # noqa: E402
 
 
 def _paper_zeta(h):

@@ -19,7 +19,7 @@ from snakenav.rl.env import SnakeVecEnv  # noqa: E402
 from snakenav.rl.policies import PolicyError, head_raising_inner, load_trained, shipped_policy_path  # noqa: E402
 from snakenav.rl.policy_format import read_policy  # noqa: E402
 from snakenav.rl.task import TaskSpec  # noqa: E402
-from snakenav.rl.train import TrainConfig, _build, _make_venv, run_train  # noqa: E402
+from snakenav.rl.train import TrainConfig, _build, _make_venv  # noqa: E402
 
 SMALL = dict(n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False)
 

@@ -10,7 +10,8 @@ import pytest
 from snakenav.cli import main
 from snakenav.ground.generators import heightfield_to_mesh
 from snakenav.ground.mesh import save_obj
-from snakenav.rl.task import NavigationCore, TaskSpec
+from snakenav.rl.navigation import NavigationCore
+from snakenav.rl.task import TaskSpec
 
 
 @pytest.fixture(scope="module")

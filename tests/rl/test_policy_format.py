@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import ast
 import base64
-import io
 import json
 import os
 import pickle
@@ -22,8 +21,7 @@ pytest.importorskip("safetensors")
 
 from snakenav.cli import main  # noqa: E402
 from snakenav.rl.policies import PolicyError, load_controller, load_trained, shipped_policy_path  # noqa: E402
-from snakenav.rl.policy_format import (CARD_NAME, WEIGHTS_NAME, check_card, read_policy,  # noqa: E402
-                                       write_policy)
+from snakenav.rl.policy_format import CARD_NAME, WEIGHTS_NAME, read_policy, write_policy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 SB3_ZIPS = Path(__file__).resolve().parents[1] / "data" / "sb3-policies"

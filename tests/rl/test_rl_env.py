@@ -9,7 +9,8 @@ gym = pytest.importorskip("gymnasium")
 pytest.importorskip("stable_baselines3")
 
 from snakenav.rl.env import ENV_ID, SnakeNavEnv, SnakeVecEnv  # noqa: E402
-from snakenav.rl.task import OBS_LAYOUT, NavigationCore, TaskSpec, score_step, wrap_angle  # noqa: E402
+from snakenav.rl.navigation import NavigationCore  # noqa: E402
+from snakenav.rl.task import OBS_LAYOUT, TaskSpec, score_step, wrap_angle  # noqa: E402
 
 L = 0.8
 

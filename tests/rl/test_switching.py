@@ -12,11 +12,13 @@ pytest.importorskip("stable_baselines3")
 
 from _controllers import Fixed as _Fixed  # noqa: E402
 from _controllers import sensed as _sensed  # noqa: E402
+
 from snakenav.cli import main  # noqa: E402
 from snakenav.control import PolicySwitch, Sensed, action_normals  # noqa: E402
 from snakenav.experiments.sensing_check import accuracies, thresholds_from  # noqa: E402
+from snakenav.rl.navigation import NavigationCore  # noqa: E402
 from snakenav.rl.policies import load_controller, load_switch  # noqa: E402
-from snakenav.rl.task import REGIMES, NavigationCore, TaskSpec  # noqa: E402
+from snakenav.rl.task import REGIMES, TaskSpec  # noqa: E402
 
 
 def _switch(**kw):

@@ -173,7 +173,8 @@ def test_cuda_backend_without_a_gpu_is_one_clear_error(tmp_path):
 def _navigate(backend, spec, steps=2, seed=0):
     """Episodes of the navigation task on ``backend``: reset all, step, reset slot 0 alone, step on."""
     from snakenav.calibration import load_calibration
-    from snakenav.rl.task import NavigationCore, TaskSpec
+    from snakenav.rl.navigation import NavigationCore
+    from snakenav.rl.task import TaskSpec
     from snakenav.rod.model import set_backend
 
     set_backend(backend)

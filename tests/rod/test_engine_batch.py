@@ -118,7 +118,7 @@ def test_blow_up_is_flagged_frozen_and_reported_per_snake(model):
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(length=float("nan")), r"length must be finite, got nan"),
+    (dict(length=float("nan")), r"length must be a finite number, got nan"),
     (dict(radius=-0.01), r"radius must be > 0, got -0.01"),
     (dict(youngs_modulus=0.0), r"youngs_modulus must be > 0, got 0.0"),
     (dict(damping=-1.0), r"damping must be >= 0, got -1.0"),
@@ -127,7 +127,7 @@ def test_blow_up_is_flagged_frozen_and_reported_per_snake(model):
     (dict(dt=1e-3), r"dt = 0.001 s exceeds the stability bound"),
     (dict(dt=3e-4), r"dt = 0.0003 s must divide the period"),
     (dict(lateral_coeffs=(1.0, 2.0)), r"lateral_coeffs needs at least 4"),
-    (dict(vertical_coeffs=(0.0, float("inf"), 0.0, 0.0)), r"vertical_coeffs must be finite, got inf"),
+    (dict(vertical_coeffs=(0.0, float("inf"), 0.0, 0.0)), r"vertical_coeffs must be a finite number, got inf"),
     (dict(lateral_wavelength=0.0), r"lateral_wavelength must be > 0, got 0.0"),
     (dict(samples_per_period=7), r"samples_per_period = 7 must divide the 4000 time steps"),
     (dict(radius=0.3), r"radius must be < length/4"),

@@ -45,7 +45,6 @@ from typing import Any, Sequence
 
 from .. import run_folders
 from ..jit import CudaUnavailableError, environment_problem
-from ..rod.model import set_backend
 from ..run_folders import package_version
 
 
@@ -323,6 +322,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         backend = getattr(args, "_backend", None)
         if backend is not None:
+            # the engine is imported only once the environment was checked (NUMBA_DISABLE_JIT breaks its import)
+            from ..rod.model import set_backend  # noqa: PLC0415
+
             set_backend(backend)
         run_folders.take_failed_runs()
         module.run(config)

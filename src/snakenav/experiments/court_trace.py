@@ -36,9 +36,11 @@ from ..ground.courts import material_grid
 from ..ground.loading import MeshLoad
 from ..ground.rasters import classes_at
 from ..plots import plot_court_trace
+from ..rl.navigation import NavigationCore
 from ..rl.policies import PolicyError, check_clip_distance, load_controller, policy_snake, policy_task
 from ..rl.reach import sensed_of
-from ..rl.task import NavigationCore, terrain_options
+from ..rl.task import terrain_options
+from ..rl.worlds import preflight
 from ..run_folders import (
     InputError,
     atomic_write_text,
@@ -117,7 +119,7 @@ def court_trace(config: CourtTraceConfig) -> Path:
         task = replace(base, friction=court, remap=base.remap_regime, target_half_width=config.half_width,
                        tail=config.tail, heading=config.heading, time_limit=float(config.time), **terrain)
         snake = policy_snake(ctrl.meta)
-        task.preflight(snake, command="court-trace")
+        preflight(task, snake, command="court-trace")
         check_budget(f"court-trace of {task.time_limit:g} s", memory_bytes=4.0e4 * task.time_limit / snake.period,
                      element_steps=task.time_limit / snake.dt * snake.n_elem, cores=1)
         core = NavigationCore(1, task, snake, lanes=1)
@@ -192,7 +194,8 @@ def court_trace(config: CourtTraceConfig) -> Path:
     where = Path(config.terrain).name if config.terrain else court
     plot_court_trace(folder / "trace.png", task, core.L, np.load(folder / "trace.npz"), labels, threshold,
                      title=f"{config.policy} on {where}: " + ("reached" if success else "missed") +
-                     f" in {t_period[-1]:g} s", mesh=mesh, thresholds=summary["thresholds_N"])
+                     f" in {t_period[-1]:g} s", mesh=mesh, thresholds=summary["thresholds_N"],
+                     friction=core.friction_map)
     finish_run(folder, "court-trace", failed=(f"the snake was flagged by the engine's guards "
                                               f"({infos[0].get('fail_reason') or 'flagged'})" if failed else None))
     return folder

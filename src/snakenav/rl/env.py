@@ -20,7 +20,8 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from ..control import head_raise_rule
-from .task import OBS_LAYOUT, NavigationCore, TaskSpec
+from .navigation import NavigationCore
+from .task import OBS_LAYOUT, TaskSpec
 
 ENV_ID = "snakenav/Flat-v0"
 

@@ -58,6 +58,7 @@ from ..run_folders import (
     write_npz,
 )
 from ..validation import opt
+from .navigation import NavigationCore
 from .policies import (
     check_clip_distance,
     head_raising_inner,
@@ -69,7 +70,8 @@ from .policies import (
 )
 from .policy_format import PolicyError, read_policy
 from .recording import check_record_rate, record_reach_bodies
-from .task import NavigationCore, TaskSpec, terrain_options
+from .task import TaskSpec, terrain_options
+from .worlds import preflight, task_ground
 
 TARGETS_CSV = "targets.csv"
 SUMMARY = "summary.json"
@@ -420,7 +422,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     task = _policy_task(controller, config)
     snake = _policy_snake(controller, config)
     config = replace(config, snake=snake, time=task.time_limit)  # the time limit used is recorded
-    task.preflight(snake, command="reach")
+    preflight(task, snake, command="reach")
     M = config.grid ** 2
     steps = task.max_steps(snake.period)
     # kept per target: actions (2), H1, active, regime per period and the summary row; a chunk's
@@ -592,7 +594,8 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
     if int(cat["active"].max(initial=0)) > 0 or switch_parts(config.policy) is not None:
         summary["fraction_of_periods_isotropic_policy"] = float((cat["active"][ran] == 1).mean()) if ran.any() else None
     atomic_write_text(folder / SUMMARY, json.dumps(summary, indent=2) + "\n")
-    plot_reach(folder, config, task, targets, cat, tracks, track_index, head_tracks=head_tracks)
+    plot_reach(folder, config, task, targets, cat, tracks, track_index, head_tracks=head_tracks,
+               ground=task_ground(task, config.snake))
     return folder
 
 

@@ -37,7 +37,8 @@ import numpy as np
 
 from ..rod.model import Control, advance
 from ..run_folders import write_npz
-from .task import REGIMES, NavigationCore
+from .navigation import NavigationCore
+from .task import REGIMES
 
 BODIES = "bodies.npz"
 

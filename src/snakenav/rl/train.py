@@ -62,6 +62,7 @@ from ..run_folders import (
 )
 from ..sensing import FPFSpec
 from ..validation import check_int, check_range, opt
+from . import worlds
 from .checkpoint_files import (
     CHECKPOINTS,
     CKPT_JSON,
@@ -478,7 +479,7 @@ def run_train(config: TrainConfig, argv=None) -> Path:
 
 def preflight(config: TrainConfig, done: int = 0) -> None:
     """Refuse (ValueError) a training the task cannot run or past the limits, before any file is written."""
-    config.task.preflight(config.snake, FPFSpec(), command="train")
+    worlds.preflight(config.task, config.snake, FPFSpec(), command="train")
     spec = config.snake
     remaining = max(config.steps - done, 0)
     check_budget(f"training of {remaining} steps ({config.n_envs} envs)",

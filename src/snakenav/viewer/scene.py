@@ -27,6 +27,7 @@ from ..ground.rasters import pixel_axes
 from ..plots import _material_colours, snake_colours
 from ..rl.recording import BODIES
 from ..rl.task import TaskSpec
+from ..rl.worlds import friction_map_of
 from ..run_folders import CONFIG_NAME, InputError, read_config, read_csv
 
 __all__ = ["Scene", "GroundRaster", "load_scene", "snake_hex_colours", "material_hex_colours", "RUN_KINDS"]
@@ -223,7 +224,7 @@ def _reach_scene(folder: Path, config: dict, pixels: int) -> Scene:
     labels = [f"target {int(i)} ({targets[j, 0] / L:+.1f} L, {targets[j, 1] / L:+.1f} L)" for j, i in enumerate(idx)]
     hw = task.target_half_width * L
     xlim, ylim = _box(x, 0.5 * L, extra=[[-hw, -hw], [hw, hw]])
-    raster = _plane_raster(task.friction_map(), xlim, ylim, pixels)
+    raster = _plane_raster(friction_map_of(task), xlim, ylim, pixels)
     raster.source = task.friction
     title = (f"reach: {config.get('policy', '?')} on {task.friction}, {S} of {config.get('grid', '?')}^2 targets, "
              f"{task.time_limit:g} s")
