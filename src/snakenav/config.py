@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .validation import check_range, check_real
+from .validation import check_range, check_real, opt
 
 GRAVITY = 9.81  # m/s^2
 # time steps in one period at most: past it a step count is no longer exact (and no run that long fits)
@@ -29,6 +29,20 @@ LATERAL_COEFFS = tuple(20.0 * c for c in (3.4e-3, 3.3e-3, 5.7e-3, 2.8e-3, 3.0e-3
 # Vertical (lifting) wave envelope (head -> tail), N m, at activation ratio A = 1: the
 # co-author's head-weighted lift (a uniform lift of the same size flips the snake over).
 VERTICAL_COEFFS = tuple(20.0 * c for c in (2.0e-3, 1.5e-3, 1.0e-3, 0.0, 0.0, 0.0))
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """The options of every command that writes a run folder (``simulate``, ``sweep``, ``reach``,
+    ``train``, ``calibrate``): its config inherits them, so they are defined once.  A command's
+    ``seed`` stays its own, because it seeds different things (initial headings, sampled
+    actions, env slots and the learner)."""
+
+    out: str | None = field(default=None, metadata=opt(
+        "run folder (default: a new folder runs/<command>-...-<date>-<time>)", metavar="DIR"))
+    overwrite: bool = field(default=False, metadata=opt(
+        "replace an existing run folder of the same command (reach: instead of resuming it)"))
+    progress: bool = field(default=True, metadata=opt("show a progress bar"))
 
 
 class _Spec:

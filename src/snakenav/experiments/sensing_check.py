@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 
 from ..calibration import CalibrationError, load_calibration
-from ..config import SnakeSpec
+from ..config import RunOptions, SnakeSpec
 from ..control import SWITCH_INITIAL
 from ..extras import require
 from ..ground.courts import material_grid
@@ -241,15 +241,11 @@ def _policy_digests() -> dict[str, str]:
 # ---- snakenav calibrate ------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class CalibrateConfig:
+class CalibrateConfig(RunOptions):
     """Closed-loop H1 thresholds of the shipped policies, written into a calibration file."""
 
-    out: str | None = field(default=None, metadata=opt("run folder (default: runs/calibrate-<date>)",
-                                                       metavar="DIR"))
     sweep_calibration: str | None = field(default=None, metadata=opt(
         "calibration.json of `snakenav sweep` whose remap is kept (default: the shipped calibration)", metavar="FILE"))
-    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder"))
-    progress: bool = field(default=True, metadata=opt("show a progress bar"))
     accuracy_floor: float = field(default=ACCURACY_FLOOR, metadata=opt(
         "H_s: the highest threshold above the max-min one whose worst-case accuracy stays at least this",
         metavar="A"))

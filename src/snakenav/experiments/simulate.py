@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from .. import plots
-from ..config import FRICTION_PRESETS, SnakeSpec
+from ..config import FRICTION_PRESETS, RunOptions, SnakeSpec
 from ..extras import require
 from ..ground import rasters
 from ..ground.courts import COURTS
@@ -71,7 +71,7 @@ SUMMARY_COLUMNS = ["snake", "friction", "lift", "phase", "com_dx", "com_dy", "co
 
 
 @dataclass(frozen=True)
-class SimulateConfig:
+class SimulateConfig(RunOptions):
     """One ``snakenav simulate`` run.  The batch is the grid ``lift x phase``."""
 
     friction: str = field(default="anisotropic", metadata=opt(
@@ -94,9 +94,6 @@ class SimulateConfig:
     phase: tuple[float, ...] = field(default=(0.0,), metadata=opt(
         "vertical-wave phase offset(s) Phi in [0, 1]", metavar="P"))
     time: float = field(default=10.0, metadata=opt("simulated time [s]", metavar="S"))
-    out: str | None = field(default=None, metadata=opt(
-        "run folder (default: runs/simulate-<date>-<time>)", metavar="DIR"))
-    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder"))
     seed: int = field(default=0, metadata=opt("seed of the random initial headings"))
     heading_spread: float = field(default=0.0, metadata=opt(
         "standard deviation of random initial headings around --heading [rad] (0: all along --heading)"))
@@ -112,7 +109,6 @@ class SimulateConfig:
         "record every snake's whole body at this many frames per second for `snakenav view` / "
         "`snakenav video` (bodies.npz; 0: off, the viewer then shows the bodies at the period ends)",
         metavar="HZ"))
-    progress: bool = field(default=True, metadata=opt("show a progress bar of simulated time"))
     snake: SnakeSpec = field(default_factory=SnakeSpec)
     load: MeshLoad = field(default_factory=MeshLoad)
 

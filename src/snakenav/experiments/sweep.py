@@ -40,7 +40,7 @@ import numpy as np
 
 from ..calibration import CALIBRATION_NAME, calibrate
 from ..cluster import RaySpec, cluster_session
-from ..config import FRICTION_PRESETS, FrictionMap, SnakeSpec, friction_scale
+from ..config import FRICTION_PRESETS, FrictionMap, RunOptions, SnakeSpec, friction_scale
 from ..extras import require
 from ..rl.recording import BodyRecorder, advance_recorded, check_record_rate, save_sweep_bodies, size_note
 from ..rod.model import Control, Ground, build_model, heading_of, init_state
@@ -68,7 +68,7 @@ COLUMNS = ["friction", "phase", "lift", "H1_mean", "H1_std", "H2_mean", "H2_std"
 
 
 @dataclass(frozen=True)
-class SweepConfig:
+class SweepConfig(RunOptions):
     """One ``snakenav sweep`` run: Phi over [0, 1] at A = ``lift``, one batch per friction."""
 
     phases: int = field(default=21, metadata=opt("number K of phase offsets Phi, evenly spaced on [0, 1]",
@@ -80,10 +80,6 @@ class SweepConfig:
     lift: float = field(default=1.0, metadata=opt("vertical-wave activation ratio A in [0, 1]", metavar="A"))
     frictions: tuple[str, ...] = field(default=("anisotropic", "isotropic"), metadata=opt(
         "ground friction presets to sweep", metavar="F"))
-    out: str | None = field(default=None, metadata=opt(
-        "run folder (default: runs/sweep-<date>-<time>)", metavar="DIR"))
-    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder"))
-    progress: bool = field(default=True, metadata=opt("show a progress bar of simulated time"))
     record_bodies: float = field(default=0.0, metadata=opt(
         "record whole bodies at this many frames per second for `snakenav view` (bodies.npz; 0: off)",
         metavar="HZ"))

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..cluster import RaySpec, cluster_session
-from ..config import FRICTION_PRESETS, SnakeSpec
+from ..config import FRICTION_PRESETS, RunOptions, SnakeSpec
 from ..control import Sensed, as_controller
 from ..extras import require
 from ..ground.loading import MeshLoad
@@ -85,7 +85,7 @@ FAIL_TAGS = {0: "", 1: "non-finite", 2: "speed", 3: "stretch", 4: "rotation", 5:
 
 
 @dataclass(frozen=True)
-class ReachConfig:
+class ReachConfig(RunOptions):
     """One reachability test: a controller, a ground and a grid of targets."""
 
     policy: str = field(default="anisotropic", metadata=opt(
@@ -133,10 +133,6 @@ class ReachConfig:
     lift_amplification: bool = field(default=True, metadata=opt(
         "--policy combined: with lift amplification under the isotropic policy (--no-lift-amplification: without)"))
     chunk: int = field(default=1024, metadata=opt("most snakes per engine batch", metavar="B"))
-    out: str | None = field(default=None, metadata=opt("run folder (default: runs/reach-<policy>-<date>)",
-                                                       metavar="DIR"))
-    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder instead of resuming"))
-    progress: bool = field(default=True, metadata=opt("show a progress bar"))
     record_bodies: float = field(default=0.0, metadata=opt(
         "record whole bodies of the example targets at this many frames per second for `snakenav view` "
         "(bodies.npz; 0: off)", metavar="HZ"))

@@ -44,7 +44,7 @@ import numpy as np
 
 from ..calibration import load_calibration
 from ..cluster import RaySpec, cluster_session
-from ..config import SnakeSpec
+from ..config import RunOptions, SnakeSpec
 from ..control import SWITCH_WARMUP
 from ..extras import require
 from ..run_folders import (
@@ -83,7 +83,7 @@ PAPER_TOTAL_STEPS = 10_000_000
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(RunOptions):
     """One PPO training run on the navigation task."""
 
     total_steps: int | None = field(default=None, metadata=opt(
@@ -110,13 +110,9 @@ class TrainConfig:
     seed: int = field(default=0, metadata=opt("seed of the env slots, the policy and PPO", metavar="S"))
     checkpoint_every: int = field(default=200_000, metadata=opt("steps between checkpoints", metavar="N"))
     torch_threads: int = field(default=1, metadata=opt("PyTorch threads (the engine uses numba's)", metavar="N"))
-    out: str | None = field(default=None, metadata=opt("run folder (default: runs/train-<friction>-<date>)",
-                                                       metavar="DIR"))
-    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder"))
     resume: str | None = field(default=None, metadata=opt(
         "continue the run in this folder from its newest complete checkpoint (other options are ignored "
         "except --total-steps, which may extend it)", metavar="RUN"))
-    progress: bool = field(default=True, metadata=opt("show a progress bar (steps/s, mean episode return)"))
     workers: int = field(default=1, metadata=opt(
         "with --ray: Ray actors that step the n_envs snakes in shards (rollouts in parallel; the learner stays "
         "here)", metavar="K"))
