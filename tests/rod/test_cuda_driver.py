@@ -190,16 +190,16 @@ def _navigate(backend, spec, steps=2, seed=0):
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-1.0, 1.0, (steps, 3, 2))
     obs = [core.reset()]
-    x0 = core._state.x.copy()
+    x0 = core.batch.host_state.x.copy()
     rewards, host_mirror_moved = [], []
     for k in range(steps):
         o, r, term, trunc, infos = core.step(actions[k])
-        host_mirror_moved.append(not np.array_equal(core._state.x, x0))
+        host_mirror_moved.append(not np.array_equal(core.batch.host_state.x, x0))
         obs.append(o)
         rewards.append(r)
         if k == 0:
             obs.append(core.reset([0]))  # a partial reset: only slot 0's columns go to the device
-            x0 = core._state.x.copy()
+            x0 = core.batch.host_state.x.copy()
     return core, np.array(obs), np.array(rewards), host_mirror_moved
 
 
@@ -211,7 +211,7 @@ def test_navigation_on_the_cuda_backend_keeps_the_batch_on_the_device():
     for seed in (0, 1):
         cpu, obs_c, rew_c, moved_c = _navigate("cpu", spec, seed=seed)
         gpu, obs_g, rew_g, moved_g = _navigate("cuda", spec, seed=seed)
-        assert gpu._dev is not None and cpu._dev is None
+        assert gpu.backend == "cuda" and cpu.backend == "cpu"
         assert all(moved_c) and not any(moved_g)  # the CUDA core's host copy stood still
         np.testing.assert_allclose(obs_g, obs_c, rtol=0, atol=1e-5)
         np.testing.assert_allclose(rew_g, rew_c, rtol=0, atol=1e-6)

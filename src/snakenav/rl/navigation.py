@@ -7,18 +7,14 @@ import numpy as np
 
 from ..calibration import load_calibration
 from ..config import FrictionMap, SnakeSpec
-from ..rod.engine import FAIL_NAMES
+from ..rod.batch import engine_batch
 from ..rod.model import (
     Control,
     Ground,
     SensorState,
-    advance,
-    advance_resident,
     build_model,
-    get_backend,
     heading_of,
     init_state,
-    step_output,
 )
 from ..sensing import FPFSpec
 from .task import EDGE_MARGIN, OBS_LAYOUT, REGIMES, TaskSpec, score_step, wrap_angle
@@ -34,16 +30,17 @@ class NavigationCore:
     finished slots).  ``set_targets`` fixes the targets of the episodes just reset (the
     reachability test).
 
-    On the CUDA backend (:func:`snakenav.rod.model.set_backend`, read when the core is built)
-    the batch's state stays on the GPU between steps (:class:`snakenav.rod.cuda_engine.ResidentBatch`):
-    a step sends the controls and brings back the head, tail, centre of mass, sensing integral
-    and failure flags only, a reset sends the columns of the snakes it resets.  ``state`` and
-    ``last_output`` bring the full state and outputs back when they are read.
+    ``backend`` ("cpu", "cuda"; None: the process default, :func:`snakenav.rod.model.get_backend`)
+    picks the engine batch (:func:`snakenav.rod.batch.engine_batch`).  On the CUDA backend the
+    batch's state stays on the GPU between steps: a step sends the controls and brings back the
+    head, tail, centre of mass, sensing integral and failure flags only, a reset sends the
+    columns of the snakes it resets.  ``state`` and ``last_output`` bring the full state and
+    outputs back when they are read.
     """
 
     def __init__(self, n_envs: int, task: TaskSpec | None = None, snake: SnakeSpec | None = None,
                  sensing: FPFSpec | None = None, calibration=None, lanes: int | None = None,
-                 friction_map: FrictionMap | None = None):
+                 friction_map: FrictionMap | None = None, backend: str | None = None):
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs must be a positive int, got {n_envs!r}")
         self.n = int(n_envs)
@@ -69,14 +66,13 @@ class NavigationCore:
         self.task.check_pose(self.L)
         tail, heading = self.task.tail, self.task.heading
         self._template = init_state(self.model, 1, tail=tail, heading=heading, seeds=[0])
-        self.backend = get_backend()
-        self._dev = None  # the CUDA backend's device-resident batch
-        self._stale = False  # the host state lags the device batch
-        self._last_output = None
-        self._last_com_track = None
-        self.state = init_state(self.model, self.n, tail=tail, heading=heading, seeds=np.zeros(self.n, np.int64))
-        self._head = self._state.x[:2, -1, :].copy()  # head (2, B) [m] and heading (B,) [rad] after the last step
-        self._heading = heading_of(self._state.x[:, -1], self._state.x[:, 0])
+        # the batch on its backend (host or GPU-resident): this class never branches on the device
+        self.batch = engine_batch(self.model, init_state(self.model, self.n, tail=tail, heading=heading,
+                                                         seeds=np.zeros(self.n, np.int64)),
+                                  backend=backend, lanes=lanes)
+        st = self.batch.host_state
+        self._head = st.x[:2, -1, :].copy()  # head (2, B) [m] and heading (B,) [rad] after the last step
+        self._heading = heading_of(st.x[:, -1], st.x[:, 0])
         self.rngs = [np.random.default_rng() for _ in range(self.n)]
         self.target = np.zeros((2, self.n))
         self.dist = np.zeros(self.n)
@@ -100,41 +96,29 @@ class NavigationCore:
 
     # -- the batch's state (on the host, or mirrored from the GPU) ------------------------------
     @property
+    def backend(self) -> str:
+        """The engine backend the batch runs on ("cpu" or "cuda")."""
+        return self.batch.backend
+
+    @property
     def state(self):
         """The batch's :class:`snakenav.rod.model.RodState` (on the CUDA backend, copied from the
         device when it has moved since the last read)."""
-        if self._dev is not None and self._stale:
-            self._dev.download(self._state)
-            self._stale = False
-        return self._state
+        return self.batch.state
 
     @state.setter
     def state(self, value) -> None:
-        self._state = value
-        self._stale = False
-        if self.backend == "cuda":
-            if self._dev is None:
-                from ..rod.cuda_engine import ResidentBatch  # noqa: PLC0415
-
-                self._dev = ResidentBatch(self.model, value)
-            else:
-                self._dev.upload(value)
-        self._last_output = None
-        self._last_com_track = None
+        self.batch.state = value
 
     @property
     def last_output(self):
         """The engine's full StepOutput of the last period (forces, hhat, tracks), or None before one."""
-        if self._last_output is None and self._dev is not None and self._dev.d_out is not None:
-            self._last_output = step_output(self.model, self.state, self._dev.outputs(), self.T)
-        return self._last_output
+        return self.batch.last_output
 
     @property
     def last_com_track(self):
         """(K, 2, B) centre-of-mass samples of the last period [m]."""
-        if self._last_com_track is None and self._dev is not None and self._dev.d_out is not None:
-            self._last_com_track = self._dev.d_out.com_samples.copy_to_host()[:, :2]
-        return self._last_com_track
+        return self.batch.last_com_track
 
     # -- episodes ---------------------------------------------------------------------------
     def seed(self, seeds) -> None:
@@ -161,7 +145,7 @@ class NavigationCore:
         if targets is not None:
             targets = np.asarray(targets, dtype=np.float64).reshape(2, idx.size)
             self.check_targets(targets)
-        st, tpl = self._state, self._template  # only the slots idx are read or written (no download)
+        st, tpl = self.batch.host_state, self._template  # only the slots idx are read or written (no download)
         for k, b in enumerate(idx):
             sensor_seed = int(self.rngs[b].integers(0, 2**31 - 1))
             g = self._draw_target(b) if targets is None else targets[:, k]
@@ -172,8 +156,7 @@ class NavigationCore:
                 getattr(st.sensors, name)[..., b] = getattr(sens, name)[..., 0]
             self.target[:, b] = g
             self.keys[b] = sensor_seed
-        if self._dev is not None:
-            self._dev.write_slots(st, idx)
+        self.batch.write_slots(st, idx)
         head = st.x[:2, -1, idx]
         self._head[:, idx] = head
         self._heading[idx] = heading_of(st.x[:, -1, idx], st.x[:, 0, idx])
@@ -243,22 +226,9 @@ class NavigationCore:
             raise ValueError(f"actions must be finite, got {a[~np.isfinite(a).all(axis=1)][0]!r}")
         lift, phase = self.controls(a, regime)
         control = Control(lift=lift, phase=phase, head_raise=head_raise, lift_gain=lift_gain)
-        if self._dev is None:
-            self.state, out = advance(self.model, self.state, control, lanes=self.lanes)
-            self._last_output = out
-            self._last_com_track = out.com_track[:, :2]
-            head, heading, com, H_raw = out.x[:2, -1, :], out.heading, out.com[:2], out.H
-            failed = ~out.finite
-            fail_reason = out.fail_reason
-        else:
-            summary = advance_resident(self.model, self._dev, self._state, control)
-            self._stale = True
-            self._last_output = self._last_com_track = None
-            head, com = summary.head[:2], summary.com[:2]
-            heading = heading_of(summary.head, summary.tail)
-            H_raw = summary.H_acc / self.T
-            failed = ~summary.alive.astype(bool)
-            fail_reason = [FAIL_NAMES[int(c)] for c in summary.fail_code]
+        interval = self.batch.advance(control)
+        head, heading, com, H_raw = interval.head, interval.heading, interval.com, interval.H
+        failed, fail_reason = interval.failed, interval.fail_reason
         self._head = np.array(head, copy=True)
         self._heading = np.array(heading, copy=True)
         L = self.L
