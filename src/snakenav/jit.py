@@ -161,7 +161,7 @@ _PACKAGE = Path(__file__).resolve().parent
 # the sources every compiled engine function may inline: a change to any of them must
 # invalidate the cache of all (numba itself compares only the decorated function's own file)
 _PHYSICS_SOURCES = ("jit.py", "sensing.py", "rod/kernels.py", "rod/operators.py", "rod/engine.py",
-                    "ground/grid.py", "ground/plane.py")
+                    "ground/grid.py", "ground/grid_query.py", "ground/grid_cache.py", "ground/plane.py")
 
 
 def physics_source_stamp() -> tuple:

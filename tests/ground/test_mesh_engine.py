@@ -7,10 +7,10 @@ import pytest
 
 from snakenav.config import FrictionMap, SnakeSpec
 from snakenav.ground.generators import heightfield_to_mesh
-from snakenav.ground.grid import build_grid, query_points
+from snakenav.ground.grid import build_grid
+from snakenav.ground.grid_cache import query_points
 from snakenav.ground.loading import MeshLoad
 from snakenav.ground.mesh import load_mesh
-from snakenav.ground.terrain import surface_heights
 from snakenav.rod.model import Control, Ground, advance, build_model, init_state
 
 MARS = Path(__file__).resolve().parents[3] / "shared" / "terrains" / "mars-spirit-navcam.obj"

@@ -6,16 +6,9 @@ import numpy as np
 import pytest
 
 from snakenav.ground.generators import asphalt, gravel_sand, heightfield_to_mesh, heightmap_to_mesh, mars
-from snakenav.ground.grid import (
-    CACHE_SLOTS,
-    DEFAULT_MARGIN,
-    GridOverflowError,
-    build_grid,
-    closest_point_on_triangle,
-    grid_stats,
-    query_points,
-)
-from snakenav.ground.terrain import surface_heights
+from snakenav.ground.grid import DEFAULT_MARGIN, GridOverflowError, build_grid, grid_stats
+from snakenav.ground.grid_cache import CACHE_SLOTS, query_points
+from snakenav.ground.grid_query import closest_point_on_triangle
 from snakenav.ground.mesh import (
     FRICTION_CLASSES,
     MU_F,
@@ -24,6 +17,7 @@ from snakenav.ground.mesh import (
     mesh_from_arrays,
     save_obj,
 )
+from snakenav.ground.terrain import surface_heights
 
 R = 0.009
 L = 0.8
@@ -672,7 +666,9 @@ def test_cached_query_drops_the_part_of_a_tie_set_a_new_minimum_leaves_behind():
     in that order (as after a move that reordered them): the first two tie, the third is a new
     minimum that ties with the second only. The answer is the tie rule over {second, third}
     (the lower id, 1), as the grid query says; keeping the whole set would give face 0."""
-    from snakenav.ground.grid import TIE, cached_nearest_hot, mesh_nearest, new_cache
+    from snakenav.ground.grid import TIE
+    from snakenav.ground.grid_cache import cached_nearest_hot, new_cache
+    from snakenav.ground.grid_query import mesh_nearest
 
     h = 0.005
     tri = np.array([[-0.01, -0.01], [0.02, -0.01], [-0.01, 0.02]])

@@ -8,7 +8,8 @@ import pytest
 
 from snakenav.config import SnakeSpec
 from snakenav.ground.generators import heightfield_to_mesh
-from snakenav.ground.grid import build_grid, query_points
+from snakenav.ground.grid import build_grid
+from snakenav.ground.grid_cache import query_points
 from snakenav.ground.loading import MeshLoad
 from snakenav.ground.mesh import MeshError, mesh_from_arrays
 from snakenav.ground.scan import harmonic_fill, top_surface

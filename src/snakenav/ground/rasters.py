@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from .courts import material_grid
-from .grid import mesh_nearest
+from .grid_query import mesh_nearest
 from .terrain import surface_heights
 
 __all__ = ["pixel_axes", "court_raster", "elevation_raster", "classes_at"]

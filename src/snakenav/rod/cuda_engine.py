@@ -32,7 +32,8 @@ import numpy as np
 
 from ..config import SnakeSpec
 from ..ground.generators import heightfield_to_mesh
-from ..ground.grid import CACHE_D_WIDTH, CACHE_F_WIDTH, build_grid
+from ..ground.grid import build_grid
+from ..ground.grid_cache import CACHE_D_WIDTH, CACHE_F_WIDTH
 from ..jit import cuda_kernel, cuda_module, kernel, rebuild, simulator_enabled, to_cuda
 from ..sensing import FPFSpec
 from .bundles import EngineControl, EngineOutputs, EngineState, engine_outputs, engine_state

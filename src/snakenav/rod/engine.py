@@ -46,7 +46,8 @@ import numpy as np
 from numba import njit
 
 from ..ground.contact import GROUND_MESH
-from ..ground.grid import CACHE_D_WIDTH, CACHE_F_WIDTH, MeshArrays, cached_nearest_rebuild
+from ..ground.grid import MeshArrays
+from ..ground.grid_cache import CACHE_D_WIDTH, CACHE_F_WIDTH, cached_nearest_rebuild
 from ..jit import FASTMATH, sweep
 from .kernels import fmax
 from .operators import (

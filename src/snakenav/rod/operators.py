@@ -21,7 +21,8 @@ import math
 
 from numba import njit
 
-from ..ground.grid import cached_nearest_hot, cached_nearest_rebuild, contact_from_nearest
+from ..ground.grid_cache import cached_nearest_hot, cached_nearest_rebuild
+from ..ground.grid_query import contact_from_nearest
 from ..ground.plane import plane_query
 from ..jit import kernel
 from ..sensing import fpf_update_lane, gaussian, learning_rate_at
