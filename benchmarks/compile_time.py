@@ -31,7 +31,9 @@ CHILD = r"""
 import json, sys, time
 import numpy as np
 from snakenav.config import FrictionMap, SnakeSpec
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 kind = sys.argv[1]
 spec = SnakeSpec()
 if kind == "mesh":

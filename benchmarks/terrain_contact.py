@@ -36,7 +36,9 @@ from snakenav.bench import cpu_model
 from snakenav.config import FrictionMap, SnakeSpec
 from snakenav.ground.generators import asphalt, heightfield_to_mesh
 from snakenav.ground.grid import build_grid, grid_stats
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 
 
 def flat_mesh(n_triangles: int, edge: float):

@@ -24,7 +24,9 @@ def fingerprint(quick: bool = False) -> dict[str, np.ndarray]:
     from snakenav.ground.contact import Ground  # noqa: PLC0415
     from snakenav.ground.generators import asphalt  # noqa: PLC0415
     from snakenav.ground.loading import index_terrain, make_ground  # noqa: PLC0415
-    from snakenav.rod.model import Control, advance, build_model, init_state  # noqa: PLC0415
+    from snakenav.rod.interval import Control, advance  # noqa: PLC0415
+    from snakenav.rod.model import build_model  # noqa: PLC0415
+    from snakenav.rod.state import init_state  # noqa: PLC0415
     from snakenav.sensing import FPFSpec  # noqa: PLC0415
 
     out: dict[str, np.ndarray] = {}

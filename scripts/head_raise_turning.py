@@ -42,7 +42,8 @@ def main() -> None:
     from snakenav.config import HeadRaiseSpec
     from snakenav.rl.navigation import NavigationCore
     from snakenav.rl.policies import load_controller, policy_snake, policy_task
-    from snakenav.rod.model import build_model, heading_of
+    from snakenav.rod.model import build_model
+    from snakenav.rod.state import heading_of
 
     opts = {k: getattr(args, k) for k in ("segment", "gain", "lateral_min", "vertical_min", "max_pitch")
             if getattr(args, k) is not None}

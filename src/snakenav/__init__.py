@@ -35,8 +35,8 @@ __all__ = ["SnakeSpec", "FrictionMap", "FrictionClass", "Region", "FPFSpec", "co
 _WHERE = {
     "SnakeSpec": "config", "FrictionMap": "config", "FrictionClass": "config", "Region": "config",
     "FPFSpec": "sensing", "run_fpf": "sensing", "court": "ground.courts",
-    "Ground": "rod.model", "RodModel": "rod.model", "RodState": "rod.model", "Control": "rod.model",
-    "StepOutput": "rod.model", "build_model": "rod.model", "init_state": "rod.model", "advance": "rod.model",
+    "Ground": "rod.model", "RodModel": "rod.model", "RodState": "rod.state", "Control": "rod.interval",
+    "StepOutput": "rod.interval", "build_model": "rod.model", "init_state": "rod.state", "advance": "rod.interval",
     "load_mesh": "ground.mesh", "mesh_from_arrays": "ground.mesh", "build_grid": "ground.grid",
     "load_calibration": "calibration", "Calibration": "calibration",
     "TaskSpec": "rl.task", "NavigationCore": "rl.navigation", "load_controller": "rl.policies",

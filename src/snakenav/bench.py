@@ -27,7 +27,10 @@ from .extras import require
 from .jit import FASTMATH, cuda_module, simulator_enabled
 from .reference import build_reference, pyelastica_version
 from .rod import engine
-from .rod.model import Control, Ground, advance, build_model, get_backend, init_state
+from .rod.backends import get_backend
+from .rod.interval import Control, advance
+from .rod.model import Ground, build_model
+from .rod.state import init_state
 from .run_folders import cpu_model
 from .validation import opt
 

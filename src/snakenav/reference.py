@@ -4,7 +4,7 @@ PyElastica is imported lazily (inside the functions), so ``import snakenav`` nev
 The rod matches :func:`snakenav.rod.model.build_model` term by term:
 
 * ``CosseratRod.straight_rod`` along +x from the origin, normal +z (so d1 = +z, d3 = +x,
-  d2 = -y as in :func:`snakenav.rod.model.init_state`), resting at z = R; same E, G
+  d2 = -y as in :func:`snakenav.rod.state.init_state`), resting at z = R; same E, G
   (shear coefficient 27/28 inside PyElastica), density = m / (pi R^2 L);
 * ``AnalyticalLinearDamper(damping_constant=spec.damping, time_step=dt)``;
 * ``GravityForces`` (registered first, so the contact sees gravity, as in the engine);

@@ -176,7 +176,7 @@ def fpf_init(spec: FPFSpec, n_groups: int, batch: int, seeds=None) -> FPFState:
 
     Snake b's phases and then frequencies are drawn from ``default_rng([spec.seed, seeds[b]])``
     (default seeds: 0 .. batch-1), so a snake's sensors do not depend on its batch, and the
-    engine's sensors (snakenav.rod.model.SensorState.init, two groups) start in the same state
+    engine's sensors (snakenav.rod.state.SensorState.init, two groups) start in the same state
     as this filter's for the same seeds.  hhat = 0 (consistent with r = 0).
     """
     for name, value in (("n_groups", n_groups), ("batch", batch)):

@@ -12,13 +12,11 @@ from __future__ import annotations
 
 import ast
 import errno
-import json
 import os
 import re
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from snakenav import run_folders

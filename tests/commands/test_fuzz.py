@@ -25,10 +25,9 @@ import zipfile
 from collections import Counter
 from pathlib import Path
 
+import hypothesis  # noqa: E402,F401 -- a test dependency (pyproject [test]): a missing one fails, not skips
 import numpy as np
 import pytest
-
-import hypothesis  # noqa: E402,F401 -- a test dependency (pyproject [test]): a missing one fails, not skips
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 

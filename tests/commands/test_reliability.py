@@ -20,6 +20,7 @@ import pytest
 from snakenav import run_folders
 from snakenav.cli import main
 
+
 def cli(capsys, *argv) -> tuple[int, str]:
     """(exit status, stderr) of ``snakenav ARGV``; argparse usage errors count as status 2."""
     try:

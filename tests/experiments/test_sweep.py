@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from snakenav import cli
-from snakenav.calibration import (Calibration, CalibrationError, calibrate, load_calibration,
-                                  phase_remap)
+from snakenav.calibration import Calibration, CalibrationError, load_calibration, phase_remap
 from snakenav.config import SnakeSpec
 from snakenav.run_folders import read_config, read_csv
 from snakenav.sensing import FPFSpec

@@ -9,7 +9,9 @@ import pytest
 from snakenav.config import FrictionClass, FrictionMap, SnakeSpec
 from snakenav.ground.courts import COURTS, court, material_grid, material_names_at
 from snakenav.ground.plane import friction_map_arrays, material_at
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 
 L = 0.8
 ANISO = FrictionClass.preset("anisotropic")

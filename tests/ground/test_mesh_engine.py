@@ -11,7 +11,9 @@ from snakenav.ground.grid import build_grid
 from snakenav.ground.grid_cache import query_points
 from snakenav.ground.loading import MeshLoad
 from snakenav.ground.mesh import load_mesh
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 
 MARS = Path(__file__).resolve().parents[3] / "shared" / "terrains" / "mars-spirit-navcam.obj"
 L = 0.8

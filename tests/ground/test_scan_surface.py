@@ -14,7 +14,9 @@ from snakenav.ground.loading import MeshLoad
 from snakenav.ground.mesh import MeshError, mesh_from_arrays
 from snakenav.ground.scan import harmonic_fill, top_surface
 from snakenav.ground.terrain import surface_heights
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 
 MARS = Path(__file__).resolve().parents[3] / "shared" / "terrains" / "mars-spirit-navcam.obj"
 R = SnakeSpec().radius

@@ -43,7 +43,9 @@ import numpy as np
 import pytest
 
 from snakenav.config import FrictionMap, SnakeSpec
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state, bspline_envelope
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, bspline_envelope, build_model
+from snakenav.rod.state import init_state
 
 elastica = pytest.importorskip("elastica")
 

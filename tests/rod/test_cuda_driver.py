@@ -14,7 +14,9 @@ import pytest
 from snakenav.config import FrictionMap, SnakeSpec
 from snakenav.ground.generators import heightfield_to_mesh
 from snakenav.ground.grid import build_grid
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 from snakenav.sensing import FPFSpec
 
 pytestmark = pytest.mark.cuda
@@ -143,7 +145,7 @@ def test_bench_runs_on_the_cuda_backend_from_the_command_line(capsys):
     import json
 
     from snakenav.cli import main
-    from snakenav.rod.model import get_backend, set_backend
+    from snakenav.rod.backends import get_backend, set_backend
 
     try:
         assert main(["bench", "--backend", "cuda", "--snakes", "2", "--n-elem", "6", "--dt", "1e-4",
@@ -175,7 +177,7 @@ def _navigate(backend, spec, steps=2, seed=0):
     from snakenav.calibration import load_calibration
     from snakenav.rl.navigation import NavigationCore
     from snakenav.rl.task import TaskSpec
-    from snakenav.rod.model import set_backend
+    from snakenav.rod.backends import set_backend
 
     set_backend(backend)
     try:

@@ -1,12 +1,13 @@
 """Batching, determinism, blow-up handling and input validation of the engine."""
 
-import math
 
 import numpy as np
 import pytest
 
 from snakenav.config import FrictionMap, SnakeSpec
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +68,7 @@ def test_a_snake_does_not_depend_on_the_thread_count(tmp_path):
 
     code = ("import sys, numpy as np\n"
             "from snakenav.config import SnakeSpec\n"
-            "from snakenav.rod.model import Control, Ground, advance, build_model, init_state\n"
+            "from snakenav.rod.interval import Control, advance\nfrom snakenav.rod.model import Ground, build_model\nfrom snakenav.rod.state import init_state\n"
             "m = build_model(SnakeSpec(n_elem=20), Ground())\n"
             "s, _ = advance(m, init_state(m, 9, heading=np.linspace(0, 3, 9)),"
             " Control(np.linspace(0, 1, 9), np.linspace(0, 1, 9)), duration=1.0)\n"

@@ -10,7 +10,9 @@ import json, sys
 import numpy as np
 from snakenav.config import FrictionMap, SnakeSpec
 from snakenav.rod import engine
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 spec = SnakeSpec(n_elem=8)
 out = {}
 grounds = {"plane": Ground(friction=FrictionMap.uniform("anisotropic")),

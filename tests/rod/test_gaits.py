@@ -1,10 +1,11 @@
 """Open-loop gaits of the default corn snake (paper, Figure 2a): slithering, sidewinding, turning."""
 
 import numpy as np
-import pytest
 
 from snakenav.config import FrictionMap, SnakeSpec
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 
 L = 0.8
 

@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from snakenav.config import HeadRaiseSpec, SnakeSpec
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 
 SPEC = SnakeSpec(n_elem=30)
 

@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from snakenav.config import FrictionMap, LiftAmplificationSpec, SnakeSpec
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 
 SPEC = SnakeSpec()  # the default resolution (at n_elem = 30 the plain gait at Phi = 0.75 trips the deep-penetration flag on anisotropic ground after 4 s)
 PHASES = np.array([0.0, 0.25, 0.5, 0.75])

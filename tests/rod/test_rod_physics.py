@@ -7,7 +7,9 @@ import pytest
 
 from snakenav.config import SnakeSpec
 from snakenav.rod.energy import energies
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 
 ZERO6 = (0.0,) * 6
 NO_GROUND = Ground(height=-100.0)  # a plane far below: no contact

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from snakenav.config import FrictionMap, SnakeSpec
-from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import init_state
 
 
 def _turn_rates(phis, pre_phase=None, pre=15, T=30, W=20):

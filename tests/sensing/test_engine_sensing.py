@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from snakenav.config import FrictionMap, SnakeSpec
-from snakenav.rod.model import Control, Ground, RodState, advance, build_model, init_state
+from snakenav.rod.interval import Control, advance
+from snakenav.rod.model import Ground, build_model
+from snakenav.rod.state import RodState, init_state
 from snakenav.sensing import FPFSpec
 
 

@@ -23,8 +23,14 @@ except ImportError:  # package not installed: run from the source tree
     from snakenav import sensing
 
 from snakenav.sensing import (
-    FPFSpec, cycle_average, fpf_init, fpf_update_batch, fpf_update_lane, gaussian,
-    order_parameter, run_fpf,
+    FPFSpec,
+    cycle_average,
+    fpf_init,
+    fpf_update_batch,
+    fpf_update_lane,
+    gaussian,
+    order_parameter,
+    run_fpf,
 )
 
 PERIOD = 1.0
@@ -381,7 +387,9 @@ def test_the_engines_filter_equals_the_offline_filter_for_the_same_seeds():
     and run_fpf on the forces the engine sensed give the same estimates and phases (to the
     rounding of the measurement's multiply-add, which the engine may fuse)."""
     from snakenav.config import SnakeSpec
-    from snakenav.rod.model import Control, Ground, advance, build_model, init_state
+    from snakenav.rod.interval import Control, advance
+    from snakenav.rod.model import Ground, build_model
+    from snakenav.rod.state import init_state
 
     for seed in (0, 3):
         spec = FPFSpec(seed=seed)

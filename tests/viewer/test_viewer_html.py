@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _viewer_data import synthetic_scene
 
 from snakenav.viewer import html as vhtml
-from _viewer_data import synthetic_scene
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -323,7 +323,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         backend = getattr(args, "_backend", None)
         if backend is not None:
             # the engine is imported only once the environment was checked (NUMBA_DISABLE_JIT breaks its import)
-            from ..rod.model import set_backend  # noqa: PLC0415
+            from ..rod.backends import set_backend  # noqa: PLC0415
 
             set_backend(backend)
         run_folders.take_failed_runs()

@@ -51,7 +51,9 @@ import numpy as np
 
 from ..config import FrictionMap, SnakeSpec
 from ..extras import require
-from ..rod.model import Control, Ground, advance, build_model, heading_of, init_state
+from ..rod.interval import Control, advance
+from ..rod.model import Ground, build_model
+from ..rod.state import heading_of, init_state
 from ..run_folders import atomic_write_text, save_figure
 
 N_ELEMS = (15, 20, 25, 30, 40, 50, 70)

@@ -45,7 +45,9 @@ from ..ground.loading import make_ground as ground_of
 from ..ground.terrain import surface_heights
 from ..rl.recording import BodyRecorder, advance_recorded, check_record_rate, size_note
 from ..rod.engine import FAIL_NAMES
-from ..rod.model import Control, build_model, heading_of, init_state
+from ..rod.interval import Control
+from ..rod.model import build_model
+from ..rod.state import heading_of, init_state
 from ..run_folders import (
     InputError,
     check_budget,

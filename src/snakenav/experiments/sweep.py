@@ -43,7 +43,9 @@ from ..cluster import RaySpec, cluster_session
 from ..config import FRICTION_PRESETS, FrictionMap, RunOptions, SnakeSpec, friction_scale
 from ..extras import require
 from ..rl.recording import BodyRecorder, advance_recorded, check_record_rate, save_sweep_bodies, size_note
-from ..rod.model import Control, Ground, build_model, heading_of, init_state
+from ..rod.interval import Control
+from ..rod.model import Ground, build_model
+from ..rod.state import heading_of, init_state
 from ..run_folders import (
     atomic_write_bytes,
     check_budget,

@@ -8,14 +8,9 @@ import numpy as np
 from ..calibration import load_calibration
 from ..config import FrictionMap, SnakeSpec
 from ..rod.batch import engine_batch
-from ..rod.model import (
-    Control,
-    Ground,
-    SensorState,
-    build_model,
-    heading_of,
-    init_state,
-)
+from ..rod.interval import Control
+from ..rod.model import Ground, build_model
+from ..rod.state import SensorState, heading_of, init_state
 from ..sensing import FPFSpec
 from .task import EDGE_MARGIN, OBS_LAYOUT, REGIMES, TaskSpec, score_step, wrap_angle
 from .worlds import friction_map_of, task_ground
@@ -30,7 +25,7 @@ class NavigationCore:
     finished slots).  ``set_targets`` fixes the targets of the episodes just reset (the
     reachability test).
 
-    ``backend`` ("cpu", "cuda"; None: the process default, :func:`snakenav.rod.model.get_backend`)
+    ``backend`` ("cpu", "cuda"; None: the process default, :func:`snakenav.rod.backends.get_backend`)
     picks the engine batch (:func:`snakenav.rod.batch.engine_batch`).  On the CUDA backend the
     batch's state stays on the GPU between steps: a step sends the controls and brings back the
     head, tail, centre of mass, sensing integral and failure flags only, a reset sends the
@@ -102,7 +97,7 @@ class NavigationCore:
 
     @property
     def state(self):
-        """The batch's :class:`snakenav.rod.model.RodState` (on the CUDA backend, copied from the
+        """The batch's :class:`snakenav.rod.state.RodState` (on the CUDA backend, copied from the
         device when it has moved since the last read)."""
         return self.batch.state
 

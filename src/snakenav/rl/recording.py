@@ -2,11 +2,11 @@
 
 The engine samples only the centre of mass inside a control interval.  To record whole bodies
 at ``hz`` frames per second, :func:`advance_recorded` splits one interval into sub-intervals of
-1/hz and calls :func:`snakenav.rod.model.advance` once per sub-interval: the state (positions,
+1/hz and calls :func:`snakenav.rod.interval.advance` once per sub-interval: the state (positions,
 velocities, directors, time, sensors) is carried over exactly, so the motion is bit for bit the
 one of a single call (``tests/rl/test_recording.py`` checks it); the interval outputs
 (centre-of-mass track, contact means, H) are merged back into one
-:class:`~snakenav.rod.model.StepOutput`.
+:class:`~snakenav.rod.interval.StepOutput`.
 
 The bodies live in the run folder's ``bodies.npz`` (:data:`BODIES`):
 
@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..rod.model import Control, advance
+from ..rod.interval import Control, advance
 from ..run_folders import write_npz
 from .navigation import NavigationCore
 from .task import REGIMES
@@ -100,7 +100,7 @@ def _pieces(duration: float, frame_dt: float, sample_dt: float) -> list[float]:
 
 def advance_recorded(model, state, control, duration: float | None = None, hz: float = 0.0,
                      lanes: int | None = None):
-    """:func:`~snakenav.rod.model.advance` by ``duration`` (default T), recording the nodes at
+    """:func:`~snakenav.rod.interval.advance` by ``duration`` (default T), recording the nodes at
     ``hz`` frames per second.
 
     Returns (state, output, frames, offsets): the output merged over the sub-intervals as one

@@ -6,7 +6,7 @@ interval, the same for the CPU and the CUDA driver.
     batch.state                                          # the full RodState (downloaded on demand)
 
 :class:`HostBatch` keeps the state on the host and advances it with the numba CPU driver
-(:func:`snakenav.rod.model.advance`). :class:`DeviceBatch` keeps it resident on the GPU
+(:func:`snakenav.rod.interval.advance`). :class:`DeviceBatch` keeps it resident on the GPU
 (:class:`snakenav.rod.cuda_engine.ResidentBatch`) and brings back only the 17-number summary
 of each snake per interval; the host mirror, the full outputs and the centre-of-mass samples
 are copied on demand. Callers (the navigation core, the envs, reach) never branch on the device.
@@ -18,19 +18,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .backends import check_backend, get_backend
 from .engine import FAIL_NAMES
-from .model import (
-    Control,
-    RodModel,
-    RodState,
-    StepOutput,
-    advance,
-    advance_resident,
-    check_backend,
-    get_backend,
-    heading_of,
-    step_output,
-)
+from .interval import Control, StepOutput, advance, advance_resident, step_output
+from .model import RodModel
+from .state import RodState, heading_of
 
 
 @dataclass(frozen=True)
@@ -142,7 +134,7 @@ class DeviceBatch:
 def engine_batch(model: RodModel, state: RodState, backend: str | None = None,
                  lanes: int | None = None) -> HostBatch | DeviceBatch:
     """The batch of ``state`` on ``backend`` ("cpu", "cuda"; None: the process default,
-    :func:`snakenav.rod.model.get_backend`)."""
+    :func:`snakenav.rod.backends.get_backend`)."""
     backend = get_backend() if backend is None else check_backend(backend)
     return DeviceBatch(model, state) if backend == "cuda" else HostBatch(model, state, lanes)
 

@@ -37,7 +37,8 @@ from ..ground.grid_cache import CACHE_D_WIDTH, CACHE_F_WIDTH
 from ..jit import cuda_kernel, cuda_module, kernel, rebuild, simulator_enabled, to_cuda
 from ..sensing import FPFSpec
 from .bundles import EngineControl, EngineOutputs, EngineState, engine_outputs, engine_state
-from .model import Control, Ground, _sensing_bundle, build_model, init_state
+from .interval import Control, _sensing_bundle
+from .model import Ground, build_model
 from .operators import (
     FAIL_NONE,
     drift_element,
@@ -61,6 +62,7 @@ from .operators import (
     voronoi_bend_twist,
     voronoi_curvature,
 )
+from .state import init_state
 
 THREADS_PER_BLOCK = 128
 
@@ -402,7 +404,7 @@ class ResidentBatch:
         self.upload(state)
 
     def upload(self, state) -> None:
-        """Replace the device batch by ``state`` (a :class:`snakenav.rod.model.RodState`)."""
+        """Replace the device batch by ``state`` (a :class:`snakenav.rod.state.RodState`)."""
         cuda = self.engine.cuda
         self.batch = state.batch
         self.d_state = {k: cuda.to_device(np.ascontiguousarray(getattr(state, k))) for k in STATE_FIELDS}
