@@ -64,3 +64,11 @@ def test_a_missing_optional_package_names_its_extra(monkeypatch):
         extras.require("json")
     assert extras.require("scipy.interpolate", "BSpline").__name__ == "BSpline"
     assert extras.require("matplotlib", "colors").__name__ == "matplotlib.colors"  # a submodule by name
+
+
+def test_every_public_name_resolves():
+    import snakenav
+
+    missing = [n for n in snakenav.__all__ if n != "__version__" and not hasattr(snakenav, n)]
+    assert not missing, missing
+    assert snakenav.ReachConfig.__module__ == "snakenav.rl.reach" and snakenav.engine_batch.__module__ == "snakenav.rod.batch"
