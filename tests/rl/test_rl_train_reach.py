@@ -257,3 +257,17 @@ def test_segment_totals_skip_a_line_cut_by_a_kill(smoke_run, tmp_path):
     with (run / "wall_time.jsonl").open("a") as fh:
         fh.write('{"segment_start": 256, "steps_do')  # a kill while the line was appended
     assert segment_totals(run) == whole and whole[0] == 256
+
+
+def test_a_reach_run_folder_reads_back_as_a_result_object(smoke_run, tmp_path):
+    from snakenav.rl.reach import ReachResult
+    from snakenav.run_folders import InputError
+
+    folder = run_reach(ReachConfig(policy="steer", grid=2, time=3.0, out=str(tmp_path / "r"), progress=False))
+    res = ReachResult.load(folder)
+    summary = json.loads((folder / "summary.json").read_text())
+    assert res.summary == summary and res.success_rate == summary["success_rate"]
+    assert res.targets.shape == (2, 4) and len(res.rows) == 4
+    assert np.array_equal(res.arrays["success"], np.array([r["success"] == "True" for r in res.rows]))
+    with pytest.raises(InputError, match="not a finished `snakenav reach` run folder"):
+        ReachResult.load(tmp_path / "nothing")

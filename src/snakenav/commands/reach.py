@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import json
-
 from ..rl.policy_format import PolicyError
-from ..rl.reach import SUMMARY, ReachConfig, run_reach
+from ..rl.reach import ReachConfig, ReachResult, run_reach
 from ..run_folders import InputError
 
 Config = ReachConfig
@@ -17,6 +15,6 @@ def run(config: ReachConfig) -> None:
         folder = run_reach(config)
     except (PolicyError, ValueError) as exc:
         raise InputError(str(exc)) from exc
-    summary = json.loads((folder / SUMMARY).read_text())
+    summary = ReachResult.load(folder).summary
     print(f"snakenav reach: {summary['n_success']}/{summary['n_targets']} targets reached "
           f"({100 * summary['success_rate']:.1f} %) within {summary['time_limit']:g} s; wrote {folder}")

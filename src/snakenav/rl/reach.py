@@ -47,12 +47,14 @@ from ..ground.loading import MeshLoad
 from ..plots import plot_reach
 from ..rod.engine import FAIL_NAMES
 from ..run_folders import (
+    InputError,
     atomic_file,
     atomic_write_text,
     check_budget,
     finish_run,
     open_resumable,
     out_path,
+    read_csv,
     run_started,
     write_csv,
     write_npz,
@@ -442,7 +444,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
         examples = example_indices(targets, L) if M >= N_EXAMPLES else np.arange(M)
         parts = _run_chunks(folder, config, controller, task, snake, targets, examples, steps, cluster)
     wall = float(sum(float(p["wall_s"]) for p in parts))  # compute time of every chunk, resumed or not
-    folder = _write_results(folder, config, task, targets, parts, wall, resume)
+    folder = write_results(folder, config, task, collect_results(config, task, targets, parts, wall, resume))
     if config.record_bodies:
         record_reach_bodies(folder, config, task, targets, examples)
     failed = np.concatenate([np.asarray(p["failed"], bool) for p in parts]) if parts else np.zeros(0, bool)
@@ -537,7 +539,38 @@ def _comparable(d: dict[str, Any]) -> dict[str, Any]:
             and not (k in ("head_raising", "lift_amplification") and v is True)}
 
 
-def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, parts, wall, resumed) -> Path:
+@dataclass(frozen=True)
+class ReachResult:
+    """The outcome of a reachability test: ``targets`` (2, M) [m]; ``arrays``, per target (the
+    arrays of reach.npz: final and minimum distance [L], time [s], success, failed, fail_code,
+    left_terrain, actions, tracks ...); ``rows``, the table of targets.csv; ``summary``, the
+    numbers of summary.json (success rate, within 1 L, failures by reason, the protocol)."""
+
+    targets: np.ndarray
+    arrays: dict
+    rows: list
+    summary: dict
+
+    @property
+    def success_rate(self) -> float:
+        return float(self.summary["success_rate"])
+
+    @classmethod
+    def load(cls, folder: str | Path) -> "ReachResult":
+        """The result of the finished reach run folder ``folder`` (InputError where it is not one)."""
+        folder = Path(folder)
+        try:
+            summary = json.loads((folder / SUMMARY).read_text())
+            with np.load(folder / ARRAYS, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+            rows = read_csv(folder / TARGETS_CSV)
+        except (OSError, ValueError, KeyError) as exc:
+            raise InputError(f"{str(folder)!r} is not a finished `snakenav reach` run folder ({exc})") from None
+        return cls(arrays.pop("targets"), arrays, rows, summary)
+
+
+def collect_results(config: ReachConfig, task: TaskSpec, targets, parts, wall, resumed) -> ReachResult:
+    """The :class:`ReachResult` of a run's chunks ``parts`` (in target order)."""
     L = config.snake.length
     cat = {k: np.concatenate([p[k] for p in parts]) for k in
            ("final_distance", "min_distance", "time", "success", "failed", "actions", "index", "active", "H1")}
@@ -555,15 +588,14 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
              "success": bool(cat["success"][i]), "failed": bool(cat["failed"][i]),
              "fail_reason": FAIL_TAGS.get(int(fail_code[i]), "unrecorded"),
              "left_terrain": bool(left[i])} for i in range(M)]
-    write_csv(folder, TARGETS_CSV, rows, CSV_COLUMNS)
     regime = np.concatenate([p["regime"] if "regime" in p else np.full(p["actions"].shape[:2], -1, np.int8)
                              for p in parts])  # chunks from before regimes were recorded: the task's
     adapt = {}
     for key in ("head_raise", "lift_gain"):  # chunks from before the adaptations were recorded: NaN (not recorded)
         adapt[key] = np.concatenate([p[key] if key in p else np.full(p["actions"].shape[:2], np.nan, np.float32)
                                      for p in parts])
-    write_npz(folder, ARRAYS, targets=targets, track_index=track_index, tracks=tracks, head_tracks=head_tracks,
-              regime=regime, left_terrain=left, fail_code=fail_code, **adapt, **cat)
+    arrays = dict(track_index=track_index, tracks=tracks, head_tracks=head_tracks, regime=regime, left_terrain=left,
+                  fail_code=fail_code, **adapt, **cat)
     ok = cat["success"]
     ran = cat["active"] >= 0
     summary = {
@@ -589,10 +621,19 @@ def _write_results(folder: Path, config: ReachConfig, task: TaskSpec, targets, p
             summary[name] = float((np.nan_to_num(vals, nan=off) != off).mean())
     if int(cat["active"].max(initial=0)) > 0 or switch_parts(config.policy) is not None:
         summary["fraction_of_periods_isotropic_policy"] = float((cat["active"][ran] == 1).mean()) if ran.any() else None
-    atomic_write_text(folder / SUMMARY, json.dumps(summary, indent=2) + "\n")
-    plot_reach(folder, config, task, targets, cat, tracks, track_index, head_tracks=head_tracks,
+    return ReachResult(targets, arrays, rows, summary)
+
+
+def write_results(folder: Path, config: ReachConfig, task: TaskSpec, result: ReachResult) -> Path:
+    """targets.csv, reach.npz, summary.json and the figures of ``result`` into ``folder``."""
+    a = result.arrays
+    write_csv(folder, TARGETS_CSV, result.rows, CSV_COLUMNS)
+    write_npz(folder, ARRAYS, targets=result.targets, **a)
+    atomic_write_text(folder / SUMMARY, json.dumps(result.summary, indent=2) + "\n")
+    plot_reach(folder, config, task, result.targets, a, a["tracks"], a["track_index"], head_tracks=a["head_tracks"],
                ground=task_ground(task, config.snake))
     return folder
 
 
-__all__ = ["ReachConfig", "run_reach", "run_targets", "run_chunk", "target_grid", "example_indices"]
+__all__ = ["ReachConfig", "ReachResult", "run_reach", "run_targets", "run_chunk", "target_grid", "example_indices",
+           "collect_results", "write_results"]
