@@ -271,3 +271,13 @@ def test_a_reach_run_folder_reads_back_as_a_result_object(smoke_run, tmp_path):
     assert np.array_equal(res.arrays["success"], np.array([r["success"] == "True" for r in res.rows]))
     with pytest.raises(InputError, match="not a finished `snakenav reach` run folder"):
         ReachResult.load(tmp_path / "nothing")
+
+
+def test_a_shipped_model_card_carries_no_date(smoke_run, tmp_path):
+    import re
+
+    from snakenav.rl.ship import ship
+
+    ship(smoke_run, "dated", [], dest=tmp_path / "policies")
+    card = (tmp_path / "policies" / "dated.md").read_text()
+    assert "at commit" in card and not re.search(r"20[0-9]{2}-[0-9]{2}-[0-9]{2}", card)

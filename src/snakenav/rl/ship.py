@@ -52,7 +52,9 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
         f"- wall time: **{wall / 3600:.2f} h** in {len(segments)} segment(s) "
         f"({steps / max(wall, 1e-9):.1f} env-steps/s overall)",
         f"- machine: {_machine()}",
-        f"- snakenav {cfg.get('snakenav_version')} at commit {cfg.get('git_commit')}, created {cfg.get('created_utc')}",
+        # the run's date stays in its config.json (created_utc): the card lives under src/, which holds no dates
+        f"- snakenav {cfg.get('snakenav_version')} at commit {cfg.get('git_commit')} (the date: `created_utc` in the "
+        f"run's config.json)",
         f"- observation layout: {meta['obs_version']} {meta['obs_layout']}",
         f"- actions by default: **{actions or default_actions(meta)}** (`snakenav reach --actions auto`; "
         f"`--actions mean` or `--actions sampled` choose)",
