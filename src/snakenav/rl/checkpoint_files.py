@@ -113,7 +113,8 @@ def write_checkpoint_files(folder: Path, model, vec, rng: Mapping[str, Any], met
     save_file = require("safetensors.numpy", "save_file")
 
     folder = Path(folder)
-    tensors = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in model.policy.state_dict().items()}
+    meta = _plain(dict(meta))
+    card, tensors = card_from_sb3(model, meta, {"algorithm": "ppo", **library_versions()})
     save_file(tensors, str(folder / POLICY))
     torch.save(model.policy.optimizer.state_dict(), folder / OPTIMIZER)
     norm = None
@@ -129,14 +130,13 @@ def write_checkpoint_files(folder: Path, model, vec, rng: Mapping[str, Any], met
         norm = {k: (bool(v[k]) if k.startswith("norm") else float(v[k]))
                 for k in ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")}
     (folder / RNG).write_text(json.dumps(rng_to_json(rng)) + "\n")
-    card, _ = card_from_sb3(model, _plain(dict(meta)), {"algorithm": "ppo", **library_versions()})
     state = {"format": FORMAT, "format_version": FORMAT_VERSION, "algorithm": "ppo",
              "num_timesteps": int(model.num_timesteps), "n_updates": int(getattr(model, "_n_updates", 0)),
              "episode_num": int(getattr(model, "_episode_num", 0)),
              "progress_remaining": float(getattr(model, "_current_progress_remaining", 1.0)),
              "ep_info_buffer": _plain(list(model.ep_info_buffer or [])),
              "ep_success_buffer": _plain(list(model.ep_success_buffer or [])),
-             "vecnormalize": norm, "meta": _plain(dict(meta)), "policy_card": card}
+             "vecnormalize": norm, "meta": meta, "policy_card": card}
     (folder / STATE).write_text(json.dumps(state) + "\n")
 
 
