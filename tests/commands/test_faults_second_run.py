@@ -56,13 +56,7 @@ def debris(root: Path) -> list[Path]:
     return [p for p in root.rglob("*") if ".tmp-" in p.name]
 
 
-@pytest.fixture(autouse=True)
-def _limits():
-    saved = dict(run_folders.LIMITS)
-    yield
-    run_folders.LIMITS.clear()
-    run_folders.LIMITS.update(saved)
-    run_folders.release_all()
+pytestmark = pytest.mark.usefixtures("restore_limits")  # tests/commands/conftest.py
 
 
 # ---- every file goes through the atomic path ---------------------------------------------------

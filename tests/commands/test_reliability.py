@@ -46,12 +46,7 @@ def snapshot(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-@pytest.fixture(autouse=True)
-def _limits():
-    saved = dict(run_folders.LIMITS)
-    yield
-    run_folders.LIMITS.clear()
-    run_folders.LIMITS.update(saved)
+pytestmark = pytest.mark.usefixtures("restore_limits")  # tests/commands/conftest.py
 
 
 # ---- data loss -------------------------------------------------------------------------------
