@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ..rl.policies import policy_file
-from ..rl.policy_format import PolicyError, card_text, write_policy
+from ..rl.policy_format import card_text, write_policy
 from ..rl.policy_import import import_run, import_zip, sb3_model
 from ..run_folders import InputError, atomic_file
 from ..validation import opt
@@ -101,10 +101,7 @@ def run_import(config: ImportConfig) -> Path:
     if out.resolve() == source.resolve():
         raise InputError(f"--out {str(out)!r} is the SB3 zip itself; choose another path")
     _free(out, config.overwrite)
-    if not config.trust:  # before anything is read
-        raise PolicyError(f"{config.source!r} is a Stable-Baselines3 zip (a pickle): loading it can run code it "
-                          f"carries; pass --trust if you trust its source")
-    path = import_zip(source, out, trust=True)
+    path = import_zip(source, out, trust=config.trust)  # refuses before reading anything without --trust
     print(f"snakenav policy import: wrote {path}")
     return path
 
