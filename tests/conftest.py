@@ -8,6 +8,8 @@ before any test module loads (it changes nothing for code that does not use numb
 import os
 from pathlib import Path
 
+import pytest
+
 HAS_GPU_DEVICE = Path("/dev/nvidiactl").exists() or Path("/dev/nvidia0").exists()
 if not HAS_GPU_DEVICE:
     os.environ.setdefault("NUMBA_ENABLE_CUDASIM", "1")
@@ -31,3 +33,16 @@ def pytest_collection_modifyitems(config, items):
         except ValueError:  # a test file outside tests/ (pytest given a path elsewhere)
             rel = path.as_posix()
         item.add_marker(pytest.mark.xdist_group("ray" if rel.startswith("cluster/") else rel))
+
+
+@pytest.fixture
+def restore_limits():
+    """The run limits (``run_folders.LIMITS``) as they were before the test, and no run folder
+    lock left held after it (the command-level tests use it)."""
+    from snakenav import run_folders
+
+    saved = dict(run_folders.LIMITS)
+    yield
+    run_folders.LIMITS.clear()
+    run_folders.LIMITS.update(saved)
+    run_folders.release_all()

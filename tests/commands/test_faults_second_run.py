@@ -56,7 +56,7 @@ def debris(root: Path) -> list[Path]:
     return [p for p in root.rglob("*") if ".tmp-" in p.name]
 
 
-pytestmark = pytest.mark.usefixtures("restore_limits")  # tests/commands/conftest.py
+pytestmark = pytest.mark.usefixtures("restore_limits")  # tests/conftest.py
 
 
 # ---- every file goes through the atomic path ---------------------------------------------------

@@ -46,7 +46,7 @@ def snapshot(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-pytestmark = pytest.mark.usefixtures("restore_limits")  # tests/commands/conftest.py
+pytestmark = pytest.mark.usefixtures("restore_limits")  # tests/conftest.py
 
 
 # ---- data loss -------------------------------------------------------------------------------
