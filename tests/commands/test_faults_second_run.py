@@ -66,7 +66,7 @@ WRITERS = {"write_text", "write_bytes", "savefig", "save", "savez", "savez_compr
 # (file, function, call): why it may write outside run_folders's atomic helpers
 ALLOWED = {
     ("run_folders.py", "lock_run_folder", "open('a+')"): "the lock file: holds only the pid, never read as a result",
-    ("rl/train.py", "_log_segment", ".open('a')"): "append-only log of training segments, one line per write",
+    ("rl/train_monitor.py", "log_segment", ".open('a')"): "append-only log of training segments, one line per write",
     ("rl/checkpoint_files.py", "write_checkpoint_files", ".save()"): (
         "files of one checkpoint inside the temporary folder that save_checkpoint renames into place"),
     ("rl/checkpoint_files.py", "write_checkpoint_files", ".savez()"): "the same temporary checkpoint folder",

@@ -387,7 +387,8 @@ def test_a_pickle_format_run_converted_by_import_resumes_with_the_same_state(tmp
     import torch
 
     from snakenav.rl.checkpoint_files import read_checkpoint_files
-    from snakenav.rl.train import TrainConfig, _build, _rng_states
+    from snakenav.rl.train import TrainConfig, _build
+    from snakenav.rl.train_monitor import rng_states
     from snakenav.run_folders import create_run_folder, finish_run, write_config
 
     config = TrainConfig(total_steps=16, n_envs=2, n_steps=4, batch_size=8, n_epochs=1, checkpoint_every=8,
@@ -400,7 +401,7 @@ def test_a_pickle_format_run_converted_by_import_resumes_with_the_same_state(tmp
     ckpt.mkdir(parents=True)
     model.save(ckpt / "model.zip")
     vec.save(str(ckpt / "vecnormalize.pkl"))
-    states = _rng_states(venv)
+    states = rng_states(model, venv)
     with (ckpt / "rng.pkl").open("wb") as fh:
         pickle.dump(states, fh)
     (ckpt / "checkpoint.json").write_text(json.dumps({"num_timesteps": int(model.num_timesteps)}))

@@ -1,4 +1,4 @@
-"""``snakenav train``: a target-reaching PPO policy on the batched navigation env, resumable
+"""``snakenav train``: a target-reaching policy (PPO, SAC or TQC) on the batched navigation env, resumable
 (:mod:`snakenav.rl.train`)."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from ..rl.train import TrainConfig, run_train
 from ..run_folders import InputError
 
 Config = TrainConfig
-HELP = "train a target-reaching PPO policy on the batched navigation env (resumable)"
+HELP = "train a target-reaching policy (PPO, SAC or TQC) on the batched navigation env (resumable)"
 
 
 def run(config: TrainConfig) -> None:

@@ -1,18 +1,24 @@
-"""Training checkpoints without pickle: what a PPO run needs to continue, as plain data.
+"""Training checkpoints without pickle: what a PPO, SAC or TQC run needs to continue, as plain data.
 
 A checkpoint folder (``checkpoints/step-N/``) holds
 
-* ``policy.safetensors``: every tensor of the policy (actor and critic), float32;
-* ``optimizer.pt``: the optimiser's state dict (tensors, numbers, lists), read back with
+* ``policy.safetensors``: every tensor of the policy, float32 (PPO: actor and critic; SAC and
+  TQC: the actor, the policy's card);
+* ``critic.safetensors`` (SAC, TQC): the critics, their target networks and the log of the
+  entropy coefficient;
+* ``replay.npz`` (SAC, TQC; the newest checkpoints only, ``keep_replay``): the replay buffer's
+  filled rows (observations, next observations, actions, rewards, dones, time-outs) and its
+  write position, read with ``allow_pickle=False``;
+* ``optimizer.pt``: the optimisers' state dicts (tensors, numbers, lists), read back with
   ``torch.load(..., weights_only=True)``, which refuses anything but those;
 * ``vecnormalize.npz``: the reward-normalisation statistics (running return mean, variance,
   count, and each slot's discounted return), read with ``allow_pickle=False``;
-* ``rng.json``: the states of Python's, NumPy's and PyTorch's generators and of every env
-  slot's generator;
+* ``rng.json``: the states of Python's, NumPy's and PyTorch's generators, of every env
+  slot's generator and of the action space's (the random actions before learning starts);
 * ``state.json``: the step and update counters, the recent episodes' statistics, the policy's
   metadata and card (:mod:`snakenav.rl.policy_format`: ``snakenav policy export`` writes a
   checkpoint's policy), the normalisation's settings;
-* ``checkpoint.json``: written last by :func:`snakenav.rl.train.save_checkpoint`.
+* ``checkpoint.json``: written last by :func:`snakenav.rl.train_monitor.save_checkpoint`.
 
 A folder with the pickle files of earlier versions (``model.zip``, ``vecnormalize.pkl``,
 ``rng.pkl``) is refused; ``snakenav policy import RUN --trust`` converts it.
@@ -44,8 +50,13 @@ OPTIMIZER = "optimizer.pt"
 VECNORM = "vecnormalize.npz"
 RNG = "rng.json"
 STATE = "state.json"
-CKPT_JSON = "checkpoint.json"  # the step counter, written last (snakenav.rl.train.save_checkpoint)
+CKPT_JSON = "checkpoint.json"  # the step counter, written last (snakenav.rl.train_monitor.save_checkpoint)
+CRITIC = "critic.safetensors"
+REPLAY = "replay.npz"
 FILES = (POLICY, OPTIMIZER, RNG, STATE)
+ALGORITHMS = ("ppo", "sac", "tqc")
+OFF_POLICY = ("sac", "tqc")
+REPLAY_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 LEGACY_FILES = ("model.zip", "vecnormalize.pkl", "rng.pkl")
 
 
@@ -65,6 +76,14 @@ def legacy_refusal(ckpt: Path, run: Path) -> str:
             f"`snakenav policy import {run} --trust`, then resume it")
 
 
+def algorithm_of(model) -> str:
+    """``"ppo"``, ``"sac"`` or ``"tqc"``: the Stable-Baselines3 algorithm of ``model`` (CheckpointError otherwise)."""
+    name = type(model).__name__.lower()
+    if name not in ALGORITHMS:
+        raise CheckpointError(f"snakenav checkpoints hold {list(ALGORITHMS)} models, not {type(model).__name__}")
+    return name
+
+
 def _plain(value: Any) -> Any:
     """JSON-ready copy of episode statistics (NumPy scalars to Python numbers)."""
     if isinstance(value, Mapping):
@@ -77,7 +96,7 @@ def _plain(value: Any) -> Any:
 
 
 def rng_to_json(states: Mapping[str, Any]) -> dict[str, Any]:
-    """The generator states of :func:`snakenav.rl.train._rng_states` as JSON data."""
+    """The generator states of :func:`snakenav.rl.train_monitor.rng_states` as JSON data."""
     version, internal, gauss = states["python"]
     kind, keys, pos, has_gauss, cached = states["numpy"]
     torch_state = states["torch"]
@@ -86,7 +105,8 @@ def rng_to_json(states: Mapping[str, Any]) -> dict[str, Any]:
             "numpy": {"kind": str(kind), "keys": [int(k) for k in np.asarray(keys)], "pos": int(pos),
                       "has_gauss": int(has_gauss), "cached_gaussian": float(cached)},
             "torch": torch_bytes.hex(),
-            "slots": _plain(list(states["slots"]))}
+            "slots": _plain(list(states["slots"])),
+            "action_space": _plain(states.get("action_space"))}
 
 
 def rng_from_json(data: Mapping[str, Any]) -> dict[str, Any]:
@@ -103,20 +123,51 @@ def rng_from_json(data: Mapping[str, Any]) -> dict[str, Any]:
     np_state = (str(n["kind"]), keys, int(n["pos"]), int(n["has_gauss"]), float(n["cached_gaussian"]))
     state.set_state(np_state)
     torch_state = torch.tensor(list(bytes.fromhex(data["torch"])), dtype=torch.uint8)
-    return {"python": py, "numpy": np_state, "torch": torch_state, "slots": list(data["slots"])}
+    space = data.get("action_space")
+    if space is not None:
+        np.random.Generator(np.random.PCG64()).bit_generator.state = space  # validates before anything changes
+    return {"python": py, "numpy": np_state, "torch": torch_state, "slots": list(data["slots"]),
+            "action_space": space}
 
 
-def write_checkpoint_files(folder: Path, model, vec, rng: Mapping[str, Any], meta: Mapping[str, Any]) -> None:
-    """Write the files of one checkpoint of the SB3 PPO ``model`` (with its VecNormalize ``vec``
-    or None, and the generator states ``rng``) into ``folder`` (the caller renames it into place)."""
+def _critic_tensors(model) -> dict[str, np.ndarray]:
+    """The critics, their targets and the log entropy coefficient of a SAC or TQC model, float32."""
+    out = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in model.policy.state_dict().items()
+           if not k.startswith("actor.")}
+    if getattr(model, "log_ent_coef", None) is not None:
+        out["log_ent_coef"] = model.log_ent_coef.detach().cpu().numpy().astype(np.float32)
+    return out
+
+
+def _optimizers(model, algorithm: str) -> dict[str, Any]:
+    if algorithm == "ppo":
+        return model.policy.optimizer.state_dict()
+    ent = getattr(model, "ent_coef_optimizer", None)
+    return {"actor": model.actor.optimizer.state_dict(), "critic": model.critic.optimizer.state_dict(),
+            "ent_coef": None if ent is None else ent.state_dict()}
+
+
+def write_checkpoint_files(folder: Path, model, vec, rng: Mapping[str, Any], meta: Mapping[str, Any],
+                           replay: bool = True) -> None:
+    """Write the files of one checkpoint of the SB3 PPO, SAC or TQC ``model`` (with its
+    VecNormalize ``vec`` or None, and the generator states ``rng``) into ``folder`` (the caller
+    renames it into place); ``replay``: also the replay buffer of an off-policy model."""
     torch = require("torch")
     save_file = require("safetensors.numpy", "save_file")
 
     folder = Path(folder)
     meta = _plain(dict(meta))
-    card, tensors = card_from_sb3(model, meta, {"algorithm": "ppo", **library_versions()})
+    algorithm = algorithm_of(model)
+    card, tensors = card_from_sb3(model, meta, {"algorithm": algorithm, **library_versions()})
     save_file(tensors, str(folder / POLICY))
-    torch.save(model.policy.optimizer.state_dict(), folder / OPTIMIZER)
+    if algorithm in OFF_POLICY:
+        save_file(_critic_tensors(model), str(folder / CRITIC))
+        if replay:
+            rb = model.replay_buffer
+            n = rb.buffer_size if rb.full else rb.pos
+            np.savez(folder / REPLAY, pos=np.int64(rb.pos), full=np.bool_(rb.full),
+                     **{k: getattr(rb, k)[:n] for k in REPLAY_FIELDS})
+    torch.save(_optimizers(model, algorithm), folder / OPTIMIZER)
     norm = None
     if vec is not None:
         v = vars(vec)  # not getattr: an unpickled VecNormalize has no venv to forward lookups to
@@ -130,7 +181,8 @@ def write_checkpoint_files(folder: Path, model, vec, rng: Mapping[str, Any], met
         norm = {k: (bool(v[k]) if k.startswith("norm") else float(v[k]))
                 for k in ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")}
     (folder / RNG).write_text(json.dumps(rng_to_json(rng)) + "\n")
-    state = {"format": FORMAT, "format_version": FORMAT_VERSION, "algorithm": "ppo",
+    state = {"format": FORMAT, "format_version": FORMAT_VERSION, "algorithm": algorithm,
+             "replay": bool(replay and algorithm in OFF_POLICY),
              "num_timesteps": int(model.num_timesteps), "n_updates": int(getattr(model, "_n_updates", 0)),
              "episode_num": int(getattr(model, "_episode_num", 0)),
              "progress_remaining": float(getattr(model, "_current_progress_remaining", 1.0)),
@@ -160,16 +212,17 @@ def read_checkpoint_files(ckpt: Path, normalized: bool) -> dict[str, Any]:
         int(state["num_timesteps"])
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise _corrupt(ckpt, STATE, exc) from None
-    try:
-        tensors = load_file(str(ckpt / POLICY))
-    except (OSError, SafetensorError, ValueError) as exc:
-        raise _corrupt(ckpt, POLICY, exc) from None
-    bad = [k for k, v in tensors.items() if v.dtype != np.float32 or not np.isfinite(v).all()]
-    if bad:
-        raise _corrupt(ckpt, POLICY, f"tensor {bad[0]!r} is not finite float32")
+    algorithm = state.get("algorithm", "ppo")
+    if algorithm not in ALGORITHMS:
+        raise _corrupt(ckpt, STATE, f"algorithm {algorithm!r} is not one of {list(ALGORITHMS)}")
+    tensors = _read_tensors(ckpt, POLICY, load_file, SafetensorError)
+    critic = _read_tensors(ckpt, CRITIC, load_file, SafetensorError) if algorithm in OFF_POLICY else None
     try:
         optimizer = torch.load(ckpt / OPTIMIZER, map_location="cpu", weights_only=True)
-        if not isinstance(optimizer, dict) or "state" not in optimizer or "param_groups" not in optimizer:
+        parts = [optimizer] if algorithm == "ppo" else [optimizer.get(k) for k in ("actor", "critic")]
+        if algorithm != "ppo" and optimizer.get("ent_coef") is not None:
+            parts.append(optimizer["ent_coef"])
+        if not all(isinstance(o, dict) and "state" in o and "param_groups" in o for o in parts):
             raise ValueError("not an optimiser state dict")
     except Exception as exc:  # noqa: BLE001 - weights_only refuses pickled objects with UnpicklingError
         raise _corrupt(ckpt, OPTIMIZER, exc) from None
@@ -188,8 +241,29 @@ def read_checkpoint_files(ckpt: Path, normalized: bool) -> dict[str, Any]:
                 raise ValueError(f"{STATE} has no normalisation settings")
         except (OSError, ValueError, KeyError) as exc:
             raise _corrupt(ckpt, VECNORM, exc) from None
-    return {"num_timesteps": int(state["num_timesteps"]), "state": state, "tensors": tensors,
-            "optimizer": optimizer, "rng": rng, "vec": vec}
+    replay = None
+    if algorithm in OFF_POLICY and (ckpt / REPLAY).is_file():
+        try:
+            with np.load(ckpt / REPLAY, allow_pickle=False) as data:
+                replay = {k: np.array(data[k]) for k in (*REPLAY_FIELDS, "pos", "full")}
+            rows = {replay[k].shape[0] for k in REPLAY_FIELDS}
+            if len(rows) != 1 or not all(np.isfinite(replay[k]).all() for k in REPLAY_FIELDS):
+                raise ValueError("rows of unequal length or non-finite values")
+        except (OSError, ValueError, KeyError) as exc:
+            raise _corrupt(ckpt, REPLAY, exc) from None
+    return {"num_timesteps": int(state["num_timesteps"]), "state": state, "algorithm": algorithm,
+            "tensors": tensors, "critic": critic, "replay": replay, "optimizer": optimizer, "rng": rng, "vec": vec}
+
+
+def _read_tensors(ckpt: Path, name: str, load_file, SafetensorError) -> dict[str, np.ndarray]:
+    try:
+        tensors = load_file(str(ckpt / name))
+    except (OSError, SafetensorError, ValueError) as exc:
+        raise _corrupt(ckpt, name, exc) from None
+    bad = [k for k, v in tensors.items() if v.dtype != np.float32 or not np.isfinite(v).all()]
+    if bad:
+        raise _corrupt(ckpt, name, f"tensor {bad[0]!r} is not finite float32")
+    return tensors
 
 
 def apply_checkpoint(model, vec, saved: Mapping[str, Any]) -> None:
@@ -197,16 +271,28 @@ def apply_checkpoint(model, vec, saved: Mapping[str, Any]) -> None:
     ``model`` (and its VecNormalize ``vec``); CheckpointError if the network does not fit."""
     torch = require("torch")
 
+    algorithm = algorithm_of(model)
+    if saved.get("algorithm", "ppo") != algorithm:
+        raise CheckpointError(f"the checkpoint holds a {saved.get('algorithm')!r} model, the run trains {algorithm!r}")
+    tensors = dict(saved["tensors"])
+    if algorithm in OFF_POLICY:
+        critic = dict(saved["critic"])
+        log_ent = critic.pop("log_ent_coef", None)
+        tensors = {**{f"actor.{k}": v for k, v in tensors.items()}, **critic}
     have = model.policy.state_dict()
-    tensors = saved["tensors"]
     if set(have) != set(tensors) or any(tuple(have[k].shape) != tuple(tensors[k].shape) for k in have):
         diff = sorted(set(have) ^ set(tensors)) or [k for k in have if tuple(have[k].shape) != tensors[k].shape]
         raise CheckpointError(f"the checkpoint's network does not match the run's config (first difference: "
                               f"{diff[0]!r})")
     model.policy.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in tensors.items()}, strict=True)
     try:
-        model.policy.optimizer.load_state_dict(saved["optimizer"])
-    except (ValueError, KeyError, RuntimeError) as exc:
+        if algorithm == "ppo":
+            model.policy.optimizer.load_state_dict(saved["optimizer"])
+        else:
+            _apply_off_policy(model, saved, log_ent)
+    except CheckpointError:
+        raise
+    except (ValueError, KeyError, RuntimeError, TypeError) as exc:
         raise CheckpointError(f"the checkpoint's optimiser state does not fit the network ({exc})") from None
     st = saved["state"]
     model.num_timesteps = int(st["num_timesteps"])
@@ -233,6 +319,34 @@ def apply_checkpoint(model, vec, saved: Mapping[str, Any]) -> None:
 
 
 
+def _apply_off_policy(model, saved: Mapping[str, Any], log_ent) -> None:
+    """The optimisers, the entropy coefficient and the replay buffer of a SAC or TQC checkpoint."""
+    torch = require("torch")
+
+    opt = saved["optimizer"]
+    model.actor.optimizer.load_state_dict(opt["actor"])
+    model.critic.optimizer.load_state_dict(opt["critic"])
+    auto = getattr(model, "ent_coef_optimizer", None) is not None
+    if auto != (opt.get("ent_coef") is not None) or auto != (log_ent is not None):
+        raise ValueError("the entropy coefficient is learnt in one and fixed in the other")
+    if auto:
+        with torch.no_grad():
+            model.log_ent_coef.copy_(torch.from_numpy(np.array(log_ent)))
+        model.ent_coef_optimizer.load_state_dict(opt["ent_coef"])
+    replay = saved.get("replay")
+    if replay is None:
+        raise CheckpointError("the checkpoint keeps no replay buffer (only the newest checkpoints do)")
+    rb = model.replay_buffer
+    n = replay["observations"].shape[0]
+    if n > rb.buffer_size or replay["observations"].shape[1:] != rb.observations.shape[1:] \
+            or replay["actions"].shape[1:] != rb.actions.shape[1:]:
+        raise CheckpointError(f"the checkpoint's replay buffer ({replay['observations'].shape}) does not fit the "
+                              f"run's ({rb.observations.shape})")
+    for k in REPLAY_FIELDS:
+        getattr(rb, k)[:n] = replay[k]
+    rb.pos, rb.full = int(replay["pos"]), bool(replay["full"])
+
+
 def checkpoint_policy(ckpt: Path):
     """The policy of a checkpoint folder as a :class:`~snakenav.rl.policy_format.PolicyFile`
     (its card from ``state.json``, its weights from ``policy.safetensors``), checked."""
@@ -247,5 +361,5 @@ def checkpoint_policy(ckpt: Path):
     return decode(json.dumps(card).encode(), weights, repr(str(ckpt)))
 
 
-__all__ = ["CheckpointError", "write_checkpoint_files", "read_checkpoint_files", "apply_checkpoint", "is_legacy",
+__all__ = ["CheckpointError", "algorithm_of", "ALGORITHMS", "OFF_POLICY", "write_checkpoint_files", "read_checkpoint_files", "apply_checkpoint", "is_legacy",
            "legacy_refusal", "checkpoint_policy", "FILES", "LEGACY_FILES"]

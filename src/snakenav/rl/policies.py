@@ -49,6 +49,7 @@ from .checkpoint_files import FINAL_MODEL, LEGACY_FINAL_MODEL
 from .policy_format import CARD_NAME, LoadedPolicy, PolicyError, is_sb3_zip, read_policy
 from .task import ACTION_LAYOUT, OBS_LAYOUT, OBS_VERSION, REGIMES, TaskSpec
 
+BEST = "best"  # a training run's best policy so far (snakenav.rl.train_monitor)
 POLICY_PACKAGE = "snakenav.data"
 POLICY_DIR = "policies"
 BASELINES = ("steer",)
@@ -108,7 +109,8 @@ class SteerController(Controller):
 
 
 class PPOController(Controller):
-    """A trained policy (a Gaussian actor: PPO's): the mean action, or sampled ones (``deterministic=False``).
+    """A trained policy (a Gaussian actor: PPO's, or the tanh-squashed one of SAC and TQC): the
+    mean action, or sampled ones (``deterministic=False``).
 
     ``model`` is a :class:`~snakenav.rl.policy_format.LoadedPolicy` (or anything with its
     ``predict`` and ``policy``).
@@ -160,8 +162,14 @@ class PPOController(Controller):
     def task(self) -> dict[str, Any]:
         return dict(self.meta.get("task", {}))
 
+    @property
+    def squashed(self) -> bool:
+        """True when actions are tanh of the Gaussian's draws (SAC, TQC): the mean action is tanh(mean)."""
+        return bool(getattr(self.model, "squashed", False))
+
     def mean_std(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Mean and standard deviation (B, 2) of the policy's Gaussian at ``obs`` (B, 6).
+        """Mean and standard deviation (B, 2) of the policy's Gaussian at ``obs`` (B, 6), before
+        the squashing of a SAC or TQC actor (:attr:`squashed`).
 
         Evaluated one snake at a time: a batched float32 matrix product rounds differently with
         the batch size, and the snake's chaotic dynamics would amplify that into different runs
@@ -171,19 +179,20 @@ class PPOController(Controller):
         obs = self.observe(obs).reshape(-1, len(OBS_LAYOUT))
         mean = np.empty((obs.shape[0], len(ACTION_LAYOUT)))
         std = np.empty_like(mean)
-        policy = self.model.policy
         with torch.no_grad():
-            t = torch.as_tensor(obs).to(policy.device)
+            t = torch.as_tensor(obs).to(self.model.policy.device)
             for b in range(obs.shape[0]):
-                dist = policy.get_distribution(t[b:b + 1]).distribution
-                mean[b] = dist.mean.cpu().numpy()[0]
-                std[b] = dist.stddev.cpu().numpy()[0]
+                loc, scale = self.model.gaussian(t[b:b + 1])
+                mean[b] = loc.cpu().numpy()[0]
+                std[b] = scale.cpu().numpy()[0]
         return mean, std
 
     def decide(self, sensed: Sensed) -> Decision:
         mean, std = self.mean_std(sensed.obs)
         if not self.deterministic:
             mean = mean + std * action_normals(self.seed, sensed.keys, sensed.step, mean.shape[1])
+        if self.squashed:
+            mean = np.tanh(mean)
         return Decision(np.clip(mean, -1.0, 1.0), np.full(sensed.n, self.regime, dtype=np.int64),
                         np.zeros(sensed.n, dtype=np.int64))
 
@@ -332,11 +341,14 @@ def load_combined(anisotropic: str = "anisotropic", isotropic: str = "isotropic"
 
 def resolve_policy_path(name_or_file: str) -> Path:
     """The policy behind a shipped policy name, a policy file or folder, or a training run
-    folder (its ``policy.zip``); PolicyError names what is missing."""
+    folder (its ``best/policy.zip``, the best of its evaluations while training, else its
+    ``policy.zip``); PolicyError names what is missing."""
     path = Path(name_or_file)
     if path.is_dir():
         if (path / CARD_NAME).is_file():
             return path
+        if (path / BEST / FINAL_MODEL).is_file():  # a training run evaluated while it trained: its best policy
+            return path / BEST / FINAL_MODEL
         if not (path / FINAL_MODEL).is_file():
             if (path / LEGACY_FINAL_MODEL).is_file() and is_sb3_zip(path / LEGACY_FINAL_MODEL):
                 raise PolicyError(f"run folder {str(path)!r} holds a Stable-Baselines3 {LEGACY_FINAL_MODEL} (a pickle "

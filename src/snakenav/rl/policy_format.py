@@ -3,14 +3,17 @@
 A snakenav policy is a zip archive (``NAME.zip``) or a folder holding two files:
 
 * ``policy.json``, the card: ``format`` / ``format_version``, the network's ``architecture``
-  from a closed list (an actor-critic MLP: hidden sizes of the policy and value nets, the
-  activation's name), the action ``distribution`` (a diagonal Gaussian with a
-  state-independent log std), the ``observation`` box and optional ``normalization``
+  from a closed list (PPO's actor-critic MLP: hidden sizes of the policy and value nets and
+  the activation's name; or SAC's and TQC's actor MLP: hidden sizes and activation), the
+  action ``distribution`` (PPO: a diagonal Gaussian with a state-independent log std; SAC and
+  TQC: a diagonal Gaussian with a state-dependent log std, squashed by tanh), the
+  ``observation`` box and optional ``normalization``
   statistics as numbers, snakenav's ``meta`` (observation layout version, task, snake,
   sensing, default action mode) and the training ``provenance`` (algorithm, steps, library
   versions, source);
 * ``weights.safetensors``: every tensor of the network by its Stable-Baselines3 name
-  (``mlp_extractor.policy_net.0.weight`` ...), float32.
+  (``mlp_extractor.policy_net.0.weight`` ... for PPO, ``latent_pi.0.weight`` ... for the
+  off-policy actor, whose critics are not part of a policy: a checkpoint keeps them), float32.
 
 Loading reads the card, checks every field against the closed lists and every tensor's name
 and shape against the architecture, builds the network from the card and copies the weights
@@ -39,9 +42,11 @@ FORMAT = "snakenav-policy"
 FORMAT_VERSION = 1
 CARD_NAME = "policy.json"
 WEIGHTS_NAME = "weights.safetensors"
-ARCHITECTURES = ("actor-critic-mlp",)
+ACTOR_CRITIC = "actor-critic-mlp"  # PPO's ActorCriticPolicy
+SQUASHED_ACTOR = "squashed-gaussian-actor-mlp"  # the actor of SAC and TQC
+ARCHITECTURES = (ACTOR_CRITIC, SQUASHED_ACTOR)
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")  # names -> torch.nn classes in activation_class
-DISTRIBUTIONS = ("diag-gaussian",)
+DISTRIBUTIONS = {ACTOR_CRITIC: "diag-gaussian", SQUASHED_ACTOR: "squashed-diag-gaussian"}
 # refuse before reading: a card is a few kB, the weights of the MLPs used here well under 1 MB
 MAX_CARD_BYTES = 16 * 2**20
 MAX_WEIGHTS_BYTES = 1 * 2**30
@@ -107,10 +112,14 @@ def check_card(card: Any, where: str = "card") -> dict[str, Any]:
         _need(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 4096, where,
               f"architecture {key} must be an integer in [1, 4096], got {v!r}")
     _int_list(arch.get("pi"), where, "architecture pi")
-    _int_list(arch.get("vf"), where, "architecture vf")
+    if arch["kind"] == ACTOR_CRITIC:
+        _int_list(arch.get("vf"), where, "architecture vf")
+    else:
+        _need("vf" not in arch, where, f"a {SQUASHED_ACTOR} has no value net (its critics stay in the checkpoints)")
     dist = card.get("distribution")
-    _need(isinstance(dist, dict) and dist.get("kind") in DISTRIBUTIONS, where,
-          f"distribution kind must be one of {list(DISTRIBUTIONS)}, got "
+    want = DISTRIBUTIONS[arch["kind"]]
+    _need(isinstance(dist, dict) and dist.get("kind") == want, where,
+          f"distribution kind must be {want!r} for a {arch['kind']}, got "
           f"{dist.get('kind') if isinstance(dist, dict) else dist!r}")
     obs = card.get("observation")
     _need(isinstance(obs, dict), where, "observation must be an object")
@@ -134,6 +143,8 @@ def check_card(card: Any, where: str = "card") -> dict[str, Any]:
 
 def expected_shapes(arch: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
     """Every tensor of the architecture, by its Stable-Baselines3 name, with its shape."""
+    if arch["kind"] == SQUASHED_ACTOR:
+        return _actor_shapes(arch)
     shapes: dict[str, tuple[int, ...]] = {"log_std": (arch["act_dim"],)}
     for net, sizes in (("policy_net", arch["pi"]), ("value_net", arch["vf"])):
         prev = arch["obs_dim"]
@@ -145,6 +156,20 @@ def expected_shapes(arch: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
     shapes["action_net.bias"] = (arch["act_dim"],)
     shapes["value_net.weight"] = (1, (arch["vf"] or [arch["obs_dim"]])[-1])
     shapes["value_net.bias"] = (1,)
+    return shapes
+
+
+def _actor_shapes(arch: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
+    """The tensors of SB3's off-policy ``Actor``: the latent MLP, then the mean and log-std heads."""
+    shapes: dict[str, tuple[int, ...]] = {}
+    prev = arch["obs_dim"]
+    for i, h in enumerate(arch["pi"]):
+        shapes[f"latent_pi.{2 * i}.weight"] = (h, prev)
+        shapes[f"latent_pi.{2 * i}.bias"] = (h,)
+        prev = h
+    for head in ("mu", "log_std"):
+        shapes[f"{head}.weight"] = (arch["act_dim"], prev)
+        shapes[f"{head}.bias"] = (arch["act_dim"],)
     return shapes
 
 
@@ -316,11 +341,18 @@ def spaces(card: Mapping[str, Any]):
 
 
 def build_network(card: Mapping[str, Any]):
-    """A fresh Stable-Baselines3 ``ActorCriticPolicy`` of the card's architecture (random weights)."""
+    """A fresh Stable-Baselines3 network of the card's architecture (random weights): an
+    ``ActorCriticPolicy`` (PPO) or the off-policy ``Actor`` (SAC, TQC)."""
     ActorCriticPolicy = require("stable_baselines3.common.policies", "ActorCriticPolicy")
 
     arch = card["architecture"]
     obs_space, act_space = spaces(card)
+    if arch["kind"] == SQUASHED_ACTOR:
+        Actor = require("stable_baselines3.sac.policies", "Actor")
+        FlattenExtractor = require("stable_baselines3.common.torch_layers", "FlattenExtractor")
+
+        return Actor(obs_space, act_space, net_arch=list(arch["pi"]), features_extractor=FlattenExtractor(obs_space),
+                     features_dim=int(arch["obs_dim"]), activation_fn=activation_class(arch["activation"]))
     return ActorCriticPolicy(obs_space, act_space, lambda _: 0.0,
                              net_arch={"pi": list(arch["pi"]), "vf": list(arch["vf"])},
                              activation_fn=activation_class(arch["activation"]), ortho_init=False)
@@ -335,8 +367,9 @@ def state_dict(tensors: Mapping[str, np.ndarray]) -> dict[str, Any]:
 class LoadedPolicy:
     """A policy network built from a :class:`PolicyFile`: ``predict`` as Stable-Baselines3's.
 
-    ``policy`` is the SB3 ``ActorCriticPolicy`` (evaluation mode, on the CPU), ``meta`` the
-    card's snakenav metadata, ``num_timesteps`` the steps it was trained for."""
+    ``policy`` is the SB3 ``ActorCriticPolicy`` or off-policy ``Actor`` (evaluation mode, on the
+    CPU), ``meta`` the card's snakenav metadata, ``num_timesteps`` the steps it was trained for,
+    ``squashed`` whether actions are tanh of the Gaussian's draws (SAC, TQC)."""
 
     def __init__(self, pf: PolicyFile, device: str = "cpu"):
         self.card, self.meta = pf.card, dict(pf.meta)
@@ -345,6 +378,7 @@ class LoadedPolicy:
         net.load_state_dict(state_dict(pf.tensors), strict=True)
         net.set_training_mode(False)
         self.policy = net.to(device)
+        self.squashed = pf.card["architecture"]["kind"] == SQUASHED_ACTOR
         self.observation_space, self.action_space = net.observation_space, net.action_space
         self.num_timesteps = int(pf.card.get("provenance", {}).get("num_timesteps", 0) or 0)
         norm = pf.card.get("normalization")
@@ -364,6 +398,15 @@ class LoadedPolicy:
     def predict(self, obs: np.ndarray, deterministic: bool = True):
         return self.policy.predict(self.normalize(obs), deterministic=deterministic)
 
+    def gaussian(self, obs):
+        """(loc, std) torch tensors of the action Gaussian at the (normalised) observation tensor
+        ``obs``; an action is ``loc + std * xi``, through tanh when :attr:`squashed`."""
+        if self.squashed:
+            loc, log_std, _ = self.policy.get_action_dist_params(obs)
+            return loc, log_std.exp()
+        dist = self.policy.get_distribution(obs).distribution
+        return dist.mean, dist.stddev
+
 
 def load_policy(path: str | Path, device: str = "cpu") -> LoadedPolicy:
     """Read, check and build the policy at ``path`` (a zip or a folder)."""
@@ -373,8 +416,11 @@ def load_policy(path: str | Path, device: str = "cpu") -> LoadedPolicy:
 # ---- from a live SB3 model --------------------------------------------------------------------
 def card_from_sb3(model, meta: Mapping[str, Any], provenance: Mapping[str, Any] | None = None,
                   normalization: Mapping[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """(card, tensors) of a Stable-Baselines3 on-policy model whose policy this format can hold
-    (an MLP actor-critic with a state-independent diagonal Gaussian); PolicyError otherwise."""
+    """(card, tensors) of a Stable-Baselines3 model whose policy this format can hold (PPO's MLP
+    actor-critic with a state-independent diagonal Gaussian, or the MLP actor of SAC or TQC);
+    PolicyError otherwise."""
+    if hasattr(model, "actor") and hasattr(model, "critic"):
+        return _card_from_off_policy(model, meta, provenance, normalization)
     DiagGaussianDistribution = require("stable_baselines3.common.distributions", "DiagGaussianDistribution")
     ActorCriticPolicy = require("stable_baselines3.common.policies", "ActorCriticPolicy")
     FlattenExtractor = require("stable_baselines3.common.torch_layers", "FlattenExtractor")
@@ -407,16 +453,50 @@ def card_from_sb3(model, meta: Mapping[str, Any], provenance: Mapping[str, Any] 
     return card, tensors
 
 
+def _card_from_off_policy(model, meta, provenance, normalization) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    Actor = require("stable_baselines3.sac.policies", "Actor")
+    FlattenExtractor = require("stable_baselines3.common.torch_layers", "FlattenExtractor")
+
+    actor = model.actor
+    actors = (Actor,)
+    if type(model).__name__ == "TQC":  # sb3-contrib's TQC actor: the same network as SAC's
+        actors += (require("sb3_contrib.tqc.policies", "Actor"),)
+    _need(isinstance(actor, actors) and not actor.use_sde, "to convert",
+          f"{type(actor).__name__} is not an MLP squashed-Gaussian actor")
+    _need(isinstance(actor.features_extractor, FlattenExtractor), "to convert",
+          "its features extractor is not a plain flatten")
+    obs_space, act_space = model.observation_space, model.action_space
+    _need(len(obs_space.shape or ()) == 1 and len(act_space.shape or ()) == 1, "to convert",
+          "observations and actions must be vectors")
+    _need(bool(np.all(act_space.low == -1.0) and np.all(act_space.high == 1.0)), "to convert",
+          "the action box must be [-1, 1]")
+    card = {
+        "format": FORMAT, "format_version": FORMAT_VERSION,
+        "architecture": {"kind": SQUASHED_ACTOR, "obs_dim": int(obs_space.shape[0]),
+                         "act_dim": int(act_space.shape[0]), "pi": [int(h) for h in actor.net_arch],
+                         "activation": activation_name(actor.activation_fn)},
+        "distribution": {"kind": DISTRIBUTIONS[SQUASHED_ACTOR], "log_std": "state-dependent",
+                         "squash": "tanh"},
+        "observation": {"low": [float(v) for v in obs_space.low], "high": [float(v) for v in obs_space.high]},
+        "normalization": None if normalization is None else dict(normalization),
+        "meta": dict(meta),
+        "provenance": {"num_timesteps": int(getattr(model, "num_timesteps", 0)), **dict(provenance or {})},
+    }
+    tensors = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in actor.state_dict().items()}
+    return card, tensors
+
+
 def library_versions() -> dict[str, str]:
-    return {name: package_version(name) for name in ("snakenav", "stable-baselines3", "torch")}
+    return {name: package_version(name) for name in ("snakenav", "stable-baselines3", "sb3-contrib", "torch")}
 
 
 def card_text(card: Mapping[str, Any]) -> str:
     """A short human summary of a card (``snakenav policy info``)."""
     arch, prov, meta = card["architecture"], card.get("provenance", {}), card["meta"]
     task = meta.get("task", {})
+    nets = f"pi {arch['pi']}, vf {arch['vf']}" if "vf" in arch else f"pi {arch['pi']}"
     lines = [f"format: {card['format']} v{card['format_version']}",
-             f"network: {arch['kind']}, pi {arch['pi']}, vf {arch['vf']}, {arch['activation']}, "
+             f"network: {arch['kind']}, {nets}, {arch['activation']}, "
              f"{arch['obs_dim']} observations -> {arch['act_dim']} actions ({card['distribution']['kind']})",
              f"observation layout: {meta.get('obs_version')} {meta.get('obs_layout')}",
              f"task: friction {task.get('friction')}, time limit {task.get('time_limit')} s",

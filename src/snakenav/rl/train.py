@@ -1,26 +1,33 @@
-"""``snakenav train``: PPO (Stable-Baselines3) on the batched navigation VecEnv, resumable.
+"""``snakenav train``: PPO, SAC or TQC (Stable-Baselines3, sb3-contrib) on the batched navigation VecEnv, resumable.
 
-    snakenav train --friction anisotropic --out runs/aniso            # the paper's defaults
-    snakenav train --resume runs/aniso                                 # continue after a kill
+    snakenav train --algo sac --friction isotropic --total-steps 50000 --out runs/iso
+    snakenav train --algo ppo --friction anisotropic --out runs/aniso   # the paper's learner
+    snakenav train --resume runs/iso                                   # continue after a kill
 
-Defaults follow the paper: 64 parallel snakes, a rollout batch of 16384 steps (64 envs x 256
-steps), 10 M steps in total; every PPO hyper-parameter is an option.  The run folder holds
+PPO's defaults follow the paper: 64 parallel snakes, a rollout batch of 16384 steps (64 envs x
+256 steps), 10 M steps in total.  SAC and TQC (:mod:`snakenav.rl.learners`) collect from 16
+snakes per engine call into a replay buffer.  Every hyper-parameter is an option.  The run
+folder holds
 
 * ``config.json``: the full config, version, commit;
 * ``tb/``: TensorBoard logs and ``progress-<first step>.csv`` (SB3's logger, one file per
   training segment);
 * ``wall_time.jsonl``: steps and wall time of every training segment;
 * ``checkpoints/step-XXXXXXXXX/``: every ``--checkpoint-every`` steps the weights, the
-  optimiser state, the reward-normalisation statistics, the RNG states of Python, NumPy,
-  PyTorch and every env slot, all without pickle (:mod:`snakenav.rl.checkpoint_files`), and
-  ``checkpoint.json`` (the step counter; written last, so a checkpoint without it is
-  incomplete and skipped); ``checkpoints/latest`` names the newest complete one;
-* ``policy.zip``: the final policy in snakenav's policy format (:mod:`snakenav.rl.policy_format`;
-  also loadable by ``snakenav reach --policy RUN``).
+  optimiser states, the replay buffer (SAC, TQC), the reward-normalisation statistics, the
+  RNG states of Python, NumPy, PyTorch, every env slot and the action space, all without
+  pickle (:mod:`snakenav.rl.checkpoint_files`), and ``checkpoint.json`` (the step counter;
+  written last, so a checkpoint without it is incomplete and skipped); ``checkpoints/latest``
+  names the newest complete one;
+* ``eval.csv`` and ``best/``: every ``--eval-every`` steps the reach success with mean actions
+  on a fixed held-out grid of targets, and the best policy so far (:mod:`snakenav.rl.train_monitor`);
+* ``policy.zip``: the final policy in snakenav's policy format (:mod:`snakenav.rl.policy_format`);
+  ``snakenav reach --policy RUN`` takes ``best/policy.zip`` when there is one.
 
 ``--resume RUN`` reloads the newest complete checkpoint and continues to the configured total:
 the step counter and the model continue from it, so at most one checkpoint interval of
-steps is redone after a kill.  Episodes in flight at the kill restart (new targets).
+steps is redone after a kill.  A checkpoint ends the episodes in flight (every slot starts a
+new one), so the resumed run trains exactly as the run that wrote the checkpoint went on.
 
 ``--ray ADDRESS --workers K`` collects the rollouts in K Ray actors, each stepping a shard of
 the ``n_envs`` snakes (:mod:`snakenav.rl.ray_env`), while the learner stays in this process;
@@ -30,17 +37,11 @@ with any ``--ray`` / ``--workers`` (those of the resuming command; none: locally
 
 from __future__ import annotations
 
-import json
-import os
-import random
-import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from ..calibration import load_calibration
 from ..cluster import RaySpec, cluster_session
@@ -49,7 +50,6 @@ from ..control import SWITCH_WARMUP
 from ..extras import require
 from ..run_folders import (
     CONFIG_NAME,
-    atomic_write_text,
     check_budget,
     create_run_folder,
     finish_run,
@@ -57,57 +57,98 @@ from ..run_folders import (
     out_path,
     read_config,
     run_started,
-    temporary_path,
     write_config,
 )
 from ..sensing import FPFSpec
-from ..validation import check_int, check_range, opt
-from . import worlds
-from .checkpoint_files import (
-    CHECKPOINTS,
-    CKPT_JSON,
-    FINAL_MODEL,
-    LATEST,
-    CheckpointError,
-    apply_checkpoint,
-    is_legacy,
-    legacy_refusal,
-    read_checkpoint_files,
-    write_checkpoint_files,
-)
+from ..validation import check_choice, check_int, check_range, opt
+from . import learners, worlds
+from .checkpoint_files import FINAL_MODEL, CheckpointError, apply_checkpoint, is_legacy, legacy_refusal
 from .policies import PolicyError, load_trained, policy_meta, resolve_policy_path
 from .policy_format import card_from_sb3, library_versions, write_policy
 from .task import TaskSpec
+from .train_monitor import (
+    checkpoints,
+    latest_checkpoint,
+    log_segment,
+    monitor,
+    read_checkpoint,
+    save_checkpoint,
+    segment_totals,
+    set_rng_states,
+)
 
 PAPER_TOTAL_STEPS = 10_000_000
 
 
 @dataclass(frozen=True)
 class TrainConfig(RunOptions):
-    """One PPO training run on the navigation task."""
+    """One training run on the navigation task.  Options left at None take the learner's own
+    default (:data:`snakenav.rl.learners.DEFAULTS`); an option of another learner is refused."""
 
+    algo: str = field(default="ppo", metadata=opt(
+        "the learner: ppo (the paper's), sac or tqc (off-policy, replay buffer; docs/learning.md)",
+        choices=learners.ALGORITHMS))
     total_steps: int | None = field(default=None, metadata=opt(
         "total environment steps (periods); default 10 M (the paper), or the resumed run's own total", metavar="N"))
-    n_envs: int = field(default=64, metadata=opt("parallel snakes (one engine batch)", metavar="B"))
-    n_steps: int = field(default=256, metadata=opt("steps per env per rollout; rollout batch = n_envs x n_steps",
-                                                    metavar="K"))
-    batch_size: int = field(default=4096, metadata=opt("PPO minibatch size", metavar="M"))
-    n_epochs: int = field(default=10, metadata=opt("PPO epochs per rollout", metavar="E"))
+    n_envs: int | None = field(default=None, metadata=opt(
+        "parallel snakes (one engine batch); default 64 (PPO), 16 (SAC, TQC)", metavar="B"))
+    batch_size: int | None = field(default=None, metadata=opt(
+        "minibatch size; default 4096 (PPO), 256 (SAC, TQC)", metavar="M"))
     learning_rate: float = field(default=3e-4, metadata=opt("Adam learning rate", metavar="LR"))
     gamma: float = field(default=0.99, metadata=opt("discount factor", metavar="G"))
-    gae_lambda: float = field(default=0.95, metadata=opt("GAE lambda", metavar="L"))
-    clip_range: float = field(default=0.2, metadata=opt("PPO clip range", metavar="C"))
-    ent_coef: float = field(default=0.0, metadata=opt("entropy bonus coefficient", metavar="C"))
-    vf_coef: float = field(default=0.5, metadata=opt("value-loss coefficient", metavar="C"))
-    max_grad_norm: float = field(default=0.5, metadata=opt("gradient clipping norm", metavar="N"))
-    target_kl: float | None = field(default=None, metadata=opt("stop an update's epochs above this KL",
+    net_arch: tuple[int, ...] | None = field(default=None, metadata=opt(
+        "hidden layer sizes of the policy and value (or Q) networks; default 64 64 (PPO), 256 256 (SAC, TQC)",
+        metavar="H"))
+    normalize_reward: bool | None = field(default=None, metadata=opt(
+        "scale rewards by a running return std (SB3 VecNormalize, observations untouched); default on for PPO, "
+        "off for SAC and TQC"))
+    # PPO
+    n_steps: int = field(default=256, metadata=opt("PPO: steps per env per rollout; rollout batch = n_envs x "
+                                                    "n_steps", metavar="K"))
+    n_epochs: int = field(default=10, metadata=opt("PPO: epochs per rollout", metavar="E"))
+    gae_lambda: float = field(default=0.95, metadata=opt("PPO: GAE lambda", metavar="L"))
+    clip_range: float = field(default=0.2, metadata=opt("PPO: clip range", metavar="C"))
+    ent_coef: float = field(default=0.0, metadata=opt("PPO: entropy bonus coefficient", metavar="C"))
+    vf_coef: float = field(default=0.5, metadata=opt("PPO: value-loss coefficient", metavar="C"))
+    max_grad_norm: float = field(default=0.5, metadata=opt("PPO: gradient clipping norm", metavar="N"))
+    target_kl: float | None = field(default=None, metadata=opt("PPO: stop an update's epochs above this KL",
                                                                 metavar="KL"))
-    net_arch: tuple[int, ...] = field(default=(64, 64), metadata=opt("hidden layer sizes of policy and value "
-                                                                      "networks", metavar="H"))
-    log_std_init: float = field(default=-0.5, metadata=opt("initial log std of the Gaussian policy", metavar="S"))
-    normalize_reward: bool = field(default=True, metadata=opt("scale rewards by a running return std "
-                                                               "(SB3 VecNormalize, observations untouched)"))
-    seed: int = field(default=0, metadata=opt("seed of the env slots, the policy and PPO", metavar="S"))
+    log_std_init: float = field(default=-0.5, metadata=opt("PPO: initial log std of the Gaussian policy",
+                                                            metavar="S"))
+    # SAC, TQC
+    buffer_size: int | None = field(default=None, metadata=opt(
+        "SAC/TQC: replay buffer size in transitions (default 1 M)", metavar="N"))
+    learning_starts: int | None = field(default=None, metadata=opt(
+        "SAC/TQC: transitions of uniformly random actions before learning (default 1000)", metavar="N"))
+    tau: float | None = field(default=None, metadata=opt("SAC/TQC: target network rate (default 0.005)",
+                                                          metavar="T"))
+    train_freq: int | None = field(default=None, metadata=opt(
+        "SAC/TQC: steps of all n_envs snakes collected between updates (default 1)", metavar="K"))
+    gradient_steps: int | None = field(default=None, metadata=opt(
+        "SAC/TQC: gradient steps after each collection (default 4: with 16 snakes, 0.25 updates per "
+        "transition)", metavar="G"))
+    ent_coef_init: float | None = field(default=None, metadata=opt(
+        "SAC/TQC: initial entropy coefficient, then learnt (default SB3's 1.0)", metavar="A"))
+    ent_coef_floor: float | None = field(default=None, metadata=opt(
+        "SAC/TQC: keep the learnt entropy coefficient at or above this", metavar="A"))
+    target_entropy: float | None = field(default=None, metadata=opt(
+        "SAC/TQC: the entropy the coefficient is tuned towards (default -actions = -2)", metavar="H"))
+    n_critics: int | None = field(default=None, metadata=opt("SAC/TQC: critic networks (default 2)",
+                                                              metavar="N"))
+    n_quantiles: int | None = field(default=None, metadata=opt("TQC: quantiles per critic (default 25)",
+                                                                metavar="N"))
+    top_quantiles_to_drop: int | None = field(default=None, metadata=opt(
+        "TQC: largest quantiles per critic left out of the target (default 2)", metavar="N"))
+    keep_replay: int = field(default=2, metadata=opt(
+        "SAC/TQC: the newest checkpoints that keep the replay buffer (a resume needs one)", metavar="K"))
+    # evaluation while training
+    eval_every: int = field(default=4000, metadata=opt(
+        "steps between evaluations on the held-out target grid (eval.csv, best/); 0: none", metavar="N"))
+    eval_grid: int = field(default=7, metadata=opt(
+        "the evaluation's targets: an N x N grid over the task's target square, mean actions", metavar="N"))
+    stop_at_plateau: int | None = field(default=None, metadata=opt(
+        "end the run after K evaluations in a row without a new best success", metavar="K"))
+    seed: int = field(default=0, metadata=opt("seed of the env slots, the networks and the learner", metavar="S"))
     checkpoint_every: int = field(default=200_000, metadata=opt("steps between checkpoints", metavar="N"))
     torch_threads: int = field(default=1, metadata=opt("PyTorch threads (the engine uses numba's)", metavar="N"))
     resume: str | None = field(default=None, metadata=opt(
@@ -121,25 +162,63 @@ class TrainConfig(RunOptions):
         "period whose H1 from the period before is below the calibration's H_r, after the 8-period warm-up, the "
         "rule of 'reach --policy head-raising' (Figure 4c)"))
     init_policy: str | None = field(default=None, metadata=opt(
-        "start from this PPO policy's weights instead of random ones (a fine-tuning): a shipped name, a policy "
-        ".zip or a training run folder; its --net-arch must match (its log std replaces --log-std-init)",
-        metavar="POLICY"))
+        "start from this policy's weights instead of random ones (a fine-tuning): a shipped name, a policy "
+        ".zip or a training run folder of the same learner; its --net-arch must match (a PPO policy's log std "
+        "replaces --log-std-init)", metavar="POLICY"))
     task: TaskSpec = field(default_factory=TaskSpec)
     snake: SnakeSpec = field(default_factory=SnakeSpec)
     ray: RaySpec = field(default_factory=RaySpec)
 
     def __post_init__(self) -> None:
+        check_choice("algo", self.algo, learners.ALGORITHMS)
+        self._check_learner_options()
+        for name, value in learners.DEFAULTS[self.algo].items():  # the learner's defaults for what was not given
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
         if self.total_steps is not None:
             check_int("total_steps", self.total_steps, 1)
         check_int("n_envs", self.n_envs, 1)
-        check_int("n_steps", self.n_steps, 2)
         check_int("batch_size", self.batch_size, 2)
-        check_int("n_epochs", self.n_epochs, 1)
         check_int("checkpoint_every", self.checkpoint_every, 1)
         check_int("torch_threads", self.torch_threads, 1)
         check_int("seed", self.seed, 0)
+        check_int("eval_every", self.eval_every, 0)
+        check_int("eval_grid", self.eval_grid, 1, 101)
+        if self.stop_at_plateau is not None:
+            check_int("stop_at_plateau", self.stop_at_plateau, 1)
+            if self.eval_every == 0:
+                raise ValueError("--stop-at-plateau needs evaluations: give --eval-every above 0")
         check_range("learning_rate", self.learning_rate, 0.0, lo_open=True)
         check_range("gamma", self.gamma, 0.0, 1.0)
+        if not self.net_arch or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.net_arch):
+            raise ValueError(f"net_arch must be positive layer sizes, got {self.net_arch!r}")
+        if self.algo == "ppo":
+            self._check_ppo()
+        else:
+            self._check_off_policy()
+        check_int("workers", self.workers, 1)
+        if self.workers > 1 and not self.ray.enabled:
+            raise ValueError(f"--workers {self.workers} needs --ray ADDRESS (the workers are Ray actors)")
+        if self.workers > self.n_envs:
+            raise ValueError(f"workers {self.workers} exceeds n_envs {self.n_envs}: every worker needs a snake")
+
+    def _check_learner_options(self) -> None:
+        """Refuse an option of another learner (one given away from its default)."""
+        defaults = {f.name: f.default for f in fields(self)}
+        if self.algo != "ppo":
+            given = [n for n in learners.PPO_ONLY if getattr(self, n) != defaults[n]]
+            if given:
+                raise ValueError(f"--{given[0].replace('_', '-')} is a PPO option; --algo {self.algo} does not use it")
+        theirs = (learners.OFF_POLICY_ONLY + learners.TQC_ONLY if self.algo == "ppo"
+                  else learners.TQC_ONLY if self.algo == "sac" else ())
+        given = [n for n in theirs if getattr(self, n) is not None and n not in learners.DEFAULTS[self.algo]]
+        if given:
+            owner = "TQC" if given[0] in learners.TQC_ONLY else "SAC/TQC"
+            raise ValueError(f"--{given[0].replace('_', '-')} is a {owner} option; --algo {self.algo} does not use it")
+
+    def _check_ppo(self) -> None:
+        check_int("n_steps", self.n_steps, 2)
+        check_int("n_epochs", self.n_epochs, 1)
         check_range("gae_lambda", self.gae_lambda, 0.0, 1.0)
         # PPO clips the probability ratio to [1 - c, 1 + c]: past 1 the lower bound is no bound
         check_range("clip_range", self.clip_range, 0.0, 1.0, lo_open=True)
@@ -150,16 +229,32 @@ class TrainConfig(RunOptions):
         if self.target_kl is not None:
             # nats; PPO's updates stay far below 1 (SB3 stops at 1.5 x this)
             check_range("target_kl", self.target_kl, 0.0, 10.0, lo_open=True)
-        if not self.net_arch or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.net_arch):
-            raise ValueError(f"net_arch must be positive layer sizes, got {self.net_arch!r}")
-        check_int("workers", self.workers, 1)
-        if self.workers > 1 and not self.ray.enabled:
-            raise ValueError(f"--workers {self.workers} needs --ray ADDRESS (the workers are Ray actors)")
-        if self.workers > self.n_envs:
-            raise ValueError(f"workers {self.workers} exceeds n_envs {self.n_envs}: every worker needs a snake")
         if self.batch_size > self.n_envs * self.n_steps:
             raise ValueError(f"batch_size {self.batch_size} exceeds the rollout batch n_envs x n_steps = "
                              f"{self.n_envs * self.n_steps}")
+
+    def _check_off_policy(self) -> None:
+        check_int("buffer_size", self.buffer_size, self.n_envs)
+        check_int("learning_starts", self.learning_starts, 0)
+        check_range("tau", self.tau, 0.0, 1.0, lo_open=True)
+        check_int("train_freq", self.train_freq, 1)
+        check_int("gradient_steps", self.gradient_steps, 1)
+        check_int("n_critics", self.n_critics, 1, 10)
+        check_int("keep_replay", self.keep_replay, 1)
+        for name in ("ent_coef_init", "ent_coef_floor"):
+            if getattr(self, name) is not None:
+                check_range(name, getattr(self, name), 0.0, 10.0, lo_open=True)
+        if self.target_entropy is not None:
+            check_range("target_entropy", self.target_entropy, -100.0, 100.0)
+        if self.algo == "tqc":
+            check_int("n_quantiles", self.n_quantiles, 2, 1000)
+            check_int("top_quantiles_to_drop", self.top_quantiles_to_drop, 0, self.n_quantiles - 1)
+        if self.normalize_reward:
+            raise ValueError(f"--normalize-reward is not supported with --algo {self.algo} (the replay buffer holds "
+                             f"raw rewards; scale them with the task's weights instead)")
+        if self.init_policy:
+            raise ValueError(f"--init-policy starts a PPO run from a PPO policy; --algo {self.algo} trains from "
+                             f"scratch")
 
     @property
     def steps(self) -> int:
@@ -176,141 +271,6 @@ class TrainConfig(RunOptions):
         data["net_arch"] = tuple(data["net_arch"])
         data["ray"] = RaySpec(**data.get("ray", {}))  # runs from before --ray ran locally
         return cls(**data)
-
-
-# ---- checkpoints -----------------------------------------------------------------------------
-def _rng_states(venv) -> dict[str, Any]:
-    torch = require("torch")
-
-    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-            "slots": venv.slot_rng_states()}
-
-
-def _set_rng_states(venv, states: dict[str, Any]) -> None:
-    torch = require("torch")
-
-    random.setstate(states["python"])
-    np.random.set_state(states["numpy"])
-    torch.set_rng_state(states["torch"])
-    if len(states["slots"]) != venv.num_envs:
-        raise CheckpointError(f"checkpoint has {len(states['slots'])} env slots, the run has {venv.num_envs}")
-    venv.set_slot_rng_states(states["slots"])
-
-
-def save_checkpoint(folder: Path, model, vec, venv) -> Path:
-    """Write ``checkpoints/step-N/`` atomically (``run_folders.temporary_path``, then rename).  A process
-    killed while writing leaves the temporary folder (never read: resuming looks for complete
-    checkpoints only); the resume, taking the run folder's lock, removes it."""
-    root = folder / CHECKPOINTS
-    root.mkdir(exist_ok=True)
-    steps = int(model.num_timesteps)
-    final = root / f"step-{steps:09d}"
-    tmp = temporary_path(final)
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
-        write_checkpoint_files(tmp, model, vec, _rng_states(venv), getattr(model, "snakenav_meta", {}) or {})
-        (tmp / CKPT_JSON).write_text(json.dumps({"num_timesteps": steps, "time_utc": time.time()}) + "\n")
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    shutil.rmtree(final, ignore_errors=True)
-    os.replace(tmp, final)
-    atomic_write_text(root / LATEST, final.name + "\n")
-    return final
-
-
-def checkpoints(folder: str | Path) -> list[Path]:
-    """The complete checkpoints of a run folder, newest first (CheckpointError if there is none)."""
-    root = Path(folder) / CHECKPOINTS
-    if not root.is_dir():
-        raise CheckpointError(f"{str(folder)!r} has no {CHECKPOINTS}/ folder: nothing to resume")
-    done = sorted((p for p in root.glob("step-*") if (p / CKPT_JSON).is_file()), reverse=True)
-    if not done:
-        raise CheckpointError(f"{str(root)!r} holds no complete checkpoint (none has {CKPT_JSON})")
-    return done
-
-
-def latest_checkpoint(folder: str | Path) -> Path:
-    """The newest complete checkpoint of a run folder (CheckpointError if there is none)."""
-    return checkpoints(folder)[0]
-
-
-def _read_checkpoint(ckpt: Path, normalized: bool) -> dict[str, Any]:
-    try:
-        info = json.loads((ckpt / CKPT_JSON).read_text())
-        steps = int(info["num_timesteps"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise CheckpointError(f"checkpoint {str(ckpt)!r} is corrupt: {CKPT_JSON} unreadable ({exc})") from exc
-    saved = read_checkpoint_files(ckpt, normalized)
-    if saved["num_timesteps"] != steps:
-        raise CheckpointError(f"checkpoint {str(ckpt)!r} is inconsistent: its state is at step "
-                              f"{saved['num_timesteps']}, {CKPT_JSON} says {steps}")
-    return saved
-
-
-# ---- training --------------------------------------------------------------------------------
-class _Progress:
-    """SB3 callback: tqdm bar with steps/s and mean episode return; checkpoints on schedule."""
-
-    def __new__(cls, *args, **kwargs):
-        BaseCallback = require("stable_baselines3.common.callbacks", "BaseCallback")
-
-        class Callback(BaseCallback):
-            def __init__(self, folder, total, every, vec, venv, show):
-                super().__init__()
-                self.folder, self.total, self.every, self.vec, self.venv = folder, total, every, vec, venv
-                self.show, self.bar, self.t0, self.s0 = show, None, 0.0, 0
-                self.next_ckpt = 0
-                self.raised = self.stepped = 0  # --head-raising: periods with the head raised, periods, per rollout
-
-            def _on_training_start(self):
-                tqdm = require("tqdm", "tqdm")
-
-                n = self.model.num_timesteps
-                self.t0, self.s0 = time.perf_counter(), n
-                self.next_ckpt = (n // self.every + 1) * self.every
-                self.bar = tqdm(total=self.total, initial=n, unit="step", disable=not self.show, file=sys.stderr,
-                                dynamic_ncols=True, desc="train")
-
-            def _on_step(self):
-                n = self.model.num_timesteps
-                h = [info["head_raise"] for info in self.locals.get("infos") or () if "head_raise" in info]
-                self.stepped += len(h)
-                self.raised += sum(1 for v in h if v > 0.0)
-                if self.bar is not None:
-                    self.bar.update(n - self.bar.n)
-                    buf = self.model.ep_info_buffer
-                    rate = (n - self.s0) / max(time.perf_counter() - self.t0, 1e-9)
-                    post = {"steps/s": f"{rate:.0f}"}
-                    if buf:
-                        post["return"] = f"{np.mean([e['r'] for e in buf]):.2f}"
-                        post["success"] = f"{np.mean([e.get('success', 0) for e in buf]):.2f}"
-                    self.bar.set_postfix(post, refresh=False)
-                return True
-
-            def _on_rollout_start(self):
-                # called after the previous rollout was trained on: the weights, optimiser and
-                # counter of a checkpoint taken here agree (no half-collected rollout inside)
-                n = self.model.num_timesteps
-                if n >= self.next_ckpt:
-                    save_checkpoint(self.folder, self.model, self.vec, self.venv)
-                    _log_segment(self.folder, self.s0, n, time.perf_counter() - self.t0, final=False)
-                    self.next_ckpt = (n // self.every + 1) * self.every
-
-            def _on_rollout_end(self):
-                buf = self.model.ep_info_buffer
-                if buf:
-                    self.logger.record("rollout/success_rate", float(np.mean([e.get("success", 0) for e in buf])))
-                if self.stepped:  # --head-raising: the share of this rollout's periods with the head raised
-                    self.logger.record("rollout/head_raised_fraction", self.raised / self.stepped)
-                self.raised = self.stepped = 0
-
-            def _on_training_end(self):
-                if self.bar is not None:
-                    self.bar.close()
-
-        return Callback(*args, **kwargs)
 
 
 def _make_venv(config: TrainConfig, cluster=None):
@@ -332,34 +292,35 @@ def _build(config: TrainConfig, folder: Path, cluster=None):
     torch.set_num_threads(config.torch_threads)
     venv = _make_venv(config, cluster)
     model, vec = _model_for(config, venv)
-    extra = {"snake": config.snake.to_dict(), "sensing": asdict(venv.sensing), "trained_with": "snakenav train"}
+    extra = {"snake": config.snake.to_dict(), "sensing": asdict(venv.sensing), "trained_with": "snakenav train",
+             "learner": learners.settings(config)}
     if config.head_raising:
         extra["head_raising"] = head_raising_meta(config)
     if config.init_policy:
         extra["init_policy"] = init_from(model, config)
     model.snakenav_meta = policy_meta(config.task.to_dict(), extra)
     model.set_logger(_logger(folder, 0))
+    _log_settings(model, config)
     return model, vec, venv
 
 
 def _model_for(config: TrainConfig, venv):
-    """A fresh PPO model (and its reward VecNormalize, or None) of ``config`` on ``venv``."""
-    PPO = require("stable_baselines3", "PPO")
+    """A fresh model of ``config`` (and its reward VecNormalize, or None) on ``venv``."""
     VecNormalize = require("stable_baselines3.common.vec_env", "VecNormalize")
 
-    env = venv
-    vec = None
+    env, vec = venv, None
     if config.normalize_reward:
         vec = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=config.gamma)
         env = vec
-    model = PPO(
-        "MlpPolicy", env, learning_rate=config.learning_rate, n_steps=config.n_steps,
-        batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
-        gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
-        vf_coef=config.vf_coef, max_grad_norm=config.max_grad_norm, target_kl=config.target_kl,
-        policy_kwargs={"net_arch": list(config.net_arch), "log_std_init": config.log_std_init},
-        seed=config.seed, device="cpu", verbose=0)
-    return model, vec
+    return learners.build_model(config, env), vec
+
+
+def _log_settings(model, config: TrainConfig) -> None:
+    """The learner's settings as TensorBoard hyper-parameters (the model card has them too)."""
+    HParam = require("stable_baselines3.common.logger", "HParam")
+
+    hp = {k: (v if isinstance(v, (int, float, str, bool)) else str(v)) for k, v in learners.settings(config).items()}
+    model.logger.record("hparams", HParam(hp, {"eval/success_rate": 0.0}), exclude=("stdout", "log", "json", "csv"))
 
 
 def head_raising_meta(config: TrainConfig) -> dict[str, Any]:
@@ -395,61 +356,52 @@ def _logger(folder: Path, start: int):
     return Logger(tb, [make_output_format("tensorboard", tb), make_output_format("csv", tb, f"-{start:09d}")])
 
 
-def _log_segment(folder: Path, start: int, steps_done: int, wall: float, final: bool) -> None:
-    """Append the progress of the current training segment to ``wall_time.jsonl``.
+def _provenance(folder: Path, config: TrainConfig):
+    """The provenance a policy of this run records: the learner and its settings, the run's
+    command line and commit, the library versions."""
+    try:
+        recorded = read_config(folder)
+    except (OSError, ValueError):
+        recorded = {}
+    base = {"algorithm": config.algo, "settings": learners.settings(config), **library_versions(),
+            "training": {k: recorded.get(k) for k in ("argv", "git_commit", "created_utc") if k in recorded}}
 
-    One line per checkpoint and one at the segment's end; a segment's wall time is that of
-    its last line (a killed segment keeps the line of its last checkpoint).
-    """
-    with (folder / "wall_time.jsonl").open("a") as fh:
-        fh.write(json.dumps({"segment_start": int(start), "steps_done": int(steps_done),
-                             "segment_steps": int(steps_done - start), "wall_s": float(wall),
-                             "final": bool(final)}) + "\n")
+    def provenance(model) -> dict[str, Any]:
+        steps, wall, _ = segment_totals(folder)
+        return {**base, "wall_s": float(wall)}
 
-
-def segment_totals(folder: str | Path) -> tuple[int, float, list[dict[str, Any]]]:
-    """(steps trained, wall seconds, last line per segment) from ``wall_time.jsonl``."""
-    path = Path(folder) / "wall_time.jsonl"
-    if not path.is_file():
-        return 0, 0.0, []
-    last: dict[int, dict[str, Any]] = {}
-    for line in path.read_text().splitlines():
-        try:
-            d = json.loads(line)
-            last[int(d.get("segment_start", d["steps_done"] - d["segment_steps"]))] = d
-        except (ValueError, KeyError, TypeError):  # blank, or the line a kill cut while it was appended
-            continue
-    segs = [last[k] for k in sorted(last)]
-    return (segs[-1]["steps_done"] if segs else 0), float(sum(d["wall_s"] for d in segs)), segs
+    return provenance
 
 
 def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
     start = int(model.num_timesteps)
     remaining = config.steps - start
+    provenance = _provenance(folder, config)
     try:
         if remaining > 0:
-            cb = _Progress(folder, config.steps, config.checkpoint_every, vec, venv, config.progress)
+            cb = monitor(folder, config, vec, venv, provenance)
             t0 = time.perf_counter()
             model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False, progress_bar=False)
-            _log_segment(folder, start, int(model.num_timesteps), time.perf_counter() - t0, final=True)
+            log_segment(folder, start, int(model.num_timesteps), time.perf_counter() - t0, final=True)
     finally:  # SB3 never closes its logger: the TensorBoard writer's thread would outlive the run
         model.logger.close()
-    save_checkpoint(folder, model, vec, venv)
-    save_final_policy(folder, model)
+    save_checkpoint(folder, model, vec, venv, config.keep_replay)
+    save_final_policy(folder, model, provenance(model))
     finish_run(folder, "train")
     return folder
 
 
-def save_final_policy(folder: Path, model) -> Path:
+def save_final_policy(folder: Path, model, provenance: dict[str, Any] | None = None) -> Path:
     """``folder/policy.zip``: the trained policy in snakenav's policy format, with its training
-    provenance (algorithm, steps, the run's config and command line, library versions)."""
-    try:
-        recorded = read_config(folder)
-    except (OSError, ValueError):
-        recorded = {}
-    prov = {"algorithm": "ppo", **library_versions(),
-            "training": {k: recorded.get(k) for k in ("argv", "git_commit", "created_utc") if k in recorded}}
-    card, tensors = card_from_sb3(model, getattr(model, "snakenav_meta", {}) or {}, prov)
+    provenance (algorithm and settings, steps, wall time, the run's command line, library versions)."""
+    if provenance is None:
+        try:
+            recorded = read_config(folder)
+        except (OSError, ValueError):
+            recorded = {}
+        provenance = {"algorithm": type(model).__name__.lower(), **library_versions(),
+                      "training": {k: recorded.get(k) for k in ("argv", "git_commit", "created_utc") if k in recorded}}
+    card, tensors = card_from_sb3(model, getattr(model, "snakenav_meta", {}) or {}, provenance)
     return write_policy(folder / FINAL_MODEL, card, tensors)
 
 
@@ -466,7 +418,7 @@ def run_train(config: TrainConfig, argv=None) -> Path:
         write_config(folder, "train", config.to_dict(), extra={"argv": list(argv) if argv is not None else None})
         model, vec, venv = _build(config, folder, cluster)
         try:
-            save_checkpoint(folder, model, vec, venv)  # step 0: a kill at any time leaves something to resume
+            save_checkpoint(folder, model, vec, venv, config.keep_replay)  # step 0: a kill leaves something to resume
             run_started(folder)
             return _learn(config, folder, model, vec, venv)
         finally:
@@ -523,7 +475,7 @@ def _resume(folder: Path, config: TrainConfig, cluster=None) -> Path:
         preflight(config)
         model, vec, venv = _build(config, folder, cluster)
         try:
-            save_checkpoint(folder, model, vec, venv)
+            save_checkpoint(folder, model, vec, venv, config.keep_replay)
             run_started(folder)
             return _learn(config, folder, model, vec, venv)
         finally:
@@ -563,7 +515,7 @@ def _resume_from_checkpoints(folder: Path, config: TrainConfig, venv) -> Path:
                               f"trained {done} steps; give --total-steps above {done} to continue it")
     # config.steps == done without policy.zip (killed after its last checkpoint): _learn writes it
     preflight(config, done)
-    _set_rng_states(venv, saved["rng"])
+    set_rng_states(model, venv, saved["rng"])
     run_started(folder)
     # the restored slot generators continue: drop the seeds the model's construction handed the
     # env, and make learn() start fresh episodes (the killed process's last observation is gone)
@@ -585,11 +537,12 @@ def _resume_from_checkpoints(folder: Path, config: TrainConfig, venv) -> Path:
 def _load_checkpoint(ckpt: Path, config: TrainConfig, venv):
     """(model, VecNormalize or None, saved info) of one checkpoint (CheckpointError naming the
     damaged file): a model built from the run's config, with the checkpoint's state put in."""
-    saved = _read_checkpoint(ckpt, config.normalize_reward)
+    saved = read_checkpoint(ckpt, config.normalize_reward)
     model, vec = _model_for(config, venv)
     apply_checkpoint(model, vec, saved)
     model.snakenav_meta = dict(saved["state"].get("meta") or {})
     return model, vec, saved
 
 
-__all__ = ["TrainConfig", "run_train", "resume_train", "save_checkpoint", "latest_checkpoint", "CheckpointError"]
+__all__ = ["TrainConfig", "run_train", "resume_train", "save_checkpoint", "latest_checkpoint", "CheckpointError",
+           "segment_totals"]
