@@ -2,7 +2,8 @@
 
     python -m snakenav.rl.ship RUN NAME [--actions mean|sampled] [--reach REACH_DIR ...]
 
-copies ``RUN/policy.zip`` to ``snakenav/data/policies/NAME.zip`` (loadable as
+copies the run's policy (``RUN/best/policy.zip``, the best of its evaluations while training,
+when there is one, else ``RUN/policy.zip``) to ``snakenav/data/policies/NAME.zip`` (loadable as
 ``snakenav reach --policy NAME``) and writes ``NAME.md`` next to it: the exact training
 command, the configuration, the steps trained, the wall time of every training segment, the
 machine, and the results of the given ``snakenav reach`` runs.  ``--actions`` records in the
@@ -21,10 +22,14 @@ from pathlib import Path
 from typing import Any
 
 from ..run_folders import atomic_copy, atomic_write_text, cpu_model
+from . import learners
 from .checkpoint_files import FINAL_MODEL
-from .policies import ACTION_MODES, check_actions, default_actions, load_trained, policy_folder
+from .policies import ACTION_MODES, check_actions, default_actions, load_trained, policy_folder, resolve_policy_path
 from .policy_format import read_policy, write_policy
-from .train import segment_totals
+from .train import TrainConfig
+from .train_monitor import best_eval, eval_rows, segment_totals
+
+ALGORITHM_NAMES = {"ppo": "PPO (Stable-Baselines3)", "sac": "SAC (Stable-Baselines3)", "tqc": "TQC (sb3-contrib)"}
 
 
 def _machine() -> str:
@@ -36,19 +41,28 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
     argv = cfg.get("argv") or []
     command = shlex.join(["snakenav", *argv]) if argv else "(not recorded)"
     _, wall, segments = segment_totals(run)
-    model, meta = load_trained(run / FINAL_MODEL)
+    source = resolve_policy_path(str(run))
+    model, meta = load_trained(source)
     steps = int(model.num_timesteps)
+    trained = sum(s["segment_steps"] for s in segments) if segments else steps
     c = cfg["config"]
+    algo = c.get("algo", "ppo")
+    best = best_eval(run) if source.parent.name == "best" else None
     lines = [
         f"# Policy `{name}`",
         "",
-        f"PPO (Stable-Baselines3) policy, in snakenav's code-free policy format, for the flat-ground navigation task on **{c['task']['friction']}** "
-        f"ground, trained with `snakenav train`. Load it with `snakenav reach --policy {name}`.",
+        f"{ALGORITHM_NAMES[algo]} policy, in snakenav's code-free policy format, for the navigation task on "
+        f"**{c['task']['friction']}** ground, trained with `snakenav train`. Load it with "
+        f"`snakenav reach --policy {name}`.",
         "",
         "## Training",
         "",
         f"- command: `{command}`",
-        f"- steps trained: **{steps:,}** environment steps (gait periods)",
+        f"- steps trained: **{trained:,}** environment steps (gait periods)",
+        f"- the policy: the network after {steps:,} steps"
+        + (f", the best of the run's {len(eval_rows(run))} evaluations while training "
+           f"({100 * best['success_rate']:.1f} % of {best['n_targets']} held-out targets, mean actions)"
+           if best else ", the run's last"),
         f"- wall time: **{wall / 3600:.2f} h** in {len(segments)} segment(s) "
         f"({steps / max(wall, 1e-9):.1f} env-steps/s overall)",
         f"- machine: {_machine()}",
@@ -62,10 +76,8 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
         "| setting | value |",
         "|---|---|",
     ]
-    for key in ("n_envs", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range",
-                "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "net_arch", "log_std_init", "normalize_reward",
-                "seed"):
-        lines.append(f"| {key} | {c.get(key)} |")
+    for key, value in learners.settings(TrainConfig.from_dict(c)).items():
+        lines.append(f"| {key} | {value} |")
     lines.append(f"| task | {json.dumps(c['task'])} |")
     lines += ["", "Training segments:", ""]
     for s in segments:
@@ -96,10 +108,11 @@ def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = No
     reach_dirs = [Path(d) for d in reach_dirs]
     card = model_card(run, name, reach_dirs, actions)
     target = folder / f"{name}.zip"
+    source = resolve_policy_path(str(run))
     if actions is None:
-        atomic_copy(run / FINAL_MODEL, target)
+        atomic_copy(source, target)
     else:
-        pf = read_policy(run / FINAL_MODEL)
+        pf = read_policy(source)
         recorded: dict[str, Any] = {**pf.card, "meta": {**pf.meta, "actions": actions}}
         write_policy(target, recorded, pf.tensors)
     atomic_write_text(folder / f"{name}.md", card)
@@ -108,7 +121,7 @@ def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = No
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m snakenav.rl.ship", description=__doc__.split("\n\n")[0])
-    p.add_argument("run", help=f"training run folder (with {FINAL_MODEL})")
+    p.add_argument("run", help=f"training run folder (with best/{FINAL_MODEL} or {FINAL_MODEL})")
     p.add_argument("name", help="policy name, e.g. anisotropic")
     p.add_argument("--reach", nargs="*", default=[], help="snakenav reach run folders to report")
     p.add_argument("--actions", choices=ACTION_MODES, default=None,
