@@ -36,9 +36,9 @@ def main() -> None:
     args = ap.parse_args()
 
     from snakenav.config import HeadRaiseSpec
+    from snakenav.rl.evaluation import sensed_of
     from snakenav.rl.navigation import NavigationCore
     from snakenav.rl.policies import load_controller, policy_snake, policy_task
-    from snakenav.rl.reach import sensed_of
     from snakenav.rod.model import build_model
 
     policy = "anisotropic" if args.input == "head-raise" else "isotropic"

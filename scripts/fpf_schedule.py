@@ -19,9 +19,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from snakenav.rl.evaluation import sensed_of
 from snakenav.rl.navigation import NavigationCore
 from snakenav.rl.policies import load_controller, policy_task
-from snakenav.rl.reach import sensed_of
 from snakenav.sensing import FPFSpec, run_fpf
 
 PAIRS = [(p, g) for p in ("anisotropic", "isotropic") for g in ("anisotropic", "isotropic")]

@@ -85,8 +85,8 @@ def main(argv=None) -> int:
         print(f"mars_scan: the Mars scan is not at {MARS}", file=sys.stderr)
         return 2
     from snakenav.ground.loading import MeshLoad
+    from snakenav.rl.evaluation import run_targets
     from snakenav.rl.policies import load_combined, policy_task
-    from snakenav.rl.reach import run_targets
     from snakenav.rl.task import terrain_options
 
     ctrl = load_combined(seed=args.seed)

@@ -13,7 +13,8 @@ Specs: :class:`SnakeSpec`, :class:`FPFSpec`, :class:`FrictionMap`, :func:`court`
 :class:`Ground`, :func:`build_model`, :func:`init_state`, :class:`Control`, :func:`advance`;
 terrain: :func:`load_mesh`, :func:`build_grid`; sensing: :func:`run_fpf`,
 :func:`load_calibration`; navigation: :class:`TaskSpec`, :class:`NavigationCore`,
-:func:`load_controller`, :func:`load_switch`, :func:`run_reach` (:class:`ReachConfig`; :class:`ReachResult` reads its folder back),
+:func:`load_controller`, :func:`load_switch`, :func:`evaluate` (a controller over targets, in memory:
+a :class:`ReachResult`), :func:`run_reach` (:class:`ReachConfig`; ``ReachResult.load`` reads its folder back),
 :func:`run_train` (:class:`TrainConfig`); runs: :func:`run_simulate` (:class:`SimulateConfig`);
 terrains: :func:`heightfield_to_mesh`, :func:`index_terrain` (as ``--terrain`` indexes a mesh),
 :func:`save_obj`; a batch on its backend: :func:`engine_batch`; policies as
@@ -32,7 +33,7 @@ from .run_folders import package_version
 __all__ = ["SnakeSpec", "FrictionMap", "FrictionClass", "Region", "FPFSpec", "court", "Ground", "RodModel",
            "RodState", "Control", "StepOutput", "build_model", "init_state", "advance", "load_mesh",
            "mesh_from_arrays", "build_grid", "run_fpf", "load_calibration", "Calibration", "TaskSpec",
-           "NavigationCore", "load_controller", "load_switch", "run_reach", "run_train", "resume_train",
+           "NavigationCore", "load_controller", "load_switch", "evaluate", "run_reach", "run_train", "resume_train",
            "load_policy", "write_policy", "InputError", "ReachConfig", "ReachResult", "TrainConfig", "SimulateConfig", "run_simulate",
            "index_terrain", "heightfield_to_mesh", "save_obj", "engine_batch", "__version__"]
 
@@ -44,9 +45,9 @@ _WHERE = {
     "load_mesh": "ground.mesh", "mesh_from_arrays": "ground.mesh", "build_grid": "ground.grid",
     "load_calibration": "calibration", "Calibration": "calibration",
     "TaskSpec": "rl.task", "NavigationCore": "rl.navigation", "load_controller": "rl.policies",
-    "load_switch": "rl.policies", "run_reach": "rl.reach", "run_train": "rl.train", "resume_train": "rl.train",
+    "load_switch": "rl.policies", "evaluate": "rl.evaluation", "run_reach": "rl.reach", "run_train": "rl.train", "resume_train": "rl.train",
     "load_policy": "rl.policy_format", "write_policy": "rl.policy_format", "InputError": "run_folders",
-    "ReachConfig": "rl.reach", "ReachResult": "rl.reach", "TrainConfig": "rl.train", "SimulateConfig": "experiments.simulate",
+    "ReachConfig": "rl.reach", "ReachResult": "rl.evaluation", "TrainConfig": "rl.train", "SimulateConfig": "experiments.simulate",
     "run_simulate": "experiments.simulate", "index_terrain": "ground.loading", "heightfield_to_mesh": "ground.generators",
     "save_obj": "ground.mesh", "engine_batch": "rod.batch",
 }

@@ -192,7 +192,7 @@ def test_reach_records_which_guard_flagged_a_snake(tmp_path):
     summary counts them; every engine guard has a short name."""
     import csv
 
-    from snakenav.rl.reach import FAIL_TAGS, _fail_codes
+    from snakenav.rl.evaluation import FAIL_TAGS, _fail_codes
     from snakenav.rod.engine import FAIL_NAMES
 
     assert set(_fail_codes().values()) == set(FAIL_NAMES) == set(FAIL_TAGS)

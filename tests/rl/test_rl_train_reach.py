@@ -16,8 +16,9 @@ pytest.importorskip("stable_baselines3")
 
 from snakenav.cli import main  # noqa: E402
 from snakenav.rl.checkpoint_files import checkpoint_policy  # noqa: E402
+from snakenav.rl.evaluation import target_grid  # noqa: E402
 from snakenav.rl.policies import PolicyError, SteerController, load_controller, load_trained  # noqa: E402
-from snakenav.rl.reach import ReachConfig, run_reach, target_grid  # noqa: E402
+from snakenav.rl.reach import ReachConfig, run_reach  # noqa: E402
 from snakenav.rl.train import CheckpointError, TrainConfig, latest_checkpoint, resume_train, run_train  # noqa: E402
 from snakenav.run_folders import RunFolderExists  # noqa: E402
 
@@ -260,7 +261,7 @@ def test_segment_totals_skip_a_line_cut_by_a_kill(smoke_run, tmp_path):
 
 
 def test_a_reach_run_folder_reads_back_as_a_result_object(smoke_run, tmp_path):
-    from snakenav.rl.reach import ReachResult
+    from snakenav.rl.evaluation import ReachResult
     from snakenav.run_folders import InputError
 
     folder = run_reach(ReachConfig(policy="steer", grid=2, time=3.0, out=str(tmp_path / "r"), progress=False))
@@ -268,7 +269,7 @@ def test_a_reach_run_folder_reads_back_as_a_result_object(smoke_run, tmp_path):
     summary = json.loads((folder / "summary.json").read_text())
     assert res.summary == summary and res.success_rate == summary["success_rate"]
     assert res.targets.shape == (2, 4) and len(res.rows) == 4
-    assert np.array_equal(res.arrays["success"], np.array([r["success"] == "True" for r in res.rows]))
+    assert np.array_equal(res.arrays["success"], np.array([r["success"] for r in res.rows]))
     with pytest.raises(InputError, match="not a finished `snakenav reach` run folder"):
         ReachResult.load(tmp_path / "nothing")
 

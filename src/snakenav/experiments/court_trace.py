@@ -36,9 +36,9 @@ from ..ground.courts import material_grid
 from ..ground.loading import MeshLoad
 from ..ground.rasters import classes_at
 from ..plots import plot_court_trace
+from ..rl.evaluation import sensed_of
 from ..rl.navigation import NavigationCore
 from ..rl.policies import PolicyError, check_clip_distance, load_controller, policy_snake, policy_task
-from ..rl.reach import sensed_of
 from ..rl.task import terrain_options
 from ..rl.worlds import preflight
 from ..run_folders import (

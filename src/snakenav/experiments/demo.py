@@ -77,8 +77,9 @@ def run_demo(config: DemoConfig, write_view: Callable[[Path], Any] | None = None
 def _demo_reach(config: DemoConfig, root: Path, write_view: Callable[[Path], Any] | None = None) -> None:
     views = write_view is not None
     try:
+        from ..rl.evaluation import SUMMARY  # noqa: PLC0415
         from ..rl.policies import shipped_policies  # noqa: PLC0415
-        from ..rl.reach import SUMMARY, ReachConfig, run_reach  # noqa: PLC0415
+        from ..rl.reach import ReachConfig, run_reach  # noqa: PLC0415
     except ImportError as exc:  # the rl extra is not installed
         print(f"reachability demo skipped: {exc} (install the 'rl' extra)")
         return

@@ -62,10 +62,10 @@ from ..config import RunOptions, SnakeSpec
 from ..control import SWITCH_INITIAL
 from ..extras import require
 from ..ground.courts import material_grid
+from ..rl.evaluation import sensed_of
 from ..rl.navigation import NavigationCore
 from ..rl.policies import load_controller, load_switch, policy_snake, policy_task, shipped_policy_path
 from ..rl.policy_format import read_policy
-from ..rl.reach import sensed_of
 from ..run_folders import (
     InputError,
     atomic_write_text,

@@ -178,7 +178,7 @@ def replay_reach(task, snake, targets: np.ndarray, seeds: np.ndarray, actions: n
     targets (2, S) [m], seeds (S,) the episodes' seeds (the target indices), actions
     (S, steps, 2) and regime (S, steps) (the phase remap used, indices into
     :data:`snakenav.rl.task.REGIMES`, -1 or None: the task's), head_raise and lift_gain (S, steps)
-    (the adaptation inputs; NaN or None: 0 and 1) as :func:`snakenav.rl.reach.run_targets`
+    (the adaptation inputs; NaN or None: 0 and 1) as :func:`snakenav.rl.evaluation.run_targets`
     records them (actions NaN after an episode ended).
     Returns (recorder, end_time (S,) [s], com_track (S, steps*K+1, 2) [m]).
     """
