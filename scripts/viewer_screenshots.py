@@ -64,10 +64,10 @@ def main(argv=None) -> int:
                     print(f"{page}: errors {r['errors']}, drew {r['drawn']} of {r['n_snakes']} snakes", file=sys.stderr)
                     return 1
                 loads = [r["load_s"]] + [browser.open(page) for _ in range(2)]
-                report[name] = {"run": str(folder), "snakes": r["n_snakes"], "frames": r["frames"],
+                report[name] = {"run": folder.name, "snakes": r["n_snakes"], "frames": r["frames"],
                                 "page_MB": round(page.stat().st_size / 1e6, 3),
                                 "load_s_best_of_3": round(min(loads), 3), "load_s": [round(v, 3) for v in loads],
-                                "png": str(out / name)}
+                                "png": name}  # names, not paths: the report lies beside the PNGs
         print(json.dumps(report, indent=2))
     return 0
 

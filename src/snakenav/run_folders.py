@@ -504,17 +504,79 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+# config.json: where its absolute paths were, each written relative to the run folder
+RELATIVE_PATHS = "relative_paths"
+
+
+def relative_to(path: str | Path, folder: str | Path) -> str:
+    """``path`` as a file in ``folder`` records it: an absolute path relative to ``folder``, any
+    other path as given (a command line's ``--opt=/path`` keeps its ``--opt=``)."""
+    text = os.fspath(path)
+    head, eq, tail = text.partition("=")
+    if eq and head.startswith("-") and os.path.isabs(tail):
+        return head + eq + relative_to(tail, folder)
+    return os.path.relpath(text, os.path.abspath(folder)) if os.path.isabs(text) else text
+
+
+def resolve_from(path: str, folder: str | Path) -> str:
+    """The inverse of :func:`relative_to` for a path it made relative: ``path`` read from ``folder``."""
+    head, eq, tail = path.partition("=")
+    if eq and head.startswith("-"):
+        return head + eq + resolve_from(tail, folder)
+    return os.path.normpath(os.path.join(os.path.abspath(folder), path))
+
+
+def relative_record(data: Any, folder: str | Path) -> Any:
+    """``data`` (a JSON-ready config record) with every absolute path in it written relative to
+    ``folder``; the places changed are listed under :data:`RELATIVE_PATHS` (added to those it
+    holds), so that :func:`read_config` gives them back as paths a process can open."""
+    data = dict(data)
+    changed = [list(k) for k in data.pop(RELATIVE_PATHS, [])]
+
+    def walk(value: Any, key: list) -> Any:
+        if isinstance(value, dict):
+            return {k: walk(v, key + [k]) for k, v in value.items()}
+        if isinstance(value, list):
+            return [walk(v, key + [i]) for i, v in enumerate(value)]
+        if isinstance(value, str) and relative_to(value, folder) != value:
+            changed.append(key)
+            return relative_to(value, folder)
+        return value
+
+    data = walk(data, [])
+    if changed:
+        data[RELATIVE_PATHS] = changed
+    return data
+
+
+def _resolved_record(data: dict[str, Any], folder: str | Path) -> dict[str, Any]:
+    for key in data.get(RELATIVE_PATHS, []):
+        *parents, last = key
+        try:
+            holder = data
+            for k in parents:
+                holder = holder[k]
+            holder[last] = resolve_from(holder[last], folder)
+        except (KeyError, IndexError, TypeError):
+            continue  # an edited config.json: what can still be found is resolved
+    return data
+
+
 def write_config(folder: str | Path, command: str, config: Mapping[str, Any],
                  extra: Mapping[str, Any] | None = None) -> Path:
-    """Write ``config.json``: the command, its full config and the provenance."""
+    """Write ``config.json``: the command, its full config and the provenance; absolute paths
+    are written relative to ``folder`` (:func:`relative_record`)."""
     data = {"command": command, "config": dict(config), **provenance()}
     if extra:
         data.update(extra)
-    return atomic_write_text(Path(folder) / CONFIG_NAME, json.dumps(_jsonable(data), indent=2, sort_keys=False) + "\n")
+    data = relative_record(_jsonable(data), folder)
+    return atomic_write_text(Path(folder) / CONFIG_NAME, json.dumps(data, indent=2, sort_keys=False) + "\n")
 
 
 def read_config(folder: str | Path) -> dict[str, Any]:
-    return json.loads((Path(folder) / CONFIG_NAME).read_text())
+    """A run folder's ``config.json``, its paths written relative to the folder given back as
+    paths to open (relative to the folder given)."""
+    return _resolved_record(json.loads((Path(folder) / CONFIG_NAME).read_text()), folder)
 
 
 def open_resumable(out: str | Path, command: str, record: Mapping[str, Any], overwrite: bool = False,
@@ -536,7 +598,9 @@ def open_resumable(out: str | Path, command: str, record: Mapping[str, Any], ove
             raise RunFolderExists(f"run folder {str(out)!r} has an unreadable {CONFIG_NAME} ({exc}); pass "
                                   f"--overwrite to replace it or choose another --out") from None
         was = same(old.get("config") or {})
-        now = same(json.loads(json.dumps(_jsonable(dict(record)), default=str)))
+        # compared as it would be read back: its absolute paths through config.json's relative form
+        now = json.loads(json.dumps(_jsonable({"config": dict(record)}), default=str))
+        now = same(_resolved_record(relative_record(now, out), out)["config"])
         if old.get("command") != command or was != now:
             differ = sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k))
             raise RunFolderExists(f"run folder {str(out)!r} holds a different run (differs in: "
@@ -588,6 +652,6 @@ def _format_cell(value: Any) -> Any:
 __all__ = ["RunFolderExists", "RunFolderBusy", "InputError", "create_run_folder", "check_out_path", "out_path", "lock_run_folder",
            "run_started", "run_started_all", "finish_run", "release_all", "restore_replaced", "run_is_complete", "read_marker", "write_marker",
            "atomic_write_text", "atomic_write_bytes", "open_resumable", "check_budget", "allow_large", "TooLarge", "write_config", "read_config", "write_npz",
-           "write_csv", "read_csv", "git_commit", "package_version", "provenance",
+           "write_csv", "read_csv", "relative_to", "resolve_from", "relative_record", "RELATIVE_PATHS", "git_commit", "package_version", "provenance",
            "temporary_path", "atomic_file", "discard_temporaries", "save_figure", "atomic_copy",
            "held_folders", "EXIT_FAILED", "run_failed", "take_failed_runs"]

@@ -176,9 +176,13 @@ def test_reproduce_on_ray_writes_the_stage_folders_of_a_local_run(cluster, tmp_p
     assert (remote / "court-I-trace" / "trace.json").read_bytes() == (local / "court-I-trace" / "trace.json").read_bytes()
     with np.load(remote / "court-I-trace" / "trace.npz") as a, np.load(local / "court-I-trace" / "trace.npz") as b:
         assert sorted(a.files) == sorted(b.files) and all(np.array_equal(a[k], b[k]) for k in a.files)
-    config = json.loads((remote / "court-I-trace" / "config.json").read_text())
-    assert config["config"]["out"] == str(remote / "court-I-trace")  # not the worker's scratch folder
-    from snakenav.run_folders import run_is_complete
+    from snakenav.run_folders import read_config, run_is_complete
 
+    config = json.loads((remote / "court-I-trace" / "config.json").read_text())
+    local_config = json.loads((local / "court-I-trace" / "config.json").read_text())
+    # not the worker's scratch folder: the folder itself, recorded as a local run records it
+    assert config["config"]["out"] == local_config["config"]["out"] == "."
+    assert config["relative_paths"] == local_config["relative_paths"]
+    assert read_config(remote / "court-I-trace")["config"]["out"] == str(remote / "court-I-trace")
     assert run_is_complete(remote / "court-I-trace") and (remote / "report.md").is_file()
     assert main([*only, "--ray", "--out", str(remote)]) == 0  # finished stages are not redone

@@ -51,6 +51,7 @@ from ..run_folders import (
     CONFIG_NAME,
     LOCK_NAME,
     MARKER_NAME,
+    RELATIVE_PATHS,
     InputError,
     RunFolderExists,
     atomic_copy,
@@ -61,6 +62,7 @@ from ..run_folders import (
     git_commit,
     package_version,
     read_marker,
+    relative_record,
     run_is_complete,
 )
 from ..validation import opt
@@ -346,8 +348,10 @@ def _write_stage_folder(folder: Path, files: dict[str, bytes]) -> None:
             continue  # last: the folder counts as complete only once every file is in place
         if rel == CONFIG_NAME:
             record = json.loads(data)
+            # the worker's scratch folder was recorded relative to itself; this folder is recorded as given
+            record[RELATIVE_PATHS] = [k for k in record.get(RELATIVE_PATHS, []) if k != ["config", "out"]]
             record.get("config", {})["out"] = str(folder)
-            data = (json.dumps(record, indent=2) + "\n").encode()
+            data = (json.dumps(relative_record(record, folder), indent=2) + "\n").encode()
         (folder / rel).parent.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(folder / rel, data)
     if MARKER_NAME in files:

@@ -75,6 +75,7 @@ from ..run_folders import (
     finish_run,
     out_path,
     package_version,
+    relative_to,
     write_config,
     write_npz,
 )
@@ -331,7 +332,7 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
         "source": "snakenav calibrate", "policies": _policy_digests(), "measure": asdict(spec),
         "target_seeds": f"{CALIBRATION_TARGETS} + k", "sweep_thresholds": _sweep_thresholds(base),
         "wall_time_s": wall, "snakenav_version": package_version(),
-        **({"h1_from": str(Path(config.h1).resolve())} if config.h1 is not None else {}), **th}
+        **({"h1_from": relative_to(Path(config.h1).resolve(), folder)} if config.h1 is not None else {}), **th}
     cal = replace(base, H_s=th["H_s"], H_r=th["H_r"], H_i=th["H_i"], thresholds=block)
     cal.save(folder / "calibration.json")
     atomic_write_text(folder / "thresholds.json", json.dumps(block, indent=2) + "\n")

@@ -50,6 +50,7 @@ from ..run_folders import (
     finish_run,
     open_resumable,
     out_path,
+    relative_to,
     run_started,
     write_csv,
     write_npz,
@@ -288,7 +289,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
         targets = target_grid(config.grid, square=task.target_square(L))
         examples = example_targets(targets, L)
         parts = _run_chunks(folder, config, controller, task, snake, targets, examples, steps, cluster)
-    result = collect_results(parts, targets, task, snake, grid=config.grid, policy=config.policy,
+    result = collect_results(parts, targets, task, snake, grid=config.grid, policy=relative_to(config.policy, folder),
                              actions=config.actions, chunk=config.chunk, resumed=resume)
     folder = write_results(folder, config, task, result)
     if config.record_bodies:

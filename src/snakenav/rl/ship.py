@@ -20,7 +20,7 @@ import shlex
 from pathlib import Path
 from typing import Any
 
-from ..run_folders import atomic_copy, atomic_write_text, cpu_model
+from ..run_folders import atomic_copy, atomic_write_text, cpu_model, read_config
 from .checkpoint_files import FINAL_MODEL
 from .policies import ACTION_MODES, check_actions, default_actions, load_trained, policy_folder
 from .policy_format import read_policy, write_policy
@@ -31,9 +31,25 @@ def _machine() -> str:
     return f"{cpu_model()}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}"
 
 
+def card_argv(argv: list[str], run: Path) -> list[str]:
+    """The training command line as a model card shows it: ``--out`` names ``run`` (where the run
+    folder lies now, relative to the current folder: ``training/NAME`` when shipping from the
+    checkout), and every other absolute path is made relative to the current folder."""
+    shown = []
+    for i, arg in enumerate(argv):
+        if i > 0 and argv[i - 1] == "--out":
+            arg = os.path.relpath(run)
+        elif arg.startswith("--out="):
+            arg = "--out=" + os.path.relpath(run)
+        elif os.path.isabs(arg):
+            arg = os.path.relpath(arg)
+        shown.append(arg)
+    return shown
+
+
 def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None = None) -> str:
-    cfg = json.loads((run / "config.json").read_text())
-    argv = cfg.get("argv") or []
+    cfg = read_config(run)
+    argv = card_argv(list(cfg.get("argv") or []), run)
     command = shlex.join(["snakenav", *argv]) if argv else "(not recorded)"
     _, wall, segments = segment_totals(run)
     model, meta = load_trained(run / FINAL_MODEL)
