@@ -1,6 +1,6 @@
 """House rules of src/ that no single module's test sees: imports at the top of the modules
 (optional and slow packages through snakenav.extras.require), no import alias that renames a
-class, and one definition of each validation and option helper."""
+class, one definition of each validation and option helper, and of the output options."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ SRC = Path(__file__).resolve().parent.parent / "src" / "snakenav"
 MAX_LOCAL_IMPORTS = 30
 HELPERS = ("opt", "check_real", "check_range", "check_positive", "check_int", "check_choice")
 OLD_HELPERS = ("_opt", "_finite", "_check_finite", "_check_range", "_int_at_least", "_positive")
+OUTPUT_FIELDS = ("out", "overwrite", "progress")
 
 
 def _modules():
@@ -54,6 +55,20 @@ def test_each_validation_and_option_helper_is_defined_once():
     assert {k: v for k, v in defined.items() if k in OLD_HELPERS} == {}
     assert all(v == ["validation.py"] for v in defined.values()), defined
     assert set(defined) == set(HELPERS)
+
+
+def class_fields_named(tree: ast.AST, names=OUTPUT_FIELDS) -> list[str]:
+    """``Class.field`` of every class-body field (``name: type = ...``) with one of ``names``."""
+    return [f"{c.name}.{n.target.id}" for c in ast.walk(tree) if isinstance(c, ast.ClassDef) for n in c.body
+            if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name) and n.target.id in names]
+
+
+def test_no_config_declares_the_output_options_itself():
+    """``out``, ``overwrite`` and ``progress`` come from config.output_options (RunOptions and its
+    variants): no class in src/ declares them."""
+    found = {name: f for name, tree in _modules() if (f := class_fields_named(tree))}
+    assert not found, found
+    assert class_fields_named(ast.parse("class C:\n    out: str = 'x'\n    seed: int = 0\n")) == ["C.out"]
 
 
 def test_a_missing_optional_package_names_its_extra(monkeypatch):

@@ -8,7 +8,7 @@ reason for its default in ``docs/parameters.md``.  Specs are plain frozen datacl
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, make_dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -31,18 +31,38 @@ LATERAL_COEFFS = tuple(20.0 * c for c in (3.4e-3, 3.3e-3, 5.7e-3, 2.8e-3, 3.0e-3
 VERTICAL_COEFFS = tuple(20.0 * c for c in (2.0e-3, 1.5e-3, 1.0e-3, 0.0, 0.0, 0.0))
 
 
-@dataclass(frozen=True)
-class RunOptions:
-    """The options of every command that writes a run folder (``simulate``, ``sweep``, ``reach``,
+def output_options(name: str, out: str | None, *, out_default: str | None = None, metavar: str = "DIR",
+                   overwrite: str | None = None, progress: str | None = None, progress_default: bool = True) -> type:
+    """A frozen dataclass of a command's output options, for its config to inherit, so that the
+    fields ``out``, ``overwrite`` and ``progress`` are declared here only.
+
+    ``out``: the help of ``--out``, a run folder (``metavar`` DIR) or a file (FILE, PNG ...);
+    ``out_default``: its default (None: the command picks one, and ``out`` may be None);
+    ``overwrite``, ``progress``: the help of those options, or None for a command without them;
+    ``progress_default``: whether a progress bar shows by default.  :class:`RunOptions` is the
+    set of the commands that write one run folder."""
+    specs: list[tuple[str, Any, Any]] = []
+    if out is not None:
+        specs.append(("out", str if out_default is not None else str | None,
+                      field(default=out_default, metadata=opt(out, metavar=metavar))))
+    if overwrite is not None:
+        specs.append(("overwrite", bool, field(default=False, metadata=opt(overwrite))))
+    if progress is not None:
+        specs.append(("progress", bool, field(default=progress_default, metadata=opt(progress))))
+    cls = make_dataclass(name, specs, frozen=True)
+    cls.__module__ = __name__
+    cls.__doc__ = f"The output options of a command's config ({', '.join(s[0] for s in specs)})."
+    return cls
+
+
+RunOptions = output_options(
+    "RunOptions", "run folder (default: a new folder runs/<command>-...-<date>-<time>)",
+    overwrite="replace an existing run folder of the same command (reach: instead of resuming it)",
+    progress="show a progress bar")
+RunOptions.__doc__ = """The options of every command that writes a run folder (``simulate``, ``sweep``, ``reach``,
     ``train``, ``calibrate``): its config inherits them, so they are defined once.  A command's
     ``seed`` stays its own, because it seeds different things (initial headings, sampled
     actions, env slots and the learner)."""
-
-    out: str | None = field(default=None, metadata=opt(
-        "run folder (default: a new folder runs/<command>-...-<date>-<time>)", metavar="DIR"))
-    overwrite: bool = field(default=False, metadata=opt(
-        "replace an existing run folder of the same command (reach: instead of resuming it)"))
-    progress: bool = field(default=True, metadata=opt("show a progress bar"))
 
 
 class _Spec:

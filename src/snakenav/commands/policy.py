@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..config import output_options
 from ..rl.policies import policy_file
 from ..rl.policy_format import card_text, write_policy
 from ..rl.policy_import import import_run, import_zip, sb3_model
@@ -25,9 +26,13 @@ from ..run_folders import InputError, atomic_file
 from ..validation import opt
 from . import Subcommand
 
+ImportOutput = output_options("ImportOutput",
+    "where to write the policy (a .zip, or a folder); for an SB3 zip only", metavar="PATH",
+    overwrite="replace an existing --out")
+
 
 @dataclass(frozen=True)
-class ImportConfig:
+class ImportConfig(ImportOutput):
     """``snakenav policy import SOURCE --trust``: an SB3 zip to a policy, or a run folder in place."""
 
     source: str = field(default="", metadata=opt(
@@ -35,27 +40,26 @@ class ImportConfig:
         positional=True, metavar="SOURCE"))
     trust: bool = field(default=False, metadata=opt(
         "confirm that you trust SOURCE: loading an SB3 zip or a pickle can run code it carries"))
-    out: str | None = field(default=None, metadata=opt(
-        "where to write the policy (a .zip, or a folder); for an SB3 zip only", metavar="PATH"))
-    overwrite: bool = field(default=False, metadata=opt("replace an existing --out"))
 
     def __post_init__(self) -> None:
         if not self.source:
             raise ValueError("policy import needs SOURCE (an SB3 zip or a training run folder)")
 
 
+ExportOutput = output_options("ExportOutput", "where to write it: a .zip, or a folder", out_default="",
+    metavar="PATH", overwrite="replace an existing --out")
+
+
 @dataclass(frozen=True)
-class ExportConfig:
+class ExportConfig(ExportOutput):
     """``snakenav policy export POLICY --out PATH``: write a policy in snakenav's format or as an SB3 zip."""
 
     policy: str = field(default="", metadata=opt(
         "a shipped policy name, a policy .zip or folder, a training run folder or one of its checkpoint folders",
         positional=True, metavar="POLICY"))
-    out: str = field(default="", metadata=opt("where to write it: a .zip, or a folder", metavar="PATH"))
     sb3: bool = field(default=False, metadata=opt(
         "write a Stable-Baselines3 PPO zip instead (PPO.load reads it; snakenav itself reads it only through "
         "policy import --trust)"))
-    overwrite: bool = field(default=False, metadata=opt("replace an existing --out"))
 
     def __post_init__(self) -> None:
         if not self.policy:

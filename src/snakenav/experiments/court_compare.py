@@ -18,20 +18,22 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..config import output_options
 from ..plots import plot_court_compare
 from ..rl.policies import PolicyError, load_controller
 from ..run_folders import InputError, atomic_write_text, check_out_path, read_config
 from ..validation import opt
 
+CourtCompareOutput = output_options("CourtCompareOutput", "figure path (.png); the table goes beside it as .json",
+    out_default="court-compare.png", metavar="FILE")
+
 
 @dataclass(frozen=True)
-class CourtCompareConfig:
+class CourtCompareConfig(CourtCompareOutput):
     """Success per court of the reach runs given."""
 
     runs: tuple[str, ...] = field(default=(), metadata=opt("reach run folders", positional=True, nargs="+",
                                                             metavar="RUN"))
-    out: str = field(default="court-compare.png", metadata=opt("figure path (.png); the table goes beside it "
-                                                                "as .json", metavar="FILE"))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

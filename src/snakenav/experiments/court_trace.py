@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from ..config import output_options
 from ..control import PolicySwitch
 from ..ground.courts import material_grid
 from ..ground.loading import MeshLoad
@@ -54,9 +55,12 @@ from ..run_folders import (
 from ..sensing import gaussian
 from ..validation import opt
 
+CourtTraceOutput = output_options("CourtTraceOutput", "run folder (default: runs/court-trace-<date>)",
+    overwrite="replace an existing run folder")
+
 
 @dataclass(frozen=True)
-class CourtTraceConfig:
+class CourtTraceConfig(CourtTraceOutput):
     """One snake on a court, with its sensing trace."""
 
     policy: str = field(default="switch", metadata=opt(
@@ -80,9 +84,6 @@ class CourtTraceConfig:
     dwell: int | None = field(default=None, metadata=opt(
         "--policy switch, combined: periods a policy the switch chose acts before H1 may switch again "
         "(as `snakenav reach --dwell`; default 0)", metavar="K"))
-    out: str | None = field(default=None, metadata=opt("run folder (default: runs/court-trace-<date>)",
-                                                       metavar="DIR"))
-    overwrite: bool = field(default=False, metadata=opt("replace an existing run folder"))
     terrain: str | None = field(default=None, metadata=opt(
         "mesh terrain to run on (OBJ/PLY/STL, read with --up-axis --scale --translate --crop as `snakenav simulate "
         "--terrain` reads it; the court then only names the friction of faces without a material)", metavar="FILE"))

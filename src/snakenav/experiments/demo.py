@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from ..config import SnakeSpec
+from ..config import SnakeSpec, output_options
 from .court_trace import CourtTraceConfig, court_trace
 from .simulate import SimulateConfig, run_simulate
 
@@ -32,15 +32,15 @@ SETS = {
 }
 
 
+DemoOutput = output_options("DemoOutput", "output folder (one run folder per gait set)", out_default="demo",
+    overwrite="replace existing run folders", progress="show progress bars")
+
+
 @dataclass(frozen=True)
-class DemoConfig:
+class DemoConfig(DemoOutput):
     """The demo: a few gait sets of ``time`` seconds each, written under ``out``."""
 
-    out: str = field(default="demo", metadata={"help": "output folder (one run folder per gait set)",
-                                               "metavar": "DIR"})
     time: float = field(default=20.0, metadata={"help": "simulated time of each set [s]", "metavar": "S"})
-    overwrite: bool = field(default=False, metadata={"help": "replace existing run folders"})
-    progress: bool = field(default=True, metadata={"help": "show progress bars"})
     reach_grid: int = field(default=7, metadata={"help": "targets per side of each shipped policy's reachability "
                                                          "test (0: skip)", "metavar": "N"})
     views: bool = field(default=True, metadata={"help": "record bodies and write view.html into every run folder "

@@ -45,6 +45,7 @@ from typing import Any, Callable
 
 from ..calibration import load_calibration
 from ..cluster import RaySpec, cluster_session
+from ..config import output_options
 from ..ground.mesh import save_obj
 from ..rl.policies import shipped_policies
 from ..run_folders import (
@@ -72,17 +73,19 @@ SCALES = ("quick", "full", "smoke")
 STATE = "reproduce.json"
 
 
+ReproduceOutput = output_options("ReproduceOutput", "folder of the stages and the report", out_default="reproduce",
+    progress="show each stage's own progress bar", progress_default=False)
+
+
 @dataclass(frozen=True)
-class ReproduceConfig:
+class ReproduceConfig(ReproduceOutput):
     """``snakenav reproduce``: the paper's experiments as resumable stages, and a report."""
 
-    out: str = field(default="reproduce", metadata=opt("folder of the stages and the report", metavar="DIR"))
     scale: str = field(default="quick", metadata=opt(
         "quick (about 15 min on 2 cores), full (the paper's protocol where it fits) or smoke (tests)",
         choices=SCALES))
     only: tuple[str, ...] = field(default=(), metadata=opt(
         "run only these stages (names as in the report); the report still lists every stage", metavar="STAGE"))
-    progress: bool = field(default=False, metadata=opt("show each stage's own progress bar"))
     publish: str | None = field(default=None, metadata=opt(
         "also copy the report (report.md, report.html, reproduce.json) and each stage's figures into this folder, "
         "without the stages' raw data (as docs/report/ is made)", metavar="DIR"))

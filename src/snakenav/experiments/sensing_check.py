@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 
 from ..calibration import CalibrationError, load_calibration
-from ..config import RunOptions, SnakeSpec
+from ..config import RunOptions, SnakeSpec, output_options
 from ..control import SWITCH_INITIAL
 from ..extras import require
 from ..ground.courts import material_grid
@@ -349,8 +349,12 @@ def run_calibrate(config: CalibrateConfig) -> None:
 
 # ---- snakenav sensing-check --------------------------------------------------------------------
 
+SensingCheckOutput = output_options("SensingCheckOutput", "also write check.json and the H1 arrays here",
+    progress="show a progress bar")
+
+
 @dataclass(frozen=True)
-class SensingCheckConfig:
+class SensingCheckConfig(SensingCheckOutput):
     """Accuracy of the ground recognition while navigating, and the H1 step response on court I."""
 
     calibration: str | None = field(default=None, metadata=opt(
@@ -359,9 +363,6 @@ class SensingCheckConfig:
         "court I step response: snakes driven by the switch to targets outside the disc (0: skip)", metavar="N"))
     step_periods: int = field(default=60, metadata=opt("court I step response: periods per snake", metavar="P"))
     json: bool = field(default=False, metadata=opt("print one JSON object instead of a table"))
-    out: str | None = field(default=None, metadata=opt("also write check.json and the H1 arrays here",
-                                                       metavar="DIR"))
-    progress: bool = field(default=True, metadata=opt("show a progress bar"))
     measure: ClosedLoopSpec = field(default_factory=ClosedLoopSpec)
 
     def __post_init__(self) -> None:

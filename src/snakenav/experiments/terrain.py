@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .. import plots
+from ..config import output_options
 from ..ground import generators, rasters
 from ..ground.courts import COURTS, court, court_names
 from ..ground.dem import (
@@ -89,8 +90,13 @@ def _read_tracks(run_folder):
 
 # --------------------------------------------------------------------------- generate
 
+GenerateOutput = output_options("GenerateOutput",
+    "output OBJ file (default: NAME-seedS.obj); a .mtl with colours is written next to it", metavar="FILE",
+    overwrite="replace an existing output file")
+
+
 @dataclass(frozen=True)
-class GenerateConfig:
+class GenerateConfig(GenerateOutput):
     """``snakenav terrain generate NAME``: a seeded terrain written as OBJ with material groups."""
 
     name: str = field(default="asphalt", metadata=opt(
@@ -98,9 +104,6 @@ class GenerateConfig:
         "gravel-sand (gravel with a sandy basin and rim cliffs), mars (rough field with rocks)",
         choices=GENERATOR_NAMES, positional=True, metavar="NAME"))
     seed: int = field(default=0, metadata=opt("random seed"))
-    out: str | None = field(default=None, metadata=opt(
-        "output OBJ file (default: NAME-seedS.obj); a .mtl with colours is written next to it",
-        metavar="FILE"))
     size: float | None = field(default=None, metadata=opt(
         "side of the square terrain centred on the origin [m] (default: the generator's: "
         "asphalt 10 L, gravel-sand 14 L, mars 8 L)", metavar="M"))
@@ -112,7 +115,6 @@ class GenerateConfig:
         "(the snake's radius and length), e.g. asphalt bump_height=1R,3R crack_depth=1.5R n_cracks=20; "
         "the names are the generator function's (snakenav.ground.generators) (default: none, the generator's "
         "defaults)", metavar="NAME=VALUE"))
-    overwrite: bool = field(default=False, metadata=opt("replace an existing output file"))
 
     def __post_init__(self) -> None:
         if self.name not in GENERATOR_NAMES:
@@ -245,16 +247,18 @@ def run_generate(config: GenerateConfig) -> Path:
 
 # --------------------------------------------------------------------------- show
 
+ShowOutput = output_options("ShowOutput",
+    "output PNG (default: the target's name with .png, in the current folder)", metavar="PNG")
+
+
 @dataclass(frozen=True)
-class ShowConfig:
+class ShowConfig(ShowOutput):
     """``snakenav terrain show TARGET``: a court's friction map or a mesh's elevation map (PNG)."""
 
     target: str = field(default="court-I", metadata=opt(
         f"a court ({', '.join(COURTS)}), 'courts' (all four in one figure), a mesh file "
         "(.obj, .ply, .stl) or an elevation raster (.tif)", positional=True,
         metavar="TARGET"))
-    out: str | None = field(default=None, metadata=opt(
-        "output PNG (default: the target's name with .png, in the current folder)", metavar="PNG"))
     extent: float = field(default=6.0, metadata=opt(
         "half-width of the court view [L]", metavar="L"))
     track: str | None = field(default=None, metadata=opt(

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import output_options
 from ..extras import require
 from ..plots import _pyplot
 from ..run_folders import InputError, check_budget, check_out_path, temporary_path
@@ -36,14 +37,16 @@ LOW = np.array([0x2F, 0x3A, 0x4A]) / 255.0  # the viewer's elevation shade (view
 NONE = np.array([0xCC, 0xCC, 0xCC]) / 255.0
 
 
+VideoOutput = output_options("VideoOutput", "MP4 file to write (default: RUN_FOLDER/run.mp4)", metavar="FILE",
+    overwrite="replace an existing video file")
+
+
 @dataclass(frozen=True)
-class VideoConfig:
+class VideoConfig(VideoOutput):
     """One ``snakenav video`` call."""
 
     run_folder: str = field(default="", metadata=opt("run folder of simulate, reach or sweep", positional=True,
                                                       metavar="RUN_FOLDER"))
-    out: str | None = field(default=None, metadata=opt("MP4 file to write (default: RUN_FOLDER/run.mp4)",
-                                                       metavar="FILE"))
     view: str = field(default="top", metadata=opt("camera: top (x-y), side (x-z) or 3d",
                                                    choices=("top", "side", "3d")))
     fps: int = field(default=20, metadata=opt("frames per second of the video", metavar="N"))
@@ -52,7 +55,6 @@ class VideoConfig:
         "width and height in pixels (multiples of 16)", metavar="PX"))
     thick: float = field(default=1.0, metadata=opt("draw the bodies this many times their real radius",
                                                     metavar="X"))
-    overwrite: bool = field(default=False, metadata=opt("replace an existing video file"))
 
     def __post_init__(self) -> None:
         if not isinstance(self.run_folder, str) or not self.run_folder:

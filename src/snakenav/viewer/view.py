@@ -19,20 +19,21 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..config import output_options
 from ..run_folders import check_budget, check_out_path
 from ..validation import opt
 from .html import find_three, write_view
 from .scene import load_scene
 
+ViewOutput = output_options("ViewOutput", "HTML file to write (default: RUN_FOLDER/view.html)", metavar="FILE")
+
 
 @dataclass(frozen=True)
-class ViewConfig:
+class ViewConfig(ViewOutput):
     """One ``snakenav view`` call."""
 
     run_folder: str = field(default="", metadata=opt("run folder of simulate, reach or sweep", positional=True,
                                                       metavar="RUN_FOLDER"))
-    out: str | None = field(default=None, metadata=opt("HTML file to write (default: RUN_FOLDER/view.html)",
-                                                       metavar="FILE"))
     three: str | None = field(default=None, metadata=opt(
         "three.js package folder (default: $SNAKENAV_THREE, .viewer-deps/ of the checkout, ~/.cache/snakenav)",
         metavar="DIR"))
