@@ -1,6 +1,6 @@
 """The jump of the anisotropic turning curve near Phi = 0.755 is a bistable gait (docs/sensing.md).
 
-Slow (about a minute): ``pytest -m slow tests/rod/test_turning_bistability.py``.
+About a minute, outside CI: ``pytest -m long tests/rod/test_turning_bistability.py``.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ def _turn_rates(phis, pre_phase=None, pre=15, T=30, W=20):
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_turning_jump_is_bistable():
     phis = [0.745, 0.75, 0.76, 0.77]
     fresh = _turn_rates(phis)
