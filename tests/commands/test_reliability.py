@@ -73,7 +73,7 @@ def test_overwrite_refuses_a_run_of_another_command(tmp_path, capsys):
 
 
 def test_overwrite_puts_the_old_run_back_when_the_new_one_fails_to_start(tmp_path, capsys, monkeypatch):
-    from snakenav.rl import reach
+    from snakenav.rl import evaluation
 
     out = tmp_path / "reach"
     assert main(["reach", "--policy", "steer", "--grid", "2", "--time", "2", "--out", str(out), "--no-progress"]) == 0
@@ -82,7 +82,7 @@ def test_overwrite_puts_the_old_run_back_when_the_new_one_fails_to_start(tmp_pat
     def broken(*args, **kwargs):
         raise RuntimeError("engine failed to start")
 
-    monkeypatch.setattr(reach, "run_targets", broken)
+    monkeypatch.setattr(evaluation, "run_targets", broken)
     line = refused(capsys, "reach", "--policy", "steer", "--grid", "3", "--time", "2", "--out", out,
                    "--overwrite", "--no-progress", match="internal error (RuntimeError: engine failed to start)")
     assert "was put back" in line

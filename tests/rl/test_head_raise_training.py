@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from snakenav.rl.policies import PolicyError, head_raising_inner, load_trained, 
 from snakenav.rl.policy_format import read_policy  # noqa: E402
 from snakenav.rl.task import TaskSpec  # noqa: E402
 from snakenav.rl.train import TrainConfig, _build, _make_venv  # noqa: E402
+from snakenav.run_folders import read_config  # noqa: E402
 
 SMALL = dict(n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False)
 
@@ -100,7 +102,9 @@ def test_fine_tuning_with_head_raising_end_to_end_and_reach_with_the_reflex(tmp_
     out = tmp_path / "reach"
     assert main(["reach", "--policy", f"head-raising:{run}", "--grid", "2", "--time", "4", "--half-width", "2",
                  "--warmup", "1", "--out", str(out), "--no-progress"]) == 0
-    record = json.loads((out / "config.json").read_text())["config"]
+    stored = json.loads((out / "config.json").read_text())["config"]
+    record = read_config(out)["config"]  # the paths as they open: stored relative to the run folder
+    assert stored["switch"]["inner"] == os.path.relpath(run, out)
     assert record["switch"]["kind"] == "head-raising" and record["switch"]["inner"] == str(run)
     assert record["policy_sha256"] == _digest(run / "policy.zip")
     data = np.load(out / "reach.npz")

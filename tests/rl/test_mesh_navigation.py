@@ -2,7 +2,6 @@
 with --terrain, snakes starting at rest on the surface, per-face friction from the materials."""
 
 import csv
-import json
 
 import numpy as np
 import pytest
@@ -12,6 +11,7 @@ from snakenav.ground.generators import heightfield_to_mesh
 from snakenav.ground.mesh import save_obj
 from snakenav.rl.navigation import NavigationCore
 from snakenav.rl.task import TaskSpec
+from snakenav.run_folders import read_config
 
 
 @pytest.fixture(scope="module")
@@ -51,6 +51,7 @@ def test_the_task_starts_resting_on_the_terrain_with_its_face_friction(ramp_obj)
     assert not any(i["failed"] for i in infos)
 
 
+@pytest.mark.slow
 def test_reach_on_a_flat_mesh_matches_the_analytic_plane(flat_obj, tmp_path):
     """The same 3 x 3 reach (the shipped anisotropic policy, 16 s) on the plane and on a flat mesh:
     the targets end at nearly the same closest distances and as many are reached (frictional
@@ -68,7 +69,7 @@ def test_reach_on_a_flat_mesh_matches_the_analytic_plane(flat_obj, tmp_path):
     won = [sum(r["success"] == "True" for r in rows) for rows in (plane, mesh)]
     assert min(won) >= 2 and abs(won[0] - won[1]) <= 1, won
     assert not any(r["failed"] == "True" for r in mesh)
-    cfg = json.loads((tmp_path / "mesh" / "config.json").read_text())
+    cfg = read_config(tmp_path / "mesh")  # stored relative to the run folder, read back as a path that opens
     assert cfg["config"]["task"]["terrain"] == str(flat_obj)
 
 
@@ -95,6 +96,6 @@ def test_train_on_a_terrain_end_to_end(flat_obj, tmp_path):
     assert main(["train", "--terrain", str(flat_obj), "--half-width", "2", "--time-limit", "2", "--n-envs", "2",
                  "--n-steps", "8", "--batch-size", "16", "--total-steps", "16", "--checkpoint-every", "16",
                  "--out", str(out), "--no-progress"]) == 0
-    cfg = json.loads((out / "config.json").read_text())
+    cfg = read_config(out)
     assert cfg["config"]["task"]["terrain"] == str(flat_obj)
     assert (out / "policy.zip").is_file()
