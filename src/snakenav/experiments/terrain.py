@@ -213,7 +213,8 @@ def generator_cells(name: str, size: float | None, resolution: float | None) -> 
     params = inspect.signature(_generator(name)).parameters
     size = size if size is not None else params["size"].default
     resolution = resolution if resolution is not None else params["resolution"].default
-    return (float(size) / float(resolution) + 1.0) ** 2
+    n = float(size) / float(resolution) + 1.0
+    return n * n  # inf past the float range (``**`` raises), which the budget check refuses
 
 
 def run_generate(config: GenerateConfig) -> Path:
