@@ -81,6 +81,7 @@ def test_heightmap_terrain(tmp_path):
     assert "off-terrain element-steps: 0" in stdout
 
 
+@pytest.mark.slow
 def test_train_sb3(tmp_path):
     out = tmp_path / "train"
     stdout = run_example("train_sb3", out)
@@ -97,6 +98,7 @@ def test_train_sb3(tmp_path):
     assert np.array_equal(controller.act(obs), actions)  # mean actions: repeatable
 
 
+@pytest.mark.slow
 def test_evaluate_reach(tmp_path):
     out = tmp_path / "reach"
     stdout = run_example("evaluate_reach", out)
@@ -109,6 +111,7 @@ def test_evaluate_reach(tmp_path):
     assert (out / "heatmap.png").is_file() and len((out / "targets.csv").read_text().splitlines()) == 1 + 4
 
 
+@pytest.mark.slow
 def test_write_viewer(tmp_path):
     from snakenav.viewer.html import ThreeMissing, find_three
 

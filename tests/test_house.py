@@ -87,3 +87,14 @@ def test_every_public_name_resolves():
     missing = [n for n in snakenav.__all__ if n != "__version__" and not hasattr(snakenav, n)]
     assert not missing, missing
     assert snakenav.ReachConfig.__module__ == "snakenav.rl.reach" and snakenav.engine_batch.__module__ == "snakenav.rod.batch"
+
+
+def test_ci_runs_the_slow_tests_and_the_readme_says_how_to_skip_them():
+    """`make test` (pytest with pyproject's addopts) deselects only the `long` tests, not the `slow` ones."""
+    import tomllib
+
+    root = SRC.parent.parent
+    pytest_ini = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]
+    assert pytest_ini["addopts"] == "-m 'not long'"
+    assert {m.split(":")[0] for m in pytest_ini["markers"]} >= {"slow", "long"}
+    assert '-m "not slow"' in (root / "README.md").read_text()

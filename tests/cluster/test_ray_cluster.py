@@ -48,6 +48,7 @@ def _same_params(a, b) -> bool:
     return a[0] == b[0] and a[1].keys() == b[1].keys() and all(bool((a[1][k] == b[1][k]).all()) for k in a[1])
 
 
+@pytest.mark.slow
 def test_sweep_on_two_nodes_equals_the_local_sweep(two_nodes, tmp_path):
     local, remote = tmp_path / "local", tmp_path / "ray"
     assert main([*SWEEP, "--out", str(local)]) == 0
@@ -60,6 +61,7 @@ def test_sweep_on_two_nodes_equals_the_local_sweep(two_nodes, tmp_path):
     assert (remote / "pieces" / "isotropic.npz").is_file()
 
 
+@pytest.mark.slow
 def test_ppo_with_two_rollout_actors_trains_the_local_weights_and_resumes(two_nodes, tmp_path):
     local, remote = tmp_path / "local", tmp_path / "ray"
     run_train(TrainConfig(total_steps=32, out=str(local), **SMALL))

@@ -55,6 +55,7 @@ def _same_arrays(a: Path, b: Path) -> None:
         assert np.array_equal(x[k], y[k], equal_nan=x[k].dtype.kind == "f"), k
 
 
+@pytest.mark.slow
 def test_reach_on_ray_equals_the_local_run_and_resumes(cluster, local_run, tmp_path):
     out = tmp_path / "ray"
     assert main([*ARGS, "--ray", "--out", str(out)]) == 0  # --ray alone: local (here: the running instance)
@@ -99,6 +100,7 @@ class _DiesOnce:
         return self.inner.decide(sensed)
 
 
+@pytest.mark.slow
 def test_a_killed_worker_is_retried_and_the_result_is_unchanged(cluster, local_run, tmp_path):
     marker = tmp_path / "died"
     out = tmp_path / "killed"
@@ -132,6 +134,7 @@ def test_one_progress_bar_adds_up_every_task(cluster):
     assert bar.n == sum(10 + k for k in range(5)) and bar.total == 100.0 - 5 * 5
 
 
+@pytest.mark.slow
 def test_unreachable_cluster_is_one_line_and_writes_nothing(tmp_path):
     import time
 
@@ -163,6 +166,7 @@ def test_bad_addresses_and_a_missing_ray_are_clear_errors(tmp_path, capsys, monk
         assert none is None
 
 
+@pytest.mark.slow
 def test_reproduce_on_ray_writes_the_stage_folders_of_a_local_run(cluster, tmp_path):
     """A whole stage (court-I-trace) as one Ray task, a reach stage with its chunks on Ray."""
     only = ["reproduce", "--scale", "smoke", "--only", "court-I-trace", "flat-anisotropic"]

@@ -91,6 +91,7 @@ def _no_leftovers(folder: Path, allowed: tuple[str, ...] = ()) -> None:
     assert not tmp, tmp
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(COMMANDS))
 def test_kill_then_rerun_equals_the_uninterrupted_run(tmp_path, references, name):
     ref, wall = references[name]
@@ -121,6 +122,7 @@ def _numbers(d):
     return {k: v for k, v in d.items() if not any(s in k for s in skip)}
 
 
+@pytest.mark.slow
 def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone(tmp_path):
     pytest.importorskip("stable_baselines3")
     every, total = 16, 96

@@ -178,6 +178,7 @@ def test_every_command_and_option_is_covered():
     assert len(OPTIONS) > 150
 
 
+@pytest.mark.slow
 @FUZZ
 @given(pick=st.sampled_from(OPTIONS), values=st.lists(VALUES, min_size=1, max_size=3))
 def test_random_option_values_are_refused_cleanly_or_run(workdir, pick, values):
@@ -303,6 +304,7 @@ def _calibration_variants():
     return st.one_of(st.text(max_size=50), st.lists(st.tuples(paths, leaf), min_size=1, max_size=4).map(mutate))
 
 
+@pytest.mark.slow
 @fuzz(100)
 @given(text=_calibration_variants())
 def test_random_calibration_files_are_refused_cleanly_or_used(workdir, text):
@@ -322,6 +324,7 @@ def train_run(workdir):
     return workdir / "train-base"
 
 
+@pytest.mark.slow
 @fuzz(25)
 @given(victim=st.sampled_from(["policy.safetensors", "optimizer.pt", "rng.json", "vecnormalize.npz", "state.json",
                                "checkpoint.json", "latest"]),

@@ -46,6 +46,7 @@ def run(*argv: str) -> None:
     assert main(list(argv)) == 0, argv
 
 
+@pytest.mark.slow
 def test_commands_given_absolute_paths_store_them_relative_to_their_folders(tmp_path, monkeypatch):
     a = tmp_path.resolve()
     monkeypatch.chdir("/")  # every path given is absolute; none relative to the current folder could help

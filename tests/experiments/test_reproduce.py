@@ -28,6 +28,7 @@ def test_paper_numbers_are_the_papers():
     assert p["complex-within-1L"]["value"] == 55.7 and p["H_s"]["value"] == 0.375 and p["H_r"]["value"] == 0.4375
 
 
+@pytest.mark.slow
 def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_stages(tmp_path):
     out = tmp_path / "repro"
     cmd = [sys.executable, "-m", "snakenav", "reproduce", "--scale", "smoke", "--out", str(out)]

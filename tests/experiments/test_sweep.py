@@ -37,6 +37,7 @@ def _col(table, friction, key):
     return np.array([float(r[key]) for r in table[friction]])
 
 
+@pytest.mark.slow
 def test_run_folder_outputs(sweep):
     out, rows, table = sweep
     assert {"friction", "phase", "H1_mean", "H1_std", "H2_mean", "H2_std", "turn_rate", "speed",
@@ -84,6 +85,7 @@ def quiet_sweep(tmp_path_factory):
 # H1 follows a change of ground within seconds) separates the means (test above), holds the bands on
 # the default 21-phase sweep by 0.007 N but not on these 9 phases (0.217 vs 0.232 N), and the ground
 # recognition that the switch needs is checked in closed loop (`snakenav sensing-check`).
+@pytest.mark.slow
 def test_claim_H1_bands_separate(quiet_sweep):
     """Paper claim 1 (strict): anisotropic band (mean - std) above isotropic band (mean + std).
 

@@ -65,6 +65,7 @@ def test_elements_leaving_the_terrain_are_flagged_not_crashed():
     assert np.all(np.isfinite(state.x))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not MARS.exists(), reason=f"real Mars terrain not found at {MARS}")
 def test_on_the_raw_mars_scan_every_failure_is_flagged_per_snake():
     """MER Spirit Navcam mesh (Y-up, metres): reoriented to Z-up, a 4 m x 4 m patch cropped and
@@ -89,6 +90,7 @@ def test_on_the_raw_mars_scan_every_failure_is_flagged_per_snake():
     assert np.all(st.fail_time[~o.finite] > 0.05), (st.fail_time, o.fail_reason)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not MARS.exists(), reason=f"real Mars terrain not found at {MARS}")
 def test_on_the_top_surface_of_the_mars_scan_snakes_run_20_s_unflagged():
     """The same scan through ``--surface top`` (its upper layer resampled at 1 cm, the holes

@@ -557,6 +557,7 @@ def assert_identical(a, b):
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed,skin", [(0, 2e-4), (1, 5e-4), (2, 2e-3), (3, 0.0)])
 def test_cached_query_is_identical_to_the_grid_along_paths(seed, skin):
     """An element's path through the candidate cache gives bit for bit the grid query's (and

@@ -117,6 +117,7 @@ def test_snakes_start_clear_of_rough_ground(heading):
     assert query_points(ground.mesh, np.ascontiguousarray(mid), R)["gap"].min() < -0.15 * R
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("tail_x", [-0.3, -0.45])
 def test_a_start_across_a_step_higher_than_an_element_is_laid_over_it(tail_x):
     """A 5 cm rock edge (5.6 R, three elements high) across the body: the start layout climbs it

@@ -45,6 +45,7 @@ def test_same_seed_same_episode_and_other_seed_other_target():
     assert not np.array_equal(runs[0][0], runs[2][0])
 
 
+@pytest.mark.slow
 def test_vecenv_matches_single_envs_step_for_step():
     """Env i of a VecEnv seeded s plays the episodes of a single env reset with s + i, through
     terminations/truncations and automatic resets (lanes=1: the same instruction path, so

@@ -44,6 +44,7 @@ def smoke_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_ppo_smoke_run_writes_a_complete_run_folder(smoke_run):
     assert (smoke_run / "policy.zip").is_file() and (smoke_run / "config.json").is_file()
     steps = sorted(p.name for p in (smoke_run / "checkpoints").glob("step-*"))
@@ -65,6 +66,7 @@ def test_existing_run_folder_is_not_overwritten(smoke_run):
         run_train(TrainConfig(total_steps=8, out=str(smoke_run), **SMALL))
 
 
+@pytest.mark.slow
 def test_kill_and_resume_continues_step_counter_and_model(tmp_path):
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "snakenav.cli", "train", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16",
@@ -184,6 +186,7 @@ class _SensingSteer(SteerController):
         return a
 
 
+@pytest.mark.slow
 def test_reach_chunks_and_early_exits_agree_with_one_batch(tmp_path):
     """Chunking the targets and dropping finished snakes from the batch do not change results,
     bit for bit, even for a controller that reads the sensors: each target's sensor noise is

@@ -271,6 +271,7 @@ def test_thresholds_rule_on_known_distributions():
     assert th2["H_s"] == th2["H_s_max_min"]  # nothing above it reaches the floor
 
 
+@pytest.mark.slow
 def test_calibrate_and_sensing_check_tiny(tmp_path, capsys):
     cal_dir = tmp_path / "cal"
     assert main(["calibrate", "--seeds", "1", "--targets", "2", "--periods", "6", "--warmup", "2",

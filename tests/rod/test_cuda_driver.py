@@ -116,6 +116,7 @@ def _nvvm_available():
     return True
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not _nvvm_available(), reason="numba-cuda with its CUDA toolkit wheels (pip install -e '.[cuda]')")
 def test_the_driver_compiles_for_a_real_gpu(tmp_path):
     """PTX for sm_90 of the whole driver, on plane and mesh grounds, in a fresh process without
@@ -205,6 +206,7 @@ def _navigate(backend, spec, steps=2, seed=0):
     return core, np.array(obs), np.array(rewards), host_mirror_moved
 
 
+@pytest.mark.slow
 def test_navigation_on_the_cuda_backend_keeps_the_batch_on_the_device():
     """The training and reachability path (NavigationCore, under SnakeVecEnv and reach) on the CUDA
     backend: the state stays on the device between steps (the host mirror does not move until it

@@ -59,6 +59,7 @@ def clean_run():
     return spec, hhat, state, target
 
 
+@pytest.mark.slow
 def test_tracks_clean_signal(clean_run):
     """Noise-free dZ = y dt, default FPFSpec (filter step 0.01 s since the sensing fix), 2 groups x 8
     snakes. After 20 T the RMS error over the last period is below 0.10 N for every lane and
@@ -174,6 +175,7 @@ def test_batch_matches_run_fpf_and_snake_is_independent_of_batch():
     assert np.array_equal(lone_end.theta[..., 0], ran.theta[..., 0])
 
 
+@pytest.mark.slow
 def test_batch_noise_stream_layout():
     """One fpf_update_batch step equals fpf_update_lane with dZ = y dt + sigma_w sqrt(dt) xi,
     xi = gaussian(sensor_key(seed, b), g, counter), for every lane (the documented layout, the

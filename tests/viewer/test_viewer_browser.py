@@ -80,6 +80,7 @@ def _busy(img: np.ndarray, background=(0xee / 255, 0xf1 / 255, 0xf5 / 255)) -> f
     return float((np.abs(img - np.asarray(background)).max(axis=2) > 0.03).mean())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["court", "mesh", "reach", "sweep"])
 def test_page_draws_the_run(runs, browser, name):
     scene = load_scene(runs / name)
