@@ -55,6 +55,7 @@ def _same_arrays(a: Path, b: Path) -> None:
         assert np.array_equal(x[k], y[k], equal_nan=x[k].dtype.kind == "f"), k
 
 
+@pytest.mark.slow
 def test_reach_on_ray_equals_the_local_run_and_resumes(cluster, local_run, tmp_path):
     out = tmp_path / "ray"
     assert main([*ARGS, "--ray", "--out", str(out)]) == 0  # --ray alone: local (here: the running instance)
@@ -99,6 +100,7 @@ class _DiesOnce:
         return self.inner.decide(sensed)
 
 
+@pytest.mark.slow
 def test_a_killed_worker_is_retried_and_the_result_is_unchanged(cluster, local_run, tmp_path):
     marker = tmp_path / "died"
     out = tmp_path / "killed"
@@ -132,6 +134,7 @@ def test_one_progress_bar_adds_up_every_task(cluster):
     assert bar.n == sum(10 + k for k in range(5)) and bar.total == 100.0 - 5 * 5
 
 
+@pytest.mark.slow
 def test_unreachable_cluster_is_one_line_and_writes_nothing(tmp_path):
     import time
 
@@ -163,6 +166,7 @@ def test_bad_addresses_and_a_missing_ray_are_clear_errors(tmp_path, capsys, monk
         assert none is None
 
 
+@pytest.mark.slow
 def test_reproduce_on_ray_writes_the_stage_folders_of_a_local_run(cluster, tmp_path):
     """A whole stage (court-I-trace) as one Ray task, a reach stage with its chunks on Ray."""
     only = ["reproduce", "--scale", "smoke", "--only", "court-I-trace", "flat-anisotropic"]
@@ -176,9 +180,13 @@ def test_reproduce_on_ray_writes_the_stage_folders_of_a_local_run(cluster, tmp_p
     assert (remote / "court-I-trace" / "trace.json").read_bytes() == (local / "court-I-trace" / "trace.json").read_bytes()
     with np.load(remote / "court-I-trace" / "trace.npz") as a, np.load(local / "court-I-trace" / "trace.npz") as b:
         assert sorted(a.files) == sorted(b.files) and all(np.array_equal(a[k], b[k]) for k in a.files)
-    config = json.loads((remote / "court-I-trace" / "config.json").read_text())
-    assert config["config"]["out"] == str(remote / "court-I-trace")  # not the worker's scratch folder
-    from snakenav.run_folders import run_is_complete
+    from snakenav.run_folders import read_config, run_is_complete
 
+    config = json.loads((remote / "court-I-trace" / "config.json").read_text())
+    local_config = json.loads((local / "court-I-trace" / "config.json").read_text())
+    # not the worker's scratch folder: the folder itself, recorded as a local run records it
+    assert config["config"]["out"] == local_config["config"]["out"] == "."
+    assert config["relative_paths"] == local_config["relative_paths"]
+    assert read_config(remote / "court-I-trace")["config"]["out"] == str(remote / "court-I-trace")
     assert run_is_complete(remote / "court-I-trace") and (remote / "report.md").is_file()
     assert main([*only, "--ray", "--out", str(remote)]) == 0  # finished stages are not redone

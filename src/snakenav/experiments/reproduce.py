@@ -45,12 +45,14 @@ from typing import Any, Callable
 
 from ..calibration import load_calibration
 from ..cluster import RaySpec, cluster_session
+from ..config import output_options
 from ..ground.mesh import save_obj
 from ..rl.policies import shipped_policies
 from ..run_folders import (
     CONFIG_NAME,
     LOCK_NAME,
     MARKER_NAME,
+    RELATIVE_PATHS,
     InputError,
     RunFolderExists,
     atomic_copy,
@@ -61,6 +63,7 @@ from ..run_folders import (
     git_commit,
     package_version,
     read_marker,
+    relative_record,
     run_is_complete,
 )
 from ..validation import opt
@@ -70,17 +73,19 @@ SCALES = ("quick", "full", "smoke")
 STATE = "reproduce.json"
 
 
+ReproduceOutput = output_options("ReproduceOutput", "folder of the stages and the report", out_default="reproduce",
+    progress="show each stage's own progress bar", progress_default=False)
+
+
 @dataclass(frozen=True)
-class ReproduceConfig:
+class ReproduceConfig(ReproduceOutput):
     """``snakenav reproduce``: the paper's experiments as resumable stages, and a report."""
 
-    out: str = field(default="reproduce", metadata=opt("folder of the stages and the report", metavar="DIR"))
     scale: str = field(default="quick", metadata=opt(
         "quick (about 15 min on 2 cores), full (the paper's protocol where it fits) or smoke (tests)",
         choices=SCALES))
     only: tuple[str, ...] = field(default=(), metadata=opt(
         "run only these stages (names as in the report); the report still lists every stage", metavar="STAGE"))
-    progress: bool = field(default=False, metadata=opt("show each stage's own progress bar"))
     publish: str | None = field(default=None, metadata=opt(
         "also copy the report (report.md, report.html, reproduce.json) and each stage's figures into this folder, "
         "without the stages' raw data (as docs/report/ is made)", metavar="DIR"))
@@ -346,8 +351,10 @@ def _write_stage_folder(folder: Path, files: dict[str, bytes]) -> None:
             continue  # last: the folder counts as complete only once every file is in place
         if rel == CONFIG_NAME:
             record = json.loads(data)
+            # the worker's scratch folder was recorded relative to itself; this folder is recorded as given
+            record[RELATIVE_PATHS] = [k for k in record.get(RELATIVE_PATHS, []) if k != ["config", "out"]]
             record.get("config", {})["out"] = str(folder)
-            data = (json.dumps(record, indent=2) + "\n").encode()
+            data = (json.dumps(relative_record(record, folder), indent=2) + "\n").encode()
         (folder / rel).parent.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(folder / rel, data)
     if MARKER_NAME in files:

@@ -58,14 +58,14 @@ from typing import Any
 import numpy as np
 
 from ..calibration import CalibrationError, load_calibration
-from ..config import RunOptions, SnakeSpec
+from ..config import RunOptions, SnakeSpec, output_options
 from ..control import SWITCH_INITIAL
 from ..extras import require
 from ..ground.courts import material_grid
+from ..rl.evaluation import sensed_of
 from ..rl.navigation import NavigationCore
 from ..rl.policies import load_controller, load_switch, policy_snake, policy_task, shipped_policy_path
 from ..rl.policy_format import read_policy
-from ..rl.reach import sensed_of
 from ..run_folders import (
     InputError,
     atomic_write_text,
@@ -75,6 +75,7 @@ from ..run_folders import (
     finish_run,
     out_path,
     package_version,
+    relative_to,
     write_config,
     write_npz,
 )
@@ -331,7 +332,7 @@ def calibrate_closed_loop(config: CalibrateConfig) -> Path:
         "source": "snakenav calibrate", "policies": _policy_digests(), "measure": asdict(spec),
         "target_seeds": f"{CALIBRATION_TARGETS} + k", "sweep_thresholds": _sweep_thresholds(base),
         "wall_time_s": wall, "snakenav_version": package_version(),
-        **({"h1_from": str(Path(config.h1).resolve())} if config.h1 is not None else {}), **th}
+        **({"h1_from": relative_to(Path(config.h1).resolve(), folder)} if config.h1 is not None else {}), **th}
     cal = replace(base, H_s=th["H_s"], H_r=th["H_r"], H_i=th["H_i"], thresholds=block)
     cal.save(folder / "calibration.json")
     atomic_write_text(folder / "thresholds.json", json.dumps(block, indent=2) + "\n")
@@ -348,8 +349,12 @@ def run_calibrate(config: CalibrateConfig) -> None:
 
 # ---- snakenav sensing-check --------------------------------------------------------------------
 
+SensingCheckOutput = output_options("SensingCheckOutput", "also write check.json and the H1 arrays here",
+    progress="show a progress bar")
+
+
 @dataclass(frozen=True)
-class SensingCheckConfig:
+class SensingCheckConfig(SensingCheckOutput):
     """Accuracy of the ground recognition while navigating, and the H1 step response on court I."""
 
     calibration: str | None = field(default=None, metadata=opt(
@@ -358,9 +363,6 @@ class SensingCheckConfig:
         "court I step response: snakes driven by the switch to targets outside the disc (0: skip)", metavar="N"))
     step_periods: int = field(default=60, metadata=opt("court I step response: periods per snake", metavar="P"))
     json: bool = field(default=False, metadata=opt("print one JSON object instead of a table"))
-    out: str | None = field(default=None, metadata=opt("also write check.json and the H1 arrays here",
-                                                       metavar="DIR"))
-    progress: bool = field(default=True, metadata=opt("show a progress bar"))
     measure: ClosedLoopSpec = field(default_factory=ClosedLoopSpec)
 
     def __post_init__(self) -> None:

@@ -41,10 +41,10 @@ from .checkpoint_files import (
     read_checkpoint_files,
     write_checkpoint_files,
 )
+from .evaluation import run_targets, target_grid
 from .learners import floor_entropy
 from .policies import PPOController
 from .policy_format import LoadedPolicy, PolicyFile, card_from_sb3, write_policy
-from .reach import run_targets, target_grid
 
 BEST = "best"
 EVAL_CSV = "eval.csv"
