@@ -37,6 +37,7 @@ with any ``--ray`` / ``--workers`` (those of the resuming command; none: locally
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -359,8 +360,8 @@ def _logger(folder: Path, start: int):
 def _provenance(folder: Path, config: TrainConfig):
     """The provenance a policy of this run records: the learner and its settings, the run's
     command line and commit, the library versions."""
-    try:
-        recorded = read_config(folder)
+    try:  # as written: its paths relative to the run folder (read_config would make them open from here)
+        recorded = json.loads((folder / CONFIG_NAME).read_text())
     except (OSError, ValueError):
         recorded = {}
     base = {"algorithm": config.algo, "settings": learners.settings(config), **library_versions(),
