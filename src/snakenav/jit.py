@@ -21,6 +21,8 @@ import os
 import types
 from pathlib import Path
 
+import numpy as np
+
 
 def _numba_threads_problem() -> str | None:
     """Why ``$NUMBA_NUM_THREADS`` is unusable (not a whole number >= 1), or None.
@@ -50,6 +52,8 @@ from numba.core import caching  # noqa: E402
 from numba.core.compiler import CompilerBase, DefaultPassBuilder  # noqa: E402
 from numba.core.compiler_machinery import FunctionPass, register_pass  # noqa: E402
 from numba.core.registry import CPUDispatcher  # noqa: E402
+
+PRECISIONS = ("float64", "float32")
 
 if _THREADS_PROBLEM is not None:
     import warnings
@@ -232,5 +236,68 @@ def cuda_kernel(fn):
     return cuda_module(require_device=False).jit(rebuild(fn, to_cuda))
 
 
+# ---- the single-precision engine: the same source with its float constants in float32 ----------
+
+# the modules whose compiled functions are precision-generic (their arithmetic follows the arrays'
+# dtype once their float constants are float32); every other compiled function a rebuilt one calls
+# (the sensing filter, the mesh search, the plane's friction map) runs as it is, in float64
+_FLOAT32_MODULES = frozenset({"snakenav.rod.kernels", "snakenav.rod.operators", "snakenav.rod.engine",
+                              "snakenav.rod.cuda_engine"})
+_keep_float64: set = set()
+_float32_memo: dict = {}
+
+
+def keep_float64(fn):
+    """Mark a compiled function of a precision-generic module to run in float64 in the
+    single-precision engine too (:func:`to_float32` leaves it as it is)."""
+    _keep_float64.add(python_source(fn))
+    return fn
+
+
+def _float32_code(code: types.CodeType) -> types.CodeType:
+    """``code`` with every float constant (also of nested code) an ``np.float32``: numba types a
+    Python float as float64 and would promote every float32 expression it meets."""
+    consts = tuple(np.float32(c) if type(c) is float else _float32_code(c) if isinstance(c, types.CodeType) else c
+                   for c in code.co_consts)
+    return code.replace(co_consts=consts)
+
+
+def to_float32(fn):
+    """The single-precision build of the compiled function ``fn``: its Python function with its
+    float constants and float globals in float32, the global name ``REAL`` (the drivers' working
+    dtype) bound to ``np.float32``, and every precision-generic compiled function it calls replaced
+    by its own single-precision build (recursively, memoised).  Compiled with ``fn``'s own options;
+    cached under its own name (``<qualname>_float32``), beside the float64 build.  Functions of
+    other modules, or marked :func:`keep_float64`, are returned as they are."""
+    key = python_source(fn)
+    if not isinstance(fn, CPUDispatcher) or key.__module__ not in _FLOAT32_MODULES or key in _keep_float64:
+        return fn
+    if key not in _float32_memo:
+        glb = dict(key.__globals__)
+        for name in key.__code__.co_names:
+            obj = glb.get(name)
+            if isinstance(obj, CPUDispatcher):
+                glb[name] = to_float32(obj)
+            elif type(obj) is float:
+                glb[name] = np.float32(obj)
+            elif name == "REAL":
+                glb[name] = np.float32
+        new = types.FunctionType(_float32_code(key.__code__), glb, key.__name__, key.__defaults__, key.__closure__)
+        new.__doc__ = key.__doc__
+        new.__qualname__ = key.__qualname__ + "_float32"
+        new.__module__ = key.__module__
+        options = {k: v for k, v in fn.targetoptions.items() if k != "nopython"}
+        cached = not isinstance(fn._cache, caching.NullCache)
+        _float32_memo[key] = njit(pipeline_class=fn._compiler.pipeline_class, cache=cached, **options)(new)
+    return _float32_memo[key]
+
+
+def check_precision(name) -> str:
+    """``name`` if it is an engine precision ("float64", "float32"), else a clear error."""
+    if name not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {name!r}")
+    return name
+
+
 __all__ = ["FASTMATH", "kernel", "to_cuda", "rebuild", "cuda_kernel", "cuda_module", "simulator_enabled",
-           "CudaUnavailableError", "python_source"]
+           "CudaUnavailableError", "python_source", "PRECISIONS", "check_precision", "keep_float64", "to_float32"]

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import os
 
-from ..jit import cuda_module
+from ..jit import PRECISIONS, check_precision, cuda_module
 
 BACKENDS = ("cpu", "cuda")
 _backend = [os.environ.get("SNAKENAV_BACKEND", "cpu") or "cpu"]
@@ -31,3 +31,23 @@ def set_backend(name: str) -> None:
 def get_backend() -> str:
     """The engine backend of this process (``set_backend``; default "cpu", or $SNAKENAV_BACKEND)."""
     return check_backend(_backend[0])
+
+
+# the engine's working precision of this process: "float64" (the default) or "float32"
+_precision = [os.environ.get("SNAKENAV_PRECISION", "float64") or "float64"]
+
+
+def set_precision(name: str) -> None:
+    """Choose the engine precision of this process ("float64" or "float32"): the models built
+    afterwards without a ``precision`` (:func:`snakenav.rod.model.build_model`) take it."""
+    check_precision(name)
+    _precision[0] = name
+    os.environ["SNAKENAV_PRECISION"] = name  # worker processes inherit it
+
+
+def get_precision() -> str:
+    """The engine precision of this process (``set_precision``; default "float64", or $SNAKENAV_PRECISION)."""
+    p = _precision[0]
+    if p not in PRECISIONS:
+        raise ValueError(f"SNAKENAV_PRECISION must be one of {', '.join(PRECISIONS)}, got {p!r}")
+    return p

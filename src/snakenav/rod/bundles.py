@@ -57,7 +57,13 @@ EngineModel = namedtuple("EngineModel", [
     "skin",        # mesh candidate-cache skin [m]
     "inv_total_mass",  # 1 / sum(mass) [1/kg]
     "i_mid0", "i_mid1",  # the sensed mid-body elements i_mid0 .. i_mid1 - 1
+    "single",      # bool: the single-precision engine (positions relative to a per-snake origin, frames re-orthonormalised)
 ])
+
+# the model bundle's fields that stay float64 in the single-precision engine: the time step (time
+# is kept in float64), the waves' frequency and ramp (their phase omega t), the mesh cache's skin
+# (the mesh search runs in float64) and the centre of mass's weight (summed in float64)
+FLOAT64_FIELDS = frozenset({"dt", "omega", "ramp", "skin", "inv_total_mass"})
 
 EngineState = namedtuple("EngineState", ["x", "v", "Q", "w", "time", "alive", "fail_time", "fail_code"])
 
@@ -86,14 +92,28 @@ def engine_outputs(K: int, Ks: int, n: int, B: int) -> EngineOutputs:
                          np.zeros(B, dtype=np.int64), np.zeros((Ks, 4, B)), np.zeros((2, B)))
 
 
-def engine_model(model) -> EngineModel:
-    """The :class:`EngineModel` of a :class:`snakenav.rod.model.RodModel`."""
+def single_precision(bundle: EngineModel) -> EngineModel:
+    """``bundle`` for the single-precision engine: its float arrays and float scalars in float32,
+    but for :data:`FLOAT64_FIELDS`."""
+    out = {}
+    for name, value in bundle._asdict().items():
+        if name in FLOAT64_FIELDS or isinstance(value, (bool, int, np.bool_)):
+            out[name] = value
+        elif isinstance(value, np.ndarray):
+            out[name] = np.ascontiguousarray(value, dtype=np.float32) if value.dtype.kind == "f" else value
+        else:
+            out[name] = np.float32(value)
+    return EngineModel(**out)._replace(single=True)
+
+
+def engine_model(model, precision: str = "float64") -> EngineModel:
+    """The :class:`EngineModel` of a :class:`snakenav.rod.model.RodModel` in ``precision``."""
     spec = model.spec
     n = model.n_elem
     k_l = 2.0 * math.pi / spec.lateral_wavelength * model.s_head
     k_v = 2.0 * math.pi / spec.vertical_wavelength * model.s_head
     lim = model.ground.penetration_limit
-    return EngineModel(
+    bundle = EngineModel(
         l0=model.rest_lengths, D0=model.rest_voronoi, mass=model.mass, J=model.inertia,
         S=model.shear_matrix, Bm=model.bend_matrix, rot_rate=model.rot_rate,
         rot_decay=np.exp(-model.rot_rate * spec.dt), node_force=model.node_force,
@@ -110,7 +130,8 @@ def engine_model(model) -> EngineModel:
         omega=2.0 * math.pi / spec.period, ramp=float(spec.ramp_time),
         deep_tol=float(spec.radius) if lim is None else min(float(lim), 1e300),
         skin=SKIN_PER_RADIUS * float(spec.radius), inv_total_mass=1.0 / float(model.mass.sum()),
-        i_mid0=int(round(0.4 * n)), i_mid1=int(round(0.6 * n)))
+        i_mid0=int(round(0.4 * n)), i_mid1=int(round(0.6 * n)), single=False)
+    return single_precision(bundle) if precision == "float32" else bundle
 
 
 def engine_state(state) -> EngineState:
@@ -119,4 +140,4 @@ def engine_state(state) -> EngineState:
 
 
 __all__ = ["EngineModel", "EngineGround", "EngineState", "EngineControl", "EngineSensing", "EngineOutputs",
-           "engine_model", "engine_outputs", "engine_state"]
+           "engine_model", "engine_outputs", "engine_state", "single_precision", "FLOAT64_FIELDS"]

@@ -69,6 +69,7 @@ THREADS_PER_BLOCK = 128
 CudaWorkspace = namedtuple("CudaWorkspace", [
     "e", "tan", "ff", "tq", "F", "cF", "qn", "qg", "qmu", "wave", "kap", "vrs", "cll", "cml",
     "snap_x", "snap_v", "snap_Q", "snap_w", "snap_t", "sacc", "cache_f", "cache_d",
+    "org",  # (3, B) each snake's origin, the positions' offset (float64; zero in the float64 driver)
 ])
 
 
@@ -153,15 +154,15 @@ def _advance_cuda(model, ground, state, control, sensing, out, ws, n_steps, samp
             node_forces(i, b, n, ff, model.mass, model.gravity, model.node_force, F)
         if uniform_plane:
             for i in range(n):
-                query_uniform_plane(i, b, x, ground.height, model.radius, ground.class_mu[base, 0],
+                query_uniform_plane(i, b, x, ws.org, ground.height, model.radius, ground.class_mu[base, 0],
                                     ground.class_mu[base, 1], ground.class_mu[base, 2], qn, qg, qmu)
         elif ground.kind == 1:
             for i in range(n):
-                off += query_mesh(i, b, i * B + b, x, mesh, ws.cache_f, ws.cache_d, model.skin, model.radius,
+                off += query_mesh(i, b, i * B + b, x, ws.org, mesh, ws.cache_f, ws.cache_d, model.skin, model.radius,
                                   qn, qg, qmu)
         else:
             for i in range(n):
-                query_plane_map(i, b, x, ground.height, ground.class_mu, base, ground.regions, model.radius,
+                query_plane_map(i, b, x, ws.org, ground.height, ground.class_mu, base, ground.regions, model.radius,
                                 qn, qg, qmu)
         for i in range(n):
             if element_contact(i, b, n, F, v, Q, w, tan, qn, qg, qmu, model.mass, model.radius, model.k_c,
@@ -208,7 +209,7 @@ def _advance_cuda(model, ground, state, control, sensing, out, ws, n_steps, samp
             else:
                 t = ws.snap_t[b]
                 restore_snapshot(b, n, x, v, Q, w, ws.snap_x, ws.snap_Q)
-            record_sample(b, b, sample, n, x, v, model.mass, model.inv_total_mass, cll, model.i_mid0,
+            record_sample(b, b, sample, n, x, ws.org, v, model.mass, model.inv_total_mass, cll, model.i_mid0,
                           model.i_mid1, out.com_samples, out.mid_samples)
             sample += 1
     state.time[b] = t
@@ -293,7 +294,7 @@ def workspace_arrays(n: int, B: int, mesh: bool, alloc) -> CudaWorkspace:
         qn=z(3, n, B), qg=z(n, B), qmu=z(3, n, B), wave=z(4, B), kap=z(3, n, B), vrs=z(n, B),
         cll=z(2, n, B), cml=z(2, n, B), snap_x=z(3, n + 1, B), snap_v=z(3, n + 1, B),
         snap_Q=z(9, n, B), snap_w=z(3, n, B), snap_t=z(B), sacc=z(2, B),
-        cache_f=z(n_cache, CACHE_F_WIDTH, dtype=np.int32), cache_d=z(n_cache, CACHE_D_WIDTH))
+        cache_f=z(n_cache, CACHE_F_WIDTH, dtype=np.int32), cache_d=z(n_cache, CACHE_D_WIDTH), org=z(3, B))
 
 
 class CudaEngine:
@@ -315,6 +316,7 @@ class CudaEngine:
         if self._ws_batch != B:
             self.ws = workspace_arrays(self.model.n_elem, B, self.model.ground.mesh is not None,
                                        lambda shape, dtype: self.cuda.device_array(shape, dtype=dtype))
+            self.zero(self.ws.org)  # the float64 driver's positions are absolute
             self._ws_batch = B
         return self.ws
 

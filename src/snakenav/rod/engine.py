@@ -48,7 +48,7 @@ from numba import njit
 from ..ground.contact import GROUND_MESH
 from ..ground.grid import MeshArrays
 from ..ground.grid_cache import CACHE_D_WIDTH, CACHE_F_WIDTH, cached_nearest_rebuild
-from ..jit import FASTMATH, sweep
+from ..jit import FASTMATH, sweep, to_float32
 from .kernels import fmax
 from .operators import (
     FAIL_NONE,
@@ -73,6 +73,7 @@ from .operators import (
     muscle_waves,
     node_contact,
     node_forces,
+    orthonormalise_frame,
     query_plane_map,
     query_uniform_plane,
     record_sample,
@@ -91,10 +92,15 @@ FAIL_NAMES = {FAIL_NONE: "", FAIL_NONFINITE: "non-finite state", FAIL_VELOCITY: 
 
 LANES = 32  # most snakes per block: the inner loops over them run in SIMD registers
 
+# the working dtype of the block's state and workspace; the single-precision driver
+# (advance_blocks_float32, jit.to_float32) is this module's source with REAL = np.float32
+REAL = np.float64
+
 
 @njit(cache=True, error_model="numpy")
 def _mesh_query_block(x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, face_data, face_class,
-                      class_mu, cell_bound, cell_top, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl):
+                      class_mu, cell_bound, cell_top, cache_f, cache_d, skin, xl, org, n, W, radius, qn, qg, qmu,
+                      offl):
     """``operators.query_mesh`` for every element of a block: one real call per step (not inlined: the
     grid search is scalar code and would only slow compiling).  The mesh arrives field by field
     (numba's parallel loops cannot capture a tuple of arrays) and is named again here.  Element
@@ -104,14 +110,14 @@ def _mesh_query_block(x0, y0, inv_cell, nx, ny, cutoff, cell_count, cell_faces, 
     for i in range(n):  # operators.query_mesh, with the rebuild's real call here (its docstring)
         for j in range(W):
             row = i * W + j
-            ok, st, f, qx, qy, qz, d, px, py, pz = mesh_query_hot(i, j, row, xl, mesh, cache_f, cache_d)
+            ok, st, f, qx, qy, qz, d, px, py, pz = mesh_query_hot(i, j, row, xl, org, mesh, cache_f, cache_d)
             if not ok:
                 st, f, qx, qy, qz, d = cached_nearest_rebuild(mesh, cache_f, cache_d, row, skin, px, py, pz)
             offl[j] += mesh_query_store(i, j, mesh, st, f, qx, qy, qz, d, px, py, pz, radius, qn, qg, qmu)
 
 
 @njit(cache=True, error_model="numpy")
-def _mesh_query(mesh, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl):
+def _mesh_query(mesh, cache_f, cache_d, skin, xl, org, n, W, radius, qn, qg, qmu, offl):
     """The mesh query of a block, or nothing where ``mesh`` is None (a plane: the CPU driver
     passes the plane grounds' bundle with ``mesh=None``).  numba prunes the branch on the
     argument's None type at compile time, so a plane run never compiles the mesh search (about
@@ -120,7 +126,7 @@ def _mesh_query(mesh, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, off
         return
     _mesh_query_block(mesh.x0, mesh.y0, mesh.inv_cell, mesh.nx, mesh.ny, mesh.cutoff, mesh.cell_count,
                       mesh.cell_faces, mesh.face_data, mesh.face_class, mesh.class_mu, mesh.cell_bound,
-                      mesh.cell_top, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl)
+                      mesh.cell_top, cache_f, cache_d, skin, xl, org, n, W, radius, qn, qg, qmu, offl)
 
 
 @njit(cache=True)
@@ -130,6 +136,32 @@ def _copy_lanes(dst, d0, src, s0, W):
         for i in range(src.shape[1]):
             for j in range(W):
                 dst[c, i, d0 + j] = src[c, i, s0 + j]
+
+
+@njit(cache=True)
+def _copy_in_relative(dst, src, s0, org, W):
+    """dst[c, i, j] = src[c, i, s0 + j] - org[c, j]: a block's positions in, relative to each
+    snake's origin (the single-precision driver)."""
+    for c in range(src.shape[0]):
+        for i in range(src.shape[1]):
+            for j in range(W):
+                dst[c, i, j] = src[c, i, s0 + j] - org[c, j]
+
+
+@njit(cache=True)
+def _copy_out_absolute(dst, d0, src, org, W):
+    """dst[c, i, d0 + j] = org[c, j] + src[c, i, j], in float64: a block's positions out."""
+    for c in range(src.shape[0]):
+        for i in range(src.shape[1]):
+            for j in range(W):
+                dst[c, i, d0 + j] = org[c, j] + np.float64(src[c, i, j])
+
+
+@sweep
+def _sweep_orthonormalise(Ql, n, W):
+    for i in range(n):
+        for j in range(W):
+            orthonormalise_frame(i, j, Ql)
 
 
 @sweep
@@ -192,17 +224,17 @@ def _sweep_node_forces(ff, mass, gravity, node_force, F, n, W):
 
 
 @sweep
-def _sweep_uniform_plane(xl, height, radius, mf0, mb0, mt0, qn, qg, qmu, n, W):
+def _sweep_uniform_plane(xl, org, height, radius, mf0, mb0, mt0, qn, qg, qmu, n, W):
     for i in range(n):
         for j in range(W):
-            query_uniform_plane(i, j, xl, height, radius, mf0, mb0, mt0, qn, qg, qmu)
+            query_uniform_plane(i, j, xl, org, height, radius, mf0, mb0, mt0, qn, qg, qmu)
 
 
 @sweep
-def _sweep_plane_map(xl, height, class_mu, base, regions, radius, qn, qg, qmu, n, W):
+def _sweep_plane_map(xl, org, height, class_mu, base, regions, radius, qn, qg, qmu, n, W):
     for i in range(n):
         for j in range(W):
-            query_plane_map(i, j, xl, height, class_mu, base, regions, radius, qn, qg, qmu)
+            query_plane_map(i, j, xl, org, height, class_mu, base, regions, radius, qn, qg, qmu)
 
 
 @sweep
@@ -238,7 +270,7 @@ def _sweep_sense(b0, ks, al, sacc, sense_every, hdt, sigma_w, eta, eta_tau, eta_
 
 
 @njit(fastmath=_fm, error_model="numpy", cache=True)
-def _sweep_check(b0, sample, n, xl, vl, Ql, wl, e, maxrot, deep, dt, al, fcl, ftl, tl, snap_t, snap_x, snap_v,
+def _sweep_check(b0, sample, n, xl, org, vl, Ql, wl, e, maxrot, deep, dt, al, fcl, ftl, tl, snap_t, snap_x, snap_v,
                  snap_Q, snap_w, mass, inv_total_mass, cll, i_mid0, i_mid1, com_samples, mid_samples, W):
     for j in range(W):
         if al[j] != 0:
@@ -255,7 +287,7 @@ def _sweep_check(b0, sample, n, xl, vl, Ql, wl, e, maxrot, deep, dt, al, fcl, ft
         else:
             tl[j] = snap_t[j]
             restore_snapshot(j, n, xl, vl, Ql, wl, snap_x, snap_Q)
-        record_sample(j, b0 + j, sample, n, xl, vl, mass, inv_total_mass, cll, i_mid0, i_mid1,
+        record_sample(j, b0 + j, sample, n, xl, org, vl, mass, inv_total_mass, cll, i_mid0, i_mid1,
                       com_samples, mid_samples)
 
 
@@ -306,6 +338,7 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
     inv_total_mass = model.inv_total_mass
     i_mid0 = model.i_mid0
     i_mid1 = model.i_mid1
+    single = model.single
     kind = ground.kind
     height = ground.height
     class_mu = ground.class_mu
@@ -350,6 +383,8 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
     n = l0.shape[0]
     B = x.shape[2]
     half = 0.5 * dt
+    hr = REAL(half)  # the kinematic steps in the working precision (time, the waves' phase: float64)
+    dtr = REAL(dt)
     hdt = sense_every * dt
     uniform_plane = kind == 0 and regions.shape[0] == 0
     for blk in range(blk_first, blk_last):
@@ -357,30 +392,30 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
         b0 = blk * lanes
         W = min(B, b0 + lanes) - b0
         # block-local workspace (see the module docstring)
-        e = np.empty((n, W))
-        tan = np.empty((3, n, W))
-        ff = np.empty((3, n, W))
-        tq = np.empty((3, n, W))
-        F = np.empty((3, n + 1, W))
-        cF = np.empty((3, n, W))
-        qn = np.empty((3, n, W))
-        qg = np.empty((n, W))
-        qmu = np.empty((3, n, W))
-        wave = np.empty((4, W))
-        maxrot = np.zeros(W)
+        e = np.empty((n, W), dtype=REAL)
+        tan = np.empty((3, n, W), dtype=REAL)
+        ff = np.empty((3, n, W), dtype=REAL)
+        tq = np.empty((3, n, W), dtype=REAL)
+        F = np.empty((3, n + 1, W), dtype=REAL)
+        cF = np.empty((3, n, W), dtype=REAL)
+        qn = np.empty((3, n, W), dtype=REAL)
+        qg = np.empty((n, W), dtype=REAL)
+        qmu = np.empty((3, n, W), dtype=REAL)
+        wave = np.empty((4, W), dtype=REAL)
+        maxrot = np.zeros(W, dtype=REAL)
         deep = np.zeros(W, dtype=np.int64)  # an element penetrated deeper than deep_tol since the last check
         sacc = np.zeros((2, W))
-        kap = np.empty((3, n, W))
-        vrs = np.empty((n, W))
-        snap_x = np.empty((3, n + 1, W))
-        snap_v = np.empty((3, n + 1, W))
-        snap_Q = np.empty((9, n, W))
-        snap_w = np.empty((3, n, W))
+        kap = np.empty((3, n, W), dtype=REAL)
+        vrs = np.empty((n, W), dtype=REAL)
+        snap_x = np.empty((3, n + 1, W), dtype=REAL)
+        snap_v = np.empty((3, n + 1, W), dtype=REAL)
+        snap_Q = np.empty((9, n, W), dtype=REAL)
+        snap_w = np.empty((3, n, W), dtype=REAL)
         snap_t = np.empty(W)
-        xl = np.empty((3, n + 1, W))
-        vl = np.empty((3, n + 1, W))
-        Ql = np.empty((9, n, W))
-        wl = np.empty((3, n, W))
+        xl = np.empty((3, n + 1, W), dtype=REAL)
+        vl = np.empty((3, n + 1, W), dtype=REAL)
+        Ql = np.empty((9, n, W), dtype=REAL)
+        wl = np.empty((3, n, W), dtype=REAL)
         tl = np.empty(W)
         al = np.empty(W, dtype=np.int64)
         fcl = np.empty(W, dtype=np.int64)
@@ -390,10 +425,13 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
         lp = np.empty(W)
         va_ = np.empty(W)
         vp = np.empty(W)
-        hrl = np.empty(W)
-        gnl = np.empty(W)
-        cll = np.zeros((2, n, W))
-        cml = np.zeros((2, n, W))
+        hrl = np.empty(W, dtype=REAL)
+        gnl = np.empty(W, dtype=REAL)
+        cll = np.zeros((2, n, W), dtype=REAL)
+        cml = np.zeros((2, n, W))  # float64 in both precisions: a sum over the interval's steps
+        # each snake's origin: its tail node at the start of the interval in the single-precision
+        # driver (positions are kept relative to it, docs/engine.md), zero in float64
+        org = np.zeros((3, W))
         # mesh contact: per-element candidate caches (rows i * W + j), empty at the start
         n_cache = n * W if kind == 1 else 1
         cache_f = np.zeros((n_cache, CACHE_F_WIDTH), dtype=np.int32)
@@ -412,7 +450,13 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
             vp[j] = vert_phase[b]
             hrl[j] = head_raise[b]
             gnl[j] = lift_gain[b]
-        _copy_lanes(xl, 0, x, b0, W)
+        if single:
+            for c in range(3):
+                for j in range(W):
+                    org[c, j] = x[c, 0, b0 + j]
+            _copy_in_relative(xl, x, b0, org, W)
+        else:
+            _copy_lanes(xl, 0, x, b0, W)
         _copy_lanes(vl, 0, v, b0, W)
         _copy_lanes(wl, 0, w, b0, W)
         _copy_lanes(Ql, 0, Q, b0, W)
@@ -427,7 +471,7 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
         for step in range(n_steps):
             # 1. kinematic half step (fused with the previous step's second half)
             if step % sample_every == 0:
-                _drift(xl, vl, Ql, wl, half, n, W)
+                _drift(xl, vl, Ql, wl, hr, n, W)
             _sweep_waves(wave, tl, half, ramp, omega, la, lp, va_, vp, W)
             # 2. internal forces and the element couples
             _sweep_internal(xl, vl, Ql, wl, l0, S, J, e, tan, ff, tq, n, W)
@@ -438,12 +482,12 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
             # 4. nodal forces, the ground under each element, contact and friction
             _sweep_node_forces(ff, mass, gravity, node_force, F, n, W)
             if uniform_plane:
-                _sweep_uniform_plane(xl, height, radius, class_mu[base, 0], class_mu[base, 1], class_mu[base, 2],
+                _sweep_uniform_plane(xl, org, height, radius, class_mu[base, 0], class_mu[base, 1], class_mu[base, 2],
                                      qn, qg, qmu, n, W)
             elif kind == 1:
-                _mesh_query(mesh, cache_f, cache_d, skin, xl, n, W, radius, qn, qg, qmu, offl)
+                _mesh_query(mesh, cache_f, cache_d, skin, xl, org, n, W, radius, qn, qg, qmu, offl)
             else:
-                _sweep_plane_map(xl, height, class_mu, base, regions, radius, qn, qg, qmu, n, W)
+                _sweep_plane_map(xl, org, height, class_mu, base, regions, radius, qn, qg, qmu, n, W)
             _sweep_contact(F, vl, Ql, wl, tan, qn, qg, qmu, mass, radius, k_c, nu_c, surf_tol, slip_tol, law,
                            deep_tol, cF, tq, cll, cml, deep, n, W)
             if fpf_on:
@@ -453,7 +497,7 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
                         sacc[0, j] += cll[0, i, j]
                         sacc[1, j] += cll[1, i, j]
             # 5./6. dynamic step and dissipation
-            _sweep_kick(cF, F, vl, wl, tq, mass, J, e, dt, damp_v, rot_rate, rot_decay, n, W)
+            _sweep_kick(cF, F, vl, wl, tq, mass, J, e, dtr, damp_v, rot_rate, rot_decay, n, W)
             if clamp_tail:
                 # tail clamped (node 0 fixed, element 0 keeps its frame), as PyElastica's OneEndFixedBC
                 for c in range(3):
@@ -462,9 +506,9 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
                         wl[c, 0, j] = 0.0
             # 7. kinematic half step; a full step when the next step's half follows at once
             if (step + 1) % sample_every == 0:
-                _drift(xl, vl, Ql, wl, half, n, W)
+                _drift(xl, vl, Ql, wl, hr, n, W)
             else:
-                _drift(xl, vl, Ql, wl, dt, n, W)
+                _drift(xl, vl, Ql, wl, dtr, n, W)
             for j in range(W):
                 tl[j] += dt
             # 8. sensing: the FPF on the mean mid-body contact forces of the interval
@@ -474,9 +518,11 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
                              fpf_omega, fpf_r, fpf_hhat, fpf_seed, fpf_count, H_acc, sense_samples, W)
             # 9. blow-up check, snapshots and samples
             if (step + 1) % sample_every == 0:
+                if single:
+                    _sweep_orthonormalise(Ql, n, W)
                 # the sample's index from the loop variable (a counter starting at the literal 0
                 # made numba compile _sweep_check a second time, for that literal)
-                _sweep_check(b0, (step + 1) // sample_every - 1, n, xl, vl, Ql, wl, e, maxrot, deep, dt, al, fcl,
+                _sweep_check(b0, (step + 1) // sample_every - 1, n, xl, org, vl, Ql, wl, e, maxrot, deep, dtr, al, fcl,
                              ftl, tl, snap_t, snap_x, snap_v, snap_Q, snap_w, mass, inv_total_mass, cll, i_mid0,
                              i_mid1, com_samples, mid_samples, W)
         inv_steps = 1.0 / max(n_steps, 1)
@@ -487,7 +533,10 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
             fail_code[b] = fcl[j]
             fail_time[b] = ftl[j]
             off_ground[b] = offl[j]
-        _copy_lanes(x, b0, xl, 0, W)
+        if single:
+            _copy_out_absolute(x, b0, xl, org, W)
+        else:
+            _copy_lanes(x, b0, xl, 0, W)
         _copy_lanes(v, b0, vl, 0, W)
         _copy_lanes(w, b0, wl, 0, W)
         _copy_lanes(Q, b0, Ql, 0, W)
@@ -526,20 +575,28 @@ def advance_cpu(model, ground, state, control, sensing, out, n_steps, sample_eve
     """
     B = state.x.shape[2]
     lanes = int(lanes)
+    kernel = advance_blocks_float32 if model.single else advance_blocks
     n_blocks = (B + lanes - 1) // lanes
     if ground.kind != GROUND_MESH:
         ground = ground._replace(mesh=None)  # its own compiled specialization, without the mesh search
     threads = min(numba.get_num_threads(), n_blocks)
     args = (model, ground, state, control, sensing, out, int(n_steps), int(sample_every), lanes)
     if threads <= 1:
-        advance_blocks(*args, 0, n_blocks)
+        kernel(*args, 0, n_blocks)
         return
-    futures = [_pool(threads).submit(advance_blocks, *args, blk, blk + 1) for blk in range(n_blocks)]
+    futures = [_pool(threads).submit(kernel, *args, blk, blk + 1) for blk in range(n_blocks)]
     for f in futures:
         f.result()  # re-raises an error of any block
 
 
 advance_kernel = advance_blocks  # the compiled function (its dispatcher: signatures, cache statistics)
+# the single-precision driver: the same source, its float constants and REAL in float32 (jit.to_float32)
+advance_blocks_float32 = to_float32(advance_blocks)
 
-__all__ = ["advance_cpu", "advance_blocks", "advance_kernel", "LANES", "FAIL_NAMES", "FAIL_NONE", "FAIL_NONFINITE", "FAIL_VELOCITY",
+
+def driver_for(precision: str):
+    """The compiled CPU driver of ``precision`` ("float64" or "float32")."""
+    return advance_blocks_float32 if precision == "float32" else advance_blocks
+
+__all__ = ["advance_cpu", "advance_blocks", "advance_blocks_float32", "driver_for", "advance_kernel", "LANES", "FAIL_NAMES", "FAIL_NONE", "FAIL_NONFINITE", "FAIL_VELOCITY",
            "FAIL_STRETCH", "FAIL_ROTATION", "FAIL_PENETRATION", "MAX_SPEED", "MAX_DIST"]

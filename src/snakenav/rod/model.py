@@ -17,7 +17,9 @@ import numpy as np
 from ..config import HeadRaiseSpec, LiftAmplificationSpec, SnakeSpec
 from ..extras import require
 from ..ground.contact import GROUND_MESH, GROUND_PLANE, EngineGround, Ground  # noqa: F401 -- re-exported
+from ..jit import check_precision
 from ..sensing import FPFSpec
+from .backends import get_precision
 from .bundles import (
     EngineModel,
     engine_model,
@@ -69,6 +71,7 @@ class RodModel:
     lift_cap: np.ndarray | None = None    # (n-1,) most vertical envelope the gain reaches [N m]
     raise_vertical: np.ndarray | None = None  # (n-1,) 1 - the vertical wave's factor at full head raising
     bundle: EngineModel | None = None  # the engine's model bundle (set by build_model)
+    precision: str = "float64"  # the engine's working precision, "float64" or "float32" (docs/engine.md)
 
     @property
     def n_elem(self) -> int:
@@ -78,15 +81,18 @@ class RodModel:
 def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
                 node_force=None, clamp_tail: bool = False, sensing: FPFSpec | None = None,
                 head_raise: HeadRaiseSpec | None = None,
-                lift_amplification: LiftAmplificationSpec | None = None) -> RodModel:
+                lift_amplification: LiftAmplificationSpec | None = None,
+                precision: str | None = None) -> RodModel:
     """Model arrays for ``spec`` on ``ground``.
 
     ``node_force`` (3, n+1) [N] adds a constant external force per node and ``clamp_tail``
     holds the tail node and the first element's frame fixed (for validation loads such as
     the cantilever).  ``sensing`` runs two coupled-oscillator FPF groups per snake inside the
     loop on the net lateral and vertical contact force of the central 20 % of the body; its
-    ``update_dt`` must be a whole number of time steps.
+    ``update_dt`` must be a whole number of time steps.  ``precision``: the engine's working
+    precision, "float64" or "float32" (None: the process's, :func:`snakenav.rod.backends.get_precision`).
     """
+    precision = get_precision() if precision is None else check_precision(precision)
     spec = spec or SnakeSpec()
     if sensing is not None:
         k = sensing.update_dt / spec.dt
@@ -138,4 +144,4 @@ def build_model(spec: SnakeSpec | None = None, ground: Ground | None = None,
     model = RodModel(spec, ground, l0, D0, mass, J, S, Bm, rot_rate, s_head, beta_l, beta_v,
                      ground.arrays(), nf, bool(clamp_tail), sensing, hr, raise_torque, raise_lateral,
                      la, lift_extra, lift_cap, raise_vertical)
-    return replace(model, bundle=engine_model(model))
+    return replace(model, bundle=engine_model(model, precision), precision=precision)

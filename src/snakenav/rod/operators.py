@@ -24,7 +24,7 @@ from numba import njit
 from ..ground.grid_cache import cached_nearest_hot, cached_nearest_rebuild
 from ..ground.grid_query import contact_from_nearest
 from ..ground.plane import plane_query
-from ..jit import kernel
+from ..jit import keep_float64, kernel
 from ..sensing import fpf_update_lane, gaussian, learning_rate_at
 from .kernels import (
     contact_force,
@@ -71,11 +71,47 @@ def drift_element(i, j, Q, w, h):
         Q[6, i, j], Q[7, i, j], Q[8, i, j], h * w[0, i, j], h * w[1, i, j], h * w[2, i, j])
 
 
+@kernel
+def orthonormalise_frame(i, j, Q):
+    """Element i: Q <- 1.5 Q - 0.5 Q Q^T Q, one Newton step towards the nearest rotation (the
+    polar factor; the error e = Q Q^T - I becomes O(e^2)).  The single-precision engine applies it
+    at every sample: the rotations' rounding (~6e-8 per step in float32) would otherwise let the
+    frames drift from orthonormal over 10^6 steps."""
+    a0 = Q[0, i, j]; a1 = Q[1, i, j]; a2 = Q[2, i, j]  # noqa: E702
+    b0 = Q[3, i, j]; b1 = Q[4, i, j]; b2 = Q[5, i, j]  # noqa: E702
+    c0 = Q[6, i, j]; c1 = Q[7, i, j]; c2 = Q[8, i, j]  # noqa: E702
+    # the symmetric Gram matrix G = Q Q^T (rows' dot products)
+    gaa = a0 * a0 + a1 * a1 + a2 * a2
+    gbb = b0 * b0 + b1 * b1 + b2 * b2
+    gcc = c0 * c0 + c1 * c1 + c2 * c2
+    gab = a0 * b0 + a1 * b1 + a2 * b2
+    gac = a0 * c0 + a1 * c1 + a2 * c2
+    gbc = b0 * c0 + b1 * c1 + b2 * c2
+    # Q <- (1.5 I - 0.5 G) Q
+    haa = 1.5 - 0.5 * gaa
+    hbb = 1.5 - 0.5 * gbb
+    hcc = 1.5 - 0.5 * gcc
+    hab = -0.5 * gab
+    hac = -0.5 * gac
+    hbc = -0.5 * gbc
+    Q[0, i, j] = haa * a0 + hab * b0 + hac * c0
+    Q[1, i, j] = haa * a1 + hab * b1 + hac * c1
+    Q[2, i, j] = haa * a2 + hab * b2 + hac * c2
+    Q[3, i, j] = hab * a0 + hbb * b0 + hbc * c0
+    Q[4, i, j] = hab * a1 + hbb * b1 + hbc * c1
+    Q[5, i, j] = hab * a2 + hbb * b2 + hbc * c2
+    Q[6, i, j] = hac * a0 + hbc * b0 + hcc * c0
+    Q[7, i, j] = hac * a1 + hbc * b1 + hcc * c1
+    Q[8, i, j] = hac * a2 + hbc * b2 + hcc * c2
+
+
 # ---- muscles ------------------------------------------------------------------------------
 
+@keep_float64
 @kernel
 def muscle_waves(t, ramp, omega, lat_amp, lat_phase, vert_amp, vert_phase):
-    """sin and cos of the two travelling waves' temporal phases at time t, times their amplitudes.
+    """sin and cos of the two travelling waves' temporal phases at time t, times their amplitudes
+    (float64 in the single-precision engine too: omega t reaches 1e4 rad in an hour).
 
     Lateral and vertical phase omega t - 2 pi Phi, amplitude A, both ramped up linearly over
     ``ramp`` seconds after a reset.  Returns (A_l sin, A_l cos, A_v sin, A_v cos).
@@ -265,35 +301,38 @@ def store_query(qn, qg, qmu, i, j, nx, ny, nz, gap, mf, mb, mt, status):
 
 
 @kernel
-def query_uniform_plane(i, j, x, height, radius, mf, mb, mt, qn, qg, qmu):
-    """Element i over the plane z = height of one material (the fast path: no lookup)."""
+def query_uniform_plane(i, j, x, org, height, radius, mf, mb, mt, qn, qg, qmu):
+    """Element i over the plane z = height of one material (the fast path: no lookup); x is
+    relative to the snake's origin org[:, j] (zero in the float64 engine)."""
     qn[0, i, j] = 0.0
     qn[1, i, j] = 0.0
     qn[2, i, j] = 1.0
-    qg[i, j] = 0.5 * (x[2, i, j] + x[2, i + 1, j]) - height - radius
+    qg[i, j] = 0.5 * (x[2, i, j] + x[2, i + 1, j]) - (height - org[2, j]) - radius
     qmu[0, i, j] = mf
     qmu[1, i, j] = mb
     qmu[2, i, j] = mt
 
 
 @kernel
-def query_plane_map(i, j, x, height, class_mu, base, regions, radius, qn, qg, qmu):
-    """Element i over the plane with a friction map (snakenav.ground.plane.plane_query)."""
-    px = 0.5 * (x[0, i, j] + x[0, i + 1, j])
-    py = 0.5 * (x[1, i, j] + x[1, i + 1, j])
-    pz = 0.5 * (x[2, i, j] + x[2, i + 1, j])
+def query_plane_map(i, j, x, org, height, class_mu, base, regions, radius, qn, qg, qmu):
+    """Element i over the plane with a friction map (snakenav.ground.plane.plane_query), at the
+    element's centre org[:, j] + p (float64: the map is queried in absolute coordinates)."""
+    px = org[0, j] + 0.5 * (x[0, i, j] + x[0, i + 1, j])
+    py = org[1, j] + 0.5 * (x[1, i, j] + x[1, i + 1, j])
+    pz = org[2, j] + 0.5 * (x[2, i, j] + x[2, i + 1, j])
     nx, ny, nz, gap, mf, mb, mt, status = plane_query(height, class_mu, base, regions, px, py, pz, radius)
     store_query(qn, qg, qmu, i, j, nx, ny, nz, gap, mf, mb, mt, status)
 
 
 @kernel
-def mesh_query_hot(i, j, row, x, mesh, cache_f, cache_d):
-    """First part of :func:`query_mesh`: element i's centre p and the answer of its candidate
-    cache (row ``row``), (ok, status, face, qx, qy, qz, d, px, py, pz); ok False: the list cannot
-    prove the answer, call ``cached_nearest_rebuild``."""
-    px = 0.5 * (x[0, i, j] + x[0, i + 1, j])
-    py = 0.5 * (x[1, i, j] + x[1, i + 1, j])
-    pz = 0.5 * (x[2, i, j] + x[2, i + 1, j])
+def mesh_query_hot(i, j, row, x, org, mesh, cache_f, cache_d):
+    """First part of :func:`query_mesh`: element i's centre p = org[:, j] + its centre relative to
+    the snake's origin (absolute, float64: the mesh search runs in float64 in both precisions) and
+    the answer of its candidate cache (row ``row``), (ok, status, face, qx, qy, qz, d, px, py, pz);
+    ok False: the list cannot prove the answer, call ``cached_nearest_rebuild``."""
+    px = org[0, j] + 0.5 * (x[0, i, j] + x[0, i + 1, j])
+    py = org[1, j] + 0.5 * (x[1, i, j] + x[1, i + 1, j])
+    pz = org[2, j] + 0.5 * (x[2, i, j] + x[2, i + 1, j])
     ok, st, f, qx, qy, qz, d = cached_nearest_hot(mesh.x0, mesh.y0, mesh.inv_cell, mesh.nx, mesh.ny,
                                                   mesh.cutoff, mesh.face_data, mesh.cell_top, cache_f, cache_d,
                                                   row, px, py, pz)
@@ -311,7 +350,7 @@ def mesh_query_store(i, j, mesh, st, f, qx, qy, qz, d, px, py, pz, radius, qn, q
 
 
 @kernel
-def query_mesh(i, j, row, x, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu):
+def query_mesh(i, j, row, x, org, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu):
     """Element i over a grid-indexed triangle mesh (snakenav.ground.grid), through the element's
     candidate cache in row ``row`` of cache_f / cache_d (the same answer as the plain grid
     query).  Returns 1 when the element is outside the mesh's indexed region, else 0.
@@ -320,7 +359,7 @@ def query_mesh(i, j, row, x, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu):
     :func:`mesh_query_store`.  The CPU driver calls the three itself: numba inlines a kernel at
     its own IR level, and inlined code holding a real call (the rebuild) made it count
     references of every array passed in, ~60 ns per element-step, a quarter of the query."""
-    ok, st, f, qx, qy, qz, d, px, py, pz = mesh_query_hot(i, j, row, x, mesh, cache_f, cache_d)
+    ok, st, f, qx, qy, qz, d, px, py, pz = mesh_query_hot(i, j, row, x, org, mesh, cache_f, cache_d)
     if not ok:
         st, f, qx, qy, qz, d = cached_nearest_rebuild(mesh, cache_f, cache_d, row, skin, px, py, pz)
     return mesh_query_store(i, j, mesh, st, f, qx, qy, qz, d, px, py, pz, radius, qn, qg, qmu)
@@ -407,6 +446,7 @@ def kick_element(c, i, j, w, tq, J, e, dt, rot_rate, rot_decay):
 
 # ---- sensing --------------------------------------------------------------------------------
 
+@keep_float64
 @kernel
 def sense_update(j, b, ks, alive, sacc, sense_every, hdt, sigma_w, eta, eta_tau, eta_min,
                  theta, omega, r, hhat, seed, count, H_acc, sense_samples):
@@ -443,7 +483,7 @@ def _fpf_lane(theta, omega, r, hhat, g, b, dZ, dt, sigma_w, eta):
     return fpf_update_lane(theta, omega, r, hhat, g, b, dZ, dt, sigma_w, eta)
 
 
-fpf_lane = njit(cache=True)(_fpf_lane)
+fpf_lane = keep_float64(njit(cache=True)(_fpf_lane))
 
 
 # ---- failure checks and samples --------------------------------------------------------------
@@ -503,18 +543,20 @@ def restore_snapshot(j, n, x, v, Q, w, snap_x, snap_Q):
             Q[c, i, j] = snap_Q[c, i, j]
 
 
+@keep_float64
 @kernel
-def record_sample(j, b, k, n, x, v, mass, inv_total_mass, cll, i_mid0, i_mid1, com_samples, mid_samples):
-    """Sample k of snake b: centre of mass, its velocity, and the net lateral and vertical
-    contact force on the central 20 % of the body (elements i_mid0 .. i_mid1 - 1)."""
+def record_sample(j, b, k, n, x, org, v, mass, inv_total_mass, cll, i_mid0, i_mid1, com_samples, mid_samples):
+    """Sample k of snake b: centre of mass (org[:, j] + that of x, relative to the snake's
+    origin), its velocity, and the net lateral and vertical contact force on the central 20 % of
+    the body (elements i_mid0 .. i_mid1 - 1); summed in float64 in both precisions."""
     cx = 0.0; cy = 0.0; cz = 0.0; ux = 0.0; uy = 0.0; uz = 0.0  # noqa: E702
     for i in range(n + 1):
         mi = mass[i]
         cx += mi * x[0, i, j]; cy += mi * x[1, i, j]; cz += mi * x[2, i, j]  # noqa: E702
         ux += mi * v[0, i, j]; uy += mi * v[1, i, j]; uz += mi * v[2, i, j]  # noqa: E702
-    com_samples[k, 0, b] = cx * inv_total_mass
-    com_samples[k, 1, b] = cy * inv_total_mass
-    com_samples[k, 2, b] = cz * inv_total_mass
+    com_samples[k, 0, b] = org[0, j] + cx * inv_total_mass
+    com_samples[k, 1, b] = org[1, j] + cy * inv_total_mass
+    com_samples[k, 2, b] = org[2, j] + cz * inv_total_mass
     com_samples[k, 3, b] = ux * inv_total_mass
     com_samples[k, 4, b] = uy * inv_total_mass
     com_samples[k, 5, b] = uz * inv_total_mass
