@@ -70,6 +70,7 @@ CudaWorkspace = namedtuple("CudaWorkspace", [
     "e", "tan", "ff", "tq", "F", "cF", "qn", "qg", "qmu", "wave", "kap", "vrs", "cll", "cml",
     "snap_x", "snap_v", "snap_Q", "snap_w", "snap_t", "sacc", "cache_f", "cache_d",
     "org",  # (3, B) each snake's origin, the positions' offset (float64; zero in the float64 driver)
+    "hz",   # (B,) the uniform plane's height above each snake's origin
 ])
 
 
@@ -111,6 +112,7 @@ def _advance_cuda(model, ground, state, control, sensing, out, ws, n_steps, samp
     cll = ws.cll
     cml = ws.cml
     # the interval starts from the state given: snapshot it, empty caches and sums
+    ws.hz[b] = ground.height - ws.org[2, b]
     for c in range(2):
         for i in range(n):
             cml[c, i, b] = 0.0
@@ -154,7 +156,7 @@ def _advance_cuda(model, ground, state, control, sensing, out, ws, n_steps, samp
             node_forces(i, b, n, ff, model.mass, model.gravity, model.node_force, F)
         if uniform_plane:
             for i in range(n):
-                query_uniform_plane(i, b, x, ws.org, ground.height, model.radius, ground.class_mu[base, 0],
+                query_uniform_plane(i, b, x, ws.hz, model.radius, ground.class_mu[base, 0],
                                     ground.class_mu[base, 1], ground.class_mu[base, 2], qn, qg, qmu)
         elif ground.kind == 1:
             for i in range(n):
@@ -294,7 +296,7 @@ def workspace_arrays(n: int, B: int, mesh: bool, alloc) -> CudaWorkspace:
         qn=z(3, n, B), qg=z(n, B), qmu=z(3, n, B), wave=z(4, B), kap=z(3, n, B), vrs=z(n, B),
         cll=z(2, n, B), cml=z(2, n, B), snap_x=z(3, n + 1, B), snap_v=z(3, n + 1, B),
         snap_Q=z(9, n, B), snap_w=z(3, n, B), snap_t=z(B), sacc=z(2, B),
-        cache_f=z(n_cache, CACHE_F_WIDTH, dtype=np.int32), cache_d=z(n_cache, CACHE_D_WIDTH), org=z(3, B))
+        cache_f=z(n_cache, CACHE_F_WIDTH, dtype=np.int32), cache_d=z(n_cache, CACHE_D_WIDTH), org=z(3, B), hz=z(B))
 
 
 class CudaEngine:

@@ -69,8 +69,10 @@ from .operators import (
     kick_node,
     mesh_query_hot,
     mesh_query_store,
-    muscle_torque,
+    bend_twist_store,
+    muscle_store,
     muscle_waves,
+    node_couples_to_element,
     node_contact,
     node_forces,
     orthonormalise_frame,
@@ -79,7 +81,6 @@ from .operators import (
     record_sample,
     restore_snapshot,
     sense_update,
-    voronoi_bend_twist,
     voronoi_curvature,
 )
 
@@ -194,14 +195,18 @@ def _sweep_internal(xl, vl, Ql, wl, l0, S, J, e, tan, ff, tq, n, W):
 
 
 @sweep
-def _sweep_bend(Ql, kap, vrs, e, l0, D0, Bm, tq, maxrot, n, W):
-    # separate loops: each stays small enough for LLVM to vectorise it across snakes
+def _sweep_bend(Ql, kap, vrs, e, l0, D0, Bm, tq, nc, maxrot, n, W):
+    # separate loops: each stays small enough for LLVM to vectorise it across snakes; each node's
+    # couples are stored, then added element by element (operators.node_couples_to_element)
     for i in range(n - 1):
         for j in range(W):
             voronoi_curvature(i, j, Ql, kap, vrs)
     for i in range(n - 1):
         for j in range(W):
-            voronoi_bend_twist(i, j, kap, e, l0, D0, Bm, tq)
+            bend_twist_store(i, j, kap, e, l0, D0, Bm, nc)
+    for i in range(n):
+        for j in range(W):
+            node_couples_to_element(i, j, n, nc, tq)
     for i in range(n - 1):
         for j in range(W):
             maxrot[j] = fmax(maxrot[j], vrs[i, j])
@@ -209,11 +214,14 @@ def _sweep_bend(Ql, kap, vrs, e, l0, D0, Bm, tq, maxrot, n, W):
 
 @sweep
 def _sweep_muscles(wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque, raise_lateral,
-                   raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq, n, W):
+                   raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq, nc, n, W):
     for i in range(n - 1):
         for j in range(W):
-            muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque,
-                          raise_lateral, raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq)
+            muscle_store(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque,
+                         raise_lateral, raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, nc)
+    for i in range(n):
+        for j in range(W):
+            node_couples_to_element(i, j, n, nc, tq)
 
 
 @sweep
@@ -224,10 +232,10 @@ def _sweep_node_forces(ff, mass, gravity, node_force, F, n, W):
 
 
 @sweep
-def _sweep_uniform_plane(xl, org, height, radius, mf0, mb0, mt0, qn, qg, qmu, n, W):
+def _sweep_uniform_plane(xl, hz, radius, mf0, mb0, mt0, qn, qg, qmu, n, W):
     for i in range(n):
         for j in range(W):
-            query_uniform_plane(i, j, xl, org, height, radius, mf0, mb0, mt0, qn, qg, qmu)
+            query_uniform_plane(i, j, xl, hz, radius, mf0, mb0, mt0, qn, qg, qmu)
 
 
 @sweep
@@ -406,6 +414,7 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
         deep = np.zeros(W, dtype=np.int64)  # an element penetrated deeper than deep_tol since the last check
         sacc = np.zeros((2, W))
         kap = np.empty((3, n, W), dtype=REAL)
+        nc = np.empty((6, n, W), dtype=REAL)  # each Voronoi node's couples on its two elements
         vrs = np.empty((n, W), dtype=REAL)
         snap_x = np.empty((3, n + 1, W), dtype=REAL)
         snap_v = np.empty((3, n + 1, W), dtype=REAL)
@@ -428,10 +437,11 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
         hrl = np.empty(W, dtype=REAL)
         gnl = np.empty(W, dtype=REAL)
         cll = np.zeros((2, n, W), dtype=REAL)
-        cml = np.zeros((2, n, W))  # float64 in both precisions: a sum over the interval's steps
+        cml = np.zeros((2, n, W), dtype=REAL)
         # each snake's origin: its tail node at the start of the interval in the single-precision
         # driver (positions are kept relative to it, docs/engine.md), zero in float64
         org = np.zeros((3, W))
+        hz = np.empty(W, dtype=REAL)  # the uniform plane's height above each snake's origin
         # mesh contact: per-element candidate caches (rows i * W + j), empty at the start
         n_cache = n * W if kind == 1 else 1
         cache_f = np.zeros((n_cache, CACHE_F_WIDTH), dtype=np.int32)
@@ -457,6 +467,8 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
             _copy_in_relative(xl, x, b0, org, W)
         else:
             _copy_lanes(xl, 0, x, b0, W)
+        for j in range(W):
+            hz[j] = height - org[2, j]
         _copy_lanes(vl, 0, v, b0, W)
         _copy_lanes(wl, 0, w, b0, W)
         _copy_lanes(Ql, 0, Q, b0, W)
@@ -476,13 +488,13 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
             # 2. internal forces and the element couples
             _sweep_internal(xl, vl, Ql, wl, l0, S, J, e, tan, ff, tq, n, W)
             # 3. curvature, bend/twist couples, muscle torques
-            _sweep_bend(Ql, kap, vrs, e, l0, D0, Bm, tq, maxrot, n, W)
+            _sweep_bend(Ql, kap, vrs, e, l0, D0, Bm, tq, nc, maxrot, n, W)
             _sweep_muscles(wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrl, raise_torque, raise_lateral,
-                           raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq, n, W)
+                           raise_vertical, raise_sin_pitch, gnl, lift_extra, lift_cap, tan, Ql, tq, nc, n, W)
             # 4. nodal forces, the ground under each element, contact and friction
             _sweep_node_forces(ff, mass, gravity, node_force, F, n, W)
             if uniform_plane:
-                _sweep_uniform_plane(xl, org, height, radius, class_mu[base, 0], class_mu[base, 1], class_mu[base, 2],
+                _sweep_uniform_plane(xl, hz, radius, class_mu[base, 0], class_mu[base, 1], class_mu[base, 2],
                                      qn, qg, qmu, n, W)
             elif kind == 1:
                 _mesh_query(mesh, cache_f, cache_d, skin, xl, org, n, W, radius, qn, qg, qmu, offl)

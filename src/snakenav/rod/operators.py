@@ -124,9 +124,11 @@ def muscle_waves(t, ramp, omega, lat_amp, lat_phase, vert_amp, vert_phase):
 
 
 @kernel
-def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise, raise_torque, raise_lateral,
-                  raise_vertical, raise_sin_pitch, gain, lift_extra, lift_cap, tan, Q, tq):
-    """Muscle couple at the node between elements i and i+1 (lab frame, then local).
+def muscle_couples(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise, raise_torque, raise_lateral,
+                   raise_vertical, raise_sin_pitch, gain, lift_extra, lift_cap, tan, Q):
+    """Muscle couple at the node between elements i and i+1 (lab frame, then local), as
+    (a0, a1, a2, b0, b1, b2): a in element i+1's frame (added to its couple), b in element i's
+    (subtracted from its couple); :func:`muscle_torque` adds them.
 
     m(s, t) = beta(s) sin(omega t - k s - 2 pi Phi) from sin(a - b) = sin a cos b - cos a sin b
     with the spatial part k s precomputed (sks, cks); lateral about +z, vertical about the
@@ -157,14 +159,55 @@ def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise
     a0, a1, a2 = matvec(Q[0, i + 1, j], Q[1, i + 1, j], Q[2, i + 1, j], Q[3, i + 1, j],
                         Q[4, i + 1, j], Q[5, i + 1, j], Q[6, i + 1, j], Q[7, i + 1, j],
                         Q[8, i + 1, j], mx, my, mz)
+    b0, b1, b2 = matvec(Q[0, i, j], Q[1, i, j], Q[2, i, j], Q[3, i, j], Q[4, i, j],
+                        Q[5, i, j], Q[6, i, j], Q[7, i, j], Q[8, i, j], mx, my, mz)
+    return a0, a1, a2, b0, b1, b2
+
+
+@kernel
+def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise, raise_torque, raise_lateral,
+                  raise_vertical, raise_sin_pitch, gain, lift_extra, lift_cap, tan, Q, tq):
+    """The muscle couple at node i (:func:`muscle_couples`): + to element i+1, - to element i."""
+    a0, a1, a2, b0, b1, b2 = muscle_couples(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise,
+                                            raise_torque, raise_lateral, raise_vertical, raise_sin_pitch, gain,
+                                            lift_extra, lift_cap, tan, Q)
     tq[0, i + 1, j] += a0
     tq[1, i + 1, j] += a1
     tq[2, i + 1, j] += a2
-    a0, a1, a2 = matvec(Q[0, i, j], Q[1, i, j], Q[2, i, j], Q[3, i, j], Q[4, i, j],
-                        Q[5, i, j], Q[6, i, j], Q[7, i, j], Q[8, i, j], mx, my, mz)
-    tq[0, i, j] -= a0
-    tq[1, i, j] -= a1
-    tq[2, i, j] -= a2
+    tq[0, i, j] -= b0
+    tq[1, i, j] -= b1
+    tq[2, i, j] -= b2
+
+
+@kernel
+def muscle_store(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise, raise_torque, raise_lateral,
+                 raise_vertical, raise_sin_pitch, gain, lift_extra, lift_cap, tan, Q, nc):
+    """The muscle couple at node i into nc[:, i] (rows 0-2: on element i, rows 3-5: on element
+    i+1) for :func:`node_couples_to_element`."""
+    a0, a1, a2, b0, b1, b2 = muscle_couples(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise,
+                                            raise_torque, raise_lateral, raise_vertical, raise_sin_pitch, gain,
+                                            lift_extra, lift_cap, tan, Q)
+    nc[0, i, j] = -b0
+    nc[1, i, j] = -b1
+    nc[2, i, j] = -b2
+    nc[3, i, j] = a0
+    nc[4, i, j] = a1
+    nc[5, i, j] = a2
+
+
+@kernel
+def node_couples_to_element(k, j, n, nc, tq):
+    """Element k: tq[:, k] += the couples of its two Voronoi nodes stored in nc (node k - 1's
+    rows 3-5, then node k's rows 0-2; the order in which adding them node by node does it).
+
+    The CPU driver's sweeps store each node's couples and add them element by element: a loop
+    over snakes that writes two rows (elements i and i+1) of one array ran as scalar code (the
+    vectoriser's run-time overlap checks failed), about 5x slower than one that writes one row."""
+    for c in range(3):
+        if k >= 1:
+            tq[c, k, j] += nc[3 + c, k - 1, j]
+        if k <= n - 2:
+            tq[c, k, j] += nc[c, k, j]
 
 
 # ---- 2./3. internal forces and torques ----------------------------------------------------
@@ -238,8 +281,9 @@ def voronoi_curvature(i, j, Q, kap, vrs):
 
 
 @kernel
-def voronoi_bend_twist(i, j, kap, e, l0, D0, Bm, tq):
-    """Bend/twist couple tau = B kappa at Voronoi node i (eq. 2.12, 3.7-3.8).
+def bend_twist_couples(i, j, kap, e, l0, D0, Bm):
+    """Bend/twist couple tau = B kappa at Voronoi node i (eq. 2.12, 3.7-3.8), as (p0, p1, p2,
+    m0, m1, m2): p on element i, m on element i+1.
 
     Delta(tau / eps^3) (+ to element i, - to element i+1) and the curvature transport
     A[(kappa x tau) D0 / eps^3] (half to each neighbour), eps the Voronoi dilatation.
@@ -255,12 +299,27 @@ def voronoi_bend_twist(i, j, kap, e, l0, D0, Bm, tq):
     inv_eps3 = 1.0 / (eps * eps * eps)
     x0, x1, x2 = cross(k0, k1, k2, c0, c1, c2)
     hq = 0.5 * D0[i] * inv_eps3
-    tq[0, i, j] += c0 * inv_eps3 + hq * x0
-    tq[1, i, j] += c1 * inv_eps3 + hq * x1
-    tq[2, i, j] += c2 * inv_eps3 + hq * x2
-    tq[0, i + 1, j] += -c0 * inv_eps3 + hq * x0
-    tq[1, i + 1, j] += -c1 * inv_eps3 + hq * x1
-    tq[2, i + 1, j] += -c2 * inv_eps3 + hq * x2
+    return (c0 * inv_eps3 + hq * x0, c1 * inv_eps3 + hq * x1, c2 * inv_eps3 + hq * x2,
+            -c0 * inv_eps3 + hq * x0, -c1 * inv_eps3 + hq * x1, -c2 * inv_eps3 + hq * x2)
+
+
+@kernel
+def voronoi_bend_twist(i, j, kap, e, l0, D0, Bm, tq):
+    """The bend/twist couple at Voronoi node i (:func:`bend_twist_couples`) added to elements i and i+1."""
+    p0, p1, p2, m0, m1, m2 = bend_twist_couples(i, j, kap, e, l0, D0, Bm)
+    tq[0, i, j] += p0
+    tq[1, i, j] += p1
+    tq[2, i, j] += p2
+    tq[0, i + 1, j] += m0
+    tq[1, i + 1, j] += m1
+    tq[2, i + 1, j] += m2
+
+
+@kernel
+def bend_twist_store(i, j, kap, e, l0, D0, Bm, nc):
+    """The bend/twist couple at Voronoi node i into nc[:, i] (:func:`node_couples_to_element`)."""
+    (nc[0, i, j], nc[1, i, j], nc[2, i, j], nc[3, i, j], nc[4, i, j], nc[5, i, j]) = bend_twist_couples(
+        i, j, kap, e, l0, D0, Bm)
 
 
 @kernel
@@ -301,13 +360,13 @@ def store_query(qn, qg, qmu, i, j, nx, ny, nz, gap, mf, mb, mt, status):
 
 
 @kernel
-def query_uniform_plane(i, j, x, org, height, radius, mf, mb, mt, qn, qg, qmu):
-    """Element i over the plane z = height of one material (the fast path: no lookup); x is
-    relative to the snake's origin org[:, j] (zero in the float64 engine)."""
+def query_uniform_plane(i, j, x, hz, radius, mf, mb, mt, qn, qg, qmu):
+    """Element i over the plane of one material (the fast path: no lookup) at height hz[j] above
+    the snake's origin (x is relative to it; the plane's own height in the float64 engine)."""
     qn[0, i, j] = 0.0
     qn[1, i, j] = 0.0
     qn[2, i, j] = 1.0
-    qg[i, j] = 0.5 * (x[2, i, j] + x[2, i + 1, j]) - (height - org[2, j]) - radius
+    qg[i, j] = 0.5 * (x[2, i, j] + x[2, i + 1, j]) - hz[j] - radius
     qmu[0, i, j] = mf
     qmu[1, i, j] = mb
     qmu[2, i, j] = mt
