@@ -24,7 +24,7 @@ from numba import njit as numba_njit
 
 from .config import DEFAULT_DT, DEFAULT_N_ELEM, FrictionMap, SnakeSpec
 from .extras import require
-from .jit import FASTMATH, cuda_module, simulator_enabled
+from .jit import FASTMATH, check_precision, cuda_module, simulator_enabled
 from .reference import build_reference, pyelastica_version
 from .rod import engine
 from .rod.backends import get_backend
@@ -37,6 +37,7 @@ from .validation import opt
 MAX_STEPS = 1e15  # time steps of one benchmark at most (the compute limit refuses far fewer)
 
 COMPARE_CHOICES = ("pyelastica",)
+PRECISION_CHOICES = ("float64", "float32", "both")
 PYELASTICA_MAX_TIME = 0.5  # s of simulated time given to PyElastica (it runs ~2e4 rod-steps/s)
 
 
@@ -50,6 +51,9 @@ class BenchConfig:
     sim_time: float = field(default=1.0, metadata=opt("simulated time of the timed run [s]", metavar="S"))
     compare: str | None = field(default=None, metadata=opt(
         "also time one snake of the same parameters in this reference", choices=COMPARE_CHOICES))
+    precision: str = field(default="float64", metadata=opt(
+        "the engine's working precision; both: float64 then float32 in the same run, with their ratio",
+        choices=PRECISION_CHOICES))
     json: bool = field(default=False, metadata=opt("print one JSON object instead of a table"))
 
     def __post_init__(self) -> None:
@@ -59,6 +63,8 @@ class BenchConfig:
             raise ValueError(f"sim_time must be a finite number > 0 s, got {self.sim_time!r}")
         if self.compare is not None and self.compare not in COMPARE_CHOICES:
             raise ValueError(f"compare must be one of {COMPARE_CHOICES}, got {self.compare!r}")
+        if self.precision not in PRECISION_CHOICES:
+            raise ValueError(f"precision must be one of {', '.join(PRECISION_CHOICES)}, got {self.precision!r}")
         bench_spec(self.n_elem, self.dt, self.sim_time)  # validates n_elem, dt and sim_time
 
 
@@ -103,8 +109,10 @@ def _time_pyelastica(spec: SnakeSpec, friction, sim_time: float) -> dict[str, An
             "pyelastica_finite": finite}
 
 
-def run_bench(snakes: int, n_elem: int, dt: float, sim_time: float, compare: str | None = None) -> dict:
-    """Time ``snakes`` snakes for ``sim_time`` s at (n_elem, dt); returns the JSON-able result.
+def run_bench(snakes: int, n_elem: int, dt: float, sim_time: float, compare: str | None = None,
+              precision: str = "float64") -> dict:
+    """Time ``snakes`` snakes for ``sim_time`` s at (n_elem, dt) in ``precision`` ("float64",
+    "float32"); returns the JSON-able result.
 
     Keys: the parameters, ``backend``, ``device``, ``threads``, ``compile_s`` (wall time of
     the first, short call: compilation or cache load plus a few steps), ``compile_kind``,
@@ -113,14 +121,15 @@ def run_bench(snakes: int, n_elem: int, dt: float, sim_time: float, compare: str
     ``finite`` (snakes still finite); with ``compare="pyelastica"`` also
     ``pyelastica_rod_steps_per_s`` and ``ratio`` (ours / PyElastica's).
     """
-    BenchConfig(snakes=snakes, n_elem=n_elem, dt=dt, sim_time=sim_time, compare=compare)
+    BenchConfig(snakes=snakes, n_elem=n_elem, dt=dt, sim_time=sim_time, compare=compare, precision=precision)
+    check_precision(precision)
     spec = bench_spec(n_elem, dt, sim_time)
     friction = FrictionMap.uniform("anisotropic")
-    model = build_model(spec, Ground(friction=friction))
+    model = build_model(spec, Ground(friction=friction), precision=precision)
     state = init_state(model, snakes)
     control = Control.constant(snakes, lift=0.0, phase=0.0)
     warm_duration = (spec.steps_per_period // spec.samples_per_period) * spec.dt
-    kernel = engine.advance_kernel
+    kernel = engine.driver_for(precision)
     hits0, misses0 = _cache_counts(kernel)
     t0 = time.perf_counter()
     state, _ = advance(model, state, control, warm_duration)
@@ -146,7 +155,7 @@ def run_bench(snakes: int, n_elem: int, dt: float, sim_time: float, compare: str
     else:
         device = f"{cpu_model()}, {numba.get_num_threads()} threads"
     result: dict[str, Any] = {
-        "snakes": snakes, "n_elem": n_elem, "dt": dt, "sim_time": sim_time,
+        "snakes": snakes, "n_elem": n_elem, "dt": dt, "sim_time": sim_time, "precision": precision,
         "backend": "numba-cuda" if backend == "cuda" else "numba-cpu",
         "device": device,
         "threads": numba.get_num_threads(), "cpu_count": os.cpu_count(),
@@ -171,8 +180,20 @@ def _cache_counts(dispatcher) -> tuple[int, int]:
         return 0, 0
 
 
+def run_bench_both(snakes: int, n_elem: int, dt: float, sim_time: float, compare: str | None = None) -> dict:
+    """:func:`run_bench` in float64, then in float32, in one process: {"float64": result,
+    "float32": result, "float32_over_float64": the ratio of their rod-steps/s}."""
+    r64 = run_bench(snakes, n_elem, dt, sim_time, compare, "float64")
+    r32 = run_bench(snakes, n_elem, dt, sim_time, compare, "float32")
+    return {"float64": r64, "float32": r32, "float32_over_float64": r32["rod_steps_per_s"] / r64["rod_steps_per_s"]}
+
+
 def format_table(result: dict) -> str:
+    if "float32_over_float64" in result:
+        return "\n\n".join([format_table(result["float64"]), format_table(result["float32"]),
+                             f"float32 / float64 rod-steps/s  {result['float32_over_float64']:.3g}"])
     rows = [("snakes B", result["snakes"]), ("n_elem", result["n_elem"]), ("dt [s]", result["dt"]),
+            ("precision", result.get("precision", "float64")),
             ("simulated time [s]", result["sim_time"]), ("backend", result["backend"]),
             ("device", result["device"]),
             ("compile (first call) [s]", f"{result['compile_s']:.2f} ({result['compile_kind']})"),
@@ -204,11 +225,13 @@ def sweep_block(W: int, seed: int = 0, sim_time: float = 0.5):
     A = {"xl": st.x.copy(), "vl": st.v.copy(), "Ql": st.Q.copy(), "wl": st.w.copy()}
     for name, shape in (("e", (n, W)), ("tan", (3, n, W)), ("ff", (3, n, W)), ("tq", (3, n, W)), ("F", (3, n + 1, W)),
                         ("cF", (3, n, W)), ("qn", (3, n, W)), ("qg", (n, W)), ("qmu", (3, n, W)), ("kap", (3, n, W)),
-                        ("vrs", (n, W)), ("cll", (2, n, W)), ("cml", (2, n, W)), ("wave", (4, W)), ("maxrot", (W,))):
+                        ("vrs", (n, W)), ("cll", (2, n, W)), ("cml", (2, n, W)), ("wave", (4, W)), ("maxrot", (W,)),
+                        ("nc", (6, n, W))):
         A[name] = rng.standard_normal(shape)
     A["qn"][2] = np.abs(A["qn"][2]) + 0.5
     A["qg"] *= 2.0 * model.spec.radius
-    A["deep"] = np.zeros(W, dtype=np.int64)
+    A["deep"] = np.full(W, -np.inf)
+    A["hz"] = np.full(W, float(model.ground_arrays.height))
     A["hrl"], A["gnl"] = rng.uniform(0, 1, W), rng.uniform(1, 3, W)
     return model.bundle, model.ground_arrays, n, A
 
@@ -231,14 +254,14 @@ def sweep_call(name: str, M, G, n: int, W: int):
         "_drift": lambda f, A: f(A["xl"], A["vl"], A["Ql"], A["wl"], M.dt, n, W),
         "_sweep_internal": lambda f, A: f(A["xl"], A["vl"], A["Ql"], A["wl"], M.l0, M.S, M.J, A["e"], A["tan"],
                                           A["ff"], A["tq"], n, W),
-        "_sweep_bend": lambda f, A: f(A["Ql"], A["kap"], A["vrs"], A["e"], M.l0, M.D0, M.Bm, A["tq"], A["maxrot"],
-                                      n, W),
+        "_sweep_bend": lambda f, A: f(A["Ql"], A["kap"], A["vrs"], A["e"], M.l0, M.D0, M.Bm, A["tq"], A["nc"],
+                                      A["maxrot"], n, W),
         "_sweep_muscles": lambda f, A: f(A["wave"], M.beta_l, M.beta_v, M.sks_l, M.cks_l, M.sks_v, M.cks_v,
                                          A["hrl"], M.raise_torque, M.raise_lateral, M.raise_vertical,
                                          M.raise_sin_pitch, A["gnl"], M.lift_extra, M.lift_cap, A["tan"], A["Ql"],
-                                         A["tq"], n, W),
+                                         A["tq"], A["nc"], n, W),
         "_sweep_node_forces": lambda f, A: f(A["ff"], M.mass, M.gravity, M.node_force, A["F"], n, W),
-        "_sweep_uniform_plane": lambda f, A: f(A["xl"], G.height, M.radius, cm[base, 0], cm[base, 1], cm[base, 2],
+        "_sweep_uniform_plane": lambda f, A: f(A["xl"], A["hz"], M.radius, cm[base, 0], cm[base, 1], cm[base, 2],
                                                A["qn"], A["qg"], A["qmu"], n, W),
         "_sweep_contact": lambda f, A: f(A["F"], A["vl"], A["Ql"], A["wl"], A["tan"], A["qn"], A["qg"], A["qmu"],
                                          M.mass, M.radius, M.k_c, M.nu_c, M.surf_tol, M.slip_tol, law, M.deep_tol,
@@ -251,5 +274,5 @@ def sweep_call(name: str, M, G, n: int, W: int):
     return calls[name]
 
 
-__all__ = ["BenchConfig", "run_bench", "bench_spec", "cpu_model", "format_table", "SWEEPS", "sweep_block", "sweep_call",
+__all__ = ["BenchConfig", "run_bench", "run_bench_both", "bench_spec", "cpu_model", "format_table", "SWEEPS", "sweep_block", "sweep_call",
            "scalar_sweep"]

@@ -13,6 +13,8 @@ from snakenav.rod.state import init_state
 
 ZERO6 = (0.0,) * 6
 NO_GROUND = Ground(height=-100.0)  # a plane far below: no contact
+# every validation runs in both engine precisions; the tolerances that differ are stated per test
+PRECISIONS = pytest.mark.parametrize("precision", ["float64", "float32"])
 
 
 def free_state(model, batch=1):
@@ -32,31 +34,44 @@ def test_rod(n_elem=20, dt=1e-4, damping=0.0, length=0.3, radius=0.01, **kw):
 test_rod.__test__ = False  # a helper, not a test
 
 
-def tip_under_end_load(force, seconds=4.0, damping=8.0):
+def tip_under_end_load(force, seconds=4.0, damping=8.0, precision="float64"):
     # strong translational damping to reach the static state quickly; the rotational rate
     # must stay moderate or it freezes the element frames (it scales with m_e / J = 4 / R^2)
     spec = test_rod(damping=damping, rotational_damping=20.0)
     nf = np.zeros((3, spec.n_elem + 1))
     nf[:, -1] = force
-    model = build_model(spec, NO_GROUND, node_force=nf, clamp_tail=True)
+    model = build_model(spec, NO_GROUND, node_force=nf, clamp_tail=True, precision=precision)
     state = free_state(model)
     state, _ = advance(model, state, Control.constant(1), duration=seconds)
     return spec, state.x[:, -1, 0] - free_state(model).x[:, -1, 0], state
 
 
-def test_axial_stretch_matches_FL_over_EA():
+# per precision: (relative error of the stretch, off-axis tip motion [m], residual speed [m/s]);
+# float32 resolves the 0.3 m rod to ~2e-8 m and its strain e - 1 = 3e-4 to ~2e-4 of itself
+AXIAL_TOL = {"float64": (1e-3, 1e-9, 1e-6), "float32": (3e-3, 1e-6, 1e-4)}
+
+
+@PRECISIONS
+def test_axial_stretch_matches_FL_over_EA(precision):
     """Strain 3e-4: the model's finite-strain law n = EA (e - 1) with force n / e differs
     from F L / (E A) by a factor 1 / (1 - F / EA) = 1.0003 here."""
     F = 0.1
-    spec, dtip, state = tip_under_end_load((F, 0.0, 0.0), seconds=3.0)
+    rel, off_axis, speed = AXIAL_TOL[precision]
+    spec, dtip, state = tip_under_end_load((F, 0.0, 0.0), seconds=3.0, precision=precision)
     A = math.pi * spec.radius**2
     expected = F * spec.length / (spec.youngs_modulus * A)
-    assert dtip[0] == pytest.approx(expected, rel=1e-3)
-    assert abs(dtip[1]) < 1e-9 and abs(dtip[2]) < 1e-9
-    assert np.abs(state.v).max() < 1e-6  # settled
+    print(f"{precision}: stretch {dtip[0] / expected - 1.0:.2e} rel, off-axis {abs(dtip[1]):.2e} {abs(dtip[2]):.2e} m, "
+          f"speed {np.abs(state.v).max():.2e} m/s")
+    assert dtip[0] == pytest.approx(expected, rel=rel)
+    assert abs(dtip[1]) < off_axis and abs(dtip[2]) < off_axis
+    assert np.abs(state.v).max() < speed  # settled
 
 
-def test_cantilever_tip_matches_FL3_over_3EI():
+CANTILEVER_TOL = {"float64": (1e-2, 1e-5), "float32": (1e-2, 1e-4)}  # (relative tip error, residual speed [m/s])
+
+
+@PRECISIONS
+def test_cantilever_tip_matches_FL3_over_3EI(precision):
     """Small deflection (tip moves ~1 % of L): Euler-Bernoulli within 1 % (shear adds ~0.1 %).
 
     The discrete clamp fixes node 0 and the frame of element 0, whose first curvature lives
@@ -64,17 +79,19 @@ def test_cantilever_tip_matches_FL3_over_3EI():
     L - l0/2 (without this, the discrete tip is 3/(2n) = 7.5 % stiffer at n = 20).
     """
     F = 2.6e-3
-    spec, dtip, state = tip_under_end_load((0.0, F, 0.0), seconds=6.0)
+    rel, speed = CANTILEVER_TOL[precision]
+    spec, dtip, state = tip_under_end_load((0.0, F, 0.0), seconds=6.0, precision=precision)
     I = math.pi * spec.radius**4 / 4.0
     bending_length = spec.length * (1.0 - 0.5 / spec.n_elem)
     expected = F * bending_length**3 / (3.0 * spec.youngs_modulus * I)
     assert 0.005 < expected / spec.length < 0.02
-    assert dtip[1] == pytest.approx(expected, rel=1e-2)
-    assert np.abs(state.v).max() < 1e-5
+    print(f"{precision}: tip {dtip[1] / expected - 1.0:.2e} rel, speed {np.abs(state.v).max():.2e} m/s")
+    assert dtip[1] == pytest.approx(expected, rel=rel)
+    assert np.abs(state.v).max() < speed
 
 
-def _free_vibration(spec, duration):
-    model = build_model(spec, NO_GROUND)
+def _free_vibration(spec, duration, precision="float64"):
+    model = build_model(spec, NO_GROUND, precision=precision)
     state = free_state(model)
     s = np.linspace(0.0, 1.0, spec.n_elem + 1)
     v = state.v.copy()
@@ -85,10 +102,14 @@ def _free_vibration(spec, duration):
     return model, state
 
 
-def test_energy_conserved_without_damping_over_many_periods():
+ENERGY_TOL = {"float64": 1e-3, "float32": 1e-3}  # most relative drift of the total energy
+
+
+@PRECISIONS
+def test_energy_conserved_without_damping_over_many_periods(precision):
     """Undamped free vibration (~6 Hz bending) for 3 s: total energy stays within 0.1 %."""
     spec = test_rod(dt=1e-4)
-    model, state = _free_vibration(spec, 3.0)
+    model, state = _free_vibration(spec, 3.0, precision)
     e0 = energies(model, state)["total"][0]
     history = []
     for _ in range(60):
@@ -96,7 +117,8 @@ def test_energy_conserved_without_damping_over_many_periods():
         history.append(energies(model, state)["total"][0])
     history = np.array(history)
     assert e0 > 0
-    assert np.abs(history - e0).max() / e0 < 1e-3
+    print(f"{precision}: energy drift {np.abs(history - e0).max() / e0:.2e}")
+    assert np.abs(history - e0).max() / e0 < ENERGY_TOL[precision]
     # energy really moved between kinetic and elastic forms (the test is not trivially static)
     last = energies(model, state)
     assert last["bend"][0] > 0.05 * e0
@@ -118,7 +140,12 @@ def _bent_state(model, angle=0.6):
     return type(state)(x, state.v, Q, state.w, state.time, state.alive, state.fail_time, state.fail_code)
 
 
-def test_second_order_convergence_in_dt():
+# the orders measured between dt = 1e-4, 5e-5, 2.5e-5 against a float64 reference at 3.125e-6
+CONVERGENCE_ORDERS = {"float64": (1.8, 2.3), "float32": (1.8, 2.3)}
+
+
+@PRECISIONS
+def test_second_order_convergence_in_dt(precision):
     """A bent rod released in free space: node positions after 0.1 s converge as dt^2.
 
     Errors against a dt = 3.125e-6 reference; each halving of dt divides them by ~4.
@@ -127,22 +154,29 @@ def test_second_order_convergence_in_dt():
     dilatation) are evaluated with the pre-kick angular velocity, as in Gazzola et al. 2018
     and PyElastica, which is first order in those (small) terms.
     """
-    def run(dt):
+    def run(dt, prec):
         spec = test_rod(dt=dt, youngs_modulus=1e5)
-        model = build_model(spec, NO_GROUND)
+        model = build_model(spec, NO_GROUND, precision=prec)
         state, _ = advance(model, _bent_state(model), Control.constant(1), duration=0.1)
         return state.x[..., 0]
 
-    ref = run(3.125e-6)
-    errs = [np.abs(run(dt) - ref).max() for dt in (1e-4, 5e-5, 2.5e-5)]
+    ref = run(3.125e-6, "float64")
+    errs = [np.abs(run(dt, precision) - ref).max() for dt in (1e-4, 5e-5, 2.5e-5)]
     orders = [math.log2(errs[k] / errs[k + 1]) for k in range(2)]
+    lo, hi = CONVERGENCE_ORDERS[precision]
+    print(f"{precision}: errors {errs}, orders {orders}")
     assert errs[0] > 1e-9  # the motion is resolved, not trivially exact
-    assert all(1.8 < p < 2.3 for p in orders), (errs, orders)
+    assert all(lo < p < hi for p in orders), (errs, orders)
 
 
-def test_dropped_rod_settles_without_drift():
+# per precision: (most drift of the centre of mass [m], residual speed [m/s])
+DROPPED_TOL = {"float64": (1e-4, 1e-3), "float32": (1e-4, 1e-3)}
+
+
+@PRECISIONS
+def test_dropped_rod_settles_without_drift(precision):
     spec = SnakeSpec(lateral_coeffs=ZERO6, vertical_coeffs=ZERO6)
-    model = build_model(spec)
+    model = build_model(spec, precision=precision)
     state = init_state(model, 2, heading=(0.0, 1.0))
     x = state.x.copy()
     x[2] += 0.005  # dropped from 5 mm
@@ -153,9 +187,11 @@ def test_dropped_rod_settles_without_drift():
         state, out = advance(model, state, Control.constant(2))
     assert out.finite.all()
     z = state.x[2]
+    drift, speed = DROPPED_TOL[precision]
+    print(f"{precision}: drift {np.abs(out.com[:2] - com0[:2]).max():.2e} m, speed {np.abs(state.v).max():.2e} m/s")
     assert np.all(z > spec.radius - 1e-3) and np.all(z < spec.radius + 1e-4)
-    assert np.abs(out.com[:2] - com0[:2]).max() < 1e-4
-    assert np.abs(state.v).max() < 1e-3
+    assert np.abs(out.com[:2] - com0[:2]).max() < drift
+    assert np.abs(state.v).max() < speed
 
 
 def _unchecked_spec(**kw):

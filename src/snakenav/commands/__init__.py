@@ -230,14 +230,19 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {_printable(message)} (see {self.prog} --help)\n")
 
 
-def _add_common(p, engine: bool = False) -> None:
+def _add_common(p, engine: bool = False, precision: bool = True) -> None:
     """Options every command has, outside its config: ``--debug`` and ``--allow-large``; and
-    ``--backend`` for the commands that run the engine."""
+    ``--backend`` and ``--precision`` for the commands that run the engine (``bench`` has its own
+    ``--precision``, which can also time both)."""
     g = p.add_argument_group("common options")
     if engine:
         g.add_argument("--backend", dest="_backend", choices=("cpu", "cuda"), default=None,
                        help="the engine's backend: cpu (numba, parallel over snakes; the default, or "
                             "$SNAKENAV_BACKEND) or cuda (numba-cuda on an NVIDIA GPU, pip install -e '.[cuda]')")
+        if precision:
+            g.add_argument("--precision", dest="_precision", choices=("float64", "float32"), default=None,
+                           help="the engine's working precision: float64 (the default, or $SNAKENAV_PRECISION) "
+                                "or float32 (about 1.6-1.8x the rod-steps/s on the CPU; docs/engine.md)")
     g.add_argument("--debug", dest="_debug", action="store_true",
                    help="show the full traceback of an error instead of its one-line message")
     g.add_argument("--allow-large", dest="_allow_large", action="store_true",
@@ -261,11 +266,11 @@ def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentPars
                                      description=command.description or command.HELP,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
                 add_config_options(q, command.Config)
-                _add_common(q, engine=name in ENGINE_COMMANDS)
+                _add_common(q, engine=name in ENGINE_COMMANDS, precision=name != "bench")
                 q.set_defaults(_module=command, _parser=q)
             continue
         add_config_options(p, module.Config)
-        _add_common(p, engine=name in ENGINE_COMMANDS)
+        _add_common(p, engine=name in ENGINE_COMMANDS, precision=name != "bench")
         p.set_defaults(_module=module, _parser=p)
     return parser
 
@@ -326,6 +331,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             from ..rod.backends import set_backend  # noqa: PLC0415
 
             set_backend(backend)
+        precision = getattr(args, "_precision", None)
+        if precision is not None:
+            from ..rod.backends import set_precision  # noqa: PLC0415
+
+            set_precision(precision)
         run_folders.take_failed_runs()
         module.run(config)
         run_folders.run_started_all()

@@ -57,7 +57,7 @@ EngineModel = namedtuple("EngineModel", [
     "skin",        # mesh candidate-cache skin [m]
     "inv_total_mass",  # 1 / sum(mass) [1/kg]
     "i_mid0", "i_mid1",  # the sensed mid-body elements i_mid0 .. i_mid1 - 1
-    "single",      # bool: the single-precision engine (positions relative to a per-snake origin, frames re-orthonormalised)
+    "single",      # bool: the single-precision engine (positions relative to each snake's tail, frames re-orthonormalised)
 ])
 
 # the model bundle's fields that stay float64 in the single-precision engine: the time step (time

@@ -92,6 +92,7 @@ FAIL_NAMES = {FAIL_NONE: "", FAIL_NONFINITE: "non-finite state", FAIL_VELOCITY: 
                                 "e.g. a body behind a one-sided wall, under an overlapping layer or dropped over the terrain's edge"}
 
 LANES = 32  # most snakes per block: the inner loops over them run in SIMD registers
+LANES_FLOAT32 = 64  # the same bytes per row in single precision (measured: 10 % more rod-steps/s than 32)
 
 # the working dtype of the block's state and workspace; the single-precision driver
 # (advance_blocks_float32, jit.to_float32) is this module's source with REAL = np.float32
@@ -250,9 +251,13 @@ def _sweep_contact(F, vl, Ql, wl, tan, qn, qg, qmu, mass, radius, k_c, nu_c, sur
                    deep_tol, cF, tq, cll, cml, deep, n, W):
     for i in range(n):
         for j in range(W):
-            if element_contact(i, j, n, F, vl, Ql, wl, tan, qn, qg, qmu, mass, radius, k_c, nu_c,
-                               surf_tol, slip_tol, law, deep_tol, cF, tq, cll, cml) != 0:
-                deep[j] = 1
+            element_contact(i, j, n, F, vl, Ql, wl, tan, qn, qg, qmu, mass, radius, k_c, nu_c,
+                            surf_tol, slip_tol, law, deep_tol, cF, tq, cll, cml)
+    # the deepest penetration since the last check, in its own loop: element_contact's flag (an
+    # int64) stored conditionally made the vectoriser take 8 snakes per register in float32, not 16
+    for i in range(n):
+        for j in range(W):
+            deep[j] = fmax(deep[j], -qg[i, j])
 
 
 @sweep
@@ -278,17 +283,17 @@ def _sweep_sense(b0, ks, al, sacc, sense_every, hdt, sigma_w, eta, eta_tau, eta_
 
 
 @njit(fastmath=_fm, error_model="numpy", cache=True)
-def _sweep_check(b0, sample, n, xl, org, vl, Ql, wl, e, maxrot, deep, dt, al, fcl, ftl, tl, snap_t, snap_x, snap_v,
+def _sweep_check(b0, sample, n, xl, org, vl, Ql, wl, e, maxrot, deep, deep_tol, dt, al, fcl, ftl, tl, snap_t, snap_x, snap_v,
                  snap_Q, snap_w, mass, inv_total_mass, cll, i_mid0, i_mid1, com_samples, mid_samples, W):
     for j in range(W):
         if al[j] != 0:
-            code = failure_code(j, n, xl, vl, e, wl, maxrot[j], deep[j], dt)
+            code = failure_code(j, n, xl, vl, e, wl, maxrot[j], 1 if deep[j] > deep_tol else 0, dt)
             if code != FAIL_NONE:
                 al[j] = 0
                 fcl[j] = code
                 ftl[j] = tl[j]
         maxrot[j] = 0.0
-        deep[j] = 0
+        deep[j] = -np.inf
         if al[j] != 0:
             snap_t[j] = tl[j]
             keep_snapshot(j, n, xl, vl, Ql, wl, snap_x, snap_v, snap_Q, snap_w)
@@ -411,17 +416,20 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
         qmu = np.empty((3, n, W), dtype=REAL)
         wave = np.empty((4, W), dtype=REAL)
         maxrot = np.zeros(W, dtype=REAL)
-        deep = np.zeros(W, dtype=np.int64)  # an element penetrated deeper than deep_tol since the last check
+        # the deepest penetration of an element since the last check (deeper than deep_tol: flagged)
+        deep = np.empty(W, dtype=REAL)
+        for j in range(W):
+            deep[j] = -np.inf
         sacc = np.zeros((2, W))
         kap = np.empty((3, n, W), dtype=REAL)
         nc = np.empty((6, n, W), dtype=REAL)  # each Voronoi node's couples on its two elements
         vrs = np.empty((n, W), dtype=REAL)
-        snap_x = np.empty((3, n + 1, W), dtype=REAL)
+        snap_x = np.empty((3, n + 1, W))  # positions: float64 in both precisions (operators.REAL)
         snap_v = np.empty((3, n + 1, W), dtype=REAL)
         snap_Q = np.empty((9, n, W), dtype=REAL)
         snap_w = np.empty((3, n, W), dtype=REAL)
         snap_t = np.empty(W)
-        xl = np.empty((3, n + 1, W), dtype=REAL)
+        xl = np.empty((3, n + 1, W))
         vl = np.empty((3, n + 1, W), dtype=REAL)
         Ql = np.empty((9, n, W), dtype=REAL)
         wl = np.empty((3, n, W), dtype=REAL)
@@ -534,9 +542,9 @@ def advance_blocks(model, ground, state, control, sensing, out, n_steps, sample_
                     _sweep_orthonormalise(Ql, n, W)
                 # the sample's index from the loop variable (a counter starting at the literal 0
                 # made numba compile _sweep_check a second time, for that literal)
-                _sweep_check(b0, (step + 1) // sample_every - 1, n, xl, org, vl, Ql, wl, e, maxrot, deep, dtr, al, fcl,
-                             ftl, tl, snap_t, snap_x, snap_v, snap_Q, snap_w, mass, inv_total_mass, cll, i_mid0,
-                             i_mid1, com_samples, mid_samples, W)
+                _sweep_check(b0, (step + 1) // sample_every - 1, n, xl, org, vl, Ql, wl, e, maxrot, deep, deep_tol,
+                             dtr, al, fcl, ftl, tl, snap_t, snap_x, snap_v, snap_Q, snap_w, mass, inv_total_mass,
+                             cll, i_mid0, i_mid1, com_samples, mid_samples, W)
         inv_steps = 1.0 / max(n_steps, 1)
         for j in range(W):
             b = b0 + j
@@ -610,5 +618,5 @@ def driver_for(precision: str):
     """The compiled CPU driver of ``precision`` ("float64" or "float32")."""
     return advance_blocks_float32 if precision == "float32" else advance_blocks
 
-__all__ = ["advance_cpu", "advance_blocks", "advance_blocks_float32", "driver_for", "advance_kernel", "LANES", "FAIL_NAMES", "FAIL_NONE", "FAIL_NONFINITE", "FAIL_VELOCITY",
+__all__ = ["LANES_FLOAT32", "advance_cpu", "advance_blocks", "advance_blocks_float32", "driver_for", "advance_kernel", "LANES", "FAIL_NAMES", "FAIL_NONE", "FAIL_NONFINITE", "FAIL_VELOCITY",
            "FAIL_STRETCH", "FAIL_ROTATION", "FAIL_PENETRATION", "MAX_SPEED", "MAX_DIST"]

@@ -102,10 +102,12 @@ class StepOutput:
     H: np.ndarray | None = None
 
 
-def block_width(batch: int, threads: int | None = None) -> int:
-    """Snakes per parallel block: enough blocks for every thread, at most ``engine.LANES``."""
+def block_width(batch: int, threads: int | None = None, precision: str = "float64") -> int:
+    """Snakes per parallel block: enough blocks for every thread, at most ``engine.LANES``
+    (``engine.LANES_FLOAT32`` in single precision)."""
     threads = threads or numba.get_num_threads()
-    return int(max(1, min(engine.LANES, math.ceil(batch / threads))))
+    cap = engine.LANES_FLOAT32 if precision == "float32" else engine.LANES
+    return int(max(1, min(cap, math.ceil(batch / threads))))
 
 
 def interval_steps(model: RodModel, duration: float | None) -> tuple[float, int, int]:
@@ -141,7 +143,7 @@ def advance_resident(model: RodModel, batch, host_state: RodState, control: Cont
     return batch.advance(ctrl, sensing, n_steps // sample_every, Ks, n_steps, sample_every)
 
 
-_ENGINE_LOADED: set[str] = set()  # the CPU driver's specializations ("plane", "mesh") used in this process
+_ENGINE_LOADED: set = set()  # the CPU driver's specializations (ground, precision) used in this process
 
 
 def advance(model: RodModel, state: RodState, control: Control,
@@ -171,23 +173,26 @@ def advance(model: RodModel, state: RodState, control: Control,
 
         engine_for(model).advance(engine_state(st), ctrl, sensing, out, n_steps, sample_every)
         return st, step_output(model, st, out, duration)
-    kind = "mesh" if model.ground.mesh is not None else "plane"  # one compiled specialization each
+    ground = "mesh" if model.ground.mesh is not None else "plane"  # one compiled specialization each
+    kind = (ground, model.precision)  # and one driver per precision
+    driver = engine.driver_for(model.precision)
     first = kind not in _ENGINE_LOADED  # not yet in this process: a cache load or a compile
     if first:
         tqdm = require("tqdm", "tqdm")
 
-        tqdm.write(f"snakenav: loading the compiled engine for {'meshes' if kind == 'mesh' else 'planes'} (the "
+        what = f"{'meshes' if ground == 'mesh' else 'planes'}" + (", float32" if model.precision == "float32" else "")
+        tqdm.write(f"snakenav: loading the compiled engine for {what} (the "
                    "first run after an install or an update compiles it, about half a minute; later runs load it "
                    "from the cache in seconds)", file=sys.stderr)
         t_load = time.perf_counter()
-        misses0 = sum(engine.advance_blocks.stats.cache_misses.values())
+        misses0 = sum(driver.stats.cache_misses.values())
     engine.advance_cpu(model.bundle, model.ground_arrays, engine_state(st), ctrl, sensing, out,
-                       n_steps, sample_every, lanes or block_width(B))
+                       n_steps, sample_every, lanes or block_width(B, precision=model.precision))
     if first:
         _ENGINE_LOADED.add(kind)
         took = time.perf_counter() - t_load
         # numba's own count: no guess by time
-        compiled = sum(engine.advance_blocks.stats.cache_misses.values()) > misses0
+        compiled = sum(driver.stats.cache_misses.values()) > misses0
         tqdm.write(f"snakenav: engine ready in {took:.1f} s" + (" (compiled and cached)" if compiled else
                                                                  " (from the cache)"), file=sys.stderr)
     return st, step_output(model, st, out, duration)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from ..ground.grid_cache import cached_nearest_hot, cached_nearest_rebuild
@@ -50,6 +51,15 @@ MAX_SPEED = 50.0  # m/s, absurd for a 0.8 m snake
 # m from the origin: a bound on a finite state, far beyond any terrain (georeferenced scans in UTM
 # coordinates lie within 1e7 m; float64 keeps 1e-9 m resolution there)
 MAX_DIST = 1.0e8
+
+# the working precision of everything but the node positions; the single-precision engine is this
+# source with REAL = np.float32 (snakenav.jit.to_float32).  The positions stay float64 in both: in
+# float32 the kinematic step x += dt v adds ~1e-7 m to ~1 m, and its rounding (3e-8 m per node per
+# step, a random forcing of the stiff stretch modes) heated a resting snake to ~4 mm/s
+# (docs/engine.md).  The operators take the chords in float64 and convert them; they convert the
+# frames' entries where they read them (REAL(...): a no-op in float64, and where the frames are
+# already in the working precision)
+REAL = np.float64
 
 
 # ---- 1./7. kinematics --------------------------------------------------------------------
@@ -156,11 +166,11 @@ def muscle_couples(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hrais
     mx = -ay * hinv
     my = ax * hinv
     mz = m_l
-    a0, a1, a2 = matvec(Q[0, i + 1, j], Q[1, i + 1, j], Q[2, i + 1, j], Q[3, i + 1, j],
-                        Q[4, i + 1, j], Q[5, i + 1, j], Q[6, i + 1, j], Q[7, i + 1, j],
-                        Q[8, i + 1, j], mx, my, mz)
-    b0, b1, b2 = matvec(Q[0, i, j], Q[1, i, j], Q[2, i, j], Q[3, i, j], Q[4, i, j],
-                        Q[5, i, j], Q[6, i, j], Q[7, i, j], Q[8, i, j], mx, my, mz)
+    a0, a1, a2 = matvec(REAL(Q[0, i + 1, j]), REAL(Q[1, i + 1, j]), REAL(Q[2, i + 1, j]), REAL(Q[3, i + 1, j]),
+                        REAL(Q[4, i + 1, j]), REAL(Q[5, i + 1, j]), REAL(Q[6, i + 1, j]), REAL(Q[7, i + 1, j]),
+                        REAL(Q[8, i + 1, j]), mx, my, mz)
+    b0, b1, b2 = matvec(REAL(Q[0, i, j]), REAL(Q[1, i, j]), REAL(Q[2, i, j]), REAL(Q[3, i, j]), REAL(Q[4, i, j]),
+                        REAL(Q[5, i, j]), REAL(Q[6, i, j]), REAL(Q[7, i, j]), REAL(Q[8, i, j]), mx, my, mz)
     return a0, a1, a2, b0, b1, b2
 
 
@@ -222,9 +232,9 @@ def element_internal(i, j, x, v, Q, w, l0, S, J, e, tan, ff, tq):
     tan[:, i], ff[:, i] and sets tq[:, i] (the bend/twist and external couples add to it).
     """
     inv_l0 = 1.0 / l0[i]
-    dx = x[0, i + 1, j] - x[0, i, j]
-    dy = x[1, i + 1, j] - x[1, i, j]
-    dz = x[2, i + 1, j] - x[2, i, j]
+    dx = REAL(x[0, i + 1, j] - x[0, i, j])  # the chord in float64, then in the working precision
+    dy = REAL(x[1, i + 1, j] - x[1, i, j])
+    dz = REAL(x[2, i + 1, j] - x[2, i, j])
     ln = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-14
     inv_ln = 1.0 / ln
     ei = ln * inv_l0
@@ -235,9 +245,9 @@ def element_internal(i, j, x, v, Q, w, l0, S, J, e, tan, ff, tq):
     tan[0, i, j] = tx
     tan[1, i, j] = ty
     tan[2, i, j] = tz
-    q00 = Q[0, i, j]; q01 = Q[1, i, j]; q02 = Q[2, i, j]  # noqa: E702
-    q10 = Q[3, i, j]; q11 = Q[4, i, j]; q12 = Q[5, i, j]  # noqa: E702
-    q20 = Q[6, i, j]; q21 = Q[7, i, j]; q22 = Q[8, i, j]  # noqa: E702
+    q00 = REAL(Q[0, i, j]); q01 = REAL(Q[1, i, j]); q02 = REAL(Q[2, i, j])  # noqa: E702
+    q10 = REAL(Q[3, i, j]); q11 = REAL(Q[4, i, j]); q12 = REAL(Q[5, i, j])  # noqa: E702
+    q20 = REAL(Q[6, i, j]); q21 = REAL(Q[7, i, j]); q22 = REAL(Q[8, i, j])  # noqa: E702
     # local tangent Q t and shear strain sigma = e Q t - (0, 0, 1)
     lx, ly, lz = matvec(q00, q01, q02, q10, q11, q12, q20, q21, q22, tx, ty, tz)
     n1 = S[0, i] * (ei * lx)
@@ -447,9 +457,9 @@ def element_contact(i, j, n, F, v, Q, w, tan, qn, qg, qmu, mass, radius, k_c, nu
     vx = (mi * v[0, i, j] + mj * v[0, i + 1, j]) * inv_m
     vy = (mi * v[1, i, j] + mj * v[1, i + 1, j]) * inv_m
     vz = (mi * v[2, i, j] + mj * v[2, i + 1, j]) * inv_m
-    q00 = Q[0, i, j]; q01 = Q[1, i, j]; q02 = Q[2, i, j]  # noqa: E702
-    q10 = Q[3, i, j]; q11 = Q[4, i, j]; q12 = Q[5, i, j]  # noqa: E702
-    q20 = Q[6, i, j]; q21 = Q[7, i, j]; q22 = Q[8, i, j]  # noqa: E702
+    q00 = REAL(Q[0, i, j]); q01 = REAL(Q[1, i, j]); q02 = REAL(Q[2, i, j])  # noqa: E702
+    q10 = REAL(Q[3, i, j]); q11 = REAL(Q[4, i, j]); q12 = REAL(Q[5, i, j])  # noqa: E702
+    q20 = REAL(Q[6, i, j]); q21 = REAL(Q[7, i, j]); q22 = REAL(Q[8, i, j])  # noqa: E702
     ox, oy, oz = matTvec(q00, q01, q02, q10, q11, q12, q20, q21, q22, w[0, i, j], w[1, i, j], w[2, i, j])
     tx = tan[0, i, j]
     ty = tan[1, i, j]
