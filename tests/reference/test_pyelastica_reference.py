@@ -56,9 +56,12 @@ SPEC = SnakeSpec()  # the engine's default resolution (n = 50, dt = 2.5e-4 s)
 FRICTION = FrictionMap.uniform("anisotropic")
 
 
-@pytest.fixture(scope="module")
-def engine_run():
-    model = build_model(SPEC, Ground(friction=FRICTION))
+@pytest.fixture(scope="module", params=["float64", "float32"])
+def engine_run(request):
+    """The engine's 4 s of crawling, in each precision: the comparisons below hold for both with
+    the same bounds (measured, max node distance to PyElastica per second: float64 0.65, 1.15,
+    2.98, 2.81 mm; float32 1.26, 1.65, 2.50, 2.36 mm)."""
+    model = build_model(SPEC, Ground(friction=FRICTION), precision=request.param)
     state = init_state(model, 1)
     xs = []
     for _ in range(SECONDS):
@@ -190,8 +193,9 @@ def _heading(x):
     return np.arctan2(d[1], d[0])
 
 
+@pytest.mark.parametrize("precision", ["float64", "float32"])
 @pytest.mark.parametrize("ground_name", ["anisotropic", "isotropic"])
-def test_lifted_gait_agrees_with_pyelastica_under_the_same_friction_law(ground_name):
+def test_lifted_gait_agrees_with_pyelastica_under_the_same_friction_law(ground_name, precision):
     """Both waves (lift A = 1 at Phi = 0.25: a lifting, turning gait) for 4 s on each ground,
     with PyElastica's friction law in both codes (the engine's ``friction_law="cancellation"``;
     the vertical wave in PyElastica is ``reference.vertical_muscle_torques``).
@@ -209,7 +213,7 @@ def test_lifted_gait_agrees_with_pyelastica_under_the_same_friction_law(ground_n
     prediction interval for a single run.
     """
     fmap = FrictionMap.uniform(ground_name)
-    model = build_model(SPEC, Ground(friction=fmap, friction_law="cancellation"))
+    model = build_model(SPEC, Ground(friction=fmap, friction_law="cancellation"), precision=precision)
     B = 6
     state = init_state(model, B)
     rng = np.random.default_rng(0)
@@ -225,7 +229,7 @@ def test_lifted_gait_agrees_with_pyelastica_under_the_same_friction_law(ground_n
     d_ours = np.stack([(_com(model, state.x[:, :, b]) - _com(model, x0[:, :, b]))[:2] for b in range(B)])
     turn_ours = np.array([np.angle(np.exp(1j * (_heading(state.x[:, :, b]) - _heading(x0[:, :, b]))))
                           for b in range(B)])
-    print(f"{ground_name}: COM displacement ours {d_ours.mean(0)} (+- {d_ours.std(0)}), PyElastica {d_theirs} [m]; "
+    print(f"{ground_name} {precision}: COM displacement ours {d_ours.mean(0)} (+- {d_ours.std(0)}), PyElastica {d_theirs} [m]; "
           f"turn ours {turn_ours.mean():.4f} (+- {turn_ours.std():.4f}), PyElastica {turn_theirs:.4f} rad")
     assert np.linalg.norm(d_theirs) > 0.05 and abs(turn_theirs) > 0.3  # the gait moves and turns the snake
     # PyElastica's run is one more run of the same sensitive gait, so it is compared with the

@@ -47,8 +47,9 @@ def tip_under_end_load(force, seconds=4.0, damping=8.0, precision="float64"):
 
 
 # per precision: (relative error of the stretch, off-axis tip motion [m], residual speed [m/s]);
-# float32 resolves the 0.3 m rod to ~2e-8 m and its strain e - 1 = 3e-4 to ~2e-4 of itself
-AXIAL_TOL = {"float64": (1e-3, 1e-9, 1e-6), "float32": (3e-3, 1e-6, 1e-4)}
+# float32 evaluates the strain e - 1 = 3e-4 to ~2e-4 of itself, and its force rounding keeps the
+# nodes moving at ~2e-5 m/s (measured 2.2e-5; float64 3e-8)
+AXIAL_TOL = {"float64": (1e-3, 1e-9, 1e-6), "float32": (2e-3, 1e-7, 1e-4)}
 
 
 @PRECISIONS
@@ -67,7 +68,8 @@ def test_axial_stretch_matches_FL_over_EA(precision):
     assert np.abs(state.v).max() < speed  # settled
 
 
-CANTILEVER_TOL = {"float64": (1e-2, 1e-5), "float32": (1e-2, 1e-4)}  # (relative tip error, residual speed [m/s])
+# (relative tip error, residual speed [m/s]); float32 measured: the same tip, 1.7e-5 m/s
+CANTILEVER_TOL = {"float64": (1e-2, 1e-5), "float32": (1e-2, 1e-4)}
 
 
 @PRECISIONS
@@ -102,7 +104,7 @@ def _free_vibration(spec, duration, precision="float64"):
     return model, state
 
 
-ENERGY_TOL = {"float64": 1e-3, "float32": 1e-3}  # most relative drift of the total energy
+ENERGY_TOL = {"float64": 1e-3, "float32": 1e-3}  # most relative drift of the total energy (both: 3.7e-4)
 
 
 @PRECISIONS
@@ -140,8 +142,12 @@ def _bent_state(model, angle=0.6):
     return type(state)(x, state.v, Q, state.w, state.time, state.alive, state.fail_time, state.fail_code)
 
 
-# the orders measured between dt = 1e-4, 5e-5, 2.5e-5 against a float64 reference at 3.125e-6
-CONVERGENCE_ORDERS = {"float64": (1.8, 2.3), "float32": (1.8, 2.3)}
+# the time steps whose errors (against a float64 reference at 3.125e-6) must fall as dt^2: in
+# float32 the round-off leaves an error floor of ~8e-7 m after 0.1 s (measured: 7.7e-7 at
+# dt = 5e-5, where float64 has 1.6e-7), so its ladder starts at 2e-4 (order 2.04 measured) and the
+# floor is checked at 5e-5
+CONVERGENCE_DTS = {"float64": (1e-4, 5e-5, 2.5e-5), "float32": (2e-4, 1e-4)}
+FLOAT32_FLOOR = 1.5e-6
 
 
 @PRECISIONS
@@ -161,16 +167,20 @@ def test_second_order_convergence_in_dt(precision):
         return state.x[..., 0]
 
     ref = run(3.125e-6, "float64")
-    errs = [np.abs(run(dt, precision) - ref).max() for dt in (1e-4, 5e-5, 2.5e-5)]
-    orders = [math.log2(errs[k] / errs[k + 1]) for k in range(2)]
-    lo, hi = CONVERGENCE_ORDERS[precision]
+    dts = CONVERGENCE_DTS[precision]
+    errs = [np.abs(run(dt, precision) - ref).max() for dt in dts]
+    orders = [math.log2(errs[k] / errs[k + 1]) for k in range(len(dts) - 1)]
     print(f"{precision}: errors {errs}, orders {orders}")
     assert errs[0] > 1e-9  # the motion is resolved, not trivially exact
-    assert all(lo < p < hi for p in orders), (errs, orders)
+    assert all(1.8 < p < 2.3 for p in orders), (errs, orders)
+    if precision == "float32":
+        assert np.abs(run(5e-5, precision) - ref).max() < FLOAT32_FLOOR
 
 
-# per precision: (most drift of the centre of mass [m], residual speed [m/s])
-DROPPED_TOL = {"float64": (1e-4, 1e-3), "float32": (1e-4, 1e-3)}
+# per precision: (most drift of the centre of mass [m], residual speed [m/s]); in float32 the
+# forces' round-off keeps a resting snake jittering below the friction's slip band (measured on
+# the snake at heading 1 rad: 0.65 mm of drift in 3 s, nodes up to 2.2e-3 m/s; docs/engine.md)
+DROPPED_TOL = {"float64": (1e-4, 1e-3), "float32": (2e-3, 5e-3)}
 
 
 @PRECISIONS
