@@ -273,23 +273,32 @@ def to_float32(fn):
     if not isinstance(fn, CPUDispatcher) or key.__module__ not in _FLOAT32_MODULES or key in _keep_float64:
         return fn
     if key not in _float32_memo:
-        glb = dict(key.__globals__)
-        for name in key.__code__.co_names:
-            obj = glb.get(name)
-            if isinstance(obj, CPUDispatcher):
-                glb[name] = to_float32(obj)
-            elif type(obj) is float:
-                glb[name] = np.float32(obj)
-            elif name == "REAL":
-                glb[name] = np.float32
-        new = types.FunctionType(_float32_code(key.__code__), glb, key.__name__, key.__defaults__, key.__closure__)
-        new.__doc__ = key.__doc__
-        new.__qualname__ = key.__qualname__ + "_float32"
-        new.__module__ = key.__module__
+        new = float32_function(key)
         options = {k: v for k, v in fn.targetoptions.items() if k != "nopython"}
         cached = not isinstance(fn._cache, caching.NullCache)
         _float32_memo[key] = njit(pipeline_class=fn._compiler.pipeline_class, cache=cached, **options)(new)
     return _float32_memo[key]
+
+
+def float32_function(fn):
+    """The Python function ``fn`` (not compiled) with its float constants and float globals in
+    float32, ``REAL`` bound to ``np.float32`` and every compiled function it names replaced by
+    :func:`to_float32` of it (the CUDA driver's single-precision kernel is ``cuda_kernel`` of it)."""
+    src = python_source(fn)
+    glb = dict(src.__globals__)
+    for name in src.__code__.co_names:
+        obj = glb.get(name)
+        if isinstance(obj, CPUDispatcher):
+            glb[name] = to_float32(obj)
+        elif type(obj) is float:
+            glb[name] = np.float32(obj)
+        elif name == "REAL":
+            glb[name] = np.float32
+    new = types.FunctionType(_float32_code(src.__code__), glb, src.__name__, src.__defaults__, src.__closure__)
+    new.__doc__ = src.__doc__
+    new.__qualname__ = src.__qualname__ + "_float32"
+    new.__module__ = src.__module__
+    return new
 
 
 def check_precision(name) -> str:
@@ -300,4 +309,4 @@ def check_precision(name) -> str:
 
 
 __all__ = ["FASTMATH", "kernel", "to_cuda", "rebuild", "cuda_kernel", "cuda_module", "simulator_enabled",
-           "CudaUnavailableError", "python_source", "PRECISIONS", "check_precision", "keep_float64", "to_float32"]
+           "CudaUnavailableError", "python_source", "PRECISIONS", "check_precision", "keep_float64", "to_float32", "float32_function"]

@@ -33,8 +33,13 @@ def _flat_mesh():
     return Ground(mesh=build_grid(mesh))
 
 
-def _compare(ground, lift, phase, sensing=None, B=2, seed=0, head_raise=None, lift_gain=None):
-    model = build_model(SPEC, ground, sensing=sensing)
+# the floor of the state's agreement relative to its scale, per precision
+FLOOR = {"float64": 1e-9, "float32": 1e-6}
+
+
+def _compare(ground, lift, phase, sensing=None, B=2, seed=0, head_raise=None, lift_gain=None, precision="float64"):
+    model = build_model(SPEC, ground, sensing=sensing, precision=precision)
+    floor = FLOOR[precision]
     rng = np.random.default_rng(seed)
     state = init_state(model, B, tail=(-0.3 + 0.05 * rng.random(B), 0.05 * rng.random(B)),
                        heading=rng.uniform(-0.5, 0.5, B))
@@ -51,15 +56,21 @@ def _compare(ground, lift, phase, sensing=None, B=2, seed=0, head_raise=None, li
     # and frictional contact near rest amplifies rounding strongly (on isotropic ground a 1e-15 m
     # nudge of one node grows to ~1e-6 m in 0.05 s).  So the GPU run must stay as close to the
     # CPU run as a CPU run whose one node was nudged by 1e-15 m does (within 10x), or within
-    # 1e-9 of the values' scale where that is larger.
-    nudged = state.copy()
-    nudged.x[1, SPEC.n_elem // 2] += 1e-15
-    s_nudge, _ = advance(model, nudged, control, duration, backend="cpu")
+    # 1e-9 of the values' scale where that is larger.  In float32 every operation rounds (6e-8 of
+    # its value, FMA or not), so the scale of a rounding difference is the float64 run's distance
+    # from the float32 one: the GPU's float32 run must stay within 10x of it (or 1e-6 of the scale).
+    if precision == "float64":
+        nudged = state.copy()
+        nudged.x[1, SPEC.n_elem // 2] += 1e-15
+        s_nudge, _ = advance(model, nudged, control, duration, backend="cpu")
+    else:
+        model64 = build_model(SPEC, ground, sensing=sensing, precision="float64")
+        s_nudge, _ = advance(model64, state, control, duration, backend="cpu")
     for name in ("x", "v", "Q", "w", "time"):
         a, b = getattr(s_cpu, name), getattr(s_gpu, name)
         spread = np.abs(getattr(s_nudge, name) - a).max()
         scale = max(np.abs(a).max(), 1e-3)
-        np.testing.assert_allclose(b, a, rtol=0, atol=max(1e-9 * scale, 10 * spread), err_msg=name)
+        np.testing.assert_allclose(b, a, rtol=0, atol=max(floor * scale, 10 * spread), err_msg=name)
     tol = max(1e-10, 10 * np.abs(s_nudge.x - s_cpu.x).max())
     np.testing.assert_allclose(o_gpu.com_track, o_cpu.com_track, rtol=0, atol=tol)
     np.testing.assert_allclose(o_gpu.contact_vertical, o_cpu.contact_vertical, rtol=1e-6, atol=1e-6 + 1e4 * tol)
@@ -72,9 +83,9 @@ def _compare(ground, lift, phase, sensing=None, B=2, seed=0, head_raise=None, li
     return o_cpu
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_crawling_gait_on_anisotropic_ground(seed):
-    out = _compare(Ground(FrictionMap.uniform("anisotropic")), lift=0.0, phase=0.0, seed=seed)
+@pytest.mark.parametrize("seed,precision", [(0, "float64"), (1, "float64"), (0, "float32")])
+def test_crawling_gait_on_anisotropic_ground(seed, precision):
+    out = _compare(Ground(FrictionMap.uniform("anisotropic")), lift=0.0, phase=0.0, seed=seed, precision=precision)
     assert np.all(out.contact_vertical.sum(axis=0) > 0)  # the snake rests on the ground
 
 
@@ -85,8 +96,16 @@ def test_amplified_lifted_gait_with_sensing_on_a_friction_map():
              lift_gain=3.0)
 
 
-def test_lifted_gait_with_head_raising_on_a_mesh():
-    _compare(_flat_mesh(), lift=1.0, phase=0.75, seed=3, head_raise=0.8)
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_lifted_gait_with_head_raising_on_a_mesh(precision):
+    _compare(_flat_mesh(), lift=1.0, phase=0.75, seed=3, head_raise=0.8, precision=precision)
+
+
+def test_float32_sensing_on_a_friction_map():
+    from snakenav.ground.courts import court
+
+    _compare(Ground(friction=court("court-II")), lift=1.0, phase=0.25, sensing=FPFSpec(update_dt=0.01), seed=2,
+             lift_gain=3.0, precision="float32")
 
 
 def test_a_frozen_snake_is_reported_by_both_drivers():

@@ -34,7 +34,7 @@ from ..config import SnakeSpec
 from ..ground.generators import heightfield_to_mesh
 from ..ground.grid import build_grid
 from ..ground.grid_cache import CACHE_D_WIDTH, CACHE_F_WIDTH
-from ..jit import cuda_kernel, cuda_module, kernel, rebuild, simulator_enabled, to_cuda
+from ..jit import cuda_kernel, cuda_module, float32_function, kernel, rebuild, simulator_enabled, to_cuda
 from ..sensing import FPFSpec
 from .bundles import EngineControl, EngineOutputs, EngineState, engine_outputs, engine_state
 from .interval import Control, _sensing_bundle
@@ -53,6 +53,7 @@ from .operators import (
     muscle_waves,
     node_contact,
     node_forces,
+    orthonormalise_frame,
     query_mesh,
     query_plane_map,
     query_uniform_plane,
@@ -65,6 +66,13 @@ from .operators import (
 from .state import init_state
 
 THREADS_PER_BLOCK = 128
+
+# the working dtype of the velocities, frames, angular velocities and workspace (the positions are
+# float64 in both precisions, operators.REAL); the single-precision kernel is this module's driver
+# rebuilt with REAL = np.float32 (jit.float32_function)
+REAL = np.float64
+# the state's fields in the working precision on the device (the host state is float64)
+WORKING_FIELDS = ("v", "Q", "w")
 
 CudaWorkspace = namedtuple("CudaWorkspace", [
     "e", "tan", "ff", "tq", "F", "cF", "qn", "qg", "qmu", "wave", "kap", "vrs", "cll", "cml",
@@ -96,6 +104,8 @@ def _advance_cuda(model, ground, state, control, sensing, out, ws, n_steps, samp
     n = model.l0.shape[0]
     dt = model.dt
     half = 0.5 * dt
+    hr = REAL(half)  # the kinematic steps in the working precision (time: float64)
+    dtr = REAL(dt)
     mesh = ground.mesh
     uniform_plane = ground.kind == 0 and ground.regions.shape[0] == 0
     base = ground.base
@@ -136,7 +146,7 @@ def _advance_cuda(model, ground, state, control, sensing, out, ws, n_steps, samp
     sample = 0
     for step in range(n_steps):
         if step % sample_every == 0:
-            _drift_snake(b, n, x, v, Q, w, half)
+            _drift_snake(b, n, x, v, Q, w, hr)
         ws.wave[0, b], ws.wave[1, b], ws.wave[2, b], ws.wave[3, b] = muscle_waves(
             t + half, model.ramp, model.omega, la, lp, va, vp)
         for i in range(n):
@@ -179,17 +189,17 @@ def _advance_cuda(model, ground, state, control, sensing, out, ws, n_steps, samp
             node_contact(i, b, n, cF, F)
         for c in range(3):
             for i in range(n + 1):
-                kick_node(c, i, b, v, F, model.mass, dt, model.damp_v)
+                kick_node(c, i, b, v, F, model.mass, dtr, model.damp_v)
             for i in range(n):
-                kick_element(c, i, b, w, tq, model.J, e, dt, model.rot_rate, model.rot_decay)
+                kick_element(c, i, b, w, tq, model.J, e, dtr, model.rot_rate, model.rot_decay)
         if model.clamp_tail:
             for c in range(3):
                 v[c, 0, b] = 0.0
                 w[c, 0, b] = 0.0
         if (step + 1) % sample_every == 0:
-            _drift_snake(b, n, x, v, Q, w, half)
+            _drift_snake(b, n, x, v, Q, w, hr)
         else:
-            _drift_snake(b, n, x, v, Q, w, dt)
+            _drift_snake(b, n, x, v, Q, w, dtr)
         t += dt
         if sensing.on and (step + 1) % sensing.sense_every == 0:
             ks = (step + 1) // sensing.sense_every - 1
@@ -197,8 +207,11 @@ def _advance_cuda(model, ground, state, control, sensing, out, ws, n_steps, samp
                          sensing.eta_tau, sensing.eta_min, sensing.theta, sensing.omega, sensing.r, sensing.hhat,
                          sensing.seed, sensing.count, out.H_acc, out.sense_samples)
         if (step + 1) % sample_every == 0:
+            if model.single:
+                for i in range(n):
+                    orthonormalise_frame(i, b, Q)
             if al != 0:
-                code = failure_code(b, n, x, v, e, w, maxrot, deep, dt)
+                code = failure_code(b, n, x, v, e, w, maxrot, deep, dtr)
                 if code != FAIL_NONE:
                     al = 0
                     state.fail_code[b] = code
@@ -265,8 +278,9 @@ _compiled: dict = {}
 cuda = None  # numba.cuda, bound on first use (NUMBA_ENABLE_CUDASIM must be set before its import)
 
 
-def _kernels():
-    """The compiled CUDA kernels (numba-cuda compiles them lazily, per argument types)."""
+def _kernels(precision: str = "float64"):
+    """The compiled CUDA kernels (numba-cuda compiles them lazily, per argument types); the
+    advance kernel of ``precision`` (float32: the same source, jit.float32_function)."""
     global cuda
     if not _compiled:
         cuda = cuda_module()
@@ -274,7 +288,33 @@ def _kernels():
         _compiled["scatter"] = cuda_kernel(_scatter_slots)
         _compiled["summarize"] = cuda_kernel(_summarize)
         _compiled["zero"] = cuda_kernel(_zero)
-    return _compiled
+    if precision == "float32" and "advance_float32" not in _compiled:
+        _compiled["advance_float32"] = cuda_kernel(float32_function(_advance_cuda))
+    out = dict(_compiled)
+    if precision == "float32":
+        out["advance"] = _compiled["advance_float32"]
+    return out
+
+
+def working_dtype(model):
+    """The dtype of the working-precision fields (:data:`WORKING_FIELDS`) of ``model``'s engine."""
+    return np.float32 if model.precision == "float32" else np.float64
+
+
+def _device_state(cuda, model, state_bundle):
+    """The state bundle on the device, its working fields in the model's precision."""
+    dt = working_dtype(model)
+    return type(state_bundle)(*(
+        cuda.to_device(np.ascontiguousarray(a, dtype=dt if k in WORKING_FIELDS else a.dtype))
+        for k, a in zip(state_bundle._fields, state_bundle)))
+
+
+def _copy_back(d, host) -> None:
+    """A device array into the host array ``host`` (in place), converting its dtype."""
+    if d.dtype == host.dtype:
+        d.copy_to_host(host)
+    else:
+        host[...] = d.copy_to_host()
 
 
 def _to_device(cuda, obj):
@@ -289,14 +329,21 @@ def _to_device(cuda, obj):
 def workspace_arrays(n: int, B: int, mesh: bool, alloc) -> CudaWorkspace:
     """The driver's workspace for n elements and B snakes, each array made by ``alloc(shape, dtype)``
     (device arrays for a run, host arrays to type a compile); mesh caches only on a mesh."""
-    z = lambda *shape, dtype=np.float64: alloc(shape, dtype)  # noqa: E731
+    return _workspace_arrays(n, B, mesh, alloc, np.float64)
+
+
+def _workspace_arrays(n: int, B: int, mesh: bool, alloc, real) -> CudaWorkspace:
+    """:func:`workspace_arrays` with the working arrays in ``real`` (the snapshot of the positions,
+    the time, the sensing sums, the mesh caches and the origins stay float64)."""
+    z = lambda *shape, dtype=real: alloc(shape, dtype)  # noqa: E731
     n_cache = n * B if mesh else 1
     return CudaWorkspace(
         e=z(n, B), tan=z(3, n, B), ff=z(3, n, B), tq=z(3, n, B), F=z(3, n + 1, B), cF=z(3, n, B),
         qn=z(3, n, B), qg=z(n, B), qmu=z(3, n, B), wave=z(4, B), kap=z(3, n, B), vrs=z(n, B),
-        cll=z(2, n, B), cml=z(2, n, B), snap_x=z(3, n + 1, B), snap_v=z(3, n + 1, B),
-        snap_Q=z(9, n, B), snap_w=z(3, n, B), snap_t=z(B), sacc=z(2, B),
-        cache_f=z(n_cache, CACHE_F_WIDTH, dtype=np.int32), cache_d=z(n_cache, CACHE_D_WIDTH), org=z(3, B), hz=z(B))
+        cll=z(2, n, B), cml=z(2, n, B), snap_x=z(3, n + 1, B, dtype=np.float64), snap_v=z(3, n + 1, B),
+        snap_Q=z(9, n, B), snap_w=z(3, n, B), snap_t=z(B, dtype=np.float64), sacc=z(2, B, dtype=np.float64),
+        cache_f=z(n_cache, CACHE_F_WIDTH, dtype=np.int32), cache_d=z(n_cache, CACHE_D_WIDTH, dtype=np.float64),
+        org=z(3, B, dtype=np.float64), hz=z(B))
 
 
 class CudaEngine:
@@ -308,7 +355,7 @@ class CudaEngine:
     def __init__(self, model):
         self.cuda = cuda_module()
         self.model = model
-        self.kernels = _kernels()
+        self.kernels = _kernels(model.precision)
         self.d_model = _to_device(self.cuda, model.bundle)
         self.d_ground = _to_device(self.cuda, model.ground_arrays)
         self._ws_batch = 0
@@ -316,8 +363,9 @@ class CudaEngine:
 
     def workspace(self, B: int) -> CudaWorkspace:
         if self._ws_batch != B:
-            self.ws = workspace_arrays(self.model.n_elem, B, self.model.ground.mesh is not None,
-                                       lambda shape, dtype: self.cuda.device_array(shape, dtype=dtype))
+            self.ws = _workspace_arrays(self.model.n_elem, B, self.model.ground.mesh is not None,
+                                        lambda shape, dtype: self.cuda.device_array(shape, dtype=dtype),
+                                        working_dtype(self.model))
             self.zero(self.ws.org)  # the float64 driver's positions are absolute
             self._ws_batch = B
         return self.ws
@@ -337,14 +385,14 @@ class CudaEngine:
     def advance(self, state_bundle, control, sensing, out, n_steps: int, sample_every: int):
         """Host bundles in, host bundles out: the state, the sensing state and the outputs are
         copied to the device, advanced and copied back (in place into the given arrays)."""
-        d_state = _to_device(self.cuda, state_bundle)
+        d_state = _device_state(self.cuda, self.model, state_bundle)
         d_sensing = _to_device(self.cuda, sensing)
         d_out = _to_device(self.cuda, out)
         self.launch(d_state, _to_device(self.cuda, control), d_sensing, d_out, n_steps, sample_every)
         for host, dev in ((state_bundle, d_state), (sensing, d_sensing), (out, d_out)):
             for h, d in zip(host, dev):
                 if isinstance(h, np.ndarray):
-                    d.copy_to_host(h)
+                    _copy_back(d, h)
 
     def _grid(self, total: int) -> tuple[int, int]:
         threads = min(THREADS_PER_BLOCK, max(total, 1))
@@ -411,7 +459,10 @@ class ResidentBatch:
         """Replace the device batch by ``state`` (a :class:`snakenav.rod.state.RodState`)."""
         cuda = self.engine.cuda
         self.batch = state.batch
-        self.d_state = {k: cuda.to_device(np.ascontiguousarray(getattr(state, k))) for k in STATE_FIELDS}
+        real = working_dtype(self.model)
+        self.d_state = {k: cuda.to_device(np.ascontiguousarray(getattr(state, k), dtype=real if k in WORKING_FIELDS
+                                                               else getattr(state, k).dtype))
+                        for k in STATE_FIELDS}
         ss = state.sensors
         self.d_sensors = None if ss is None else {
             k: cuda.to_device(np.ascontiguousarray(getattr(ss, k))) for k in SENSOR_FIELDS}
@@ -425,7 +476,7 @@ class ResidentBatch:
         if idx.size == 0:
             return
         for k, d in self.d_state.items():
-            self.engine.scatter(d, np.ascontiguousarray(getattr(state, k)[..., idx]), idx)
+            self.engine.scatter(d, np.ascontiguousarray(getattr(state, k)[..., idx], dtype=d.dtype), idx)
         if self.d_sensors is not None:
             for k, d in self.d_sensors.items():
                 self.engine.scatter(d, np.ascontiguousarray(getattr(state.sensors, k)[..., idx]), idx)
@@ -465,7 +516,7 @@ class ResidentBatch:
     def download(self, state) -> None:
         """Copy the whole device batch into the host ``state``'s arrays (in place)."""
         for k, d in self.d_state.items():
-            d.copy_to_host(getattr(state, k))
+            _copy_back(d, getattr(state, k))
         if self.d_sensors is not None:
             for k, d in self.d_sensors.items():
                 d.copy_to_host(getattr(state.sensors, k))
