@@ -2,7 +2,8 @@
 # GPU checks of the CUDA backend, in one go (under 5 minutes on one H100):
 #   1. the CUDA driver against the CPU driver on the GPU (tests/rod/test_cuda_driver.py, no simulator);
 #   2. rod-steps/s of `snakenav bench --backend cuda` at B = 1 024, 4 096 and 16 384, and of the
-#      CPU driver at B = 64 in the same run (the ratio is the figure to quote);
+#      CPU driver at B = 64 in the same run (the ratio is the figure to quote), each in float64
+#      and in float32 (--precision);
 #   3. PPO env-steps/s on the CUDA backend (benchmarks/rl_throughput.py) at B = 1 024 and 4 096.
 # Usage: bash benchmarks/gpu.sh [OUTDIR]   (needs: pip install -e '.[rl,test,cuda]', an NVIDIA GPU)
 # Writes OUTDIR/gpu-bench.jsonl (one JSON object per measurement) and prints a summary.
@@ -20,10 +21,13 @@ echo "== 1. agreement tests on the GPU"
 
 echo "== 2. engine throughput"
 : > "$OUT/gpu-bench.jsonl"
-"$PY" -m snakenav bench --backend cpu --snakes 64 --n-elem 50 --dt 1e-4 --sim-time 0.2 --json | tee -a "$OUT/gpu-bench.jsonl"
-for B in 1024 4096 16384; do
-  "$PY" -m snakenav bench --backend cuda --snakes "$B" --n-elem 50 --dt 1e-4 --sim-time 0.2 --json --allow-large \
+for P in float64 float32; do
+  "$PY" -m snakenav bench --backend cpu --precision "$P" --snakes 64 --n-elem 50 --dt 1e-4 --sim-time 0.2 --json \
     | tee -a "$OUT/gpu-bench.jsonl"
+  for B in 1024 4096 16384; do
+    "$PY" -m snakenav bench --backend cuda --precision "$P" --snakes "$B" --n-elem 50 --dt 1e-4 --sim-time 0.2 \
+      --json --allow-large | tee -a "$OUT/gpu-bench.jsonl"
+  done
 done
 
 echo "== 3. PPO env-steps/s on the CUDA backend"
@@ -37,7 +41,8 @@ for line in open(sys.argv[1]):
         continue
     r = json.loads(line)
     if "rod_steps_per_s" in r:
-        print(f"{r['backend']:>10}  B = {r['snakes']:>6}  {r['rod_steps_per_s']:.3g} rod-steps/s  "
+        print(f"{r['backend']:>10}  {r.get('precision', 'float64')}  B = {r['snakes']:>6}  "
+              f"{r['rod_steps_per_s']:.3g} rod-steps/s  "
               f"(first call {r['compile_s']:.1f} s)  {r['device']}")
     else:
         print(r)

@@ -254,12 +254,23 @@ def keep_float64(fn):
     return fn
 
 
+def _float32_const(c):
+    """A constant of compiled code in float32: floats, the floats in constant tuples (Python folds
+    ``return 0.0, 0.0`` into one tuple constant) and nested code."""
+    if type(c) is float:
+        return np.float32(c)
+    if type(c) is tuple:
+        return tuple(_float32_const(x) for x in c)
+    if isinstance(c, types.CodeType):
+        return _float32_code(c)
+    return c
+
+
 def _float32_code(code: types.CodeType) -> types.CodeType:
-    """``code`` with every float constant (also of nested code) an ``np.float32``: numba types a
-    Python float as float64 and would promote every float32 expression it meets."""
-    consts = tuple(np.float32(c) if type(c) is float else _float32_code(c) if isinstance(c, types.CodeType) else c
-                   for c in code.co_consts)
-    return code.replace(co_consts=consts)
+    """``code`` with every float constant (also in constant tuples and nested code) an
+    ``np.float32``: numba types a Python float as float64 and would promote every float32
+    expression it meets."""
+    return code.replace(co_consts=tuple(_float32_const(c) for c in code.co_consts))
 
 
 def to_float32(fn):
