@@ -36,7 +36,8 @@ def test_a_mesh_at_a_million_metres_runs_in_float32_as_at_the_origin():
     """The same bumpy mesh and snakes at x = 0 and x = 1e6 m: the float32 engine moves them alike
     (positions are float64, relative to each snake's tail; the mesh search is float64), within
     three times the spread that float64 rounding differences alone give after 0.5 s of this chaotic
-    crawl (measured: 1.27 mm in both precisions; float32 quantised to its own 6 cm here would not run)."""
+    crawl (measured: 0.54 mm in float32, 1.27 mm in float64; float32 quantised to its own 6 cm here
+    would not run)."""
     near, out_near = _crawl_on(0.0, "float32")
     far, out_far = _crawl_on(FAR, "float32")
     moved = np.abs(near).max()
