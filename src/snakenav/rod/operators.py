@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from ..ground.grid_cache import cached_nearest_hot, cached_nearest_rebuild
 from ..ground.grid_query import contact_from_nearest
 from ..ground.plane import plane_query
-from ..jit import kernel
+from ..jit import keep_float64, kernel
 from ..sensing import fpf_update_lane, gaussian, learning_rate_at
 from .kernels import (
     contact_force,
@@ -51,6 +52,15 @@ MAX_SPEED = 50.0  # m/s, absurd for a 0.8 m snake
 # coordinates lie within 1e7 m; float64 keeps 1e-9 m resolution there)
 MAX_DIST = 1.0e8
 
+# the working precision of everything but the node positions; the single-precision engine is this
+# source with REAL = np.float32 (snakenav.jit.to_float32).  The positions stay float64 in both: in
+# float32 the kinematic step x += dt v adds ~1e-7 m to ~1 m, and its rounding (3e-8 m per node per
+# step, a random forcing of the stiff stretch modes) heated a resting snake to ~4 mm/s
+# (docs/engine.md).  The operators take the chords in float64 and convert them; they convert the
+# frames' entries where they read them (REAL(...): a no-op in float64, and where the frames are
+# already in the working precision)
+REAL = np.float64
+
 
 # ---- 1./7. kinematics --------------------------------------------------------------------
 
@@ -71,11 +81,47 @@ def drift_element(i, j, Q, w, h):
         Q[6, i, j], Q[7, i, j], Q[8, i, j], h * w[0, i, j], h * w[1, i, j], h * w[2, i, j])
 
 
+@kernel
+def orthonormalise_frame(i, j, Q):
+    """Element i: Q <- 1.5 Q - 0.5 Q Q^T Q, one Newton step towards the nearest rotation (the
+    polar factor; the error e = Q Q^T - I becomes O(e^2)).  The single-precision engine applies it
+    at every sample: the rotations' rounding (~6e-8 per step in float32) would otherwise let the
+    frames drift from orthonormal over 10^6 steps."""
+    a0 = Q[0, i, j]; a1 = Q[1, i, j]; a2 = Q[2, i, j]  # noqa: E702
+    b0 = Q[3, i, j]; b1 = Q[4, i, j]; b2 = Q[5, i, j]  # noqa: E702
+    c0 = Q[6, i, j]; c1 = Q[7, i, j]; c2 = Q[8, i, j]  # noqa: E702
+    # the symmetric Gram matrix G = Q Q^T (rows' dot products)
+    gaa = a0 * a0 + a1 * a1 + a2 * a2
+    gbb = b0 * b0 + b1 * b1 + b2 * b2
+    gcc = c0 * c0 + c1 * c1 + c2 * c2
+    gab = a0 * b0 + a1 * b1 + a2 * b2
+    gac = a0 * c0 + a1 * c1 + a2 * c2
+    gbc = b0 * c0 + b1 * c1 + b2 * c2
+    # Q <- (1.5 I - 0.5 G) Q
+    haa = 1.5 - 0.5 * gaa
+    hbb = 1.5 - 0.5 * gbb
+    hcc = 1.5 - 0.5 * gcc
+    hab = -0.5 * gab
+    hac = -0.5 * gac
+    hbc = -0.5 * gbc
+    Q[0, i, j] = haa * a0 + hab * b0 + hac * c0
+    Q[1, i, j] = haa * a1 + hab * b1 + hac * c1
+    Q[2, i, j] = haa * a2 + hab * b2 + hac * c2
+    Q[3, i, j] = hab * a0 + hbb * b0 + hbc * c0
+    Q[4, i, j] = hab * a1 + hbb * b1 + hbc * c1
+    Q[5, i, j] = hab * a2 + hbb * b2 + hbc * c2
+    Q[6, i, j] = hac * a0 + hbc * b0 + hcc * c0
+    Q[7, i, j] = hac * a1 + hbc * b1 + hcc * c1
+    Q[8, i, j] = hac * a2 + hbc * b2 + hcc * c2
+
+
 # ---- muscles ------------------------------------------------------------------------------
 
+@keep_float64
 @kernel
 def muscle_waves(t, ramp, omega, lat_amp, lat_phase, vert_amp, vert_phase):
-    """sin and cos of the two travelling waves' temporal phases at time t, times their amplitudes.
+    """sin and cos of the two travelling waves' temporal phases at time t, times their amplitudes
+    (float64 in the single-precision engine too: omega t reaches 1e4 rad in an hour).
 
     Lateral and vertical phase omega t - 2 pi Phi, amplitude A, both ramped up linearly over
     ``ramp`` seconds after a reset.  Returns (A_l sin, A_l cos, A_v sin, A_v cos).
@@ -88,9 +134,11 @@ def muscle_waves(t, ramp, omega, lat_amp, lat_phase, vert_amp, vert_phase):
 
 
 @kernel
-def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise, raise_torque, raise_lateral,
-                  raise_vertical, raise_sin_pitch, gain, lift_extra, lift_cap, tan, Q, tq):
-    """Muscle couple at the node between elements i and i+1 (lab frame, then local).
+def muscle_couples(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise, raise_torque, raise_lateral,
+                   raise_vertical, raise_sin_pitch, gain, lift_extra, lift_cap, tan, Q):
+    """Muscle couple at the node between elements i and i+1 (lab frame, then local), as
+    (a0, a1, a2, b0, b1, b2): a in element i+1's frame (added to its couple), b in element i's
+    (subtracted from its couple); :func:`muscle_torque` adds them.
 
     m(s, t) = beta(s) sin(omega t - k s - 2 pi Phi) from sin(a - b) = sin a cos b - cos a sin b
     with the spatial part k s precomputed (sks, cks); lateral about +z, vertical about the
@@ -118,17 +166,58 @@ def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise
     mx = -ay * hinv
     my = ax * hinv
     mz = m_l
-    a0, a1, a2 = matvec(Q[0, i + 1, j], Q[1, i + 1, j], Q[2, i + 1, j], Q[3, i + 1, j],
-                        Q[4, i + 1, j], Q[5, i + 1, j], Q[6, i + 1, j], Q[7, i + 1, j],
-                        Q[8, i + 1, j], mx, my, mz)
+    a0, a1, a2 = matvec(REAL(Q[0, i + 1, j]), REAL(Q[1, i + 1, j]), REAL(Q[2, i + 1, j]), REAL(Q[3, i + 1, j]),
+                        REAL(Q[4, i + 1, j]), REAL(Q[5, i + 1, j]), REAL(Q[6, i + 1, j]), REAL(Q[7, i + 1, j]),
+                        REAL(Q[8, i + 1, j]), mx, my, mz)
+    b0, b1, b2 = matvec(REAL(Q[0, i, j]), REAL(Q[1, i, j]), REAL(Q[2, i, j]), REAL(Q[3, i, j]), REAL(Q[4, i, j]),
+                        REAL(Q[5, i, j]), REAL(Q[6, i, j]), REAL(Q[7, i, j]), REAL(Q[8, i, j]), mx, my, mz)
+    return a0, a1, a2, b0, b1, b2
+
+
+@kernel
+def muscle_torque(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise, raise_torque, raise_lateral,
+                  raise_vertical, raise_sin_pitch, gain, lift_extra, lift_cap, tan, Q, tq):
+    """The muscle couple at node i (:func:`muscle_couples`): + to element i+1, - to element i."""
+    a0, a1, a2, b0, b1, b2 = muscle_couples(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise,
+                                            raise_torque, raise_lateral, raise_vertical, raise_sin_pitch, gain,
+                                            lift_extra, lift_cap, tan, Q)
     tq[0, i + 1, j] += a0
     tq[1, i + 1, j] += a1
     tq[2, i + 1, j] += a2
-    a0, a1, a2 = matvec(Q[0, i, j], Q[1, i, j], Q[2, i, j], Q[3, i, j], Q[4, i, j],
-                        Q[5, i, j], Q[6, i, j], Q[7, i, j], Q[8, i, j], mx, my, mz)
-    tq[0, i, j] -= a0
-    tq[1, i, j] -= a1
-    tq[2, i, j] -= a2
+    tq[0, i, j] -= b0
+    tq[1, i, j] -= b1
+    tq[2, i, j] -= b2
+
+
+@kernel
+def muscle_store(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise, raise_torque, raise_lateral,
+                 raise_vertical, raise_sin_pitch, gain, lift_extra, lift_cap, tan, Q, nc):
+    """The muscle couple at node i into nc[:, i] (rows 0-2: on element i, rows 3-5: on element
+    i+1) for :func:`node_couples_to_element`."""
+    a0, a1, a2, b0, b1, b2 = muscle_couples(i, j, wave, beta_l, beta_v, sks_l, cks_l, sks_v, cks_v, hraise,
+                                            raise_torque, raise_lateral, raise_vertical, raise_sin_pitch, gain,
+                                            lift_extra, lift_cap, tan, Q)
+    nc[0, i, j] = -b0
+    nc[1, i, j] = -b1
+    nc[2, i, j] = -b2
+    nc[3, i, j] = a0
+    nc[4, i, j] = a1
+    nc[5, i, j] = a2
+
+
+@kernel
+def node_couples_to_element(k, j, n, nc, tq):
+    """Element k: tq[:, k] += the couples of its two Voronoi nodes stored in nc (node k - 1's
+    rows 3-5, then node k's rows 0-2; the order in which adding them node by node does it).
+
+    The CPU driver's sweeps store each node's couples and add them element by element: a loop
+    over snakes that writes two rows (elements i and i+1) of one array ran as scalar code (the
+    vectoriser's run-time overlap checks failed), about 5x slower than one that writes one row."""
+    for c in range(3):
+        if k >= 1:
+            tq[c, k, j] += nc[3 + c, k - 1, j]
+        if k <= n - 2:
+            tq[c, k, j] += nc[c, k, j]
 
 
 # ---- 2./3. internal forces and torques ----------------------------------------------------
@@ -143,9 +232,9 @@ def element_internal(i, j, x, v, Q, w, l0, S, J, e, tan, ff, tq):
     tan[:, i], ff[:, i] and sets tq[:, i] (the bend/twist and external couples add to it).
     """
     inv_l0 = 1.0 / l0[i]
-    dx = x[0, i + 1, j] - x[0, i, j]
-    dy = x[1, i + 1, j] - x[1, i, j]
-    dz = x[2, i + 1, j] - x[2, i, j]
+    dx = REAL(x[0, i + 1, j] - x[0, i, j])  # the chord in float64, then in the working precision
+    dy = REAL(x[1, i + 1, j] - x[1, i, j])
+    dz = REAL(x[2, i + 1, j] - x[2, i, j])
     ln = math.sqrt(dx * dx + dy * dy + dz * dz) + 1e-14
     inv_ln = 1.0 / ln
     ei = ln * inv_l0
@@ -156,9 +245,9 @@ def element_internal(i, j, x, v, Q, w, l0, S, J, e, tan, ff, tq):
     tan[0, i, j] = tx
     tan[1, i, j] = ty
     tan[2, i, j] = tz
-    q00 = Q[0, i, j]; q01 = Q[1, i, j]; q02 = Q[2, i, j]  # noqa: E702
-    q10 = Q[3, i, j]; q11 = Q[4, i, j]; q12 = Q[5, i, j]  # noqa: E702
-    q20 = Q[6, i, j]; q21 = Q[7, i, j]; q22 = Q[8, i, j]  # noqa: E702
+    q00 = REAL(Q[0, i, j]); q01 = REAL(Q[1, i, j]); q02 = REAL(Q[2, i, j])  # noqa: E702
+    q10 = REAL(Q[3, i, j]); q11 = REAL(Q[4, i, j]); q12 = REAL(Q[5, i, j])  # noqa: E702
+    q20 = REAL(Q[6, i, j]); q21 = REAL(Q[7, i, j]); q22 = REAL(Q[8, i, j])  # noqa: E702
     # local tangent Q t and shear strain sigma = e Q t - (0, 0, 1)
     lx, ly, lz = matvec(q00, q01, q02, q10, q11, q12, q20, q21, q22, tx, ty, tz)
     n1 = S[0, i] * (ei * lx)
@@ -202,8 +291,9 @@ def voronoi_curvature(i, j, Q, kap, vrs):
 
 
 @kernel
-def voronoi_bend_twist(i, j, kap, e, l0, D0, Bm, tq):
-    """Bend/twist couple tau = B kappa at Voronoi node i (eq. 2.12, 3.7-3.8).
+def bend_twist_couples(i, j, kap, e, l0, D0, Bm):
+    """Bend/twist couple tau = B kappa at Voronoi node i (eq. 2.12, 3.7-3.8), as (p0, p1, p2,
+    m0, m1, m2): p on element i, m on element i+1.
 
     Delta(tau / eps^3) (+ to element i, - to element i+1) and the curvature transport
     A[(kappa x tau) D0 / eps^3] (half to each neighbour), eps the Voronoi dilatation.
@@ -219,12 +309,27 @@ def voronoi_bend_twist(i, j, kap, e, l0, D0, Bm, tq):
     inv_eps3 = 1.0 / (eps * eps * eps)
     x0, x1, x2 = cross(k0, k1, k2, c0, c1, c2)
     hq = 0.5 * D0[i] * inv_eps3
-    tq[0, i, j] += c0 * inv_eps3 + hq * x0
-    tq[1, i, j] += c1 * inv_eps3 + hq * x1
-    tq[2, i, j] += c2 * inv_eps3 + hq * x2
-    tq[0, i + 1, j] += -c0 * inv_eps3 + hq * x0
-    tq[1, i + 1, j] += -c1 * inv_eps3 + hq * x1
-    tq[2, i + 1, j] += -c2 * inv_eps3 + hq * x2
+    return (c0 * inv_eps3 + hq * x0, c1 * inv_eps3 + hq * x1, c2 * inv_eps3 + hq * x2,
+            -c0 * inv_eps3 + hq * x0, -c1 * inv_eps3 + hq * x1, -c2 * inv_eps3 + hq * x2)
+
+
+@kernel
+def voronoi_bend_twist(i, j, kap, e, l0, D0, Bm, tq):
+    """The bend/twist couple at Voronoi node i (:func:`bend_twist_couples`) added to elements i and i+1."""
+    p0, p1, p2, m0, m1, m2 = bend_twist_couples(i, j, kap, e, l0, D0, Bm)
+    tq[0, i, j] += p0
+    tq[1, i, j] += p1
+    tq[2, i, j] += p2
+    tq[0, i + 1, j] += m0
+    tq[1, i + 1, j] += m1
+    tq[2, i + 1, j] += m2
+
+
+@kernel
+def bend_twist_store(i, j, kap, e, l0, D0, Bm, nc):
+    """The bend/twist couple at Voronoi node i into nc[:, i] (:func:`node_couples_to_element`)."""
+    (nc[0, i, j], nc[1, i, j], nc[2, i, j], nc[3, i, j], nc[4, i, j], nc[5, i, j]) = bend_twist_couples(
+        i, j, kap, e, l0, D0, Bm)
 
 
 @kernel
@@ -265,35 +370,38 @@ def store_query(qn, qg, qmu, i, j, nx, ny, nz, gap, mf, mb, mt, status):
 
 
 @kernel
-def query_uniform_plane(i, j, x, height, radius, mf, mb, mt, qn, qg, qmu):
-    """Element i over the plane z = height of one material (the fast path: no lookup)."""
+def query_uniform_plane(i, j, x, hz, radius, mf, mb, mt, qn, qg, qmu):
+    """Element i over the plane of one material (the fast path: no lookup) at height hz[j] above
+    the snake's origin (x is relative to it; the plane's own height in the float64 engine)."""
     qn[0, i, j] = 0.0
     qn[1, i, j] = 0.0
     qn[2, i, j] = 1.0
-    qg[i, j] = 0.5 * (x[2, i, j] + x[2, i + 1, j]) - height - radius
+    qg[i, j] = 0.5 * (x[2, i, j] + x[2, i + 1, j]) - hz[j] - radius
     qmu[0, i, j] = mf
     qmu[1, i, j] = mb
     qmu[2, i, j] = mt
 
 
 @kernel
-def query_plane_map(i, j, x, height, class_mu, base, regions, radius, qn, qg, qmu):
-    """Element i over the plane with a friction map (snakenav.ground.plane.plane_query)."""
-    px = 0.5 * (x[0, i, j] + x[0, i + 1, j])
-    py = 0.5 * (x[1, i, j] + x[1, i + 1, j])
-    pz = 0.5 * (x[2, i, j] + x[2, i + 1, j])
+def query_plane_map(i, j, x, org, height, class_mu, base, regions, radius, qn, qg, qmu):
+    """Element i over the plane with a friction map (snakenav.ground.plane.plane_query), at the
+    element's centre org[:, j] + p (float64: the map is queried in absolute coordinates)."""
+    px = org[0, j] + 0.5 * (x[0, i, j] + x[0, i + 1, j])
+    py = org[1, j] + 0.5 * (x[1, i, j] + x[1, i + 1, j])
+    pz = org[2, j] + 0.5 * (x[2, i, j] + x[2, i + 1, j])
     nx, ny, nz, gap, mf, mb, mt, status = plane_query(height, class_mu, base, regions, px, py, pz, radius)
     store_query(qn, qg, qmu, i, j, nx, ny, nz, gap, mf, mb, mt, status)
 
 
 @kernel
-def mesh_query_hot(i, j, row, x, mesh, cache_f, cache_d):
-    """First part of :func:`query_mesh`: element i's centre p and the answer of its candidate
-    cache (row ``row``), (ok, status, face, qx, qy, qz, d, px, py, pz); ok False: the list cannot
-    prove the answer, call ``cached_nearest_rebuild``."""
-    px = 0.5 * (x[0, i, j] + x[0, i + 1, j])
-    py = 0.5 * (x[1, i, j] + x[1, i + 1, j])
-    pz = 0.5 * (x[2, i, j] + x[2, i + 1, j])
+def mesh_query_hot(i, j, row, x, org, mesh, cache_f, cache_d):
+    """First part of :func:`query_mesh`: element i's centre p = org[:, j] + its centre relative to
+    the snake's origin (absolute, float64: the mesh search runs in float64 in both precisions) and
+    the answer of its candidate cache (row ``row``), (ok, status, face, qx, qy, qz, d, px, py, pz);
+    ok False: the list cannot prove the answer, call ``cached_nearest_rebuild``."""
+    px = org[0, j] + 0.5 * (x[0, i, j] + x[0, i + 1, j])
+    py = org[1, j] + 0.5 * (x[1, i, j] + x[1, i + 1, j])
+    pz = org[2, j] + 0.5 * (x[2, i, j] + x[2, i + 1, j])
     ok, st, f, qx, qy, qz, d = cached_nearest_hot(mesh.x0, mesh.y0, mesh.inv_cell, mesh.nx, mesh.ny,
                                                   mesh.cutoff, mesh.face_data, mesh.cell_top, cache_f, cache_d,
                                                   row, px, py, pz)
@@ -311,7 +419,7 @@ def mesh_query_store(i, j, mesh, st, f, qx, qy, qz, d, px, py, pz, radius, qn, q
 
 
 @kernel
-def query_mesh(i, j, row, x, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu):
+def query_mesh(i, j, row, x, org, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu):
     """Element i over a grid-indexed triangle mesh (snakenav.ground.grid), through the element's
     candidate cache in row ``row`` of cache_f / cache_d (the same answer as the plain grid
     query).  Returns 1 when the element is outside the mesh's indexed region, else 0.
@@ -320,7 +428,7 @@ def query_mesh(i, j, row, x, mesh, cache_f, cache_d, skin, radius, qn, qg, qmu):
     :func:`mesh_query_store`.  The CPU driver calls the three itself: numba inlines a kernel at
     its own IR level, and inlined code holding a real call (the rebuild) made it count
     references of every array passed in, ~60 ns per element-step, a quarter of the query."""
-    ok, st, f, qx, qy, qz, d, px, py, pz = mesh_query_hot(i, j, row, x, mesh, cache_f, cache_d)
+    ok, st, f, qx, qy, qz, d, px, py, pz = mesh_query_hot(i, j, row, x, org, mesh, cache_f, cache_d)
     if not ok:
         st, f, qx, qy, qz, d = cached_nearest_rebuild(mesh, cache_f, cache_d, row, skin, px, py, pz)
     return mesh_query_store(i, j, mesh, st, f, qx, qy, qz, d, px, py, pz, radius, qn, qg, qmu)
@@ -349,9 +457,9 @@ def element_contact(i, j, n, F, v, Q, w, tan, qn, qg, qmu, mass, radius, k_c, nu
     vx = (mi * v[0, i, j] + mj * v[0, i + 1, j]) * inv_m
     vy = (mi * v[1, i, j] + mj * v[1, i + 1, j]) * inv_m
     vz = (mi * v[2, i, j] + mj * v[2, i + 1, j]) * inv_m
-    q00 = Q[0, i, j]; q01 = Q[1, i, j]; q02 = Q[2, i, j]  # noqa: E702
-    q10 = Q[3, i, j]; q11 = Q[4, i, j]; q12 = Q[5, i, j]  # noqa: E702
-    q20 = Q[6, i, j]; q21 = Q[7, i, j]; q22 = Q[8, i, j]  # noqa: E702
+    q00 = REAL(Q[0, i, j]); q01 = REAL(Q[1, i, j]); q02 = REAL(Q[2, i, j])  # noqa: E702
+    q10 = REAL(Q[3, i, j]); q11 = REAL(Q[4, i, j]); q12 = REAL(Q[5, i, j])  # noqa: E702
+    q20 = REAL(Q[6, i, j]); q21 = REAL(Q[7, i, j]); q22 = REAL(Q[8, i, j])  # noqa: E702
     ox, oy, oz = matTvec(q00, q01, q02, q10, q11, q12, q20, q21, q22, w[0, i, j], w[1, i, j], w[2, i, j])
     tx = tan[0, i, j]
     ty = tan[1, i, j]
@@ -407,6 +515,7 @@ def kick_element(c, i, j, w, tq, J, e, dt, rot_rate, rot_decay):
 
 # ---- sensing --------------------------------------------------------------------------------
 
+@keep_float64
 @kernel
 def sense_update(j, b, ks, alive, sacc, sense_every, hdt, sigma_w, eta, eta_tau, eta_min,
                  theta, omega, r, hhat, seed, count, H_acc, sense_samples):
@@ -443,7 +552,7 @@ def _fpf_lane(theta, omega, r, hhat, g, b, dZ, dt, sigma_w, eta):
     return fpf_update_lane(theta, omega, r, hhat, g, b, dZ, dt, sigma_w, eta)
 
 
-fpf_lane = njit(cache=True)(_fpf_lane)
+fpf_lane = keep_float64(njit(cache=True)(_fpf_lane))
 
 
 # ---- failure checks and samples --------------------------------------------------------------
@@ -503,18 +612,20 @@ def restore_snapshot(j, n, x, v, Q, w, snap_x, snap_Q):
             Q[c, i, j] = snap_Q[c, i, j]
 
 
+@keep_float64
 @kernel
-def record_sample(j, b, k, n, x, v, mass, inv_total_mass, cll, i_mid0, i_mid1, com_samples, mid_samples):
-    """Sample k of snake b: centre of mass, its velocity, and the net lateral and vertical
-    contact force on the central 20 % of the body (elements i_mid0 .. i_mid1 - 1)."""
+def record_sample(j, b, k, n, x, org, v, mass, inv_total_mass, cll, i_mid0, i_mid1, com_samples, mid_samples):
+    """Sample k of snake b: centre of mass (org[:, j] + that of x, relative to the snake's
+    origin), its velocity, and the net lateral and vertical contact force on the central 20 % of
+    the body (elements i_mid0 .. i_mid1 - 1); summed in float64 in both precisions."""
     cx = 0.0; cy = 0.0; cz = 0.0; ux = 0.0; uy = 0.0; uz = 0.0  # noqa: E702
     for i in range(n + 1):
         mi = mass[i]
         cx += mi * x[0, i, j]; cy += mi * x[1, i, j]; cz += mi * x[2, i, j]  # noqa: E702
         ux += mi * v[0, i, j]; uy += mi * v[1, i, j]; uz += mi * v[2, i, j]  # noqa: E702
-    com_samples[k, 0, b] = cx * inv_total_mass
-    com_samples[k, 1, b] = cy * inv_total_mass
-    com_samples[k, 2, b] = cz * inv_total_mass
+    com_samples[k, 0, b] = org[0, j] + cx * inv_total_mass
+    com_samples[k, 1, b] = org[1, j] + cy * inv_total_mass
+    com_samples[k, 2, b] = org[2, j] + cz * inv_total_mass
     com_samples[k, 3, b] = ux * inv_total_mass
     com_samples[k, 4, b] = uy * inv_total_mass
     com_samples[k, 5, b] = uz * inv_total_mass
