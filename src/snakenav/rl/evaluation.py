@@ -34,6 +34,7 @@ from ..rod.engine import FAIL_NAMES
 from ..run_folders import InputError, read_csv
 from .navigation import NavigationCore
 from .policies import PPOController, policy_meta, policy_snake
+from .policy_format import LoadedPolicy, PolicyFile, card_from_sb3
 from .task import TaskSpec
 from .worlds import preflight
 
@@ -371,6 +372,16 @@ def action_mode(controller) -> str:
     return mode if mode in ("mean", "sampled") else "auto"
 
 
+def model_controller(model, meta: dict[str, Any] | None = None, deterministic: bool = True, seed: int = 0):
+    """A live Stable-Baselines3 model (PPO, SAC or TQC) as a :class:`~snakenav.rl.policies.PPOController`:
+    its policy copied into snakenav's policy format, so training on does not change the controller.
+    ``meta``: the policy metadata (default: the model's ``snakenav_meta``)."""
+    meta = dict(meta if meta is not None else getattr(model, "snakenav_meta", {}) or {})
+    card, tensors = card_from_sb3(model, meta, {"algorithm": type(model).__name__.lower()})
+    return PPOController(LoadedPolicy(PolicyFile(card, tensors)), type(model).__name__, meta,
+                         deterministic=deterministic, seed=seed)
+
+
 def _as_controller(controller, task: TaskSpec, snake: SnakeSpec | None, deterministic: bool, seed: int):
     """``controller`` as something :func:`run_targets` drives: a Stable-Baselines3 model (an
     object with ``predict`` and ``policy`` but neither ``decide`` nor ``act``) becomes a
@@ -379,7 +390,7 @@ def _as_controller(controller, task: TaskSpec, snake: SnakeSpec | None, determin
         return controller
     if callable(getattr(controller, "predict", None)) and getattr(controller, "policy", None) is not None:
         meta = policy_meta(task.to_dict(), {"snake": snake.to_dict()} if snake is not None else None)
-        return PPOController(controller, type(controller).__name__, meta, deterministic=deterministic, seed=seed)
+        return model_controller(controller, meta, deterministic=deterministic, seed=seed)
     raise TypeError(f"controller must be a snakenav Controller, an object with act(obs) or a Stable-Baselines3 "
                     f"model (predict and policy), got {type(controller).__name__}")
 

@@ -41,10 +41,9 @@ from .checkpoint_files import (
     read_checkpoint_files,
     write_checkpoint_files,
 )
-from .evaluation import run_targets, target_grid
+from .evaluation import model_controller, run_targets, target_grid
 from .learners import floor_entropy
-from .policies import PPOController
-from .policy_format import LoadedPolicy, PolicyFile, card_from_sb3, write_policy
+from .policy_format import card_from_sb3, write_policy
 
 BEST = "best"
 EVAL_CSV = "eval.csv"
@@ -142,14 +141,6 @@ def restart_episodes(model, venv) -> None:
 
 
 # ---- evaluation -------------------------------------------------------------------------------
-def live_controller(model) -> PPOController:
-    """The model's current policy as a mean-action controller (its weights copied, so training
-    on does not change it)."""
-    meta = dict(getattr(model, "snakenav_meta", {}) or {})
-    card, tensors = card_from_sb3(model, meta, {"algorithm": algorithm_of(model)})
-    return PPOController(LoadedPolicy(PolicyFile(card, tensors)), "training", meta, deterministic=True)
-
-
 def evaluate_policy(model, task, snake, grid: int) -> dict[str, Any]:
     """Reach success with mean actions on the ``grid x grid`` targets over the task's target square."""
     torch = require("torch")
@@ -158,7 +149,7 @@ def evaluate_policy(model, task, snake, grid: int) -> dict[str, Any]:
     # the evaluation's generators are its own: the training's (torch's for sampled actions) are kept
     state = torch.get_rng_state()
     try:
-        out = run_targets(live_controller(model), task, targets, snake)
+        out = run_targets(model_controller(model), task, targets, snake)
     finally:
         torch.set_rng_state(state)
     ok = out["success"]
