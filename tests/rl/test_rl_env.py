@@ -91,6 +91,32 @@ def test_reward_zone_bonuses_are_paid_once_and_success_terminates():
     assert r[0] == pytest.approx(12.0 + 5.0 + 10.0) and zones.all() and ok[0]
 
 
+def test_entry_exit_zone_bonuses_are_a_function_of_the_distance():
+    """--zone-bonus entry-exit: entering pays, leaving takes it back; any two paths between the same
+    distances earn the same, and a path that ends inside every zone it entered earns the paper's return."""
+    task = TaskSpec(zone_bonus="entry-exit")
+    paper = TaskSpec()
+
+    def total(t, path):
+        zones = np.array([[path[0] * L < r * L] for r in t.zone_radii])
+        out = 0.0
+        for a, b in zip(path, path[1:]):
+            r, zones, _ = score_step(t, L, [a * L], [b * L], zones)
+            out += float(r[0])
+        return out
+
+    straight = [2.0, 1.4, 0.7, 0.25]
+    wander = [2.0, 1.4, 0.7, 0.9, 1.6, 1.4, 0.7, 0.5, 0.25]  # in and out of two zones on the way
+    assert total(task, straight) == pytest.approx(total(task, wander)) == pytest.approx(17.5 + 16.0)
+    assert total(paper, straight) == pytest.approx(total(task, straight))
+    # hovering across the 0.75 L edge pays nothing with entry-exit, +5 once with the paper's bonus
+    hover = [0.8, 0.7, 0.8, 0.7, 0.8]
+    assert total(task, hover) == pytest.approx(0.0)
+    assert total(paper, hover) == pytest.approx(5.0)
+    with pytest.raises(ValueError, match="zone_bonus must be one of"):
+        TaskSpec(zone_bonus="always")
+
+
 def test_truncation_is_flagged_as_truncation_not_termination():
     env = SnakeNavEnv(time_limit=2.0)
     env.reset(seed=0, options={"target": [-2.0, 2.0]})

@@ -64,6 +64,9 @@ OBS_VERSION = "snakenav-nav-obs-1"
 ACTION_LAYOUT = ("lift", "phase_prime")
 
 
+ZONE_BONUS_MODES = ("first-entry", "entry-exit")
+
+
 def _is_real(v: Any) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v)
 
@@ -120,6 +123,11 @@ class TaskSpec:
     success_radius: float = 0.3
     zone_radii: tuple[float, ...] = (1.5, 0.75, 0.3)
     zone_bonuses: tuple[float, ...] = (1.0, 5.0, 10.0)
+    zone_bonus: str = field(default="first-entry", metadata={
+        "choices": ZONE_BONUS_MODES, "metavar": "MODE",
+        "help": "first-entry: a zone's bonus is paid on the first entry only (the paper); entry-exit: paid on "
+                "every entry and taken back on every exit, so the reward is a function of the observed distance "
+                "(the same return for every episode that ends inside the zones it entered; docs/learning.md)"})
     progress_weight: float = 10.0
     distance_max: float = 8.0
     speed_max: float = 0.5
@@ -146,6 +154,8 @@ class TaskSpec:
             raise ValueError(f"zone_radii {self.zone_radii} and zone_bonuses {self.zone_bonuses} differ in length")
         for r in self.zone_radii:
             check_positive("zone radius", r)
+        if self.zone_bonus not in ZONE_BONUS_MODES:
+            raise ValueError(f"zone_bonus must be one of {list(ZONE_BONUS_MODES)}, got {self.zone_bonus!r}")
         tail = tuple(self.tail) if isinstance(self.tail, (tuple, list)) else self.tail
         if not isinstance(tail, tuple) or len(tail) != 2 or not all(_is_real(v) for v in tail):
             raise ValueError(f"tail needs 2 finite values X Y [m], got {self.tail!r}")
@@ -242,15 +252,22 @@ def wrap_angle(a):
 def score_step(task: TaskSpec, length: float, prev_dist, dist, zones):
     """Reward, updated zone flags and success of one step, for distances [m] before and after.
 
-    reward = progress_weight (prev_dist - dist) / L + the bonus of every zone entered for the
-    first time (zones (Z, B) bool: already paid); success when dist < success_radius L.
+    reward = progress_weight (prev_dist - dist) / L + the zone bonuses; success when dist <
+    success_radius L.  ``task.zone_bonus`` ``"first-entry"`` (the paper): the bonus of every zone
+    entered for the first time (zones (Z, B) bool: already paid); ``"entry-exit"``: + the bonus of
+    every zone entered, - that of every zone left (zones: inside at the step before), a function
+    of the distances alone.
     """
     prev_dist = np.asarray(prev_dist, dtype=np.float64)
     dist = np.asarray(dist, dtype=np.float64)
     reward = task.progress_weight * (prev_dist - dist) / length
     inside = dist[None, :] < np.asarray(task.zone_radii)[:, None] * length
+    bonuses = np.asarray(task.zone_bonuses)[:, None]
+    if task.zone_bonus == "entry-exit":
+        change = inside.astype(np.float64) - zones.astype(np.float64)
+        return reward + (bonuses * change).sum(axis=0), inside, dist < task.success_radius * length
     new = inside & ~zones
-    reward = reward + (np.asarray(task.zone_bonuses)[:, None] * new).sum(axis=0)
+    reward = reward + (bonuses * new).sum(axis=0)
     return reward, zones | inside, dist < task.success_radius * length
 
 
