@@ -99,8 +99,8 @@ def test_best_is_the_best_evaluation_and_reach_takes_it(runs, algo):
     assert [r["step"] for r in rows] == [32, 64, 96]
     best = json.loads((straight / "best" / "eval.json").read_text())
     top = max(r["success_rate"] for r in rows)
-    first_top = next(r for r in rows if r["success_rate"] == top)
-    assert best["step"] == first_top["step"] and best["success_rate"] == top
+    newest_top = [r for r in rows if r["success_rate"] == top][-1]  # of equal evaluations, the newest
+    assert best["step"] == newest_top["step"] and best["success_rate"] == top
     assert sum(r["best"] for r in rows) >= 1 and rows[0]["best"] == 1
     # the best policy is the network of the checkpoint taken right after that evaluation
     ckpt = _tensors(straight / "checkpoints" / f"step-{best['step']:09d}", "policy.safetensors")

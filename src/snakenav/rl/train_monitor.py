@@ -9,9 +9,9 @@ it collected, so weights, optimisers, replay buffer and counters agree):
 * every ``eval_every`` steps the policy's reach success with mean actions on a fixed grid of
   ``eval_grid x eval_grid`` targets over the task's target square (the training targets are
   drawn at random; the grid is never trained on), logged to TensorBoard (``eval/``) and
-  ``eval.csv``; the best policy so far is written to ``best/policy.zip`` with its
-  ``best/eval.json``; ``stop_at_plateau K`` ends the run when K evaluations in a row have not
-  beaten the best.
+  ``eval.csv``; the best policy so far (of equal ones, the newest) is written to
+  ``best/policy.zip`` with its ``best/eval.json``; ``stop_at_plateau K`` ends the run when K
+  evaluations in a row have not beaten the best.
 """
 
 from __future__ import annotations
@@ -237,8 +237,8 @@ def monitor(folder: Path, config, vec, venv, provenance):
             self.best, self.stale = -1.0, 0
             for r in eval_rows(folder):
                 if r["step"] <= n:
+                    self.stale = 0 if r["success_rate"] > self.best else self.stale + 1
                     self.best = max(self.best, r["success_rate"])
-                    self.stale = 0 if r["best"] else self.stale + 1
             self.bar = tqdm(total=config.steps, initial=n, unit="step", disable=not config.progress,
                             file=sys.stderr, dynamic_ncols=True, desc=f"train {config.algo}")
 
@@ -275,12 +275,12 @@ def monitor(folder: Path, config, vec, venv, provenance):
             row = {"step": int(n), "wall_s": 0.0, **evaluate_policy(self.model, config.task, config.snake,
                                                                     config.eval_grid)}
             row["wall_s"] = float(time.perf_counter() - t)
-            row["best"] = int(row["success_rate"] > self.best)
+            # a tie goes to the newer policy (trained longer); only a strict gain resets the plateau count
+            row["best"] = int(row["success_rate"] >= self.best)
+            self.stale = 0 if row["success_rate"] > self.best else self.stale + 1
             if row["best"]:
-                self.best, self.stale = row["success_rate"], 0
+                self.best = row["success_rate"]
                 write_best(folder, self.model, row, provenance(self.model))
-            else:
-                self.stale += 1
             _append_eval(folder, row)
             for key in ("success_rate", "n_failed", "mean_time_s"):
                 self.logger.record(f"eval/{key}", row[key])
