@@ -438,19 +438,23 @@ def card_from_sb3(model, meta: Mapping[str, Any], provenance: Mapping[str, Any] 
     net_arch = policy.net_arch
     pi, vf = (list(net_arch.get("pi", [])), list(net_arch.get("vf", []))) if isinstance(net_arch, dict) \
         else (list(net_arch), list(net_arch))
-    card = {
-        "format": FORMAT, "format_version": FORMAT_VERSION,
-        "architecture": {"kind": "actor-critic-mlp", "obs_dim": int(obs_space.shape[0]),
-                         "act_dim": int(model.action_space.shape[0]), "pi": pi, "vf": vf,
-                         "activation": activation_name(policy.activation_fn)},
-        "distribution": {"kind": "diag-gaussian", "log_std": "state-independent"},
+    arch = {"kind": ACTOR_CRITIC, "obs_dim": int(obs_space.shape[0]), "act_dim": int(model.action_space.shape[0]),
+            "pi": pi, "vf": vf, "activation": activation_name(policy.activation_fn)}
+    card = _card(model, arch, {"kind": DISTRIBUTIONS[ACTOR_CRITIC], "log_std": "state-independent"}, meta, provenance,
+                 normalization)
+    tensors = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in policy.state_dict().items()}
+    return card, tensors
+
+
+def _card(model, arch, distribution, meta, provenance, normalization) -> dict[str, Any]:
+    obs_space = model.observation_space
+    return {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "architecture": arch, "distribution": distribution,
         "observation": {"low": [float(v) for v in obs_space.low], "high": [float(v) for v in obs_space.high]},
         "normalization": None if normalization is None else dict(normalization),
         "meta": dict(meta),
         "provenance": {"num_timesteps": int(getattr(model, "num_timesteps", 0)), **dict(provenance or {})},
     }
-    tensors = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in policy.state_dict().items()}
-    return card, tensors
 
 
 def _card_from_off_policy(model, meta, provenance, normalization) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -470,18 +474,10 @@ def _card_from_off_policy(model, meta, provenance, normalization) -> tuple[dict[
           "observations and actions must be vectors")
     _need(bool(np.all(act_space.low == -1.0) and np.all(act_space.high == 1.0)), "to convert",
           "the action box must be [-1, 1]")
-    card = {
-        "format": FORMAT, "format_version": FORMAT_VERSION,
-        "architecture": {"kind": SQUASHED_ACTOR, "obs_dim": int(obs_space.shape[0]),
-                         "act_dim": int(act_space.shape[0]), "pi": [int(h) for h in actor.net_arch],
-                         "activation": activation_name(actor.activation_fn)},
-        "distribution": {"kind": DISTRIBUTIONS[SQUASHED_ACTOR], "log_std": "state-dependent",
-                         "squash": "tanh"},
-        "observation": {"low": [float(v) for v in obs_space.low], "high": [float(v) for v in obs_space.high]},
-        "normalization": None if normalization is None else dict(normalization),
-        "meta": dict(meta),
-        "provenance": {"num_timesteps": int(getattr(model, "num_timesteps", 0)), **dict(provenance or {})},
-    }
+    arch = {"kind": SQUASHED_ACTOR, "obs_dim": int(obs_space.shape[0]), "act_dim": int(act_space.shape[0]),
+            "pi": [int(h) for h in actor.net_arch], "activation": activation_name(actor.activation_fn)}
+    card = _card(model, arch, {"kind": DISTRIBUTIONS[SQUASHED_ACTOR], "log_std": "state-dependent", "squash": "tanh"},
+                 meta, provenance, normalization)
     tensors = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in actor.state_dict().items()}
     return card, tensors
 
