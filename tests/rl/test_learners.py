@@ -157,3 +157,17 @@ def test_bad_learner_options_get_one_line(tmp_path, capsys, argv, match):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and match in err[-1], err
     assert not (tmp_path / "x").exists()
+
+
+def test_ship_takes_best_unless_told_final(runs, tmp_path):
+    from snakenav.rl.ship import ship
+
+    run = runs["sac"][0]
+    best = ship(run, "best", dest=tmp_path)
+    final = ship(run, "final", dest=tmp_path, final=True)
+    assert best.read_bytes() == (run / "best" / "policy.zip").read_bytes()
+    assert final.read_bytes() == (run / "policy.zip").read_bytes()
+    card = (tmp_path / "best.md").read_text()
+    assert "SAC (Stable-Baselines3)" in card and "the best of the run's 3 evaluations" in card
+    assert "| gradient_steps |" in card and "| n_epochs |" not in card
+    assert "the run's last" in (tmp_path / "final.md").read_text()

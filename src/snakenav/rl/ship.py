@@ -52,12 +52,17 @@ def card_argv(argv: list[str], run: Path) -> list[str]:
     return shown
 
 
-def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None = None) -> str:
+def _source(run: Path, final: bool) -> Path:
+    """The policy to ship: the run's final ``policy.zip`` (``final``), else what ``reach --policy RUN`` takes."""
+    return run / FINAL_MODEL if final else resolve_policy_path(str(run))
+
+
+def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None = None, final: bool = False) -> str:
     cfg = read_config(run)
     argv = card_argv(list(cfg.get("argv") or []), run)
     command = shlex.join(["snakenav", *argv]) if argv else "(not recorded)"
     _, wall, segments = segment_totals(run)
-    source = resolve_policy_path(str(run))
+    source = _source(run, final)
     model, meta = load_trained(source)
     steps = int(model.num_timesteps)
     trained = sum(s["segment_steps"] for s in segments) if segments else steps
@@ -113,7 +118,7 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
 
 
 def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = None,
-         actions: str | None = None) -> Path:
+         actions: str | None = None, final: bool = False) -> Path:
     """Copy ``run``'s final model to ``dest`` (default: the package's policy folder) as NAME.zip
     and write NAME.md; returns the zip's path.  ``actions`` ("mean" or "sampled"): record the
     policy's default action mode in the shipped file."""
@@ -122,9 +127,9 @@ def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = No
     folder = Path(dest) if dest is not None else policy_folder()
     folder.mkdir(parents=True, exist_ok=True)
     reach_dirs = [Path(d) for d in reach_dirs]
-    card = model_card(run, name, reach_dirs, actions)
+    card = model_card(run, name, reach_dirs, actions, final)
     target = folder / f"{name}.zip"
-    source = resolve_policy_path(str(run))
+    source = _source(run, final)
     if actions is None:
         atomic_copy(source, target)
     else:
@@ -142,8 +147,10 @@ def main(argv=None) -> int:
     p.add_argument("--reach", nargs="*", default=[], help="snakenav reach run folders to report")
     p.add_argument("--actions", choices=ACTION_MODES, default=None,
                    help="record the policy's default action mode (default: keep the run's, i.e. mean)")
+    p.add_argument("--final", action="store_true",
+                   help=f"ship the run's final {FINAL_MODEL}, not best/ (the best of its evaluations while training)")
     a = p.parse_args(argv)
-    print(ship(a.run, a.name, a.reach, actions=a.actions))
+    print(ship(a.run, a.name, a.reach, actions=a.actions, final=a.final))
     return 0
 
 
