@@ -31,15 +31,17 @@ PPO_ONLY = ("n_steps", "n_epochs", "gae_lambda", "clip_range", "vf_coef", "max_g
 OFF_POLICY_ONLY = ("buffer_size", "learning_starts", "tau", "train_freq", "gradient_steps", "ent_coef_init",
                    "ent_coef_floor", "target_entropy", "n_critics")
 TQC_ONLY = ("n_quantiles", "top_quantiles_to_drop")
-# defaults that differ by learner (None in TrainConfig: the learner's own)
+# defaults that differ by learner (None in TrainConfig: the learner's own); the entropy coefficient
+# starts at 0.05, not SB3's 1.0: on both flat grounds SAC then reached the held-out grid's peak
+# in 6000-8000 steps instead of 12 000-18 000 (docs/results/learning.md)
 DEFAULTS: dict[str, dict[str, Any]] = {
     "ppo": {"n_envs": 64, "batch_size": 4096, "net_arch": (64, 64), "normalize_reward": True},
     "sac": {"n_envs": 16, "batch_size": 256, "net_arch": (256, 256), "normalize_reward": False,
             "buffer_size": 1_000_000, "learning_starts": 1000, "tau": 0.005, "train_freq": 1, "gradient_steps": 4,
-            "n_critics": 2},
+            "n_critics": 2, "ent_coef_init": 0.05},
     "tqc": {"n_envs": 16, "batch_size": 256, "net_arch": (256, 256), "normalize_reward": False,
             "buffer_size": 1_000_000, "learning_starts": 1000, "tau": 0.005, "train_freq": 1, "gradient_steps": 4,
-            "n_critics": 2, "n_quantiles": 25, "top_quantiles_to_drop": 2},
+            "n_critics": 2, "ent_coef_init": 0.05, "n_quantiles": 25, "top_quantiles_to_drop": 2},
 }
 
 

@@ -129,7 +129,7 @@ class TrainConfig(RunOptions):
         "SAC/TQC: gradient steps after each collection (default 4: with 16 snakes, 0.25 updates per "
         "transition)", metavar="G"))
     ent_coef_init: float | None = field(default=None, metadata=opt(
-        "SAC/TQC: initial entropy coefficient, then learnt (default SB3's 1.0)", metavar="A"))
+        "SAC/TQC: initial entropy coefficient, then learnt (default 0.05, ours; SB3's is 1.0)", metavar="A"))
     ent_coef_floor: float | None = field(default=None, metadata=opt(
         "SAC/TQC: keep the learnt entropy coefficient at or above this", metavar="A"))
     target_entropy: float | None = field(default=None, metadata=opt(
