@@ -85,6 +85,8 @@ def provenance() -> dict[str, Any]:
         "python": platform.python_version(),
         "numpy": package_version("numpy"),
         "numba": package_version("numba"),
+        # the engine's working precision of the process (rod.backends.set_precision keeps it in the environment)
+        "engine_precision": os.environ.get("SNAKENAV_PRECISION") or "float64",
     }
 
 

@@ -171,3 +171,12 @@ def test_ship_takes_best_unless_told_final(runs, tmp_path):
     assert "SAC (Stable-Baselines3)" in card and "the best of the run's 3 evaluations" in card
     assert "| gradient_steps |" in card and "| n_epochs |" not in card
     assert "the run's last" in (tmp_path / "final.md").read_text()
+
+
+def test_a_run_records_its_engine_precision(runs, monkeypatch, tmp_path):
+    from snakenav.run_folders import write_config
+
+    assert json.loads((runs["ppo"][0] / "config.json").read_text())["engine_precision"] == "float64"
+    monkeypatch.setenv("SNAKENAV_PRECISION", "float32")
+    write_config(tmp_path, "train", {})
+    assert json.loads((tmp_path / "config.json").read_text())["engine_precision"] == "float32"

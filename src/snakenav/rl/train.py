@@ -49,6 +49,7 @@ from ..cluster import RaySpec, cluster_session
 from ..config import RunOptions, SnakeSpec
 from ..control import SWITCH_WARMUP
 from ..extras import require
+from ..rod.backends import get_precision, set_precision
 from ..run_folders import (
     CONFIG_NAME,
     check_budget,
@@ -460,6 +461,11 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
     except (ValueError, KeyError, TypeError) as exc:
         raise CheckpointError(f"--resume {str(folder)!r}: its {CONFIG_NAME} is corrupt or from another version "
                               f"({type(exc).__name__}: {exc})") from exc
+    recorded = data.get("engine_precision", "float64")
+    if recorded != get_precision():  # a run trains on in the precision it started with
+        print(f"snakenav train: resuming {str(folder)!r} in {recorded}, the precision it was started with",
+              file=sys.stderr)
+        set_precision(recorded)
     config = replace(config, resume=None, progress=progress, ray=ray or RaySpec(), workers=workers,
                      total_steps=total_steps if total_steps is not None else config.total_steps)
     with cluster_session(config.ray, "train") as cluster:  # before the lock: an unreachable cluster changes nothing
