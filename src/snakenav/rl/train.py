@@ -272,6 +272,8 @@ class TrainConfig(RunOptions):
         data["snake"] = SnakeSpec.from_dict(data["snake"])
         data["net_arch"] = tuple(data["net_arch"])
         data["ray"] = RaySpec(**data.get("ray", {}))  # runs from before --ray ran locally
+        if data.get("algo", "ppo") in learners.OFF_POLICY and data.get("ent_coef_init") is None:
+            data["ent_coef_init"] = 1.0  # recorded before the default of 0.05: those runs started at SB3's 1.0
         return cls(**data)
 
 
