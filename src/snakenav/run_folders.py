@@ -478,8 +478,8 @@ def check_budget(what: str, memory_bytes: float = 0.0, element_steps: float = 0.
         return
     mem_limit = LIMITS["memory_fraction"] * total_memory_bytes()
     if not math.isfinite(memory_bytes) or memory_bytes > mem_limit:
-        raise TooLarge(f"{what} would need about {_bytes(memory_bytes) if math.isfinite(memory_bytes) else 'unbounded'} "
-                       f"of memory, more than the limit of {_bytes(mem_limit)} "
+        need = f"about {_bytes(memory_bytes)}" if math.isfinite(memory_bytes) else "an unbounded amount"
+        raise TooLarge(f"{what} would need {need} of memory, more than the limit of {_bytes(mem_limit)} "
                        f"({100 * LIMITS['memory_fraction']:.0f} % of this machine's RAM); make it smaller or pass "
                        f"--allow-large to run it anyway")
     cores = cores or os.cpu_count() or 1
