@@ -206,18 +206,24 @@ def python_source(fn):
     return getattr(fn, "py_func", fn)
 
 
-def rebuild(fn, resolve):
+def rebuild(fn, resolve, retype=None, code=None, suffix: str = ""):
     """``fn``'s Python function rebuilt with every CPU-compiled function it names replaced by
-    ``resolve(that dispatcher)`` (the same code object: nothing of the source is copied)."""
+    ``resolve(that dispatcher)`` (the same code object: nothing of the source is copied).
+    ``retype(name, value)``: the value of every other global name it reads (``value`` None for a
+    name not bound); ``code``: a code object in place of its own; ``suffix``: added to its qualname."""
     src = python_source(fn)
     glb = dict(src.__globals__)
     for name in src.__code__.co_names:
         obj = glb.get(name)
         if isinstance(obj, CPUDispatcher):
             glb[name] = resolve(obj)
-    new = types.FunctionType(src.__code__, glb, src.__name__, src.__defaults__, src.__closure__)
+        elif retype is not None:
+            value = retype(name, obj)
+            if value is not obj:
+                glb[name] = value
+    new = types.FunctionType(code or src.__code__, glb, src.__name__, src.__defaults__, src.__closure__)
     new.__doc__ = src.__doc__
-    new.__qualname__ = src.__qualname__
+    new.__qualname__ = src.__qualname__ + suffix
     new.__module__ = src.__module__
     return new
 
@@ -295,21 +301,15 @@ def float32_function(fn):
     """The Python function ``fn`` (not compiled) with its float constants and float globals in
     float32, ``REAL`` bound to ``np.float32`` and every compiled function it names replaced by
     :func:`to_float32` of it (the CUDA driver's single-precision kernel is ``cuda_kernel`` of it)."""
-    src = python_source(fn)
-    glb = dict(src.__globals__)
-    for name in src.__code__.co_names:
-        obj = glb.get(name)
-        if isinstance(obj, CPUDispatcher):
-            glb[name] = to_float32(obj)
-        elif type(obj) is float:
-            glb[name] = np.float32(obj)
-        elif name == "REAL":
-            glb[name] = np.float32
-    new = types.FunctionType(_float32_code(src.__code__), glb, src.__name__, src.__defaults__, src.__closure__)
-    new.__doc__ = src.__doc__
-    new.__qualname__ = src.__qualname__ + "_float32"
-    new.__module__ = src.__module__
-    return new
+    return rebuild(fn, to_float32, retype=_float32_global, code=_float32_code(python_source(fn).__code__),
+                   suffix="_float32")
+
+
+def _float32_global(name: str, value):
+    """A global of a rebuilt function in the single-precision engine: floats as float32, ``REAL`` np.float32."""
+    if name == "REAL":
+        return np.float32
+    return np.float32(value) if type(value) is float else value
 
 
 def check_precision(name) -> str:
