@@ -56,11 +56,8 @@ def settings(config) -> dict[str, Any]:
     return out
 
 
-def _ent_coef(config) -> str | float:
-    """SB3's ent_coef argument: always learnt (towards ``target_entropy``), from ``ent_coef_init``
-    (``auto_X``), or from SB3's default of 1.0 (``auto``)."""
-    if config.ent_coef_init is None:
-        return "auto"
+def _ent_coef(config) -> str:
+    """SB3's ent_coef argument: learnt (towards ``target_entropy``) from ``ent_coef_init``."""
     return f"auto_{config.ent_coef_init:g}"
 
 

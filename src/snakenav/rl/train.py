@@ -66,7 +66,7 @@ from ..validation import check_choice, check_int, check_range, opt
 from . import learners, worlds
 from .checkpoint_files import FINAL_MODEL, CheckpointError, apply_checkpoint, is_legacy, legacy_refusal
 from .policies import PolicyError, load_trained, policy_meta, resolve_policy_path
-from .policy_format import card_from_sb3, library_versions, write_policy
+from .policy_format import library_versions
 from .task import TaskSpec
 from .train_monitor import (
     checkpoints,
@@ -77,6 +77,7 @@ from .train_monitor import (
     save_checkpoint,
     segment_totals,
     set_rng_states,
+    write_model_policy,
 )
 
 PAPER_TOTAL_STEPS = 10_000_000
@@ -370,9 +371,8 @@ def _provenance(folder: Path, config: TrainConfig):
     base = {"algorithm": config.algo, "settings": learners.settings(config), **library_versions(),
             "training": {k: recorded.get(k) for k in ("argv", "git_commit", "created_utc") if k in recorded}}
 
-    def provenance(model) -> dict[str, Any]:
-        steps, wall, _ = segment_totals(folder)
-        return {**base, "wall_s": float(wall)}
+    def provenance() -> dict[str, Any]:  # the wall time so far, at the moment a policy is written
+        return {**base, "wall_s": float(segment_totals(folder)[1])}
 
     return provenance
 
@@ -390,23 +390,9 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
     finally:  # SB3 never closes its logger: the TensorBoard writer's thread would outlive the run
         model.logger.close()
     save_checkpoint(folder, model, vec, venv, config.keep_replay)
-    save_final_policy(folder, model, provenance(model))
+    write_model_policy(folder / FINAL_MODEL, model, provenance())
     finish_run(folder, "train")
     return folder
-
-
-def save_final_policy(folder: Path, model, provenance: dict[str, Any] | None = None) -> Path:
-    """``folder/policy.zip``: the trained policy in snakenav's policy format, with its training
-    provenance (algorithm and settings, steps, wall time, the run's command line, library versions)."""
-    if provenance is None:
-        try:
-            recorded = read_config(folder)
-        except (OSError, ValueError):
-            recorded = {}
-        provenance = {"algorithm": type(model).__name__.lower(), **library_versions(),
-                      "training": {k: recorded.get(k) for k in ("argv", "git_commit", "created_utc") if k in recorded}}
-    card, tensors = card_from_sb3(model, getattr(model, "snakenav_meta", {}) or {}, provenance)
-    return write_policy(folder / FINAL_MODEL, card, tensors)
 
 
 def run_train(config: TrainConfig, argv=None) -> Path:

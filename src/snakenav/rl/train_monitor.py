@@ -33,6 +33,7 @@ from ..run_folders import atomic_write_text, temporary_path
 from .checkpoint_files import (
     CHECKPOINTS,
     CKPT_JSON,
+    FINAL_MODEL,
     LATEST,
     OFF_POLICY,
     REPLAY,
@@ -41,7 +42,7 @@ from .checkpoint_files import (
     read_checkpoint_files,
     write_checkpoint_files,
 )
-from .evaluation import model_controller, run_targets, target_grid
+from .evaluation import evaluate, model_controller
 from .learners import floor_entropy
 from .policy_format import card_from_sb3, write_policy
 
@@ -142,20 +143,19 @@ def restart_episodes(model, venv) -> None:
 
 # ---- evaluation -------------------------------------------------------------------------------
 def evaluate_policy(model, task, snake, grid: int) -> dict[str, Any]:
-    """Reach success with mean actions on the ``grid x grid`` targets over the task's target square."""
+    """Reach success with mean actions on the ``grid x grid`` targets over the task's target square
+    (:func:`snakenav.rl.evaluation.evaluate`, as ``snakenav reach --grid``)."""
     torch = require("torch")
 
-    targets = target_grid(grid, square=task.target_square(snake.length))
     # the evaluation's generators are its own: the training's (torch's for sampled actions) are kept
     state = torch.get_rng_state()
     try:
-        out = run_targets(model_controller(model), task, targets, snake)
+        summary = evaluate(model_controller(model), task, grid, snake).summary
     finally:
         torch.set_rng_state(state)
-    ok = out["success"]
-    return {"success_rate": float(np.mean(ok)), "n_success": int(ok.sum()), "n_targets": int(ok.size),
-            "n_failed": int(out["failed"].sum()),
-            "mean_time_s": float(np.nanmean(np.where(ok, out["time"], np.nan))) if ok.any() else float("nan")}
+    mean_time = summary["mean_time_success_s"]
+    return {key: summary[key] for key in ("success_rate", "n_success", "n_targets", "n_failed")} | {
+        "mean_time_s": float("nan") if mean_time is None else float(mean_time)}
 
 
 def eval_rows(folder: str | Path) -> list[dict[str, Any]]:
@@ -182,12 +182,17 @@ def _append_eval(folder: Path, row: dict[str, Any]) -> None:
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
+def write_model_policy(path: Path, model, provenance: dict[str, Any]) -> Path:
+    """``model``'s policy at ``path`` in snakenav's policy format, with its metadata and ``provenance``."""
+    card, tensors = card_from_sb3(model, getattr(model, "snakenav_meta", {}) or {}, provenance)
+    return write_policy(path, card, tensors)
+
+
 def write_best(folder: Path, model, row: dict[str, Any], provenance: dict[str, Any]) -> Path:
     """``best/policy.zip`` and ``best/eval.json``: the policy of the best evaluation so far."""
     best = folder / BEST
     best.mkdir(exist_ok=True)
-    card, tensors = card_from_sb3(model, getattr(model, "snakenav_meta", {}) or {}, provenance)
-    write_policy(best / "policy.zip", card, tensors)
+    write_model_policy(best / FINAL_MODEL, model, provenance)
     atomic_write_text(best / "eval.json", json.dumps(row, indent=2) + "\n")
     return best
 
@@ -280,7 +285,7 @@ def monitor(folder: Path, config, vec, venv, provenance):
             self.stale = 0 if row["success_rate"] > self.best else self.stale + 1
             if row["best"]:
                 self.best = row["success_rate"]
-                write_best(folder, self.model, row, provenance(self.model))
+                write_best(folder, self.model, row, provenance())
             _append_eval(folder, row)
             for key in ("success_rate", "n_failed", "mean_time_s"):
                 self.logger.record(f"eval/{key}", row[key])
