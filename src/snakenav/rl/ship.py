@@ -24,7 +24,15 @@ from typing import Any
 from ..run_folders import atomic_copy, atomic_write_text, cpu_model, read_config
 from . import learners
 from .checkpoint_files import FINAL_MODEL
-from .policies import ACTION_MODES, check_actions, default_actions, load_trained, policy_folder, resolve_policy_path
+from .policies import (
+    ACTION_MODES,
+    BEST,
+    check_actions,
+    default_actions,
+    load_trained,
+    policy_folder,
+    resolve_policy_path,
+)
 from .policy_format import read_policy, write_policy
 from .train import TrainConfig
 from .train_monitor import best_eval, eval_rows, segment_totals
@@ -68,7 +76,7 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
     trained = sum(s["segment_steps"] for s in segments) if segments else steps
     c = cfg["config"]
     algo = c.get("algo", "ppo")
-    best = best_eval(run) if source.parent.name == "best" else None
+    best = best_eval(run) if source.parent.name == BEST else None
     lines = [
         f"# Policy `{name}`",
         "",

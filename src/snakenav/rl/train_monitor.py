@@ -44,9 +44,9 @@ from .checkpoint_files import (
 )
 from .evaluation import evaluate, model_controller
 from .learners import floor_entropy
+from .policies import BEST
 from .policy_format import card_from_sb3, write_policy
 
-BEST = "best"
 EVAL_CSV = "eval.csv"
 EVAL_FIELDS = ("step", "wall_s", "success_rate", "n_success", "n_targets", "n_failed", "mean_time_s", "best")
 
