@@ -15,7 +15,7 @@ from .contact import Ground
 from .courts import court as make_court
 from .courts import material_names_at
 from .grid import GridOverflowError, build_grid
-from .mesh import MeshError, friction_table, load_mesh
+from .mesh import MeshError, friction_table, load_mesh, mesh_from_arrays
 from .scan import SURFACES, top_surface
 
 UP_AXES = ("z", "y", "x", "-z", "-y", "-x")
@@ -96,6 +96,8 @@ class MeshLoad:
                 raise
             except MemoryError:
                 raise InputError(f"terrain file {str(path)!r} does not fit in memory; crop it (--crop)") from None
+        if str(path).lower().endswith(".npz"):  # a generated terrain from the terrain cache
+            return self._load_cached(path, materials, default_class)
         peak = MESH_PEAK_BYTES_PER_FILE_BYTE * size
         check_budget(f"loading and indexing {str(path)!r} ({size / 2 ** 20:.3g} MiB)", memory_bytes=peak)
         if peak > 2 ** 30:
@@ -116,6 +118,23 @@ class MeshLoad:
         except Exception as exc:  # noqa: BLE001 -- any reader failure (trimesh, a missing codec) is the file's
             raise InputError(f"cannot use terrain file {str(path)!r}: {type(exc).__name__}: "
                              f"{' '.join(str(exc).split())}") from None
+
+
+    def _load_cached(self, path, materials, default_class: str):
+        """A terrain cache file (:mod:`snakenav.ground.terrain_cache`), validated and transformed
+        like any mesh file."""
+        from .terrain_cache import read_cache_file  # noqa: PLC0415
+
+        if self.surface == "top":
+            raise InputError(f"terrain file {str(path)!r} is a generated height field: --surface top is for raw scans")
+        try:
+            v, f, cls, names, record = read_cache_file(path)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot use terrain file {str(path)!r}: {exc}") from None
+        return mesh_from_arrays(v, f, face_material=cls, material_names=names, scale=self.scale, up_axis=self.up_axis,
+                                translate=self.translate, crop=self.crop, materials=materials,
+                                default_class=default_class,
+                                source=f"{record.get('generator')}(seed={record.get('seed')}) {path}")
 
 
 def index_terrain(mesh, radius: float | None = None, snake=None):

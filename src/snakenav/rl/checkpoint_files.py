@@ -106,7 +106,8 @@ def rng_to_json(states: Mapping[str, Any]) -> dict[str, Any]:
                       "has_gauss": int(has_gauss), "cached_gaussian": float(cached)},
             "torch": torch_bytes.hex(),
             "slots": _plain(list(states["slots"])),
-            "action_space": _plain(states.get("action_space"))}
+            "action_space": _plain(states.get("action_space")),
+            **({"worlds": _plain(list(states["worlds"]))} if "worlds" in states else {})}
 
 
 def rng_from_json(data: Mapping[str, Any]) -> dict[str, Any]:
@@ -127,7 +128,7 @@ def rng_from_json(data: Mapping[str, Any]) -> dict[str, Any]:
     if space is not None:
         np.random.Generator(np.random.PCG64()).bit_generator.state = space  # validates before anything changes
     return {"python": py, "numpy": np_state, "torch": torch_state, "slots": list(data["slots"]),
-            "action_space": space}
+            "action_space": space, **({"worlds": list(data["worlds"])} if "worlds" in data else {})}
 
 
 def _critic_tensors(model) -> dict[str, np.ndarray]:

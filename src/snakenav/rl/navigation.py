@@ -35,7 +35,8 @@ class NavigationCore:
 
     def __init__(self, n_envs: int, task: TaskSpec | None = None, snake: SnakeSpec | None = None,
                  sensing: FPFSpec | None = None, calibration=None, lanes: int | None = None,
-                 friction_map: FrictionMap | None = None, backend: str | None = None):
+                 friction_map: FrictionMap | None = None, backend: str | None = None,
+                 ground: Ground | None = None, start=None):
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs must be a positive int, got {n_envs!r}")
         self.n = int(n_envs)
@@ -48,12 +49,23 @@ class NavigationCore:
         if friction_map is not None and not isinstance(friction_map, FrictionMap):
             raise TypeError(f"friction_map must be a snakenav.config.FrictionMap, got {type(friction_map).__name__}")
         self.friction_map = friction_map if friction_map is not None else friction_map_of(self.task, self.snake)
-        if self.task.terrain is not None:
+        if ground is not None:
+            if friction_map is not None or self.task.terrain is not None:
+                raise ValueError("give either a ground or a friction_map / task terrain, not both")
+            if not isinstance(ground, Ground):
+                raise TypeError(f"ground must be a snakenav.ground.contact.Ground, got {type(ground).__name__}")
+            self.friction_map = ground.friction
+        elif self.task.terrain is not None:
             if friction_map is not None:
                 raise ValueError("give either a friction_map or a task terrain (its faces carry their friction)")
             ground = task_ground(self.task, self.snake)
         else:
             ground = Ground(friction=self.friction_map)
+        # start: None (every episode from the task's tail and heading) or a callable rng ->
+        # (tail (2,) [m], heading [rad]) drawing each episode's start pose from its slot's generator
+        if start is not None and not callable(start):
+            raise TypeError(f"start must be a callable rng -> (tail, heading), got {type(start).__name__}")
+        self.start = start
         self.model = build_model(self.snake, ground, sensing=self.sensing)
         self.L = self.snake.length
         self.T = self.snake.period
@@ -120,9 +132,9 @@ class NavigationCore:
         seeds = np.broadcast_to(np.asarray(seeds, dtype=object), (self.n,))
         self.rngs = [np.random.default_rng(None if s is None else int(s)) for s in seeds]
 
-    def _draw_target(self, b: int) -> np.ndarray:
+    def _draw_target(self, b: int, head=None) -> np.ndarray:
         x0, x1, y0, y1 = self.task.target_square(self.L)
-        head = self._template.x[:2, -1, 0]
+        head = self._template.x[:2, -1, 0] if head is None else head
         for _ in range(1000):
             g = self.rngs[b].uniform((x0, y0), (x1, y1))
             if np.hypot(*(g - head)) >= self.task.success_radius * self.L:
@@ -143,7 +155,11 @@ class NavigationCore:
         st, tpl = self.batch.host_state, self._template  # only the slots idx are read or written (no download)
         for k, b in enumerate(idx):
             sensor_seed = int(self.rngs[b].integers(0, 2**31 - 1))
-            g = self._draw_target(b) if targets is None else targets[:, k]
+            if self.start is not None:  # this episode's own start pose, laid on the ground
+                tail, heading = self.start(self.rngs[b])
+                tpl = init_state(self.model, 1, tail=np.asarray(tail, dtype=np.float64), heading=float(heading),
+                                 seeds=[0])
+            g = self._draw_target(b, tpl.x[:2, -1, 0]) if targets is None else targets[:, k]
             for name in ("x", "v", "Q", "w", "time", "alive", "fail_time", "fail_code"):
                 getattr(st, name)[..., b] = getattr(tpl, name)[..., 0]
             sens = SensorState.init(self.sensing, [sensor_seed])

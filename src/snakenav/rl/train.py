@@ -168,6 +168,15 @@ class TrainConfig(RunOptions):
         "start from this policy's weights instead of random ones (a fine-tuning): a shipped name, a policy "
         ".zip or a training run folder of the same learner; its --net-arch must match (a PPO policy's log std "
         "replaces --log-std-init)", metavar="POLICY"))
+    terrains: str | None = field(default=None, metadata=opt(
+        "train across worlds: a weighted mix KIND[:ARG][=WEIGHT],... of anisotropic, isotropic, courts[:SEEDS] "
+        "(random layouts), asphalt[:SEEDS], gravel-sand[:SEEDS] and mesh:FILE, e.g. "
+        "'anisotropic,isotropic,courts,asphalt=2,gravel-sand=2' (seeds 0-99 are held out for evaluation; "
+        "docs/navigator.md); replaces --friction and --terrain", metavar="SPEC"))
+    group_size: int | None = field(default=None, metadata=opt(
+        "--terrains: snakes per world at a time (one engine call each; default 8 or n_envs)", metavar="M"))
+    rotate_episodes: float = field(default=4.0, metadata=opt(
+        "--terrains: a group draws a new world after this many of its world's time limits", metavar="K"))
     task: TaskSpec = field(default_factory=TaskSpec)
     snake: SnakeSpec = field(default_factory=SnakeSpec)
     ray: RaySpec = field(default_factory=RaySpec)
@@ -204,6 +213,28 @@ class TrainConfig(RunOptions):
             raise ValueError(f"--workers {self.workers} needs --ray ADDRESS (the workers are Ray actors)")
         if self.workers > self.n_envs:
             raise ValueError(f"workers {self.workers} exceeds n_envs {self.n_envs}: every worker needs a snake")
+        if self.terrains is not None:
+            self._check_terrains()
+
+    def _check_terrains(self) -> None:
+        from .terrain_mix import parse_terrains  # noqa: PLC0415
+
+        parse_terrains(self.terrains)  # TerrainSpecError (a ValueError) names the bad item
+        task = TaskSpec()
+        moved = [n for n in ("friction", "terrain", "tail", "heading", "targets", "target_half_width", "time_limit",
+                             "remap") if getattr(self.task, n) != getattr(task, n)]
+        if moved:
+            raise ValueError(f"--terrains sets each world's ground, start, targets and time limit; "
+                             f"--{moved[0].replace('_', '-')} cannot be given with it")
+        for name, bad in (("head_raising", self.head_raising), ("workers", self.workers > 1),
+                          ("init_policy", bool(self.init_policy))):
+            if bad:
+                raise ValueError(f"--{name.replace('_', '-')} is not supported with --terrains")
+        m = self.group_size if self.group_size is not None else min(8, self.n_envs)
+        check_int("group_size", m, 1)
+        if self.n_envs % m:
+            raise ValueError(f"--group-size {m} must divide --n-envs {self.n_envs}")
+        check_range("rotate_episodes", self.rotate_episodes, 0.0, lo_open=True)
 
     def _check_learner_options(self) -> None:
         """Refuse an option of another learner (one given away from its default)."""
@@ -280,6 +311,11 @@ class TrainConfig(RunOptions):
 
 def _make_venv(config: TrainConfig, cluster=None):
     """The env slots: one SnakeVecEnv here, or ``config.workers`` Ray actors on ``cluster``."""
+    if config.terrains is not None:
+        from .mix_env import MixVecEnv  # noqa: PLC0415
+
+        return MixVecEnv(config.n_envs, mix_of(config), seed=config.seed, group_size=config.group_size,
+                         rotate_episodes=config.rotate_episodes)
     if cluster is None:
         from .env import SnakeVecEnv  # noqa: PLC0415
 
@@ -289,6 +325,21 @@ def _make_venv(config: TrainConfig, cluster=None):
 
     return RayVecEnv(cluster, config.n_envs, config.workers, task=config.task, snake=config.snake, seed=config.seed,
                      head_raising=config.head_raising)
+
+
+def mix_of(config: TrainConfig):
+    """The :class:`~snakenav.rl.terrain_mix.TerrainMix` of ``--terrains`` (None without), one per process."""
+    if config.terrains is None:
+        return None
+    from .terrain_mix import TerrainMix  # noqa: PLC0415
+
+    key = (config.terrains, config.snake, config.task)
+    if _MIXES.get("key") != key:
+        _MIXES.update(key=key, mix=TerrainMix(config.terrains, config.snake, base=config.task))
+    return _MIXES["mix"]
+
+
+_MIXES: dict[str, Any] = {}
 
 
 def _build(config: TrainConfig, folder: Path, cluster=None):
@@ -303,7 +354,13 @@ def _build(config: TrainConfig, folder: Path, cluster=None):
         extra["head_raising"] = head_raising_meta(config)
     if config.init_policy:
         extra["init_policy"] = init_from(model, config)
-    model.snakenav_meta = policy_meta(config.task.to_dict(), extra)
+    if config.terrains is not None:
+        extra["terrains"] = {"spec": config.terrains, "worlds": mix_of(config).describe(),
+                             "group_size": venv.group_size, "rotate_episodes": config.rotate_episodes,
+                             "evaluation_seed_range": "0-99 held out"}
+    # a navigator acts with the anisotropic phase remap on every ground (snakenav.rl.terrain_mix)
+    task = config.task if config.terrains is None else replace(config.task, remap="anisotropic")
+    model.snakenav_meta = policy_meta(task.to_dict(), extra)
     model.set_logger(_logger(folder, 0))
     _log_settings(model, config)
     return model, vec, venv

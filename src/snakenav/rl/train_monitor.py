@@ -58,7 +58,8 @@ def rng_states(model, venv) -> dict[str, Any]:
 
     space = getattr(model.action_space, "_np_random", None)
     return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-            "slots": venv.slot_rng_states(), "action_space": None if space is None else space.bit_generator.state}
+            "slots": venv.slot_rng_states(), "action_space": None if space is None else space.bit_generator.state,
+            **({"worlds": venv.world_rng_states()} if hasattr(venv, "world_rng_states") else {})}
 
 
 def set_rng_states(model, venv, states: dict[str, Any]) -> None:
@@ -70,6 +71,10 @@ def set_rng_states(model, venv, states: dict[str, Any]) -> None:
     if len(states["slots"]) != venv.num_envs:
         raise CheckpointError(f"checkpoint has {len(states['slots'])} env slots, the run has {venv.num_envs}")
     venv.set_slot_rng_states(states["slots"])
+    if hasattr(venv, "set_world_rng_states"):  # a --terrains run: each group's world generator
+        if "worlds" not in states:
+            raise CheckpointError("checkpoint has no world generator states, the run trains across --terrains")
+        venv.set_world_rng_states(states["worlds"])
     if states.get("action_space") is not None:
         model.action_space.np_random.bit_generator.state = states["action_space"]
 
@@ -158,6 +163,20 @@ def evaluate_policy(model, task, snake, grid: int) -> dict[str, Any]:
         "mean_time_s": float("nan") if mean_time is None else float(mean_time)}
 
 
+def evaluate_worlds(model, tasks: dict[str, Any], snake, grid: int) -> dict[str, Any]:
+    """:func:`evaluate_policy` on each held-out world of a ``--terrains`` mix (kind -> task): the
+    totals over all of them, ``success_rate`` the mean of the kinds' rates, and per kind
+    ``success_<kind>``."""
+    rows = {kind: evaluate_policy(model, task, snake, grid) for kind, task in tasks.items()}
+    n_success = sum(r["n_success"] for r in rows.values())
+    times = [r["mean_time_s"] * r["n_success"] for r in rows.values() if r["n_success"]]
+    out = {"success_rate": float(np.mean([r["success_rate"] for r in rows.values()])), "n_success": n_success,
+           "n_targets": sum(r["n_targets"] for r in rows.values()),
+           "n_failed": sum(r["n_failed"] for r in rows.values()),
+           "mean_time_s": float(sum(times) / n_success) if n_success else float("nan")}
+    return out | {f"success_{kind}": float(r["success_rate"]) for kind, r in rows.items()}
+
+
 def eval_rows(folder: str | Path) -> list[dict[str, Any]]:
     """The rows of a run's ``eval.csv`` (numbers as floats, ``step`` as int); [] without one."""
     path = Path(folder) / EVAL_CSV
@@ -177,8 +196,9 @@ def eval_rows(folder: str | Path) -> list[dict[str, Any]]:
 def _append_eval(folder: Path, row: dict[str, Any]) -> None:
     path = folder / EVAL_CSV
     rows = [r for r in eval_rows(folder) if r["step"] < row["step"]] + [row]  # a resumed run redoes later ones
-    lines = [",".join(EVAL_FIELDS)] + [",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k])
-                                                for k in EVAL_FIELDS) for r in rows]
+    names = list(EVAL_FIELDS) + sorted({k for r in rows for k in r} - set(EVAL_FIELDS))  # a mix's kinds
+    lines = [",".join(names)] + [",".join("" if r.get(k) is None else f"{r[k]:.6g}" if isinstance(r[k], float)
+                                          else str(r[k]) for k in names) for r in rows]
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
@@ -277,8 +297,11 @@ def monitor(folder: Path, config, vec, venv, provenance):
 
         def _evaluate(self, n: int):
             t = time.perf_counter()
-            row = {"step": int(n), "wall_s": 0.0, **evaluate_policy(self.model, config.task, config.snake,
-                                                                    config.eval_grid)}
+            if getattr(config, "terrains", None):
+                scores = evaluate_worlds(self.model, self.eval_tasks(), config.snake, config.eval_grid)
+            else:
+                scores = evaluate_policy(self.model, config.task, config.snake, config.eval_grid)
+            row = {"step": int(n), "wall_s": 0.0, **scores}
             row["wall_s"] = float(time.perf_counter() - t)
             # a tie goes to the newer policy (trained longer); only a strict gain resets the plateau count
             row["best"] = int(row["success_rate"] >= self.best)
@@ -287,13 +310,20 @@ def monitor(folder: Path, config, vec, venv, provenance):
                 self.best = row["success_rate"]
                 write_best(folder, self.model, row, provenance())
             _append_eval(folder, row)
-            for key in ("success_rate", "n_failed", "mean_time_s"):
+            for key in ("success_rate", "n_failed", "mean_time_s", *(k for k in row if k.startswith("success_"))):
                 self.logger.record(f"eval/{key}", row[key])
             self.logger.record("eval/best_success_rate", self.best)
             if config.stop_at_plateau and self.stale >= config.stop_at_plateau:
                 print(f"snakenav train: stopping at step {n}: {self.stale} evaluations without beating the best "
                       f"success {self.best:.3f} (--stop-at-plateau {config.stop_at_plateau})", file=sys.stderr)
                 self.stop = True
+
+        def eval_tasks(self) -> dict[str, Any]:
+            if not hasattr(self, "_eval_tasks"):
+                from .terrain_mix import TerrainMix  # noqa: PLC0415
+
+                self._eval_tasks = TerrainMix(config.terrains, config.snake, base=config.task).evaluation_tasks()
+            return self._eval_tasks
 
         def _on_rollout_end(self):
             buf = self.model.ep_info_buffer
