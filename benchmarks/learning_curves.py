@@ -5,6 +5,8 @@ per learner, seed and ground.
     python benchmarks/learning_curves.py --out runs/curves                       # the full set
     python benchmarks/learning_curves.py --out runs/curves --algos sac --seeds 0 --frictions isotropic
     python benchmarks/learning_curves.py --out runs/curves --plot-only --figure docs/img/learning-curves.png
+    python benchmarks/learning_curves.py --out runs/nav --algos sac --frictions navigator \
+        --terrains "anisotropic,isotropic,courts,asphalt=2,gravel-sand=2"    # the navigator, per world kind
 
 Each run is one `snakenav train` process (one PyTorch and one numba thread, `--jobs` at a
 time); a run folder that is already complete is skipped and an interrupted one is resumed, so
@@ -12,7 +14,9 @@ the script can be stopped and started again.  PPO runs with 16 snakes and rollou
 steps here (the paper's 64 x 256 rollout is larger than the budgets compared); SAC and TQC with
 their `snakenav train` defaults.  `summary.json` holds, per learner and ground, for each seed:
 the steps and wall time to the first evaluation at or above `--quality`, the best success,
-the last success and the largest drop below the best after first reaching 95 %.
+the last success and the largest drop below the best after first reaching 95 %.  The ground
+``navigator`` trains across the worlds of ``--terrains`` (``snakenav train --terrains``); its
+curves are the held-out success of each world kind (the ``success_<kind>`` columns of eval.csv).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 PPO_CURVE = ["--n-envs", "16", "--n-steps", "128", "--batch-size", "512"]
+NAVIGATOR = "navigator"
 
 
 def run_name(algo: str, friction: str, seed: int) -> str:
@@ -35,7 +40,7 @@ def run_name(algo: str, friction: str, seed: int) -> str:
 
 
 def train(out: Path, algo: str, friction: str, seed: int, steps: int, eval_every: int, eval_grid: int,
-          extra: list[str]) -> tuple[str, int]:
+          extra: list[str], terrains: str | None = None) -> tuple[str, int]:
     folder = out / run_name(algo, friction, seed)
     if (folder / "policy.zip").is_file():  # complete
         return folder.name, 0
@@ -44,7 +49,8 @@ def train(out: Path, algo: str, friction: str, seed: int, steps: int, eval_every
     if (folder / "checkpoints").is_dir():
         cmd = base + ["--resume", str(folder), "--no-progress"]
     else:
-        cmd = base + ["--algo", algo, "--friction", friction, "--seed", str(seed), "--total-steps", str(steps),
+        ground = ["--terrains", terrains] if friction == NAVIGATOR else ["--friction", friction]
+        cmd = base + ["--algo", algo, *ground, "--seed", str(seed), "--total-steps", str(steps),
                       "--eval-every", str(eval_every), "--eval-grid", str(eval_grid),
                       "--checkpoint-every", str(max(eval_every, steps // 5)), "--no-progress", "--out", str(folder),
                       *(PPO_CURVE if algo == "ppo" else []), *extra]
@@ -71,7 +77,9 @@ def curve(folder: Path) -> list[dict[str, float]]:
     out = []
     for r in rows:
         step = int(r["step"])  # wall time at this step: the checkpoints' cumulative wall times, interpolated
-        out.append({"step": step, "success": float(r["success_rate"]), "wall_s": _wall_at(pts, step)})
+        kinds = {k[len("success_"):]: float(v) for k, v in r.items() if k.startswith("success_") and k != "success_rate"
+                 and v not in ("", None)}
+        out.append({"step": step, "success": float(r["success_rate"]), "wall_s": _wall_at(pts, step), "kinds": kinds})
     return out
 
 
@@ -122,10 +130,17 @@ def plot(out: Path, algos, frictions, seeds, figure: Path) -> None:
                 rows = curve(out / run_name(algo, fr, seed))
                 if not rows:
                     continue
+                if fr == NAVIGATOR:  # one line per world kind
+                    for c, kind in enumerate(sorted(rows[-1]["kinds"])):
+                        kw = dict(color=f"C{c}", alpha=0.8, lw=1.2, label=f"{algo.upper()} {kind}" if k == 0 else None)
+                        ys = [100 * r["kinds"].get(kind, float("nan")) for r in rows]
+                        axes[0, j].plot([r["step"] for r in rows], ys, **kw)
+                        axes[1, j].plot([r["wall_s"] / 60 for r in rows], ys, **kw)
+                    continue
                 kw = dict(color=colors.get(algo), alpha=0.8, lw=1.2, label=algo.upper() if k == 0 else None)
                 axes[0, j].plot([r["step"] for r in rows], [100 * r["success"] for r in rows], **kw)
                 axes[1, j].plot([r["wall_s"] / 60 for r in rows], [100 * r["success"] for r in rows], **kw)
-        axes[0, j].set_title(f"flat {fr}")
+        axes[0, j].set_title("navigator, held-out world per kind" if fr == NAVIGATOR else f"flat {fr}")
         axes[0, j].set_xlabel("env-steps (periods)")
         axes[1, j].set_xlabel("wall time [min], one core")
         for ax in axes[:, j]:
@@ -142,7 +157,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("runs/learning-curves"))
     ap.add_argument("--algos", nargs="+", default=["ppo", "sac", "tqc"])
-    ap.add_argument("--frictions", nargs="+", default=["anisotropic", "isotropic"])
+    ap.add_argument("--frictions", nargs="+", default=["anisotropic", "isotropic"],
+                    help=f"grounds: anisotropic, isotropic, or {NAVIGATOR} (the worlds of --terrains)")
+    ap.add_argument("--terrains", default=None, help=f"the {NAVIGATOR}'s world mix (snakenav train --terrains)")
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--steps", type=int, default=32000)
     ap.add_argument("--eval-every", type=int, default=2000)
@@ -153,12 +170,14 @@ def main(argv=None) -> int:
     ap.add_argument("--figure", type=Path, default=None)
     ap.add_argument("extra", nargs="*", help="more `snakenav train` options for every run (after --)")
     args = ap.parse_args(argv)
+    if NAVIGATOR in args.frictions and not args.terrains:
+        ap.error(f"--frictions {NAVIGATOR} needs --terrains SPEC")
     args.out.mkdir(parents=True, exist_ok=True)
     combos = list(itertools.product(args.algos, args.frictions, args.seeds))
     if not args.plot_only:
         with ThreadPoolExecutor(args.jobs) as pool:
             for name, rc in pool.map(lambda c: train(args.out, *c, args.steps, args.eval_every, args.eval_grid,
-                                                     args.extra), combos):
+                                                     args.extra, args.terrains), combos):
                 print(f"{name}: {'done' if rc == 0 else f'exit {rc}'}", flush=True)
     summary = {f"{a}-{f}": {f"s{s}": summarise(curve(args.out / run_name(a, f, s)), args.quality)
                             for s in args.seeds} for a in args.algos for f in args.frictions}

@@ -17,7 +17,7 @@ gravel-sand[:SEEDS]  generated gravel with a sandy basin (Figure 5's complex ter
 mesh:FILE       a mesh file (z up, metres, as ``--terrain FILE`` reads it)     its region  60 s
 ==============  =============================================================  ==========  ======
 
-SEEDS is ``A-B`` (inclusive) or ``A+B+C``; the defaults are 100-10099 for courts and 100-107
+SEEDS is ``A-B`` (inclusive) or ``A+B+C``; the defaults are 100-10099 for courts and 100-103
 for the generated terrains (each generated terrain is generated once into the terrain cache,
 :mod:`snakenav.ground.terrain_cache`, and stays resident in memory while the run trains).
 Seeds 0-99 are **held out for evaluation** (the paper's experiments use seed 1) and the paper's
@@ -48,7 +48,7 @@ from .task import EDGE_MARGIN, TaskSpec
 KINDS = ("anisotropic", "isotropic", "courts", "asphalt", "gravel-sand", "mesh")
 SEEDED = ("courts", "asphalt", "gravel-sand")
 EVALUATION_SEEDS = range(0, 100)  # held out: never a training world
-DEFAULT_SEEDS = {"courts": range(100, 10100), "asphalt": range(100, 108), "gravel-sand": range(100, 108)}
+DEFAULT_SEEDS = {"courts": range(100, 10100), "asphalt": range(100, 104), "gravel-sand": range(100, 104)}
 # kind -> (court half-width [L], time limit [s]); a mesh file's court is its region
 WORLD_TASKS = {"anisotropic": (3.0, 40.0), "isotropic": (3.0, 40.0), "courts": (5.0, 80.0),
                "asphalt": (3.0, 60.0), "gravel-sand": (5.0, 100.0), "mesh": (None, 60.0)}
