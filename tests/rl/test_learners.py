@@ -180,3 +180,35 @@ def test_a_run_records_its_engine_precision(runs, monkeypatch, tmp_path):
     monkeypatch.setenv("SNAKENAV_PRECISION", "float32")
     write_config(tmp_path, "train", {})
     assert json.loads((tmp_path / "config.json").read_text())["engine_precision"] == "float32"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_on_success_retarget_goes_on_toward_a_new_target(seed):
+    """--on-success retarget: a slot that reaches its target is not done; it gets a new target
+    (its zone bonuses re-armed), counts the target, and its episode ends at the time limit only."""
+    from snakenav.rl.env import SnakeVecEnv
+
+    task = TaskSpec(time_limit=4.0, on_success="retarget")
+    env = SnakeVecEnv(3, task=task, seed=seed)
+    env.reset()
+    core = env.core
+    core.target[:, 1] = core.head[:, 1] + [0.05 * core.L, 0.0]  # slot 1 arrives on the next step
+    core.dist[1] = np.hypot(*(core.target[:, 1] - core.head[:, 1]))
+    old = core.target[:, 1].copy()
+    obs, reward, done, infos = env.step(np.zeros((3, 2)))
+    assert infos[1]["success"] and not done[1] and infos[1]["targets_reached"] == 1
+    assert not np.allclose(core.target[:, 1], old)
+    assert np.hypot(*(core.target[:, 1] - core.head[:, 1])) >= task.success_radius * core.L
+    assert obs[1, 0] == pytest.approx(2.0 * core.dist[1] / (task.distance_max * core.L) - 1.0, abs=1e-6)
+    assert not core.zones[:, 1].all()  # the innermost zone re-armed for the new target
+    for _ in range(3):
+        obs, reward, done, infos = env.step(np.zeros((3, 2)))
+    assert done.all() and all(i["TimeLimit.truncated"] for i in infos)
+    assert infos[1]["episode"]["success"] and infos[1]["episode"]["targets_reached"] >= 1
+    # with the paper's rule the same arrival ends the episode
+    env = SnakeVecEnv(3, task=TaskSpec(time_limit=4.0), seed=seed)
+    env.reset()
+    env.core.target[:, 1] = env.core.head[:, 1] + [0.05 * env.core.L, 0.0]
+    env.core.dist[1] = np.hypot(*(env.core.target[:, 1] - env.core.head[:, 1]))
+    _, _, done, infos = env.step(np.zeros((3, 2)))
+    assert done[1] and not infos[1]["TimeLimit.truncated"]

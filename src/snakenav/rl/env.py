@@ -40,6 +40,15 @@ def _task(task: TaskSpec | None, overrides: dict[str, Any]) -> TaskSpec:
     return task if task is not None else TaskSpec(**overrides)
 
 
+def episode_info(core: NavigationCore, b: int, info: dict) -> dict[str, Any]:
+    """SB3's ``episode`` entry of slot b's finished episode: return, length, success (with
+    ``on_success`` "retarget": at least one target reached, and how many)."""
+    out = {"r": float(core.episode_return[b]), "l": int(core.steps[b]), "success": bool(info["success"])}
+    if core.task.on_success == "retarget":
+        out.update(success=bool(core.reached[b] > 0), targets_reached=int(core.reached[b]))
+    return out
+
+
 class SnakeNavEnv(gym.Env):
     """One soft snake reaching a random target on flat ground (see :mod:`snakenav.rl.task`)."""
 
@@ -69,6 +78,7 @@ class SnakeNavEnv(gym.Env):
 
     def step(self, action):
         obs, reward, terminated, truncated, infos = self.core.step(np.asarray(action).reshape(1, 2))
+        obs, terminated, truncated = self.core.go_on_after_success(obs, terminated, truncated, infos)
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), infos[0]
 
 
@@ -157,6 +167,7 @@ class SnakeVecEnv(BatchVecEnv):
         if self.head_raising:
             head_raise = head_raise_rule(self.core.H[0], self.core.steps, self.head_raise_threshold)
         obs, reward, terminated, truncated, infos = self.core.step(self._actions, head_raise=head_raise)
+        obs, terminated, truncated = self.core.go_on_after_success(obs, terminated, truncated, infos)
         if head_raise is not None:
             for b, info in enumerate(infos):
                 info["head_raise"] = float(head_raise[b])
@@ -165,8 +176,7 @@ class SnakeVecEnv(BatchVecEnv):
         for b in finished:
             infos[b]["terminal_observation"] = obs[b].copy()
             infos[b]["TimeLimit.truncated"] = bool(truncated[b] and not terminated[b])
-            infos[b]["episode"] = {"r": float(self.core.episode_return[b]), "l": int(self.core.steps[b]),
-                                   "success": bool(infos[b]["success"])}
+            infos[b]["episode"] = episode_info(self.core, b, infos[b])
         if finished.size:
             obs = self.core.reset(finished)
         return obs, reward.astype(np.float32), done, infos

@@ -23,7 +23,7 @@ import numpy as np
 from ..calibration import load_calibration
 from ..config import SnakeSpec
 from ..sensing import FPFSpec
-from .env import BatchVecEnv, action_space, observation_space
+from .env import BatchVecEnv, action_space, episode_info, observation_space
 from .navigation import NavigationCore
 from .terrain_mix import TerrainMix, World
 
@@ -139,14 +139,14 @@ class MixVecEnv(BatchVecEnv):
         for g in range(self.n_groups):
             core, world, sl = self.cores[g], self.worlds[g], self._slots(g)
             o, r, terminated, truncated, inf = core.step(self._actions[sl])
+            o, terminated, truncated = core.go_on_after_success(o, terminated, truncated, inf)
             self.age[g] += 1
             rotate = self.age[g] >= self.rotate_episodes * core.max_steps
             done = terminated | truncated | rotate
             for b in np.flatnonzero(done):
                 inf[b]["terminal_observation"] = o[b].copy()
                 inf[b]["TimeLimit.truncated"] = bool(not terminated[b])
-                inf[b]["episode"] = {"r": float(core.episode_return[b]), "l": int(core.steps[b]),
-                                     "success": bool(inf[b]["success"]), "world": world.name, "kind": world.kind}
+                inf[b]["episode"] = {**episode_info(core, b, inf[b]), "world": world.name, "kind": world.kind}
             for info in inf:
                 info["world"] = world.name
             if rotate:

@@ -86,6 +86,7 @@ class NavigationCore:
         self.steps = np.zeros(self.n, dtype=np.int64)
         self.zones = np.zeros((len(self.task.zone_radii), self.n), dtype=bool)
         self.episode_return = np.zeros(self.n)
+        self.reached = np.zeros(self.n, dtype=np.int64)  # targets reached this episode (on_success "retarget")
         self.min_dist = np.zeros(self.n)
         self._obs = np.zeros((self.n, len(OBS_LAYOUT)), dtype=np.float32)
         self.com = np.zeros((2, self.n))
@@ -176,6 +177,7 @@ class NavigationCore:
         self.steps[idx] = 0
         self.zones[:, idx] = self.dist[idx][None, :] < np.asarray(self.task.zone_radii)[:, None] * self.L
         self.episode_return[idx] = 0.0
+        self.reached[idx] = 0
         self.H[:, idx] = 0.0
         self.vel[:, idx] = 0.0
         mass = self.model.mass
@@ -299,12 +301,17 @@ class NavigationCore:
         ], axis=1)
         return np.clip(obs, -1.0, 1.0).astype(np.float32)
 
-    def retarget(self, idx) -> np.ndarray:
+    def retarget(self, idx, near_head: bool = False) -> np.ndarray:
         """New targets for the slots ``idx`` (drawn by their generators) while their snakes go on
-        (rod, sensors and period count unchanged; zone bonuses re-armed); returns all observations."""
+        (rod, sensors and period count unchanged; zone bonuses re-armed); returns all observations.
+        A target is at least the success radius from the start pose's head, or from the snake's
+        head now with ``near_head``."""
         idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
         for b in idx:
-            self.target[:, b] = self._draw_target(int(b))
+            try:
+                self.target[:, b] = self._draw_target(int(b), self._head[:, b] if near_head else None)
+            except ValueError:  # the whole target square within reach of the head now: the start's rule
+                self.target[:, b] = self._draw_target(int(b))
         head = self._head[:, idx]
         self.dist[idx] = np.hypot(*(self.target[:, idx] - head))
         self.min_dist[idx] = self.dist[idx]
@@ -313,6 +320,23 @@ class NavigationCore:
         self._obs[idx] = self._observe(idx, vel, self.H[:, idx])
         return self._obs.copy()
 
+    def go_on_after_success(self, obs, terminated, truncated, infos):
+        """``task.on_success == "retarget"`` (training): the slots that reached their target this
+        step go on toward a new one (:meth:`retarget`) instead of ending; ``infos`` count the
+        targets reached (``targets_reached``).  Returns (obs, terminated, truncated)."""
+        if self.task.on_success != "retarget":
+            return obs, terminated, truncated
+        hit = np.flatnonzero(terminated & np.array([info["success"] for info in infos], dtype=bool))
+        self.reached[hit] += 1
+        for b, info in enumerate(infos):
+            info["targets_reached"] = int(self.reached[b])
+        if hit.size == 0:
+            return obs, terminated, truncated
+        terminated = terminated.copy()
+        terminated[hit] = False
+        truncated = ~terminated & (self.steps >= self.max_steps)
+        return self.retarget(hit, near_head=True), terminated, truncated
+
     def keep(self, idx) -> None:
         """Keep only the slots ``idx`` (in that order): finished episodes leave the batch."""
         idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
@@ -320,7 +344,7 @@ class NavigationCore:
         self.rngs = [self.rngs[i] for i in idx]
         for name in ("target", "com", "zones", "H", "vel", "_head"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[:, idx]))
-        for name in ("dist", "steps", "episode_return", "min_dist", "_obs", "keys", "_heading"):
+        for name in ("dist", "steps", "episode_return", "min_dist", "_obs", "keys", "_heading", "reached"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
         self.n = int(idx.size)
 
