@@ -24,6 +24,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..run_folders import atomic_file
 from . import generators
 from .mesh import MeshReport, TriangleMesh
 
@@ -133,10 +134,9 @@ def cached_terrain(generator: str, seed: int, params: dict[str, Any] | None = No
     mesh = GENERATORS[generator](int(seed), **{k: tuple(v) if isinstance(v, list) else v
                                               for k, v in record["params"].items()})
     folder.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, vertices=mesh.vertices, faces=mesh.faces, face_class=mesh.face_class,
-             class_names=np.array(mesh.class_names, dtype=str), record=np.array(json.dumps(record, sort_keys=True)))
-    os.replace(tmp, path)
+    with atomic_file(path) as fh:
+        np.savez(fh, vertices=mesh.vertices, faces=mesh.faces, face_class=mesh.face_class,
+                 class_names=np.array(mesh.class_names, dtype=str), record=np.array(json.dumps(record, sort_keys=True)))
     return mesh, False
 
 
