@@ -44,6 +44,12 @@ DEFAULTS: dict[str, dict[str, Any]] = {
             "n_critics": 2, "ent_coef_init": 0.05, "n_quantiles": 25, "top_quantiles_to_drop": 2},
 }
 
+# how an episode ends at a reached target (TaskSpec.on_success), by learner: PPO keeps the paper's
+# end; the off-policy learners go on toward a new target, because a success that ends the episode
+# is the one transition their bootstrapped values do not inflate, and with it every SAC and TQC run
+# on isotropic ground collapsed after its peak; with "retarget" none did (docs/results/learning.md)
+ON_SUCCESS = {"ppo": "end", "sac": "retarget", "tqc": "retarget"}
+
 
 def settings(config) -> dict[str, Any]:
     """The learner's settings of ``config`` (those it reads, resolved), for the model card and TensorBoard."""

@@ -321,7 +321,7 @@ class NavigationCore:
         return self._obs.copy()
 
     def go_on_after_success(self, obs, terminated, truncated, infos):
-        """``task.on_success == "retarget"`` (training): the slots that reached their target this
+        """``task.on_success == "retarget"`` (training; None and "end": the paper's rule): the slots that reached their target this
         step go on toward a new one (:meth:`retarget`) instead of ending; ``infos`` count the
         targets reached (``targets_reached``).  Returns (obs, terminated, truncated)."""
         if self.task.on_success != "retarget":

@@ -129,12 +129,12 @@ class TaskSpec:
         "help": "first-entry: a zone's bonus is paid on the first entry only (the paper); entry-exit: paid on "
                 "every entry and taken back on every exit, so the reward is a function of the observed distance "
                 "(the same return for every episode that ends inside the zones it entered; docs/learning.md)"})
-    on_success: str = field(default="end", metadata={
+    on_success: str | None = field(default=None, metadata={
         "choices": ON_SUCCESS_MODES, "metavar": "MODE",
         "help": "training only: end: a reached target ends the episode (the paper); retarget: the snake goes on "
-                "toward a new target until the time limit, so no episode ends on a success and a learner's "
-                "bootstrapped values meet no terminal asymmetry (docs/learning.md); the reachability test always "
-                "ends a snake's run at its target"})
+                "toward a new target until the time limit, so no episode ends on a success (docs/learning.md: "
+                "it removes the collapse of SAC and TQC); default: retarget for --algo sac and tqc, end for ppo "
+                "and for the envs; the reachability test always ends a snake's run at its target"})
     progress_weight: float = 10.0
     distance_max: float = 8.0
     speed_max: float = 0.5
@@ -161,7 +161,7 @@ class TaskSpec:
             raise ValueError(f"zone_radii {self.zone_radii} and zone_bonuses {self.zone_bonuses} differ in length")
         for r in self.zone_radii:
             check_positive("zone radius", r)
-        if self.on_success not in ON_SUCCESS_MODES:
+        if self.on_success is not None and self.on_success not in ON_SUCCESS_MODES:
             raise ValueError(f"on_success must be one of {list(ON_SUCCESS_MODES)}, got {self.on_success!r}")
         if self.zone_bonus not in ZONE_BONUS_MODES:
             raise ValueError(f"zone_bonus must be one of {list(ZONE_BONUS_MODES)}, got {self.zone_bonus!r}")

@@ -187,6 +187,8 @@ class TrainConfig(RunOptions):
         for name, value in learners.DEFAULTS[self.algo].items():  # the learner's defaults for what was not given
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
+        if self.task.on_success is None:  # the learner's episode end (docs/learning.md)
+            object.__setattr__(self, "task", replace(self.task, on_success=learners.ON_SUCCESS[self.algo]))
         if self.total_steps is not None:
             check_int("total_steps", self.total_steps, 1)
         check_int("n_envs", self.n_envs, 1)
@@ -304,6 +306,8 @@ class TrainConfig(RunOptions):
         data["snake"] = SnakeSpec.from_dict(data["snake"])
         data["net_arch"] = tuple(data["net_arch"])
         data["ray"] = RaySpec(**data.get("ray", {}))  # runs from before --ray ran locally
+        if data["task"].on_success is None:
+            data["task"] = replace(data["task"], on_success="end")  # recorded before the option: the paper's rule
         if data.get("algo", "ppo") in learners.OFF_POLICY and data.get("ent_coef_init") is None:
             data["ent_coef_init"] = 1.0  # recorded before the default of 0.05: those runs started at SB3's 1.0
         return cls(**data)
