@@ -31,6 +31,13 @@ DEFAULT_GROUP_SIZE = 8
 DEFAULT_ROTATE_EPISODES = 4
 
 
+def _set_states(generators, states, what: str, of: str) -> None:
+    if len(states) != len(generators):
+        raise ValueError(f"{len(states)} {what} {len(generators)} {of}")
+    for r, st in zip(generators, states):
+        r.bit_generator.state = st
+
+
 class MixVecEnv(BatchVecEnv):
     """``n_envs`` snakes over the worlds of ``mix``, ``group_size`` per world at a time."""
 
@@ -83,19 +90,13 @@ class MixVecEnv(BatchVecEnv):
         return [r.bit_generator.state for r in self.slot_rngs]
 
     def set_slot_rng_states(self, states) -> None:
-        if len(states) != self.num_envs:
-            raise ValueError(f"{len(states)} slot generator states for {self.num_envs} env slots")
-        for r, s in zip(self.slot_rngs, states):
-            r.bit_generator.state = s
+        _set_states(self.slot_rngs, states, "slot generator states for", "env slots")
 
     def world_rng_states(self) -> list[dict[str, Any]]:
         return [r.bit_generator.state for r in self.world_rngs]
 
     def set_world_rng_states(self, states) -> None:
-        if len(states) != self.n_groups:
-            raise ValueError(f"{len(states)} world generator states for {self.n_groups} groups")
-        for r, s in zip(self.world_rngs, states):
-            r.bit_generator.state = s
+        _set_states(self.world_rngs, states, "world generator states for", "groups")
 
     # -- worlds ------------------------------------------------------------------------------
     def _slots(self, g: int) -> slice:
