@@ -107,6 +107,10 @@ class SimulateConfig(RunOptions):
         "how kinetic friction scales with the contact: 'total' (with the whole normal force, the default and "
         "the law of every shipped result) or 'cancellation' (with its part that cancels the body's push into "
         "the ground only: PyElastica 1.0's law)", choices=("total", "cancellation")))
+    lateral_sensing: str = field(default="total", metadata=opt(
+        "the lateral contact force the snakes sense (H1): 'total' (the horizontal part across the body of the "
+        "whole contact force, the default) or 'friction' (of the friction force alone; the same on a "
+        "horizontal plane)", choices=("total", "friction")))
     record_bodies: float = field(default=0.0, metadata=opt(
         "record every snake's whole body at this many frames per second for `snakenav view` / "
         "`snakenav video` (bodies.npz; 0: off, the viewer then shows the bodies at the period ends)",
@@ -341,7 +345,7 @@ def make_ground(config: SimulateConfig):
     """The :class:`~snakenav.ground.contact.Ground` of ``config``: plane, court or mesh terrain
     (:func:`snakenav.ground.loading.make_ground`)."""
     return ground_of(config.friction, config.court, config.terrain, config.load, config.snake,
-                     config.penetration_limit, config.friction_law)
+                     config.penetration_limit, config.friction_law, config.lateral_sensing)
 
 
 def _underlay(ground, config: SimulateConfig, com, nodes, length: float) -> dict[str, Any]:

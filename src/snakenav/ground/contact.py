@@ -29,7 +29,7 @@ EngineGround = namedtuple("EngineGround", [
     "base",      # the plane's base class
     "regions",   # (R, 6) friction-map regions (snakenav.ground.plane)
     "mesh",      # snakenav.ground.grid.MeshArrays (a placeholder on a plane)
-    "friction_law",  # 0 "total", 1 "cancellation" (FRICTION_LAWS)
+    "friction_law",  # the contact code: FRICTION_LAWS index + 2 x LATERAL_SENSING index
 ])
 
 #: How kinetic friction scales with the contact (snakenav.rod.kernels.contact_force): "total",
@@ -37,6 +37,13 @@ EngineGround = namedtuple("EngineGround", [
 #: default and the law of every shipped result), or "cancellation", with the part of it that
 #: cancels the body's push into the ground only (PyElastica 1.0's law).
 FRICTION_LAWS = ("total", "cancellation")
+
+#: What the lateral contact force sensed by the FPF is (snakenav.rod.operators.element_contact):
+#: "total", the horizontal part across the body of the whole contact force, normal reaction
+#: included (the engine's default and the sensing of every shipped result), or "friction", of the
+#: friction force alone. On a horizontal plane the normal reaction has no horizontal part, so the
+#: two are the same there; on a slope or a bump's flank "total" adds the reaction's part.
+LATERAL_SENSING = ("total", "friction")
 
 
 
@@ -57,6 +64,8 @@ class Ground:
     penetration_limit: float | None = None
     # how kinetic friction scales with the contact: FRICTION_LAWS ("total": the default)
     friction_law: str = "total"
+    # what the sensed lateral force is: LATERAL_SENSING ("total": the default)
+    lateral_sensing: str = "total"
 
     def __post_init__(self) -> None:
         lim = self.penetration_limit
@@ -64,11 +73,14 @@ class Ground:
             raise ValueError(f"penetration_limit must be a length > 0 [m] (or inf: never flag), got {lim!r}")
         if self.friction_law not in FRICTION_LAWS:
             raise ValueError(f"friction_law must be one of {', '.join(FRICTION_LAWS)}, got {self.friction_law!r}")
+        if self.lateral_sensing not in LATERAL_SENSING:
+            raise ValueError(f"lateral_sensing must be one of {', '.join(LATERAL_SENSING)}, got "
+                             f"{self.lateral_sensing!r}")
 
     def arrays(self) -> EngineGround:
         """The engine's ground bundle (:class:`EngineGround`)."""
         class_mu, base, regions = friction_map_arrays(self.friction)
-        law = np.int64(FRICTION_LAWS.index(self.friction_law))
+        law = np.int64(FRICTION_LAWS.index(self.friction_law) + 2 * LATERAL_SENSING.index(self.lateral_sensing))
         if self.mesh is None:
             return EngineGround(GROUND_PLANE, float(self.height), class_mu, np.int64(base), regions,
                                 placeholder_mesh(), law)

@@ -161,22 +161,24 @@ def index_terrain(mesh, radius: float | None = None, snake=None):
 
 
 def make_ground(friction: str = "anisotropic", court: str | None = None, terrain=None, load: MeshLoad | None = None,
-                snake=None, penetration_limit: float | None = None, friction_law: str = "total"):
+                snake=None, penetration_limit: float | None = None, friction_law: str = "total",
+                lateral_sensing: str = "total"):
     """The :class:`~snakenav.ground.contact.Ground` of the shared ground options: the plane of
     material ``friction``, or court ``court``, or the mesh file ``terrain`` read with ``load``
     (faces without a material of their own get ``friction``; on a court, the court's materials);
     friction scaled for ``snake`` (:func:`snakenav.config.friction_scale`); ``friction_law``: how
-    kinetic friction scales with the contact (:data:`snakenav.ground.contact.FRICTION_LAWS`)."""
+    kinetic friction scales with the contact (:data:`snakenav.ground.contact.FRICTION_LAWS`);
+    ``lateral_sensing``: what the sensed lateral force is (:data:`~snakenav.ground.contact.LATERAL_SENSING`)."""
     spec = snake if snake is not None else SnakeSpec()
     scale = friction_scale(spec)
     fmap = make_court(court, **scale) if court else None
     if terrain is None:
         return Ground(friction=fmap or FrictionMap.uniform(friction, **scale), penetration_limit=penetration_limit,
-                      friction_law=friction_law)
+                      friction_law=friction_law, lateral_sensing=lateral_sensing)
     mesh = (load or MeshLoad()).load(terrain, default_class=friction,
                                      materials=material_names_at(fmap) if fmap else None)
     return Ground(friction=FrictionMap.uniform(friction, **scale), mesh=index_terrain(mesh, snake=spec),
-                  penetration_limit=penetration_limit, friction_law=friction_law)
+                  penetration_limit=penetration_limit, friction_law=friction_law, lateral_sensing=lateral_sensing)
 
 
 __all__ = ["MeshLoad", "index_terrain", "make_ground", "UP_AXES", "MESH_PEAK_BYTES_PER_FILE_BYTE"]

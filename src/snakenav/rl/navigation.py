@@ -60,7 +60,7 @@ class NavigationCore:
                 raise ValueError("give either a friction_map or a task terrain (its faces carry their friction)")
             ground = task_ground(self.task, self.snake)
         else:
-            ground = Ground(friction=self.friction_map)
+            ground = Ground(friction=self.friction_map, lateral_sensing=self.task.lateral_sensing)
         # start: None (every episode from the task's tail and heading) or a callable rng ->
         # (tail (2,) [m], heading [rad]) drawing each episode's start pose from its slot's generator
         if start is not None and not callable(start):

@@ -135,6 +135,12 @@ class TaskSpec:
                 "toward a new target until the time limit, so no episode ends on a success (docs/learning.md: "
                 "it removes the collapse of SAC and TQC); default: retarget for --algo sac and tqc, end for ppo "
                 "and for the envs; the reachability test always ends a snake's run at its target"})
+    lateral_sensing: str = field(default="total", metadata={
+        "choices": ("total", "friction"), "metavar": "WHAT",
+        "help": "the lateral contact force the snake senses (H1): total: the horizontal part across the body of "
+                "the whole contact force, normal reaction included (the engine's default); friction: of the "
+                "friction force alone (the same on a horizontal plane; on a slope the reaction's part is left "
+                "out; docs/adaptations.md)"})
     progress_weight: float = 10.0
     distance_max: float = 8.0
     speed_max: float = 0.5
@@ -161,6 +167,8 @@ class TaskSpec:
             raise ValueError(f"zone_radii {self.zone_radii} and zone_bonuses {self.zone_bonuses} differ in length")
         for r in self.zone_radii:
             check_positive("zone radius", r)
+        if self.lateral_sensing not in ("total", "friction"):
+            raise ValueError(f"lateral_sensing must be 'total' or 'friction', got {self.lateral_sensing!r}")
         if self.on_success is not None and self.on_success not in ON_SUCCESS_MODES:
             raise ValueError(f"on_success must be one of {list(ON_SUCCESS_MODES)}, got {self.on_success!r}")
         if self.zone_bonus not in ZONE_BONUS_MODES:

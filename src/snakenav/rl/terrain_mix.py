@@ -256,16 +256,18 @@ class TerrainMix:
         if g is not None:
             return g
         scale = friction_scale(self.snake)
+        sensing = self.base.lateral_sensing
         if world.kind in ("anisotropic", "isotropic"):
-            g = Ground(friction=FrictionMap.uniform(world.kind, **scale))
+            g = Ground(friction=FrictionMap.uniform(world.kind, **scale), lateral_sensing=sensing)
         elif world.kind == "courts":
-            g = Ground(friction=random_court(world.seed, self.snake))
+            g = Ground(friction=random_court(world.seed, self.snake), lateral_sensing=sensing)
         else:
             if world.kind == "mesh":
                 mesh = MeshLoad().load(str(Path(world.path).expanduser()), default_class="anisotropic")
             else:
                 mesh, _ = cached_terrain(world.kind, world.seed)
-            g = Ground(friction=FrictionMap.uniform("anisotropic", **scale), mesh=index_terrain(mesh, snake=self.snake))
+            g = Ground(friction=FrictionMap.uniform("anisotropic", **scale), mesh=index_terrain(mesh, snake=self.snake),
+                       lateral_sensing=sensing)
         self._grounds[world.name] = g
         return g
 

@@ -36,7 +36,7 @@ def task_ground(task: TaskSpec, snake: SnakeSpec | None = None) -> Ground:
     or the terrain mesh (loaded and indexed once per process for the same file, options and snake)."""
     snake = snake or SnakeSpec()
     if task.terrain is None:
-        return Ground(friction=friction_map_of(task, snake))
+        return Ground(friction=friction_map_of(task, snake), lateral_sensing=task.lateral_sensing)
     return _terrain_ground(task, snake)
 
 
@@ -47,12 +47,13 @@ def _terrain_ground(task: TaskSpec, snake: SnakeSpec) -> Ground:
         stamp = (str(path.resolve()), st.st_mtime_ns, st.st_size)
     except OSError:
         stamp = (str(path), None, None)  # make_ground names the problem
-    key = (stamp, task.mesh_load(), task.friction, snake.radius, snake.length, snake.period, snake.gravity)
+    key = (stamp, task.mesh_load(), task.friction, snake.radius, snake.length, snake.period, snake.gravity,
+           task.lateral_sensing)
     ground = _TERRAINS.get(key)
     if ground is None:
         court = task.friction if task.friction not in FRICTION_PRESETS else None
         preset = task.friction if court is None else "anisotropic"
-        ground = make_ground(preset, court, str(path), task.mesh_load(), snake)
+        ground = make_ground(preset, court, str(path), task.mesh_load(), snake, lateral_sensing=task.lateral_sensing)
         _TERRAINS.clear()  # one terrain at a time: meshes are large
         _TERRAINS[key] = ground
     return ground

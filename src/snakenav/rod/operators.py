@@ -440,9 +440,12 @@ def element_contact(i, j, n, F, v, Q, w, tan, qn, qg, qmu, mass, radius, k_c, nu
     """Ground reaction and friction on element i (kernels.contact_force, eq. 4.8 and
     PyElastica's anisotropic Coulomb friction), from the element's share of the nodal forces.
 
-    ``law``: the friction law (0 "total", 1 "cancellation", kernels.contact_force).
+    ``law``: the contact code, the friction law (0 "total", 1 "cancellation",
+    kernels.contact_force) plus 2 for the friction-only lateral sensing (ground.contact.LATERAL_SENSING).
     Stores the contact force in cF[:, i], adds its rolling-friction couple to tq[:, i] and
-    records the lateral (along z x t) and vertical contact force (cll: this step, cml: summed).
+    records the lateral (along z x t) and vertical contact force (cll: this step, cml: summed);
+    the lateral one is that of the whole contact force, or of its friction part alone (the
+    force less the normal reaction N n) with the friction-only sensing.
     Returns 1 when the element is deeper than ``deep_tol`` (deep penetration), else 0.
     """
     mi = mass[i]
@@ -467,7 +470,7 @@ def element_contact(i, j, n, F, v, Q, w, tan, qn, qg, qmu, mass, radius, k_c, nu
     Fx, Fy, Fz, Tx, Ty, Tz, Nn, fa, fr = contact_force(
         fx, fy, fz, vx, vy, vz, ox, oy, oz, tx, ty, tz,
         qn[0, i, j], qn[1, i, j], qn[2, i, j], qg[i, j], radius,
-        qmu[0, i, j], qmu[1, i, j], qmu[2, i, j], k_c, nu_c, surf_tol, slip_tol, law)
+        qmu[0, i, j], qmu[1, i, j], qmu[2, i, j], k_c, nu_c, surf_tol, slip_tol, law % 2)
     cF[0, i, j] = Fx
     cF[1, i, j] = Fy
     cF[2, i, j] = Fz
@@ -476,7 +479,10 @@ def element_contact(i, j, n, F, v, Q, w, tan, qn, qg, qmu, mass, radius, k_c, nu
     tq[1, i, j] += a1
     tq[2, i, j] += a2
     hinv = 1.0 / (math.sqrt(tx * tx + ty * ty) + 1e-12)
-    flat = (-ty * Fx + tx * Fy) * hinv
+    if law >= 2:  # the friction force alone: the contact force less the normal reaction
+        flat = (-ty * (Fx - Nn * qn[0, i, j]) + tx * (Fy - Nn * qn[1, i, j])) * hinv
+    else:
+        flat = (-ty * Fx + tx * Fy) * hinv
     cll[0, i, j] = flat
     cll[1, i, j] = Fz
     cml[0, i, j] += flat
