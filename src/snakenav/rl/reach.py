@@ -108,6 +108,10 @@ class ReachConfig(RunOptions):
         "flat policies, 80 s for the switch as on the paper's courts)", metavar="S"))
     success_radius: float = field(default=0.3, metadata=opt("success: final head-target distance below this [L]",
                                                              metavar="D"))
+    lateral_sensing: str | None = field(default=None, metadata=opt(
+        "the lateral contact force the snakes sense (H1): 'total' (of the whole contact force) or 'friction' "
+        "(of the friction force alone); default: the policy's own (the shipped policies: total)",
+        choices=("total", "friction")))
     actions: str = field(default="auto", metadata=opt(
         "a PPO policy's actions: 'mean' of its Gaussian, 'sampled' from it as in training (seeded by --seed), "
         "or 'auto': the mode the policy records for itself (the shipped isotropic policy: sampled)",
@@ -194,6 +198,8 @@ def _policy_task(controller, config: ReachConfig) -> TaskSpec:
     given = {k: getattr(config, k) for k in ("tail", "heading", "targets") if getattr(config, k) is not None}
     if config.half_width is not None:
         given["target_half_width"] = float(config.half_width)
+    if config.lateral_sensing is not None:
+        given["lateral_sensing"] = config.lateral_sensing
     time_limit = base.time_limit if config.time is None else float(config.time)
     if config.terrain is not None:
         given.update(terrain_options(config.terrain, config.load))
