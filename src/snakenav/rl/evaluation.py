@@ -32,6 +32,9 @@ from ..control import Sensed, as_controller
 from ..extras import require
 from ..rod.engine import FAIL_NAMES
 from ..run_folders import InputError, read_csv
+from .misses import anterior_mass_share
+from .misses import classify as classify_misses
+from .misses import summary as miss_summary
 from .navigation import NavigationCore
 from .policies import PPOController, policy_meta, policy_snake
 from .policy_format import LoadedPolicy, PolicyFile, card_from_sb3
@@ -43,7 +46,7 @@ SUMMARY = "summary.json"
 ARRAYS = "reach.npz"
 N_EXAMPLES = 8
 CSV_COLUMNS = ["index", "x", "y", "x_L", "y_L", "final_distance_L", "min_distance_L", "time_s", "success", "failed",
-               "fail_reason", "left_terrain"]
+               "fail_reason", "left_terrain", "miss_cause"]
 # the engine's blow-up guards (snakenav.rod.engine.FAIL_NAMES) by short name, for targets.csv and summary.json
 FAIL_TAGS = {0: "", 1: "non-finite", 2: "speed", 3: "stretch", 4: "rotation", 5: "penetration"}
 
@@ -119,6 +122,17 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     active = np.full((M, steps), -1, dtype=np.int8)
     regime = np.full((M, steps), -1, dtype=np.int8)  # remap regime used (-1: the task's), for replays
     H1 = np.full((M, steps), np.nan)
+    # per period: the head's pose (x, y [m], heading [rad]) and the anterior segment's ground
+    # support (snakenav.rl.misses; NaN on the CUDA backend, whose full outputs stay on the GPU)
+    head_pose = np.full((M, steps, 3), np.nan, dtype=np.float32)
+    support = np.full((M, steps), np.nan, dtype=np.float32)
+    n_el = core.model.n_elem
+    em = 0.5 * (mass[:-1] + mass[1:])
+    em[0] += 0.5 * mass[0]
+    em[-1] += 0.5 * mass[-1]
+    ant, ant_mass = anterior_mass_share(em)
+    ant_weight = ant_mass * core.snake.gravity
+    on_host = core.backend == "cpu"
     head_raise = np.full((M, steps), np.nan, dtype=np.float32)  # the adaptation inputs per period (NaN: ended)
     lift_gain = np.full((M, steps), np.nan, dtype=np.float32)
     final = np.full(M, np.nan)
@@ -144,6 +158,12 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
         obs, _, term, trunc, infos = core.step(a, regime=dec.regime, head_raise=dec.head_raise,
                                                lift_gain=dec.lift_gain)
         H1[live, k] = core.H[0]
+        head_pose[live, k, :2] = core.head.T
+        head_pose[live, k, 2] = core._heading
+        if on_host:
+            cv = core.last_output.contact_vertical
+            if cv.shape[0] == n_el:
+                support[live, k] = cv[ant].sum(axis=0) / ant_weight
         if track.size:
             seg = core.last_com_track
             for s, t in enumerate(live):
@@ -177,7 +197,8 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
             live = live[keep]
     return {"final_distance": final, "min_distance": mind, "time": t_used, "success": success, "failed": failed,
             "left_terrain": left, "fail_code": fail_code, "actions": actions, "active": active, "H1": H1, "tracks": tracks, "head_tracks": head_tracks,
-            "regime": regime, "head_raise": head_raise, "lift_gain": lift_gain}
+            "regime": regime, "head_raise": head_raise, "lift_gain": lift_gain, "head_pose": head_pose,
+            "anterior_support": support}
 
 
 def _fail_codes() -> dict[str, int]:
@@ -240,7 +261,7 @@ class ReachResult:
 
 
 _ROW_TYPES = {"index": int, "success": lambda s: s == "True", "failed": lambda s: s == "True",
-              "left_terrain": lambda s: s == "True", "fail_reason": str}
+              "left_terrain": lambda s: s == "True", "fail_reason": str, "miss_cause": str}
 
 
 def _typed_row(row: dict[str, str]) -> dict[str, Any]:
@@ -275,11 +296,16 @@ def collect_results(parts, targets: np.ndarray, task: TaskSpec, snake: SnakeSpec
     regime = np.concatenate([p["regime"] if "regime" in p else np.full(p["actions"].shape[:2], -1, np.int8)
                              for p in parts])  # chunks from before regimes were recorded: the task's
     adapt = {}
-    for key in ("head_raise", "lift_gain"):  # chunks from before the adaptations were recorded: NaN (not recorded)
+    for key in ("head_raise", "lift_gain", "anterior_support"):  # chunks from before they were recorded: NaN
         adapt[key] = np.concatenate([p[key] if key in p else np.full(p["actions"].shape[:2], np.nan, np.float32)
                                      for p in parts])
+    adapt["head_pose"] = np.concatenate([p["head_pose"] if "head_pose" in p else
+                                         np.full((*p["actions"].shape[:2], 3), np.nan, np.float32) for p in parts])
     arrays = dict(track_index=track_index, tracks=tracks, head_tracks=head_tracks, regime=regime, left_terrain=left,
                   fail_code=fail_code, **adapt, **cat)
+    causes = classify_misses(arrays, targets, L)
+    for row, cause in zip(rows, causes):
+        row["miss_cause"] = cause
     ok = cat["success"]
     ran = cat["active"] >= 0
     summary = {
@@ -292,6 +318,7 @@ def collect_results(parts, targets: np.ndarray, task: TaskSpec, snake: SnakeSpec
         "actions": actions,
         "mean_time_success_s": float(cat["time"][ok].mean()) if ok.any() else None,
         "within_1L_rate": float((cat["min_distance"] < 1.0).mean()),  # the paper's Figure 5e "within 1 L"
+        "misses_by_cause": miss_summary(causes),  # snakenav.rl.misses
         "median_final_distance_L": float(np.median(cat["final_distance"])),
         "wall_time_s": float(wall), "resumed": bool(resumed), "chunk": int(chunk),
         "chunks_wall_s": [float(p["wall_s"]) for p in parts],
