@@ -240,6 +240,15 @@ def test_mixed_env_rotates_worlds_reproducibly():
     assert rotated  # a rotation ends the group's episodes as truncated
 
 
+def test_mixed_env_rotates_between_a_plane_and_a_mesh(bumpy_obj):
+    mix = TerrainMix(f"anisotropic,mesh:{bumpy_obj}")
+    env = MixVecEnv(4, mix, seed=3, group_size=2, rotate_episodes=0.1)
+    obs, worlds, ends = _rollout(env, steps=24, seed=3)
+    kinds = {n.split(":")[0] for step in worlds for n in step}
+    assert kinds == {"anisotropic", "mesh"} and np.all(np.isfinite(obs))
+    assert all(not e[2] or e[1] in {n for step in worlds for n in step} for e in ends)
+
+
 def test_mixed_env_refuses_a_group_size_that_does_not_divide():
     with pytest.raises(ValueError, match="group_size must be a positive divisor"):
         MixVecEnv(6, TerrainMix("anisotropic"), group_size=4)
