@@ -195,6 +195,20 @@ def test_cache_rebuilds_a_damaged_file(cache):
     assert cached_terrain("asphalt", 100, SMALL)[1]
 
 
+def test_cache_path_keeps_a_good_file_and_rebuilds_a_foreign_one(cache):
+    from snakenav.ground.terrain_cache import cache_path
+
+    path = cache_path("asphalt", 100, SMALL)
+    assert path.is_file() and path.stem == cache_key("asphalt", 100, SMALL)
+    stamp = path.stat().st_mtime_ns
+    assert cache_path("asphalt", 100, SMALL) == path and path.stat().st_mtime_ns == stamp
+    other = cache_path("asphalt", 101, SMALL)
+    path.write_bytes(other.read_bytes())  # another terrain's file under this one's name
+    assert cache_path("asphalt", 100, SMALL) == path and path.stat().st_mtime_ns != stamp
+    mesh, hit = cached_terrain("asphalt", 100, SMALL)
+    assert hit and np.array_equal(mesh.vertices, asphalt(100, **SMALL).vertices)
+
+
 def test_a_cache_file_is_a_terrain_file(cache):
     from snakenav.ground.loading import MeshLoad
 

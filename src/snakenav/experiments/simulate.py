@@ -39,6 +39,7 @@ from .. import plots
 from ..config import FRICTION_PRESETS, RunOptions, SnakeSpec
 from ..extras import require
 from ..ground import rasters
+from ..ground.contact import LATERAL_SENSING
 from ..ground.courts import COURTS
 from ..ground.loading import MeshLoad
 from ..ground.loading import make_ground as ground_of
@@ -110,7 +111,7 @@ class SimulateConfig(RunOptions):
     lateral_sensing: str = field(default="total", metadata=opt(
         "the lateral contact force the snakes sense (H1): 'total' (the horizontal part across the body of the "
         "whole contact force, the default) or 'friction' (of the friction force alone; the same on a "
-        "horizontal plane)", choices=("total", "friction")))
+        "horizontal plane)", choices=LATERAL_SENSING))
     record_bodies: float = field(default=0.0, metadata=opt(
         "record every snake's whole body at this many frames per second for `snakenav view` / "
         "`snakenav video` (bodies.npz; 0: off, the viewer then shows the bodies at the period ends)",

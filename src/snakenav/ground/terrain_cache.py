@@ -67,17 +67,28 @@ def resolved_params(generator: str, params: dict[str, Any] | None = None) -> dic
     return {k: _plain((params or {}).get(k, v)) for k, v in known.items()}
 
 
-def cache_key(generator: str, seed: int, params: dict[str, Any] | None = None) -> str:
-    """The file stem of a generated terrain: generator, seed and a hash of its parameters."""
-    record = {"format": CACHE_FORMAT, "generator": generator, "seed": int(seed),
-              "params": resolved_params(generator, params)}
-    digest = hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()[:16]
-    return f"{generator}-seed{int(seed)}-{digest}"
-
-
 def _record(generator: str, seed: int, params: dict[str, Any] | None) -> dict[str, Any]:
     return {"format": CACHE_FORMAT, "generator": generator, "seed": int(seed),
             "params": resolved_params(generator, params)}
+
+
+def cache_key(generator: str, seed: int, params: dict[str, Any] | None = None) -> str:
+    """The file stem of a generated terrain: generator, seed and a hash of its parameters."""
+    digest = hashlib.sha256(json.dumps(_record(generator, seed, params), sort_keys=True).encode()).hexdigest()[:16]
+    return f"{generator}-seed{int(seed)}-{digest}"
+
+
+def _path(generator: str, seed: int, params: dict[str, Any] | None, folder: Path | None) -> Path:
+    return (Path(folder) if folder is not None else cache_dir()) / f"{cache_key(generator, seed, params)}.npz"
+
+
+def _holds(path: Path, record: dict[str, Any]) -> bool:
+    """Whether cache file ``path`` records ``record`` (its other members are not read)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return json.loads(str(data["record"])) == record
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError):
+        return False
 
 
 def _read(path: Path, record: dict[str, Any]) -> TriangleMesh | None:
@@ -110,11 +121,12 @@ def read_cache_file(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str
 
 
 def cache_path(generator: str, seed: int, params: dict[str, Any] | None = None, folder: Path | None = None) -> Path:
-    """The cache file of a generated terrain (made by :func:`cached_terrain` if it is missing),
-    usable wherever a terrain file is (``--terrain FILE.npz``)."""
-    cached_terrain(generator, seed, params, folder)
-    folder = Path(folder) if folder is not None else cache_dir()
-    return folder / f"{cache_key(generator, seed, params)}.npz"
+    """The cache file of a generated terrain (made by :func:`cached_terrain` if it is missing or
+    holds another record), usable wherever a terrain file is (``--terrain FILE.npz``)."""
+    path = _path(generator, seed, params, folder)
+    if not (path.is_file() and _holds(path, _record(generator, seed, params))):
+        cached_terrain(generator, seed, params, folder)
+    return path
 
 
 def cached_terrain(generator: str, seed: int, params: dict[str, Any] | None = None,
@@ -125,15 +137,14 @@ def cached_terrain(generator: str, seed: int, params: dict[str, Any] | None = No
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"a terrain seed must be an integer >= 0, got {seed!r}")
     record = _record(generator, seed, params)
-    folder = Path(folder) if folder is not None else cache_dir()
-    path = folder / f"{cache_key(generator, seed, params)}.npz"
+    path = _path(generator, seed, params, folder)
     if path.is_file():
         mesh = _read(path, record)
         if mesh is not None:
             return mesh, True
     mesh = GENERATORS[generator](int(seed), **{k: tuple(v) if isinstance(v, list) else v
                                               for k, v in record["params"].items()})
-    folder.mkdir(parents=True, exist_ok=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_file(path) as fh:
         np.savez(fh, vertices=mesh.vertices, faces=mesh.faces, face_class=mesh.face_class,
                  class_names=np.array(mesh.class_names, dtype=str), record=np.array(json.dumps(record, sort_keys=True)))

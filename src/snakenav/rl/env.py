@@ -40,13 +40,19 @@ def _task(task: TaskSpec | None, overrides: dict[str, Any]) -> TaskSpec:
     return task if task is not None else TaskSpec(**overrides)
 
 
-def episode_info(core: NavigationCore, b: int, info: dict) -> dict[str, Any]:
-    """SB3's ``episode`` entry of slot b's finished episode: return, length, success (with
-    ``on_success`` "retarget": at least one target reached, and how many)."""
-    out = {"r": float(core.episode_return[b]), "l": int(core.steps[b]), "success": bool(info["success"])}
-    if core.task.on_success == "retarget":
-        out.update(success=bool(core.reached[b] > 0), targets_reached=int(core.reached[b]))
-    return out
+def end_episodes(core: NavigationCore, obs, done, terminated, infos, **extra) -> None:
+    """What SB3 reads of the episodes that end this step (``done``): each one's
+    ``terminal_observation``, ``TimeLimit.truncated`` (every end but a termination) and its
+    ``episode`` entry: return, length, success (with ``on_success`` "retarget": at least one
+    target reached, and how many) and ``extra``."""
+    for b in np.flatnonzero(done):
+        info = infos[b]
+        info["terminal_observation"] = obs[b].copy()
+        info["TimeLimit.truncated"] = bool(not terminated[b])
+        ep = {"r": float(core.episode_return[b]), "l": int(core.steps[b]), "success": bool(info["success"])}
+        if core.task.on_success == "retarget":
+            ep.update(success=bool(core.reached[b] > 0), targets_reached=int(core.reached[b]))
+        info["episode"] = {**ep, **extra}
 
 
 class SnakeNavEnv(gym.Env):
@@ -172,11 +178,8 @@ class SnakeVecEnv(BatchVecEnv):
             for b, info in enumerate(infos):
                 info["head_raise"] = float(head_raise[b])
         done = terminated | truncated
+        end_episodes(self.core, obs, done, terminated, infos)
         finished = np.flatnonzero(done)
-        for b in finished:
-            infos[b]["terminal_observation"] = obs[b].copy()
-            infos[b]["TimeLimit.truncated"] = bool(truncated[b] and not terminated[b])
-            infos[b]["episode"] = episode_info(self.core, b, infos[b])
         if finished.size:
             obs = self.core.reset(finished)
         return obs, reward.astype(np.float32), done, infos

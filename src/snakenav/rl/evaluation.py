@@ -126,8 +126,7 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     # support (snakenav.rl.misses; NaN on the CUDA backend, whose full outputs stay on the GPU)
     head_pose = np.full((M, steps, 3), np.nan, dtype=np.float32)
     support = np.full((M, steps), np.nan, dtype=np.float32)
-    n_el = core.model.n_elem
-    em = 0.5 * (mass[:-1] + mass[1:])
+    em = 0.5 * (mass[:-1] + mass[1:])  # each element's share of the nodal weights, as element_contact shares forces
     em[0] += 0.5 * mass[0]
     em[-1] += 0.5 * mass[-1]
     ant, ant_mass = anterior_mass_share(em)
@@ -161,9 +160,7 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
         head_pose[live, k, :2] = core.head.T
         head_pose[live, k, 2] = core._heading
         if on_host:
-            cv = core.last_output.contact_vertical
-            if cv.shape[0] == n_el:
-                support[live, k] = cv[ant].sum(axis=0) / ant_weight
+            support[live, k] = core.last_output.contact_vertical[ant].sum(axis=0) / ant_weight
         if track.size:
             seg = core.last_com_track
             for s, t in enumerate(live):

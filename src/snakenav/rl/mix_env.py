@@ -23,12 +23,9 @@ import numpy as np
 from ..calibration import load_calibration
 from ..config import SnakeSpec
 from ..sensing import FPFSpec
-from .env import BatchVecEnv, action_space, episode_info, observation_space
+from .env import BatchVecEnv, action_space, end_episodes, observation_space
 from .navigation import NavigationCore
-from .terrain_mix import TerrainMix, World
-
-DEFAULT_GROUP_SIZE = 8
-DEFAULT_ROTATE_EPISODES = 4
+from .terrain_mix import DEFAULT_GROUP_SIZE, DEFAULT_ROTATE_EPISODES, TerrainMix, World
 
 
 def _set_states(generators, states, what: str, of: str) -> None:
@@ -144,10 +141,7 @@ class MixVecEnv(BatchVecEnv):
             self.age[g] += 1
             rotate = self.age[g] >= self.rotate_episodes * core.max_steps
             done = terminated | truncated | rotate
-            for b in np.flatnonzero(done):
-                inf[b]["terminal_observation"] = o[b].copy()
-                inf[b]["TimeLimit.truncated"] = bool(not terminated[b])
-                inf[b]["episode"] = {**episode_info(core, b, inf[b]), "world": world.name, "kind": world.kind}
+            end_episodes(core, o, done, terminated, inf, world=world.name, kind=world.kind)
             for info in inf:
                 info["world"] = world.name
             if rotate:
@@ -162,4 +156,4 @@ class MixVecEnv(BatchVecEnv):
         pass
 
 
-__all__ = ["MixVecEnv", "DEFAULT_GROUP_SIZE", "DEFAULT_ROTATE_EPISODES"]
+__all__ = ["MixVecEnv"]

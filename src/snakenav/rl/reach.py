@@ -41,6 +41,7 @@ import numpy as np
 from ..cluster import RaySpec, cluster_session
 from ..config import FRICTION_PRESETS, RunOptions, SnakeSpec
 from ..extras import require
+from ..ground.contact import LATERAL_SENSING
 from ..ground.loading import MeshLoad
 from ..plots import plot_reach
 from ..run_folders import (
@@ -111,7 +112,7 @@ class ReachConfig(RunOptions):
     lateral_sensing: str | None = field(default=None, metadata=opt(
         "the lateral contact force the snakes sense (H1): 'total' (of the whole contact force) or 'friction' "
         "(of the friction force alone); default: the policy's own (the shipped policies: total)",
-        choices=("total", "friction")))
+        choices=LATERAL_SENSING))
     actions: str = field(default="auto", metadata=opt(
         "a PPO policy's actions: 'mean' of its Gaussian, 'sampled' from it as in training (seeded by --seed), "
         "or 'auto': the mode the policy records for itself (the shipped isotropic policy: sampled)",

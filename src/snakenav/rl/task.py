@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from ..config import FRICTION_PRESETS
+from ..ground.contact import LATERAL_SENSING
 from ..ground.courts import court_names
 from ..ground.loading import MeshLoad
 from ..validation import check_positive
@@ -136,7 +137,7 @@ class TaskSpec:
                 "it removes the collapse of SAC and TQC); default: retarget for --algo sac and tqc, end for ppo "
                 "and for the envs; the reachability test always ends a snake's run at its target"})
     lateral_sensing: str = field(default="total", metadata={
-        "choices": ("total", "friction"), "metavar": "WHAT",
+        "choices": LATERAL_SENSING, "metavar": "WHAT",
         "help": "the lateral contact force the snake senses (H1): total: the horizontal part across the body of "
                 "the whole contact force, normal reaction included (the engine's default); friction: of the "
                 "friction force alone (the same on a horizontal plane; on a slope the reaction's part is left "
@@ -167,8 +168,8 @@ class TaskSpec:
             raise ValueError(f"zone_radii {self.zone_radii} and zone_bonuses {self.zone_bonuses} differ in length")
         for r in self.zone_radii:
             check_positive("zone radius", r)
-        if self.lateral_sensing not in ("total", "friction"):
-            raise ValueError(f"lateral_sensing must be 'total' or 'friction', got {self.lateral_sensing!r}")
+        if self.lateral_sensing not in LATERAL_SENSING:
+            raise ValueError(f"lateral_sensing must be one of {list(LATERAL_SENSING)}, got {self.lateral_sensing!r}")
         if self.on_success is not None and self.on_success not in ON_SUCCESS_MODES:
             raise ValueError(f"on_success must be one of {list(ON_SUCCESS_MODES)}, got {self.on_success!r}")
         if self.zone_bonus not in ZONE_BONUS_MODES:

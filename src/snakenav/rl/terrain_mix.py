@@ -54,6 +54,8 @@ WORLD_TASKS = {"anisotropic": (3.0, 40.0), "isotropic": (3.0, 40.0), "courts": (
                "asphalt": (3.0, 60.0), "gravel-sand": (5.0, 100.0), "mesh": (None, 60.0)}
 START_MARGIN = 1.0  # L: the tail starts this far inside the court, so the head lies on it for any heading
 MAX_SEEDS = 100_000
+DEFAULT_GROUP_SIZE = 8  # snakes per world at a time (docs/results/navigator.md: groups of 8 cost about 20 %)
+DEFAULT_ROTATE_EPISODES = 4.0  # a group's world lasts this many of its time limits
 EVALUATION_SEED = 1  # the held-out world of each generated kind: the paper's experiments' seed
 # the complex terrain's evaluation protocol (Figure 5e) in L: the tail, the target square
 COMPLEX_TAIL = (1.0, -3.75)
@@ -207,7 +209,6 @@ class TerrainMix:
 
     def __init__(self, spec: str | tuple[MixEntry, ...], snake: SnakeSpec | None = None, base: TaskSpec | None = None):
         self.entries = parse_terrains(spec) if isinstance(spec, str) else tuple(spec)
-        self.spec = spec if isinstance(spec, str) else ",".join(f"{e.label}={e.weight:g}" for e in self.entries)
         self.snake = snake or SnakeSpec()
         self.base = base or TaskSpec()
         w = np.array([e.weight for e in self.entries], dtype=np.float64)
@@ -315,5 +316,5 @@ class TerrainMix:
                 for e, p in zip(self.entries, self.weights)]
 
 
-__all__ = ["KINDS", "EVALUATION_SEEDS", "DEFAULT_SEEDS", "WORLD_TASKS", "MixEntry", "World", "TerrainMix",
+__all__ = ["DEFAULT_GROUP_SIZE", "DEFAULT_ROTATE_EPISODES", "KINDS", "EVALUATION_SEEDS", "DEFAULT_SEEDS", "WORLD_TASKS", "MixEntry", "World", "TerrainMix",
            "TerrainSpecError", "parse_terrains", "random_court"]

@@ -68,6 +68,7 @@ from .checkpoint_files import FINAL_MODEL, CheckpointError, apply_checkpoint, is
 from .policies import PolicyError, load_trained, policy_meta, resolve_policy_path
 from .policy_format import library_versions
 from .task import TaskSpec
+from .terrain_mix import DEFAULT_GROUP_SIZE, DEFAULT_ROTATE_EPISODES
 from .train_monitor import (
     checkpoints,
     latest_checkpoint,
@@ -175,7 +176,7 @@ class TrainConfig(RunOptions):
         "docs/navigator.md); replaces --friction and --terrain", metavar="SPEC"))
     group_size: int | None = field(default=None, metadata=opt(
         "--terrains: snakes per world at a time (one engine call each; default 8 or n_envs)", metavar="M"))
-    rotate_episodes: float = field(default=4.0, metadata=opt(
+    rotate_episodes: float = field(default=DEFAULT_ROTATE_EPISODES, metadata=opt(
         "--terrains: a group draws a new world after this many of its world's time limits", metavar="K"))
     task: TaskSpec = field(default_factory=TaskSpec)
     snake: SnakeSpec = field(default_factory=SnakeSpec)
@@ -232,7 +233,7 @@ class TrainConfig(RunOptions):
                           ("init_policy", bool(self.init_policy))):
             if bad:
                 raise ValueError(f"--{name.replace('_', '-')} is not supported with --terrains")
-        m = self.group_size if self.group_size is not None else min(8, self.n_envs)
+        m = self.group_size if self.group_size is not None else min(DEFAULT_GROUP_SIZE, self.n_envs)
         check_int("group_size", m, 1)
         if self.n_envs % m:
             raise ValueError(f"--group-size {m} must divide --n-envs {self.n_envs}")
@@ -317,8 +318,10 @@ def _make_venv(config: TrainConfig, cluster=None):
     """The env slots: one SnakeVecEnv here, or ``config.workers`` Ray actors on ``cluster``."""
     if config.terrains is not None:
         from .mix_env import MixVecEnv  # noqa: PLC0415
+        from .terrain_mix import TerrainMix  # noqa: PLC0415
 
-        return MixVecEnv(config.n_envs, mix_of(config), seed=config.seed, group_size=config.group_size,
+        mix = TerrainMix(config.terrains, config.snake, base=config.task)
+        return MixVecEnv(config.n_envs, mix, seed=config.seed, group_size=config.group_size,
                          rotate_episodes=config.rotate_episodes)
     if cluster is None:
         from .env import SnakeVecEnv  # noqa: PLC0415
@@ -329,21 +332,6 @@ def _make_venv(config: TrainConfig, cluster=None):
 
     return RayVecEnv(cluster, config.n_envs, config.workers, task=config.task, snake=config.snake, seed=config.seed,
                      head_raising=config.head_raising)
-
-
-def mix_of(config: TrainConfig):
-    """The :class:`~snakenav.rl.terrain_mix.TerrainMix` of ``--terrains`` (None without), one per process."""
-    if config.terrains is None:
-        return None
-    from .terrain_mix import TerrainMix  # noqa: PLC0415
-
-    key = (config.terrains, config.snake, config.task)
-    if _MIXES.get("key") != key:
-        _MIXES.update(key=key, mix=TerrainMix(config.terrains, config.snake, base=config.task))
-    return _MIXES["mix"]
-
-
-_MIXES: dict[str, Any] = {}
 
 
 def _build(config: TrainConfig, folder: Path, cluster=None):
@@ -359,7 +347,7 @@ def _build(config: TrainConfig, folder: Path, cluster=None):
     if config.init_policy:
         extra["init_policy"] = init_from(model, config)
     if config.terrains is not None:
-        extra["terrains"] = {"spec": config.terrains, "worlds": mix_of(config).describe(),
+        extra["terrains"] = {"spec": config.terrains, "worlds": venv.mix.describe(),
                              "group_size": venv.group_size, "rotate_episodes": config.rotate_episodes,
                              "evaluation_seed_range": "0-99 held out"}
     # a navigator acts with the anisotropic phase remap on every ground (snakenav.rl.terrain_mix)

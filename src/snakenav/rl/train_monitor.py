@@ -310,7 +310,7 @@ def monitor(folder: Path, config, vec, venv, provenance):
                 self.best = row["success_rate"]
                 write_best(folder, self.model, row, provenance())
             _append_eval(folder, row)
-            for key in ("success_rate", "n_failed", "mean_time_s", *(k for k in row if k.startswith("success_"))):
+            for key in ("n_failed", "mean_time_s", *(k for k in row if k.startswith("success_"))):  # success_rate, success_<kind>
                 self.logger.record(f"eval/{key}", row[key])
             self.logger.record("eval/best_success_rate", self.best)
             if config.stop_at_plateau and self.stale >= config.stop_at_plateau:
@@ -319,10 +319,9 @@ def monitor(folder: Path, config, vec, venv, provenance):
                 self.stop = True
 
         def eval_tasks(self) -> dict[str, Any]:
+            """The held-out world of each kind of the env's mix (made once: generated terrains on first use)."""
             if not hasattr(self, "_eval_tasks"):
-                from .terrain_mix import TerrainMix  # noqa: PLC0415
-
-                self._eval_tasks = TerrainMix(config.terrains, config.snake, base=config.task).evaluation_tasks()
+                self._eval_tasks = venv.mix.evaluation_tasks()
             return self._eval_tasks
 
         def _on_rollout_end(self):
