@@ -208,15 +208,17 @@ class Calibration:
                 f"regenerate it for these specs with `{REGENERATE}` and pass its calibration.json")
 
 
-def load_calibration(path: str | Path | None = None, snake: Any = None, sensing: Any = None) -> Calibration:
+def load_calibration(path: str | Path | None = None, snake: Any = None, sensing: Any = None,
+                     shipped: str = CALIBRATION_NAME) -> Calibration:
     """The shipped default calibration (``path=None``) or the file ``path``.
 
     Given ``snake`` (a SnakeSpec) and/or ``sensing`` (an FPFSpec), the calibration must have
-    been made for them, else :class:`CalibrationError` says which spec differs.
+    been made for them, else :class:`CalibrationError` says which spec differs.  ``shipped``:
+    which of the package's calibrations ``path=None`` reads (:func:`shipped_calibrations`).
     """
     if path is None:
-        res = files("snakenav").joinpath("data").joinpath(CALIBRATION_NAME)
-        source = f"the shipped default calibration ({res})"
+        res = files("snakenav").joinpath("data").joinpath(shipped)
+        source = f"the shipped {'default ' if shipped == CALIBRATION_NAME else ''}calibration ({res})"
         try:
             text = res.read_text()
         except (OSError, UnicodeDecodeError) as exc:
@@ -234,6 +236,33 @@ def load_calibration(path: str | Path | None = None, snake: Any = None, sensing:
     cal = Calibration.from_dict(data, source=source)
     cal.check(snake, sensing, source=source)
     return cal
+
+
+def shipped_calibrations() -> list[str]:
+    """The package's calibration files: the default (for the shipped ``anisotropic`` and
+    ``isotropic`` policies) first, then one per earlier policy generation
+    (``calibration-ppo.json``: the thresholds measured with ``anisotropic-ppo`` and ``isotropic-ppo``)."""
+    data = files("snakenav").joinpath("data")
+    others = sorted(p.name for p in data.iterdir() if p.name.startswith("calibration-") and p.name.endswith(".json"))
+    return [CALIBRATION_NAME, *others]
+
+
+def calibration_for_policies(digests: Mapping[str, str], snake: Any = None, sensing: Any = None) -> Calibration:
+    """The shipped calibration whose closed-loop thresholds were measured with these policies.
+
+    ``digests``: ground ("anisotropic", "isotropic") -> the weights' digest of the policy a
+    controller runs there (:meth:`snakenav.rl.policy_format.PolicyFile.digest`).  The H1 a
+    snake senses depends on the gait its policy drives, so ``snakenav calibrate`` measures the
+    thresholds per pair of policies and records their digests; the first shipped calibration
+    (:func:`shipped_calibrations`) whose recorded digests agree on every given ground is
+    returned, else the default one.
+    """
+    for name in shipped_calibrations():
+        cal = load_calibration(snake=snake, sensing=sensing, shipped=name)
+        measured = dict((cal.thresholds or {}).get("policies") or {})
+        if digests and all(measured.get(g) == d for g, d in digests.items()):
+            return cal
+    return load_calibration(snake=snake, sensing=sensing)
 
 
 # ---- building -------------------------------------------------------------------------------
@@ -319,4 +348,5 @@ def calibrate(rows: Sequence[Mapping[str, Any]], snake: Any = None, sensing: Any
 
 
 __all__ = ["Calibration", "CalibrationError", "StaleCalibration", "calibrate", "phase_remap", "load_calibration", "fingerprint",
+           "shipped_calibrations", "calibration_for_policies",
            "CALIBRATION_NAME"]

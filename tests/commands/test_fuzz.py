@@ -105,7 +105,7 @@ def workdir():
             assert main(["reach", "--policy", "steer", "--grid", "2", "--time", "2", "--out", "reach",
                          "--no-progress", "--record-bodies", "5"]) == 0
             assert main(["terrain", "generate", "asphalt", "--size", "0.3", "--out", "mesh.obj"]) == 0
-            shutil.copy(Path(__file__).resolve().parents[1] / "data" / "sb3-policies" / "anisotropic.zip", root / "sb3.zip")
+            shutil.copy(Path(__file__).resolve().parents[1] / "data" / "sb3-policies" / "anisotropic-ppo.zip", root / "sb3.zip")
             yield root
         finally:
             run_folders.LIMITS.clear()

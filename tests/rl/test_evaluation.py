@@ -37,10 +37,10 @@ def test_evaluate_in_memory_equals_the_reach_run_folder_read_back(tmp_path):
     pytest.importorskip("torch")
     from snakenav.rl.policies import load_controller
 
-    config = ReachConfig(policy="isotropic", grid=2, time=3.0, chunk=3, out=str(tmp_path / "r"), progress=False)
+    config = ReachConfig(policy="isotropic-ppo", grid=2, time=3.0, chunk=3, out=str(tmp_path / "r"), progress=False)
     folder = run_reach(config)
     on_disk = ReachResult.load(folder)
-    controller = load_controller("isotropic")  # its own mode: sampled actions, seeded by each target's index
+    controller = load_controller("isotropic-ppo")  # its own mode: sampled actions, seeded by each target's index
     task = task_of(folder)
     in_memory = evaluate(controller, task, 2, batch=3)
     assert in_memory.summary["actions"] == "sampled" and in_memory.summary["n_targets"] == 4
@@ -48,7 +48,7 @@ def test_evaluate_in_memory_equals_the_reach_run_folder_read_back(tmp_path):
     assert math.isclose(in_memory.summary["wall_time_s"], sum(in_memory.summary["chunks_wall_s"]))
 
     # the same targets as an array (no grid recorded), with the time limit given here
-    other = evaluate(load_controller("isotropic"), replace(task, time_limit=40.0),
+    other = evaluate(load_controller("isotropic-ppo"), replace(task, time_limit=40.0),
                      target_grid(2, square=task.target_square(0.8)), time_limit=3.0, batch=3)
     assert other.summary["grid"] is None and other.summary["time_limit"] == 3.0
     assert_same_result(other, on_disk, skip=WALL + ("grid",))

@@ -65,15 +65,15 @@ def test_the_training_env_raises_the_head_by_the_rule_of_the_controller(H_r):
 
 
 def test_init_policy_copies_the_weights_and_refuses_another_network(tmp_path):
-    config = TrainConfig(total_steps=16, init_policy="anisotropic", out=str(tmp_path / "a"), **SMALL)
+    config = TrainConfig(total_steps=16, init_policy="anisotropic-ppo", out=str(tmp_path / "a"), **SMALL)
     (tmp_path / "a").mkdir()
     model, _, venv = _build(config, tmp_path / "a")
-    source, _ = load_trained(shipped_policy_path("anisotropic"))
+    source, _ = load_trained(shipped_policy_path("anisotropic-ppo"))
     want = source.policy.state_dict()
     got = model.policy.state_dict()
     assert set(got) == set(want) and all(np.array_equal(got[k].numpy(), want[k].numpy()) for k in want)
     meta = model.snakenav_meta["init_policy"]
-    assert meta["weights_sha256_16"] == _digest(shipped_policy_path("anisotropic")) and meta["task"]["friction"] == "anisotropic"
+    assert meta["weights_sha256_16"] == _digest(shipped_policy_path("anisotropic-ppo")) and meta["task"]["friction"] == "anisotropic"
     fresh, _, _ = _build(dataclasses.replace(config, init_policy=None), tmp_path / "a")
     assert not np.array_equal(fresh.policy.state_dict()["mlp_extractor.policy_net.0.weight"].numpy(),
                               want["mlp_extractor.policy_net.0.weight"].numpy())
@@ -87,13 +87,13 @@ def test_fine_tuning_with_head_raising_end_to_end_and_reach_with_the_reflex(tmp_
     run = tmp_path / "ft"
     assert main(["train", "--friction", "anisotropic", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16",
                  "--n-epochs", "1", "--total-steps", "32", "--time-limit", "8", "--head-raising",
-                 "--init-policy", "anisotropic", "--out", str(run), "--no-progress"]) == 0
+                 "--init-policy", "anisotropic-ppo", "--out", str(run), "--no-progress"]) == 0
     meta = load_trained(run / "policy.zip")[1]
     assert meta["head_raising"] == {"kind": "head-raising", "threshold_H_r_N": load_calibration().H_r,
                                     "warmup_periods": SWITCH_WARMUP}
-    assert meta["init_policy"]["source"] == "anisotropic"
+    assert meta["init_policy"]["source"] == "anisotropic-ppo"
     config = TrainConfig.from_dict(json.loads((run / "config.json").read_text())["config"])
-    assert config.head_raising and config.init_policy == "anisotropic"  # a resumed run keeps the reflex
+    assert config.head_raising and config.init_policy == "anisotropic-ppo"  # a resumed run keeps the reflex
     assert _make_venv(config).head_raising
     # the TensorBoard log records the share of periods with the head raised
     header = (run / "tb" / "progress-000000000.csv").read_text().splitlines()[0]

@@ -25,7 +25,7 @@ from snakenav.rl.policy_format import CARD_NAME, WEIGHTS_NAME, read_policy, writ
 
 ROOT = Path(__file__).resolve().parents[2]
 SB3_ZIPS = Path(__file__).resolve().parents[1] / "data" / "sb3-policies"
-SHIPPED = ("anisotropic", "isotropic", "court-I", "court-II", "court-III", "court-IV")
+SHIPPED_PPO = ("anisotropic-ppo", "isotropic-ppo", "court-I-ppo", "court-II-ppo", "court-III-ppo", "court-IV-ppo")  # converted from SB3 zips
 
 
 class Payload:
@@ -64,7 +64,7 @@ def one_error_line(capsys, code, argv, warnings: bool = False) -> str:
 
 def evil_sb3_zip(tmp_path: Path, marker: Path) -> Path:
     """The shipped SB3 zip with one `:serialized:` field of its `data` replaced by the payload."""
-    src = SB3_ZIPS / "anisotropic.zip"
+    src = SB3_ZIPS / "anisotropic-ppo.zip"
     out = tmp_path / "evil.zip"
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(out, "w") as zout:
         for item in zin.infolist():
@@ -78,7 +78,7 @@ def evil_sb3_zip(tmp_path: Path, marker: Path) -> Path:
 
 
 # ---- the shipped policies are the SB3 zips they were converted from ---------------------------
-@pytest.mark.parametrize("name", SHIPPED)
+@pytest.mark.parametrize("name", SHIPPED_PPO)
 def test_shipped_policies_act_bit_for_bit_as_the_sb3_zips_they_came_from(name):
     import torch
     from stable_baselines3 import PPO
@@ -107,15 +107,15 @@ def test_shipped_policies_act_bit_for_bit_as_the_sb3_zips_they_came_from(name):
 
 # ---- the format ------------------------------------------------------------------------------
 def test_export_info_and_sb3_round_trip_keep_the_weights(tmp_path, capsys):
-    base = read_policy(shipped_policy_path("isotropic"))
-    assert main(["policy", "export", "isotropic", "--out", str(tmp_path / "iso")]) == 0
+    base = read_policy(shipped_policy_path("isotropic-ppo"))
+    assert main(["policy", "export", "isotropic-ppo", "--out", str(tmp_path / "iso")]) == 0
     folder = read_policy(tmp_path / "iso")
     assert sorted(p.name for p in (tmp_path / "iso").iterdir()) == sorted([CARD_NAME, WEIGHTS_NAME])
     assert folder.digest() == base.digest() and folder.card == base.card
     assert load_controller(str(tmp_path / "iso")).actions == "sampled"  # the card's default action mode
-    one_error_line(capsys, 2, ["policy", "export", "isotropic", "--out", str(tmp_path / "iso")])  # exists
+    one_error_line(capsys, 2, ["policy", "export", "isotropic-ppo", "--out", str(tmp_path / "iso")])  # exists
     # as an SB3 zip, for SB3 users; back through import --trust: the same weights
-    assert main(["policy", "export", "isotropic", "--sb3", "--out", str(tmp_path / "iso-sb3.zip")]) == 0
+    assert main(["policy", "export", "isotropic-ppo", "--sb3", "--out", str(tmp_path / "iso-sb3.zip")]) == 0
     from stable_baselines3 import PPO
 
     model = PPO.load(tmp_path / "iso-sb3.zip", device="cpu")
@@ -130,7 +130,7 @@ def test_export_info_and_sb3_round_trip_keep_the_weights(tmp_path, capsys):
 
 
 def _card_and_tensors():
-    pf = read_policy(shipped_policy_path("anisotropic"))
+    pf = read_policy(shipped_policy_path("anisotropic-ppo"))
     return json.loads(json.dumps(pf.card)), {k: v.copy() for k, v in pf.tensors.items()}
 
 

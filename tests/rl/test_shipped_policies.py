@@ -8,15 +8,15 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from snakenav.rl.policies import load_controller, shipped_policies, shipped_policy_path  # noqa: E402
+from snakenav.rl.policies import load_controller, policy_file, shipped_policies, shipped_policy_path  # noqa: E402
 from snakenav.rl.task import OBS_VERSION  # noqa: E402
 
 
-@pytest.mark.parametrize("name", ["anisotropic", "isotropic"])
+@pytest.mark.parametrize("name", ["anisotropic", "isotropic", "anisotropic-ppo", "isotropic-ppo"])
 def test_shipped_policy_loads_by_name_with_its_model_card(name):
     assert name in shipped_policies()
     ctl = load_controller(name)
-    assert ctl.meta["obs_version"] == OBS_VERSION and ctl.task["friction"] == name
+    assert ctl.meta["obs_version"] == OBS_VERSION and ctl.task["friction"] == name.removesuffix("-ppo")
     a = ctl.act(np.zeros((4, 6), np.float32))
     assert a.shape == (4, 2) and np.all(np.abs(a) <= 1.0)
     card = shipped_policy_path(name).with_suffix(".md").read_text()
@@ -25,22 +25,34 @@ def test_shipped_policy_loads_by_name_with_its_model_card(name):
         assert needed in card, needed
 
 
-FRESH_COURT_POLICIES = [c for c in ("court-I", "court-II", "court-III", "court-IV") if c in shipped_policies()]
+COURTS = ("court-I", "court-II", "court-III", "court-IV")
+FRESH_COURT_POLICIES = [c + tag for tag in ("", "-ppo") for c in COURTS if c + tag in shipped_policies()]
 
 
 def test_the_fresh_court_policies_of_figure_3e_are_shipped():
-    assert FRESH_COURT_POLICIES[:2] == ["court-I", "court-II"], FRESH_COURT_POLICIES
+    assert set(FRESH_COURT_POLICIES) == {c + tag for tag in ("", "-ppo") for c in COURTS}, FRESH_COURT_POLICIES
+
+
+def _budget(name: str) -> tuple[str, int]:
+    """(learner, total env-steps of the training run) recorded in a shipped policy's card."""
+    prov = policy_file(name).card["provenance"]
+    argv = prov.get("training", {}).get("argv")
+    if argv is None:  # imported from a Stable-Baselines3 zip: the network's own step count
+        return prov["algorithm"], int(prov["num_timesteps"])
+    return prov["algorithm"], int(argv[argv.index("--total-steps") + 1])
 
 
 @pytest.mark.parametrize("name", FRESH_COURT_POLICIES)
 def test_shipped_fresh_court_policy_records_its_court_and_budget(name):
     """The Figure 3 policies trained from scratch on a court: its court protocol and, in its card,
-    the same training budget as the shipped flat policies."""
+    the same learner and training budget as the shipped flat policies of its generation
+    (SAC, 50 000 steps; the PPO ones: 196 608 steps, as ``anisotropic-ppo``)."""
     ctl = load_controller(name)
     task = ctl.task
-    assert task["friction"] == name and task["target_half_width"] == 5.0 and task["time_limit"] == 80.0
-    flat = load_controller("anisotropic")
-    assert ctl.model.num_timesteps == flat.model.num_timesteps == 196_608
+    court = name.removesuffix("-ppo")
+    assert task["friction"] == court and task["target_half_width"] == 5.0 and task["time_limit"] == 80.0
+    flat = "anisotropic-ppo" if name.endswith("-ppo") else "anisotropic"
+    assert _budget(name) == _budget(flat) == (("ppo", 196_608) if name.endswith("-ppo") else ("sac", 50_000))
     card = shipped_policy_path(name).with_suffix(".md").read_text()
     assert "same training budget" in card and name in card and "| 80 s |" in card
 

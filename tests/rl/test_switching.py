@@ -96,7 +96,7 @@ def test_shipped_switch_sub_policies_keep_their_remap_and_action_mode():
     sw = load_switch(seed=3)
     aniso, iso = sw.subs
     assert REGIMES[aniso.regime] == "anisotropic" and aniso.actions == "mean"
-    assert REGIMES[iso.regime] == "isotropic" and iso.actions == "sampled"  # the shipped isotropic default
+    assert REGIMES[iso.regime] == "isotropic" and iso.actions == "mean"  # the shipped isotropic default
     assert iso.seed == 3
     assert sw.warmup == 8 and sw.hysteresis == 0.0  # the documented defaults (docs/sensing.md)
     from snakenav.calibration import load_calibration
@@ -212,12 +212,41 @@ def test_reach_switch_on_a_court_end_to_end(tmp_path, capsys):
     (["--policy", "head-raising", "--dwell", "3"], "--dwell applies to --policy switch, combined only"),
     (["--policy", "switch", "--dwell", "-2"], "dwell"),
     (["--policy", "switch", "--actions", "mean"], "own default action mode"),
+    (["--policy", "combined:anisotropic"], "combined:ANISO,ISO needs two policies"),
+    (["--policy", "switch:anisotropic,"], "switch:ANISO,ISO needs two policies"),
 ])
 def test_reach_bad_court_input(tmp_path, capsys, args, message):
     with pytest.raises(SystemExit) as exc:
         main(["reach", "--grid", "1", "--time", "1", "--out", str(tmp_path / "x"), "--no-progress", *args])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_each_controller_takes_the_thresholds_measured_with_its_policies():
+    """The thresholds are measured in closed loop per pair of policies: the shipped pairs' switch,
+    head raising and combined controllers read the calibration of their own pair, a pair no
+    calibration was measured with the default one; each shipped calibration records the
+    digests of the shipped policies it was measured with (a newly shipped policy needs its own)."""
+    from snakenav.calibration import calibration_for_policies, load_calibration, shipped_calibrations
+    from snakenav.rl.policies import policy_file
+
+    names = shipped_calibrations()
+    assert names[0] == "calibration.json" and "calibration-ppo.json" in names
+    default, ppo = load_calibration(), load_calibration(shipped="calibration-ppo.json")
+    for cal, tag in ((default, ""), (ppo, "-ppo")):
+        assert cal.thresholds["policies"] == {g: policy_file(g + tag).digest() for g in ("anisotropic", "isotropic")}
+    assert default.H_s != ppo.H_s and default.H_r != ppo.H_r and default.H_i != ppo.H_i
+    assert load_controller("switch").threshold == default.H_s
+    assert load_controller("switch:anisotropic-ppo,isotropic-ppo").threshold == ppo.H_s
+    assert load_controller("head-raising").threshold == default.H_r
+    assert load_controller("head-raising:anisotropic-ppo").threshold == ppo.H_r
+    comb = load_controller("combined:anisotropic-ppo,isotropic-ppo")
+    assert comb.threshold == ppo.H_s and comb.subs[0].threshold == ppo.H_r
+    assert (comb.subs[1].low, comb.subs[1].high) == (ppo.H_i, ppo.H_s)
+    assert [s.inner.name for s in comb.subs] == ["anisotropic-ppo", "isotropic-ppo"]
+    mixed = {"anisotropic": policy_file("anisotropic-ppo").digest(), "isotropic": policy_file("isotropic").digest()}
+    assert calibration_for_policies(mixed).H_s == default.H_s  # measured with neither pair: the default
+    assert calibration_for_policies({"anisotropic": mixed["anisotropic"]}).H_r == ppo.H_r
 
 
 def test_stale_calibration_is_refused_by_the_sensing_check(tmp_path, capsys):

@@ -36,7 +36,7 @@ from .misses import anterior_mass_share
 from .misses import classify as classify_misses
 from .misses import summary as miss_summary
 from .navigation import NavigationCore
-from .policies import PPOController, policy_meta, policy_snake
+from .policies import PPOController, combined_parts, policy_meta, policy_snake, switch_parts
 from .policy_format import LoadedPolicy, PolicyFile, card_from_sb3
 from .task import TaskSpec
 from .worlds import preflight
@@ -202,20 +202,6 @@ def _fail_codes() -> dict[str, int]:
     return {name: int(code) for code, name in FAIL_NAMES.items()}
 
 
-def switch_parts(policy: str):
-    """(anisotropic, isotropic) of ``--policy switch`` (the shipped pair) or
-    ``--policy switch:ANISO,ISO`` (any two policies: names, .zip files or training run folders);
-    None for any other policy."""
-    if policy == "switch":
-        return ("anisotropic", "isotropic")
-    if not policy.startswith("switch:"):
-        return None
-    parts = tuple(p.strip() for p in policy[len("switch:"):].split(","))
-    if len(parts) != 2 or not all(parts):
-        raise ValueError(f"--policy switch:ANISO,ISO needs two policies separated by a comma, got {policy!r}")
-    return parts
-
-
 def run_chunk(controller, task: TaskSpec, snake: SnakeSpec, targets: np.ndarray, index: np.ndarray,
               track: np.ndarray, bar=None) -> dict[str, np.ndarray]:
     """One chunk of a test (as ``snakenav reach`` saves it in ``chunks/``): :func:`run_targets` of the targets (2, m)
@@ -327,7 +313,7 @@ def collect_results(parts, targets: np.ndarray, task: TaskSpec, snake: SnakeSpec
         vals = adapt[key][ran]
         if np.isfinite(vals).any() and np.nanmax(np.abs(vals - off)) > 0:
             summary[name] = float((np.nan_to_num(vals, nan=off) != off).mean())
-    if int(cat["active"].max(initial=0)) > 0 or switch_parts(policy) is not None:
+    if int(cat["active"].max(initial=0)) > 0 or switch_parts(policy) is not None or combined_parts(policy) is not None:
         summary["fraction_of_periods_isotropic_policy"] = float((cat["active"][ran] == 1).mean()) if ran.any() else None
     return ReachResult(targets, arrays, rows, summary)
 
@@ -477,5 +463,5 @@ def evaluate(controller, task: TaskSpec, targets, snake: SnakeSpec | None = None
 
 
 __all__ = ["evaluate", "ReachResult", "run_targets", "run_chunk", "run_chunks", "chunk_jobs", "collect_results",
-           "target_grid", "example_indices", "example_targets", "sensed_of", "switch_parts", "controller_name",
+           "target_grid", "example_indices", "example_targets", "sensed_of", "switch_parts", "combined_parts", "controller_name",
            "action_mode", "FAIL_TAGS", "CSV_COLUMNS", "N_EXAMPLES", "TARGETS_CSV", "SUMMARY", "ARRAYS"]

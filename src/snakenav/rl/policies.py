@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ..calibration import load_calibration
+from ..calibration import calibration_for_policies
 from ..config import SnakeSpec
 from ..control import (
     SWITCH_WARMUP,
@@ -275,7 +275,7 @@ def load_switch(anisotropic: str = "anisotropic", isotropic: str = "isotropic", 
     action mode), at the threshold H_s of ``calibration`` (default: the shipped one);
     ``clip_distance``: see :func:`load_controller`."""
     subs = [load_controller(p, seed=seed, clip_distance=clip_distance) for p in (anisotropic, isotropic)]
-    return _make_switch(subs, _calibration_for(subs[0], calibration), SWITCH, **switch_options)
+    return _make_switch(subs, _calibration_for(subs, calibration), SWITCH, **switch_options)
 
 
 def _make_switch(subs, calibration, name: str, **switch_options):
@@ -299,10 +299,19 @@ def _make_switch(subs, calibration, name: str, **switch_options):
     return sw
 
 
-def _calibration_for(sub, calibration):
+def _calibration_for(subs, calibration):
+    """``calibration``, or (None) the shipped calibration measured with these policies, in the
+    roles (anisotropic, isotropic) they play here (:func:`snakenav.calibration.calibration_for_policies`):
+    the thresholds measured with the PPO policies for a switch over ``anisotropic-ppo`` and
+    ``isotropic-ppo``; the default one for policies no calibration was measured with."""
     if calibration is not None:
         return calibration
-    return load_calibration(snake=policy_snake(sub.meta), sensing=FPFSpec())
+    digests = {}
+    for role, sub in zip(REGIMES, subs):
+        path = getattr(sub, "path", None)
+        if path is not None:
+            digests[role] = read_policy(path).digest()
+    return calibration_for_policies(digests, snake=policy_snake(subs[0].meta), sensing=FPFSpec())
 
 
 def load_head_raising(policy: str = "anisotropic", calibration=None, seed: int = 0, warmup: int | None = None,
@@ -311,7 +320,7 @@ def load_head_raising(policy: str = "anisotropic", calibration=None, seed: int =
     anisotropic one) plus the head-raising input while H1 < H_r of ``calibration`` (default:
     the shipped one)."""
     sub = load_controller(policy, seed=seed, clip_distance=clip_distance)
-    cal = _calibration_for(sub, calibration)
+    cal = _calibration_for([sub], calibration)
     ctrl = HeadRaising(sub, threshold=cal.H_r, warmup=SWITCH_WARMUP if warmup is None else warmup, name=HEAD_RAISING)
     task = dict(sub.meta.get("task", {}))
     task.update(time_limit=60.0)  # the paper's asphalt test
@@ -329,7 +338,7 @@ def load_combined(anisotropic: str = "anisotropic", isotropic: str = "isotropic"
     Figure 5e)."""
     warmup = switch_options.get("warmup") or SWITCH_WARMUP
     subs = [load_controller(p, seed=seed, clip_distance=clip_distance) for p in (anisotropic, isotropic)]
-    cal = _calibration_for(subs[0], calibration)
+    cal = _calibration_for(subs, calibration)
     wrapped = (HeadRaising(subs[0], threshold=cal.H_r, warmup=warmup) if head_raising else subs[0],
                LiftAmplification(subs[1], low=cal.H_i, high=cal.H_s, warmup=warmup) if lift_amplification
                else subs[1])
@@ -377,6 +386,32 @@ def policy_file(name_or_path: str):
     return read_policy(resolve_policy_path(name_or_path))
 
 
+def _pair(policy: str, kind: str):
+    """(anisotropic, isotropic) of ``kind`` (the shipped pair) or ``kind:ANISO,ISO``; None otherwise."""
+    if policy == kind:
+        return ("anisotropic", "isotropic")
+    if not policy.startswith(kind + ":"):
+        return None
+    parts = tuple(p.strip() for p in policy[len(kind) + 1:].split(","))
+    if len(parts) != 2 or not all(parts):
+        raise PolicyError(f"--policy {kind}:ANISO,ISO needs two policies separated by a comma, got {policy!r}")
+    return parts
+
+
+def switch_parts(policy: str):
+    """(anisotropic, isotropic) of ``--policy switch`` (the shipped pair) or
+    ``--policy switch:ANISO,ISO`` (any two policies: names, .zip files or training run folders);
+    None for any other policy."""
+    return _pair(policy, "switch")
+
+
+def combined_parts(policy: str):
+    """(anisotropic, isotropic) of ``--policy combined`` (the shipped pair) or
+    ``--policy combined:ANISO,ISO`` (the combined controller over any two policies, e.g.
+    ``combined:anisotropic-ppo,isotropic-ppo``); None for any other policy."""
+    return _pair(policy, "combined")
+
+
 def load_controller(name_or_file: str, device: str = "cpu", actions: str | None = None, seed: int = 0,
                     clip_distance: bool = False, dwell: int | None = None):
     """A controller from a shipped name, a policy file, a run folder, a baseline name or
@@ -388,17 +423,18 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
     training episodes at that distance, in their own direction (:meth:`PPOController.observe`);
     ``dwell``: the switch's dwell (:class:`snakenav.control.PolicySwitch`; switch and combined only)."""
     check_actions(actions)
-    if dwell is not None and name_or_file not in (SWITCH, COMBINED):
+    pair = switch_parts(name_or_file) or combined_parts(name_or_file)
+    if dwell is not None and pair is None:
         raise PolicyError(f"a dwell applies to the policy switch ('{SWITCH}', '{COMBINED}') only, not to "
                           f"{name_or_file!r}")
     if name_or_file in BASELINES:
         return SteerController()
-    if name_or_file in (SWITCH, COMBINED):
+    if pair is not None:
         if actions is not None:
             raise PolicyError("the switch runs each sub-policy with its own default action mode; "
                               f"give no --actions (or 'auto') with --policy {name_or_file}")
-        load = load_switch if name_or_file == SWITCH else load_combined
-        return load(seed=seed, clip_distance=clip_distance, **({} if dwell is None else {"dwell": dwell}))
+        load = load_switch if switch_parts(name_or_file) is not None else load_combined
+        return load(*pair, seed=seed, clip_distance=clip_distance, **({} if dwell is None else {"dwell": dwell}))
     inner = head_raising_inner(name_or_file)
     if inner is not None:
         if actions is not None:
@@ -415,4 +451,4 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_trained",
            "load_switch", "load_head_raising", "head_raising_inner", "resolve_policy_path", "load_combined", "HEAD_RAISING", "COMBINED", "ADAPTED", "policy_task", "policy_snake", "SWITCH",
            "ACTION_MODES", "check_actions", "check_clip_distance", "default_actions",
-           "shipped_policies", "shipped_policy_path", "policy_meta", "policy_file"]
+           "shipped_policies", "shipped_policy_path", "policy_meta", "policy_file", "switch_parts", "combined_parts"]

@@ -66,6 +66,7 @@ from .evaluation import (
     ReachResult,
     action_mode,
     collect_results,
+    combined_parts,
     controller_name,
     example_targets,
     run_chunks,
@@ -99,7 +100,9 @@ class ReachConfig(RunOptions):
         "policy switch over the shipped anisotropic and isotropic policies), 'switch:ANISO,ISO' (the switch "
         "over two other policies), 'head-raising' (the anisotropic policy with head raising while H1 < H_r, "
         "Figure 4), 'head-raising:POLICY' (another policy with it, e.g. one trained with train --head-raising) "
-        "or 'combined' (the switch with head raising and lift amplification, Figure 5c)",
+        "'combined' (the switch with head raising and lift amplification, Figure 5c) or 'combined:ANISO,ISO' "
+        "(it over two other policies); each controller takes the thresholds measured with its policies "
+        "(the shipped calibration of that pair, else the default one)",
         metavar="NAME_OR_FILE"))
     friction: str | None = field(default=None, metadata=opt(
         "ground: friction preset or court (default: the policy's training ground)", metavar="PRESET"))
@@ -176,10 +179,10 @@ class ReachConfig(RunOptions):
                                       or not math.isfinite(self.time) or self.time <= 0):
             raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
         check_clip_distance(self.policy, self.clip_distance)
-        switching = switch_parts(self.policy) is not None or self.policy == "combined"
+        switching = switch_parts(self.policy) is not None or combined_parts(self.policy) is not None
         given = [n for n in ("hysteresis", "dwell", "warmup") if getattr(self, n) is not None
                  and not (switching or (n == "warmup" and head_raising_inner(self.policy) is not None))]
-        if self.policy != "combined":
+        if combined_parts(self.policy) is None:
             off = [n for n in ("head_raising", "lift_amplification") if not getattr(self, n)]
             if off:
                 raise ValueError(f"--no-{off[0].replace('_', '-')} applies to --policy combined only, "
@@ -245,13 +248,13 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
             opts = {k: getattr(config, k) for k in ("hysteresis", "dwell", "warmup") if getattr(config, k) is not None}
             controller = load_switch(*parts, seed=config.seed, clip_distance=config.clip_distance, **opts)
             digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
-        elif config.policy == "combined" or head_raising_inner(config.policy) is not None:
+        elif combined_parts(config.policy) is not None or head_raising_inner(config.policy) is not None:
             if config.actions != "auto":
                 raise PolicyError(f"--policy {config.policy} runs each policy with its own default action mode "
                                   "(anisotropic: mean, isotropic: sampled); give no --actions")
             opts = {k: getattr(config, k) for k in ("hysteresis", "dwell", "warmup") if getattr(config, k) is not None}
-            if config.policy == "combined":
-                controller = load_combined(seed=config.seed, head_raising=config.head_raising,
+            if combined_parts(config.policy) is not None:
+                controller = load_combined(*combined_parts(config.policy), seed=config.seed, head_raising=config.head_raising,
                                            lift_amplification=config.lift_amplification,
                                            clip_distance=config.clip_distance, **opts)
                 digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
