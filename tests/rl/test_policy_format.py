@@ -165,7 +165,7 @@ def test_observation_normalisation_in_the_card_is_applied(tmp_path):
     write_policy(tmp_path / "norm.zip", card, tensors)
     obs = np.random.default_rng(3).uniform(-1, 1, (16, 6)).astype(np.float32)
     scaled = ((obs - np.float32(mean)) / np.sqrt(np.float32(var) + np.float32(1e-8))).astype(np.float32)
-    plain = load_controller("anisotropic", actions="mean")
+    plain = load_controller("anisotropic-ppo", actions="mean")
     normed = load_controller(str(tmp_path / "norm.zip"), actions="mean")
     assert np.array_equal(normed.act(obs), plain.act(scaled))
     assert not np.array_equal(normed.act(obs), plain.act(obs))
@@ -227,7 +227,7 @@ def test_policy_zip_and_folder_with_payloads_are_clean_errors_or_ignored_data(tm
     write_policy(tmp_path / "noted.zip", card, tensors)
     obs = np.random.default_rng(0).uniform(-1, 1, (8, 6)).astype(np.float32)
     assert np.array_equal(load_controller(str(tmp_path / "noted.zip")).act(obs),
-                          load_controller("anisotropic").act(obs))
+                          load_controller("anisotropic-ppo").act(obs))
     assert not marker.exists()
 
 
