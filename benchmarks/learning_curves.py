@@ -121,6 +121,7 @@ def plot(out: Path, algos, frictions, seeds, figure: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     colors = {"ppo": "tab:blue", "sac": "tab:orange", "tqc": "tab:green"}
     fig, axes = plt.subplots(2, len(frictions), figsize=(5.5 * len(frictions), 7), squeeze=False)
@@ -141,7 +142,8 @@ def plot(out: Path, algos, frictions, seeds, figure: Path) -> None:
                 axes[0, j].plot([r["step"] for r in rows], [100 * r["success"] for r in rows], **kw)
                 axes[1, j].plot([r["wall_s"] / 60 for r in rows], [100 * r["success"] for r in rows], **kw)
         axes[0, j].set_title("navigator, held-out world per kind" if fr == NAVIGATOR else f"flat {fr}")
-        axes[0, j].set_xlabel("env-steps (periods)")
+        axes[0, j].set_xlabel("env-steps (periods), thousands")
+        axes[0, j].xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1000:g}"))
         axes[1, j].set_xlabel("wall time [min], one core")
         for ax in axes[:, j]:
             ax.set_ylabel("held-out success [%]")
