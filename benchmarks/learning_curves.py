@@ -127,10 +127,12 @@ def plot(out: Path, algos, frictions, seeds, figure: Path) -> None:
     fig, axes = plt.subplots(2, len(frictions), figsize=(5.5 * len(frictions), 7), squeeze=False)
     for j, fr in enumerate(frictions):
         for algo in algos:
-            for k, seed in enumerate(seeds):
+            labelled = False
+            for seed in seeds:
                 rows = curve(out / run_name(algo, fr, seed))
                 if not rows:
                     continue
+                k, labelled = int(labelled), True  # the first seed plotted names the learner
                 if fr == NAVIGATOR:  # one line per world kind
                     for c, kind in enumerate(sorted(rows[-1]["kinds"])):
                         kw = dict(color=f"C{c}", alpha=0.8, lw=1.2, label=f"{algo.upper()} {kind}" if k == 0 else None)
