@@ -257,12 +257,15 @@ def calibration_for_policies(digests: Mapping[str, str], snake: Any = None, sens
     (:func:`shipped_calibrations`) whose recorded digests agree on every given ground is
     returned, else the default one.
     """
-    for name in shipped_calibrations():
-        cal = load_calibration(snake=snake, sensing=sensing, shipped=name)
+    default, *others = shipped_calibrations()
+    first = load_calibration(snake=snake, sensing=sensing, shipped=default)
+    if not digests:
+        return first
+    for cal in (first, *(load_calibration(snake=snake, sensing=sensing, shipped=name) for name in others)):
         measured = dict((cal.thresholds or {}).get("policies") or {})
-        if digests and all(measured.get(g) == d for g, d in digests.items()):
+        if all(measured.get(g) == d for g, d in digests.items()):
             return cal
-    return load_calibration(snake=snake, sensing=sensing)
+    return first
 
 
 # ---- building -------------------------------------------------------------------------------

@@ -463,5 +463,5 @@ def evaluate(controller, task: TaskSpec, targets, snake: SnakeSpec | None = None
 
 
 __all__ = ["evaluate", "ReachResult", "run_targets", "run_chunk", "run_chunks", "chunk_jobs", "collect_results",
-           "target_grid", "example_indices", "example_targets", "sensed_of", "switch_parts", "combined_parts", "controller_name",
+           "target_grid", "example_indices", "example_targets", "sensed_of", "controller_name",
            "action_mode", "FAIL_TAGS", "CSV_COLUMNS", "N_EXAMPLES", "TARGETS_CSV", "SUMMARY", "ARRAYS"]

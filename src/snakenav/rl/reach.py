@@ -66,15 +66,14 @@ from .evaluation import (
     ReachResult,
     action_mode,
     collect_results,
-    combined_parts,
     controller_name,
     example_targets,
     run_chunks,
-    switch_parts,
     target_grid,
 )
 from .policies import (
     check_clip_distance,
+    combined_parts,
     head_raising_inner,
     load_combined,
     load_controller,
@@ -82,6 +81,7 @@ from .policies import (
     load_switch,
     policy_task,
     resolve_policy_path,
+    switch_parts,
 )
 from .policy_format import PolicyError, read_policy
 from .recording import check_record_rate, record_reach_bodies
@@ -118,7 +118,7 @@ class ReachConfig(RunOptions):
         choices=LATERAL_SENSING))
     actions: str = field(default="auto", metadata=opt(
         "a PPO policy's actions: 'mean' of its Gaussian, 'sampled' from it as in training (seeded by --seed), "
-        "or 'auto': the mode the policy records for itself (the shipped isotropic policy: sampled)",
+        "or 'auto': the mode the policy records for itself (the shipped SAC policies: mean; isotropic-ppo: sampled)",
         choices=("auto", "mean", "sampled")))
     seed: int = field(default=0, metadata=opt("seed of the sampled actions (with --actions sampled)", metavar="S"))
     half_width: float | None = field(default=None, metadata=opt(
@@ -179,10 +179,11 @@ class ReachConfig(RunOptions):
                                       or not math.isfinite(self.time) or self.time <= 0):
             raise ValueError(f"time must be a finite number > 0 s, got {self.time!r}")
         check_clip_distance(self.policy, self.clip_distance)
-        switching = switch_parts(self.policy) is not None or combined_parts(self.policy) is not None
+        combined = combined_parts(self.policy) is not None
+        switching = combined or switch_parts(self.policy) is not None
         given = [n for n in ("hysteresis", "dwell", "warmup") if getattr(self, n) is not None
                  and not (switching or (n == "warmup" and head_raising_inner(self.policy) is not None))]
-        if combined_parts(self.policy) is None:
+        if not combined:
             off = [n for n in ("head_raising", "lift_amplification") if not getattr(self, n)]
             if off:
                 raise ValueError(f"--no-{off[0].replace('_', '-')} applies to --policy combined only, "
@@ -240,21 +241,21 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
     on a rerun), then the :class:`ReachResult` written; returns the folder."""
     digest = None
     if controller is None:
-        parts = switch_parts(config.policy)
+        parts, combined = switch_parts(config.policy), combined_parts(config.policy)
         if parts is not None:
             if config.actions != "auto":
                 raise PolicyError("the switch runs each sub-policy with its own default action mode "
-                                  "(anisotropic: mean, isotropic: sampled); give no --actions with --policy switch")
+                                  "(the shipped SAC policies: mean; isotropic-ppo: sampled); give no --actions with --policy switch")
             opts = {k: getattr(config, k) for k in ("hysteresis", "dwell", "warmup") if getattr(config, k) is not None}
             controller = load_switch(*parts, seed=config.seed, clip_distance=config.clip_distance, **opts)
             digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
-        elif combined_parts(config.policy) is not None or head_raising_inner(config.policy) is not None:
+        elif combined is not None or head_raising_inner(config.policy) is not None:
             if config.actions != "auto":
                 raise PolicyError(f"--policy {config.policy} runs each policy with its own default action mode "
-                                  "(anisotropic: mean, isotropic: sampled); give no --actions")
+                                  "(the shipped SAC policies: mean; isotropic-ppo: sampled); give no --actions")
             opts = {k: getattr(config, k) for k in ("hysteresis", "dwell", "warmup") if getattr(config, k) is not None}
-            if combined_parts(config.policy) is not None:
-                controller = load_combined(*combined_parts(config.policy), seed=config.seed, head_raising=config.head_raising,
+            if combined is not None:
+                controller = load_combined(*combined, seed=config.seed, head_raising=config.head_raising,
                                            lift_amplification=config.lift_amplification,
                                            clip_distance=config.clip_distance, **opts)
                 digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
