@@ -12,7 +12,7 @@ from ..rod.interval import Control
 from ..rod.model import Ground, build_model
 from ..rod.state import SensorState, heading_of, init_state
 from ..sensing import FPFSpec
-from .task import EDGE_MARGIN, OBS_LAYOUT, REGIMES, TaskSpec, score_step, wrap_angle
+from .task import EDGE_MARGIN, OBS_LAYOUT, REGIMES, TaskSpec, goal_features, score_step
 from .worlds import friction_map_of, task_ground
 
 
@@ -283,17 +283,14 @@ class NavigationCore:
         """Observations (len(idx), 6) of the slots idx from their head and heading (``_head``,
         ``_heading``), their velocity ``vel`` (2, len(idx)) and sensing ``H`` (2, len(idx))."""
         tp = self.task
-        head = self._head[:, idx]
         heading = self._heading[idx]
-        rel = self.target[:, idx] - head
-        dist = np.hypot(rel[0], rel[1])
-        bearing = wrap_angle(np.arctan2(rel[1], rel[0]) - heading)
+        distance, bearing = goal_features(tp, self.L, self._head[:, idx], heading, self.target[:, idx])
         c, s = np.cos(heading), np.sin(heading)
         v_f = c * vel[0] + s * vel[1]
         v_l = -s * vel[0] + c * vel[1]
         obs = np.stack([
-            2.0 * dist / (tp.distance_max * self.L) - 1.0,
-            bearing / np.pi,
+            distance,
+            bearing,
             v_f / tp.speed_max,
             v_l / tp.speed_max,
             2.0 * H[0] / tp.force_max - 1.0,
@@ -353,6 +350,12 @@ class NavigationCore:
     def head(self) -> np.ndarray:
         """(2, B) head positions [m] now (after the last step or reset)."""
         return self._head.copy()
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(3, B) head x, y [m] and heading [rad] now: what the observation's target entries are
+        computed from (hindsight relabelling recomputes them for another target)."""
+        return np.vstack([self._head, self._heading[None, :]])
 
 
 __all__ = ["NavigationCore"]

@@ -46,7 +46,7 @@ from typing import Any
 
 from ..calibration import load_calibration
 from ..cluster import RaySpec, cluster_session
-from ..config import RunOptions, SnakeSpec
+from ..config import FRICTION_PRESETS, RunOptions, SnakeSpec
 from ..control import SWITCH_WARMUP
 from ..extras import require
 from ..rod.backends import get_precision, set_precision
@@ -139,6 +139,9 @@ class TrainConfig(RunOptions):
         "SAC/TQC: the entropy the coefficient is tuned towards (default -actions = -2)", metavar="H"))
     n_critics: int | None = field(default=None, metadata=opt("SAC/TQC: critic networks (default 2)",
                                                               metavar="N"))
+    her: bool | None = field(default=None, metadata=opt(
+        "SAC/TQC: hindsight goal relabelling: 80 % of each minibatch sent to where the head went later in its "
+        "episode, observation and reward recomputed (a plane only; default off; docs/learning.md)"))
     n_quantiles: int | None = field(default=None, metadata=opt("TQC: quantiles per critic (default 25)",
                                                                 metavar="N"))
     top_quantiles_to_drop: int | None = field(default=None, metadata=opt(
@@ -292,6 +295,21 @@ class TrainConfig(RunOptions):
         if self.init_policy:
             raise ValueError(f"--init-policy starts a PPO run from a PPO policy; --algo {self.algo} trains from "
                              f"scratch")
+        if self.her:
+            self._check_her()
+
+    def _check_her(self) -> None:
+        """--her relabels targets on a plane of one friction, where the ground does not depend on
+        the place (snakenav.rl.relabel)."""
+        where = ("--terrains" if self.terrains is not None else f"--terrain {self.task.terrain}"
+                 if self.task.terrain is not None else None if self.task.friction in FRICTION_PRESETS
+                 else f"--friction {self.task.friction}")
+        if where is not None:
+            raise ValueError(f"--her relabels targets on a plane of one friction (anisotropic, isotropic), "
+                             f"not with {where}")
+        for name, bad in (("head_raising", self.head_raising), ("workers", self.workers > 1)):
+            if bad:
+                raise ValueError(f"--{name.replace('_', '-')} is not supported with --her")
 
     @property
     def steps(self) -> int:
