@@ -36,6 +36,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..extras import require
+from . import averaging
 from .policy_format import card_from_sb3, decode, library_versions
 
 # a training run folder's files (snakenav.rl.train)
@@ -161,6 +162,9 @@ def write_checkpoint_files(folder: Path, model, vec, rng: Mapping[str, Any], met
     algorithm = algorithm_of(model)
     card, tensors = card_from_sb3(model, meta, {"algorithm": algorithm, **library_versions()})
     save_file(tensors, str(folder / POLICY))
+    ema = averaging.state(model)  # --policy-ema: the average of the actor's weights
+    if ema is not None:
+        save_file(ema[0], str(folder / averaging.EMA_FILE))
     if algorithm in OFF_POLICY:
         save_file(_critic_tensors(model), str(folder / CRITIC))
         if replay:
@@ -190,7 +194,8 @@ def write_checkpoint_files(folder: Path, model, vec, rng: Mapping[str, Any], met
              "progress_remaining": float(getattr(model, "_current_progress_remaining", 1.0)),
              "ep_info_buffer": _plain(list(model.ep_info_buffer or [])),
              "ep_success_buffer": _plain(list(model.ep_success_buffer or [])),
-             "vecnormalize": norm, "meta": meta, "policy_card": card}
+             "vecnormalize": norm, "meta": meta, "policy_card": card,
+             "policy_ema": None if ema is None else ema[1]}
     (folder / STATE).write_text(json.dumps(state) + "\n")
 
 
@@ -219,6 +224,9 @@ def read_checkpoint_files(ckpt: Path, normalized: bool) -> dict[str, Any]:
         raise _corrupt(ckpt, STATE, f"algorithm {algorithm!r} is not one of {list(ALGORITHMS)}")
     tensors = _read_tensors(ckpt, POLICY, load_file, SafetensorError)
     critic = _read_tensors(ckpt, CRITIC, load_file, SafetensorError) if algorithm in OFF_POLICY else None
+    ema = None
+    if state.get("policy_ema") is not None:
+        ema = (_read_tensors(ckpt, averaging.EMA_FILE, load_file, SafetensorError), state["policy_ema"])
     try:
         optimizer = torch.load(ckpt / OPTIMIZER, map_location="cpu", weights_only=True)
         parts = [optimizer] if algorithm == "ppo" else [optimizer.get(k) for k in ("actor", "critic")]
@@ -255,7 +263,7 @@ def read_checkpoint_files(ckpt: Path, normalized: bool) -> dict[str, Any]:
         except (OSError, ValueError, KeyError) as exc:
             raise _corrupt(ckpt, REPLAY, exc) from None
     return {"num_timesteps": int(state["num_timesteps"]), "state": state, "algorithm": algorithm,
-            "tensors": tensors, "critic": critic, "replay": replay, "optimizer": optimizer, "rng": rng, "vec": vec}
+            "tensors": tensors, "critic": critic, "replay": replay, "ema": ema, "optimizer": optimizer, "rng": rng, "vec": vec}
 
 
 def _read_tensors(ckpt: Path, name: str, load_file, SafetensorError) -> dict[str, np.ndarray]:
@@ -297,6 +305,13 @@ def apply_checkpoint(model, vec, saved: Mapping[str, Any]) -> None:
         raise
     except (ValueError, KeyError, RuntimeError, TypeError) as exc:
         raise CheckpointError(f"the checkpoint's optimiser state does not fit the network ({exc})") from None
+    if averaging.active(model) or saved.get("ema") is not None:
+        if saved.get("ema") is None:
+            raise CheckpointError("the run keeps a policy average (--policy-ema) but the checkpoint has none")
+        try:
+            averaging.restore(model, *saved["ema"])
+        except (ValueError, KeyError) as exc:
+            raise CheckpointError(str(exc)) from None
     st = saved["state"]
     model.num_timesteps = int(st["num_timesteps"])
     model._n_updates = int(st.get("n_updates", 0))

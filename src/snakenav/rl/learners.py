@@ -29,7 +29,7 @@ SHARED = ("n_envs", "batch_size", "learning_rate", "gamma", "net_arch", "normali
 PPO_ONLY = ("n_steps", "n_epochs", "gae_lambda", "clip_range", "vf_coef", "max_grad_norm", "target_kl",
             "log_std_init", "ent_coef")
 OFF_POLICY_ONLY = ("buffer_size", "learning_starts", "tau", "train_freq", "gradient_steps", "ent_coef_init",
-                   "ent_coef_floor", "target_entropy", "n_critics", "her")
+                   "ent_coef_floor", "target_entropy", "n_critics", "policy_ema", "her")
 TQC_ONLY = ("n_quantiles", "top_quantiles_to_drop")
 # defaults that differ by learner (None in TrainConfig: the learner's own); the entropy coefficient
 # starts at 0.05, not SB3's 1.0: on both flat grounds SAC then reached the held-out grid's peak
@@ -38,10 +38,11 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "ppo": {"n_envs": 64, "batch_size": 4096, "net_arch": (64, 64), "normalize_reward": True},
     "sac": {"n_envs": 16, "batch_size": 256, "net_arch": (256, 256), "normalize_reward": False,
             "buffer_size": 1_000_000, "learning_starts": 1000, "tau": 0.005, "train_freq": 1, "gradient_steps": 4,
-            "n_critics": 2, "ent_coef_init": 0.05, "her": False},
+            "n_critics": 2, "ent_coef_init": 0.05, "policy_ema": 0.0, "her": False},
     "tqc": {"n_envs": 16, "batch_size": 256, "net_arch": (256, 256), "normalize_reward": False,
             "buffer_size": 1_000_000, "learning_starts": 1000, "tau": 0.005, "train_freq": 1, "gradient_steps": 4,
-            "n_critics": 2, "ent_coef_init": 0.05, "n_quantiles": 25, "top_quantiles_to_drop": 2, "her": False},
+            "n_critics": 2, "ent_coef_init": 0.05, "n_quantiles": 25, "top_quantiles_to_drop": 2, "policy_ema": 0.0,
+            "her": False},
 }
 
 # how an episode ends at a reached target (TaskSpec.on_success), by learner: PPO keeps the paper's

@@ -63,7 +63,7 @@ from ..run_folders import (
 )
 from ..sensing import FPFSpec
 from ..validation import check_choice, check_int, check_range, opt
-from . import learners, worlds
+from . import averaging, learners, worlds
 from .checkpoint_files import FINAL_MODEL, CheckpointError, apply_checkpoint, is_legacy, legacy_refusal
 from .policies import PolicyError, load_trained, policy_meta, resolve_policy_path
 from .policy_format import library_versions
@@ -139,6 +139,9 @@ class TrainConfig(RunOptions):
         "SAC/TQC: the entropy the coefficient is tuned towards (default -actions = -2)", metavar="H"))
     n_critics: int | None = field(default=None, metadata=opt("SAC/TQC: critic networks (default 2)",
                                                               metavar="N"))
+    policy_ema: float | None = field(default=None, metadata=opt(
+        "SAC/TQC: evaluate and keep the moving average of the actor's weights, updated with this rate per "
+        "gradient step (0: the actor itself, the default; docs/learning.md)", metavar="RATE"))
     her: bool | None = field(default=None, metadata=opt(
         "SAC/TQC: hindsight goal relabelling: 80 % of each minibatch sent to where the head went later in its "
         "episode, observation and reward recomputed (a plane only; default off; docs/learning.md)"))
@@ -295,6 +298,7 @@ class TrainConfig(RunOptions):
         if self.init_policy:
             raise ValueError(f"--init-policy starts a PPO run from a PPO policy; --algo {self.algo} trains from "
                              f"scratch")
+        check_range("policy_ema", self.policy_ema, 0.0, 1.0)
         if self.her:
             self._check_her()
 
@@ -384,7 +388,9 @@ def _model_for(config: TrainConfig, venv):
     if config.normalize_reward:
         vec = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=config.gamma)
         env = vec
-    return learners.build_model(config, env), vec
+    model = learners.build_model(config, env)
+    averaging.attach(model, config.policy_ema or 0.0)
+    return model, vec
 
 
 def _log_settings(model, config: TrainConfig) -> None:
@@ -457,7 +463,8 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
     finally:  # SB3 never closes its logger: the TensorBoard writer's thread would outlive the run
         model.logger.close()
     save_checkpoint(folder, model, vec, venv, config.keep_replay)
-    write_model_policy(folder / FINAL_MODEL, model, provenance())
+    with averaging.averaged(model):  # --policy-ema: the run's policy is the average
+        write_model_policy(folder / FINAL_MODEL, model, provenance())
     finish_run(folder, "train")
     return folder
 

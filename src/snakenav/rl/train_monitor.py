@@ -30,6 +30,7 @@ import numpy as np
 
 from ..extras import require
 from ..run_folders import atomic_write_text, temporary_path
+from . import averaging
 from .checkpoint_files import (
     CHECKPOINTS,
     CKPT_JSON,
@@ -288,6 +289,7 @@ def monitor(folder: Path, config, vec, venv, provenance):
             # after the previous collection was trained on: weights, optimisers, buffer and counter agree
             n = self.model.num_timesteps
             floor_entropy(self.model, config.ent_coef_floor)
+            averaging.update(self.model)
             if self.eval.due(n):
                 self._evaluate(n)
             if self.ckpt.due(n):
@@ -297,10 +299,10 @@ def monitor(folder: Path, config, vec, venv, provenance):
 
         def _evaluate(self, n: int):
             t = time.perf_counter()
-            if getattr(config, "terrains", None):
-                scores = evaluate_worlds(self.model, self.eval_tasks(), config.snake, config.eval_grid)
-            else:
-                scores = evaluate_policy(self.model, config.task, config.snake, config.eval_grid)
+            with averaging.averaged(self.model):  # --policy-ema: the average is the run's policy
+                scores = self._scores()
+            if averaging.active(self.model):  # and the live actor beside it
+                scores["success_live"] = self._scores()["success_rate"]
             row = {"step": int(n), "wall_s": 0.0, **scores}
             row["wall_s"] = float(time.perf_counter() - t)
             # a tie goes to the newer policy (trained longer); only a strict gain resets the plateau count
@@ -308,15 +310,21 @@ def monitor(folder: Path, config, vec, venv, provenance):
             self.stale = 0 if row["success_rate"] > self.best else self.stale + 1
             if row["best"]:
                 self.best = row["success_rate"]
-                write_best(folder, self.model, row, provenance())
+                with averaging.averaged(self.model):
+                    write_best(folder, self.model, row, provenance())
             _append_eval(folder, row)
-            for key in ("n_failed", "mean_time_s", *(k for k in row if k.startswith("success_"))):  # success_rate, success_<kind>
+            for key in ("n_failed", "mean_time_s", *(k for k in row if k.startswith("success_"))):  # success_rate, _<kind>, _live
                 self.logger.record(f"eval/{key}", row[key])
             self.logger.record("eval/best_success_rate", self.best)
             if config.stop_at_plateau and self.stale >= config.stop_at_plateau:
                 print(f"snakenav train: stopping at step {n}: {self.stale} evaluations without beating the best "
                       f"success {self.best:.3f} (--stop-at-plateau {config.stop_at_plateau})", file=sys.stderr)
                 self.stop = True
+
+        def _scores(self) -> dict[str, Any]:
+            if getattr(config, "terrains", None):
+                return evaluate_worlds(self.model, self.eval_tasks(), config.snake, config.eval_grid)
+            return evaluate_policy(self.model, config.task, config.snake, config.eval_grid)
 
         def eval_tasks(self) -> dict[str, Any]:
             """The held-out world of each kind of the env's mix (made once: generated terrains on first use)."""
@@ -334,6 +342,7 @@ def monitor(folder: Path, config, vec, venv, provenance):
 
         def _on_training_end(self):
             n = self.model.num_timesteps
+            averaging.update(self.model)  # the last collection's gradient steps
             if not self.stop and self.eval.due(n):  # the final policy is evaluated too
                 self._evaluate(n)
             if self.bar is not None:
