@@ -4,6 +4,7 @@ per learner, seed and ground.
 
     python benchmarks/learning_curves.py --out runs/curves                       # the full set
     python benchmarks/learning_curves.py --out runs/curves --algos sac --seeds 0 --frictions isotropic
+    python benchmarks/learning_curves.py --out runs/curves --algos sac sac+her --steps 16000   # with and without --her
     python benchmarks/learning_curves.py --out runs/curves --plot-only --figure docs/img/learning-curves.png
     python benchmarks/learning_curves.py --out runs/nav --algos sac --frictions navigator \
         --terrains "anisotropic,isotropic,courts,asphalt=2,gravel-sand=2"    # the navigator, per world kind
@@ -39,6 +40,13 @@ def run_name(algo: str, friction: str, seed: int) -> str:
     return f"{algo}-{friction}-s{seed}"
 
 
+def learner(algo: str) -> tuple[str, list[str]]:
+    """(``snakenav train --algo``, its extra flags) of a learner token: ``sac``, or a variant
+    ``sac+her`` (SAC with ``--her``; each ``+FLAG`` adds ``--FLAG``)."""
+    base, *flags = algo.split("+")
+    return base, [f"--{f}" for f in flags]
+
+
 def train(out: Path, algo: str, friction: str, seed: int, steps: int, eval_every: int, eval_grid: int,
           extra: list[str], terrains: str | None = None) -> tuple[str, int]:
     folder = out / run_name(algo, friction, seed)
@@ -50,10 +58,11 @@ def train(out: Path, algo: str, friction: str, seed: int, steps: int, eval_every
         cmd = base + ["--resume", str(folder), "--no-progress"]
     else:
         ground = ["--terrains", terrains] if friction == NAVIGATOR else ["--friction", friction]
-        cmd = base + ["--algo", algo, *ground, "--seed", str(seed), "--total-steps", str(steps),
+        name, flags = learner(algo)
+        cmd = base + ["--algo", name, *flags, *ground, "--seed", str(seed), "--total-steps", str(steps),
                       "--eval-every", str(eval_every), "--eval-grid", str(eval_grid),
                       "--checkpoint-every", str(max(eval_every, steps // 5)), "--no-progress", "--out", str(folder),
-                      *(PPO_CURVE if algo == "ppo" else []), *extra]
+                      *(PPO_CURVE if name == "ppo" else []), *extra]
     with (out / f"{folder.name}.log").open("a") as log:
         rc = subprocess.call(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
     return folder.name, rc
@@ -140,7 +149,9 @@ def plot(out: Path, algos, frictions, seeds, figure: Path) -> None:
                         axes[0, j].plot([r["step"] for r in rows], ys, **kw)
                         axes[1, j].plot([r["wall_s"] / 60 for r in rows], ys, **kw)
                     continue
-                kw = dict(color=colors.get(algo), alpha=0.8, lw=1.2, label=algo.upper() if k == 0 else None)
+                base, flags = learner(algo)
+                kw = dict(color=colors.get(base), alpha=0.8, lw=1.2, ls="--" if flags else "-",
+                          label=algo.upper() if k == 0 else None)
                 axes[0, j].plot([r["step"] for r in rows], [100 * r["success"] for r in rows], **kw)
                 axes[1, j].plot([r["wall_s"] / 60 for r in rows], [100 * r["success"] for r in rows], **kw)
         axes[0, j].set_title("navigator, held-out world per kind" if fr == NAVIGATOR else f"flat {fr}")
@@ -160,7 +171,8 @@ def plot(out: Path, algos, frictions, seeds, figure: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("runs/learning-curves"))
-    ap.add_argument("--algos", nargs="+", default=["ppo", "sac", "tqc"])
+    ap.add_argument("--algos", nargs="+", default=["ppo", "sac", "tqc"],
+                    help="learners: ppo, sac, tqc, or a variant such as sac+her (SAC with --her, dashed)")
     ap.add_argument("--frictions", nargs="+", default=["anisotropic", "isotropic"],
                     help=f"grounds: anisotropic, isotropic, or {NAVIGATOR} (the worlds of --terrains)")
     ap.add_argument("--terrains", default=None, help=f"the {NAVIGATOR}'s world mix (snakenav train --terrains)")
