@@ -53,7 +53,7 @@ def reach(tmp: Path, grid: int, sim_time: float, chunk: int, ray: bool) -> dict:
 
 def train(tmp: Path, workers: int | None, n_envs: int, n_steps: int, iterations: int) -> dict:
     out = tmp / f"train-{workers or 'local'}"
-    argv = ["train", "--n-envs", str(n_envs), "--n-steps", str(n_steps), "--batch-size", str(n_envs * n_steps // 2),
+    argv = ["train", "--algo", "ppo", "--n-envs", str(n_envs), "--n-steps", str(n_steps), "--batch-size", str(n_envs * n_steps // 2),
             "--n-epochs", "4", "--total-steps", str(n_envs * n_steps * iterations), "--time-limit", "20",
             "--checkpoint-every", str(10 ** 9), "--no-progress", "--out", str(out), "--overwrite"]
     if workers:

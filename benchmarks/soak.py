@@ -130,7 +130,7 @@ def unit_train(a, out: Path) -> None:
     from snakenav.rl.train import TrainConfig, run_train
 
     rollout = a.train_envs * a.train_n_steps
-    run_train(TrainConfig(total_steps=a.train_steps, n_envs=a.train_envs, n_steps=a.train_n_steps,
+    run_train(TrainConfig(algo="ppo", total_steps=a.train_steps, n_envs=a.train_envs, n_steps=a.train_n_steps,
                           batch_size=min(512, rollout), checkpoint_every=max(rollout, a.train_steps // 2),
                           torch_threads=1, seed=0, out=str(out), progress=False))
 

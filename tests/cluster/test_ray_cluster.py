@@ -19,7 +19,7 @@ from snakenav.rl.train import TrainConfig, resume_train, run_train  # noqa: E402
 
 SWEEP = ["sweep", "--frictions", "isotropic", "--phases", "5", "--time", "2", "--window", "1", "--no-progress"]
 # 4 snakes x 8 steps per rollout: 32 steps per PPO iteration
-SMALL = dict(n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False,
+SMALL = dict(algo="ppo", n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False,
              task=TaskSpec(time_limit=8.0))
 
 
@@ -65,7 +65,7 @@ def test_sweep_on_two_nodes_equals_the_local_sweep(two_nodes, tmp_path):
 def test_ppo_with_two_rollout_actors_trains_the_local_weights_and_resumes(two_nodes, tmp_path):
     local, remote = tmp_path / "local", tmp_path / "ray"
     run_train(TrainConfig(total_steps=32, out=str(local), **SMALL))
-    train = ["train", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16", "--n-epochs", "2", "--checkpoint-every",
+    train = ["train", "--algo", "ppo", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16", "--n-epochs", "2", "--checkpoint-every",
              "32", "--time-limit", "8", "--no-progress", "--ray", "auto", "--workers", "2"]
     assert main([*train, "--total-steps", "32", "--out", str(remote)]) == 0
     first = _params(local)

@@ -126,7 +126,7 @@ def _numbers(d):
 def test_train_killed_at_random_moments_resumes_with_at_most_one_interval_redone(tmp_path):
     pytest.importorskip("stable_baselines3")
     every, total = 16, 96
-    argv = ["train", "--n-envs", "2", "--n-steps", "8", "--batch-size", "16", "--n-epochs", "1",
+    argv = ["train", "--algo", "ppo", "--n-envs", "2", "--n-steps", "8", "--batch-size", "16", "--n-epochs", "1",
             "--checkpoint-every", str(every), "--total-steps", str(total), "--time-limit", "4", "--no-progress"]
     out = tmp_path / "train"
     rng = np.random.default_rng(13)
@@ -228,7 +228,7 @@ def test_reach_chunks_and_trains_final_model_are_written_under_temporary_path_na
     from snakenav.rl.task import TaskSpec
     from snakenav.rl.train import TrainConfig, run_train
 
-    run_train(TrainConfig(total_steps=16, out=str(tmp_path / "t"), task=TaskSpec(time_limit=4.0), n_envs=2, n_steps=8,
+    run_train(TrainConfig(algo="ppo", total_steps=16, out=str(tmp_path / "t"), task=TaskSpec(time_limit=4.0), n_envs=2, n_steps=8,
                           batch_size=16, n_epochs=1, checkpoint_every=16, progress=False))
     final = [(a, b) for a, b in written if b == FINAL_MODEL]
     assert final == [(f".{FINAL_MODEL}.tmp-{os.getpid()}", FINAL_MODEL)], final

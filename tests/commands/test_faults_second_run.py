@@ -331,7 +331,7 @@ def test_an_interrupted_train_names_train_resume_with_its_folder_and_that_resume
                                                                                 ctrl_c_once_started):
     pytest.importorskip("stable_baselines3")
     monkeypatch.chdir(tmp_path)
-    argv = ["train", "--total-steps", "16", "--n-envs", "2", "--n-steps", "8", "--batch-size", "16", "--n-epochs", "1",
+    argv = ["train", "--algo", "ppo", "--total-steps", "16", "--n-envs", "2", "--n-steps", "8", "--batch-size", "16", "--n-epochs", "1",
             "--checkpoint-every", "16", "--time-limit", "4", "--no-progress", "--out", "t"]
     rc, _, err = cli(capsys, *argv)
     assert rc == 130, err
@@ -368,8 +368,8 @@ def test_an_interrupted_simulate_claims_no_resume_and_reach_does(tmp_path, capsy
     (["bench", "--sim-time", "1e308"], "sim_time = 1e+308 s"),
     (["bench", "--dt", "5e-324"], "period / dt = 1 s / 4.94066e-324 s"),
     (["simulate", "--gravity", "0", "--time", "0.1"], "gravity must be > 0 m/s^2 on a ground with friction"),
-    (["train", "--clip-range", "1e308", "--total-steps", "16"], "clip_range must be <= 1, got 1e+308"),
-    (["train", "--target-kl", "1e308", "--total-steps", "16"], "target_kl must be <= 10, got 1e+308"),
+    (["train", "--algo", "ppo", "--clip-range", "1e308", "--total-steps", "16"], "clip_range must be <= 1, got 1e+308"),
+    (["train", "--algo", "ppo", "--target-kl", "1e308", "--total-steps", "16"], "target_kl must be <= 10, got 1e+308"),
 ])
 def test_extreme_values_are_refused_in_one_line(tmp_path, capsys, monkeypatch, argv, match):
     monkeypatch.chdir(tmp_path)

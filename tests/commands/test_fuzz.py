@@ -123,7 +123,7 @@ BASE = {
     "reach": ["--policy", "steer", "--grid", "2", "--time", "2", "--no-progress", "--out", "out/reach"],
     "sweep": ["--phases", "2", "--time", "2", "--window", "1", "--frictions", "anisotropic", "--no-progress",
               "--out", "out/sweep"],
-    "train": ["--total-steps", "8", "--n-envs", "2", "--n-steps", "4", "--batch-size", "8", "--n-epochs", "1",
+    "train": ["--algo", "ppo", "--total-steps", "8", "--n-envs", "2", "--n-steps", "4", "--batch-size", "8", "--n-epochs", "1",
               "--time-limit", "2", "--no-progress", "--out", "out/train"],
     "bench": ["--snakes", "2", "--n-elem", "10", "--sim-time", "0.01", "--json"],
     "demo": ["--time", "0.1", "--reach-grid", "2", "--no-progress", "--out", "out/demo"],

@@ -23,7 +23,7 @@ from snakenav.rl.task import TaskSpec  # noqa: E402
 from snakenav.rl.train import TrainConfig, _build, _make_venv  # noqa: E402
 from snakenav.run_folders import read_config  # noqa: E402
 
-SMALL = dict(n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False)
+SMALL = dict(algo="ppo", n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False)
 
 
 def _digest(path) -> str:
@@ -85,7 +85,7 @@ def test_init_policy_copies_the_weights_and_refuses_another_network(tmp_path):
 
 def test_fine_tuning_with_head_raising_end_to_end_and_reach_with_the_reflex(tmp_path):
     run = tmp_path / "ft"
-    assert main(["train", "--friction", "anisotropic", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16",
+    assert main(["train", "--algo", "ppo", "--friction", "anisotropic", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16",
                  "--n-epochs", "1", "--total-steps", "32", "--time-limit", "8", "--head-raising",
                  "--init-policy", "anisotropic-ppo", "--out", str(run), "--no-progress"]) == 0
     meta = load_trained(run / "policy.zip")[1]

@@ -93,7 +93,7 @@ def test_bad_terrain_input_is_one_clear_error(flat_obj, tmp_path, capsys):
 
 def test_train_on_a_terrain_end_to_end(flat_obj, tmp_path):
     out = tmp_path / "train"
-    assert main(["train", "--terrain", str(flat_obj), "--half-width", "2", "--time-limit", "2", "--n-envs", "2",
+    assert main(["train", "--algo", "ppo", "--terrain", str(flat_obj), "--half-width", "2", "--time-limit", "2", "--n-envs", "2",
                  "--n-steps", "8", "--batch-size", "16", "--total-steps", "16", "--checkpoint-every", "16",
                  "--out", str(out), "--no-progress"]) == 0
     cfg = read_config(out)

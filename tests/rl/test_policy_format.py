@@ -179,7 +179,7 @@ def test_sb3_zip_with_a_payload_is_refused_everywhere_and_never_runs(tmp_path, c
     for argv in (["reach", "--policy", str(evil), "--grid", "2", "--time", "2", "--out", "r1"],
                  ["reach", "--policy", f"switch:{evil},isotropic", "--grid", "2", "--time", "2", "--out", "r2"],
                  ["reach", "--policy", f"head-raising:{evil}", "--grid", "2", "--time", "2", "--out", "r3"],
-                 ["train", "--init-policy", str(evil), "--total-steps", "8", "--n-envs", "2", "--n-steps", "4",
+                 ["train", "--algo", "ppo", "--init-policy", str(evil), "--total-steps", "8", "--n-envs", "2", "--n-steps", "4",
                   "--batch-size", "8", "--out", "t1", "--no-progress"],
                  ["court-trace", "--policy", str(evil), "--out", "c1"],
                  ["policy", "export", str(evil), "--out", "x.zip"],
@@ -234,7 +234,7 @@ def test_policy_zip_and_folder_with_payloads_are_clean_errors_or_ignored_data(tm
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("train") / "run"
-    assert main(["train", "--n-envs", "2", "--n-steps", "4", "--batch-size", "8", "--n-epochs", "1",
+    assert main(["train", "--algo", "ppo", "--n-envs", "2", "--n-steps", "4", "--batch-size", "8", "--n-epochs", "1",
                  "--checkpoint-every", "8", "--total-steps", "16", "--time-limit", "4", "--no-progress",
                  "--out", str(run)]) == 0
     return run
@@ -391,7 +391,7 @@ def test_a_pickle_format_run_converted_by_import_resumes_with_the_same_state(tmp
     from snakenav.rl.train_monitor import rng_states
     from snakenav.run_folders import create_run_folder, finish_run, write_config
 
-    config = TrainConfig(total_steps=16, n_envs=2, n_steps=4, batch_size=8, n_epochs=1, checkpoint_every=8,
+    config = TrainConfig(algo="ppo", total_steps=16, n_envs=2, n_steps=4, batch_size=8, n_epochs=1, checkpoint_every=8,
                          progress=False, out=str(tmp_path / "old"))
     run = create_run_folder(tmp_path / "old", command="train")
     write_config(run, "train", config.to_dict())

@@ -22,7 +22,7 @@ from snakenav.rl.reach import ReachConfig, run_reach  # noqa: E402
 from snakenav.rl.train import CheckpointError, TrainConfig, latest_checkpoint, resume_train, run_train  # noqa: E402
 from snakenav.run_folders import RunFolderExists  # noqa: E402
 
-SMALL = dict(n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False)
+SMALL = dict(algo="ppo", n_envs=4, n_steps=8, batch_size=16, n_epochs=2, checkpoint_every=32, progress=False)
 
 
 def _params(pf):
@@ -69,7 +69,7 @@ def test_existing_run_folder_is_not_overwritten(smoke_run):
 @pytest.mark.slow
 def test_kill_and_resume_continues_step_counter_and_model(tmp_path):
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "snakenav.cli", "train", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16",
+    cmd = [sys.executable, "-m", "snakenav.cli", "train", "--algo", "ppo", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16",
            "--n-epochs", "2", "--checkpoint-every", "20", "--total-steps", "100000", "--time-limit", "8",
            "--no-progress", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)

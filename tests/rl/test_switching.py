@@ -387,7 +387,7 @@ def test_train_on_a_court_with_start_pose_and_target_square(tmp_path):
     out = tmp_path / "court"
     task = TaskSpec(friction="court-I", target_half_width=5.0, time_limit=6.0, tail=(0.5, -0.5), heading=0.3,
                     targets=(-4.0, 4.0, -4.0, -2.0))
-    run_train(TrainConfig(total_steps=32, n_envs=4, n_steps=8, batch_size=16, n_epochs=1, checkpoint_every=32,
+    run_train(TrainConfig(algo="ppo", total_steps=32, n_envs=4, n_steps=8, batch_size=16, n_epochs=1, checkpoint_every=32,
                           progress=False, out=str(out), task=task))
     pol = load(str(out))
     t = pol.meta["task"]
@@ -432,7 +432,7 @@ def test_court_compare_classifies_switch_fresh_and_mix_match(tmp_path, capsys):
     from snakenav.rl.train import TrainConfig, run_train
 
     pol = tmp_path / "fresh-I"
-    run_train(TrainConfig(total_steps=16, n_envs=2, n_steps=8, batch_size=16, n_epochs=1, checkpoint_every=16,
+    run_train(TrainConfig(algo="ppo", total_steps=16, n_envs=2, n_steps=8, batch_size=16, n_epochs=1, checkpoint_every=16,
                           progress=False, out=str(pol), task=TaskSpec(friction="court-I", target_half_width=5.0,
                                                                       time_limit=4.0)))
     common = ["--grid", "1", "--time", "2", "--half-width", "5", "--no-progress"]

@@ -82,6 +82,7 @@ from .train_monitor import (
 )
 
 PAPER_TOTAL_STEPS = 10_000_000
+OFF_POLICY_TOTAL_STEPS = 50_000  # SAC, TQC: the budget of the shipped policies (docs/results/learning.md)
 
 
 @dataclass(frozen=True)
@@ -89,11 +90,12 @@ class TrainConfig(RunOptions):
     """One training run on the navigation task.  Options left at None take the learner's own
     default (:data:`snakenav.rl.learners.DEFAULTS`); an option of another learner is refused."""
 
-    algo: str = field(default="ppo", metadata=opt(
-        "the learner: ppo (the paper's), sac or tqc (off-policy, replay buffer; docs/learning.md)",
-        choices=learners.ALGORITHMS))
+    algo: str = field(default="sac", metadata=opt(
+        "the learner: sac (the default, chosen by the learning curves), tqc (off-policy, replay buffer) or ppo "
+        "(the paper's; docs/learning.md)", choices=learners.ALGORITHMS))
     total_steps: int | None = field(default=None, metadata=opt(
-        "total environment steps (periods); default 10 M (the paper), or the resumed run's own total", metavar="N"))
+        "total environment steps (periods); default 50 000 (SAC, TQC: the shipped policies' budget) or 10 M "
+        "(PPO: the paper's), or the resumed run's own total", metavar="N"))
     n_envs: int | None = field(default=None, metadata=opt(
         "parallel snakes (one engine batch); default 64 (PPO), 16 (SAC, TQC)", metavar="B"))
     batch_size: int | None = field(default=None, metadata=opt(
@@ -317,7 +319,9 @@ class TrainConfig(RunOptions):
 
     @property
     def steps(self) -> int:
-        return PAPER_TOTAL_STEPS if self.total_steps is None else int(self.total_steps)
+        if self.total_steps is not None:
+            return int(self.total_steps)
+        return PAPER_TOTAL_STEPS if self.algo == "ppo" else OFF_POLICY_TOTAL_STEPS
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -325,6 +329,7 @@ class TrainConfig(RunOptions):
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
         data = dict(data)
+        data.setdefault("algo", "ppo")  # recorded before the other learners: PPO, the default then
         data["task"] = TaskSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["task"].items()})
         data["snake"] = SnakeSpec.from_dict(data["snake"])
         data["net_arch"] = tuple(data["net_arch"])
