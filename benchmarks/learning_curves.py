@@ -86,9 +86,11 @@ def curve(folder: Path) -> list[dict[str, float]]:
     out = []
     for r in rows:
         step = int(r["step"])  # wall time at this step: the checkpoints' cumulative wall times, interpolated
-        kinds = {k[len("success_"):]: float(v) for k, v in r.items() if k.startswith("success_") and k != "success_rate"
-                 and v not in ("", None)}
-        out.append({"step": step, "success": float(r["success_rate"]), "wall_s": _wall_at(pts, step), "kinds": kinds})
+        kinds = {k[len("success_"):]: float(v) for k, v in r.items() if k.startswith("success_")
+                 and k not in ("success_rate", "success_live") and v not in ("", None)}
+        live = r.get("success_live")  # --policy-ema: the live actor beside the average
+        out.append({"step": step, "success": float(r["success_rate"]), "wall_s": _wall_at(pts, step), "kinds": kinds,
+                    **({"live": float(live)} if live not in ("", None) else {})})
     return out
 
 
@@ -107,22 +109,30 @@ def _wall_at(pts, step: int) -> float:
     return total
 
 
+def max_drop_after_95(values: list[float]) -> float | None:
+    """The largest fall below the best so far after the first value at or above 95 % (None: never there)."""
+    at95 = next((i for i, v in enumerate(values) if v >= 0.95), None)
+    if at95 is None:
+        return None
+    run_best, drop = 0.0, 0.0
+    for v in values[at95:]:
+        run_best = max(run_best, v)
+        drop = max(drop, run_best - v)
+    return drop
+
+
 def summarise(rows: list[dict[str, float]], quality: float) -> dict[str, float | None]:
     if not rows:
         return {}
     best = max(r["success"] for r in rows)
     first = next((r for r in rows if r["success"] >= quality), None)
-    at95 = next((i for i, r in enumerate(rows) if r["success"] >= 0.95), None)
-    drop = None
-    if at95 is not None:
-        run_best, drop = 0.0, 0.0
-        for r in rows[at95:]:
-            run_best = max(run_best, r["success"])
-            drop = max(drop, run_best - r["success"])
-    return {"steps_to_quality": None if first is None else first["step"],
-            "wall_s_to_quality": None if first is None else round(first["wall_s"], 1),
-            "best": best, "last": rows[-1]["success"], "last_step": rows[-1]["step"],
-            "max_drop_after_95": drop}
+    out = {"steps_to_quality": None if first is None else first["step"],
+           "wall_s_to_quality": None if first is None else round(first["wall_s"], 1),
+           "best": best, "last": rows[-1]["success"], "last_step": rows[-1]["step"],
+           "max_drop_after_95": max_drop_after_95([r["success"] for r in rows])}
+    if all("live" in r for r in rows):  # --policy-ema runs: the live actor's curve too
+        out["max_drop_after_95_live"] = max_drop_after_95([r["live"] for r in rows])
+    return out
 
 
 def plot(out: Path, algos, frictions, seeds, figure: Path) -> None:
