@@ -4,8 +4,9 @@ per learner, seed and ground.
 
     python benchmarks/learning_curves.py --out runs/curves                       # the full set
     python benchmarks/learning_curves.py --out runs/curves --algos sac --seeds 0 --frictions isotropic
-    python benchmarks/learning_curves.py --out runs/curves --algos sac sac+her --steps 16000   # with and without --her
+    python benchmarks/learning_curves.py --out runs/curves --algos sac sac+FLAG --steps 16000   # with and without --FLAG
     python benchmarks/learning_curves.py --out runs/curves --plot-only --figure docs/img/learning-curves.png
+    (with --plot-only, --steps cuts the curves at that step: longer runs can be drawn beside shorter ones)
     python benchmarks/learning_curves.py --out runs/nav --algos sac --frictions navigator \
         --terrains "anisotropic,isotropic,courts,asphalt=2,gravel-sand=2"    # the navigator, per world kind
 
@@ -42,7 +43,7 @@ def run_name(algo: str, friction: str, seed: int) -> str:
 
 def learner(algo: str) -> tuple[str, list[str]]:
     """(``snakenav train --algo``, its extra flags) of a learner token: ``sac``, or a variant
-    ``sac+her`` (SAC with ``--her``; each ``+FLAG`` adds ``--FLAG``)."""
+    ``sac+FLAG`` (SAC with ``--FLAG``; each ``+FLAG`` adds one)."""
     base, *flags = algo.split("+")
     return base, [f"--{f}" for f in flags]
 
@@ -135,7 +136,7 @@ def summarise(rows: list[dict[str, float]], quality: float) -> dict[str, float |
     return out
 
 
-def plot(out: Path, algos, frictions, seeds, figure: Path) -> None:
+def plot(out: Path, algos, frictions, seeds, figure: Path, max_step: int | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -148,7 +149,7 @@ def plot(out: Path, algos, frictions, seeds, figure: Path) -> None:
         for algo in algos:
             labelled = False
             for seed in seeds:
-                rows = curve(out / run_name(algo, fr, seed))
+                rows = [r for r in curve(out / run_name(algo, fr, seed)) if max_step is None or r["step"] <= max_step]
                 if not rows:
                     continue
                 k, labelled = int(labelled), True  # the first seed plotted names the learner
@@ -182,7 +183,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("runs/learning-curves"))
     ap.add_argument("--algos", nargs="+", default=["ppo", "sac", "tqc"],
-                    help="learners: ppo, sac, tqc, or a variant such as sac+her (SAC with --her, dashed)")
+                    help="learners: ppo, sac, tqc, or a variant such as sac+FLAG (SAC with --FLAG, dashed)")
     ap.add_argument("--frictions", nargs="+", default=["anisotropic", "isotropic"],
                     help=f"grounds: anisotropic, isotropic, or {NAVIGATOR} (the worlds of --terrains)")
     ap.add_argument("--terrains", default=None, help=f"the {NAVIGATOR}'s world mix (snakenav train --terrains)")
@@ -209,7 +210,8 @@ def main(argv=None) -> int:
                             for s in args.seeds} for a in args.algos for f in args.frictions}
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
-    plot(args.out, args.algos, args.frictions, args.seeds, args.figure or args.out / "learning-curves.png")
+    plot(args.out, args.algos, args.frictions, args.seeds, args.figure or args.out / "learning-curves.png",
+         args.steps if args.plot_only else None)
     return 0
 
 

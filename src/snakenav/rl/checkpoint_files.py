@@ -170,9 +170,8 @@ def write_checkpoint_files(folder: Path, model, vec, rng: Mapping[str, Any], met
         if replay:
             rb = model.replay_buffer
             n = rb.buffer_size if rb.full else rb.pos
-            extra = rb.extra_state() if hasattr(rb, "extra_state") else {}  # hindsight relabelling's
             np.savez(folder / REPLAY, pos=np.int64(rb.pos), full=np.bool_(rb.full),
-                     **{k: getattr(rb, k)[:n] for k in REPLAY_FIELDS}, **extra)
+                     **{k: getattr(rb, k)[:n] for k in REPLAY_FIELDS})
     torch.save(_optimizers(model, algorithm), folder / OPTIMIZER)
     norm = None
     if vec is not None:
@@ -256,7 +255,6 @@ def read_checkpoint_files(ckpt: Path, normalized: bool) -> dict[str, Any]:
         try:
             with np.load(ckpt / REPLAY, allow_pickle=False) as data:
                 replay = {k: np.array(data[k]) for k in (*REPLAY_FIELDS, "pos", "full")}
-                replay.update({k: np.array(data[k]) for k in data.files if k not in replay})  # --her's arrays
             rows = {replay[k].shape[0] for k in REPLAY_FIELDS}
             if len(rows) != 1 or not all(np.isfinite(replay[k]).all() for k in REPLAY_FIELDS):
                 raise ValueError("rows of unequal length or non-finite values")
@@ -363,11 +361,6 @@ def _apply_off_policy(model, saved: Mapping[str, Any], log_ent) -> None:
     for k in REPLAY_FIELDS:
         getattr(rb, k)[:n] = replay[k]
     rb.pos, rb.full = int(replay["pos"]), bool(replay["full"])
-    if hasattr(rb, "set_extra_state"):  # hindsight relabelling (snakenav.rl.relabel)
-        try:
-            rb.set_extra_state(replay)
-        except ValueError as exc:
-            raise CheckpointError(str(exc)) from None
 
 
 def checkpoint_policy(ckpt: Path):

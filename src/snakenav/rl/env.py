@@ -172,13 +172,7 @@ class SnakeVecEnv(BatchVecEnv):
         head_raise = None
         if self.head_raising:
             head_raise = head_raise_rule(self.core.H[0], self.core.steps, self.head_raise_threshold)
-        before = self.core.pose
         obs, reward, terminated, truncated, infos = self.core.step(self._actions, head_raise=head_raise)
-        # the head pose before and after the step (6 floats per snake: x, y, heading twice), for
-        # hindsight relabelling (snakenav.rl.relabel)
-        poses = np.vstack([before, self.core.pose]).T.tolist()
-        for info, pose in zip(infos, poses):
-            info["pose"] = pose
         obs, terminated, truncated = self.core.go_on_after_success(obs, terminated, truncated, infos)
         if head_raise is not None:
             for b, info in enumerate(infos):

@@ -29,7 +29,7 @@ SHARED = ("n_envs", "batch_size", "learning_rate", "gamma", "net_arch", "normali
 PPO_ONLY = ("n_steps", "n_epochs", "gae_lambda", "clip_range", "vf_coef", "max_grad_norm", "target_kl",
             "log_std_init", "ent_coef")
 OFF_POLICY_ONLY = ("buffer_size", "learning_starts", "tau", "train_freq", "gradient_steps", "ent_coef_init",
-                   "ent_coef_floor", "target_entropy", "n_critics", "policy_ema", "her")
+                   "ent_coef_floor", "target_entropy", "n_critics", "policy_ema")
 TQC_ONLY = ("n_quantiles", "top_quantiles_to_drop")
 # defaults that differ by learner (None in TrainConfig: the learner's own); the entropy coefficient
 # starts at 0.05, not SB3's 1.0: on both flat grounds SAC then reached the held-out grid's peak
@@ -38,11 +38,10 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "ppo": {"n_envs": 64, "batch_size": 4096, "net_arch": (64, 64), "normalize_reward": True},
     "sac": {"n_envs": 16, "batch_size": 256, "net_arch": (256, 256), "normalize_reward": False,
             "buffer_size": 1_000_000, "learning_starts": 1000, "tau": 0.005, "train_freq": 1, "gradient_steps": 4,
-            "n_critics": 2, "ent_coef_init": 0.05, "policy_ema": 0.0, "her": False},
+            "n_critics": 2, "ent_coef_init": 0.05, "policy_ema": 0.0},
     "tqc": {"n_envs": 16, "batch_size": 256, "net_arch": (256, 256), "normalize_reward": False,
             "buffer_size": 1_000_000, "learning_starts": 1000, "tau": 0.005, "train_freq": 1, "gradient_steps": 4,
-            "n_critics": 2, "ent_coef_init": 0.05, "n_quantiles": 25, "top_quantiles_to_drop": 2, "policy_ema": 0.0,
-            "her": False},
+            "n_critics": 2, "ent_coef_init": 0.05, "n_quantiles": 25, "top_quantiles_to_drop": 2, "policy_ema": 0.0},
 }
 
 # how an episode ends at a reached target (TaskSpec.on_success), by learner: PPO keeps the paper's
@@ -86,11 +85,6 @@ def build_model(config, env):
            "ent_coef": _ent_coef(config),
            "target_entropy": "auto" if config.target_entropy is None else float(config.target_entropy),
            "replay_buffer_kwargs": {"handle_timeout_termination": True}}
-    if config.her:  # hindsight goal relabelling (snakenav.rl.relabel)
-        from .relabel import RelabelReplayBuffer  # noqa: PLC0415
-
-        off["replay_buffer_class"] = RelabelReplayBuffer
-        off["replay_buffer_kwargs"].update(task=config.task, length=config.snake.length)
     policy_kwargs["n_critics"] = config.n_critics
     if config.algo == "sac":
         SAC = require("stable_baselines3", "SAC")

@@ -351,11 +351,5 @@ class NavigationCore:
         """(2, B) head positions [m] now (after the last step or reset)."""
         return self._head.copy()
 
-    @property
-    def pose(self) -> np.ndarray:
-        """(3, B) head x, y [m] and heading [rad] now: what the observation's target entries are
-        computed from (hindsight relabelling recomputes them for another target)."""
-        return np.vstack([self._head, self._heading[None, :]])
-
 
 __all__ = ["NavigationCore"]

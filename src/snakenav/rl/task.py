@@ -271,7 +271,7 @@ def goal_features(task: TaskSpec, length: float, head, heading, target):
     """The observation's target-dependent entries, before clipping: ``distance`` (2 d / d_max - 1)
     and ``bearing`` (alpha / pi) of targets ``target`` (2, B) [m] seen from heads ``head`` (2, B)
     [m] with headings ``heading`` (B,) [rad].  The rest of the observation does not depend on the
-    target (hindsight relabelling, :mod:`snakenav.rl.relabel`, recomputes only these two)."""
+    target."""
     rel = np.asarray(target) - np.asarray(head)
     dist = np.hypot(rel[0], rel[1])
     bearing = wrap_angle(np.arctan2(rel[1], rel[0]) - heading)

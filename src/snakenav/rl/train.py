@@ -46,7 +46,7 @@ from typing import Any
 
 from ..calibration import load_calibration
 from ..cluster import RaySpec, cluster_session
-from ..config import FRICTION_PRESETS, RunOptions, SnakeSpec
+from ..config import RunOptions, SnakeSpec
 from ..control import SWITCH_WARMUP
 from ..extras import require
 from ..rod.backends import get_precision, set_precision
@@ -144,9 +144,6 @@ class TrainConfig(RunOptions):
     policy_ema: float | None = field(default=None, metadata=opt(
         "SAC/TQC: evaluate and keep the moving average of the actor's weights, updated with this rate per "
         "gradient step (0: the actor itself, the default; docs/learning.md)", metavar="RATE"))
-    her: bool | None = field(default=None, metadata=opt(
-        "SAC/TQC: hindsight goal relabelling: 80 % of each minibatch sent to where the head went later in its "
-        "episode, observation and reward recomputed (a plane only; default off; docs/learning.md)"))
     n_quantiles: int | None = field(default=None, metadata=opt("TQC: quantiles per critic (default 25)",
                                                                 metavar="N"))
     top_quantiles_to_drop: int | None = field(default=None, metadata=opt(
@@ -301,21 +298,6 @@ class TrainConfig(RunOptions):
             raise ValueError(f"--init-policy starts a PPO run from a PPO policy; --algo {self.algo} trains from "
                              f"scratch")
         check_range("policy_ema", self.policy_ema, 0.0, 1.0)
-        if self.her:
-            self._check_her()
-
-    def _check_her(self) -> None:
-        """--her relabels targets on a plane of one friction, where the ground does not depend on
-        the place (snakenav.rl.relabel)."""
-        where = ("--terrains" if self.terrains is not None else f"--terrain {self.task.terrain}"
-                 if self.task.terrain is not None else None if self.task.friction in FRICTION_PRESETS
-                 else f"--friction {self.task.friction}")
-        if where is not None:
-            raise ValueError(f"--her relabels targets on a plane of one friction (anisotropic, isotropic), "
-                             f"not with {where}")
-        for name, bad in (("head_raising", self.head_raising), ("workers", self.workers > 1)):
-            if bad:
-                raise ValueError(f"--{name.replace('_', '-')} is not supported with --her")
 
     @property
     def steps(self) -> int:
