@@ -299,6 +299,24 @@ def _make_switch(subs, calibration, name: str, **switch_options):
     return sw
 
 
+def weights_digest(controller) -> str | None:
+    """The digest of a loaded policy controller's weights (``PolicyFile.digest``), from the file it
+    was loaded from (kept with its model, so the file is not read again); None for a controller
+    without a policy file."""
+    file = getattr(getattr(controller, "model", None), "file", None)
+    if file is not None:
+        return file.digest()
+    if getattr(controller, "inner", None) is not None:  # an adaptation (head raising) around a policy
+        return weights_digest(controller.inner)
+    path = getattr(controller, "path", None)
+    if path is None:
+        return None
+    try:
+        return read_policy(resolve_policy_path(str(path))).digest()
+    except PolicyError:
+        return None
+
+
 def _calibration_for(subs, calibration):
     """``calibration``, or (None) the shipped calibration measured with these policies, in the
     roles (anisotropic, isotropic) they play here (:func:`snakenav.calibration.calibration_for_policies`):
@@ -308,9 +326,9 @@ def _calibration_for(subs, calibration):
         return calibration
     digests = {}
     for role, sub in zip(REGIMES, subs):
-        path = getattr(sub, "path", None)
-        if path is not None:
-            digests[role] = read_policy(path).digest()
+        digest = weights_digest(sub)
+        if digest is not None:
+            digests[role] = digest
     return calibration_for_policies(digests, snake=policy_snake(subs[0].meta), sensing=FPFSpec())
 
 
@@ -451,4 +469,5 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_trained",
            "load_switch", "load_head_raising", "head_raising_inner", "resolve_policy_path", "load_combined", "HEAD_RAISING", "COMBINED", "ADAPTED", "policy_task", "policy_snake", "SWITCH",
            "ACTION_MODES", "check_actions", "check_clip_distance", "default_actions",
-           "shipped_policies", "shipped_policy_path", "policy_meta", "policy_file", "switch_parts", "combined_parts"]
+           "shipped_policies", "shipped_policy_path", "policy_meta", "policy_file", "switch_parts", "combined_parts",
+           "weights_digest"]

@@ -80,10 +80,10 @@ from .policies import (
     load_head_raising,
     load_switch,
     policy_task,
-    resolve_policy_path,
     switch_parts,
+    weights_digest,
 )
-from .policy_format import PolicyError, read_policy
+from .policy_format import PolicyError
 from .recording import check_record_rate, record_reach_bodies
 from .task import TaskSpec, terrain_options
 from .worlds import preflight, task_ground
@@ -225,16 +225,6 @@ def _policy_snake(controller, config: ReachConfig) -> SnakeSpec:
     return config.snake
 
 
-def _file_digest(path) -> str | None:
-    """The weights' digest of the policy at ``path`` (a policy zip or folder, a run folder); None for none."""
-    if path is None:
-        return None
-    try:
-        return read_policy(resolve_policy_path(str(path))).digest()
-    except PolicyError:
-        return None
-
-
 def run_reach(config: ReachConfig, controller=None) -> Path:
     """Run the test of ``config`` (or of the given ``controller`` object) into its run folder:
     :func:`snakenav.rl.evaluation.run_chunks` with each chunk saved as it finishes (and loaded
@@ -248,7 +238,7 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
                                   "(the shipped SAC policies: mean; isotropic-ppo: sampled); give no --actions with --policy switch")
             opts = {k: getattr(config, k) for k in ("hysteresis", "dwell", "warmup") if getattr(config, k) is not None}
             controller = load_switch(*parts, seed=config.seed, clip_distance=config.clip_distance, **opts)
-            digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
+            digest = "+".join(weights_digest(s) or "" for s in controller.subs)
         elif combined is not None or head_raising_inner(config.policy) is not None:
             if config.actions != "auto":
                 raise PolicyError(f"--policy {config.policy} runs each policy with its own default action mode "
@@ -258,15 +248,15 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
                 controller = load_combined(*combined, seed=config.seed, head_raising=config.head_raising,
                                            lift_amplification=config.lift_amplification,
                                            clip_distance=config.clip_distance, **opts)
-                digest = "+".join(_file_digest(s.path) or "" for s in controller.subs)
+                digest = "+".join(weights_digest(s) or "" for s in controller.subs)
             else:
                 controller = load_head_raising(head_raising_inner(config.policy), seed=config.seed,
                                                clip_distance=config.clip_distance, **opts)
-                digest = _file_digest(controller.path)
+                digest = weights_digest(controller)
         else:
             controller = load_controller(config.policy, actions=None if config.actions == "auto" else config.actions,
                                          seed=config.seed, clip_distance=config.clip_distance)
-            digest = _file_digest(getattr(controller, "path", config.policy))
+            digest = weights_digest(controller)
     else:
         config = replace(config, policy=controller_name(controller))
     # the mode actually used is recorded ('auto' resolved), so that a resumed run compares like with like
