@@ -12,7 +12,7 @@ from ..rod.interval import Control
 from ..rod.model import Ground, build_model
 from ..rod.state import SensorState, heading_of, init_state
 from ..sensing import FPFSpec
-from .task import EDGE_MARGIN, OBS_LAYOUT, REGIMES, TaskSpec, goal_features, score_step
+from .task import EDGE_MARGIN, OBS_LAYOUT, REGIMES, TaskSpec, score_step, wrap_angle
 from .worlds import friction_map_of, task_ground
 
 
@@ -283,14 +283,17 @@ class NavigationCore:
         """Observations (len(idx), 6) of the slots idx from their head and heading (``_head``,
         ``_heading``), their velocity ``vel`` (2, len(idx)) and sensing ``H`` (2, len(idx))."""
         tp = self.task
+        head = self._head[:, idx]
         heading = self._heading[idx]
-        distance, bearing = goal_features(tp, self.L, self._head[:, idx], heading, self.target[:, idx])
+        rel = self.target[:, idx] - head
+        dist = np.hypot(rel[0], rel[1])
+        bearing = wrap_angle(np.arctan2(rel[1], rel[0]) - heading)
         c, s = np.cos(heading), np.sin(heading)
         v_f = c * vel[0] + s * vel[1]
         v_l = -s * vel[0] + c * vel[1]
         obs = np.stack([
-            distance,
-            bearing,
+            2.0 * dist / (tp.distance_max * self.L) - 1.0,
+            bearing / np.pi,
             v_f / tp.speed_max,
             v_l / tp.speed_max,
             2.0 * H[0] / tp.force_max - 1.0,

@@ -267,17 +267,6 @@ def wrap_angle(a):
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2.0 * np.pi)
 
 
-def goal_features(task: TaskSpec, length: float, head, heading, target):
-    """The observation's target-dependent entries, before clipping: ``distance`` (2 d / d_max - 1)
-    and ``bearing`` (alpha / pi) of targets ``target`` (2, B) [m] seen from heads ``head`` (2, B)
-    [m] with headings ``heading`` (B,) [rad].  The rest of the observation does not depend on the
-    target."""
-    rel = np.asarray(target) - np.asarray(head)
-    dist = np.hypot(rel[0], rel[1])
-    bearing = wrap_angle(np.arctan2(rel[1], rel[0]) - heading)
-    return 2.0 * dist / (task.distance_max * length) - 1.0, bearing / np.pi
-
-
 def score_step(task: TaskSpec, length: float, prev_dist, dist, zones):
     """Reward, updated zone flags and success of one step, for distances [m] before and after.
 
@@ -300,5 +289,5 @@ def score_step(task: TaskSpec, length: float, prev_dist, dist, zones):
     return reward, zones | inside, dist < task.success_radius * length
 
 
-__all__ = ["TaskSpec", "score_step", "goal_features", "REGIMES", "OBS_LAYOUT", "OBS_VERSION", "ACTION_LAYOUT", "wrap_angle",
+__all__ = ["TaskSpec", "score_step", "REGIMES", "OBS_LAYOUT", "OBS_VERSION", "ACTION_LAYOUT", "wrap_angle",
            "terrain_options", "EDGE_MARGIN"]
