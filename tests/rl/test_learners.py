@@ -182,6 +182,15 @@ def test_a_run_records_its_engine_precision(runs, monkeypatch, tmp_path):
     assert json.loads((tmp_path / "config.json").read_text())["engine_precision"] == "float32"
 
 
+def test_a_run_recorded_with_the_removed_her_option_resumes_only_without_it(runs):
+    """Runs recorded while --her existed carry ``"her": false`` and resume; one trained with it is
+    refused in one line naming the option (its replay buffer holds relabelled transitions)."""
+    data = json.loads((runs["sac"][0] / "config.json").read_text())
+    assert TrainConfig.from_dict({**data["config"], "her": False}) == TrainConfig.from_dict(data["config"])
+    with pytest.raises(ValueError, match="--her"):
+        TrainConfig.from_dict({**data["config"], "her": True})
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_on_success_retarget_goes_on_toward_a_new_target(seed):
     """--on-success retarget: a slot that reaches its target is not done; it gets a new target

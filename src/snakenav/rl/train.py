@@ -312,6 +312,9 @@ class TrainConfig(RunOptions):
     def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
         data = dict(data)
         data.setdefault("algo", "ppo")  # recorded before the other learners: PPO, the default then
+        if data.pop("her", False):  # the relabelling option was measured without a gain and removed
+            raise ValueError("the run was trained with --her (hindsight relabelling), which snakenav no longer has; "
+                             "its replay buffer holds relabelled transitions, so it cannot go on without it")
         data["task"] = TaskSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["task"].items()})
         data["snake"] = SnakeSpec.from_dict(data["snake"])
         data["net_arch"] = tuple(data["net_arch"])
