@@ -44,6 +44,7 @@ demo: $(STAMP) $(THREE)
 
 ## test: the test suite (CI runs this)
 test: $(STAMP) $(CUDA_STAMP) $(RAY_STAMP) $(THREE)
+	$(VENV)/bin/snakenav compile --jobs 2
 	$(PY) -m pytest -q -n 2 --dist loadgroup --durations=25
 
 ## bench: engine throughput against PyElastica 1.0.0 on this machine

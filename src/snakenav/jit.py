@@ -177,10 +177,10 @@ def physics_source_stamp() -> tuple:
     return tuple(out)
 
 
-class PhysicsCacheLocator(caching.InTreeCacheLocator):
-    """numba's in-tree cache (``__pycache__`` beside the source) for snakenav's functions, with
-    one source stamp over all the physics sources: editing an operator recompiles the drivers
-    that inline it (numba alone would load the stale driver from the cache)."""
+class _PhysicsStamp:
+    """numba's cache locators for snakenav's functions, with one source stamp over all the
+    physics sources: editing an operator recompiles the drivers that inline it (numba alone
+    would load the stale driver from the cache)."""
 
     def get_source_stamp(self):
         return physics_source_stamp()
@@ -194,8 +194,21 @@ class PhysicsCacheLocator(caching.InTreeCacheLocator):
         return super().from_function(py_func, py_file)
 
 
+class PhysicsUserCacheLocator(_PhysicsStamp, caching.UserProvidedCacheLocator):
+    """``$NUMBA_CACHE_DIR`` when it is set, as numba's own order has it."""
+
+
+class PhysicsCacheLocator(_PhysicsStamp, caching.InTreeCacheLocator):
+    """``__pycache__`` beside the source, when it is writable."""
+
+
+class PhysicsUserWideCacheLocator(_PhysicsStamp, caching.UserWideCacheLocator):
+    """The user's cache folder, for an install whose package folder is read-only."""
+
+
+_PHYSICS_LOCATORS = (PhysicsUserCacheLocator, PhysicsCacheLocator, PhysicsUserWideCacheLocator)
 if PhysicsCacheLocator not in caching.CacheImpl._locator_classes:
-    caching.CacheImpl._locator_classes.insert(0, PhysicsCacheLocator)
+    caching.CacheImpl._locator_classes[:0] = _PHYSICS_LOCATORS
 
 
 _device_memo: dict = {}

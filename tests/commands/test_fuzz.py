@@ -126,6 +126,7 @@ BASE = {
     "train": ["--algo", "ppo", "--total-steps", "8", "--n-envs", "2", "--n-steps", "4", "--batch-size", "8", "--n-epochs", "1",
               "--time-limit", "2", "--no-progress", "--out", "out/train"],
     "bench": ["--snakes", "2", "--n-elem", "10", "--sim-time", "0.01", "--json"],
+    "compile": ["--precision", "float64", "--ground", "plane"],
     "demo": ["--time", "0.1", "--reach-grid", "2", "--no-progress", "--out", "out/demo"],
     "calibrate": ["--seeds", "1", "--targets", "1", "--periods", "2", "--warmup", "1", "--no-progress",
                   "--out", "out/cal"],

@@ -62,6 +62,7 @@ SUBCOMMANDS: dict[str, str] = {
     "demo": "snakenav.commands.demo",
     "simulate": "snakenav.commands.simulate",
     "bench": "snakenav.commands.bench",
+    "compile": "snakenav.commands.compile",
     "terrain": "snakenav.commands.terrain",
     "sweep": "snakenav.commands.sweep",
     "train": "snakenav.commands.train",
