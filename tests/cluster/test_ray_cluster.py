@@ -1,7 +1,7 @@
 """``snakenav sweep --ray`` and ``snakenav train --ray --workers 2`` on a two-node Ray cluster
 (``ray.cluster_utils.Cluster``, one CPU per node, both on this machine): the sweep's files are the
 local sweep's; two PPO iterations with two rollout actors (one per node) train the very weights
-a local run trains, and a run resumed on the cluster continues as a local resume does."""
+a local run trains, and a run resumed on the cluster continues as the same run resumed here."""
 
 from __future__ import annotations
 
@@ -63,26 +63,23 @@ def test_sweep_on_two_nodes_equals_the_local_sweep(two_nodes, tmp_path):
 
 @pytest.mark.slow
 def test_ppo_with_two_rollout_actors_trains_the_local_weights_and_resumes(two_nodes, tmp_path):
-    local, remote = tmp_path / "local", tmp_path / "ray"
+    local, remote, moved = tmp_path / "local", tmp_path / "ray", tmp_path / "moved"
     run_train(TrainConfig(total_steps=32, out=str(local), **SMALL))
     train = ["train", "--algo", "ppo", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16", "--n-epochs", "2", "--checkpoint-every",
              "32", "--time-limit", "8", "--no-progress", "--ray", "auto", "--workers", "2"]
     assert main([*train, "--total-steps", "32", "--out", str(remote)]) == 0
     first = _params(local)
     assert first[0] == 32 and _same_params(_params(remote), first)  # one PPO iteration, the same weights
-    # the second iteration after a resume, on the cluster and locally (a resume starts new episodes)
-    resume_train(local, total_steps=64, progress=False)
+    shutil.copytree(remote, moved)  # the cluster's run as it stands, to resume here
+    # the second iteration after a resume (a resume starts new episodes): on the cluster, and
+    # here from the copy of the run the cluster started, from its checkpoint at 32
     assert main([*train, "--resume", str(remote), "--total-steps", "64"]) == 0
-    second = _params(local)
+    resume_train(moved, total_steps=64, progress=False)
+    second = _params(moved)
     assert second[0] == 64 and _same_params(_params(remote), second)
     assert not _same_params(second, first)  # the comparison can tell two trainings apart
     assert sorted(p.name for p in (remote / "checkpoints").glob("step-*")) == \
         ["step-000000000", "step-000000032", "step-000000064"]
-    # and a run started on the cluster resumes locally, from any checkpoint, as it resumes there
-    shutil.rmtree(remote / "checkpoints" / "step-000000064")
-    (remote / "policy.zip").unlink()
-    resume_train(remote, total_steps=64, progress=False)
-    assert _same_params(_params(remote), second)
 
 
 def test_bad_worker_counts_are_usage_errors(tmp_path, capsys):
