@@ -161,10 +161,15 @@ def plot(out: Path, algos, frictions, seeds, figure: Path, max_step: int | None 
                         axes[1, j].plot([r["wall_s"] / 60 for r in rows], ys, **kw)
                     continue
                 base, flags = learner(algo)
+                averaged = all("live" in r for r in rows)  # --policy-ema: the average, and the live actor below
                 kw = dict(color=colors.get(base), alpha=0.8, lw=1.2, ls="--" if flags else "-",
-                          label=algo.upper() if k == 0 else None)
+                          label=(algo.upper() + (" policy average" if averaged else "")) if k == 0 else None)
                 axes[0, j].plot([r["step"] for r in rows], [100 * r["success"] for r in rows], **kw)
                 axes[1, j].plot([r["wall_s"] / 60 for r in rows], [100 * r["success"] for r in rows], **kw)
+                if averaged:  # the live actor, dotted
+                    kw.update(ls=":", lw=1.0, label=f"{algo.upper()} live actor" if k == 0 else None)
+                    axes[0, j].plot([r["step"] for r in rows], [100 * r["live"] for r in rows], **kw)
+                    axes[1, j].plot([r["wall_s"] / 60 for r in rows], [100 * r["live"] for r in rows], **kw)
         axes[0, j].set_title("navigator, held-out world per kind" if fr == NAVIGATOR else f"flat {fr}")
         axes[0, j].set_xlabel("env-steps (periods), thousands")
         axes[0, j].xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1000:g}"))
