@@ -165,6 +165,50 @@ def test_mesh_episodes_start_on_the_mesh_never_inside_it(bumpy_obj, seed):
     assert np.all((core.target[0] >= sq[0]) & (core.target[0] <= sq[1]))
 
 
+@pytest.fixture(scope="module")
+def spike():
+    """A flat 6 m square with one vertex raised 0.3 m at (0.4, 1.0) m."""
+    from snakenav.ground.grid import build_grid
+    from snakenav.rod.model import Ground
+
+    dx = 0.02  # one vertex of a coarser grid makes a cone the body can be laid over
+    z = np.zeros((301, 301))
+    z[int(round(4.0 / dx)), int(round(3.4 / dx))] = 0.3
+    return Ground(mesh=build_grid(heightfield_to_mesh(z, x0=-3.0, y0=-3.0, dx=dx), margin=2 * R))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_start_pose_too_rough_to_lay_is_drawn_again(spike, seed):
+    """A drawn start pose whose body cannot be laid straight (here across the spike) is drawn
+    again from the slot's generator: the episodes start on the good poses only, the same ones
+    for the same seed."""
+    draws = []
+
+    def start(rng):  # half the draws lie across the spike
+        bad = rng.uniform() < 0.5
+        draws.append(bad)
+        return (np.array([0.0, 1.0]) if bad else np.array([-2.0, rng.uniform(-1.0, 1.0)])), 0.0
+
+    tails = []
+    for _ in range(2):
+        core = NavigationCore(8, ground=spike, start=start)
+        core.seed(100 * seed + np.arange(8))
+        core.reset()
+        tails.append(core.state.x[:2, 0].copy())
+    assert any(draws) and not all(draws)  # some poses were refused, and drawn again
+    assert np.allclose(tails[0][0], -2.0) and np.array_equal(tails[0], tails[1])
+
+
+def test_a_sampler_that_never_draws_a_pose_that_can_be_laid_is_one_clear_error(spike, monkeypatch):
+    from snakenav.rl import navigation
+    from snakenav.rod.state import StartPoseError
+
+    monkeypatch.setattr(navigation, "MAX_START_DRAWS", 5)
+    core = NavigationCore(2, ground=spike, start=lambda rng: (np.array([0.0, 1.0]), 0.0))
+    with pytest.raises(StartPoseError, match="none of 5 start poses drawn for slot 0"):
+        core.reset()
+
+
 # ---- the cache of generated terrains -----------------------------------------------------------
 SMALL = {"size": 1.2, "resolution": 0.04}
 

@@ -10,10 +10,13 @@ from ..config import FrictionMap, SnakeSpec
 from ..rod.batch import engine_batch
 from ..rod.interval import Control
 from ..rod.model import Ground, build_model
-from ..rod.state import SensorState, heading_of, init_state
+from ..rod.state import SensorState, StartPoseError, heading_of, init_state
 from ..sensing import FPFSpec
 from .task import EDGE_MARGIN, OBS_LAYOUT, REGIMES, TaskSpec, score_step, wrap_angle
 from .worlds import friction_map_of, task_ground
+
+# start poses drawn per episode before a world is declared too rough to start on
+MAX_START_DRAWS = 100
 
 
 class NavigationCore:
@@ -133,6 +136,21 @@ class NavigationCore:
         seeds = np.broadcast_to(np.asarray(seeds, dtype=object), (self.n,))
         self.rngs = [np.random.default_rng(None if s is None else int(s)) for s in seeds]
 
+    def _laid_start(self, b: int):
+        """Slot ``b``'s start pose from the start sampler, laid on the ground: a pose whose body
+        cannot be laid straight there (a rock edge under it) is drawn again, from the slot's own
+        generator, so a seed still gives the same episodes."""
+        for _ in range(MAX_START_DRAWS):
+            tail, heading = self.start(self.rngs[b])
+            try:
+                return init_state(self.model, 1, tail=np.asarray(tail, dtype=np.float64), heading=float(heading),
+                                  seeds=[0])
+            except StartPoseError:
+                continue
+        raise StartPoseError(f"none of {MAX_START_DRAWS} start poses drawn for slot {b} could be laid on the ground "
+                             "(every one too rough to lay the body straight): give a smoother world or a smaller "
+                             "start region")
+
     def _draw_target(self, b: int, head=None) -> np.ndarray:
         x0, x1, y0, y1 = self.task.target_square(self.L)
         head = self._template.x[:2, -1, 0] if head is None else head
@@ -157,9 +175,7 @@ class NavigationCore:
         for k, b in enumerate(idx):
             sensor_seed = int(self.rngs[b].integers(0, 2**31 - 1))
             if self.start is not None:  # this episode's own start pose, laid on the ground
-                tail, heading = self.start(self.rngs[b])
-                tpl = init_state(self.model, 1, tail=np.asarray(tail, dtype=np.float64), heading=float(heading),
-                                 seeds=[0])
+                tpl = self._laid_start(b)
             g = self._draw_target(b, tpl.x[:2, -1, 0]) if targets is None else targets[:, k]
             for name in ("x", "v", "Q", "w", "time", "alive", "fail_time", "fail_code"):
                 getattr(st, name)[..., b] = getattr(tpl, name)[..., 0]

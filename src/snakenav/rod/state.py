@@ -105,6 +105,11 @@ class RodState:
         return RodState(*(cat([getattr(s, k) for s in states]) for k in names), sensors=sensors)
 
 
+class StartPoseError(ValueError):
+    """A start pose the ground does not allow: the body cannot be laid straight on it (a rock
+    edge or a step under it)."""
+
+
 def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0, seeds=None) -> RodState:
     """B straight snakes resting on the ground, tail at ``tail``, pointing along ``heading``.
 
@@ -166,7 +171,7 @@ def init_state(model: RodModel, batch: int, tail=(0.0, 0.0), heading=0.0, seeds=
         bad = np.abs(strain - 1.0) > MAX_START_STRAIN
         if bad.any():
             i, b = (int(v[0]) for v in np.nonzero(bad.T)[::-1])
-            raise ValueError(
+            raise StartPoseError(
                 f"start pose of snake {b} (tail {tail[0, b]:.3f} {tail[1, b]:.3f} m, heading {heading[b]:.3f} rad): "
                 f"the ground under it is too rough to lay the body straight (element {i} at "
                 f"{100.0 * strain[i, b]:.0f} % of its rest length, e.g. across a rock edge); move the start")
