@@ -46,7 +46,7 @@ def test_after_compile_a_fresh_process_loads_the_engine_from_the_cache(tmp_path)
 
 
 def test_bad_options_are_one_line(capsys):
-    for argv, says in ((["--jobs", "0"], "jobs must be an int >= 1, got 0"),
+    for argv, says in ((["--jobs", "0"], "jobs must be an integer >= 1, got 0"),
                        (["--precision", "float16"], "invalid choice: 'float16'"),
                        (["--ground", "court"], "invalid choice: 'court'")):
         with pytest.raises(SystemExit) as exc:

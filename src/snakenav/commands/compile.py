@@ -10,10 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ..rod.precompile import GROUNDS, PRECISIONS, precompile
-from ..validation import opt
+from ..validation import check_choice, check_int, opt
 
 HELP = "compile the CPU engine (planes and meshes, float64 and float32) into numba's cache ahead of its first run"
 _CHOICES = (*PRECISIONS, "both")
+_GROUND_CHOICES = (*GROUNDS, "both")
 _NAMES = {"plane": "planes and courts", "mesh": "meshes"}
 
 
@@ -24,17 +25,14 @@ class Config:
     precision: str = field(default="both", metadata=opt("the precisions to compile", choices=_CHOICES))
     ground: str = field(default="both", metadata=opt(
         "the ground kinds to compile: plane (uniform planes and friction courts), mesh, or both",
-        choices=(*GROUNDS, "both")))
+        choices=_GROUND_CHOICES))
     jobs: int = field(default=1, metadata=opt("specializations compiled at a time, each in its own process",
                                               metavar="N"))
 
     def __post_init__(self) -> None:
-        if self.precision not in _CHOICES:
-            raise ValueError(f"precision must be one of {', '.join(_CHOICES)}, got {self.precision!r}")
-        if self.ground not in (*GROUNDS, "both"):
-            raise ValueError(f"ground must be one of {', '.join((*GROUNDS, 'both'))}, got {self.ground!r}")
-        if not isinstance(self.jobs, int) or isinstance(self.jobs, bool) or self.jobs < 1:
-            raise ValueError(f"jobs must be an int >= 1, got {self.jobs!r}")
+        check_choice("precision", self.precision, _CHOICES)
+        check_choice("ground", self.ground, _GROUND_CHOICES)
+        check_int("jobs", self.jobs, lo=1)
 
 
 def run(config: Config) -> list[dict]:

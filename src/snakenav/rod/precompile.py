@@ -15,6 +15,8 @@ import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+from ..validation import check_choice, check_int
+
 GROUNDS = ("plane", "mesh")
 PRECISIONS = ("float64", "float32")
 KINDS = tuple((g, p) for p in PRECISIONS for g in GROUNDS)
@@ -25,10 +27,8 @@ def compile_kind(ground: str, precision: str) -> dict:
     "mesh") in ``precision``, by advancing two tiny sensing snakes for 50 ms on it.  The plane
     is friction court I, so that the court classifier compiles with it.  Returns ``{"ground",
     "precision", "seconds", "compiled"}``; ``compiled`` is numba's own count of cache misses."""
-    if ground not in GROUNDS:
-        raise ValueError(f"ground must be one of {', '.join(GROUNDS)}, got {ground!r}")
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    check_choice("ground", ground, GROUNDS)
+    check_choice("precision", precision, PRECISIONS)
     import numpy as np  # noqa: PLC0415
 
     from ..config import FrictionMap, SnakeSpec  # noqa: PLC0415
@@ -71,8 +71,7 @@ def precompile(kinds=KINDS, jobs: int = 1, report=None) -> list[dict]:
     its own fresh process (a process that has loaded a specialization cannot tell a compile from
     a load).  ``report(result)`` is called as each finishes; returns the results in ``kinds``'
     order."""
-    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
-        raise ValueError(f"jobs must be an int >= 1, got {jobs!r}")
+    check_int("jobs", jobs, lo=1)
     kinds = list(kinds)
     for g, p in kinds:
         if g not in GROUNDS or p not in PRECISIONS:
