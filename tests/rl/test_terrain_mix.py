@@ -360,6 +360,14 @@ def test_training_across_terrains_evaluates_each_kind_on_its_held_out_world(tmp_
     assert {"success_anisotropic", "success_courts"} <= set(rows[0])
     assert rows[0]["n_targets"] == 2 * 4
     assert rows[0]["success_rate"] == pytest.approx((rows[0]["success_anisotropic"] + rows[0]["success_courts"]) / 2)
+    # the model card of a policy trained across worlds gives its mix and the held-out success per kind
+    from snakenav.rl.ship import ship
+
+    card = ship(tmp_path / "run", "nav", dest=tmp_path / "policies").with_suffix(".md").read_text()
+    assert "across the worlds of `--terrains anisotropic,courts:100-199`" in card
+    assert "| courts | 1 | 50.0 % | 100-199 |" in card and "| anisotropic | 1 | 50.0 % |  |" in card
+    assert (f"anisotropic {100 * rows[0]['success_anisotropic']:.1f} %, "
+            f"courts {100 * rows[0]['success_courts']:.1f} %.") in card
 
 
 def test_evaluation_worlds_are_held_out(cache):

@@ -77,12 +77,14 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
     c = cfg["config"]
     algo = c.get("algo", "ppo")
     best = best_eval(run) if source.parent.name == BEST else None
+    mix = meta.get("terrains")
+    ground = (f"across the worlds of `--terrains {mix['spec']}`" if mix
+              else f"on **{c['task']['friction']}** ground")
     lines = [
         f"# Policy `{name}`",
         "",
-        f"{ALGORITHM_NAMES[algo]} policy, in snakenav's code-free policy format, for the navigation task on "
-        f"**{c['task']['friction']}** ground, trained with `snakenav train`. Load it with "
-        f"`snakenav reach --policy {name}`.",
+        f"{ALGORITHM_NAMES[algo]} policy, in snakenav's code-free policy format, for the navigation task "
+        f"{ground}, trained with `snakenav train`. Load it with `snakenav reach --policy {name}`.",
         "",
         "## Training",
         "",
@@ -108,6 +110,8 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
     for key, value in learners.settings(TrainConfig.from_dict(c)).items():
         lines.append(f"| {key} | {value} |")
     lines.append(f"| task | {json.dumps(c['task'])} |")
+    if mix:
+        lines += _mix_lines(mix, best)
     lines += ["", "Training segments:", ""]
     for s in segments:
         how = "finished" if s.get("final", True) else "killed after this checkpoint"
@@ -123,6 +127,24 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
                          f"**{100 * s['success_rate']:.1f} %** ({s['n_success']}/{s['n_targets']}) | "
                          f"{s['wall_time_s'] / 60:.1f} min |")
     return "\n".join(lines) + "\n"
+
+
+def _mix_lines(mix: dict[str, Any], best: dict[str, Any] | None) -> list[str]:
+    """The model card's account of a run trained across worlds (``snakenav train --terrains``):
+    each kind's share of the worlds drawn and its seeds, and the held-out success per kind of the
+    evaluation that picked the policy."""
+    lines = ["", f"Worlds (`--terrains {mix['spec']}`; groups of {mix['group_size']} snakes, a new world after "
+             f"{mix['rotate_episodes']:g} time limits; seeds {mix['evaluation_seed_range']}):", "",
+             "| kind | weight | share of the worlds drawn | seeds or file |", "|---|---|---|---|"]
+    for w in mix["worlds"]:
+        lines.append(f"| {w['kind']} | {w['weight']:g} | {100 * w['share']:.1f} % | "
+                     f"{w.get('seeds') or w.get('path') or ''} |")
+    kinds = {k[len("success_"):]: v for k, v in (best or {}).items()
+             if k.startswith("success_") and k not in ("success_rate", "success_live")}
+    if kinds:
+        lines += ["", "Held-out success per kind at the evaluation that picked the policy (mean actions): "
+                  + ", ".join(f"{k} {100 * float(v):.1f} %" for k, v in kinds.items()) + "."]
+    return lines
 
 
 def ship(run: str | Path, name: str, reach_dirs=(), dest: str | Path | None = None,
