@@ -93,3 +93,26 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
     again = subprocess.run([*cmd[:-4], "--scale", "quick", "--out", str(out)], env=env, capture_output=True,
                            text=True, timeout=300)
     assert again.returncode == 2 and "scale 'smoke'" in again.stderr
+
+
+def test_learned_policies_stand_beside_the_papers_controllers_in_the_report():
+    from snakenav.experiments import reproduce
+
+    shipped = reproduce.shipped_policies() + ("navigator", "asphalt", "gravel-sand")
+    full = {s.name: s for s in reproduce.stages("full")}
+    learned = {s.name: s for s in reproduce._learned_stages("full", shipped)}
+    # each learned stage runs the protocol of the paper's controller on that experiment, its policy swapped in
+    for name, twin in (("navigator-asphalt", "asphalt-plain"), ("complex-trained", "complex-combined")):
+        a, b = list(learned[name].argv), list(full[twin].argv)
+        i = b.index("--policy")
+        assert a[:i + 1] + a[i + 2:] == b[:i + 1] + b[i + 2:] and learned[name].terrain == full[twin].terrain
+    assert learned["navigator-court-III"].argv[learned["navigator-court-III"].argv.index("--grid") + 1] == "17"
+    assert not reproduce._learned_stages("full", reproduce.shipped_policies() if "navigator" not in
+                                         reproduce.shipped_policies() else ())
+    rows = [{"key": "court-I-switch", "ours": 91.0, "unit": "%"}, {"key": "court-I-fresh", "ours": 83.25, "unit": "%"},
+            {"key": "navigator-court-I", "ours": 99.5, "unit": "%"},
+            {"key": "navigator-complex-reached", "ours": 88.0, "unit": "%"}]
+    table = reproduce._side_by_side(rows, list(learned.values()))
+    assert "| court I (3c) | 86.2 % | 91.0 % (switch) | 83.2 % | 99.5 % |" in table
+    assert "| complex terrain, reached (5e) | about 30 % | — | — | 88.0 % |" in table
+    assert reproduce._side_by_side(rows, [full["court-I-switch"]]) == []  # no learned stage: no table

@@ -155,7 +155,46 @@ def stages(scale: str) -> list[Stage]:
             out.append(Stage(f"{court}-fresh", "3e", ("reach", "--policy", court, "--grid", str(g_courts), "--time",
                                                       str(t_court)), g_courts ** 2 * 0.8, _reach_rows(f"{court}-fresh")))
     out += _terrain_stages(scale)
+    out += _learned_stages(scale, shipped)
     return out
+
+
+NAVIGATOR = "navigator"  # the policy trained across worlds (snakenav train --terrains), where shipped
+TERRAIN_POLICIES = {"asphalt": "asphalt", "complex": "gravel-sand"}  # policies trained on one generated terrain
+SMOKE_LEARNED = ("navigator-flat-anisotropic", "navigator-court-I", "navigator-asphalt")  # the test suite's share
+
+
+def _learned_stages(scale: str, shipped: tuple[str, ...]) -> list[Stage]:
+    """The learned alternative to the paper's adaptations, for the policies that are shipped: the
+    navigator on every experiment of Figures 2-5, and each policy trained on one generated terrain
+    (``asphalt``, ``gravel-sand``) on its terrain's experiment; the same protocols as the paper's
+    controllers' stages (``smoke``: the navigator on one world of each kind)."""
+    g_flat, t_flat, g_one, g_courts, t_court = GRIDS[scale]
+    out = []
+    if NAVIGATOR in shipped:
+        for ground in ("anisotropic", "isotropic"):
+            out.append(Stage(f"navigator-flat-{ground}", "2c-f", (
+                "reach", "--policy", NAVIGATOR, "--friction", ground, "--grid", str(g_flat), "--time", str(t_flat)),
+                g_flat ** 2 * 0.6, _reach_rows(f"navigator-flat-{ground}", f"flat-{ground}")))
+        for court in ("court-I", "court-II", "court-III", "court-IV"):
+            grid = g_one if court == "court-I" else g_courts
+            out.append(Stage(f"navigator-{court}", "3c" if court == "court-I" else "3e", (
+                "reach", "--policy", NAVIGATOR, "--friction", court, "--half-width", "5", "--time", str(t_court),
+                "--grid", str(grid)), grid ** 2 * 0.8,
+                _reach_rows(f"navigator-{court}", f"{court}-switch" if court == "court-I" else court)))
+    for stage in _terrain_stages(scale):
+        kind = "asphalt" if stage.name.startswith("asphalt") else "complex"
+        if stage.name not in ("asphalt-plain", "complex-combined"):
+            continue
+        for policy, name in ((NAVIGATOR, f"navigator-{kind}"), (TERRAIN_POLICIES[kind], f"{kind}-trained")):
+            if policy not in shipped:
+                continue
+            argv = list(stage.argv)
+            argv[argv.index("--policy") + 1] = policy
+            rows = (_reach_rows(name, "asphalt-head-raising") if kind == "asphalt"
+                    else _complex_rows_of(name, f"policy {policy}"))
+            out.append(Stage(name, stage.figure, tuple(argv), stage.estimate_s, rows, terrain=stage.terrain))
+    return [s for s in out if scale != "smoke" or s.name in SMOKE_LEARNED]
 
 
 TERRAIN_GRIDS = {  # scale -> (asphalt grid, asphalt size [m] or None: the generator's, complex grid or None: none)
@@ -207,22 +246,33 @@ def terrain_file(root: Path, stage: Stage) -> Path:
     return path
 
 
-def _complex_rows(folder: Path) -> list[dict[str, Any]]:
-    s = json.loads((folder / "summary.json").read_text())
-    protocol = f"{s['grid']} x {s['grid']} targets, {s['time_limit']:g} s, combined controller"
-    return [{"key": "complex-within-1L", "ours": 100.0 * s["within_1L_rate"], "unit": "%", "protocol": protocol,
-             "detail": f"{round(s['within_1L_rate'] * s['n_targets'])}/{s['n_targets']}",
-             "figure_file": "heatmap-min-distance.png"},
-            {"key": "complex-reached", "ours": 100.0 * s["success_rate"], "unit": "%", "protocol": protocol,
-             "detail": f"{s['n_success']}/{s['n_targets']}", "figure_file": "heatmap-min-distance.png"}]
+def _complex_rows_of(prefix: str, controller: str):
+    """The two rows of a run on the complex terrain: the share within 1 L and the share reached
+    (keys ``PREFIX-within-1L``, ``PREFIX-reached``; the paper's are ``complex-...``)."""
+    def rows(folder: Path) -> list[dict[str, Any]]:
+        s = json.loads((folder / "summary.json").read_text())
+        protocol = f"{s['grid']} x {s['grid']} targets, {s['time_limit']:g} s, {controller}"
+        return [{"key": f"{prefix}-within-1L", "paper_key": "complex-within-1L", "ours": 100.0 * s["within_1L_rate"],
+                 "unit": "%", "protocol": protocol,
+                 "detail": f"{round(s['within_1L_rate'] * s['n_targets'])}/{s['n_targets']}",
+                 "figure_file": "heatmap-min-distance.png"},
+                {"key": f"{prefix}-reached", "paper_key": "complex-reached", "ours": 100.0 * s["success_rate"],
+                 "unit": "%", "protocol": protocol, "detail": f"{s['n_success']}/{s['n_targets']}",
+                 "figure_file": "heatmap-min-distance.png"}]
+    return rows
+
+
+_complex_rows = _complex_rows_of("complex", "combined controller")
 
 
 # ---- results of a stage folder -------------------------------------------------------------------
-def _reach_rows(key: str):
+def _reach_rows(key: str, paper_key: str | None = None):
+    """The row of a reach stage; ``paper_key``: the paper's number it stands beside, when the
+    key is not the paper's own (the learned policies' stages)."""
     def rows(folder: Path) -> list[dict[str, Any]]:
         s = json.loads((folder / "summary.json").read_text())
-        return [{"key": key, "ours": 100.0 * s["success_rate"], "unit": "%",
-                 "detail": f"{s['n_success']}/{s['n_targets']}",
+        return [{"key": key, **({"paper_key": paper_key} if paper_key else {}), "ours": 100.0 * s["success_rate"],
+                 "unit": "%", "detail": f"{s['n_success']}/{s['n_targets']}",
                  "protocol": f"{s['grid']} x {s['grid']} targets, {s['time_limit']:g} s, {s['friction']}",
                  "figure_file": "heatmap.png"}]
     return rows
@@ -507,6 +557,44 @@ def relative_to_folder(text: str, root: Path) -> str:
     return text
 
 
+SIDE_BY_SIDE = (  # experiment, paper key, (the paper's controller in our model, its name), the policy trained there, the navigator
+    ("flat anisotropic ground (2c-d)", "flat-anisotropic", ("flat-anisotropic", "flat policy"), "flat-anisotropic",
+     "navigator-flat-anisotropic"),
+    ("flat isotropic ground (2e-f)", "flat-isotropic", ("flat-isotropic", "flat policy"), "flat-isotropic",
+     "navigator-flat-isotropic"),
+    *((f"court {c} ({'3c' if c == 'I' else '3e'})", "court-I-switch" if c == "I" else f"court-{c}",
+       (f"court-{c}-switch", "switch"), f"court-{c}-fresh", f"navigator-court-{c}") for c in ("I", "II", "III", "IV")),
+    ("asphalt (4d)", "asphalt-head-raising", ("asphalt-head-raising", "head raising"), "asphalt-trained",
+     "navigator-asphalt"),
+    ("complex terrain, reached (5e)", "complex-reached", ("complex-reached", "combined"), "complex-trained-reached",
+     "navigator-complex-reached"),
+    ("complex terrain, within 1 L (5e)", "complex-within-1L", ("complex-within-1L", "combined"),
+     "complex-trained-within-1L", "navigator-complex-within-1L"),
+)
+
+
+def _side_by_side(rows: list[dict[str, Any]], todo: list[Stage]) -> list[str]:
+    """Issue 32's table: for every experiment of Figures 2-5 the paper's number, the paper's
+    controller in our model, the policy trained on that ground alone and the navigator (only when
+    a learned policy's stage is among the stages)."""
+    if not any(s.name.startswith(NAVIGATOR) or s.name.endswith("-trained") for s in todo):
+        return []
+    paper = paper_numbers()["results"]
+    got = {r["key"]: r for r in rows if r.get("ours") is not None}
+
+    def cell(key, name=None):
+        r = got.get(key)
+        return "—" if r is None else _fmt(r["ours"], r["unit"]) + (f" ({name})" if name else "")
+
+    out = ["", "## The learned policies beside the paper's controllers", "",
+           "| experiment | paper | the paper's controller, ours | the policy trained there | the navigator |",
+           "|---|---|---|---|---|"]
+    for what, paper_key, (controller, name), single, nav in SIDE_BY_SIDE:
+        out.append(f"| {what} | {paper.get(paper_key, {}).get('paper', '—')} | {cell(controller, name)} | "
+                   f"{cell(single)} | {cell(nav)} |")
+    return out
+
+
 def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any]) -> Path:
     rows = collect(root, todo, state)
     cal = load_calibration()
@@ -531,7 +619,8 @@ def write_report(root: Path, scale: str, todo: list[Stage], state: dict[str, Any
         wall = "—" if r["wall_s"] is None else f"{r['wall_s'] / 60:.1f} min"
         body.append(f"| {r['figure']} | {r['key']} | {r['paper']} | {ours} | {diff} | {r['protocol']} | "
                     f"{r['paper_protocol'] if 'paper_protocol' in r else ''} | {r['stage']} | {wall} |")
-    commands = ["", "## Commands", ""] + [
+    side = _side_by_side(rows, todo)
+    commands = side + ["", "## Commands", ""] + [
         f"- {name}: `{relative_to_folder(s['command'], root)}` ({s['wall_s'] / 60:.1f} min"
         + (f"; commit `{s['commit'][:12]}`, {s.get('machine', 'machine not recorded')}, {s.get('finished', '')}"
            if "commit" in s else "; commit and machine not recorded") + ")"
