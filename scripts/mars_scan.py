@@ -1,10 +1,11 @@
-"""The combined controller on the real Mars scan (issue 13, item 5): several starts, 20 s each.
+"""A controller on the real Mars scan (issue 13, item 5): several starts, 20 s each.
 
 Loads a patch of the Spirit Navcam mesh in ``../shared/terrains`` (6 m x 6 m crop near the rover,
 moved to the origin) either as read (``--surface raw``) or as its upper layer resampled with the
 holes filled (``--surface top``, :mod:`snakenav.ground.scan`), picks ``--starts`` seeded random
-start poses on observed ground and one target per start 2 L away, and runs the combined
-controller (the shipped policies, the policy switch, head raising and lift amplification) for
+start poses on observed ground and one target per start 2 L away, and runs ``--policy`` (default
+``combined``: the shipped policies, the policy switch, head raising and lift amplification; any
+name or file ``snakenav reach --policy`` takes, e.g. ``anisotropic`` or ``navigator``) for
 ``--time`` seconds.  Writes ``mars.json`` (one row per start and a summary) into ``--out``
 and prints the summary: starts refused before the first step (a body that cannot lie straight
 across a rock edge: a clear error, no run), run, flagged (a numerical failure of the engine),
@@ -17,6 +18,7 @@ as ``left_terrain``, when the centre of mass comes within 0.5 L of it), and its 
 inside the same margin.  The same poses are drawn for every ``--surface``.
 
     python scripts/mars_scan.py --surface top --starts 24 --out runs/mars-top
+    python scripts/mars_scan.py --surface top --starts 25 --policy navigator --out runs/mars-navigator
 """
 
 from __future__ import annotations
@@ -79,6 +81,8 @@ def main(argv=None) -> int:
     ap.add_argument("--starts", type=int, default=24)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--time", type=float, default=20.0)
+    ap.add_argument("--policy", default="combined",
+                    help="the controller: combined (default) or a policy name or file, as snakenav reach --policy")
     ap.add_argument("--out", default="runs/mars")
     args = ap.parse_args(argv)
     if not MARS.is_file():
@@ -86,10 +90,10 @@ def main(argv=None) -> int:
         return 2
     from snakenav.ground.loading import MeshLoad
     from snakenav.rl.evaluation import run_targets
-    from snakenav.rl.policies import load_combined, policy_task
+    from snakenav.rl.policies import load_controller, policy_task
     from snakenav.rl.task import terrain_options
 
-    ctrl = load_combined(seed=args.seed)
+    ctrl = load_controller(args.policy, seed=args.seed)
     base = policy_task(ctrl.meta)
     from snakenav.config import SnakeSpec
 
@@ -128,7 +132,7 @@ def main(argv=None) -> int:
         print(f"start {k}: {'FLAGGED ' + row['fail_reason'] if row['failed'] else 'ok'} t={row['time']:.1f} s "
               f"reached={row['success']} left={row['left_terrain']} min {row['min_distance_L']:.2f} L", flush=True)
     ran = [r for r in rows if "refused" not in r]
-    summary = {"dt": snake.dt, "contact_stiffness": snake.contact_stiffness, "surface": args.surface, "surface_resolution": args.surface_resolution,
+    summary = {"policy": args.policy, "dt": snake.dt, "contact_stiffness": snake.contact_stiffness, "surface": args.surface, "surface_resolution": args.surface_resolution,
                "starts": args.starts, "time_limit": args.time,
                "n_refused": len(rows) - len(ran), "n_run": len(ran), "n_flagged": sum(r["failed"] for r in ran),
                "n_unflagged": sum(not r["failed"] for r in ran), "n_reached": sum(r["success"] for r in ran),
