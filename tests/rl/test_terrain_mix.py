@@ -327,16 +327,25 @@ def _config(out, total, **kw):
 
 
 def test_training_across_terrains_resumes_bit_for_bit(tmp_path):
+    import json
+
     from safetensors.numpy import load_file
 
     from snakenav.rl.checkpoint_files import read_checkpoint_files
     from snakenav.rl.policies import load_trained
     from snakenav.rl.train import resume_train, run_train
+    from snakenav.rl.train_monitor import eval_rows
 
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
     run_train(_config(straight, 96))
-    run_train(_config(resumed, 32))
-    resume_train(resumed, total_steps=96, progress=False)
+    run_train(_config(resumed, 32, eval_grid=1))
+    # the resume also evaluates on a new schedule: evaluating draws nothing the training draws
+    resume_train(resumed, total_steps=96, progress=False, eval_every=32)
+    assert [r["step"] for r in eval_rows(resumed)] == [64, 96] and not eval_rows(straight)
+    lines = [json.loads(ln) for ln in (resumed / "wall_time.jsonl").read_text().splitlines()]
+    assert lines[-1]["final"] and lines[-1]["eval_every"] == 32 and lines[0]["eval_every"] == 0
+    with pytest.raises(ValueError, match="eval_every must be an integer >= 0, got -1"):
+        resume_train(resumed, total_steps=128, progress=False, eval_every=-1)
     a, b = straight / "checkpoints" / "step-000000096", resumed / "checkpoints" / "step-000000096"
     for name in ("policy.safetensors", "critic.safetensors"):
         ta, tb = load_file(str(a / name)), load_file(str(b / name))

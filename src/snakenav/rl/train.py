@@ -28,6 +28,7 @@ folder holds
 the step counter and the model continue from it, so at most one checkpoint interval of
 steps is redone after a kill.  A checkpoint ends the episodes in flight (every slot starts a
 new one), so the resumed run trains exactly as the run that wrote the checkpoint went on.
+``--eval-every`` given with ``--resume`` evaluates on that schedule from there on.
 
 ``--ray ADDRESS --workers K`` collects the rollouts in K Ray actors, each stepping a shard of
 the ``n_envs`` snakes (:mod:`snakenav.rl.ray_env`), while the learner stays in this process;
@@ -82,6 +83,7 @@ from .train_monitor import (
 )
 
 PAPER_TOTAL_STEPS = 10_000_000
+DEFAULT_EVAL_EVERY = 4000  # steps between evaluations while training
 OFF_POLICY_TOTAL_STEPS = 50_000  # SAC, TQC: the budget of the shipped policies (docs/results/learning.md)
 
 
@@ -151,8 +153,9 @@ class TrainConfig(RunOptions):
     keep_replay: int = field(default=2, metadata=opt(
         "SAC/TQC: the newest checkpoints that keep the replay buffer (a resume needs one)", metavar="K"))
     # evaluation while training
-    eval_every: int = field(default=4000, metadata=opt(
-        "steps between evaluations on the held-out target grid (eval.csv, best/); 0: none", metavar="N"))
+    eval_every: int | None = field(default=None, metadata=opt(
+        "steps between evaluations on the held-out target grid (eval.csv, best/); 0: none; default 4000, or "
+        "the resumed run's own (given with --resume: the new schedule from there on)", metavar="N"))
     eval_grid: int = field(default=7, metadata=opt(
         "the evaluation's targets: an N x N grid over the task's target square, mean actions", metavar="N"))
     stop_at_plateau: int | None = field(default=None, metadata=opt(
@@ -162,7 +165,8 @@ class TrainConfig(RunOptions):
     torch_threads: int = field(default=1, metadata=opt("PyTorch threads (the engine uses numba's)", metavar="N"))
     resume: str | None = field(default=None, metadata=opt(
         "continue the run in this folder from its newest complete checkpoint (other options are ignored "
-        "except --total-steps, which may extend it)", metavar="RUN"))
+        "except --total-steps, which may extend it, and --eval-every, which sets the evaluations from there on)",
+        metavar="RUN"))
     workers: int = field(default=1, metadata=opt(
         "with --ray: Ray actors that step the n_envs snakes in shards (rollouts in parallel; the learner stays "
         "here)", metavar="K"))
@@ -202,11 +206,12 @@ class TrainConfig(RunOptions):
         check_int("checkpoint_every", self.checkpoint_every, 1)
         check_int("torch_threads", self.torch_threads, 1)
         check_int("seed", self.seed, 0)
-        check_int("eval_every", self.eval_every, 0)
+        if self.eval_every is not None:
+            check_int("eval_every", self.eval_every, 0)
         check_int("eval_grid", self.eval_grid, 1, 101)
         if self.stop_at_plateau is not None:
             check_int("stop_at_plateau", self.stop_at_plateau, 1)
-            if self.eval_every == 0:
+            if self.evaluation_interval == 0:
                 raise ValueError("--stop-at-plateau needs evaluations: give --eval-every above 0")
         check_range("learning_rate", self.learning_rate, 0.0, lo_open=True)
         check_range("gamma", self.gamma, 0.0, 1.0)
@@ -298,6 +303,11 @@ class TrainConfig(RunOptions):
             raise ValueError(f"--init-policy starts a PPO run from a PPO policy; --algo {self.algo} trains from "
                              f"scratch")
         check_range("policy_ema", self.policy_ema, 0.0, 1.0)
+
+    @property
+    def evaluation_interval(self) -> int:
+        """Steps between evaluations (``eval_every``, default 4000; 0: none)."""
+        return DEFAULT_EVAL_EVERY if self.eval_every is None else int(self.eval_every)
 
     @property
     def steps(self) -> int:
@@ -449,7 +459,8 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
             cb = monitor(folder, config, vec, venv, provenance)
             t0 = time.perf_counter()
             model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False, progress_bar=False)
-            log_segment(folder, start, int(model.num_timesteps), time.perf_counter() - t0, final=True)
+            log_segment(folder, start, int(model.num_timesteps), time.perf_counter() - t0, final=True,
+                        eval_every=config.evaluation_interval)
     finally:  # SB3 never closes its logger: the TensorBoard writer's thread would outlive the run
         model.logger.close()
     save_checkpoint(folder, model, vec, venv, config.keep_replay)
@@ -464,7 +475,7 @@ def run_train(config: TrainConfig, argv=None) -> Path:
 
     if config.resume:
         return resume_train(config.resume, total_steps=config.total_steps, progress=config.progress,
-                            ray=config.ray, workers=config.workers)
+                            ray=config.ray, workers=config.workers, eval_every=config.eval_every)
     preflight(config)
     out = out_path(config.out, f"runs/train-{config.task.friction}-%Y%m%d-%H%M%S")
     with cluster_session(config.ray, "train") as cluster:  # before any file: an unreachable cluster writes nothing
@@ -490,11 +501,14 @@ def preflight(config: TrainConfig, done: int = 0) -> None:
 
 
 def resume_train(run: str | Path, total_steps: int | None = None, progress: bool = True, ray: RaySpec | None = None,
-                 workers: int = 1) -> Path:
+                 workers: int = 1, eval_every: int | None = None) -> Path:
     """Continue the run in ``run`` from its newest intact checkpoint (a damaged one is skipped with a warning).
 
     ``ray``, ``workers``: where this segment collects its rollouts (default: here, in one
-    process), whatever the run used before; the rollouts do not depend on it."""
+    process), whatever the run used before; the rollouts do not depend on it.  ``eval_every``:
+    evaluate every so many steps from here on instead of the run's own schedule (the
+    evaluations draw nothing from the training's generators, so the training is the same);
+    the segment's lines in ``wall_time.jsonl`` record it."""
     folder = Path(run)
     if not folder.is_dir():
         raise CheckpointError(f"--resume {str(folder)!r}: not a training run folder "
@@ -518,6 +532,12 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
         print(f"snakenav train: resuming {str(folder)!r} in {recorded}, the precision it was started with",
               file=sys.stderr)
         set_precision(recorded)
+    if eval_every is not None:
+        check_int("eval_every", eval_every, 0)
+        if eval_every != config.evaluation_interval:
+            print(f"snakenav train: evaluating every {eval_every} steps from here on (the run's own schedule: "
+                  f"{config.evaluation_interval})", file=sys.stderr)
+            config = replace(config, eval_every=eval_every)
     config = replace(config, resume=None, progress=progress, ray=ray or RaySpec(), workers=workers,
                      total_steps=total_steps if total_steps is not None else config.total_steps)
     with cluster_session(config.ray, "train") as cluster:  # before the lock: an unreachable cluster changes nothing

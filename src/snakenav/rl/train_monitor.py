@@ -258,7 +258,7 @@ def monitor(folder: Path, config, vec, venv, provenance):
             n = self.model.num_timesteps
             self.t0, self.s0 = time.perf_counter(), n
             self.ckpt = _Schedule(config.checkpoint_every, n)
-            self.eval = _Schedule(config.eval_every, n)
+            self.eval = _Schedule(config.evaluation_interval, n)
             # a resumed run: the best and the evaluations since, from eval.csv up to the checkpoint
             self.best, self.stale = -1.0, 0
             for r in eval_rows(folder):
@@ -294,7 +294,8 @@ def monitor(folder: Path, config, vec, venv, provenance):
                 self._evaluate(n)
             if self.ckpt.due(n):
                 save_checkpoint(folder, self.model, vec, venv, config.keep_replay)
-                log_segment(folder, self.s0, n, time.perf_counter() - self.t0, final=False)
+                log_segment(folder, self.s0, n, time.perf_counter() - self.t0, final=False,
+                            eval_every=config.evaluation_interval)
                 restart_episodes(self.model, venv)
 
         def _evaluate(self, n: int):
@@ -352,16 +353,19 @@ def monitor(folder: Path, config, vec, venv, provenance):
 
 
 # ---- segments ---------------------------------------------------------------------------------
-def log_segment(folder: Path, start: int, steps_done: int, wall: float, final: bool) -> None:
+def log_segment(folder: Path, start: int, steps_done: int, wall: float, final: bool,
+                eval_every: int | None = None) -> None:
     """Append the progress of the current training segment to ``wall_time.jsonl``.
 
     One line per checkpoint and one at the segment's end; a segment's wall time is that of
-    its last line (a killed segment keeps the line of its last checkpoint).
+    its last line (a killed segment keeps the line of its last checkpoint).  ``eval_every``:
+    the segment's evaluation schedule (a resume may change it).
     """
     with (folder / "wall_time.jsonl").open("a") as fh:
         fh.write(json.dumps({"segment_start": int(start), "steps_done": int(steps_done),
                              "segment_steps": int(steps_done - start), "wall_s": float(wall),
-                             "final": bool(final)}) + "\n")
+                             "final": bool(final), **({} if eval_every is None else {"eval_every": int(eval_every)})})
+                 + "\n")
 
 
 def segment_totals(folder: str | Path) -> tuple[int, float, list[dict[str, Any]]]:
