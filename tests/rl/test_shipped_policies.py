@@ -80,3 +80,31 @@ def test_clip_distance_caps_only_the_distance_at_the_training_range():
     m_far = [c.mean_std(obs[far][:4])[0] for c in (plain, flat)]
     m_near = [c.mean_std(obs[~far][:4])[0] for c in (plain, flat)]
     assert not np.allclose(m_far[0], m_far[1]) and np.array_equal(m_near[0], m_near[1])
+
+
+LEARNED_ACROSS = [n for n in ("navigator", "asphalt", "gravel-sand") if n in shipped_policies()]
+
+
+def test_the_navigator_and_the_terrain_policies_are_shipped():
+    assert LEARNED_ACROSS == ["navigator", "asphalt", "gravel-sand"]
+
+
+@pytest.mark.parametrize("name", LEARNED_ACROSS)
+def test_a_policy_trained_across_worlds_records_its_mix_and_held_out_seeds(name):
+    """The navigator and the single-terrain policies (``snakenav train --terrains``): their
+    card names the mix, every world's seeds lie outside the held-out 0-99, and they act with
+    the anisotropic remap on every ground."""
+    from snakenav.rl.terrain_mix import DEFAULT_SEEDS, EVALUATION_SEEDS, parse_terrains
+
+    ctl = load_controller(name)
+    mix = ctl.meta["terrains"]
+    assert ctl.task["remap"] == "anisotropic" and ctl.actions == "mean"
+    entries = parse_terrains(mix["spec"])  # the spec as recorded still parses: no evaluation seed in it
+    assert {e.kind for e in entries} == {w["kind"] for w in mix["worlds"]}
+    assert all(e.seeds and not set(e.seeds) & set(EVALUATION_SEEDS) for e in entries if e.kind in DEFAULT_SEEDS)
+    card = shipped_policy_path(name).with_suffix(".md").read_text()
+    for needed in (f"--terrains {mix['spec']}", "share of the worlds drawn", "Held-out success per kind",
+                   "steps trained", "wall time", "Reachability"):
+        assert needed in card, needed
+    a = ctl.act(np.zeros((4, 6), np.float32))
+    assert a.shape == (4, 2) and np.all(np.abs(a) <= 1.0)
