@@ -219,6 +219,14 @@ def test_ship_writes_policy_and_model_card(smoke_run, tmp_path):
     assert ctl.act(np.zeros((3, 6), np.float32)).shape == (3, 2)
 
 
+def test_a_model_card_reads_the_total_the_training_command_asked_for():
+    from snakenav.rl.ship import _total_steps_asked
+
+    assert _total_steps_asked(["train", "--total-steps", "100000", "--seed", "0"]) == 100_000
+    assert _total_steps_asked(["train", "--total-steps=5000"]) == 5000
+    assert _total_steps_asked(["train", "--seed", "0"]) is None
+
+
 def test_reach_with_sampled_actions_is_seeded(smoke_run, tmp_path):
     res = []
     for name in ("a", "b"):

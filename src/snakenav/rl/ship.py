@@ -115,8 +115,13 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
     lines += ["", "Training segments:", ""]
     for s in segments:
         how = "finished" if s.get("final", True) else "killed after this checkpoint"
+        schedule = f", evaluations every {s['eval_every']:,} steps" if s.get("eval_every") else ""
         lines.append(f"- steps {s['steps_done'] - s['segment_steps']:,} to {s['steps_done']:,}: "
-                     f"{s['wall_s'] / 60:.1f} min ({how})")
+                     f"{s['wall_s'] / 60:.1f} min ({how}{schedule})")
+    asked = _total_steps_asked(argv)
+    if asked is not None and segments and asked != segments[-1]["steps_done"]:
+        lines.append(f"- the command asked for {asked:,} steps; the run was resumed to end at "
+                     f"{segments[-1]['steps_done']:,} (`snakenav train --resume RUN --total-steps N`)")
     if reach_dirs:
         lines += ["", "## Reachability (`snakenav reach`)", "",
                   "| run | ground | actions | grid | time limit | success | wall time |", "|---|---|---|---|---|---|---|"]
@@ -127,6 +132,16 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
                          f"**{100 * s['success_rate']:.1f} %** ({s['n_success']}/{s['n_targets']}) | "
                          f"{s['wall_time_s'] / 60:.1f} min |")
     return "\n".join(lines) + "\n"
+
+
+def _total_steps_asked(argv: list[str]) -> int | None:
+    """The ``--total-steps`` of a recorded training command line (None: not given)."""
+    for i, arg in enumerate(argv):
+        if arg == "--total-steps" and i + 1 < len(argv):
+            return int(argv[i + 1])
+        if arg.startswith("--total-steps="):
+            return int(arg.split("=", 1)[1])
+    return None
 
 
 def _mix_lines(mix: dict[str, Any], best: dict[str, Any] | None) -> list[str]:
