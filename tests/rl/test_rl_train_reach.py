@@ -227,6 +227,15 @@ def test_a_model_card_reads_the_total_the_training_command_asked_for():
     assert _total_steps_asked(["train", "--seed", "0"]) is None
 
 
+def test_a_model_card_names_the_terrain_a_reach_ran_on(tmp_path):
+    from snakenav.rl.ship import _reach_ground
+
+    (tmp_path / "config.json").write_text(json.dumps({"command": "reach", "config": {"terrain": "/t/asphalt-seed1.npz"}}))
+    assert _reach_ground(tmp_path, {"friction": "anisotropic"}) == "asphalt-seed1.npz (anisotropic)"
+    (tmp_path / "config.json").write_text(json.dumps({"command": "reach", "config": {"terrain": None}}))
+    assert _reach_ground(tmp_path, {"friction": "court-II"}) == "court-II"
+
+
 def test_reach_with_sampled_actions_is_seeded(smoke_run, tmp_path):
     res = []
     for name in ("a", "b"):

@@ -127,11 +127,21 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
                   "| run | ground | actions | grid | time limit | success | wall time |", "|---|---|---|---|---|---|---|"]
         for d in reach_dirs:
             s = json.loads((d / "summary.json").read_text())
-            lines.append(f"| {d.name} | {s['friction']} | {s.get('actions', 'mean')} | {s['grid']} x {s['grid']} | "
+            lines.append(f"| {d.name} | {_reach_ground(d, s)} | {s.get('actions', 'mean')} | {s['grid']} x {s['grid']} | "
                          f"{s['time_limit']:g} s | "
                          f"**{100 * s['success_rate']:.1f} %** ({s['n_success']}/{s['n_targets']}) | "
                          f"{s['wall_time_s'] / 60:.1f} min |")
     return "\n".join(lines) + "\n"
+
+
+def _reach_ground(folder: Path, summary: dict[str, Any]) -> str:
+    """A reach run's ground as a card shows it: the friction preset or court, or on a terrain the
+    file's name (its faces' friction beside it)."""
+    try:
+        terrain = read_config(folder)["config"].get("terrain")
+    except (OSError, ValueError, KeyError):
+        terrain = None
+    return f"{Path(terrain).name} ({summary['friction']})" if terrain else summary["friction"]
 
 
 def _total_steps_asked(argv: list[str]) -> int | None:
