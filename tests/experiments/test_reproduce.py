@@ -61,6 +61,10 @@ def test_reproduce_smoke_killed_between_stages_resumes_without_redoing_finished_
     for row in ROWS:
         assert row in report, row
     assert "86.2 %" in report and "81.1 %" in report and "20.8 %" in report and "0.4375 N" in report
+    # the shipped navigator runs as stages of its own, set beside the paper's controllers
+    assert "## The learned policies beside the paper's controllers" in report
+    court = [ln for ln in report.splitlines() if ln.startswith("| court I (3c) | 86.2 % |")]
+    assert court and court[0].count("%") == 4 and "(switch)" in court[0], court  # paper, switch, fresh, navigator
     assert (out / "terrains" / "asphalt-seed1-2.4m.obj").is_file()  # generated once for both asphalt stages
     asphalt = [ln for ln in report.splitlines() if "| asphalt-head-raising |" in ln]
     assert asphalt and "not run" not in asphalt[0] and "/4)" in asphalt[0], asphalt  # a result of 2 x 2 targets

@@ -5,7 +5,10 @@ type (the report names it): the pre-training sweep and calibration (Figure 2a), 
 thresholds, flat reachability of both shipped policies (Figure 2c-f), the court I trace
 (Figure 3b), the policy switch and the fresh policies on courts I-IV (Figure 3c, e), the
 anisotropic policy without and with head raising on the generated asphalt (Figure 4d) and the
-combined controller on the gravel ground with its sandy basin (Figure 5e).  A stage whose folder
+combined controller on the gravel ground with its sandy basin (Figure 5e); where they are shipped,
+the learned alternatives on the same protocols: the ``navigator`` on every one of these
+experiments and the ``asphalt`` and ``gravel-sand`` policies on their terrain, set beside the
+paper's controllers in a table of their own.  A stage whose folder
 is complete is not redone; an interrupted one is rerun with its command, which resumes
 (``reach``, ``sweep``) or starts it again (``calibrate``, ``court-trace``).  The terrains are
 generated once, seeded, into ``DIR/terrains/`` (``snakenav terrain generate NAME --seed 1``) by
