@@ -33,6 +33,8 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from snakenav.rl.train_monitor import kind_success
+
 PPO_CURVE = ["--n-envs", "16", "--n-steps", "128", "--batch-size", "512"]
 NAVIGATOR = "navigator"
 
@@ -87,8 +89,7 @@ def curve(folder: Path) -> list[dict[str, float]]:
     out = []
     for r in rows:
         step = int(r["step"])  # wall time at this step: the checkpoints' cumulative wall times, interpolated
-        kinds = {k[len("success_"):]: float(v) for k, v in r.items() if k.startswith("success_")
-                 and k not in ("success_rate", "success_live") and v not in ("", None)}
+        kinds = kind_success(r)
         live = r.get("success_live")  # --policy-ema: the live actor beside the average
         out.append({"step": step, "success": float(r["success_rate"]), "wall_s": _wall_at(pts, step), "kinds": kinds,
                     **({"live": float(live)} if live not in ("", None) else {})})

@@ -111,8 +111,8 @@ def test_learned_policies_stand_beside_the_papers_controllers_in_the_report():
         i = b.index("--policy")
         assert a[:i + 1] + a[i + 2:] == b[:i + 1] + b[i + 2:] and learned[name].terrain == full[twin].terrain
     assert learned["navigator-court-III"].argv[learned["navigator-court-III"].argv.index("--grid") + 1] == "17"
-    assert not reproduce._learned_stages("full", reproduce.shipped_policies() if "navigator" not in
-                                         reproduce.shipped_policies() else ())
+    without = tuple(n for n in shipped if n not in ("navigator", "asphalt", "gravel-sand"))
+    assert not reproduce._learned_stages("full", without)  # none shipped: no learned stage
     rows = [{"key": "court-I-switch", "ours": 91.0, "unit": "%"}, {"key": "court-I-fresh", "ours": 83.25, "unit": "%"},
             {"key": "navigator-court-I", "ours": 99.5, "unit": "%"},
             {"key": "navigator-complex-reached", "ours": 88.0, "unit": "%"}]

@@ -376,8 +376,8 @@ def test_training_across_terrains_evaluates_each_kind_on_its_held_out_world(tmp_
     assert "across the worlds of `--terrains anisotropic,courts:100-199`" in card
     assert "| courts | 1 | 50.0 % | 100-199 |" in card and "| anisotropic | 1 | 50.0 % |  |" in card
     assert "- steps 0 to 48: " in card and "(finished, evaluations every 48 steps)" in card
-    assert (f"anisotropic {100 * rows[0]['success_anisotropic']:.1f} %, "
-            f"courts {100 * rows[0]['success_courts']:.1f} %.") in card
+    assert (f"(mean actions): anisotropic {100 * rows[0]['success_anisotropic']:.1f} %, "
+            f"courts {100 * rows[0]['success_courts']:.1f} %.\n") in card  # the kinds only: no mean, no live actor
 
 
 def test_evaluation_worlds_are_held_out(cache):

@@ -185,9 +185,9 @@ def _learned_stages(scale: str, shipped: tuple[str, ...]) -> list[Stage]:
                 "reach", "--policy", NAVIGATOR, "--friction", court, "--half-width", "5", "--time", str(t_court),
                 "--grid", str(grid)), grid ** 2 * 0.8,
                 _reach_rows(f"navigator-{court}", f"{court}-switch" if court == "court-I" else court)))
-    for stage in _terrain_stages(scale):
-        kind = "asphalt" if stage.name.startswith("asphalt") else "complex"
-        if stage.name not in ("asphalt-plain", "complex-combined"):
+    terrain = {s.name: s for s in _terrain_stages(scale)}
+    for kind, stage in (("asphalt", terrain.get("asphalt-plain")), ("complex", terrain.get("complex-combined"))):
+        if stage is None:  # a scale without that terrain (smoke: no complex terrain)
             continue
         for policy, name in ((NAVIGATOR, f"navigator-{kind}"), (TERRAIN_POLICIES[kind], f"{kind}-trained")):
             if policy not in shipped:
@@ -577,7 +577,7 @@ SIDE_BY_SIDE = (  # experiment, paper key, (the paper's controller in our model,
 
 
 def _side_by_side(rows: list[dict[str, Any]], todo: list[Stage]) -> list[str]:
-    """Issue 32's table: for every experiment of Figures 2-5 the paper's number, the paper's
+    """The learned policies' table: for every experiment of Figures 2-5 the paper's number, the paper's
     controller in our model, the policy trained on that ground alone and the navigator (only when
     a learned policy's stage is among the stages)."""
     if not any(s.name.startswith(NAVIGATOR) or s.name.endswith("-trained") for s in todo):

@@ -35,7 +35,7 @@ from .policies import (
 )
 from .policy_format import read_policy, write_policy
 from .train import TrainConfig
-from .train_monitor import best_eval, eval_rows, segment_totals
+from .train_monitor import best_eval, eval_rows, kind_success, segment_totals
 
 ALGORITHM_NAMES = {"ppo": "PPO (Stable-Baselines3)", "sac": "SAC (Stable-Baselines3)", "tqc": "TQC (sb3-contrib)"}
 
@@ -164,11 +164,10 @@ def _mix_lines(mix: dict[str, Any], best: dict[str, Any] | None) -> list[str]:
     for w in mix["worlds"]:
         lines.append(f"| {w['kind']} | {w['weight']:g} | {100 * w['share']:.1f} % | "
                      f"{w.get('seeds') or w.get('path') or ''} |")
-    kinds = {k[len("success_"):]: v for k, v in (best or {}).items()
-             if k.startswith("success_") and k not in ("success_rate", "success_live")}
+    kinds = kind_success(best or {})
     if kinds:
         lines += ["", "Held-out success per kind at the evaluation that picked the policy (mean actions): "
-                  + ", ".join(f"{k} {100 * float(v):.1f} %" for k, v in kinds.items()) + "."]
+                  + ", ".join(f"{k} {100 * v:.1f} %" for k, v in kinds.items()) + "."]
     return lines
 
 

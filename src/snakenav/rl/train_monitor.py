@@ -175,7 +175,17 @@ def evaluate_worlds(model, tasks: dict[str, Any], snake, grid: int) -> dict[str,
            "n_targets": sum(r["n_targets"] for r in rows.values()),
            "n_failed": sum(r["n_failed"] for r in rows.values()),
            "mean_time_s": float(sum(times) / n_success) if n_success else float("nan")}
-    return out | {f"success_{kind}": float(r["success_rate"]) for kind, r in rows.items()}
+    return out | {f"{KIND_PREFIX}{kind}": float(r["success_rate"]) for kind, r in rows.items()}
+
+
+KIND_PREFIX = "success_"  # evaluate_worlds: success_<kind>; also success_rate (their mean) and success_live
+
+
+def kind_success(row: dict[str, Any]) -> dict[str, float]:
+    """The held-out success per world kind of an evaluation row (an ``eval.csv`` row or a
+    ``best/eval.json``): kind -> rate, leaving out the mean, the live actor's and empty cells."""
+    return {k[len(KIND_PREFIX):]: float(v) for k, v in row.items()
+            if k.startswith(KIND_PREFIX) and k not in ("success_rate", "success_live") and v not in ("", None)}
 
 
 def eval_rows(folder: str | Path) -> list[dict[str, Any]]:
