@@ -358,6 +358,51 @@ def test_training_across_terrains_resumes_bit_for_bit(tmp_path):
     assert meta["task"]["remap"] == "anisotropic"
 
 
+def test_a_resume_can_change_the_mix_and_the_next_resume_keeps_it(tmp_path):
+    """A curriculum stage: ``train --resume RUN --terrains SPEC`` draws the worlds from the new mix
+    (its evaluation scores the new kinds only), records it per segment and in the policy's
+    history; a later resume without --terrains goes on with it; a one-task run refuses it."""
+    import json
+
+    from snakenav.rl.checkpoint_files import CheckpointError
+    from snakenav.rl.policies import load_trained
+    from snakenav.rl.ship import ship
+    from snakenav.rl.train import resume_train, run_train
+    from snakenav.rl.train_monitor import eval_rows
+
+    run = tmp_path / "run"
+    run_train(_config(run, 32, eval_every=32, eval_grid=1, terrains="anisotropic,courts:100-199"))
+    resume_train(run, total_steps=64, progress=False, terrains="isotropic=3,courts:100-199")
+    resume_train(run, total_steps=96, progress=False)
+    rows = eval_rows(run)
+    assert [r["step"] for r in rows] == [32, 64, 96]
+    assert "success_anisotropic" in rows[0] and "success_isotropic" not in rows[0]
+    assert all("success_isotropic" in r and "success_anisotropic" not in r for r in rows[1:])
+    lines = [json.loads(ln) for ln in (run / "wall_time.jsonl").read_text().splitlines()]
+    assert [ln["terrains"] for ln in lines if ln["final"]] == [
+        "anisotropic,courts:100-199", "isotropic=3,courts:100-199", "isotropic=3,courts:100-199"]
+    assert all(ln["eval_every"] == 32 for ln in lines)  # the schedule goes on too
+    meta = load_trained(run / "policy.zip")[1]
+    assert meta["terrains"]["spec"] == "isotropic=3,courts:100-199"
+    assert [w["share"] for w in meta["terrains"]["worlds"]] == [0.75, 0.25]
+    assert meta["terrains_history"] == [{"from_step": 0, "spec": "anisotropic,courts:100-199"},
+                                        {"from_step": 32, "spec": "isotropic=3,courts:100-199"}]
+    card = ship(run, "nav", dest=tmp_path / "policies", final=True).with_suffix(".md").read_text()
+    assert ("Curriculum (`snakenav train --resume RUN --terrains SPEC`): steps 0 on: `--terrains "
+            "anisotropic,courts:100-199`; steps 32 on: `--terrains isotropic=3,courts:100-199`.") in card
+    assert "| isotropic | 3 | 75.0 % |  |" in card
+    assert "- steps 32 to 64: " in card and ", worlds from `--terrains isotropic=3,courts:100-199`)" in card
+    assert card.count("worlds from `--terrains") == 1  # the third segment changed nothing
+    with pytest.raises(ValueError, match="unknown kind 'lava'"):
+        resume_train(run, total_steps=128, progress=False, terrains="lava")
+    with pytest.raises(ValueError, match="seed 1 is an evaluation seed"):
+        resume_train(run, total_steps=128, progress=False, terrains="asphalt:1")
+    single = tmp_path / "single"
+    run_train(_config(single, 32, terrains=None))
+    with pytest.raises(CheckpointError, match="only a run trained with --terrains can change its worlds"):
+        resume_train(single, total_steps=64, progress=False, terrains="anisotropic")
+
+
 @pytest.mark.slow
 def test_training_across_terrains_evaluates_each_kind_on_its_held_out_world(tmp_path):
     from snakenav.rl.train import run_train

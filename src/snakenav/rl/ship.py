@@ -111,11 +111,15 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
         lines.append(f"| {key} | {value} |")
     lines.append(f"| task | {json.dumps(c['task'])} |")
     if mix:
-        lines += _mix_lines(mix, best)
+        lines += _mix_lines({**mix, "terrains_history": meta.get("terrains_history")}, best)
     lines += ["", "Training segments:", ""]
+    worlds = c.get("terrains")
     for s in segments:
         how = "finished" if s.get("final", True) else "killed after this checkpoint"
         schedule = f", evaluations every {s['eval_every']:,} steps" if s.get("eval_every") else ""
+        if s.get("terrains", worlds) != worlds:  # a curriculum stage (train --resume RUN --terrains SPEC)
+            worlds = s["terrains"]
+            schedule += f", worlds from `--terrains {worlds}`"
         lines.append(f"- steps {s['steps_done'] - s['segment_steps']:,} to {s['steps_done']:,}: "
                      f"{s['wall_s'] / 60:.1f} min ({how}{schedule})")
     asked = _total_steps_asked(argv)
@@ -158,9 +162,13 @@ def _mix_lines(mix: dict[str, Any], best: dict[str, Any] | None) -> list[str]:
     """The model card's account of a run trained across worlds (``snakenav train --terrains``):
     each kind's share of the worlds drawn and its seeds, and the held-out success per kind of the
     evaluation that picked the policy."""
-    lines = ["", f"Worlds (`--terrains {mix['spec']}`; groups of {mix['group_size']} snakes, a new world after "
-             f"{mix['rotate_episodes']:g} time limits; seeds {mix['evaluation_seed_range']}):", "",
-             "| kind | weight | share of the worlds drawn | seeds or file |", "|---|---|---|---|"]
+    history = mix.get("terrains_history") or []
+    stages = [f"steps {h['from_step']:,} on: `--terrains {h['spec']}`" for h in history]
+    lines = [""] + (["Curriculum (`snakenav train --resume RUN --terrains SPEC`): " + "; ".join(stages)
+                     + ". The table gives the last stage's mix.", ""] if stages else [])
+    lines += [f"Worlds (`--terrains {mix['spec']}`; groups of {mix['group_size']} snakes, a new world after "
+              f"{mix['rotate_episodes']:g} time limits; seeds {mix['evaluation_seed_range']}):", "",
+              "| kind | weight | share of the worlds drawn | seeds or file |", "|---|---|---|---|"]
     for w in mix["worlds"]:
         lines.append(f"| {w['kind']} | {w['weight']:g} | {100 * w['share']:.1f} % | "
                      f"{w.get('seeds') or w.get('path') or ''} |")

@@ -28,7 +28,11 @@ folder holds
 the step counter and the model continue from it, so at most one checkpoint interval of
 steps is redone after a kill.  A checkpoint ends the episodes in flight (every slot starts a
 new one), so the resumed run trains exactly as the run that wrote the checkpoint went on.
-``--eval-every`` given with ``--resume`` evaluates on that schedule from there on.
+``--eval-every`` given with ``--resume`` evaluates on that schedule from there on, and
+``--terrains`` given with it draws a ``--terrains`` run's worlds from the new mix from there on
+(a curriculum stage: the weights, seeds and kinds may change; the replay buffer, the critics
+and the generators go on).  Both are recorded per segment in ``wall_time.jsonl``, and a resume
+without them continues as the last segment did.
 
 ``--ray ADDRESS --workers K`` collects the rollouts in K Ray actors, each stepping a shard of
 the ``n_envs`` snakes (:mod:`snakenav.rl.ray_env`), while the learner stays in this process;
@@ -460,7 +464,7 @@ def _learn(config: TrainConfig, folder: Path, model, vec, venv) -> Path:
             t0 = time.perf_counter()
             model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False, progress_bar=False)
             log_segment(folder, start, int(model.num_timesteps), time.perf_counter() - t0, final=True,
-                        eval_every=config.evaluation_interval)
+                        eval_every=config.evaluation_interval, terrains=config.terrains)
     finally:  # SB3 never closes its logger: the TensorBoard writer's thread would outlive the run
         model.logger.close()
     save_checkpoint(folder, model, vec, venv, config.keep_replay)
@@ -475,7 +479,8 @@ def run_train(config: TrainConfig, argv=None) -> Path:
 
     if config.resume:
         return resume_train(config.resume, total_steps=config.total_steps, progress=config.progress,
-                            ray=config.ray, workers=config.workers, eval_every=config.eval_every)
+                            ray=config.ray, workers=config.workers, eval_every=config.eval_every,
+                            terrains=config.terrains)
     preflight(config)
     out = out_path(config.out, f"runs/train-{config.task.friction}-%Y%m%d-%H%M%S")
     with cluster_session(config.ray, "train") as cluster:  # before any file: an unreachable cluster writes nothing
@@ -501,14 +506,16 @@ def preflight(config: TrainConfig, done: int = 0) -> None:
 
 
 def resume_train(run: str | Path, total_steps: int | None = None, progress: bool = True, ray: RaySpec | None = None,
-                 workers: int = 1, eval_every: int | None = None) -> Path:
+                 workers: int = 1, eval_every: int | None = None, terrains: str | None = None) -> Path:
     """Continue the run in ``run`` from its newest intact checkpoint (a damaged one is skipped with a warning).
 
     ``ray``, ``workers``: where this segment collects its rollouts (default: here, in one
     process), whatever the run used before; the rollouts do not depend on it.  ``eval_every``:
     evaluate every so many steps from here on instead of the run's own schedule (the
-    evaluations draw nothing from the training's generators, so the training is the same);
-    the segment's lines in ``wall_time.jsonl`` record it."""
+    evaluations draw nothing from the training's generators, so the training is the same).
+    ``terrains``: a run trained across worlds draws them from this mix from here on (a
+    curriculum stage; the policy's metadata keeps the history).  The segment's lines in
+    ``wall_time.jsonl`` record both; given as None, the last segment's go on."""
     folder = Path(run)
     if not folder.is_dir():
         raise CheckpointError(f"--resume {str(folder)!r}: not a training run folder "
@@ -532,16 +539,37 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
         print(f"snakenav train: resuming {str(folder)!r} in {recorded}, the precision it was started with",
               file=sys.stderr)
         set_precision(recorded)
-    if eval_every is not None:
-        check_int("eval_every", eval_every, 0)
-        if eval_every != config.evaluation_interval:
-            print(f"snakenav train: evaluating every {eval_every} steps from here on (the run's own schedule: "
-                  f"{config.evaluation_interval})", file=sys.stderr)
-            config = replace(config, eval_every=eval_every)
+    config = _segment_settings(folder, config, eval_every, terrains)
     config = replace(config, resume=None, progress=progress, ray=ray or RaySpec(), workers=workers,
                      total_steps=total_steps if total_steps is not None else config.total_steps)
     with cluster_session(config.ray, "train") as cluster:  # before the lock: an unreachable cluster changes nothing
         return _resume(folder, config, cluster)
+
+
+def _segment_settings(folder: Path, config: TrainConfig, eval_every: int | None, terrains: str | None) -> TrainConfig:
+    """``config`` with the evaluation schedule and the worlds' mix the resumed segment trains with:
+    those given, else the last segment's (``wall_time.jsonl``), else the run's own."""
+    segments = segment_totals(folder)[2]
+    last = segments[-1] if segments else {}
+    if eval_every is not None:
+        check_int("eval_every", eval_every, 0)
+        if eval_every != last.get("eval_every", config.evaluation_interval):
+            print(f"snakenav train: evaluating every {eval_every} steps from here on (the last segment's schedule: "
+                  f"{last.get('eval_every', config.evaluation_interval)})", file=sys.stderr)
+    elif "eval_every" in last:
+        eval_every = int(last["eval_every"])
+    if eval_every is not None and eval_every != config.evaluation_interval:
+        config = replace(config, eval_every=eval_every)
+    if terrains is not None and config.terrains is None:
+        raise CheckpointError(f"--resume {str(folder)!r} --terrains {terrains!r}: the run trains on one task "
+                              f"(--friction {config.task.friction}); only a run trained with --terrains can "
+                              f"change its worlds")
+    current = last.get("terrains", config.terrains)
+    if terrains is not None and terrains != current:
+        print(f"snakenav train: drawing the worlds from --terrains {terrains} from here on (the last segment's: "
+              f"{current})", file=sys.stderr)
+    mix = terrains if terrains is not None else current
+    return config if mix == config.terrains else replace(config, terrains=mix)  # replace() checks the spec
 
 
 def _resume(folder: Path, config: TrainConfig, cluster=None) -> Path:
@@ -606,6 +634,11 @@ def _resume_from_checkpoints(folder: Path, config: TrainConfig, venv) -> Path:
         meta.setdefault("sensing_history", []).append({"from_step": int(model.num_timesteps),
                                                        "sensing": asdict(venv.sensing)})
         meta["sensing"] = asdict(venv.sensing)
+    mix = meta.get("terrains")
+    if mix and config.terrains != mix.get("spec"):  # a curriculum stage: the mix from now on, and the history
+        history = meta.setdefault("terrains_history", [{"from_step": 0, "spec": mix["spec"]}])
+        history.append({"from_step": int(model.num_timesteps), "spec": config.terrains})
+        meta["terrains"] = {**mix, "spec": config.terrains, "worlds": venv.mix.describe()}
     model.snakenav_meta = meta
     model.set_logger(_logger(folder, int(model.num_timesteps)))
     print(f"snakenav train: resuming {str(folder)!r} from {ckpt.name} ({saved['num_timesteps']} steps) "

@@ -189,7 +189,7 @@ def kind_success(row: dict[str, Any]) -> dict[str, float]:
 
 
 def eval_rows(folder: str | Path) -> list[dict[str, Any]]:
-    """The rows of a run's ``eval.csv`` (numbers as floats, ``step`` as int); [] without one."""
+    """The rows of a run's ``eval.csv`` (numbers as floats, ``step`` as int, empty cells left out); [] without one."""
     path = Path(folder) / EVAL_CSV
     if not path.is_file():
         return []
@@ -198,7 +198,7 @@ def eval_rows(folder: str | Path) -> list[dict[str, Any]]:
         for row in csv.DictReader(fh):
             try:
                 rows.append({k: (int(v) if k in ("step", "n_success", "n_targets", "n_failed") else float(v))
-                             for k, v in row.items()})
+                             for k, v in row.items() if v != ""})  # empty: a kind the mix then lacked
             except (TypeError, ValueError):  # the line a kill cut
                 continue
     return rows
@@ -305,7 +305,7 @@ def monitor(folder: Path, config, vec, venv, provenance):
             if self.ckpt.due(n):
                 save_checkpoint(folder, self.model, vec, venv, config.keep_replay)
                 log_segment(folder, self.s0, n, time.perf_counter() - self.t0, final=False,
-                            eval_every=config.evaluation_interval)
+                            eval_every=config.evaluation_interval, terrains=getattr(config, "terrains", None))
                 restart_episodes(self.model, venv)
 
         def _evaluate(self, n: int):
@@ -364,17 +364,18 @@ def monitor(folder: Path, config, vec, venv, provenance):
 
 # ---- segments ---------------------------------------------------------------------------------
 def log_segment(folder: Path, start: int, steps_done: int, wall: float, final: bool,
-                eval_every: int | None = None) -> None:
+                eval_every: int | None = None, terrains: str | None = None) -> None:
     """Append the progress of the current training segment to ``wall_time.jsonl``.
 
     One line per checkpoint and one at the segment's end; a segment's wall time is that of
-    its last line (a killed segment keeps the line of its last checkpoint).  ``eval_every``:
-    the segment's evaluation schedule (a resume may change it).
+    its last line (a killed segment keeps the line of its last checkpoint).  ``eval_every``,
+    ``terrains``: the segment's evaluation schedule and worlds' mix (a resume may change them).
     """
     with (folder / "wall_time.jsonl").open("a") as fh:
         fh.write(json.dumps({"segment_start": int(start), "steps_done": int(steps_done),
                              "segment_steps": int(steps_done - start), "wall_s": float(wall),
-                             "final": bool(final), **({} if eval_every is None else {"eval_every": int(eval_every)})})
+                             "final": bool(final), **({} if eval_every is None else {"eval_every": int(eval_every)}),
+                             **({} if terrains is None else {"terrains": str(terrains)})})
                  + "\n")
 
 
