@@ -122,6 +122,19 @@ def test_corrupt_checkpoints_fall_back_to_an_intact_one_and_foreign_folders_are_
     assert exc.value.code == 2
 
 
+@pytest.mark.parametrize("argv, name", [(["--algo", "tqc"], "--algo"), (["--learning-rate", "0.1"], "--learning-rate"),
+                                        (["--friction", "isotropic"], "--friction"), (["--seed", "3"], "--seed"),
+                                        (["--out", "elsewhere"], "--out")])
+def test_resume_refuses_the_options_it_would_not_use(tmp_path, capsys, argv, name):
+    """--resume goes on with the run's own options: any other than those it takes is one error line
+    (it used to be ignored without a word), before the folder is read."""
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--resume", str(tmp_path / "run"), *argv])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1, err
+    assert f"{name} cannot be given with --resume" in err[0] and "--resume takes --total-steps, --eval-every" in err[0]
+
+
 def test_resume_to_fewer_steps_than_trained_is_refused(smoke_run, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["train", "--resume", str(smoke_run), "--total-steps", "128", "--no-progress"])

@@ -45,7 +45,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import MISSING, asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -89,6 +89,7 @@ from .train_monitor import (
 PAPER_TOTAL_STEPS = 10_000_000
 DEFAULT_EVAL_EVERY = 4000  # steps between evaluations while training
 OFF_POLICY_TOTAL_STEPS = 50_000  # SAC, TQC: the budget of the shipped policies (docs/results/learning.md)
+RESUME_OPTIONS = ("resume", "total_steps", "eval_every", "terrains", "ray", "workers", "progress")  # what --resume takes
 
 
 @dataclass(frozen=True)
@@ -168,8 +169,9 @@ class TrainConfig(RunOptions):
     checkpoint_every: int = field(default=200_000, metadata=opt("steps between checkpoints", metavar="N"))
     torch_threads: int = field(default=1, metadata=opt("PyTorch threads (the engine uses numba's)", metavar="N"))
     resume: str | None = field(default=None, metadata=opt(
-        "continue the run in this folder from its newest complete checkpoint (other options are ignored "
-        "except --total-steps, which may extend it, and --eval-every, which sets the evaluations from there on)",
+        "continue the run in this folder from its newest complete checkpoint, with its own options; given with "
+        "it, --total-steps may extend it, --eval-every and --terrains set the evaluations and the worlds from "
+        "there on, --ray and --workers where it collects (any other option is refused)",
         metavar="RUN"))
     workers: int = field(default=1, metadata=opt(
         "with --ray: Ray actors that step the n_envs snakes in shards (rollouts in parallel; the learner stays "
@@ -196,6 +198,8 @@ class TrainConfig(RunOptions):
     ray: RaySpec = field(default_factory=RaySpec)
 
     def __post_init__(self) -> None:
+        if self.resume is not None:
+            self._check_resume_options()
         check_choice("algo", self.algo, learners.ALGORITHMS)
         self._check_learner_options()
         for name, value in learners.DEFAULTS[self.algo].items():  # the learner's defaults for what was not given
@@ -232,6 +236,23 @@ class TrainConfig(RunOptions):
             raise ValueError(f"workers {self.workers} exceeds n_envs {self.n_envs}: every worker needs a snake")
         if self.terrains is not None:
             self._check_terrains()
+
+    def _check_resume_options(self) -> None:
+        """Refuse, with --resume, an option the resumed run would not use (it goes on with its config.json)."""
+        for f in fields(self):
+            if f.name in RESUME_OPTIONS:
+                continue
+            default = f.default_factory() if f.default is MISSING else f.default
+            value = getattr(self, f.name)
+            if value == default:
+                continue
+            name = f.name
+            if is_dataclass(value):  # the task's or the snake's options are flat on the command line
+                name = next((g.name for g in fields(value) if getattr(value, g.name) != getattr(default, g.name)), name)
+            raise ValueError(f"--{name.replace('_', '-')} cannot be given with --resume: the run goes on with its own "
+                             f"({CONFIG_NAME}); --resume takes "
+                             + ", ".join(f"--{o.replace('_', '-')}" for o in RESUME_OPTIONS[1:] if o != "progress")
+                             + " and --no-progress")
 
     def _check_terrains(self) -> None:
         from .terrain_mix import parse_terrains  # noqa: PLC0415
