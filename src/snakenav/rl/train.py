@@ -188,7 +188,8 @@ class TrainConfig(RunOptions):
         "train across worlds: a weighted mix KIND[:ARG][=WEIGHT],... of anisotropic, isotropic, courts[:SEEDS] "
         "(random layouts), asphalt[:SEEDS], gravel-sand[:SEEDS] and mesh:FILE, e.g. "
         "'anisotropic,isotropic,courts,asphalt=2,gravel-sand=2' (seeds 0-99 are held out for evaluation; "
-        "docs/navigator.md); replaces --friction and --terrain", metavar="SPEC"))
+        "docs/navigator.md); replaces --friction and --terrain; with --resume: the run's worlds from there on "
+        "(a curriculum stage)", metavar="SPEC"))
     group_size: int | None = field(default=None, metadata=opt(
         "--terrains: snakes per world at a time (one engine call each; default 8 or n_envs)", metavar="M"))
     rotate_episodes: float = field(default=DEFAULT_ROTATE_EPISODES, metadata=opt(
