@@ -137,6 +137,10 @@ def summarise(rows: list[dict[str, float]], quality: float) -> dict[str, float |
     return out
 
 
+# the held-out world each kind of a mix is evaluated on (snakenav.rl.terrain_mix.TerrainMix.evaluation_tasks)
+HELD_OUT_WORLD = {"courts": "court I", "asphalt": "asphalt seed 1", "gravel-sand": "gravel-sand seed 1 (Figure 5e)"}
+
+
 def plot(out: Path, algos, frictions, seeds, figure: Path, max_step: int | None = None) -> None:
     import matplotlib
 
@@ -155,8 +159,9 @@ def plot(out: Path, algos, frictions, seeds, figure: Path, max_step: int | None 
                     continue
                 k, labelled = int(labelled), True  # the first seed plotted names the learner
                 if fr == NAVIGATOR:  # one line per world kind
-                    for c, kind in enumerate(sorted(rows[-1]["kinds"])):
-                        kw = dict(color=f"C{c}", alpha=0.8, lw=1.2, label=f"{algo.upper()} {kind}" if k == 0 else None)
+                    for c, kind in enumerate(sorted({kd for r in rows for kd in r["kinds"]})):  # a curriculum may change them
+                        kw = dict(color=f"C{c}", alpha=0.8, lw=1.2,
+                                  label=f"{algo.upper()} {HELD_OUT_WORLD.get(kind, kind)}" if k == 0 else None)
                         ys = [100 * r["kinds"].get(kind, float("nan")) for r in rows]
                         axes[0, j].plot([r["step"] for r in rows], ys, **kw)
                         axes[1, j].plot([r["wall_s"] / 60 for r in rows], ys, **kw)
