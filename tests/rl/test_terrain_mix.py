@@ -54,6 +54,7 @@ def test_spec_entries_weights_and_seeds(bumpy_obj):
     assert [x.weight for x in e] == [2.0, 1.0, 0.5, 3.0, 1.0]
     assert e[2].seeds == tuple(range(100, 110)) and e[3].seeds == (100, 105) and e[4].path == str(bumpy_obj)
     assert parse_terrains("gravel-sand")[0].seeds == tuple(DEFAULT_SEEDS["gravel-sand"])
+    assert parse_terrains("mars=2")[0].seeds == tuple(DEFAULT_SEEDS["mars"]) == (100, 101, 102, 103)
 
 
 @pytest.mark.parametrize("spec, match", [
@@ -62,6 +63,7 @@ def test_spec_entries_weights_and_seeds(bumpy_obj):
     ("anisotropic=heavy", "the weight 'heavy' is not a number"),
     ("mesh:/no/such/file.obj", "no mesh file"),
     ("asphalt:3", "seed 3 is an evaluation seed"),
+    ("mars:1", "seed 1 is an evaluation seed"),
     ("courts:50-150", "seed 50 is an evaluation seed"),
     ("court-I", "evaluation layouts"),
     ("anisotropic=0,isotropic=0", "every weight is 0"),
@@ -426,7 +428,7 @@ def test_training_across_terrains_evaluates_each_kind_on_its_held_out_world(tmp_
 
 
 def test_evaluation_worlds_are_held_out(cache):
-    mix = TerrainMix("anisotropic,courts,asphalt:100+101")
+    mix = TerrainMix("anisotropic,courts,asphalt:100+101,mars")
     with pytest.MonkeyPatch.context() as mp:  # the held-out asphalt at a small size, not generated in full here
         import snakenav.rl.terrain_mix as tm
 
@@ -434,4 +436,6 @@ def test_evaluation_worlds_are_held_out(cache):
         tasks = mix.evaluation_tasks()
     assert tasks["anisotropic"].friction == "anisotropic" and tasks["courts"].friction == "court-I"
     assert tasks["asphalt"].terrain == "asphalt-seed1.npz"
+    assert tasks["mars"].terrain == "mars-seed1.npz" and tasks["mars"].target_half_width == 2.5
+    assert tasks["mars"].time_limit == 60.0 and tasks["mars"].tail == (0.0, 0.0)
     assert all(t.remap == "anisotropic" for t in tasks.values())

@@ -34,6 +34,7 @@ CACHE_ENV = "SNAKENAV_TERRAIN_CACHE"
 GENERATORS: dict[str, Callable[..., TriangleMesh]] = {
     "asphalt": generators.asphalt,
     "gravel-sand": generators.gravel_sand,
+    "mars": generators.mars,
 }
 
 
@@ -131,7 +132,7 @@ def cache_path(generator: str, seed: int, params: dict[str, Any] | None = None, 
 
 def cached_terrain(generator: str, seed: int, params: dict[str, Any] | None = None,
                    folder: Path | None = None) -> tuple[TriangleMesh, bool]:
-    """The terrain of ``generator`` (``asphalt``, ``gravel-sand``) at ``seed`` with ``params``
+    """The terrain of ``generator`` (``asphalt``, ``gravel-sand``, ``mars``) at ``seed`` with ``params``
     (the generator's keyword arguments; its defaults elsewhere), from the cache or generated
     into it.  Returns (mesh, from_cache)."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:

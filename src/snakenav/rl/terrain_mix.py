@@ -14,6 +14,7 @@ isotropic       the isotropic plane                                            +
 courts[:SEEDS]  a random friction court (:func:`random_court`), one per seed   +-5         80 s
 asphalt[:SEEDS] generated rough asphalt (:func:`snakenav.ground.generators.asphalt`)  +-3  60 s
 gravel-sand[:SEEDS]  generated gravel with a sandy basin (Figure 5's complex terrain)  +-5  100 s
+mars[:SEEDS]    a generated Mars-like field: fractal relief and rocks (:func:`~snakenav.ground.generators.mars`)  +-2.5  60 s
 mesh:FILE       a mesh file (z up, metres, as ``--terrain FILE`` reads it)     its region  60 s
 ==============  =============================================================  ==========  ======
 
@@ -45,13 +46,14 @@ from ..ground.loading import MeshLoad, index_terrain
 from ..ground.terrain_cache import cache_path, cached_terrain
 from .task import EDGE_MARGIN, TaskSpec
 
-KINDS = ("anisotropic", "isotropic", "courts", "asphalt", "gravel-sand", "mesh")
-SEEDED = ("courts", "asphalt", "gravel-sand")
+KINDS = ("anisotropic", "isotropic", "courts", "asphalt", "gravel-sand", "mars", "mesh")
+SEEDED = ("courts", "asphalt", "gravel-sand", "mars")
 EVALUATION_SEEDS = range(0, 100)  # held out: never a training world
-DEFAULT_SEEDS = {"courts": range(100, 10100), "asphalt": range(100, 104), "gravel-sand": range(100, 104)}
+DEFAULT_SEEDS = {"courts": range(100, 10100), "asphalt": range(100, 104), "gravel-sand": range(100, 104),
+                 "mars": range(100, 104)}
 # kind -> (court half-width [L], time limit [s]); a mesh file's court is its region
 WORLD_TASKS = {"anisotropic": (3.0, 40.0), "isotropic": (3.0, 40.0), "courts": (5.0, 80.0),
-               "asphalt": (3.0, 60.0), "gravel-sand": (5.0, 100.0), "mesh": (None, 60.0)}
+               "asphalt": (3.0, 60.0), "gravel-sand": (5.0, 100.0), "mars": (2.5, 60.0), "mesh": (None, 60.0)}
 START_MARGIN = 1.0  # L: the tail starts this far inside the court, so the head lies on it for any heading
 MAX_SEEDS = 100_000
 DEFAULT_GROUP_SIZE = 8  # snakes per world at a time (docs/results/navigator.md: groups of 8 cost about 20 %)
@@ -289,7 +291,8 @@ class TerrainMix:
         """The held-out evaluation world of each kind in the mix, as a task (the start and targets of
         the paper's protocol there): the planes' flat task; court I for the random courts; asphalt
         and gravel-sand seed 1 (the paper's experiments' terrains, held out of training), the latter
-        with Figure 5e's start and target square.  A mesh file has none (it is a training world)."""
+        with Figure 5e's start and target square; mars seed 1 (tail at the origin, +-2.5 L, 60 s).
+        A mesh file has none (it is a training world)."""
         L = self.snake.length
         common = dict(remap="anisotropic", heading=0.0, tail=(0.0, 0.0), targets=None, terrain=None)
         out: dict[str, TaskSpec] = {}
@@ -299,7 +302,7 @@ class TerrainMix:
                 fields = dict(friction=kind)
             elif kind == "courts":
                 fields = dict(friction="court-I")
-            elif kind == "asphalt":
+            elif kind in ("asphalt", "mars"):
                 fields = dict(friction="anisotropic", terrain=str(cache_path(kind, EVALUATION_SEED)))
             elif kind == "gravel-sand":
                 fields = dict(friction="anisotropic", terrain=str(cache_path(kind, EVALUATION_SEED)),
