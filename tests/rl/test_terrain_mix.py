@@ -395,6 +395,10 @@ def test_a_resume_can_change_the_mix_and_the_next_resume_keeps_it(tmp_path):
     assert "| isotropic | 3 | 75.0 % |  |" in card
     assert "- steps 32 to 64: " in card and ", worlds from `--terrains isotropic=3,courts:100-199`)" in card
     assert card.count("worlds from `--terrains") == 1  # the third segment changed nothing
+    # shipped --final: the held-out success per kind is the final step's evaluation (the last stage's kinds)
+    line = next(ln for ln in card.splitlines() if ln.startswith("Held-out success per kind"))
+    assert line == (f"Held-out success per kind at the run's evaluation at step 96 (mean actions): "
+                    f"courts {100 * rows[-1]['success_courts']:.1f} %, isotropic {100 * rows[-1]['success_isotropic']:.1f} %.")
     with pytest.raises(ValueError, match="unknown kind 'lava'"):
         resume_train(run, total_steps=128, progress=False, terrains="lava")
     with pytest.raises(ValueError, match="seed 1 is an evaluation seed"):

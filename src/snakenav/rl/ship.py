@@ -111,7 +111,10 @@ def model_card(run: Path, name: str, reach_dirs: list[Path], actions: str | None
         lines.append(f"| {key} | {value} |")
     lines.append(f"| task | {json.dumps(c['task'])} |")
     if mix:
-        lines += _mix_lines({**mix, "terrains_history": meta.get("terrains_history")}, best)
+        # the held-out success per kind: of the evaluation that picked best/, else of the policy's own step
+        at_step = next((r for r in eval_rows(run) if r["step"] == steps), None) if best is None else None
+        lines += _mix_lines({**mix, "terrains_history": meta.get("terrains_history")}, best or at_step,
+                            "the evaluation that picked the policy" if best else f"the run's evaluation at step {steps:,}")
     lines += ["", "Training segments:", ""]
     worlds = c.get("terrains")
     for s in segments:
@@ -158,7 +161,8 @@ def _total_steps_asked(argv: list[str]) -> int | None:
     return None
 
 
-def _mix_lines(mix: dict[str, Any], best: dict[str, Any] | None) -> list[str]:
+def _mix_lines(mix: dict[str, Any], best: dict[str, Any] | None,
+               which: str = "the evaluation that picked the policy") -> list[str]:
     """The model card's account of a run trained across worlds (``snakenav train --terrains``):
     each kind's share of the worlds drawn and its seeds, and the held-out success per kind of the
     evaluation that picked the policy."""
@@ -174,7 +178,7 @@ def _mix_lines(mix: dict[str, Any], best: dict[str, Any] | None) -> list[str]:
                      f"{w.get('seeds') or w.get('path') or ''} |")
     kinds = kind_success(best or {})
     if kinds:
-        lines += ["", "Held-out success per kind at the evaluation that picked the policy (mean actions): "
+        lines += ["", f"Held-out success per kind at {which} (mean actions): "
                   + ", ".join(f"{k} {100 * v:.1f} %" for k, v in kinds.items()) + "."]
     return lines
 
