@@ -122,17 +122,28 @@ def test_corrupt_checkpoints_fall_back_to_an_intact_one_and_foreign_folders_are_
     assert exc.value.code == 2
 
 
-@pytest.mark.parametrize("argv, name", [(["--algo", "tqc"], "--algo"), (["--learning-rate", "0.1"], "--learning-rate"),
-                                        (["--friction", "isotropic"], "--friction"), (["--seed", "3"], "--seed"),
-                                        (["--out", "elsewhere"], "--out")])
-def test_resume_refuses_the_options_it_would_not_use(tmp_path, capsys, argv, name):
-    """--resume goes on with the run's own options: any other than those it takes is one error line
-    (it used to be ignored without a word), before the folder is read."""
+@pytest.mark.parametrize("argv, said", [
+    (["--algo", "tqc"], "--algo tqc differs from the run's ppo"),
+    (["--torch-threads", "2"], "--torch-threads 2 differs from the run's 1"),
+    (["--friction", "isotropic"], "--friction isotropic differs from the run's anisotropic"),
+    (["--seed", "3"], "--seed 3 differs from the run's 0"),
+    (["--tail", "1", "1"], "--tail 1.0 1.0 differs from the run's 0.0 0.0"),
+    (["--out", "elsewhere"], "--out elsewhere differs from the run's"),
+])
+def test_resume_refuses_an_option_that_differs_from_the_run(smoke_run, capsys, argv, said):
+    """--resume goes on with the run's own options: one given with another value is one error line
+    (it used to be ignored without a word); the run's own values may be given again."""
     with pytest.raises(SystemExit) as exc:
-        main(["train", "--resume", str(tmp_path / "run"), *argv])
+        main(["train", "--resume", str(smoke_run), "--total-steps", "512", *argv])
     err = capsys.readouterr().err.strip().splitlines()
     assert exc.value.code == 2 and len(err) == 1, err
-    assert f"{name} cannot be given with --resume" in err[0] and "--resume takes --total-steps, --eval-every" in err[0]
+    assert said in err[0] and "--resume changes only --total-steps, --eval-every, --terrains" in err[0], err
+    # the command that started the run, given again with --resume, passes that check (and meets the next one)
+    with pytest.raises(SystemExit):
+        main(["train", "--resume", str(smoke_run), "--algo", "ppo", "--n-envs", "4", "--n-steps", "8", "--batch-size", "16",
+              "--n-epochs", "2", "--seed", "0",
+              "--out", str(smoke_run), "--total-steps", "128", "--no-progress"])
+    assert "already trained 256 steps" in capsys.readouterr().err
 
 
 def test_resume_to_fewer_steps_than_trained_is_refused(smoke_run, capsys):

@@ -171,7 +171,7 @@ class TrainConfig(RunOptions):
     resume: str | None = field(default=None, metadata=opt(
         "continue the run in this folder from its newest complete checkpoint, with its own options; given with "
         "it, --total-steps may extend it, --eval-every and --terrains set the evaluations and the worlds from "
-        "there on, --ray and --workers where it collects (any other option is refused)",
+        "there on, --ray and --workers where it collects (any other option must have the run's own value)",
         metavar="RUN"))
     workers: int = field(default=1, metadata=opt(
         "with --ray: Ray actors that step the n_envs snakes in shards (rollouts in parallel; the learner stays "
@@ -199,8 +199,7 @@ class TrainConfig(RunOptions):
     ray: RaySpec = field(default_factory=RaySpec)
 
     def __post_init__(self) -> None:
-        if self.resume is not None:
-            self._check_resume_options()
+        object.__setattr__(self, "_given", self._options_given())  # before the learner's defaults fill in
         check_choice("algo", self.algo, learners.ALGORITHMS)
         self._check_learner_options()
         for name, value in learners.DEFAULTS[self.algo].items():  # the learner's defaults for what was not given
@@ -238,8 +237,14 @@ class TrainConfig(RunOptions):
         if self.terrains is not None:
             self._check_terrains()
 
-    def _check_resume_options(self) -> None:
-        """Refuse, with --resume, an option the resumed run would not use (it goes on with its config.json)."""
+    def given_options(self) -> list[tuple[str, tuple[str, ...], Any]]:
+        """The options this config was made with away from their defaults, other than those --resume
+        takes: (name on the command line, attribute path, value); the task's and the snake's options
+        are flat there."""
+        return list(self._given)
+
+    def _options_given(self) -> list[tuple[str, tuple[str, ...], Any]]:
+        out = []
         for f in fields(self):
             if f.name in RESUME_OPTIONS:
                 continue
@@ -247,13 +252,12 @@ class TrainConfig(RunOptions):
             value = getattr(self, f.name)
             if value == default:
                 continue
-            name = f.name
-            if is_dataclass(value):  # the task's or the snake's options are flat on the command line
-                name = next((g.name for g in fields(value) if getattr(value, g.name) != getattr(default, g.name)), name)
-            raise ValueError(f"--{name.replace('_', '-')} cannot be given with --resume: the run goes on with its own "
-                             f"({CONFIG_NAME}); --resume takes "
-                             + ", ".join(f"--{o.replace('_', '-')}" for o in RESUME_OPTIONS[1:] if o != "progress")
-                             + " and --no-progress")
+            if is_dataclass(value):
+                out += [(g.name, (f.name, g.name), getattr(value, g.name)) for g in fields(value)
+                        if getattr(value, g.name) != getattr(default, g.name)]
+            else:
+                out.append((f.name, (f.name,), value))
+        return out
 
     def _check_terrains(self) -> None:
         from .terrain_mix import parse_terrains  # noqa: PLC0415
@@ -502,7 +506,7 @@ def run_train(config: TrainConfig, argv=None) -> Path:
     if config.resume:
         return resume_train(config.resume, total_steps=config.total_steps, progress=config.progress,
                             ray=config.ray, workers=config.workers, eval_every=config.eval_every,
-                            terrains=config.terrains)
+                            terrains=config.terrains, given=config.given_options())
     preflight(config)
     out = out_path(config.out, f"runs/train-{config.task.friction}-%Y%m%d-%H%M%S")
     with cluster_session(config.ray, "train") as cluster:  # before any file: an unreachable cluster writes nothing
@@ -528,7 +532,8 @@ def preflight(config: TrainConfig, done: int = 0) -> None:
 
 
 def resume_train(run: str | Path, total_steps: int | None = None, progress: bool = True, ray: RaySpec | None = None,
-                 workers: int = 1, eval_every: int | None = None, terrains: str | None = None) -> Path:
+                 workers: int = 1, eval_every: int | None = None, terrains: str | None = None,
+                 given: list[tuple[str, tuple[str, ...], Any]] = ()) -> Path:
     """Continue the run in ``run`` from its newest intact checkpoint (a damaged one is skipped with a warning).
 
     ``ray``, ``workers``: where this segment collects its rollouts (default: here, in one
@@ -537,7 +542,9 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
     evaluations draw nothing from the training's generators, so the training is the same).
     ``terrains``: a run trained across worlds draws them from this mix from here on (a
     curriculum stage; the policy's metadata keeps the history).  The segment's lines in
-    ``wall_time.jsonl`` record both; given as None, the last segment's go on."""
+    ``wall_time.jsonl`` record both; given as None, the last segment's go on.  ``given``: the
+    other options of the resuming command (:meth:`TrainConfig.given_options`); one that differs
+    from the run's own is refused (CheckpointError), as the run goes on with its config.json."""
     folder = Path(run)
     if not folder.is_dir():
         raise CheckpointError(f"--resume {str(folder)!r}: not a training run folder "
@@ -556,6 +563,7 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
     except (ValueError, KeyError, TypeError) as exc:
         raise CheckpointError(f"--resume {str(folder)!r}: its {CONFIG_NAME} is corrupt or from another version "
                               f"({type(exc).__name__}: {exc})") from exc
+    _check_given(folder, config, given)
     recorded = data.get("engine_precision", "float64")
     if recorded != get_precision():  # a run trains on in the precision it started with
         print(f"snakenav train: resuming {str(folder)!r} in {recorded}, the precision it was started with",
@@ -566,6 +574,31 @@ def resume_train(run: str | Path, total_steps: int | None = None, progress: bool
                      total_steps=total_steps if total_steps is not None else config.total_steps)
     with cluster_session(config.ray, "train") as cluster:  # before the lock: an unreachable cluster changes nothing
         return _resume(folder, config, cluster)
+
+
+def _check_given(folder: Path, config: TrainConfig, given) -> None:
+    """Refuse an option of the resuming command that differs from the run's own (the same value is
+    fine: the command that started the run may be given again with --resume)."""
+    for name, path, value in given:
+        if path == ("out",):
+            same = Path(value).resolve() == folder.resolve()
+            theirs = str(folder)
+        elif path == ("overwrite",):
+            raise CheckpointError(f"--resume {str(folder)!r}: --overwrite cannot be given with it (a resume keeps the "
+                                  f"run folder)")
+        else:
+            theirs = config
+            for part in path:
+                theirs = getattr(theirs, part)
+            same = theirs == value
+        if not same:
+            raise CheckpointError(f"--resume {str(folder)!r}: --{name.replace('_', '-')} {_shown(value)} differs from the "
+                                  f"run's {_shown(theirs)}; the run goes on with its own options ({CONFIG_NAME}), and "
+                                  f"--resume changes only --total-steps, --eval-every, --terrains, --ray and --workers")
+
+
+def _shown(value: Any) -> str:
+    return " ".join(map(str, value)) if isinstance(value, (tuple, list)) else str(value)
 
 
 def _segment_settings(folder: Path, config: TrainConfig, eval_every: int | None, terrains: str | None) -> TrainConfig:
