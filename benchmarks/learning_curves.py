@@ -33,6 +33,7 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from snakenav.rl.terrain_mix import HELD_OUT_WORLDS
 from snakenav.rl.train_monitor import kind_success
 
 PPO_CURVE = ["--n-envs", "16", "--n-steps", "128", "--batch-size", "512"]
@@ -137,10 +138,6 @@ def summarise(rows: list[dict[str, float]], quality: float) -> dict[str, float |
     return out
 
 
-# the held-out world each kind of a mix is evaluated on (snakenav.rl.terrain_mix.TerrainMix.evaluation_tasks)
-HELD_OUT_WORLD = {"courts": "court I", "asphalt": "asphalt seed 1", "gravel-sand": "gravel-sand seed 1 (Figure 5e)"}
-
-
 def plot(out: Path, algos, frictions, seeds, figure: Path, max_step: int | None = None) -> None:
     import matplotlib
 
@@ -161,7 +158,7 @@ def plot(out: Path, algos, frictions, seeds, figure: Path, max_step: int | None 
                 if fr == NAVIGATOR:  # one line per world kind
                     for c, kind in enumerate(sorted({kd for r in rows for kd in r["kinds"]})):  # a curriculum may change them
                         kw = dict(color=f"C{c}", alpha=0.8, lw=1.2,
-                                  label=f"{algo.upper()} {HELD_OUT_WORLD.get(kind, kind)}" if k == 0 else None)
+                                  label=f"{algo.upper()} {HELD_OUT_WORLDS.get(kind, kind)}" if k == 0 else None)
                         ys = [100 * r["kinds"].get(kind, float("nan")) for r in rows]
                         axes[0, j].plot([r["step"] for r in rows], ys, **kw)
                         axes[1, j].plot([r["wall_s"] / 60 for r in rows], ys, **kw)

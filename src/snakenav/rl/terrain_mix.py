@@ -62,6 +62,10 @@ EVALUATION_SEED = 1  # the held-out world of each generated kind: the paper's ex
 # the complex terrain's evaluation protocol (Figure 5e) in L: the tail, the target square
 COMPLEX_TAIL = (1.0, -3.75)
 COMPLEX_TARGETS = (2.125, 4.125, -1.0, 1.0)
+# the held-out world of each kind, by name (TerrainMix.evaluation_tasks builds them; figures and cards label by it)
+HELD_OUT_WORLDS = {"anisotropic": "anisotropic", "isotropic": "isotropic", "courts": "court I",
+                   "asphalt": f"asphalt seed {EVALUATION_SEED}",
+                   "gravel-sand": f"gravel-sand seed {EVALUATION_SEED} (Figure 5e)", "mars": f"mars seed {EVALUATION_SEED}"}
 
 
 class TerrainSpecError(ValueError):
@@ -319,5 +323,5 @@ class TerrainMix:
                 for e, p in zip(self.entries, self.weights)]
 
 
-__all__ = ["DEFAULT_GROUP_SIZE", "DEFAULT_ROTATE_EPISODES", "KINDS", "EVALUATION_SEEDS", "DEFAULT_SEEDS", "WORLD_TASKS", "MixEntry", "World", "TerrainMix",
+__all__ = ["DEFAULT_GROUP_SIZE", "DEFAULT_ROTATE_EPISODES", "HELD_OUT_WORLDS", "KINDS", "EVALUATION_SEEDS", "DEFAULT_SEEDS", "WORLD_TASKS", "MixEntry", "World", "TerrainMix",
            "TerrainSpecError", "parse_terrains", "random_court"]

@@ -186,7 +186,7 @@ class TrainConfig(RunOptions):
         "replaces --log-std-init)", metavar="POLICY"))
     terrains: str | None = field(default=None, metadata=opt(
         "train across worlds: a weighted mix KIND[:ARG][=WEIGHT],... of anisotropic, isotropic, courts[:SEEDS] "
-        "(random layouts), asphalt[:SEEDS], gravel-sand[:SEEDS] and mesh:FILE, e.g. "
+        "(random layouts), asphalt[:SEEDS], gravel-sand[:SEEDS], mars[:SEEDS] and mesh:FILE, e.g. "
         "'anisotropic,isotropic,courts,asphalt=2,gravel-sand=2' (seeds 0-99 are held out for evaluation; "
         "docs/navigator.md); replaces --friction and --terrain; with --resume: the run's worlds from there on "
         "(a curriculum stage)", metavar="SPEC"))
@@ -592,9 +592,10 @@ def _check_given(folder: Path, config: TrainConfig, given) -> None:
                 theirs = getattr(theirs, part)
             same = theirs == value
         if not same:
+            changed = [f"--{o.replace('_', '-')}" for o in RESUME_OPTIONS if o not in ("resume", "progress")]
             raise CheckpointError(f"--resume {str(folder)!r}: --{name.replace('_', '-')} {_shown(value)} differs from the "
                                   f"run's {_shown(theirs)}; the run goes on with its own options ({CONFIG_NAME}), and "
-                                  f"--resume changes only --total-steps, --eval-every, --terrains, --ray and --workers")
+                                  f"--resume changes only {', '.join(changed[:-1])} and {changed[-1]}")
 
 
 def _shown(value: Any) -> str:
