@@ -13,7 +13,7 @@ THREE := .viewer-deps/node_modules/three/package.json
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[rl,test,viz,geo]'
+	$(PY) -m pip install --quiet -e '.[rl,test,viz,geo,tune]'
 	touch $(STAMP)
 
 # the CUDA extra for the test suite: numba-cuda and the CUDA toolkit wheels (~460 MB), so that

@@ -224,26 +224,33 @@ class HeadRaiseSpec(_Spec):
     supplement, so these are our choices, docs/parameters.md).
 
     At activation h in [0, 1] (``Control.head_raise``) the interior node at arc length s from
-    the head gets a vertical couple that raises the anterior segment, -h gain w (s L)^2 / 2 f
-    for s <= segment (w = m g / L, the body's weight per length: gain = 1 holds the segment up
-    as a cantilever against its own weight, gain > 1 lifts it), falling linearly to 0 at
-    2 segment (the body behind carries the moment through its contact).  f = clip(1 -
-    sin(pitch) / sin(max_pitch), 0, 1) fades the couple out as the node's pitch approaches
-    max_pitch, so the segment settles raised (a constant couple turns it past vertical).  On
-    the segment the lateral wave is scaled by alpha(s) = 1 - h (1 - lateral_min) and the
-    vertical wave by 1 - h (1 - vertical_min), both rising linearly to 1 at 2 segment (the raised
-    head is held, not swept or flapped).  Measured with the shipped anisotropic policy's gait
-    (docs/parameters.md): these defaults hold the head ~2.4 R up whenever h = 1 and never blew up
-    in 8 x 20 periods, switched on and off at random; the first choice (segment 0.2 L, gain
-    1.5, waves kept) blew up every snake within 5 periods.  The controllers switch it on and off
-    (h = 0 or 1).
+    the head gets a vertical couple that raises the anterior segment, -h gain w (a L)^2 / 2
+    (s / a)^couple_shape f for s <= a = segment (w = m g / L, the body's weight per length:
+    gain = 1 with couple_shape = 2 holds the segment up as a cantilever against its own weight,
+    gain > 1 lifts it; couple_shape = 0 gives the whole segment the root's couple), falling
+    linearly to 0 at (1 + recovery) a (the body behind carries the moment through its contact).
+    f = clip(1 - sin(pitch) / sin(max_pitch), 0, 1) fades the couple out as the node's pitch
+    approaches max_pitch, so the segment settles raised (a constant couple turns it past
+    vertical).  On the segment the lateral wave is scaled by alpha(s) = 1 - h (1 - a_l(s)), a_l
+    running linearly from ``lateral_min`` at the head to ``lateral_end`` at s = a (None: the
+    same, a constant), and the vertical wave likewise from ``vertical_min`` to ``vertical_end``;
+    both factors rise linearly to 1 at (1 + recovery) a (the raised head is held, not swept or
+    flapped).  Measured with the shipped anisotropic policy's gait (docs/parameters.md): these
+    defaults hold the head ~2.4 R up whenever h = 1 and never blew up in 8 x 20 periods,
+    switched on and off at random; the first choice (segment 0.2 L, gain 1.5, waves kept) blew
+    up every snake within 5 periods.  The controllers switch it on and off (h = 0 or 1).
+    ``snakenav tune-reflex`` searches these values (docs/adaptations.md).
     """
 
     segment: float = 0.1      # anterior segment raised, fraction of L
     gain: float = 4.0         # raising couple / the segment's own weight moment
-    lateral_min: float = 0.5  # alpha on the raised segment at full activation
-    vertical_min: float = 0.0  # the vertical wave's factor on the raised segment at full activation
+    lateral_min: float = 0.5  # alpha at the head at full activation
+    vertical_min: float = 0.0  # the vertical wave's factor at the head at full activation
     max_pitch: float = 30.0   # deg: the raising couple fades out as a node's pitch approaches this
+    couple_shape: float = 2.0  # exponent of the couple's rise along the segment (2: the cantilever's moment)
+    lateral_end: float | None = None   # alpha at the segment's end (None: lateral_min, a constant)
+    vertical_end: float | None = None  # the vertical wave's factor at the segment's end (None: vertical_min)
+    recovery: float = 1.0     # the taper behind the segment, in segment lengths
 
     def __post_init__(self) -> None:
         check_range("segment", self.segment, lo=0.0, hi=0.5, lo_open=True)
@@ -251,6 +258,15 @@ class HeadRaiseSpec(_Spec):
         check_range("gain", self.gain, lo=0.0, hi=10.0)
         check_range("lateral_min", self.lateral_min, lo=0.0, hi=1.0)
         check_range("vertical_min", self.vertical_min, lo=0.0, hi=1.0)
+        check_range("couple_shape", self.couple_shape, lo=0.0, hi=4.0)
+        check_range("recovery", self.recovery, lo=0.0, hi=3.0, lo_open=True)
+        for name in ("lateral_end", "vertical_end"):
+            if getattr(self, name) is not None:
+                check_range(name, getattr(self, name), lo=0.0, hi=1.0)
+        if self.segment * (1.0 + self.recovery) > 1.0:
+            raise ValueError(f"the raised segment and its taper, segment (1 + recovery) = {self.segment:g} x "
+                             f"(1 + {self.recovery:g}) = {self.segment * (1 + self.recovery):g} L, reach beyond "
+                             f"the body (at most 1 L)")
 
     def profiles(self, s_head, length: float, weight_per_length: float):
         """(raise_torque [N m], raise_lateral = 1 - alpha, raise_vertical = 1 - the vertical wave's
@@ -259,11 +275,17 @@ class HeadRaiseSpec(_Spec):
         s = np.asarray(s_head, dtype=np.float64)
         a = self.segment
         base = weight_per_length * (a * length) ** 2 / 2.0
-        inside = weight_per_length * (s * length) ** 2 / 2.0
-        taper = np.clip((2.0 * a - s) / a, 0.0, 1.0)
+        inside = base * np.clip(s / a, 0.0, 1.0) ** self.couple_shape
+        taper = np.clip((a * (1.0 + self.recovery) - s) / (a * self.recovery), 0.0, 1.0)
         torque = self.gain * np.where(s <= a, inside, base * taper)
-        profile = np.where(s <= a, 1.0, taper)
-        return torque, (1.0 - self.lateral_min) * profile, (1.0 - self.vertical_min) * profile
+        frac = np.clip(s / a, 0.0, 1.0)
+
+        def drop(head: float, end: float | None) -> np.ndarray:
+            end = head if end is None else end
+            on_segment = (1.0 - head) + ((1.0 - end) - (1.0 - head)) * frac
+            return np.where(s <= a, on_segment, (1.0 - end) * taper)
+
+        return torque, drop(self.lateral_min, self.lateral_end), drop(self.vertical_min, self.vertical_end)
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,8 @@ import numpy as np
 
 from .sensing import gaussian
 
-__all__ = ["Sensed", "Decision", "Controller", "ActController", "PolicySwitch", "HeadRaising",
+__all__ = ["Sensed", "Decision", "Controller", "ActController", "PolicySwitch", "HeadRaising", "ReflexTrigger",
+           "H1Trigger", "HeadContactTrigger", "TurnDeficitTrigger", "make_trigger", "TRIGGERS",
            "LiftAmplification", "lift_amplification", "head_raise_rule", "as_controller", "action_normals", "SWITCH_WARMUP", "SWITCH_INITIAL",
            "SWITCH_HYSTERESIS", "SWITCH_DWELL", "PAPER_ZETA"]
 
@@ -58,7 +59,11 @@ class Sensed:
     H: (2, B) cycle-averaged sensing outputs H1 (lateral), H2 (vertical) of the last period [N]
     (0 before the first period of an episode); time: (B,) time since the episode's start [s];
     step: (B,) periods done in the episode; keys: (B,) int64 per-episode keys (they seed
-    sampled actions, so that a snake's actions do not depend on the rest of the batch).
+    sampled actions, so that a snake's actions do not depend on the rest of the batch);
+    support: (B,) the anterior segment's ground support of the last period
+    (:mod:`snakenav.rl.misses`; 1 with the head down on flat ground, 0 in the air; NaN before the
+    first period and where it is not measured); heading: (B,) the body's heading now [rad]
+    (None where the caller does not give them: the triggers that read them refuse to act).
     """
 
     obs: np.ndarray
@@ -66,6 +71,8 @@ class Sensed:
     time: np.ndarray
     step: np.ndarray
     keys: np.ndarray
+    support: np.ndarray | None = None
+    heading: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -298,29 +305,252 @@ class _Adaptation(Controller):
         return np.asarray(sensed.step) >= self.warmup
 
 
+TRIGGERS = ("h1", "head-contact", "turn-deficit")
+
+
+class ReflexTrigger:
+    """When a reflex acts, per snake and period: a condition on a signal with hysteresis and a
+    minimum on-time (the state machine of ``snakenav tune-reflex``'s triggers, docs/adaptations.md).
+
+    Subclasses give :meth:`signal` (B,) from the :class:`Sensed` record and the sub-controller's
+    decision of the period before, and the sense of the condition: a trigger turns on where the
+    signal crosses ``threshold`` (below it with ``below``, above it otherwise) and off once it is
+    back past ``threshold`` +- ``hysteresis`` (on the far side), but not before it has been on
+    for ``min_on`` periods; a NaN signal (not measured) counts as off.  ``pulse``: it turns off
+    after ``min_on`` periods whatever the signal says (a signal the reflex itself drives cannot
+    say when to stop).  Nothing acts during the ``warmup`` periods after a reset.
+    """
+
+    kind = "trigger"
+    below = True
+    pulse = False
+
+    def __init__(self, threshold: float, hysteresis: float = 0.0, min_on: int = 1, warmup: int = SWITCH_WARMUP):
+        for name, v in (("threshold", threshold), ("hysteresis", hysteresis)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+                raise ValueError(f"{self.kind} trigger: {name} must be a finite number, got {v!r}")
+        if hysteresis < 0:
+            raise ValueError(f"{self.kind} trigger: hysteresis must be >= 0, got {hysteresis!r}")
+        for name, v, lo in (("min_on", min_on, 1), ("warmup", warmup, 0)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise ValueError(f"{self.kind} trigger: {name} must be an integer >= {lo} periods, got {v!r}")
+        self.threshold, self.hysteresis = float(threshold), float(hysteresis)
+        self.min_on, self.warmup = int(min_on), int(warmup)
+        self.on = np.zeros(0, bool)
+        self.held = np.zeros(0, np.int64)  # periods on since it turned on
+
+    def describe(self) -> dict[str, Any]:
+        return {"trigger": self.kind, "threshold": self.threshold, "hysteresis": self.hysteresis,
+                "min_on_periods": self.min_on, "warmup_periods": self.warmup}
+
+    # per-snake state, kept in the batch's order like a controller's
+    def start(self, n: int) -> None:
+        self.on = np.zeros(int(n), bool)
+        self.held = np.zeros(int(n), np.int64)
+
+    def restart(self, idx) -> None:
+        idx = np.asarray(idx, dtype=np.int64)
+        self.on[idx] = False
+        self.held[idx] = 0
+
+    def keep(self, idx) -> None:
+        idx = np.asarray(idx, dtype=np.int64)
+        self.on = np.ascontiguousarray(self.on[idx])
+        self.held = np.ascontiguousarray(self.held[idx])
+
+    def signal(self, sensed: Sensed, decision: Decision) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def update(self, sensed: Sensed, decision: Decision) -> np.ndarray:
+        """h (B,) in {0, 1} for this period (and the trigger's state advanced)."""
+        if self.on.shape[0] != sensed.n:
+            self.start(sensed.n)
+        x = np.asarray(self.signal(sensed, decision), dtype=np.float64)
+        known = np.isfinite(x)
+        sign = 1.0 if self.below else -1.0  # compare in the sense "signal below threshold" for both
+        y = np.where(known, sign * x, np.inf)
+        t = sign * self.threshold
+        turn_on = y < t
+        stay_on = y < t + self.hysteresis
+        may_stop = self.held >= self.min_on
+        if self.pulse:
+            on = np.where(self.on, ~may_stop, turn_on)
+        else:
+            on = np.where(self.on, stay_on | ~may_stop, turn_on)
+        on &= np.asarray(sensed.step) >= self.warmup
+        self.held = np.where(on, np.where(self.on, self.held + 1, 1), 0)
+        self.on = on
+        return on.astype(np.float64)
+
+
+class H1Trigger(ReflexTrigger):
+    """The paper's trigger: H1 of the period before below H_r = ``threshold`` [N] ("a transient
+    loss of effective ground contact"), with hysteresis and a minimum on-time (ours)."""
+
+    kind = "h1"
+
+    def signal(self, sensed: Sensed, decision: Decision) -> np.ndarray:
+        return np.asarray(sensed.H[0], dtype=np.float64)
+
+
+class HeadContactTrigger(ReflexTrigger):
+    """The head's contact lost: the anterior segment's ground support of the period before
+    (``Sensed.support``, its weight's share carried by the ground) below ``threshold``, at a
+    bump's crest or over a crack.  A raised head carries less of its weight by design, so the
+    support cannot say when to lower it: the reflex is a pulse of ``min_on`` periods (then the
+    support is read again)."""
+
+    kind = "head-contact"
+    pulse = True
+
+    def signal(self, sensed: Sensed, decision: Decision) -> np.ndarray:
+        if sensed.support is None:
+            raise ValueError("the head-contact trigger needs the anterior support (Sensed.support), "
+                             "which this caller does not give")
+        return np.asarray(sensed.support, dtype=np.float64)
+
+
+class TurnDeficitTrigger(ReflexTrigger):
+    """A turning deficit: the heading rate the sub-policy commanded in the period before (its
+    action's rate on the plane, ``turn_table``) less the one measured (``Sensed.heading``), in
+    the commanded sense [rad per period], above ``threshold``; periods commanding less than
+    ``min_command`` rad per period in either sense count as 0.
+
+    turn_table: (a0 grid (P,), a1 grid (Q,), rates (P, Q)) [rad per period, + left]: the heading
+    change per period of fixed actions on the plane (:func:`snakenav.experiments.reflex_tune.turn_table`
+    measures it), read by bilinear interpolation.
+    """
+
+    kind = "turn-deficit"
+    below = False
+
+    def __init__(self, threshold: float, turn_table, hysteresis: float = 0.0, min_on: int = 1,
+                 warmup: int = SWITCH_WARMUP, min_command: float = 0.05):
+        super().__init__(threshold, hysteresis, min_on, warmup)
+        a0, a1, rates = (np.asarray(v, dtype=np.float64) for v in turn_table)
+        if a0.ndim != 1 or a1.ndim != 1 or rates.shape != (a0.size, a1.size) or a0.size < 2 or a1.size < 2:
+            raise ValueError(f"turn_table must be (a0 (P,), a1 (Q,), rates (P, Q)) with P, Q >= 2, got shapes "
+                             f"{a0.shape}, {a1.shape}, {rates.shape}")
+        if np.any(np.diff(a0) <= 0) or np.any(np.diff(a1) <= 0) or not np.all(np.isfinite(rates)):
+            raise ValueError("turn_table: the action grids must increase and the rates be finite")
+        self.table = (a0, a1, rates)
+        self.min_command = float(min_command)
+        self.last_heading = np.zeros(0)
+        self.last_command = np.zeros(0)
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "min_command_rad_per_period": self.min_command}
+
+    def start(self, n: int) -> None:
+        super().start(n)
+        self.last_heading = np.full(int(n), np.nan)
+        self.last_command = np.zeros(int(n))
+
+    def restart(self, idx) -> None:
+        super().restart(idx)
+        idx = np.asarray(idx, dtype=np.int64)
+        self.last_heading[idx] = np.nan
+        self.last_command[idx] = 0.0
+
+    def keep(self, idx) -> None:
+        super().keep(idx)
+        idx = np.asarray(idx, dtype=np.int64)
+        self.last_heading = np.ascontiguousarray(self.last_heading[idx])
+        self.last_command = np.ascontiguousarray(self.last_command[idx])
+
+    def command(self, actions) -> np.ndarray:
+        """The plane's heading rate (B,) of ``actions`` (B, 2) [rad per period]."""
+        a0, a1, rates = self.table
+        a = np.asarray(actions, dtype=np.float64).reshape(-1, 2)
+        x = np.clip(a[:, 0], a0[0], a0[-1])
+        y = np.clip(a[:, 1], a1[0], a1[-1])
+        i = np.clip(np.searchsorted(a0, x) - 1, 0, a0.size - 2)
+        j = np.clip(np.searchsorted(a1, y) - 1, 0, a1.size - 2)
+        u = (x - a0[i]) / (a0[i + 1] - a0[i])
+        v = (y - a1[j]) / (a1[j + 1] - a1[j])
+        return ((1 - u) * (1 - v) * rates[i, j] + u * (1 - v) * rates[i + 1, j] + (1 - u) * v * rates[i, j + 1]
+                + u * v * rates[i + 1, j + 1])
+
+    def signal(self, sensed: Sensed, decision: Decision) -> np.ndarray:
+        if sensed.heading is None:
+            raise ValueError("the turn-deficit trigger needs the heading (Sensed.heading), which this caller does "
+                             "not give")
+        if self.last_heading.shape[0] != sensed.n:
+            self.start(sensed.n)
+        heading = np.asarray(sensed.heading, dtype=np.float64)
+        measured = np.angle(np.exp(1j * (heading - self.last_heading)))  # NaN in a snake's first period
+        cmd = self.last_command
+        deficit = np.where(np.abs(cmd) >= self.min_command, np.sign(cmd) * (cmd - measured), 0.0)
+        self.last_heading = heading.copy()
+        self.last_command = self.command(decision.actions)
+        return deficit
+
+
+def make_trigger(kind: str, threshold: float, hysteresis: float = 0.0, min_on: int = 1,
+                 warmup: int = SWITCH_WARMUP, turn_table=None) -> ReflexTrigger:
+    """The trigger ``kind`` (one of :data:`TRIGGERS`); ``turn_table`` for ``turn-deficit``."""
+    if kind == "h1":
+        return H1Trigger(threshold, hysteresis, min_on, warmup)
+    if kind == "head-contact":
+        return HeadContactTrigger(threshold, hysteresis, min_on, warmup)
+    if kind == "turn-deficit":
+        if turn_table is None:
+            raise ValueError("the turn-deficit trigger needs a turn_table (snakenav.experiments.reflex_tune.turn_table)")
+        return TurnDeficitTrigger(threshold, turn_table, hysteresis, min_on, warmup)
+    raise ValueError(f"unknown trigger {kind!r}; choose one of {', '.join(TRIGGERS)}")
+
+
 class HeadRaising(_Adaptation):
     """The paper's head raising (Figure 4c): the inner (anisotropic) policy, plus the head-raising
     input h = 1 (``Control.head_raise``, :class:`snakenav.config.HeadRaiseSpec`) in every period
     whose H1 from the period before is below ``threshold`` H_r, h = 0 otherwise.
 
     warmup: periods after a reset without head raising (H1 starts at 0: without it every
-    snake would raise its head at the start).
+    snake would raise its head at the start).  ``trigger``: a :class:`ReflexTrigger` instead of
+    the paper's rule (then ``threshold`` is ignored and may be None).
     """
 
-    def __init__(self, inner, threshold: float, warmup: int = SWITCH_WARMUP, name: str = "head-raising"):
-        if not (isinstance(threshold, (int, float)) and math.isfinite(threshold) and threshold > 0):
+    def __init__(self, inner, threshold: float | None, warmup: int = SWITCH_WARMUP, name: str = "head-raising",
+                 trigger: ReflexTrigger | None = None):
+        if trigger is None and not (isinstance(threshold, (int, float)) and math.isfinite(threshold)
+                                    and threshold > 0):
             raise ValueError(f"threshold H_r must be a finite number > 0 N, got {threshold!r}")
+        if trigger is not None and not isinstance(trigger, ReflexTrigger):
+            raise TypeError(f"trigger must be a snakenav.control.ReflexTrigger, got {type(trigger).__name__}")
         super().__init__(inner, warmup, name)
-        self.threshold = float(threshold)
+        self.threshold = None if trigger is not None else float(threshold)
+        self.trigger = trigger
 
     def describe(self) -> dict[str, Any]:
-        return {"kind": "head-raising", "threshold_H_r_N": self.threshold, "warmup_periods": self.warmup,
-                "inner": self.inner.name}
+        d = {"kind": "head-raising", "warmup_periods": self.warmup, "inner": self.inner.name}
+        if self.trigger is None:
+            d["threshold_H_r_N"] = self.threshold
+        else:
+            d["trigger"] = self.trigger.describe()
+        return d
+
+    def start(self, n: int) -> None:
+        super().start(n)
+        if self.trigger is not None:
+            self.trigger.start(n)
+
+    def restart(self, idx) -> None:
+        super().restart(idx)
+        if self.trigger is not None:
+            self.trigger.restart(idx)
+
+    def keep(self, idx) -> None:
+        super().keep(idx)
+        if self.trigger is not None:
+            self.trigger.keep(idx)
 
     def decide(self, sensed: Sensed) -> Decision:
         d = self.inner.decide(sensed)
-        return Decision(d.actions, d.regime, d.active, head_raise_rule(sensed.H[0], sensed.step, self.threshold,
-                                                                       self.warmup), d.lift_gain)
+        if self.trigger is None:
+            h = head_raise_rule(sensed.H[0], sensed.step, self.threshold, self.warmup)
+        else:
+            h = self.trigger.update(sensed, d) * (np.asarray(sensed.step) >= self.warmup)
+        return Decision(d.actions, d.regime, d.active, h, d.lift_gain)
 
 
 def head_raise_rule(H1, step, threshold: float, warmup: int = SWITCH_WARMUP) -> np.ndarray:

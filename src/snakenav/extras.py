@@ -18,7 +18,7 @@ from typing import Any
 # imported late only because it is slow to import)
 EXTRAS: dict[str, str | None] = {
     "torch": "rl", "stable_baselines3": "rl", "sb3_contrib": "rl", "gymnasium": "rl", "safetensors": "rl",
-    "tensorboard": "rl", "ray": "ray", "numba_cuda": "cuda", "rasterio": "geo", "imageio_ffmpeg": "viz",
+    "tensorboard": "rl", "ray": "ray", "optuna": "tune", "sklearn": "tune", "numba_cuda": "cuda", "rasterio": "geo", "imageio_ffmpeg": "viz",
     "elastica": "test", "websocket": "test", "matplotlib": None, "scipy": None, "trimesh": None, "tqdm": None,
     "PIL": None,
 }

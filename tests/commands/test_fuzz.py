@@ -101,6 +101,8 @@ def workdir():
         old = os.getcwd()
         os.chdir(root)
         saved = dict(run_folders.LIMITS)
+        cache = os.environ.get("SNAKENAV_TERRAIN_CACHE")
+        os.environ["SNAKENAV_TERRAIN_CACHE"] = str(root / "tcache")  # tune-reflex's generated asphalt
         try:
             assert main(["reach", "--policy", "steer", "--grid", "2", "--time", "2", "--out", "reach",
                          "--no-progress", "--record-bodies", "5"]) == 0
@@ -111,6 +113,10 @@ def workdir():
             run_folders.LIMITS.clear()
             run_folders.LIMITS.update(saved)
             os.chdir(old)
+            if cache is None:
+                os.environ.pop("SNAKENAV_TERRAIN_CACHE", None)
+            else:
+                os.environ["SNAKENAV_TERRAIN_CACHE"] = cache
             if os.environ.get("SNAKENAV_FUZZ_REPORT"):
                 with open(os.environ["SNAKENAV_FUZZ_REPORT"], "a") as fh:
                     fh.write(json.dumps(dict(TALLY)) + "\n")
@@ -135,6 +141,9 @@ BASE = {
     "court-trace": ["--time", "2", "--out", "out/trace"],
     "reproduce": ["--scale", "smoke", "--only", "calibrate", "--out", "out/repro"],
     "court-compare": ["reach", "--out", "out/compare.png"],
+    "tune-reflex": ["--trials", "1", "--grid", "1", "--time", "2", "--plane-grid", "1", "--plane-time", "2", "--seeds",
+                    "100", "--startup-trials", "0", "--triggers", "h1", "--terrain-size", "4", "--terrain-resolution",
+                    "0.05", "--no-progress", "--out", "out/tune"],
     "view": ["reach", "--out", "out/view.html"],
     "video": ["reach", "--out", "out/run.mp4", "--size", "64", "64", "--fps", "2"],
     "terrain generate": ["asphalt", "--size", "0.3", "--out", "out/t.obj"],

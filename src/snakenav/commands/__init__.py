@@ -72,6 +72,7 @@ SUBCOMMANDS: dict[str, str] = {
     "sensing-check": "snakenav.commands.sensing_check",
     "court-trace": "snakenav.commands.court_trace",
     "court-compare": "snakenav.commands.court_compare",
+    "tune-reflex": "snakenav.commands.tune_reflex",
     "reproduce": "snakenav.commands.reproduce",
     "view": "snakenav.commands.view",
     "video": "snakenav.commands.video",
@@ -79,7 +80,7 @@ SUBCOMMANDS: dict[str, str] = {
 
 # the commands that run the rod engine: they take --backend
 ENGINE_COMMANDS = frozenset({"demo", "simulate", "bench", "sweep", "train", "reach", "calibrate", "sensing-check",
-                             "court-trace", "reproduce"})
+                             "court-trace", "reproduce", "tune-reflex"})
 
 
 # what an interrupted (Ctrl-C) run of each command can do next; {folder} is its run folder. A
@@ -89,6 +90,7 @@ RESUME_HINTS = {
     "reach": "rerun the same command to resume it from its last saved chunk",
     "sweep": "rerun the same command to resume it from its last saved ground",
     "reproduce": "rerun the same command to resume it from its last complete stage",
+    "tune-reflex": "rerun the same command to resume the search from its finished trials",
 }
 
 

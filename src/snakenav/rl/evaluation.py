@@ -27,10 +27,11 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from ..config import SnakeSpec
+from ..config import HeadRaiseSpec, SnakeSpec
 from ..control import Sensed, as_controller
 from ..extras import require
 from ..rod.engine import FAIL_NAMES
+from ..rod.model import Ground
 from ..run_folders import InputError, read_csv
 from .misses import anterior_mass_share
 from .misses import classify as classify_misses
@@ -77,13 +78,17 @@ def example_indices(targets: np.ndarray, L: float, k: int = N_EXAMPLES) -> np.nd
     return np.unique(np.argmin(d, axis=0))
 
 
-def sensed_of(core: NavigationCore, obs: np.ndarray):
-    """The :class:`snakenav.control.Sensed` record of a NavigationCore's batch."""
-    return Sensed(obs=obs, H=core.H, time=core.steps * core.T, step=core.steps.copy(), keys=core.keys.copy())
+def sensed_of(core: NavigationCore, obs: np.ndarray, support: np.ndarray | None = None):
+    """The :class:`snakenav.control.Sensed` record of a NavigationCore's batch (``support``: the
+    anterior segment's ground support of the last period per slot, where the caller measures it)."""
+    return Sensed(obs=obs, H=core.H, time=core.steps * core.T, step=core.steps.copy(), keys=core.keys.copy(),
+                  support=None if support is None else np.asarray(support, dtype=np.float64).copy(),
+                  heading=np.array(core._heading, dtype=np.float64, copy=True))
 
 
 def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpec | None = None,
-                track: np.ndarray | None = None, bar=None, seeds=None, lanes: int | None = None) -> dict[str, np.ndarray]:
+                track: np.ndarray | None = None, bar=None, seeds=None, lanes: int | None = None,
+                head_raise: HeadRaiseSpec | None = None, ground: Ground | None = None) -> dict[str, np.ndarray]:
     """Run one snake per target (2, M) with ``controller``; finished snakes leave the batch.
 
     ``controller``: a :class:`snakenav.control.Controller` (or any object with ``act(obs)``).
@@ -91,7 +96,9 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     sampled actions); default 0..M-1.  ``snakenav reach`` passes the targets' global indices, so
     a target's run does not depend on the chunk it falls in (nor on the batch composition: the
     engine's result for a snake does not depend on its batch, docs/engine.md).  ``lanes``: snakes
-    per SIMD block (speed only; None: the engine's default).
+    per SIMD block (speed only; None: the engine's default).  ``head_raise``: the head-raising
+    input's design (None: the :class:`snakenav.config.HeadRaiseSpec` defaults).  ``ground``: a
+    ground already built (a mesh kept across calls; then ``task`` names no terrain).
 
     Returns per target: final and minimum distance [L], time [s], success, failed, the actions
     (M, steps, 2), the active sub-controller (M, steps) (index into ``controller.labels``; -1
@@ -103,7 +110,7 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     M = targets.shape[1]
     seeds = np.arange(M) if seeds is None else np.asarray(seeds)
     live = np.arange(M)  # slot -> target index
-    core = NavigationCore(M, task, snake, lanes=lanes)
+    core = NavigationCore(M, task, snake, lanes=lanes, head_raise=head_raise, ground=ground)
     core.check_targets(targets)
     core.seed(seeds)
     obs = core.reset(targets=targets)
@@ -143,8 +150,9 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     fail_code = np.zeros(M, np.int8)  # which guard flagged a failed snake (snakenav.rod.engine.FAIL_NAMES)
     codes = _fail_codes()
     where_track = {int(t): j for j, t in enumerate(track)}
+    last_support = np.full(M, np.nan)  # per live slot: the anterior support of the last period
     for k in range(steps):
-        dec = ctrl.decide(sensed_of(core, obs))
+        dec = ctrl.decide(sensed_of(core, obs, last_support))
         a = np.asarray(dec.actions, dtype=np.float64).reshape(live.size, 2)
         actions[live, k] = np.clip(a, -1.0, 1.0)
         active[live, k] = np.asarray(dec.active)
@@ -160,7 +168,8 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
         head_pose[live, k, :2] = core.head.T
         head_pose[live, k, 2] = core._heading
         if on_host:
-            support[live, k] = core.last_output.contact_vertical[ant].sum(axis=0) / ant_weight
+            last_support = core.last_output.contact_vertical[ant].sum(axis=0) / ant_weight
+            support[live, k] = last_support
         if track.size:
             seg = core.last_com_track
             for s, t in enumerate(live):
@@ -191,6 +200,7 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
             core.keep(keep)
             ctrl.keep(keep)
             obs = obs[keep]
+            last_support = last_support[keep]
             live = live[keep]
     return {"final_distance": final, "min_distance": mind, "time": t_used, "success": success, "failed": failed,
             "left_terrain": left, "fail_code": fail_code, "actions": actions, "active": active, "H1": H1, "tracks": tracks, "head_tracks": head_tracks,

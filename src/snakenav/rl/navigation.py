@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..calibration import load_calibration
-from ..config import FrictionMap, SnakeSpec
+from ..config import FrictionMap, HeadRaiseSpec, SnakeSpec
 from ..rod.batch import engine_batch
 from ..rod.interval import Control
 from ..rod.model import Ground, build_model
@@ -39,7 +39,7 @@ class NavigationCore:
     def __init__(self, n_envs: int, task: TaskSpec | None = None, snake: SnakeSpec | None = None,
                  sensing: FPFSpec | None = None, calibration=None, lanes: int | None = None,
                  friction_map: FrictionMap | None = None, backend: str | None = None,
-                 ground: Ground | None = None, start=None):
+                 ground: Ground | None = None, start=None, head_raise: HeadRaiseSpec | None = None):
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs must be a positive int, got {n_envs!r}")
         self.n = int(n_envs)
@@ -69,7 +69,8 @@ class NavigationCore:
         if start is not None and not callable(start):
             raise TypeError(f"start must be a callable rng -> (tail, heading), got {type(start).__name__}")
         self.start = start
-        self.model = build_model(self.snake, ground, sensing=self.sensing)
+        # head_raise: the head-raising input's design (None: the HeadRaiseSpec defaults)
+        self.model = build_model(self.snake, ground, sensing=self.sensing, head_raise=head_raise)
         self.L = self.snake.length
         self.T = self.snake.period
         self.max_steps = self.task.max_steps(self.T)
