@@ -21,17 +21,17 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from ..control import head_raise_rule
 from .navigation import NavigationCore
-from .task import OBS_LAYOUT, TaskSpec
+from .task import TaskSpec, head_observation, layouts
 
 ENV_ID = "snakenav/Flat-v0"
 
 
-def observation_space() -> spaces.Box:
-    return spaces.Box(-1.0, 1.0, shape=(len(OBS_LAYOUT),), dtype=np.float32)
+def observation_space(head_action: bool = False) -> spaces.Box:
+    return spaces.Box(-1.0, 1.0, shape=(len(layouts(head_action)[0]),), dtype=np.float32)
 
 
-def action_space() -> spaces.Box:
-    return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+def action_space(head_action: bool = False) -> spaces.Box:
+    return spaces.Box(-1.0, 1.0, shape=(len(layouts(head_action)[1]),), dtype=np.float32)
 
 
 def _task(task: TaskSpec | None, overrides: dict[str, Any]) -> TaskSpec:
@@ -111,18 +111,30 @@ class BatchVecEnv(VecEnv):
 
 
 class SnakeVecEnv(BatchVecEnv):
-    """B snakes as one SB3 ``VecEnv``: one engine call per step for the whole batch."""
+    """B snakes as one SB3 ``VecEnv``: one engine call per step for the whole batch.
+
+    ``head_action``: the learned head raising (``snakenav train --head-action``): a third action
+    a2, the head-raising input h = (a2 + 1) / 2 of the period (``Control.head_raise``, the
+    :class:`snakenav.config.HeadRaiseSpec` defaults), and h and the anterior support of the last
+    period in the observation (:data:`snakenav.rl.task.HEAD_OBS_LAYOUT`).
+    """
 
     def __init__(self, n_envs: int, task: TaskSpec | None = None, snake=None, sensing=None, calibration=None,
                  lanes: int | None = None, seed: int | None = None, friction_map=None, head_raising: bool = False,
-                 **task_fields):
+                 head_action: bool = False, **task_fields):
+        if head_raising and head_action:
+            raise ValueError("head_raising (the rule in the loop) and head_action (the policy raises the head) "
+                             "exclude each other")
         self.core = NavigationCore(n_envs, _task(task, task_fields), snake, sensing, calibration, lanes=lanes,
                                    friction_map=friction_map)
         # the head-raising reflex in the loop (``snakenav train --head-raising``): the rule of
         # ``reach --policy head-raising`` (snakenav.control.head_raise_rule) sets h every period
         self.head_raising = bool(head_raising)
+        self.head_action = bool(head_action)
+        self._h = np.zeros(n_envs)  # head_action: h and the anterior support of the last period per slot
+        self._support = np.full(n_envs, np.nan)
         self.render_mode = None
-        super().__init__(n_envs, observation_space(), action_space())
+        super().__init__(n_envs, observation_space(self.head_action), action_space(self.head_action))
         self._actions = None
         self._pending_seed = seed
         if seed is not None:  # seeded from the start, so that even a step-0 checkpoint is reproducible
@@ -158,7 +170,17 @@ class SnakeVecEnv(BatchVecEnv):
         self._reset_seeds()
         obs = self.core.reset()
         self.reset_infos = [{} for _ in range(self.num_envs)]
-        return obs
+        return self._observe(obs, np.arange(self.num_envs))
+
+    def _observe(self, obs, fresh=None):
+        """The observation SB3 sees: the task's, with h and the support for ``head_action``
+        (``fresh`` slots, new episodes: h = 0, support unmeasured)."""
+        if not self.head_action:
+            return obs
+        if fresh is not None and len(fresh):
+            self._h[fresh] = 0.0
+            self._support[fresh] = np.nan
+        return head_observation(obs, self._h, self._support)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
@@ -170,18 +192,26 @@ class SnakeVecEnv(BatchVecEnv):
 
     def step_wait(self):
         head_raise = None
+        actions = np.asarray(self._actions, dtype=np.float64).reshape(self.num_envs, -1)
         if self.head_raising:
             head_raise = head_raise_rule(self.core.H[0], self.core.steps, self.head_raise_threshold)
-        obs, reward, terminated, truncated, infos = self.core.step(self._actions, head_raise=head_raise)
+        if self.head_action:
+            head_raise = np.clip(0.5 * (actions[:, 2] + 1.0), 0.0, 1.0)
+            actions = actions[:, :2]
+        obs, reward, terminated, truncated, infos = self.core.step(actions, head_raise=head_raise)
+        if self.head_action:
+            self._h = head_raise.copy()
+            self._support = self.core.anterior_support()
         obs, terminated, truncated = self.core.go_on_after_success(obs, terminated, truncated, infos)
         if head_raise is not None:
             for b, info in enumerate(infos):
                 info["head_raise"] = float(head_raise[b])
+        obs = self._observe(obs)
         done = terminated | truncated
         end_episodes(self.core, obs, done, terminated, infos)
         finished = np.flatnonzero(done)
         if finished.size:
-            obs = self.core.reset(finished)
+            obs = self._observe(self.core.reset(finished), finished)
         return obs, reward.astype(np.float32), done, infos
 
     def close(self) -> None:

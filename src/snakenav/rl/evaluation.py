@@ -33,13 +33,12 @@ from ..extras import require
 from ..rod.engine import FAIL_NAMES
 from ..rod.model import Ground
 from ..run_folders import InputError, read_csv
-from .misses import anterior_mass_share
 from .misses import classify as classify_misses
 from .misses import summary as miss_summary
 from .navigation import NavigationCore
 from .policies import PPOController, combined_parts, policy_meta, policy_snake, switch_parts
 from .policy_format import LoadedPolicy, PolicyFile, card_from_sb3
-from .task import TaskSpec
+from .task import HEAD_OBS_LAYOUT, TaskSpec
 from .worlds import preflight
 
 TARGETS_CSV = "targets.csv"
@@ -133,12 +132,6 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     # support (snakenav.rl.misses; NaN on the CUDA backend, whose full outputs stay on the GPU)
     head_pose = np.full((M, steps, 3), np.nan, dtype=np.float32)
     support = np.full((M, steps), np.nan, dtype=np.float32)
-    em = 0.5 * (mass[:-1] + mass[1:])  # each element's share of the nodal weights, as element_contact shares forces
-    em[0] += 0.5 * mass[0]
-    em[-1] += 0.5 * mass[-1]
-    ant, ant_mass = anterior_mass_share(em)
-    ant_weight = ant_mass * core.snake.gravity
-    on_host = core.backend == "cpu"
     head_raise = np.full((M, steps), np.nan, dtype=np.float32)  # the adaptation inputs per period (NaN: ended)
     lift_gain = np.full((M, steps), np.nan, dtype=np.float32)
     final = np.full(M, np.nan)
@@ -167,9 +160,8 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
         H1[live, k] = core.H[0]
         head_pose[live, k, :2] = core.head.T
         head_pose[live, k, 2] = core._heading
-        if on_host:
-            last_support = core.last_output.contact_vertical[ant].sum(axis=0) / ant_weight
-            support[live, k] = last_support
+        last_support = core.anterior_support()
+        support[live, k] = last_support
         if track.size:
             seg = core.last_com_track
             for s, t in enumerate(live):
@@ -323,6 +315,8 @@ def collect_results(parts, targets: np.ndarray, task: TaskSpec, snake: SnakeSpec
         vals = adapt[key][ran]
         if np.isfinite(vals).any() and np.nanmax(np.abs(vals - off)) > 0:
             summary[name] = float((np.nan_to_num(vals, nan=off) != off).mean())
+            if key == "head_raise":  # a policy that raises its own head chooses h in [0, 1]
+                summary["mean_head_raise"] = float(np.nanmean(vals))
     if int(cat["active"].max(initial=0)) > 0 or switch_parts(policy) is not None or combined_parts(policy) is not None:
         summary["fraction_of_periods_isotropic_policy"] = float((cat["active"][ran] == 1).mean()) if ran.any() else None
     return ReachResult(targets, arrays, rows, summary)
@@ -409,7 +403,9 @@ def _as_controller(controller, task: TaskSpec, snake: SnakeSpec | None, determin
     if any(callable(getattr(controller, m, None)) for m in ("decide", "act")):
         return controller
     if callable(getattr(controller, "predict", None)) and getattr(controller, "policy", None) is not None:
-        meta = policy_meta(task.to_dict(), {"snake": snake.to_dict()} if snake is not None else None)
+        head = tuple(getattr(controller, "observation_space", None).shape or ()) == (len(HEAD_OBS_LAYOUT),) \
+            if getattr(controller, "observation_space", None) is not None else False
+        meta = policy_meta(task.to_dict(), {"snake": snake.to_dict()} if snake is not None else None, head_action=head)
         return model_controller(controller, meta, deterministic=deterministic, seed=seed)
     raise TypeError(f"controller must be a snakenav Controller, an object with act(obs) or a Stable-Baselines3 "
                     f"model (predict and policy), got {type(controller).__name__}")

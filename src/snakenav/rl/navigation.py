@@ -12,6 +12,7 @@ from ..rod.interval import Control
 from ..rod.model import Ground, build_model
 from ..rod.state import SensorState, StartPoseError, heading_of, init_state
 from ..sensing import FPFSpec
+from .misses import anterior_mass_share
 from .task import EDGE_MARGIN, OBS_LAYOUT, REGIMES, TaskSpec, score_step, wrap_angle
 from .worlds import friction_map_of, task_ground
 
@@ -69,6 +70,7 @@ class NavigationCore:
         if start is not None and not callable(start):
             raise TypeError(f"start must be a callable rng -> (tail, heading), got {type(start).__name__}")
         self.start = start
+        self._anterior = None  # (the anterior elements, their weight [N]): anterior_support
         # head_raise: the head-raising input's design (None: the HeadRaiseSpec defaults)
         self.model = build_model(self.snake, ground, sensing=self.sensing, head_raise=head_raise)
         self.L = self.snake.length
@@ -126,6 +128,24 @@ class NavigationCore:
     def last_output(self):
         """The engine's full StepOutput of the last period (forces, hhat, tracks), or None before one."""
         return self.batch.last_output
+
+    def anterior_support(self) -> np.ndarray:
+        """(B,) the anterior segment's ground support of the last period: the vertical contact force
+        on the head's 20 % of the body over that segment's weight (:mod:`snakenav.rl.misses`; about
+        1 with the head down on flat ground, 0 in the air); NaN before the first period and on the
+        CUDA backend (whose full outputs stay on the GPU)."""
+        out = self.batch.last_output if self.backend == "cpu" else None
+        if out is None:
+            return np.full(self.n, np.nan)
+        if self._anterior is None:
+            mass = self.model.mass
+            em = 0.5 * (mass[:-1] + mass[1:])  # each element's share of the nodal weights, as element_contact shares
+            em[0] += 0.5 * mass[0]
+            em[-1] += 0.5 * mass[-1]
+            ant, ant_mass = anterior_mass_share(em)
+            self._anterior = (ant, ant_mass * self.snake.gravity)
+        ant, weight = self._anterior
+        return out.contact_vertical[ant].sum(axis=0) / weight
 
     @property
     def last_com_track(self):

@@ -47,7 +47,16 @@ from ..sensing import FPFSpec
 from . import checkpoint_files
 from .checkpoint_files import FINAL_MODEL, LEGACY_FINAL_MODEL
 from .policy_format import CARD_NAME, LoadedPolicy, PolicyError, is_sb3_zip, read_policy
-from .task import ACTION_LAYOUT, OBS_LAYOUT, OBS_VERSION, REGIMES, TaskSpec
+from .task import (
+    HEAD_OBS_LAYOUT,
+    HEAD_OBS_VERSION,
+    OBS_LAYOUT,
+    OBS_VERSION,
+    REGIMES,
+    TaskSpec,
+    head_observation,
+    layouts,
+)
 
 BEST = "best"  # a training run's best policy so far (snakenav.rl.train_monitor)
 POLICY_PACKAGE = "snakenav.data"
@@ -74,9 +83,12 @@ def head_raising_inner(policy: str) -> str | None:
 ACTION_MODES = ("mean", "sampled")
 
 
-def policy_meta(task_dict: dict[str, Any], extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The metadata stored with a trained policy."""
-    meta = {"obs_version": OBS_VERSION, "obs_layout": list(OBS_LAYOUT), "action_layout": list(ACTION_LAYOUT),
+def policy_meta(task_dict: dict[str, Any], extra: dict[str, Any] | None = None,
+                head_action: bool = False) -> dict[str, Any]:
+    """The metadata stored with a trained policy (``head_action``: one that raises its own head,
+    :data:`snakenav.rl.task.HEAD_OBS_LAYOUT`)."""
+    obs_layout, action_layout, version = layouts(head_action)
+    meta = {"obs_version": version, "obs_layout": list(obs_layout), "action_layout": list(action_layout),
             "task": dict(task_dict)}
     if extra:
         meta.update(extra)
@@ -123,6 +135,11 @@ class PPOController(Controller):
     def __init__(self, model, source: str, meta: dict[str, Any], path: str | Path | None = None,
                  deterministic: bool = True, seed: int = 0, clip_distance: bool = False):
         self.model, self.name, self.meta = model, source, meta
+        # a policy that raises its own head (train --head-action) observes h and the anterior support
+        # of the last period too, and its third action is h: kept per snake like a controller's state
+        self.head_action = list(meta.get("obs_layout", OBS_LAYOUT)) == list(HEAD_OBS_LAYOUT)
+        self.obs_layout, self.action_layout, _ = layouts(self.head_action)
+        self._h = np.zeros(0)
         self.path = None if path is None else Path(path)
         self.deterministic = bool(deterministic)
         self.seed = int(seed)
@@ -176,8 +193,8 @@ class PPOController(Controller):
         (the network is tiny; B forward passes cost far less than one period of physics)."""
         torch = require("torch")
 
-        obs = self.observe(obs).reshape(-1, len(OBS_LAYOUT))
-        mean = np.empty((obs.shape[0], len(ACTION_LAYOUT)))
+        obs = self.observe(obs).reshape(-1, len(self.obs_layout))
+        mean = np.empty((obs.shape[0], len(self.action_layout)))
         std = np.empty_like(mean)
         with torch.no_grad():
             t = torch.as_tensor(obs).to(self.model.policy.device)
@@ -187,14 +204,38 @@ class PPOController(Controller):
                 std[b] = scale.cpu().numpy()[0]
         return mean, std
 
+    def start(self, n: int) -> None:
+        self._h = np.zeros(int(n))
+
+    def restart(self, idx) -> None:
+        self._h[np.asarray(idx, dtype=np.int64)] = 0.0
+
+    def keep(self, idx) -> None:
+        self._h = np.ascontiguousarray(self._h[np.asarray(idx, dtype=np.int64)])
+
     def decide(self, sensed: Sensed) -> Decision:
-        mean, std = self.mean_std(sensed.obs)
+        obs = sensed.obs
+        if self.head_action:
+            if sensed.support is None:
+                raise ValueError(f"policy {self.name!r} raises its own head and observes the anterior support, "
+                                 f"which this caller does not give (snakenav reach does)")
+            if self._h.shape[0] != sensed.n:
+                self.start(sensed.n)
+            h_last = np.where(np.asarray(sensed.step) > 0, self._h, 0.0)
+            obs = head_observation(obs, h_last, sensed.support)
+        mean, std = self.mean_std(obs)
         if not self.deterministic:
             mean = mean + std * action_normals(self.seed, sensed.keys, sensed.step, mean.shape[1])
         if self.squashed:
             mean = np.tanh(mean)
-        return Decision(np.clip(mean, -1.0, 1.0), np.full(sensed.n, self.regime, dtype=np.int64),
-                        np.zeros(sensed.n, dtype=np.int64))
+        a = np.clip(mean, -1.0, 1.0)
+        head_raise = None
+        if self.head_action:
+            head_raise = np.clip(0.5 * (a[:, 2] + 1.0), 0.0, 1.0)
+            self._h = head_raise.copy()
+            a = a[:, :2]
+        return Decision(a, np.full(sensed.n, self.regime, dtype=np.int64), np.zeros(sensed.n, dtype=np.int64),
+                        head_raise)
 
 
 def policy_task(meta: dict[str, Any] | None) -> TaskSpec:
@@ -225,17 +266,19 @@ def load_trained(path: str | Path, device: str = "cpu") -> tuple[LoadedPolicy, d
     meta = model.meta
     obs_shape = tuple(model.observation_space.shape or ())
     act_shape = tuple(model.action_space.shape or ())
-    if obs_shape != (len(OBS_LAYOUT),) or act_shape != (len(ACTION_LAYOUT),):
+    head = isinstance(meta, dict) and meta.get("obs_version") == HEAD_OBS_VERSION
+    obs_layout, action_layout, version = layouts(head)
+    if obs_shape != (len(obs_layout),) or act_shape != (len(action_layout),):
         raise PolicyError(f"policy {str(path)!r} expects observations of shape {obs_shape} and actions of shape "
-                          f"{act_shape}; snakenav's layout {OBS_VERSION} has observations "
-                          f"{list(OBS_LAYOUT)} and actions {list(ACTION_LAYOUT)}")
-    if not isinstance(meta, dict) or meta.get("obs_version") != OBS_VERSION:
+                          f"{act_shape}; snakenav's layout {version} has observations "
+                          f"{list(obs_layout)} and actions {list(action_layout)}")
+    if not isinstance(meta, dict) or meta.get("obs_version") not in (OBS_VERSION, HEAD_OBS_VERSION):
         found = meta.get("obs_version") if isinstance(meta, dict) else None
         raise PolicyError(f"policy {str(path)!r} was made for observation layout {found!r}, not {OBS_VERSION!r} "
-                          f"({list(OBS_LAYOUT)}); retrain it with `snakenav train`")
-    if list(meta.get("obs_layout", [])) != list(OBS_LAYOUT):
+                          f"({list(OBS_LAYOUT)}) or {HEAD_OBS_VERSION!r}; retrain it with `snakenav train`")
+    if list(meta.get("obs_layout", [])) != list(obs_layout):
         raise PolicyError(f"policy {str(path)!r} has observation layout {meta.get('obs_layout')}, "
-                          f"expected {list(OBS_LAYOUT)}")
+                          f"expected {list(obs_layout)}")
     return model, meta
 
 

@@ -63,6 +63,31 @@ REGIMES = ("anisotropic", "isotropic")  # remap regimes, indexed by ``step(..., 
 OBS_LAYOUT = ("distance", "bearing", "v_forward", "v_lateral", "H1", "H2")
 OBS_VERSION = "snakenav-nav-obs-1"
 ACTION_LAYOUT = ("lift", "phase_prime")
+# the learned head raising (``snakenav train --head-action``): a third action, the head-raising
+# input h = (a2 + 1) / 2 in [0, 1], and two more observations: h of the last period (2 h - 1) and
+# the anterior segment's ground support of the last period (clipped to [0, 2], minus 1)
+HEAD_OBS_LAYOUT = OBS_LAYOUT + ("head_raise", "anterior_support")
+HEAD_OBS_VERSION = "snakenav-nav-obs-1+head-1"
+HEAD_ACTION_LAYOUT = ACTION_LAYOUT + ("head_raise",)
+
+
+def layouts(head_action: bool = False) -> tuple[tuple[str, ...], tuple[str, ...], str]:
+    """(observation layout, action layout, observation version) of the plain task or, with
+    ``head_action``, of the task with the learned head raising."""
+    if head_action:
+        return HEAD_OBS_LAYOUT, HEAD_ACTION_LAYOUT, HEAD_OBS_VERSION
+    return OBS_LAYOUT, ACTION_LAYOUT, OBS_VERSION
+
+
+def head_observation(obs, head_raise, support) -> np.ndarray:
+    """The observation of the head-action task: ``obs`` (B, 6) with h (B,) in [0, 1] of the last
+    period and the anterior support (B,) of the last period (NaN, not measured: 1, the head down
+    on flat ground) appended, scaled to [-1, 1]."""
+    sup = np.asarray(support, dtype=np.float64)
+    sup = np.where(np.isfinite(sup), sup, 1.0)
+    extra = np.stack([2.0 * np.clip(np.asarray(head_raise, dtype=np.float64), 0.0, 1.0) - 1.0,
+                      np.clip(sup, 0.0, 2.0) - 1.0], axis=1)
+    return np.concatenate([np.asarray(obs, dtype=np.float32), extra.astype(np.float32)], axis=1)
 
 
 ZONE_BONUS_MODES = ("first-entry", "entry-exit")
@@ -290,4 +315,5 @@ def score_step(task: TaskSpec, length: float, prev_dist, dist, zones):
 
 
 __all__ = ["TaskSpec", "score_step", "REGIMES", "OBS_LAYOUT", "OBS_VERSION", "ACTION_LAYOUT", "wrap_angle",
+           "HEAD_OBS_LAYOUT", "HEAD_OBS_VERSION", "HEAD_ACTION_LAYOUT", "layouts", "head_observation",
            "terrain_options", "EDGE_MARGIN"]

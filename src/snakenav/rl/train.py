@@ -51,7 +51,7 @@ from typing import Any
 
 from ..calibration import load_calibration
 from ..cluster import RaySpec, cluster_session
-from ..config import RunOptions, SnakeSpec
+from ..config import HeadRaiseSpec, RunOptions, SnakeSpec
 from ..control import SWITCH_WARMUP
 from ..extras import require
 from ..rod.backends import get_precision, set_precision
@@ -180,6 +180,10 @@ class TrainConfig(RunOptions):
         "train with the head-raising reflex in the loop: h = 1 (the engine's head-raising input) in every "
         "period whose H1 from the period before is below the calibration's H_r, after the 8-period warm-up, the "
         "rule of 'reach --policy head-raising' (Figure 4c)"))
+    head_action: bool = field(default=False, metadata=opt(
+        "the learned head raising: a third action a2 sets the engine's head-raising input h = (a2 + 1) / 2 in "
+        "every period (the HeadRaiseSpec defaults), and h and the anterior segment's ground support of the last "
+        "period join the observation (docs/adaptations.md)"))
     init_policy: str | None = field(default=None, metadata=opt(
         "start from this policy's weights instead of random ones (a fine-tuning): a shipped name, a policy "
         ".zip or a training run folder of the same learner; its --net-arch must match (a PPO policy's log std "
@@ -236,6 +240,11 @@ class TrainConfig(RunOptions):
             raise ValueError(f"workers {self.workers} exceeds n_envs {self.n_envs}: every worker needs a snake")
         if self.terrains is not None:
             self._check_terrains()
+        if self.head_action:
+            for name, bad in (("head_raising", self.head_raising), ("workers", self.workers > 1),
+                              ("init_policy", bool(self.init_policy))):
+                if bad:
+                    raise ValueError(f"--{name.replace('_', '-')} is not supported with --head-action")
 
     def given_options(self) -> list[tuple[str, tuple[str, ...], Any]]:
         """The options this config was made with away from their defaults, other than those --resume
@@ -270,7 +279,7 @@ class TrainConfig(RunOptions):
             raise ValueError(f"--terrains sets each world's ground, start, targets and time limit; "
                              f"--{moved[0].replace('_', '-')} cannot be given with it")
         for name, bad in (("head_raising", self.head_raising), ("workers", self.workers > 1),
-                          ("init_policy", bool(self.init_policy))):
+                          ("init_policy", bool(self.init_policy)), ("head_action", self.head_action)):
             if bad:
                 raise ValueError(f"--{name.replace('_', '-')} is not supported with --terrains")
         m = self.group_size if self.group_size is not None else min(DEFAULT_GROUP_SIZE, self.n_envs)
@@ -379,7 +388,7 @@ def _make_venv(config: TrainConfig, cluster=None):
         from .env import SnakeVecEnv  # noqa: PLC0415
 
         return SnakeVecEnv(config.n_envs, task=config.task, snake=config.snake, seed=config.seed,
-                           head_raising=config.head_raising)
+                           head_raising=config.head_raising, head_action=config.head_action)
     from .ray_env import RayVecEnv  # noqa: PLC0415
 
     return RayVecEnv(cluster, config.n_envs, config.workers, task=config.task, snake=config.snake, seed=config.seed,
@@ -404,7 +413,9 @@ def _build(config: TrainConfig, folder: Path, cluster=None):
                              "evaluation_seed_range": "0-99 held out"}
     # a navigator acts with the anisotropic phase remap on every ground (snakenav.rl.terrain_mix)
     task = config.task if config.terrains is None else replace(config.task, remap="anisotropic")
-    model.snakenav_meta = policy_meta(task.to_dict(), extra)
+    if config.head_action:
+        extra["head_action"] = {"kind": "learned head raising", "head_raise": asdict(HeadRaiseSpec())}
+    model.snakenav_meta = policy_meta(task.to_dict(), extra, head_action=config.head_action)
     model.set_logger(_logger(folder, 0))
     _log_settings(model, config)
     return model, vec, venv
