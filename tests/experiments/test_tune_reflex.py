@@ -20,7 +20,7 @@ pytest.importorskip("stable_baselines3")
 from snakenav.cli import main  # noqa: E402
 
 TINY = ["--trials", "2", "--grid", "1", "--time", "8", "--plane-grid", "1", "--seeds", "100", "--startup-trials", "1",
-        "--terrain-size", "4.8", "--terrain-resolution", "0.018", "--no-progress"]
+        "--terrain-size", "4.8", "--terrain-resolution", "0.018"]
 
 
 def _states(db, with_params=False):
@@ -58,6 +58,7 @@ def test_a_killed_search_resumes_and_reruns_the_interrupted_trial(tmp_path):
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "trials 1 were running when the search stopped; they run again first" in res.stdout
+    assert "worker 0: trial 2 complete, objective" in res.stdout  # a line per trial
     import optuna
 
     study = optuna.load_study(study_name="reflex", storage=f"sqlite:///{out / 'study.db'}")

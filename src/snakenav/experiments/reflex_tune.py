@@ -378,9 +378,10 @@ def _worker(folder: str, config_dict: dict[str, Any], worker: int, bar=None) -> 
     while _finished(study) < config.trials:
         study.optimize(objective, n_trials=1, catch=(FloatingPointError,))
         done += 1
-        last = study.get_trials(deepcopy=False)[-1]
-        print(f"snakenav tune-reflex: worker {worker}: trial {last.number} {last.state.name.lower()}"
-              + (f", objective {100 * last.value:.1f} %" if last.value is not None else ""), flush=True)
+        if config.progress:  # a line per finished trial: the search's progress
+            last = study.get_trials(deepcopy=False)[-1]
+            print(f"snakenav tune-reflex: worker {worker}: trial {last.number} {last.state.name.lower()}"
+                  + (f", objective {100 * last.value:.1f} %" if last.value is not None else ""), flush=True)
         write_report(folder_p, study, base)
         if bar is not None:
             bar.update(1)
