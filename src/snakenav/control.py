@@ -37,10 +37,11 @@ from typing import Any, Sequence
 import numba
 import numpy as np
 
+from .config import HeadRaiseSpec
 from .sensing import gaussian
 
 __all__ = ["Sensed", "Decision", "Controller", "ActController", "PolicySwitch", "HeadRaising", "ReflexTrigger",
-           "H1Trigger", "HeadContactTrigger", "TurnDeficitTrigger", "make_trigger", "TRIGGERS",
+           "H1Trigger", "HeadContactTrigger", "TurnDeficitTrigger", "make_trigger", "TRIGGERS", "ReflexDesign",
            "LiftAmplification", "lift_amplification", "head_raise_rule", "as_controller", "action_normals", "SWITCH_WARMUP", "SWITCH_INITIAL",
            "SWITCH_HYSTERESIS", "SWITCH_DWELL", "PAPER_ZETA"]
 
@@ -210,6 +211,12 @@ class PolicySwitch(Controller):
         self.meta = dict(getattr(self.subs[0], "meta", {}))
         self.active = np.zeros(0, dtype=np.int64)
         self.held = np.zeros(0, dtype=np.int64)  # periods the active policy has acted since chosen (at most dwell)
+
+    @property
+    def head_raise_spec(self) -> HeadRaiseSpec | None:
+        """The raising physics of a sub-controller designed with one (head raising), else None."""
+        specs = [getattr(sub, "head_raise_spec", None) for sub in self.subs]
+        return next((x for x in specs if x is not None), None)
 
     def describe(self) -> dict[str, Any]:
         return {"kind": "policy-switch", "threshold_N": self.threshold, "hysteresis_N": self.hysteresis,
@@ -500,6 +507,76 @@ def make_trigger(kind: str, threshold: float, hysteresis: float = 0.0, min_on: i
     raise ValueError(f"unknown trigger {kind!r}; choose one of {', '.join(TRIGGERS)}")
 
 
+# the design search's parameter names (snakenav tune-reflex) -> the trigger's threshold and hysteresis
+TRIGGER_PARAMS = {"h1": ("h1_threshold", "h1_hysteresis"), "head-contact": ("contact_threshold", None),
+                  "turn-deficit": ("deficit_threshold", "deficit_hysteresis")}
+SPEC_PARAMS = ("segment", "gain", "couple_shape", "max_pitch", "lateral_min", "lateral_end", "vertical_min",
+               "vertical_end", "recovery")
+
+
+@dataclass(frozen=True)
+class ReflexDesign:
+    """One head-raising design: its physics (:class:`snakenav.config.HeadRaiseSpec`) and its
+    trigger (:data:`TRIGGERS`) with threshold (None with ``h1``: the policy's calibrated H_r),
+    hysteresis and minimum on-time; ``lateral_sensing``: the H1 the snakes sense ('total' or
+    'friction'); ``turn_table``: the plane's heading rates of the policy's actions (``turn-deficit``
+    only; see :class:`TurnDeficitTrigger`); ``source``: where it comes from (a search's trial)."""
+
+    spec: HeadRaiseSpec = HeadRaiseSpec()
+    trigger: str = "h1"
+    threshold: float | None = None
+    hysteresis: float = 0.0
+    min_on: int = 1
+    lateral_sensing: str = "total"
+    turn_table: dict[str, Any] | None = None
+    source: str = "the HeadRaiseSpec defaults and the paper's H1 < H_r"
+
+    def __post_init__(self) -> None:
+        if self.trigger not in TRIGGERS:
+            raise ValueError(f"unknown trigger {self.trigger!r}; choose one of {', '.join(TRIGGERS)}")
+        if self.threshold is None and self.trigger != "h1":
+            raise ValueError(f"the {self.trigger} trigger needs a threshold")
+        if self.trigger == "turn-deficit" and self.turn_table is None:
+            raise ValueError("the turn-deficit trigger needs the turn table its search measured (turn_table.json)")
+        if self.lateral_sensing not in ("total", "friction"):
+            raise ValueError(f"lateral_sensing must be 'total' or 'friction', got {self.lateral_sensing!r}")
+        self.make_trigger(1.0)  # checks threshold, hysteresis, min_on
+
+    def make_trigger(self, H_r: float, warmup: int = SWITCH_WARMUP) -> ReflexTrigger:
+        """A fresh trigger of this design (``H_r``: the threshold of an ``h1`` design without its own)."""
+        table = None if self.turn_table is None else (self.turn_table["a0"], self.turn_table["a1"],
+                                                      self.turn_table["rates"])
+        threshold = H_r if self.threshold is None else self.threshold
+        return make_trigger(self.trigger, threshold, self.hysteresis, self.min_on, warmup, turn_table=table)
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any], turn_table=None, source: str = "") -> "ReflexDesign":
+        """The design of a ``snakenav tune-reflex`` trial's parameters."""
+        trig = params.get("trigger", "h1")
+        if trig not in TRIGGER_PARAMS:
+            raise ValueError(f"unknown trigger {trig!r}; choose one of {', '.join(TRIGGERS)}")
+        th, hy = TRIGGER_PARAMS[trig]
+        return cls(spec=HeadRaiseSpec(**{k: params[k] for k in SPEC_PARAMS if k in params}), trigger=trig,
+                   threshold=params.get(th), hysteresis=float(params.get(hy, 0.0)) if hy else 0.0,
+                   min_on=int(params.get("min_on", 1)), lateral_sensing=params.get("lateral_sensing", "total"),
+                   turn_table=turn_table if trig == "turn-deficit" else None, source=source)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"spec": self.spec.to_dict(), "trigger": self.trigger, "threshold": self.threshold,
+                "hysteresis": self.hysteresis, "min_on": self.min_on, "lateral_sensing": self.lateral_sensing,
+                "turn_table": self.turn_table, "source": self.source}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "ReflexDesign":
+        known = {"spec", "trigger", "threshold", "hysteresis", "min_on", "lateral_sensing", "turn_table", "source"}
+        extra = sorted(set(d) - known)
+        if extra:
+            raise ValueError(f"a head-raising design has no field {extra[0]!r} (its fields: {', '.join(sorted(known))})")
+        d = dict(d)
+        d["spec"] = HeadRaiseSpec.from_dict(d.get("spec") or {})
+        return cls(**d)
+
+
 class HeadRaising(_Adaptation):
     """The paper's head raising (Figure 4c): the inner (anisotropic) policy, plus the head-raising
     input h = 1 (``Control.head_raise``, :class:`snakenav.config.HeadRaiseSpec`) in every period
@@ -511,7 +588,7 @@ class HeadRaising(_Adaptation):
     """
 
     def __init__(self, inner, threshold: float | None, warmup: int = SWITCH_WARMUP, name: str = "head-raising",
-                 trigger: ReflexTrigger | None = None):
+                 trigger: ReflexTrigger | None = None, head_raise_spec: HeadRaiseSpec | None = None):
         if trigger is None and not (isinstance(threshold, (int, float)) and math.isfinite(threshold)
                                     and threshold > 0):
             raise ValueError(f"threshold H_r must be a finite number > 0 N, got {threshold!r}")
@@ -520,6 +597,9 @@ class HeadRaising(_Adaptation):
         super().__init__(inner, warmup, name)
         self.threshold = None if trigger is not None else float(threshold)
         self.trigger = trigger
+        # the raising physics this controller was designed with: the engine's profiles (run_targets
+        # builds the snakes with it; None: the HeadRaiseSpec defaults)
+        self.head_raise_spec = head_raise_spec
 
     def describe(self) -> dict[str, Any]:
         d = {"kind": "head-raising", "warmup_periods": self.warmup, "inner": self.inner.name}
@@ -527,6 +607,8 @@ class HeadRaising(_Adaptation):
             d["threshold_H_r_N"] = self.threshold
         else:
             d["trigger"] = self.trigger.describe()
+        if self.head_raise_spec is not None:
+            d["head_raise"] = self.head_raise_spec.to_dict()
         return d
 
     def start(self, n: int) -> None:

@@ -140,3 +140,90 @@ def test_the_raising_design_tapers_along_the_segment():
     assert np.all(torque[behind] == 0) and np.all(lat[behind] == 0) and np.all(vert[behind] == 0)
     mid = np.argmin(np.abs(s - 0.25))
     assert torque[mid] == pytest.approx(base * 0.5) and lat[mid] == pytest.approx(0.4 * 0.5)
+
+
+# ---- designs: the shipped one, one from a file, and the physics reaching the engine -------------
+def test_the_shipped_design_loads_into_the_controllers_card():
+    pytest.importorskip("stable_baselines3")
+    import json
+
+    from snakenav.rl.policies import DESIGNS_FILE, load_head_raising, policy_folder
+
+    shipped = json.loads((policy_folder().parent / DESIGNS_FILE).read_text())
+    ctrl = load_head_raising("anisotropic-ppo")
+    card = ctrl.meta["head_raising"]
+    assert card["design"] == shipped["designs"][shipped["default"]]
+    assert card["design"]["spec"] == HeadRaiseSpec().to_dict() and card["design"]["trigger"] == "h1"
+    assert card["threshold_H_r_N"] == pytest.approx(0.33816, abs=1e-4)  # the PPO policy's calibrated H_r
+
+
+def test_a_design_from_a_file_runs_in_reach_with_its_trigger(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    import json
+
+    from snakenav.cli import main
+
+    design = {"spec": {"segment": 0.15, "gain": 3.0, "couple_shape": 1.0}, "trigger": "head-contact",
+              "threshold": 2.0, "min_on": 2}  # support below 2: fires in every period after the warm-up
+    f = tmp_path / "design.json"
+    f.write_text(json.dumps({"reflex_design": design}))
+    out = tmp_path / "r"
+    assert main(["reach", "--policy", "head-raising:anisotropic-ppo", "--reflex-design", str(f), "--trigger",
+                 "head-contact", "--grid", "1", "--time", "14", "--no-progress", "--out", str(out)]) == 0
+    h = np.load(out / "reach.npz")["head_raise"][0]
+    # the warm-up (8 periods), then pulses of 2 periods on, 1 off (the support of a raised period is not read)
+    assert h[:8].tolist() == [0] * 8 and h[8:14].tolist() == [1, 1, 0, 1, 1, 0]
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["config"]["trigger"] == "head-contact"
+    rec = cfg["config"]["switch"]  # the controller as it ran
+    assert rec["head_raise"]["segment"] == 0.15 and rec["trigger"]["trigger"] == "head-contact"
+
+
+def test_the_designs_physics_reaches_the_engine():
+    pytest.importorskip("stable_baselines3")
+    from snakenav.control import ReflexDesign
+    from snakenav.rl.evaluation import run_targets
+    from snakenav.rl.policies import load_controller, load_head_raising
+    from snakenav.rl.task import TaskSpec
+
+    task = TaskSpec(time_limit=12.0)
+    targets = np.array([[1.5, -1.0], [1.0, 1.5]])
+    always = dict(trigger="head-contact", threshold=5.0, min_on=50)  # raised from the warm-up's end on
+    idle = ReflexDesign(spec=HeadRaiseSpec(gain=0.0, lateral_min=1.0, vertical_min=1.0), **always)  # raises nothing
+    plain = run_targets(load_controller("anisotropic-ppo"), task, targets)
+    raised_idle = run_targets(load_head_raising("anisotropic-ppo", design=idle), task, targets)
+    raised = run_targets(load_head_raising("anisotropic-ppo", design=ReflexDesign(**always)), task, targets)
+    assert np.nanmin(raised_idle["head_raise"][:, 8:12]) == 1.0
+    np.testing.assert_array_equal(raised_idle["head_pose"], plain["head_pose"])  # h = 1 with a design doing nothing
+    assert not np.array_equal(raised["head_pose"], plain["head_pose"])  # the default design moves the head
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--policy", "anisotropic", "--trigger", "h1"], "--trigger applies to --policy head-raising only"),
+    (["--policy", "head-raising", "--trigger", "head-contact"], "the shipped head-raising designs have no "
+                                                                "head-contact design"),
+    (["--policy", "head-raising", "--reflex-design", "nowhere.json"], "cannot read the head-raising design"),
+])
+def test_bad_design_options_get_one_error_line(tmp_path, capsys, argv, message):
+    pytest.importorskip("stable_baselines3")
+    from snakenav.cli import main
+
+    try:
+        rc = main(["reach", *argv, "--grid", "1", "--time", "2", "--no-progress", "--out", str(tmp_path / "x")])
+    except SystemExit as exc:
+        rc = exc.code
+    assert rc == 2
+    assert message in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+def test_a_design_names_its_bad_fields():
+    from snakenav.control import ReflexDesign
+
+    with pytest.raises(ValueError, match="has no field 'gian'"):
+        ReflexDesign.from_dict({"gian": 3})
+    with pytest.raises(ValueError, match="unknown HeadRaiseSpec field"):
+        ReflexDesign.from_dict({"spec": {"gian": 3}})
+    with pytest.raises(ValueError, match="needs a threshold"):
+        ReflexDesign(trigger="head-contact")
+    with pytest.raises(ValueError, match="turn table"):
+        ReflexDesign(trigger="turn-deficit", threshold=0.1)

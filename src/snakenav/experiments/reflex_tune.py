@@ -518,7 +518,11 @@ def write_report(folder: Path, study, base: dict[str, Any]) -> Path:
         imp = importances(study)
     except Exception as exc:  # noqa: BLE001 - fANOVA needs enough distinct trials; the report goes on
         imp = {"error": str(exc)}
-    report = {"baseline": base, "finished_trials": len(rows), "best": best, "importances": imp,
+    per_trigger = {}
+    for r in sorted(rows, key=lambda r: -r["objective"]):
+        per_trigger.setdefault(r["params"].get("trigger"), r)
+    report = {"baseline": base, "finished_trials": len(rows), "best": best, "best_per_trigger": per_trigger,
+              "importances": imp,
               "objective": "reached behind the start + 0.25 x (within 1 L - reached) - 2 x flagged - plane loss"}
     atomic_write_text(folder / REPORT_FILE, json.dumps(report, indent=1))
     if rows:

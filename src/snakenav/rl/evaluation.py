@@ -96,7 +96,8 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     a target's run does not depend on the chunk it falls in (nor on the batch composition: the
     engine's result for a snake does not depend on its batch, docs/engine.md).  ``lanes``: snakes
     per SIMD block (speed only; None: the engine's default).  ``head_raise``: the head-raising
-    input's design (None: the :class:`snakenav.config.HeadRaiseSpec` defaults).  ``ground``: a
+    input's design (None: the controller's ``head_raise_spec`` if it has one, else the
+    :class:`snakenav.config.HeadRaiseSpec` defaults).  ``ground``: a
     ground already built (a mesh kept across calls; then ``task`` names no terrain).
 
     Returns per target: final and minimum distance [L], time [s], success, failed, the actions
@@ -106,6 +107,8 @@ def run_targets(controller, task: TaskSpec, targets: np.ndarray, snake: SnakeSpe
     (len(track), steps * samples + 1, 2) [m].
     """
     ctrl = as_controller(controller)
+    if head_raise is None:  # the controller's own raising physics (a head-raising design), if it has one
+        head_raise = getattr(ctrl, "head_raise_spec", None)
     M = targets.shape[1]
     seeds = np.arange(M) if seeds is None else np.asarray(seeds)
     live = np.arange(M)  # slot -> target index

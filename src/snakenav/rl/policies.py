@@ -23,7 +23,8 @@ a record the mean is used.
 
 from __future__ import annotations
 
-from dataclasses import fields
+import json
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,7 @@ from ..control import (
     HeadRaising,
     LiftAmplification,
     PolicySwitch,
+    ReflexDesign,
     Sensed,
     action_normals,
     check_same,
@@ -375,17 +377,81 @@ def _calibration_for(subs, calibration):
     return calibration_for_policies(digests, snake=policy_snake(subs[0].meta), sensing=FPFSpec())
 
 
+DESIGNS_FILE = "head-raising.json"  # the shipped head-raising designs (snakenav/data)
+
+
+def load_reflex_design(source: str | Path | None = None, trigger: str | None = None) -> ReflexDesign:
+    """A head-raising design (:class:`snakenav.control.ReflexDesign`).
+
+    ``source`` None: the shipped designs (``snakenav/data/head-raising.json``), the default one or
+    ``trigger``'s; a ``snakenav tune-reflex`` run folder or its ``report.json``: its best finished
+    trial (``trigger``: the best of that trigger), with the turn table measured beside it; a JSON
+    file of one design (``{"reflex_design": {...}}``) or of designs in the shipped form.
+    PolicyError names what is missing or wrong.
+    """
+    path = Path(__file__).resolve().parent.parent / "data" / DESIGNS_FILE if source is None else Path(source)
+    if path.is_dir():
+        path = path / "report.json"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise PolicyError(f"cannot read the head-raising design {str(path)!r}: {exc}") from None
+    try:
+        if "best" in data and "baseline" in data:  # a tune-reflex report
+            rows = dict(data.get("best_per_trigger") or {})
+            for r in data["best"]:  # (reports written before best_per_trigger: the ten best)
+                rows.setdefault(r["params"].get("trigger"), r)
+            if trigger is None:
+                if not data.get("best"):
+                    raise PolicyError(f"the search {str(path.parent)!r} has no finished trial yet")
+                row = data["best"][0]
+            elif trigger not in rows:
+                raise PolicyError(f"the search {str(path.parent)!r} has no finished trial with the {trigger} trigger "
+                                  f"(it has: {', '.join(sorted(rows)) or 'none'})")
+            else:
+                row = rows[trigger]
+            table = None
+            if row["params"].get("trigger") == "turn-deficit":
+                table = json.loads((path.parent / "turn_table.json").read_text())
+            return ReflexDesign.from_params(row["params"], turn_table=table,
+                                            source=f"trial {row['number']} of the search in {path.parent.name}")
+        if "reflex_design" in data:
+            design = ReflexDesign.from_dict(data["reflex_design"])
+            if trigger is not None and design.trigger != trigger:
+                raise PolicyError(f"the design {str(path)!r} uses the {design.trigger} trigger, not {trigger}")
+            return design
+        designs = data["designs"]
+        key = trigger or data["default"]
+        if key not in designs:
+            where = "the shipped head-raising designs" if source is None else f"the designs in {str(path)!r}"
+            raise PolicyError(f"{where} have no {key} design (they have: {', '.join(sorted(designs))}); give "
+                              f"--reflex-design a `snakenav tune-reflex` run folder for it")
+        return ReflexDesign.from_dict(designs[key])
+    except (KeyError, TypeError) as exc:
+        raise PolicyError(f"{str(path)!r} is not a head-raising design file (missing {exc})") from None
+
+
 def load_head_raising(policy: str = "anisotropic", calibration=None, seed: int = 0, warmup: int | None = None,
-                      clip_distance: bool = False):
-    """The paper's head-raising controller (Figure 4c): ``policy`` (default the shipped
-    anisotropic one) plus the head-raising input while H1 < H_r of ``calibration`` (default:
-    the shipped one)."""
+                      clip_distance: bool = False, design: ReflexDesign | None = None):
+    """The head-raising controller (Figure 4c): ``policy`` (default the shipped anisotropic one)
+    with the head-raising ``design`` (default: the shipped one, :func:`load_reflex_design`); an
+    ``h1`` design without a threshold of its own fires below the H_r of ``calibration`` (default:
+    the shipped one measured with the policy)."""
+    design = load_reflex_design() if design is None else design
     sub = load_controller(policy, seed=seed, clip_distance=clip_distance)
     cal = _calibration_for([sub], calibration)
-    ctrl = HeadRaising(sub, threshold=cal.H_r, warmup=SWITCH_WARMUP if warmup is None else warmup, name=HEAD_RAISING)
+    warmup = SWITCH_WARMUP if warmup is None else warmup
+    if design == replace(ReflexDesign(), source=design.source):  # the paper's rule: H1 < H_r, the default physics
+        ctrl = HeadRaising(sub, threshold=cal.H_r, warmup=warmup, name=HEAD_RAISING)
+    else:
+        ctrl = HeadRaising(sub, None, warmup=warmup, name=HEAD_RAISING, trigger=design.make_trigger(cal.H_r, warmup),
+                           head_raise_spec=design.spec)
+    ctrl.lateral_sensing = design.lateral_sensing
+    ctrl.design = design
     task = dict(sub.meta.get("task", {}))
     task.update(time_limit=60.0)  # the paper's asphalt test
-    ctrl.meta = {**sub.meta, "task": task, "kind": "head-raising", "head_raising": ctrl.describe()}
+    ctrl.meta = {**sub.meta, "task": task, "kind": "head-raising",
+                 "head_raising": {**ctrl.describe(), "design": design.to_dict()}}
     return ctrl
 
 
@@ -510,7 +576,7 @@ def load_controller(name_or_file: str, device: str = "cpu", actions: str | None 
 
 
 __all__ = ["PolicyError", "Controller", "SteerController", "PPOController", "load_controller", "load_trained",
-           "load_switch", "load_head_raising", "head_raising_inner", "resolve_policy_path", "load_combined", "HEAD_RAISING", "COMBINED", "ADAPTED", "policy_task", "policy_snake", "SWITCH",
+           "load_switch", "load_head_raising", "load_reflex_design", "DESIGNS_FILE", "head_raising_inner", "resolve_policy_path", "load_combined", "HEAD_RAISING", "COMBINED", "ADAPTED", "policy_task", "policy_snake", "SWITCH",
            "ACTION_MODES", "check_actions", "check_clip_distance", "default_actions",
            "shipped_policies", "shipped_policy_path", "policy_meta", "policy_file", "switch_parts", "combined_parts",
            "weights_digest"]

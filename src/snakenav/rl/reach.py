@@ -40,6 +40,7 @@ import numpy as np
 
 from ..cluster import RaySpec, cluster_session
 from ..config import FRICTION_PRESETS, RunOptions, SnakeSpec
+from ..control import TRIGGERS
 from ..extras import require
 from ..ground.contact import LATERAL_SENSING
 from ..ground.loading import MeshLoad
@@ -78,6 +79,7 @@ from .policies import (
     load_combined,
     load_controller,
     load_head_raising,
+    load_reflex_design,
     load_switch,
     policy_task,
     switch_parts,
@@ -141,6 +143,13 @@ class ReachConfig(RunOptions):
     clip_distance: bool = field(default=False, metadata=opt(
         "trained policies observe a target farther than any at the start of their training episodes at that "
         "distance, in its own direction (the shipped flat policies: 5 L; for the +-5 L courts; docs/learning.md)"))
+    reflex_design: str | None = field(default=None, metadata=opt(
+        "--policy head-raising: the head-raising design, a `snakenav tune-reflex` run folder (its best trial) or a "
+        "design .json (default: the shipped design, snakenav/data/head-raising.json)", metavar="FILE"))
+    trigger: str | None = field(default=None, metadata=opt(
+        "--policy head-raising: the design of this trigger (h1: the paper's H1 < H_r; head-contact: the "
+        "anterior segment's support lost; turn-deficit: the policy's turn not happening), from --reflex-design "
+        "or the shipped designs (default: the best, or the shipped default)", choices=TRIGGERS))
     head_raising: bool = field(default=True, metadata=opt(
         "--policy combined: with head raising under the anisotropic policy (--no-head-raising: without)"))
     lift_amplification: bool = field(default=True, metadata=opt(
@@ -191,6 +200,11 @@ class ReachConfig(RunOptions):
         if given:
             raise ValueError(f"--{given[0]} applies to --policy switch, combined" + (" or head-raising" if
                              given[0] == "warmup" else "") + f" only, not to {self.policy!r}")
+        for n in ("reflex_design", "trigger"):
+            if getattr(self, n) is not None and head_raising_inner(self.policy) is None:
+                raise ValueError(f"--{n.replace('_', '-')} applies to --policy head-raising only, not to {self.policy!r}")
+        if self.trigger is not None and self.trigger not in TRIGGERS:
+            raise ValueError(f"unknown trigger {self.trigger!r}; choose one of {', '.join(TRIGGERS)}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -205,6 +219,8 @@ def _policy_task(controller, config: ReachConfig) -> TaskSpec:
         given["target_half_width"] = float(config.half_width)
     if config.lateral_sensing is not None:
         given["lateral_sensing"] = config.lateral_sensing
+    elif getattr(controller, "lateral_sensing", None) is not None:  # a head-raising design's H1
+        given["lateral_sensing"] = controller.lateral_sensing
     time_limit = base.time_limit if config.time is None else float(config.time)
     if config.terrain is not None:
         given.update(terrain_options(config.terrain, config.load))
@@ -250,8 +266,9 @@ def run_reach(config: ReachConfig, controller=None) -> Path:
                                            clip_distance=config.clip_distance, **opts)
                 digest = "+".join(weights_digest(s) or "" for s in controller.subs)
             else:
+                design = load_reflex_design(config.reflex_design, config.trigger)
                 controller = load_head_raising(head_raising_inner(config.policy), seed=config.seed,
-                                               clip_distance=config.clip_distance, **opts)
+                                               clip_distance=config.clip_distance, design=design, **opts)
                 digest = weights_digest(controller)
         else:
             controller = load_controller(config.policy, actions=None if config.actions == "auto" else config.actions,
