@@ -79,6 +79,17 @@ def test_a_killed_search_resumes_and_reruns_the_interrupted_trial(tmp_path):
     # a sharp turn on the plane turns, the straight action does not (the commanded rates)
     assert table["rates"][2][0] < -0.3 < 0.3 < table["rates"][2][-1] and abs(table["rates"][0][4]) < 0.01
 
+    # the search's best design, and its best per trigger, as reach --reflex-design reads them
+    from snakenav.rl.policies import load_reflex_design
+
+    best = report["best"][0]
+    design = load_reflex_design(out)
+    assert design.source == f"trial {best['number']} of the search in tune" and design.trigger == best["params"]["trigger"]
+    assert design.spec.segment == pytest.approx(best["params"]["segment"])
+    assert "h1" in report["best_per_trigger"]  # trial 0, at least
+    for trig, row in report["best_per_trigger"].items():
+        d = load_reflex_design(out, trig)
+        assert d.trigger == trig and d.spec.segment == pytest.approx(row["params"]["segment"])
     # asking for more goes on from the finished ones; asking for as many only reports
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "2 trials" in res.stdout

@@ -47,7 +47,7 @@ import numpy as np
 
 from ..cluster import RaySpec, cluster_session
 from ..config import HeadRaiseSpec, RunOptions
-from ..control import SWITCH_WARMUP, TRIGGERS, HeadRaising, make_trigger
+from ..control import SPEC_PARAMS, TRIGGER_PARAMS, TRIGGERS, HeadRaising, ReflexDesign
 from ..extras import require
 from ..ground.generators import asphalt
 from ..ground.terrain_cache import cache_path
@@ -152,7 +152,8 @@ EVALUATION_SEED = 1  # the asphalt of Figure 4 (snakenav reproduce) and of the m
 # -- the design space ----------------------------------------------------------------------------
 
 def suggest_design(trial, triggers: tuple[str, ...]) -> dict[str, Any]:
-    """One design's parameters from an Optuna trial (the search space, docs/adaptations.md)."""
+    """One design's parameters from an Optuna trial (the search space, docs/adaptations.md);
+    :meth:`snakenav.control.ReflexDesign.from_params` makes the design of them."""
     p: dict[str, Any] = {
         "segment": trial.suggest_float("segment", 0.05, 0.4),
         "gain": trial.suggest_float("gain", 0.0, 8.0),
@@ -166,47 +167,24 @@ def suggest_design(trial, triggers: tuple[str, ...]) -> dict[str, Any]:
         "trigger": trial.suggest_categorical("trigger", list(triggers)),
         "min_on": trial.suggest_int("min_on", 1, 6),
     }
+    threshold, hysteresis = TRIGGER_PARAMS[p["trigger"]]
+    lo, hi = {"h1": (0.2, 0.6), "head-contact": (0.1, 1.0), "turn-deficit": (0.02, 0.4)}[p["trigger"]]
+    p[threshold] = trial.suggest_float(threshold, lo, hi)
+    if hysteresis is not None:  # the head-contact trigger is a pulse: it ends after min_on periods
+        p[hysteresis] = trial.suggest_float(hysteresis, 0.0, 0.1)
     if p["trigger"] == "h1":
-        p["threshold"] = trial.suggest_float("h1_threshold", 0.2, 0.6)
-        p["hysteresis"] = trial.suggest_float("h1_hysteresis", 0.0, 0.1)
         p["lateral_sensing"] = trial.suggest_categorical("lateral_sensing", ["total", "friction"])
-    elif p["trigger"] == "head-contact":
-        p["threshold"] = trial.suggest_float("contact_threshold", 0.1, 1.0)
-        p["hysteresis"] = 0.0  # a pulse: it ends after min_on periods
-    else:
-        p["threshold"] = trial.suggest_float("deficit_threshold", 0.02, 0.4)
-        p["hysteresis"] = trial.suggest_float("deficit_hysteresis", 0.0, 0.1)
     return p
 
 
-SPEC_KEYS = ("segment", "gain", "couple_shape", "max_pitch", "lateral_min", "lateral_end", "vertical_min",
-             "vertical_end", "recovery")
-
-
-def design_spec(design: dict[str, Any]) -> HeadRaiseSpec:
-    """The :class:`HeadRaiseSpec` of a design (its raising physics)."""
-    return HeadRaiseSpec(**{k: design[k] for k in SPEC_KEYS if k in design})
-
-
-def paper_design(H_r: float) -> dict[str, Any]:
-    """The design shipped before the search: the HeadRaiseSpec defaults and the paper's H1 < H_r."""
-    d = {k: getattr(HeadRaiseSpec(), k) for k in SPEC_KEYS}
-    d["lateral_end"] = d["lateral_min"]
-    d["vertical_end"] = d["vertical_min"]
-    return {**d, "trigger": "h1", "min_on": 1, "threshold": float(H_r), "hysteresis": 0.0, "lateral_sensing": "total"}
-
-
-def enqueue_params(design: dict[str, Any]) -> dict[str, Any]:
-    """A design as the Optuna parameters :func:`suggest_design` would name it."""
-    names = {"h1": ("h1_threshold", "h1_hysteresis"), "head-contact": ("contact_threshold", None),
-             "turn-deficit": ("deficit_threshold", "deficit_hysteresis")}[design["trigger"]]
-    p = {k: design[k] for k in SPEC_KEYS + ("trigger", "min_on")}
-    p[names[0]] = design["threshold"]
-    if names[1] is not None:
-        p[names[1]] = design["hysteresis"]
-    if design["trigger"] == "h1":
-        p["lateral_sensing"] = design.get("lateral_sensing", "total")
-    return p
+def paper_params(H_r: float) -> dict[str, Any]:
+    """The design shipped before the search as the search's parameters: the HeadRaiseSpec
+    defaults (their wave factors constant over the segment) and the paper's H1 < H_r."""
+    spec = HeadRaiseSpec()
+    p = {k: getattr(spec, k) for k in SPEC_PARAMS}
+    p["lateral_end"], p["vertical_end"] = spec.lateral_min, spec.vertical_min
+    threshold, hysteresis = TRIGGER_PARAMS["h1"]
+    return {**p, "trigger": "h1", "min_on": 1, threshold: float(H_r), hysteresis: 0.0, "lateral_sensing": "total"}
 
 
 # -- measuring a design --------------------------------------------------------------------------
@@ -253,6 +231,7 @@ class Evaluator:
         self.snake = policy_snake(self.ctrl.meta)
         self.base = replace(policy_task(self.ctrl.meta), tail=(0.0, 0.0), heading=0.0, target_half_width=3.0)
         self.grounds: dict[tuple[int, str], Any] = {}
+        self.H_r: float | None = None
 
     def _ground(self, seed: int, sensing: str):
         key = (seed, sensing)
@@ -263,20 +242,19 @@ class Evaluator:
             self.grounds[key] = task_ground(task, self.snake)
         return self.grounds[key]
 
-    def controller(self, design: dict[str, Any] | None):
+    def controller(self, design: ReflexDesign | None):
         if design is None:
             return self.ctrl
-        trig = make_trigger(design["trigger"], design["threshold"], design["hysteresis"], int(design["min_on"]),
-                            SWITCH_WARMUP, turn_table=None if self.table is None else
-                            (self.table["a0"], self.table["a1"], self.table["rates"]))
-        return HeadRaising(self.ctrl, None, trigger=trig)
+        if self.H_r is None:  # an h1 design without a threshold of its own fires below the policy's H_r
+            self.H_r = _policy_H_r(self.config.policy)
+        return HeadRaising(self.ctrl, None, trigger=design.make_trigger(self.H_r), head_raise_spec=design.spec)
 
-    def run(self, design: dict[str, Any] | None) -> dict[str, Any]:
+    def run(self, design: ReflexDesign | None) -> dict[str, Any]:
         """Per seed and on the plane: reached, within 1 L, flagged, raised share (design None: the plain policy)."""
         cfg = self.config
         L = self.snake.length
-        spec = None if design is None else design_spec(design)
-        sensing = "total" if design is None else design.get("lateral_sensing", "total")
+        spec = None if design is None else design.spec
+        sensing = "total" if design is None else design.lateral_sensing
         out: dict[str, Any] = {"asphalt": {}}
         for seed in cfg.seeds:
             task = replace(self.base, lateral_sensing=sensing, time_limit=cfg.time)
@@ -362,12 +340,11 @@ def _worker(folder: str, config_dict: dict[str, Any], worker: int, bar=None) -> 
     done = 0
 
     def objective(trial) -> float:
-        design = suggest_design(trial, config.triggers)
+        params = suggest_design(trial, config.triggers)
         try:
-            spec = design_spec(design)
+            design = ReflexDesign.from_params(params, turn_table=table)
         except ValueError as exc:
             raise optuna.TrialPruned(f"invalid design: {exc}") from None
-        del spec
         trial.set_user_attr("drawn", True)  # the whole design is drawn: a rerun after a kill repeats it
         t0 = time.perf_counter()
         result = ev.run(design)
@@ -447,7 +424,7 @@ def _tune(config: TuneReflexConfig, out: Path, cluster) -> Path:
         base["H_r"] = cal_H_r
         atomic_write_text(folder / BASELINE_FILE, json.dumps(base, indent=1))
         if not study.get_trials(deepcopy=False):
-            study.enqueue_trial(enqueue_params(paper_design(cal_H_r)), user_attrs={"design": "before the search"})
+            study.enqueue_trial(paper_params(cal_H_r), user_attrs={"design": "before the search"})
     base = json.loads((folder / BASELINE_FILE).read_text())
     todo = config.trials - _finished(study)
     if todo > 0:
@@ -560,5 +537,5 @@ def plot_search(rows: list[dict[str, Any]], base: dict[str, Any], imp: dict[str,
     return save_figure(fig, path)
 
 
-__all__ = ["TuneReflexConfig", "tune_reflex", "suggest_design", "design_spec", "paper_design", "turn_table",
+__all__ = ["TuneReflexConfig", "tune_reflex", "suggest_design", "paper_params", "turn_table",
            "objective_of", "back_targets", "recover_interrupted", "write_report", "Evaluator", "EVALUATION_SEED"]
