@@ -90,10 +90,15 @@ def test_a_killed_search_resumes_and_reruns_the_interrupted_trial(tmp_path):
     for trig, row in report["best_per_trigger"].items():
         d = load_reflex_design(out, trig)
         assert d.trigger == trig and d.spec.segment == pytest.approx(row["params"]["segment"])
-    # asking for more goes on from the finished ones; asking for as many only reports
+    # asking for as many only reports; asking for more goes on from the finished ones, here in two processes
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "2 trials" in res.stdout
     assert len(optuna.load_study(study_name="reflex", storage=f"sqlite:///{out / 'study.db'}").trials) == 3
+    res = subprocess.run([*cmd, "--trials", "4", "--jobs", "2"], env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "worker 0: trial" in res.stdout and "worker 1: trial" in res.stdout and "4 trials" in res.stdout
+    trials = optuna.load_study(study_name="reflex", storage=f"sqlite:///{out / 'study.db'}").trials
+    assert [t.state.name for t in trials].count("COMPLETE") == 4
     # another search in the same folder is refused
     res = subprocess.run([*cmd[:-len(TINY)], *TINY[:2], "--grid", "2", *TINY[4:]], env=env, capture_output=True,
                          text=True, timeout=120)

@@ -43,6 +43,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from ..cluster import RaySpec, cluster_session
@@ -313,6 +314,11 @@ def _finished(study) -> int:
                or (t.state == optuna.trial.TrialState.FAIL and not t.user_attrs.get("interrupted")))
 
 
+def _running(study) -> int:
+    optuna = require("optuna")
+    return len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)))
+
+
 def recover_interrupted(study) -> list[int]:
     """Trials left running by a killed search: marked failed ("interrupted") and queued again
     with the same parameters.  Returns their numbers."""
@@ -352,7 +358,8 @@ def _worker(folder: str, config_dict: dict[str, Any], worker: int, bar=None) -> 
         trial.set_user_attr("wall_s", round(time.perf_counter() - t0, 1))
         return objective_of(result, base["plane"]["reached"])
 
-    while _finished(study) < config.trials:
+    # trials the other workers are running count as taken: the study ends with exactly ``trials``
+    while _finished(study) + _running(study) < config.trials:
         study.optimize(objective, n_trials=1, catch=(FloatingPointError,))
         done += 1
         if config.progress:  # a line per finished trial: the search's progress
@@ -366,7 +373,6 @@ def _worker(folder: str, config_dict: dict[str, Any], worker: int, bar=None) -> 
 
 
 def _process_worker(folder: str, config_dict: dict[str, Any], worker: int) -> None:
-    numba = require("numba")
     numba.set_num_threads(1)
     _worker(folder, config_dict, worker)
 
