@@ -97,6 +97,7 @@ def test_a_killed_search_resumes_and_reruns_the_interrupted_trial(tmp_path):
     res = subprocess.run([*cmd, "--trials", "4", "--jobs", "2"], env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "worker 0: trial" in res.stdout and "worker 1: trial" in res.stdout and "4 trials" in res.stdout
+    assert "running" not in res.stdout.replace("were running", "")  # each line names its own, finished trial
     trials = optuna.load_study(study_name="reflex", storage=f"sqlite:///{out / 'study.db'}").trials
     assert [t.state.name for t in trials].count("COMPLETE") == 4
     # another search in the same folder is refused

@@ -345,7 +345,10 @@ def _worker(folder: str, config_dict: dict[str, Any], worker: int, bar=None) -> 
     optuna = require("optuna")
     done = 0
 
+    mine: list[int] = []  # the trials this worker ran
+
     def objective(trial) -> float:
+        mine.append(trial.number)
         params = suggest_design(trial, config.triggers)
         try:
             design = ReflexDesign.from_params(params, turn_table=table)
@@ -362,8 +365,8 @@ def _worker(folder: str, config_dict: dict[str, Any], worker: int, bar=None) -> 
     while _finished(study) + _running(study) < config.trials:
         study.optimize(objective, n_trials=1, catch=(FloatingPointError,))
         done += 1
-        if config.progress:  # a line per finished trial: the search's progress
-            last = study.get_trials(deepcopy=False)[-1]
+        if config.progress and mine:  # a line per finished trial: the search's progress
+            last = next(t for t in study.get_trials(deepcopy=False) if t.number == mine[-1])
             print(f"snakenav tune-reflex: worker {worker}: trial {last.number} {last.state.name.lower()}"
                   + (f", objective {100 * last.value:.1f} %" if last.value is not None else ""), flush=True)
         write_report(folder_p, study, base)
