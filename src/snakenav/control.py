@@ -631,7 +631,7 @@ class HeadRaising(_Adaptation):
         if self.trigger is None:
             h = head_raise_rule(sensed.H[0], sensed.step, self.threshold, self.warmup)
         else:
-            h = self.trigger.update(sensed, d) * (np.asarray(sensed.step) >= self.warmup)
+            h = self.trigger.update(sensed, d) * self._on(sensed)
         return Decision(d.actions, d.regime, d.active, h, d.lift_gain)
 
 

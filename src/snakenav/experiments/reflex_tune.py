@@ -196,11 +196,11 @@ def turn_table(policy: str = "anisotropic-ppo", a0=TURN_A0, a1=TURN_A1, periods:
     ``policy``'s task (its remap of the phase action): one snake per pair, head down, the mean
     per-period heading change from period ``start`` on.  The turn-deficit trigger's commanded rate."""
     ctrl = load_controller(policy)
-    far = 100.0  # [m]: a target no snake comes near in the run, straight ahead of the start
-    task = replace(policy_task(ctrl.meta), time_limit=float(periods) * policy_snake(ctrl.meta).period, terrain=None,
-                   tail=(0.0, 0.0), heading=0.0, target_half_width=2.0 * far / policy_snake(ctrl.meta).length,
-                   distance_max=2.0 * far / policy_snake(ctrl.meta).length)  # fixed actions: the observation is unused
     snake = policy_snake(ctrl.meta)
+    far = 100.0  # [m]: a target no snake comes near in the run, straight ahead of the start
+    task = replace(policy_task(ctrl.meta), time_limit=float(periods) * snake.period, terrain=None,
+                   tail=(0.0, 0.0), heading=0.0, target_half_width=2.0 * far / snake.length,
+                   distance_max=2.0 * far / snake.length)  # fixed actions: the observation is unused
     A0, A1 = np.meshgrid(np.asarray(a0, float), np.asarray(a1, float), indexing="ij")
     acts = np.stack([A0.ravel(), A1.ravel()], axis=1)
     n = acts.shape[0]
@@ -232,7 +232,14 @@ class Evaluator:
         self.snake = policy_snake(self.ctrl.meta)
         self.base = replace(policy_task(self.ctrl.meta), tail=(0.0, 0.0), heading=0.0, target_half_width=3.0)
         self.grounds: dict[tuple[int, str], Any] = {}
-        self.H_r: float | None = None
+        self._H_r: float | None = None
+
+    @property
+    def H_r(self) -> float:
+        """The policy's calibrated H_r [N] (where an h1 design without a threshold of its own fires)."""
+        if self._H_r is None:
+            self._H_r = _policy_H_r(self.config.policy)
+        return self._H_r
 
     def _ground(self, seed: int, sensing: str):
         key = (seed, sensing)
@@ -246,26 +253,23 @@ class Evaluator:
     def controller(self, design: ReflexDesign | None):
         if design is None:
             return self.ctrl
-        if self.H_r is None:  # an h1 design without a threshold of its own fires below the policy's H_r
-            self.H_r = _policy_H_r(self.config.policy)
         return HeadRaising(self.ctrl, None, trigger=design.make_trigger(self.H_r), head_raise_spec=design.spec)
 
     def run(self, design: ReflexDesign | None) -> dict[str, Any]:
-        """Per seed and on the plane: reached, within 1 L, flagged, raised share (design None: the plain policy)."""
+        """Per seed and on the plane: reached, within 1 L, flagged, raised share (design None: the
+        plain policy).  The design's raising physics reaches the engine with its controller."""
         cfg = self.config
         L = self.snake.length
-        spec = None if design is None else design.spec
         sensing = "total" if design is None else design.lateral_sensing
+        task = replace(self.base, lateral_sensing=sensing, time_limit=cfg.time)
+        targets = back_targets(cfg.grid, L)
         out: dict[str, Any] = {"asphalt": {}}
         for seed in cfg.seeds:
-            task = replace(self.base, lateral_sensing=sensing, time_limit=cfg.time)
-            targets = back_targets(cfg.grid, L)
-            r = run_targets(self.controller(design), task, targets, self.snake, head_raise=spec,
-                            ground=self._ground(seed, sensing))
+            r = run_targets(self.controller(design), task, targets, self.snake, ground=self._ground(seed, sensing))
             out["asphalt"][str(seed)] = _counts(r)
         plane = replace(self.base, lateral_sensing=sensing, time_limit=cfg.plane_time)
         targets = target_grid(cfg.plane_grid, square=(-3.0 * L, 3.0 * L, -3.0 * L, 3.0 * L))
-        out["plane"] = _counts(run_targets(self.controller(design), plane, targets, self.snake, head_raise=spec))
+        out["plane"] = _counts(run_targets(self.controller(design), plane, targets, self.snake))
         return out
 
 
@@ -382,7 +386,7 @@ def _process_worker(folder: str, config_dict: dict[str, Any], worker: int) -> No
 
 def tune_reflex(config: TuneReflexConfig) -> Path:
     """Run (or resume) the search in ``config.out``; returns the run folder."""
-    optuna = require("optuna")
+    require("optuna")  # the tune extra missing: one line naming it, before anything runs
     out = Path(config.out or "runs/tune-reflex")
     with cluster_session(config.ray, "tune-reflex") as cluster:  # before any file: an unreachable cluster writes nothing
         return _tune(config, out, cluster)
@@ -413,8 +417,8 @@ def check_size(config: TuneReflexConfig, snake) -> None:
 
 
 def _tune(config: TuneReflexConfig, out: Path, cluster) -> Path:
-    optuna = require("optuna")
-    check_size(config, policy_snake(load_controller(config.policy).meta))
+    ev = Evaluator(config, None)  # the policy loaded once here: its snake sizes the search, it runs the baseline
+    check_size(config, ev.snake)
     folder, resumed = open_resumable(out, "tune-reflex", config.to_dict(), overwrite=config.overwrite,
                                      comparable=_comparable)
     run_started(folder)
@@ -426,14 +430,12 @@ def _tune(config: TuneReflexConfig, out: Path, cluster) -> Path:
     if "turn-deficit" in config.triggers and not (folder / TURN_TABLE_FILE).is_file():
         atomic_write_text(folder / TURN_TABLE_FILE, json.dumps(turn_table(config.policy), indent=1))
     if not (folder / BASELINE_FILE).is_file():
-        ev = Evaluator(config, None)
         base = ev.run(None)
         base["objective"] = objective_of(base, base["plane"]["reached"])
-        cal_H_r = _policy_H_r(config.policy)
-        base["H_r"] = cal_H_r
+        base["H_r"] = ev.H_r
         atomic_write_text(folder / BASELINE_FILE, json.dumps(base, indent=1))
         if not study.get_trials(deepcopy=False):
-            study.enqueue_trial(paper_params(cal_H_r), user_attrs={"design": "before the search"})
+            study.enqueue_trial(paper_params(ev.H_r), user_attrs={"design": "before the search"})
     base = json.loads((folder / BASELINE_FILE).read_text())
     todo = config.trials - _finished(study)
     if todo > 0:
@@ -459,7 +461,6 @@ def _tune(config: TuneReflexConfig, out: Path, cluster) -> Path:
     study = _load_study(folder, config)
     write_report(folder, study, base)
     finish_run(folder, "tune-reflex")
-    del optuna
     return folder
 
 

@@ -398,9 +398,7 @@ def load_reflex_design(source: str | Path | None = None, trigger: str | None = N
         raise PolicyError(f"cannot read the head-raising design {str(path)!r}: {exc}") from None
     try:
         if "best" in data and "baseline" in data:  # a tune-reflex report
-            rows = dict(data.get("best_per_trigger") or {})
-            for r in data["best"]:  # (reports written before best_per_trigger: the ten best)
-                rows.setdefault(r["params"].get("trigger"), r)
+            rows = data["best_per_trigger"]
             if trigger is None:
                 if not data.get("best"):
                     raise PolicyError(f"the search {str(path.parent)!r} has no finished trial yet")
